@@ -1,0 +1,7 @@
+"""``python -m toolbox`` is the ``spfs`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,92 @@
+"""Versioned JSON artefacts, written atomically.
+
+Every artefact is a JSON object with ``"schema"`` (its kind, e.g.
+``"spfs.model"``) and ``"schema_version"`` (an integer). Files are written
+to a temporary file in the target directory and renamed into place, so a
+crash never leaves half a file. No pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .errors import SchemaError
+
+__all__ = ["atomic_write_json", "jsonable", "load_artefact"]
+
+
+def jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays, tuples, complex and non-finite floats to plain JSON."""
+    import numpy as np
+
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        val = float(obj)
+        return val if math.isfinite(val) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj
+
+
+def atomic_write_json(path: str | os.PathLike, data: Mapping[str, Any]) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_artefact(
+    path: str | os.PathLike, schema: str, version: int, required: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """Load a JSON artefact and check its schema name, version and top-level keys.
+
+    Raises
+    ------
+    SchemaError
+        When the file is missing, is not JSON, or does not match.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise SchemaError(f"{path}: no such file") from exc
+    except json.JSONDecodeError as exc:
+        raise SchemaError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(data, dict):
+        raise SchemaError(f"{path}: expected a JSON object at the top level")
+    if data.get("schema") != schema:
+        raise SchemaError(f"{path}: schema is {data.get('schema')!r}, expected {schema!r}")
+    if data.get("schema_version") != version:
+        raise SchemaError(
+            f"{path}: schema_version {data.get('schema_version')!r} is not supported "
+            f"(this toolbox reads version {version}); regenerate the file"
+        )
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise SchemaError(f"{path}: missing required key(s) {missing}")
+    return data

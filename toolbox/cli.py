@@ -1,0 +1,92 @@
+"""Command-line interface: ``spfs`` (also ``python -m toolbox``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ToolboxError
+
+__all__ = ["main"]
+
+_MODELS = {"agv": "toolbox.models.agv:agv"}
+_PENDING = ("design (SOS synthesis, Theorem 3)", "simulation and figures", "C code generation")
+
+
+def _load_system(name: str):
+    if name not in _MODELS:
+        raise ToolboxError(f"unknown model '{name}'; built-in models: {', '.join(_MODELS)}")
+    module, func = _MODELS[name].split(":")
+    import importlib
+
+    return getattr(importlib.import_module(module), func)()
+
+
+def _cmd_model(args) -> int:
+    from .model_report import build_model_stage, model_summary, write_model_json
+
+    system = _load_system(args.system)
+    stage = build_model_stage(system, mode=args.mode, reduction=args.reduction, log=_log)
+    print(model_summary(stage))
+    if args.out:
+        path = write_model_json(stage, args.out)
+        print(f"\nwrote {path}")
+    return 0
+
+
+def _cmd_agv(args) -> int:
+    from .model_report import build_model_stage, model_summary, write_model_json
+
+    out = Path(args.out)
+    system = _load_system("agv")
+    stage = build_model_stage(system, mode="sector", reduction="simplex", log=_log)
+    print(model_summary(stage))
+    path = write_model_json(stage, out / "model.json")
+    print(f"\nwrote {path}")
+    print("\nPipeline stages not implemented yet: " + "; ".join(_PENDING) + ".")
+    print(
+        "The model stage above ran completely; the remaining stages will follow in later releases."
+    )
+    return 0
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``spfs``."""
+    p = argparse.ArgumentParser(
+        prog="spfs",
+        description=(
+            "Robust H∞ observer-based fault-tolerant tracking control of stochastic polynomial "
+            "fuzzy systems: model → gains → simulation → C."
+        ),
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("model", help="derive and check the polynomial fuzzy model of a plant")
+    m.add_argument("system", help=f"built-in model ({', '.join(_MODELS)})")
+    m.add_argument("--mode", choices=("sector", "operating-points"), default="sector")
+    m.add_argument(
+        "--reduction",
+        choices=("box", "simplex"),
+        default="simplex",
+        help="sector mode: 2^p rules (box) or one simplex per group of atoms (default)",
+    )
+    m.add_argument("--out", help="write model.json here")
+    m.set_defaults(func=_cmd_model)
+    a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
+    a.add_argument("--out", default="results", help="output directory (default: results/)")
+    a.set_defaults(func=_cmd_agv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ToolboxError as exc:
+        print(f"spfs: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,51 @@
+"""The toolbox's own exception hierarchy.
+
+Every error raised for a user mistake derives from :class:`ToolboxError`, so
+callers can catch one class. Messages say what was wrong, where, and what to
+do about it.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FactorizationError",
+    "FuzzyModelError",
+    "ModelError",
+    "NonAffineError",
+    "RegionError",
+    "SchemaError",
+    "ToolboxError",
+    "UnboundedAtomError",
+]
+
+
+class ToolboxError(Exception):
+    """Base class of every error the toolbox raises on purpose."""
+
+
+class ModelError(ToolboxError):
+    """A :class:`~toolbox.model.StochasticSystem` is malformed (dimensions, symbols, values)."""
+
+
+class NonAffineError(ModelError):
+    """A model term is not affine in the input or in a fault signal, as plant (1) requires."""
+
+
+class RegionError(ModelError):
+    """The modelling region is empty, inverted, non-finite or misses a state it must bound."""
+
+
+class FuzzyModelError(ToolboxError):
+    """The polynomial fuzzy model (2)-(3) cannot be built from the system as given."""
+
+
+class FactorizationError(FuzzyModelError):
+    """A term cannot be written as A(x)x (it does not vanish at the origin, or an override is wrong)."""
+
+
+class UnboundedAtomError(FuzzyModelError):
+    """A non-polynomial atom is unbounded on the region, or depends on a state with no bounds."""
+
+
+class SchemaError(ToolboxError):
+    """A saved artefact (model.json, design.json, ...) does not match its documented schema."""

@@ -1,0 +1,94 @@
+"""The autonomous ground vehicle (AGV) of the paper, eq. (36)."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+from ..model import StochasticSystem
+
+__all__ = ["AGV_PARAMETERS", "agv"]
+
+#: Physical parameters of (36): mass, yaw inertia, cornering stiffnesses, axle distances, λ.
+AGV_PARAMETERS: dict[str, float] = {
+    "m": 1280.0,  # kg
+    "Iz": 2500.0,  # kg m^2
+    "Caf": 3.0e4,  # N/rad
+    "Car": 3.0e4,  # N/rad
+    "lf": 1.22,  # m
+    "lr": 1.2,  # m
+    "lambda": 0.1,  # 1/s, Poisson intensity
+}
+
+
+def agv(
+    parameters: dict[str, float] | None = None,
+    vx_range: tuple[float, float] = (10.0, 20.0),
+    theta_range: tuple[float, float] = (-math.pi / 4, math.pi / 4),
+    nominal_speed: float = 15.0,
+) -> StochasticSystem:
+    """Build the AGV of eq. (36) as a :class:`StochasticSystem`.
+
+    States ``x = [X, Y, theta, Vx, Vy, Vtheta]``, inputs ``u = [delta_f, delta_b]``,
+    system fault ``f_a`` (a bias on the steering angle), sensor fault ``f_s``
+    entering the GPS output through ``S = [1, 0.05, 0.05]ᵀ``.
+
+    Parameters
+    ----------
+    parameters : dict, optional
+        Overrides of :data:`AGV_PARAMETERS`.
+    vx_range, theta_range : tuple of float
+        Modelling region (the paper's operating points span Vx ∈ [10, 20], θ ∈ [−π/4, π/4]).
+    nominal_speed : float
+        Vx at the nominal operating point (the paper leaves it out; mid-range).
+
+    Returns
+    -------
+    StochasticSystem
+        Plant (1) with the drift, diffusion ``0.01(Vx, Vy, Vθ)``, jump
+        ``(0.1Vx, 0.01Vy, 0.01Vθ)`` and output of (36).
+    """
+    p = dict(AGV_PARAMETERS)
+    if parameters:
+        unknown = set(parameters) - set(p)
+        if unknown:
+            from ..errors import ModelError
+
+            raise ModelError(f"unknown AGV parameter(s) {sorted(unknown)}; known: {sorted(p)}")
+        p.update({k: float(v) for k, v in parameters.items()})
+    m, iz, caf, car, lf, lr = (p[k] for k in ("m", "Iz", "Caf", "Car", "lf", "lr"))
+
+    X, Y, th, vx, vy, vth = (ca.SX.sym(n) for n in ("X", "Y", "theta", "Vx", "Vy", "Vtheta"))
+    df, db = ca.SX.sym("delta_f"), ca.SX.sym("delta_b")
+    fa, fs = ca.SX.sym("f_a"), ca.SX.sym("f_s")
+    steer = df + fa  # the system fault biases the front steering angle
+    drift = ca.vertcat(
+        vx * ca.cos(th) - vy * ca.sin(th),
+        vx * ca.sin(th) + vy * ca.cos(th),
+        vth,
+        vy * vth + 2 * caf * (lf * vth + vy) / (m * vx) * steer - 2 * (caf + car) / m * db,
+        -vx * vth
+        + 2 / m * (-caf * (lf * vth + vy) / vx + car * (lr * vth - vy) / vx)
+        + 2 * caf / m * steer,
+        -2 / iz * (lf * caf * (lf * vth + vy) / vx + lr * car * (lr * vth - vy) / vx)
+        + 2 * lf * caf / iz * steer,
+    )
+    zero = ca.SX(0)
+    diffusion = ca.vertcat(zero, zero, zero, 0.01 * vx, 0.01 * vy, 0.01 * vth)
+    jump = ca.vertcat(zero, zero, zero, 0.1 * vx, 0.01 * vy, 0.01 * vth)
+    output = ca.vertcat(X, Y, th) + ca.DM([1.0, 0.05, 0.05]) * fs
+    return StochasticSystem(
+        name="agv",
+        states=ca.vertcat(X, Y, th, vx, vy, vth),
+        inputs=ca.vertcat(df, db),
+        actuator_fault=fa,
+        sensor_fault=fs,
+        drift=drift,
+        diffusion=diffusion,
+        jump=jump,
+        output=output,
+        jump_intensity=p["lambda"],
+        region={"Vx": vx_range, "theta": theta_range},
+        nominal={"Vx": nominal_speed},
+    )
