@@ -16,7 +16,7 @@ from toolbox.model_report import MODEL_SCHEMA, load_model_json
 
 def test_model_command_writes_valid_json(tmp_path, capsys):
     out = tmp_path / "model.json"
-    assert main(["model", "agv", "--out", str(out)]) == 0
+    assert main(["model", "agv", "--reduction", "simplex", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "9 rules" in text and "L_poi" in text and "not reachable from u" in text
     data = load_model_json(out)

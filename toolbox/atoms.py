@@ -149,15 +149,19 @@ def taylor_coefficients(expr: ca.SX, var: ca.SX, order: int) -> list[float]:
 
 
 # -- algebra on Poly --------------------------------------------------------
+def _accumulate(out: Poly, key: TermKey, value: float) -> None:
+    s = out.get(key, 0.0) + value
+    if s == 0.0:
+        out.pop(key, None)  # exact cancellation: keep the term list minimal
+    else:
+        out[key] = s
+
+
 def poly_add(a: Poly, b: Poly, scale: float = 1.0) -> Poly:
     """a + scale·b, dropping exact zeros."""
     out = dict(a)
     for k, v in b.items():
-        s = out.get(k, 0.0) + scale * v
-        if s == 0.0:
-            out.pop(k, None)
-        else:
-            out[k] = s
+        _accumulate(out, k, scale * v)
     return out
 
 
@@ -179,11 +183,7 @@ def poly_mul(a: Poly, b: Poly) -> Poly:
     for (ma, aa), ca_ in a.items():
         for (mb, ab), cb in b.items():
             key = (tuple(i + j for i, j in zip(ma, mb, strict=True)), _merge_atoms(aa, ab))
-            s = out.get(key, 0.0) + ca_ * cb
-            if s == 0.0:
-                out.pop(key, None)
-            else:
-                out[key] = s
+            _accumulate(out, key, ca_ * cb)
     return out
 
 

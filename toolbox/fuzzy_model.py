@@ -443,7 +443,8 @@ def _locate(groups: list[PremiseGroup], factors: list[Coordinate]):
     return found
 
 
-def _rule_matrices_sector(entries, shapes, groups, locate, rules, n):
+def _rule_matrices(entries, shapes, rules, n, atom_factor):
+    """Rule matrices: each term's atom product replaced by ``atom_factor(rule, atoms)``."""
     out = {}
     for name, ent in entries.items():
         mats = []
@@ -452,40 +453,42 @@ def _rule_matrices_sector(entries, shapes, groups, locate, rules, n):
             for cell, poly in ent.items():
                 acc = cells.setdefault(cell, {})
                 for (mono, atoms), coef in poly.items():
-                    val = coef
-                    for g_idx, c_idx in locate(atoms):
-                        val *= groups[g_idx].vertices[rule.vertex[g_idx], c_idx]
-                    acc[mono] = acc.get(mono, 0.0) + val
+                    acc[mono] = acc.get(mono, 0.0) + coef * atom_factor(rule, atoms)
             mats.append(PolyMatrix.from_entries(cells, shapes[name], n))
         out[name] = mats
     return out
 
 
-def _rule_matrices_points(entries, shapes, groups, table, rules, n):
-    atom_fn = (
-        ca.Function("atoms", [table.x], [ca.vertcat(*[a.expr for a in table.atoms])])
-        if table.atoms
-        else None
-    )
-    out = {}
-    for name, ent in entries.items():
-        mats = []
-        for rule in rules:
+def _sector_factor(groups, locate):
+    """Vertex value of a term's atom product: the product of its group coordinates."""
+
+    def factor(rule, atoms):
+        val = 1.0
+        for g_idx, c_idx in locate(atoms):
+            val *= groups[g_idx].vertices[rule.vertex[g_idx], c_idx]
+        return val
+
+    return factor
+
+
+def _operating_point_factor(groups, table, n):
+    """Atoms evaluated at the rule's operating point."""
+    atom_fn = ca.Function("atoms", [table.x], [ca.vertcat(*[a.expr for a in table.atoms])])
+    cache: dict[tuple[int, ...], np.ndarray] = {}
+
+    def factor(rule, atoms):
+        if rule.vertex not in cache:
             point = np.zeros(n)
             for g_idx, g in enumerate(groups):
                 point[g.depends[0]] = g.vertices[rule.vertex[g_idx], 0]
-            avals = np.asarray(atom_fn(point)).ravel() if atom_fn is not None else np.zeros(0)
-            cells: dict[tuple[int, int], dict] = {}
-            for cell, poly in ent.items():
-                acc = cells.setdefault(cell, {})
-                for (mono, atoms), coef in poly.items():
-                    val = coef
-                    for i, p in atoms:
-                        val *= avals[i] ** p
-                    acc[mono] = acc.get(mono, 0.0) + val
-            mats.append(PolyMatrix.from_entries(cells, shapes[name], n))
-        out[name] = mats
-    return out
+            cache[rule.vertex] = np.asarray(atom_fn(point)).ravel()
+        vals = cache[rule.vertex]
+        val = 1.0
+        for i, p in atoms:
+            val *= vals[i] ** p
+        return val
+
+    return factor
 
 
 def polynomial_fuzzy_model(
@@ -580,9 +583,10 @@ def polynomial_fuzzy_model(
     vertex_sets = [range(g.n_vertices) for g in groups]
     rules = [Rule(i, tuple(v)) for i, v in enumerate(itertools.product(*vertex_sets))]
     if mode == "sector":
-        matrices = _rule_matrices_sector(entries, shapes, groups, locate, rules, n)
+        factor = _sector_factor(groups, locate)
     else:
-        matrices = _rule_matrices_points(entries, shapes, groups, table, rules, n)
+        factor = _operating_point_factor(groups, table, n)
+    matrices = _rule_matrices(entries, shapes, rules, n, factor)
     return FuzzyModel(
         system=system,
         mode=mode,
