@@ -71,8 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--reduction",
         choices=("box", "simplex"),
-        default="simplex",
-        help="sector mode: 2^p rules (box) or one simplex per group of atoms (default)",
+        default="box",
+        help="sector mode: 2^p rules (box, default) or one simplex per group of atoms",
     )
     m.add_argument("--out", help="write model.json here")
     m.set_defaults(func=_cmd_model)
