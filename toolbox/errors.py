@@ -8,14 +8,19 @@ do about it.
 from __future__ import annotations
 
 __all__ = [
+    "BilinearError",
     "FactorizationError",
     "FuzzyModelError",
+    "InfeasibleConstraintError",
     "ModelError",
     "NonAffineError",
+    "NonPolynomialError",
     "RegionError",
+    "SOSError",
     "SchemaError",
     "ToolboxError",
     "UnboundedAtomError",
+    "UnknownIndeterminateError",
 ]
 
 
@@ -49,3 +54,23 @@ class UnboundedAtomError(FuzzyModelError):
 
 class SchemaError(ToolboxError):
     """A saved artefact (model.json, design.json, ...) does not match its documented schema."""
+
+
+class SOSError(ToolboxError):
+    """An SOS program is malformed: non-polynomial data, unknown indeterminate, bilinear term, ..."""
+
+
+class NonPolynomialError(SOSError):
+    """An expression given to the SOS engine is not polynomial in the indeterminates."""
+
+
+class UnknownIndeterminateError(SOSError):
+    """An expression uses a symbol that is not an indeterminate of the program."""
+
+
+class BilinearError(SOSError):
+    """A product of two expressions that both contain decision variables."""
+
+
+class InfeasibleConstraintError(SOSError):
+    """A constraint with no decision variables that is false as stated."""

@@ -1,0 +1,300 @@
+"""SOS programs with known answers, status honesty and certificate checks.
+
+Tolerances: with a Gram margin ε the certified bound is below the true
+minimum by at most ε·‖z(x*)‖² (evaluate the Gram identity at the minimiser);
+Clarabel's default tolerances (1e-8) add at most 1e-7 on these well-scaled
+problems.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from toolbox.errors import InfeasibleConstraintError
+from toolbox.sos import AffinePoly, SOSProgram, half_newton_basis
+
+SOLVER_TOL = 1e-7
+
+
+def _motzkin(x, y):
+    return x**4 * y**2 + x**2 * y**4 - 3 * x**2 * y**2 + 1
+
+
+def test_known_decomposition_is_certified():
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    # explicit squares, plus 0.1 Σ b(x)² over the basis: strictly inside the SOS cone
+    p = (
+        (x**2 - 2 * x * y + 3) ** 2
+        + (x + y) ** 2
+        + 0.1 * (1 + x**2 + y**2 + x**4 + x**2 * y**2 + y**4)
+    )
+    con = prog.add_sos(p)
+    res = prog.solve()
+    assert res.status == "optimal" and res.certified, res.summary()
+    # the returned Gram reproduces p at random points
+    pts = np.random.default_rng(0).uniform(-2, 2, (20, 2))
+    for px, py in pts:
+        val = sum(
+            float(np.asarray(b).ravel() @ Qb @ np.asarray(b).ravel())
+            for Qb, b in zip(res.gram(con), _block_vectors(con, px, py), strict=True)
+        )
+        assert val == pytest.approx(p.numeric()(np.array([px, py]))[0, 0], rel=1e-7)
+
+
+def _block_vectors(con, px, py):
+    out = []
+    for blk in con.blocks:
+        out.append([px ** con.basis[k][1][0] * py ** con.basis[k][1][1] for k in blk])
+    return out
+
+
+def test_motzkin_is_not_sos_and_the_certificate_checks():
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    prog.add_sos(_motzkin(x, y))
+    res = prog.solve()
+    assert res.status == "infeasible"
+    assert res.infeasibility["holds"], res.infeasibility
+    assert not res.certified
+
+
+def test_motzkin_minus_any_constant_is_not_sos():
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    g = prog.new_scalar("g")
+    prog.add_sos(_motzkin(x, y) - g)
+    prog.maximize(g)
+    assert prog.solve().status == "infeasible"
+
+
+def test_motzkin_multiple_is_sos_but_boundary():
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    con = prog.add_sos((x**2 + y**2 + 1) * _motzkin(x, y))
+    res = prog.solve()
+    assert res.status == "optimal"
+    check = res.verify().checks[0]
+    # the polynomial vanishes at (±1, ±1): every Gram matrix is singular there, so the
+    # floating-point rule cannot certify it; it must say so rather than claim success
+    assert check.residual < 1e-12 and check.lambda_min > -1e-6
+    for px, py in itertools.product((1.0, -1.0), repeat=2):
+        zs = _block_vectors(con, px, py)
+        assert (
+            sum(np.asarray(z) @ Q @ np.asarray(z) for Q, z in zip(res.gram(con), zs, strict=True))
+            < 1e-6
+        )
+    assert res.certified == check.holds
+
+
+@pytest.mark.parametrize("margin", [1e-6, 1e-4])
+def test_univariate_bound(margin):
+    prog = SOSProgram(["x"])
+    (x,) = prog.x
+    g = prog.new_scalar("g")
+    prog.add_sos(x**4 - 2 * x**2 + 3 - g, margin=margin)
+    prog.maximize(g)
+    res = prog.solve()
+    assert res.certified, res.summary()
+    z2 = 3.0  # ‖(1, x, x²)‖² at x* = ±1
+    assert 2.0 - margin * z2 - SOLVER_TOL <= res.objective <= 2.0 + SOLVER_TOL
+
+
+def test_bivariate_bound():
+    # x⁴ + y⁴ − 4xy + 1 has minimum −1 at ±(1, 1); p + 1 = (x² − y²)² + 2(xy − 1)²
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    g = prog.new_scalar("g")
+    margin = 1e-7
+    prog.add_sos(x**4 + y**4 - 4 * x * y + 1 - g, margin=margin)
+    prog.maximize(g)
+    res = prog.solve()
+    assert res.certified, res.summary()
+    assert -1 - margin * 6 - SOLVER_TOL <= res.objective <= -1 + SOLVER_TOL  # ‖z(1, 1)‖² = 6
+
+
+def test_margin_that_cannot_hold_is_not_certified():
+    # Rosenbrock: y² and x⁴ only arise from (y, x²) in the Gram, forcing a singular block,
+    # so Gram ⪰ margin·I is infeasible; the engine must not report a certified bound
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    g = prog.new_scalar("g")
+    prog.add_sos((1 - x) ** 2 + 100 * (y - x**2) ** 2 - g, margin=1e-6)
+    prog.maximize(g)
+    res = prog.solve()
+    assert not res.certified
+
+
+def test_dense_bound_with_known_minimum():
+    # p = z(x)ᵀ A z(x) + 1.5 with A ⪰ 0 and A z(x*) = 0: min p = 1.5 at x*
+    rng = np.random.default_rng(5)
+    basis = list(itertools.product(range(3), repeat=2))
+    xs = np.array([0.4, -0.7])
+    z = np.array([np.prod(xs ** np.array(b)) for b in basis])
+    B = rng.standard_normal((8, 9))
+    B -= np.outer(B @ z, z) / (z @ z)
+    A = B.T @ B
+    coef = {}
+    for i, bi in enumerate(basis):
+        for j, bj in enumerate(basis):
+            k = tuple(u + v for u, v in zip(bi, bj, strict=True))
+            coef[k] = coef.get(k, 0.0) + A[i, j]
+    prog = SOSProgram(["x", "y"])
+    p = AffinePoly.constant([[1.5]], 2)
+    for k, v in coef.items():
+        p = p + AffinePoly.monomial(k, v)
+    g = prog.new_scalar("g")
+    margin = 1e-7
+    con = prog.add_sos(p - g, margin=margin)
+    prog.maximize(g)
+    res = prog.solve()
+    assert sum(con.block_sizes) == 9 and res.certified
+    assert 1.5 - margin * (z @ z) - SOLVER_TOL <= res.objective <= 1.5 + SOLVER_TOL
+
+
+def test_matrix_sos():
+    prog = SOSProgram(["x"])
+    (x,) = prog.x
+    one = AffinePoly.constant([[1.0]], 1)
+    M = AffinePoly.block([[x**2 + 1, x], [x, one]])  # yᵀMy = (x y1 + y2)² + y1²
+    con = prog.add_matrix_sos(M)
+    res = prog.solve()
+    assert res.certified, res.summary()
+    assert sorted(m for _, m in con.basis) == [(0,), (0,), (1,)]  # bipartite: y1·{1, x}, y2·{1}
+    bad = SOSProgram(["x"])
+    (x,) = bad.x
+    bad.add_matrix_sos(AffinePoly.block([[x**2 + 1, 2 * x], [2 * x, one]]))  # det = 1 − 3x²
+    r = bad.solve()
+    assert r.status == "infeasible" and r.infeasibility["holds"]
+    with pytest.raises(InfeasibleConstraintError, match="monomial x"):
+        # no basis element of row 2 pairs with row 1 to give x: false as stated
+        bad.add_matrix_sos(AffinePoly.block([[one, x], [x, one]]))
+
+
+def test_lyapunov_search_matches_lyapunov_equation():
+    A = np.array([[-1.0, 2.0], [-3.0, -4.0]])
+    prog = SOSProgram(["x1", "x2"])
+    P = prog.new_symmetric(2, "P")
+    Aa = AffinePoly.constant(A, 2)
+    prog.add_equality(Aa.T @ P + P @ Aa + AffinePoly.identity(2, 2), name="lyap")
+    prog.add_psd(P, name="P>0", margin=1e-6)
+    res = prog.solve()
+    assert res.certified, res.summary()
+    expect = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(2))
+    np.testing.assert_allclose(res.value(P), expect, atol=1e-7)
+
+
+def test_polynomial_lyapunov_function():
+    # dx1 = -x1 + x2, dx2 = -x1 - x2 - x2³: V = x1² + x2² gives dV = -2x1² - 2x2² - 2x2⁴
+    prog = SOSProgram(["x1", "x2"])
+    x1, x2 = prog.x
+    V = prog.new_poly(degree=2, min_degree=2, name="V")  # a x1² + b x1x2 + c x2²
+    a, b, c = (AffinePoly.decision(2, (1, 1), [k]) for k in range(3))
+    f1, f2 = -x1 + x2, -x1 - x2 - x2**3
+    dV = (2 * x1 * a + x2 * b) * f1 + (x1 * b + 2 * x2 * c) * f2
+    prog.add_sos(V - 0.1 * (x1**2 + x2**2), name="V pd")
+    prog.add_sos(-dV - 0.1 * (x1**2 + x2**2), name="-dV")
+    prog.add_equality(a + c - 2.0, name="normalise")
+    res = prog.solve()
+    assert res.certified, res.summary()
+    Vn, dVn = res.value(V), res.value(dV)
+    pts = np.random.default_rng(1).uniform(-3, 3, (2000, 2))
+    assert np.all(Vn(pts)[:, 0, 0] > 0) and np.all(dVn(pts)[:, 0, 0] < 0)
+
+
+def test_unstable_system_has_no_lyapunov_function():
+    A = np.array([[0.5, 1.0], [0.0, -1.0]])
+    prog = SOSProgram(["x"])
+    P = prog.new_symmetric(2)
+    Aa = AffinePoly.constant(A, 1)
+    prog.add_psd(P - AffinePoly.identity(2, 1))
+    prog.add_psd(-(Aa.T @ P + P @ Aa))
+    assert prog.solve().status == "infeasible"
+
+
+def test_regional_bound_by_s_procedure():
+    # min x³ on [-1, 2] is -1; x³ is unbounded below globally, so the multipliers are needed
+    prog = SOSProgram(["x"])
+    (x,) = prog.x
+    g = prog.new_scalar("g")
+    region = prog.box_multipliers({"x": (-1.0, 2.0)})
+    prog.add_sos_on(x**3 - g, region, multiplier_degree=2, margin=1e-7)
+    prog.maximize(g)
+    res = prog.solve()
+    assert res.certified, res.summary()
+    assert -1.0 - 1e-5 <= res.objective <= -1.0 + SOLVER_TOL
+    glob = SOSProgram(["x"])
+    (x,) = glob.x
+    g2 = glob.new_scalar("g")
+    glob.add_sos(x**3 - g2)
+    glob.maximize(g2)
+    assert glob.solve().status == "infeasible"  # odd degree: not SOS for any g
+
+
+def test_optimal_but_unverified_is_not_certified():
+    prog = SOSProgram(["x"])
+    (x,) = prog.x
+    g = prog.new_scalar("g")
+    prog.add_sos(x**4 - 2 * x**2 + 3 - g)  # no margin: the optimum is on the boundary
+    prog.maximize(g)
+    res = prog.solve()
+    assert res.status == "optimal"
+    assert not res.certified and res.verdict == "not certified"
+
+
+def test_unbounded_objective():
+    prog = SOSProgram(["x"])
+    (x,) = prog.x
+    g = prog.new_scalar("g")
+    prog.add_sos(x**2 + 1)
+    prog.maximize(g)
+    res = prog.solve()
+    assert res.status == "unbounded" and not res.certified
+
+
+def test_backends_agree():
+    out = []
+    for backend in ("clarabel", "cvxpy-clarabel", "cvxpy-scs"):
+        prog = SOSProgram(["x", "y"])
+        x, y = prog.x
+        g = prog.new_scalar("g")
+        prog.add_sos((1 - x) ** 2 + (y - x**2) ** 2 + x**2 * y**2 + 0.5 - g, margin=1e-6)
+        prog.maximize(g)
+        r = prog.solve(backend=backend)
+        assert r.status in ("optimal", "inaccurate")
+        out.append(r.objective)
+    assert out[1] == pytest.approx(out[0], abs=1e-6)
+    assert out[2] == pytest.approx(out[0], abs=1e-3)  # SCS is first order: 1e-4 accuracy by default
+
+
+@pytest.mark.parametrize(
+    "build,match",
+    [
+        (lambda p: p.add_sos(AffinePoly.constant([[-1.0]], 1)), "not ≥ 0"),
+        (
+            lambda p: p.add_equality(AffinePoly.constant([[1.0]], 1)),
+            "no decision variables and is false",
+        ),
+        (lambda p: p.add_sos(p.x[0] ** 3), "no decision variables and is false"),
+    ],
+)
+def test_constant_false_constraints(build, match):
+    prog = SOSProgram(["x"])
+    with pytest.raises(InfeasibleConstraintError, match=match):
+        build(prog)
+
+
+def test_newton_polytope_of_motzkin():
+    assert half_newton_basis([(4, 2), (2, 4), (2, 2), (0, 0)]) == [(0, 0), (1, 1), (1, 2), (2, 1)]
+
+
+def test_sign_symmetry_splits_blocks():
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    con = prog.add_sos(x**4 + y**4 + x**2 * y**2 + 1)
+    assert len(con.blocks) > 1 and sum(con.block_sizes) == len(con.basis)
+    assert prog.solve().certified

@@ -1,0 +1,18 @@
+"""Sum-of-squares programming engine: fast sparse assembly, direct Clarabel backend,
+independently verified certificates."""
+
+from .basis import half_newton_basis, sign_symmetry_blocks
+from .polynomial import AffinePoly
+from .program import SOSConstraint, SOSProgram, monomials_up_to
+from .result import SOSResult, Verification
+
+__all__ = [
+    "AffinePoly",
+    "SOSConstraint",
+    "SOSProgram",
+    "SOSResult",
+    "Verification",
+    "half_newton_basis",
+    "monomials_up_to",
+    "sign_symmetry_blocks",
+]

@@ -1,0 +1,271 @@
+"""Conic assembly of an SOS program and its solvers.
+
+The program becomes ``min qᵀx  s.t.  A x + s = b,  s ∈ K`` with
+``x = [d; t]``: decision variables d and the scaled-svec entries t of every
+Gram block. ``K`` is a zero cone (coefficient matching and equalities), a
+non-negative cone (1×1 Gram blocks) and one PSD-triangle cone per larger
+block. Equation rows are scaled to unit max-norm, since coefficients of very
+different magnitude are normal in control problems.
+
+Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly;
+``"cvxpy-clarabel"`` and ``"cvxpy-scs"`` rebuild the same problem in cvxpy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SOSError
+from .program import svec_pairs
+from .result import SOSResult, gram_blocks_from_t
+
+__all__ = ["Assembled", "assemble", "solve_program"]
+
+_SQRT2 = math.sqrt(2.0)
+
+
+@dataclass
+class Assembled:
+    """The conic data of a program (after row scaling)."""
+
+    A_eq: sp.csr_matrix
+    b_eq: np.ndarray
+    row_scale: np.ndarray
+    q: np.ndarray
+    q0: float
+    n_dec: int
+    t_offsets: list[int]  # per constraint, offset of its Gram variables in t
+    blocks: list[tuple[int, int]]  # (offset into x, size) of each Gram block, in order
+    seconds: float
+
+    @property
+    def n_x(self) -> int:
+        """Number of primal variables."""
+        return self.A_eq.shape[1]
+
+
+def assemble(prog) -> Assembled:
+    """Stack every constraint's equations into one sparse system (see module docstring)."""
+    t0 = time.perf_counter()
+    n_dec = prog.n_dec
+    rows_A, rows_b, t_offsets, blocks = [], [], [], []
+    t_total = 0
+    for con in prog.constraints:
+        t_offsets.append(t_total)
+        K = len(con.keys)
+        T = con.target
+        T = sp.csr_matrix((T.data, T.indices, T.indptr), shape=(K, max(T.shape[1], n_dec + 1)))
+        dec = -T[:, 1 : n_dec + 1]
+        gram = con.gram
+        left = sp.csr_matrix((K, t_total))
+        A = sp.hstack([dec, left, gram], format="csr")
+        rows_A.append(A)
+        rows_b.append(T[:, [0]].toarray().ravel() - con.margin_rhs)
+        off = n_dec + t_total
+        for m in con.block_sizes:
+            blocks.append((off, m))
+            off += m * (m + 1) // 2
+        t_total += con.n_gram
+    n_x = n_dec + t_total
+    if rows_A:
+        A_eq = sp.vstack(
+            [sp.csr_matrix((a.data, a.indices, a.indptr), shape=(a.shape[0], n_x)) for a in rows_A],
+            format="csr",
+        )
+        b_eq = np.concatenate(rows_b)
+    else:
+        A_eq, b_eq = sp.csr_matrix((0, n_x)), np.zeros(0)
+    keep = (np.diff(A_eq.indptr) > 0) | (b_eq != 0)
+    A_eq, b_eq = A_eq[keep], b_eq[keep]
+    norms = np.asarray(abs(A_eq).max(axis=1).todense()).ravel() if A_eq.shape[0] else np.zeros(0)
+    scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
+    A_eq = sp.diags(scale) @ A_eq
+    b_eq = scale * b_eq
+    q = np.zeros(n_x)
+    q0 = 0.0
+    if prog.objective is not None:
+        obj = prog.objective.terms.get((0,) * prog.n)
+        if obj is not None:
+            row = obj.toarray().ravel()
+            q0 = float(row[0])
+            q[: row.size - 1] = row[1:]
+        if prog.sense == "max":
+            q, q0 = -q, -q0
+    return Assembled(
+        sp.csr_matrix(A_eq), b_eq, scale, q, q0, n_dec, t_offsets, blocks, time.perf_counter() - t0
+    )
+
+
+def _cone_rows(data: Assembled):
+    """Rows ``−t + s = 0`` putting the Gram entries into their cones."""
+    import clarabel
+
+    ones, psd = [], []
+    for off, m in data.blocks:
+        (ones if m == 1 else psd).append((off, m))
+    rows, cones = [], []
+    n_x = data.n_x
+    if ones:
+        idx = np.array([off for off, _ in ones])
+        rows.append(
+            sp.csr_matrix((-np.ones(idx.size), (np.arange(idx.size), idx)), shape=(idx.size, n_x))
+        )
+        cones.append(clarabel.NonnegativeConeT(int(idx.size)))
+    for off, m in psd:
+        k = m * (m + 1) // 2
+        rows.append(
+            sp.csr_matrix((-np.ones(k), (np.arange(k), off + np.arange(k))), shape=(k, n_x))
+        )
+        cones.append(clarabel.PSDTriangleConeT(int(m)))
+    return rows, cones
+
+
+_CLARABEL_STATUS = {
+    "Solved": "optimal",
+    "AlmostSolved": "inaccurate",
+    "PrimalInfeasible": "infeasible",
+    "AlmostPrimalInfeasible": "infeasible",
+    "DualInfeasible": "unbounded",
+    "AlmostDualInfeasible": "unbounded",
+}
+
+
+def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
+    import clarabel
+
+    cone_rows, cones = _cone_rows(data)
+    n_eq = data.A_eq.shape[0]
+    A = sp.vstack([data.A_eq, *cone_rows], format="csc")
+    b = np.concatenate([data.b_eq, np.zeros(A.shape[0] - n_eq)])
+    all_cones = ([clarabel.ZeroConeT(int(n_eq))] if n_eq else []) + cones
+    P = sp.csc_matrix((data.n_x, data.n_x))
+    opts = clarabel.DefaultSettings()
+    opts.verbose = bool(verbose)
+    for key, val in settings.items():
+        if not hasattr(opts, key):
+            raise SOSError(f"unknown Clarabel setting '{key}'")
+        setattr(opts, key, val)
+    t0 = time.perf_counter()
+    solver = clarabel.DefaultSolver(P, data.q, A, b, all_cones, opts)
+    sol = solver.solve()
+    seconds = time.perf_counter() - t0
+    raw = str(sol.status).split(".")[-1]
+    status = _CLARABEL_STATUS.get(raw, "failed")
+    x = np.asarray(sol.x, dtype=float)
+    z = np.asarray(sol.z, dtype=float)
+    cert = None
+    if status == "infeasible":
+        cert = _check_farkas(A, b, z, n_eq, data.blocks)
+    obj = float(sol.obj_val) + data.q0 if status in ("optimal", "inaccurate") else None
+    if obj is not None and prog.sense == "max":
+        obj = -obj
+    return SOSResult(
+        prog=prog,
+        data=data,
+        backend="clarabel",
+        status=status,
+        solver_status=raw,
+        x=x,
+        objective=obj,
+        solve_seconds=seconds,
+        iterations=int(sol.iterations),
+        infeasibility=cert,
+    )
+
+
+def _check_farkas(A: sp.csc_matrix, b: np.ndarray, z: np.ndarray, n_eq: int, blocks) -> dict:
+    """Check Clarabel's primal infeasibility certificate: Aᵀz = 0, bᵀz < 0, z ∈ K*."""
+    bz = float(b @ z)
+    scale = abs(bz) if bz else 1.0
+    res = float(np.max(np.abs(A.T @ z))) / scale if z.size else math.inf
+    worst = 0.0
+    row = n_eq
+    ones = [(off, m) for off, m in blocks if m == 1]
+    if ones:
+        worst = min(worst, float(np.min(z[row : row + len(ones)])) / scale)
+        row += len(ones)
+    for _off, m in blocks:
+        if m == 1:
+            continue
+        k = m * (m + 1) // 2
+        Z = gram_blocks_from_t(z[row : row + k], [m], 0.0)[0]
+        worst = min(worst, float(np.linalg.eigvalsh(Z)[0]) / scale)
+        row += k
+    holds = bz < 0 and res <= 1e-6 and worst >= -1e-6
+    return {"b_dot_z": bz, "dual_residual": res, "cone_violation": -worst, "holds": bool(holds)}
+
+
+def _solve_cvxpy(prog, data: Assembled, solver: str, verbose: bool, settings: dict) -> SOSResult:
+    import cvxpy as cp
+
+    x = cp.Variable(data.n_x)
+    cons = []
+    if data.A_eq.shape[0]:
+        cons.append(data.A_eq @ x == data.b_eq)
+    for off, m in data.blocks:
+        if m == 1:
+            cons.append(x[off] >= 0)
+            continue
+        X = cp.Variable((m, m), symmetric=True)
+        pairs = svec_pairs(m)
+        S = sp.csr_matrix(
+            (
+                np.where(pairs[:, 0] == pairs[:, 1], 1.0, _SQRT2),
+                (np.arange(len(pairs)), pairs[:, 0] * m + pairs[:, 1]),
+            ),
+            shape=(len(pairs), m * m),
+        )
+        cons += [X >> 0, x[off : off + len(pairs)] == S @ cp.vec(X, order="C")]
+    problem = cp.Problem(cp.Minimize(data.q @ x), cons)
+    t0 = time.perf_counter()
+    try:
+        problem.solve(solver=solver, verbose=verbose, **settings)
+        raw = problem.status
+    except cp.error.SolverError as exc:
+        raw = f"solver error: {exc}"
+    seconds = time.perf_counter() - t0
+    status = {
+        "optimal": "optimal",
+        "optimal_inaccurate": "inaccurate",
+        "infeasible": "infeasible",
+        "infeasible_inaccurate": "infeasible",
+        "unbounded": "unbounded",
+        "unbounded_inaccurate": "unbounded",
+    }.get(raw, "failed")
+    xv = np.asarray(x.value, dtype=float) if x.value is not None else np.full(data.n_x, np.nan)
+    obj = None
+    if status in ("optimal", "inaccurate"):
+        obj = float(data.q @ xv) + data.q0
+        if prog.sense == "max":
+            obj = -obj
+    return SOSResult(
+        prog=prog,
+        data=data,
+        backend=f"cvxpy-{solver.lower()}",
+        status=status,
+        solver_status=str(raw),
+        x=xv,
+        objective=obj,
+        solve_seconds=seconds,
+        iterations=None,
+        infeasibility=None,
+    )
+
+
+def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **settings) -> SOSResult:
+    """Assemble and solve ``prog`` with the chosen backend."""
+    if not prog.constraints and prog.objective is None:
+        raise SOSError("the program has no constraints and no objective")
+    data = assemble(prog)
+    if backend == "clarabel":
+        return _solve_clarabel(prog, data, verbose, settings)
+    if backend == "cvxpy-clarabel":
+        return _solve_cvxpy(prog, data, "CLARABEL", verbose, settings)
+    if backend == "cvxpy-scs":
+        return _solve_cvxpy(prog, data, "SCS", verbose, settings)
+    raise SOSError(f"unknown backend '{backend}'; use clarabel, cvxpy-clarabel or cvxpy-scs")

@@ -1,0 +1,517 @@
+"""``SOSProgram``: decision variables, SOS and equality constraints, objective.
+
+Constraints are compiled when they are added — basis, blocks and the
+coefficient-matching equations — so a malformed constraint fails at the
+line that adds it, with its name in the message.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InfeasibleConstraintError, SOSError
+from .basis import half_newton_basis, sign_symmetry_blocks
+from .polynomial import AffinePoly, Monomial
+
+__all__ = ["DecisionVariable", "SOSConstraint", "SOSProgram", "monomials_up_to", "svec_pairs"]
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def monomials_up_to(
+    nvars: int, degree: int, variables: Sequence[int] | None = None, min_degree: int = 0
+) -> list[Monomial]:
+    """All monomials of total degree in ``[min_degree, degree]`` in the given variables."""
+    variables = list(range(nvars)) if variables is None else list(variables)
+    out = []
+    for d in range(min_degree, degree + 1):
+        for combo in itertools.combinations_with_replacement(variables, d):
+            e = [0] * nvars
+            for v in combo:
+                e[v] += 1
+            out.append(tuple(e))
+    return out
+
+
+@dataclass
+class DecisionVariable:
+    """A named block of decision variables and the expression they form."""
+
+    name: str
+    kind: str  # "scalar" | "polynomial" | "symmetric"
+    indices: np.ndarray
+    expr: AffinePoly
+
+
+@dataclass
+class SOSConstraint:
+    """A compiled constraint ``yᵀM(x)y`` SOS (or ``M(x) = 0`` for an equality).
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        ``"sos"`` or ``"equality"``.
+    expr : AffinePoly
+        M(x).
+    margin : float
+        The Gram matrix is ``Q' + margin·I`` with ``Q' ⪰ 0``.
+    basis : list of (int, Monomial)
+        Gram basis ``y_i x^β``.
+    blocks : list of ndarray
+        Indices into ``basis`` of each diagonal block.
+    keys : list
+        Equation keys ``(α, i, j)``.
+    target : scipy.sparse.csr_matrix (K, ncols)
+        Affine coefficient of ``y_i y_j x^α`` in ``yᵀMy`` (column 0 constant).
+    gram : scipy.sparse.csr_matrix (K, n_t)
+        Coefficients of the scaled svec Gram variables in each equation.
+    margin_rhs : ndarray (K,)
+        Contribution of ``margin·I`` to each equation.
+    """
+
+    name: str
+    kind: str
+    expr: AffinePoly
+    margin: float = 0.0
+    basis: list[tuple[int, Monomial]] = field(default_factory=list)
+    blocks: list[np.ndarray] = field(default_factory=list)
+    keys: list = field(default_factory=list)
+    target: sp.csr_matrix | None = None
+    gram: sp.csr_matrix | None = None
+    margin_rhs: np.ndarray | None = None
+    reachable: np.ndarray | None = None
+
+    @property
+    def block_sizes(self) -> list[int]:
+        """Sizes of the Gram blocks."""
+        return [int(b.size) for b in self.blocks]
+
+    @property
+    def n_gram(self) -> int:
+        """Number of scaled-svec Gram variables."""
+        return sum(m * (m + 1) // 2 for m in self.block_sizes)
+
+
+def _svec_index(row: int, col: int) -> int:
+    """Column-major upper-triangle index of (row, col), row ≤ col (Clarabel's svec order)."""
+    return col * (col + 1) // 2 + row
+
+
+def svec_pairs(m: int) -> np.ndarray:
+    """(row, col) of each svec entry of an m×m block, in svec order; shape (m(m+1)/2, 2)."""
+    return np.array([(r, c) for c in range(m) for r in range(c + 1)], dtype=np.int64).reshape(-1, 2)
+
+
+def _symmetric_targets(M: AffinePoly):
+    """Affine coefficients of ``y_i y_j x^α`` (i ≤ j) in ``yᵀMy``: keys and a sparse matrix."""
+    r = M.shape[0]
+    ii, jj = np.triu_indices(r)
+    upper = ii * r + jj
+    lower = jj * r + ii
+    diag = ii == jj
+    keys, rows = [], []
+    ncols = M.ncols
+    for mono, mat in M.terms.items():
+        mat = sp.csr_matrix((mat.data, mat.indices, mat.indptr), shape=(mat.shape[0], ncols))
+        sym = mat[upper] + mat[lower]
+        sym = sp.diags(np.where(diag, 0.5, 1.0)) @ sym  # the diagonal was counted twice
+        nz = np.flatnonzero(np.diff(sym.indptr))
+        for e in nz:
+            keys.append((mono, int(ii[e]), int(jj[e])))
+        rows.append(sym[nz])
+    target = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, ncols))
+    return keys, target
+
+
+class SOSProgram:
+    """A sum-of-squares program in named indeterminates.
+
+    Parameters
+    ----------
+    indeterminates : sequence of str
+        Names of the polynomial variables x.
+
+    Examples
+    --------
+    Global lower bound of ``x⁴ − 2x² + 3`` (the minimum is 2):
+
+    >>> prog = SOSProgram(["x"])
+    >>> (x,) = prog.x
+    >>> g = prog.new_scalar("g")
+    >>> _ = prog.add_sos(x**4 - 2 * x**2 + 3 - g)
+    >>> prog.maximize(g)
+    >>> res = prog.solve()
+    >>> round(res.value(g), 6), res.status
+    (2.0, 'optimal')
+    """
+
+    def __init__(self, indeterminates: Sequence[str]) -> None:
+        names = [str(n) for n in indeterminates]
+        if len(set(names)) != len(names):
+            raise SOSError(f"indeterminate names must be distinct: {names}")
+        self.names = names
+        self.n = len(names)
+        self.n_dec = 0
+        self.variables: list[DecisionVariable] = []
+        self.constraints: list[SOSConstraint] = []
+        self.objective: AffinePoly | None = None
+        self.sense = "feasibility"
+        self.build_seconds = 0.0
+
+    # -- indeterminates and decision variables -----------------------------------------
+    @property
+    def x(self) -> list[AffinePoly]:
+        """The indeterminates as scalar polynomials."""
+        return [
+            AffinePoly.monomial(tuple(int(k == j) for k in range(self.n))) for j in range(self.n)
+        ]
+
+    def var(self, name: str) -> AffinePoly:
+        """An indeterminate by name."""
+        if name not in self.names:
+            raise SOSError(f"unknown indeterminate '{name}'; the program has {self.names}")
+        return self.x[self.names.index(name)]
+
+    def monomials(
+        self, degree: int, variables: Sequence[str] | None = None, min_degree: int = 0
+    ) -> list[Monomial]:
+        """Monomials up to ``degree`` in the named variables (all by default)."""
+        idx = (
+            None
+            if variables is None
+            else [self.names.index(v) for v in self._check_names(variables)]
+        )
+        return monomials_up_to(self.n, degree, idx, min_degree)
+
+    def _check_names(self, variables: Sequence[str]) -> list[str]:
+        bad = [v for v in variables if v not in self.names]
+        if bad:
+            raise SOSError(f"unknown indeterminate(s) {bad}; the program has {self.names}")
+        return list(variables)
+
+    def _new_indices(self, count: int) -> np.ndarray:
+        idx = np.arange(self.n_dec, self.n_dec + count)
+        self.n_dec += count
+        return idx
+
+    def _register(self, name: str, kind: str, idx: np.ndarray, expr: AffinePoly) -> AffinePoly:
+        self.variables.append(DecisionVariable(name, kind, idx, expr))
+        return expr
+
+    def new_scalar(self, name: str = "t") -> AffinePoly:
+        """A scalar decision variable."""
+        idx = self._new_indices(1)
+        return self._register(name, "scalar", idx, AffinePoly.decision(self.n, (1, 1), idx))
+
+    def new_poly(
+        self,
+        monomials: Sequence[Monomial] | None = None,
+        degree: int | None = None,
+        variables: Sequence[str] | None = None,
+        shape: tuple[int, int] = (1, 1),
+        name: str = "p",
+        min_degree: int = 0,
+    ) -> AffinePoly:
+        """A free polynomial (matrix) decision variable ``Σ_m C_m x^m``.
+
+        Give either ``monomials`` or ``degree`` (with optional ``variables``).
+        """
+        if monomials is None:
+            if degree is None:
+                raise SOSError(f"new_poly('{name}'): give monomials or degree")
+            monomials = self.monomials(degree, variables, min_degree)
+        monos = [tuple(int(e) for e in m) for m in monomials]
+        if any(len(m) != self.n for m in monos):
+            raise SOSError(f"new_poly('{name}'): monomials must have {self.n} exponents")
+        size = shape[0] * shape[1]
+        out = AffinePoly.zeros(shape, self.n)
+        all_idx = self._new_indices(size * len(monos))
+        for k, m in enumerate(monos):
+            out = out + AffinePoly.decision(self.n, shape, all_idx[k * size : (k + 1) * size], m)
+        return self._register(name, "polynomial", all_idx, out)
+
+    def new_symmetric(self, size: int, name: str = "P") -> AffinePoly:
+        """A constant symmetric matrix decision variable (n(n+1)/2 scalars)."""
+        iu = np.triu_indices(size)
+        idx = self._new_indices(len(iu[0]))
+        full = -np.ones((size, size), dtype=np.int64)
+        full[iu] = idx
+        full[(iu[1], iu[0])] = idx
+        return self._register(
+            name, "symmetric", idx, AffinePoly.decision(self.n, (size, size), full)
+        )
+
+    # -- constraints --------------------------------------------------------------------
+    def _name(self, name: str | None, kind: str) -> str:
+        return name or f"{kind}{len(self.constraints) + 1}"
+
+    def add_sos(self, p: AffinePoly, name: str | None = None, margin: float = 0.0) -> SOSConstraint:
+        """Require the scalar polynomial ``p(x)`` to be SOS (Gram ⪰ margin·I)."""
+        p = self._as_poly(p)
+        if p.shape != (1, 1):
+            raise SOSError(f"add_sos expects a scalar; got shape {p.shape} (use add_matrix_sos)")
+        return self.add_matrix_sos(p, name=name or self._name(None, "sos"), margin=margin)
+
+    def add_matrix_sos(
+        self, M: AffinePoly, name: str | None = None, margin: float = 0.0
+    ) -> SOSConstraint:
+        """Require ``yᵀM(x)y`` to be SOS in (x, y), i.e. M(x) ⪰ 0 with an SOS certificate.
+
+        The Gram basis is bipartite, ``y_i · m_i(x)`` with ``m_i`` from the Newton
+        polytope of ``M_ii``, split into sign-symmetry blocks.
+        """
+        t0 = time.perf_counter()
+        M = self._as_poly(M)
+        name = name or self._name(None, "sos")
+        r, c = M.shape
+        if r != c:
+            raise SOSError(f"constraint '{name}': matrix SOS needs a square matrix, got {M.shape}")
+        if margin < 0 or not math.isfinite(margin):
+            raise SOSError(f"constraint '{name}': margin must be finite and ≥ 0, got {margin}")
+        basis: list[tuple[int, Monomial]] = []
+        for i in range(r):
+            support = M.entry_support(i, i)
+            basis.extend((i, m) for m in half_newton_basis(support))
+        con = SOSConstraint(name=name, kind="sos", expr=M, margin=float(margin), basis=basis)
+        self._compile_sos(con)
+        self.constraints.append(con)
+        self.build_seconds += time.perf_counter() - t0
+        return con
+
+    def add_psd(self, M: AffinePoly, name: str | None = None, margin: float = 0.0) -> SOSConstraint:
+        """Require a matrix that is constant in x to be positive semidefinite (an LMI)."""
+        M = self._as_poly(M)
+        if M.degree > 0:
+            raise SOSError(f"add_psd('{name}'): the matrix depends on x; use add_matrix_sos")
+        return self.add_matrix_sos(M, name=name or self._name(None, "psd"), margin=margin)
+
+    def add_equality(self, p: AffinePoly, name: str | None = None) -> SOSConstraint:
+        """Require every coefficient of the polynomial matrix ``p(x)`` to vanish."""
+        t0 = time.perf_counter()
+        p = self._as_poly(p)
+        name = name or self._name(None, "eq")
+        keys, rows = [], []
+        for mono, mat in p.terms.items():
+            nz = np.flatnonzero(np.diff(mat.indptr))
+            keys.extend((mono, int(e)) for e in nz)
+            rows.append(
+                sp.csr_matrix((mat.data, mat.indices, mat.indptr), shape=(mat.shape[0], p.ncols))[
+                    nz
+                ]
+            )
+        target = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, p.ncols))
+        con = SOSConstraint(
+            name=name,
+            kind="equality",
+            expr=p,
+            keys=keys,
+            target=target,
+            gram=sp.csr_matrix((len(keys), 0)),
+            margin_rhs=np.zeros(len(keys)),
+            reachable=np.zeros(len(keys), dtype=bool),
+        )
+        self._check_constant_false(con)
+        self.constraints.append(con)
+        self.build_seconds += time.perf_counter() - t0
+        return con
+
+    def _as_poly(self, p) -> AffinePoly:
+        if not isinstance(p, AffinePoly):
+            p = AffinePoly.constant(p, self.n)
+        if p.nvars != self.n:
+            raise SOSError(f"expression has {p.nvars} indeterminates, the program {self.n}")
+        return p
+
+    def _compile_sos(self, con: SOSConstraint) -> None:
+        M = con.expr
+        keys, target = _symmetric_targets(M)
+        key_id = {k: e for e, k in enumerate(keys)}
+        if con.basis:
+            pts = [
+                np.concatenate(
+                    [
+                        np.eye(M.shape[0], dtype=np.int64)[i]
+                        + np.eye(M.shape[0], dtype=np.int64)[j],
+                        np.asarray(a),
+                    ]
+                )
+                for (a, i, j) in keys
+            ]
+            joint = np.array(
+                [
+                    np.concatenate([np.eye(M.shape[0], dtype=np.int64)[i], np.asarray(m)])
+                    for i, m in con.basis
+                ]
+            )
+            con.blocks = (
+                sign_symmetry_blocks(np.array(pts), joint) if pts else [np.arange(len(con.basis))]
+            )
+        rows, cols, vals, mrhs = [], [], [], {}
+        offset = 0
+        for blk in con.blocks:
+            m = blk.size
+            for a in range(m):
+                ia, ma = con.basis[blk[a]]
+                for b in range(a, m):
+                    ib, mb = con.basis[blk[b]]
+                    i, j = (ia, ib) if ia <= ib else (ib, ia)
+                    key = (tuple(p + q for p, q in zip(ma, mb, strict=True)), i, j)
+                    if key not in key_id:
+                        key_id[key] = len(keys)
+                        keys.append(key)
+                    rows.append(key_id[key])
+                    cols.append(offset + _svec_index(a, b))
+                    vals.append(1.0 if a == b else _SQRT2)  # 2·Q_ab = √2 · t_ab
+                    if a == b and con.margin:
+                        mrhs[key_id[key]] = mrhs.get(key_id[key], 0.0) + con.margin
+            offset += m * (m + 1) // 2
+        K = len(keys)
+        con.keys = keys
+        con.gram = sp.csr_matrix((vals, (rows, cols)), shape=(K, offset))
+        pad = sp.csr_matrix((K - target.shape[0], target.shape[1]))
+        con.target = sp.vstack([target, pad], format="csr")
+        con.margin_rhs = np.zeros(K)
+        for k, v in mrhs.items():
+            con.margin_rhs[k] = v
+        con.reachable = np.diff(con.gram.indptr) > 0
+        self._check_constant_false(con)
+
+    def _check_constant_false(self, con: SOSConstraint) -> None:
+        """A constraint without decision variables that no Gram matrix can satisfy."""
+        T = con.target
+        if T.shape[1] > 1 and T[:, 1:].nnz:
+            return
+        const = T[:, [0]].toarray().ravel() if T.shape[0] else np.zeros(0)
+        bad = np.flatnonzero((~con.reachable) & (np.abs(const - con.margin_rhs) > 0))
+        if con.kind == "sos" and con.expr.degree == 0 and con.expr.shape == (1, 1):
+            val = const[0] if const.size else 0.0
+            if val < con.margin:
+                raise InfeasibleConstraintError(
+                    f"constraint '{con.name}': the constant {val:g} is not ≥ {con.margin:g}, so it is "
+                    "not SOS, and it has no decision variables that could change that"
+                )
+        if bad.size:
+            mono, *rest = con.keys[bad[0]]
+            raise InfeasibleConstraintError(
+                f"constraint '{con.name}' has no decision variables and is false: the coefficient "
+                f"{const[bad[0]]:g} of monomial {self.monomial_text(mono)}"
+                + (f" (entry {tuple(rest)})" if rest else "")
+                + " cannot be produced by any Gram matrix / must be zero"
+            )
+
+    def monomial_text(self, mono: Monomial) -> str:
+        """Readable monomial, e.g. ``x^2*y``."""
+        parts = [n + (f"^{e}" if e > 1 else "") for n, e in zip(self.names, mono, strict=True) if e]
+        return "*".join(parts) or "1"
+
+    # -- S-procedure ------------------------------------------------------------------
+    def box_multipliers(self, bounds: dict[str, tuple[float, float]]) -> list[AffinePoly]:
+        """``g_k(x) = (x_k − lo)(hi − x_k) ≥ 0`` for each bounded indeterminate."""
+        out = []
+        for nm, (lo, hi) in bounds.items():
+            v = self.var(nm)
+            out.append((v - float(lo)) * (float(hi) - v))
+        return out
+
+    def add_sos_on(
+        self,
+        p: AffinePoly,
+        region: Sequence[AffinePoly],
+        multiplier_degree: int,
+        name: str | None = None,
+        margin: float = 0.0,
+    ) -> SOSConstraint:
+        """Require ``p(x) ≥ 0`` on ``{x : g_k(x) ≥ 0}`` by the S-procedure.
+
+        ``p − Σ_k σ_k g_k`` SOS with SOS multipliers ``σ_k`` of degree
+        ``multiplier_degree`` (even) in the variables of p and g.
+        """
+        return self.add_matrix_sos_on(self._as_poly(p), region, multiplier_degree, name, margin)
+
+    def add_matrix_sos_on(
+        self,
+        M: AffinePoly,
+        region: Sequence[AffinePoly],
+        multiplier_degree: int,
+        name: str | None = None,
+        margin: float = 0.0,
+    ) -> SOSConstraint:
+        """Matrix S-procedure: ``M − Σ_k g_k S_k`` matrix-SOS with matrix-SOS multipliers ``S_k``."""
+        M = self._as_poly(M)
+        name = name or self._name(None, "sos_on")
+        if multiplier_degree < 0 or multiplier_degree % 2:
+            raise SOSError(f"constraint '{name}': multiplier_degree must be even and ≥ 0")
+        used = sorted(
+            {k for mono in M.terms for k, e in enumerate(mono) if e}
+            | {k for g in region for mono in g.terms for k, e in enumerate(mono) if e}
+        )
+        monos = monomials_up_to(self.n, multiplier_degree, used)
+        r = M.shape[0]
+        rest = M
+        for k, g in enumerate(region):
+            S = AffinePoly.zeros((r, r), self.n)
+            for m in monos:  # symmetric polynomial matrix multiplier
+                S = S + self._sym_coeff(r, m, f"{name}.S{k}")
+            self.add_matrix_sos(S, name=f"{name}.S{k}")
+            rest = rest - self._as_poly(g) * S
+        return self.add_matrix_sos(rest, name=name, margin=margin)
+
+    def _sym_coeff(self, r: int, mono: Monomial, name: str) -> AffinePoly:
+        iu = np.triu_indices(r)
+        idx = self._new_indices(len(iu[0]))
+        full = -np.ones((r, r), dtype=np.int64)
+        full[iu] = idx
+        full[(iu[1], iu[0])] = idx
+        expr = AffinePoly.decision(self.n, (r, r), full, mono)
+        self.variables.append(DecisionVariable(name, "symmetric", idx, expr))
+        return expr
+
+    # -- objective and solve ---------------------------------------------------------
+    def _objective(self, expr: AffinePoly, sense: str) -> None:
+        expr = self._as_poly(expr)
+        if expr.shape != (1, 1) or expr.degree > 0:
+            raise SOSError("the objective must be a scalar that does not depend on x")
+        self.objective, self.sense = expr, sense
+
+    def minimize(self, expr: AffinePoly) -> None:
+        """Minimise a linear function of the decision variables."""
+        self._objective(expr, "min")
+
+    def maximize(self, expr: AffinePoly) -> None:
+        """Maximise a linear function of the decision variables."""
+        self._objective(expr, "max")
+
+    def solve(self, backend: str = "clarabel", verbose: bool = False, **settings):
+        """Solve and return an :class:`~toolbox.sos.result.SOSResult`.
+
+        Parameters
+        ----------
+        backend : {"clarabel", "cvxpy-clarabel", "cvxpy-scs"}
+            The direct sparse Clarabel backend, or cvxpy (a cross-check and fallback).
+        verbose : bool
+            Print the solver's log.
+        settings
+            Solver settings (Clarabel: ``max_iter``, ``tol_gap_abs``, ...).
+        """
+        from .backends import solve_program
+
+        return solve_program(self, backend=backend, verbose=verbose, **settings)
+
+    def size(self) -> dict:
+        """Problem size: decision variables, Gram blocks, equations."""
+        sos = [c for c in self.constraints if c.kind == "sos"]
+        return {
+            "decisions": self.n_dec,
+            "gram_blocks": sum(len(c.blocks) for c in sos),
+            "largest_gram": max((max(c.block_sizes, default=0) for c in sos), default=0),
+            "gram_variables": sum(c.n_gram for c in sos),
+            "equations": sum(len(c.keys) for c in self.constraints),
+        }
