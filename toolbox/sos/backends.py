@@ -101,30 +101,6 @@ def assemble(prog) -> Assembled:
     )
 
 
-def _cone_rows(data: Assembled):
-    """Rows ``−t + s = 0`` putting the Gram entries into their cones."""
-    import clarabel
-
-    ones, psd = [], []
-    for off, m in data.blocks:
-        (ones if m == 1 else psd).append((off, m))
-    rows, cones = [], []
-    n_x = data.n_x
-    if ones:
-        idx = np.array([off for off, _ in ones])
-        rows.append(
-            sp.csr_matrix((-np.ones(idx.size), (np.arange(idx.size), idx)), shape=(idx.size, n_x))
-        )
-        cones.append(clarabel.NonnegativeConeT(int(idx.size)))
-    for off, m in psd:
-        k = m * (m + 1) // 2
-        rows.append(
-            sp.csr_matrix((-np.ones(k), (np.arange(k), off + np.arange(k))), shape=(k, n_x))
-        )
-        cones.append(clarabel.PSDTriangleConeT(int(m)))
-    return rows, cones
-
-
 _CLARABEL_STATUS = {
     "Solved": "optimal",
     "AlmostSolved": "inaccurate",
@@ -135,15 +111,91 @@ _CLARABEL_STATUS = {
 }
 
 
+@dataclass
+class Eliminated:
+    """The program with every coefficient-matching equation solved for one Gram entry.
+
+    Each Gram entry appears in exactly one equation, so every equation that
+    has Gram entries can be solved for its first one (the pivot); the others
+    stay free. Then ``x = R y + r0`` with ``y = [d; free Gram entries]``, the cones
+    act on affine functions of y, and only the equations without Gram entries
+    (and the equality constraints) remain as zero-cone rows. This removes as
+    many variables and rows as there are equations.
+    """
+
+    A: sp.csc_matrix
+    b: np.ndarray
+    q: np.ndarray
+    n_zero: int
+    R: sp.csr_matrix
+    r0: np.ndarray
+
+
+def eliminate(data: Assembled) -> Eliminated:
+    """Build the eliminated (image) form of assembled data; see :class:`Eliminated`."""
+    n_dec, n_x = data.n_dec, data.n_x
+    n_t = n_x - n_dec
+    A = data.A_eq.tocsr()
+    A_d, G = A[:, :n_dec], A[:, n_dec:].tocsc()
+    if np.any(np.diff(G.indptr) != 1):  # pragma: no cover - guaranteed by the compiler
+        raise SOSError("internal error: a Gram entry does not appear in exactly one equation")
+    row_of = G.indices
+    g = G.data
+    cols = np.arange(n_t)
+    n_rows = A.shape[0]
+    pivot = np.full(n_rows, n_t, dtype=np.int64)
+    np.minimum.at(pivot, row_of, cols)
+    is_pivot = pivot[row_of] == cols
+    free = np.flatnonzero(~is_pivot)
+    free_index = -np.ones(n_t, dtype=np.int64)
+    free_index[free] = np.arange(free.size)
+    n_y = n_dec + free.size
+    piv_cols = np.flatnonzero(is_pivot)
+    piv_rows = row_of[piv_cols]
+    gp = g[piv_cols]
+    # pivot rows: t_p = (b_r − A_d[r]·d − Σ_o g_o f_o) / g_p
+    Dp = sp.diags(-1.0 / gp) @ A_d[piv_rows]
+    Dp = sp.coo_matrix(Dp)
+    pivot_col_of_row = np.full(n_rows, -1, dtype=np.int64)
+    pivot_col_of_row[piv_rows] = piv_cols
+    gp_of_row = np.zeros(n_rows)
+    gp_of_row[piv_rows] = gp
+    fr = row_of[free]
+    rows = np.concatenate([piv_cols[Dp.row], pivot_col_of_row[fr], free])
+    colsR = np.concatenate([Dp.col, n_dec + free_index[free], n_dec + free_index[free]])
+    vals = np.concatenate([Dp.data, -g[free] / gp_of_row[fr], np.ones(free.size)])
+    R_t = sp.csr_matrix((vals, (rows, colsR)), shape=(n_t, n_y))
+    r0_t = np.zeros(n_t)
+    r0_t[piv_cols] = data.b_eq[piv_rows] / gp
+    R = sp.vstack([sp.eye(n_dec, n_y, format="csr"), R_t], format="csr")
+    r0 = np.concatenate([np.zeros(n_dec), r0_t])
+    # equations without Gram entries stay as zero-cone rows
+    zero_rows = np.flatnonzero(pivot == n_t)  # also empty rows with b ≠ 0: infeasible as stated
+    Az = A[zero_rows] @ R
+    bz = data.b_eq[zero_rows] - A[zero_rows] @ r0
+    # cone rows: s = t = R_t y + r0_t, i.e. −R_t y + s = r0_t
+    A_all = sp.vstack([Az, -R_t], format="csc")
+    b_all = np.concatenate([bz, r0_t])
+    q = R.T @ data.q
+    return Eliminated(A_all, b_all, np.asarray(q).ravel(), int(zero_rows.size), R, r0)
+
+
+def _clarabel_cones(data: Assembled, n_zero: int):
+    import clarabel
+
+    cones = [clarabel.ZeroConeT(int(n_zero))] if n_zero else []
+    for _off, m in data.blocks:
+        cones.append(clarabel.NonnegativeConeT(1) if m == 1 else clarabel.PSDTriangleConeT(int(m)))
+    return cones
+
+
 def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
     import clarabel
 
-    cone_rows, cones = _cone_rows(data)
-    n_eq = data.A_eq.shape[0]
-    A = sp.vstack([data.A_eq, *cone_rows], format="csc")
-    b = np.concatenate([data.b_eq, np.zeros(A.shape[0] - n_eq)])
-    all_cones = ([clarabel.ZeroConeT(int(n_eq))] if n_eq else []) + cones
-    P = sp.csc_matrix((data.n_x, data.n_x))
+    el = eliminate(data)
+    cones = _clarabel_cones(data, el.n_zero)
+    n_y = el.R.shape[1]
+    P = sp.csc_matrix((n_y, n_y))
     opts = clarabel.DefaultSettings()
     opts.verbose = bool(verbose)
     for key, val in settings.items():
@@ -151,17 +203,18 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
             raise SOSError(f"unknown Clarabel setting '{key}'")
         setattr(opts, key, val)
     t0 = time.perf_counter()
-    solver = clarabel.DefaultSolver(P, data.q, A, b, all_cones, opts)
+    solver = clarabel.DefaultSolver(P, el.q, el.A, el.b, cones, opts)
     sol = solver.solve()
     seconds = time.perf_counter() - t0
     raw = str(sol.status).split(".")[-1]
     status = _CLARABEL_STATUS.get(raw, "failed")
-    x = np.asarray(sol.x, dtype=float)
+    y = np.asarray(sol.x, dtype=float)
+    x = el.R @ y + el.r0
     z = np.asarray(sol.z, dtype=float)
     cert = None
     if status == "infeasible":
-        cert = _check_farkas(A, b, z, n_eq, data.blocks)
-    obj = float(sol.obj_val) + data.q0 if status in ("optimal", "inaccurate") else None
+        cert = _check_farkas(el.A, el.b, z, el.n_zero, data.blocks)
+    obj = float(data.q @ x) + data.q0 if status in ("optimal", "inaccurate") else None
     if obj is not None and prog.sense == "max":
         obj = -obj
     return SOSResult(
@@ -182,16 +235,13 @@ def _check_farkas(A: sp.csc_matrix, b: np.ndarray, z: np.ndarray, n_eq: int, blo
     """Check Clarabel's primal infeasibility certificate: Aᵀz = 0, bᵀz < 0, z ∈ K*."""
     bz = float(b @ z)
     scale = abs(bz) if bz else 1.0
-    res = float(np.max(np.abs(A.T @ z))) / scale if z.size else math.inf
+    if not z.size:
+        return {"b_dot_z": bz, "dual_residual": math.inf, "cone_violation": math.inf, "holds": False}
+    Atz = A.T @ z
+    res = float(np.max(np.abs(Atz))) / scale if Atz.size else 0.0
     worst = 0.0
     row = n_eq
-    ones = [(off, m) for off, m in blocks if m == 1]
-    if ones:
-        worst = min(worst, float(np.min(z[row : row + len(ones)])) / scale)
-        row += len(ones)
     for _off, m in blocks:
-        if m == 1:
-            continue
         k = m * (m + 1) // 2
         Z = gram_blocks_from_t(z[row : row + k], [m], 0.0)[0]
         worst = min(worst, float(np.linalg.eigvalsh(Z)[0]) / scale)

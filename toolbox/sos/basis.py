@@ -16,7 +16,26 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["half_newton_basis", "sign_symmetry_blocks"]
+__all__ = ["half_newton_basis", "sign_symmetry_blocks", "unique_rows"]
+
+
+def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(rows, axis=0, return_inverse=True)`` for non-negative integer rows, fast.
+
+    Rows are packed into one int64 by mixed radix when that fits (the common
+    case), which turns a structured sort into a plain integer sort.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.shape[0] == 0:
+        return rows.reshape(0, rows.shape[1]), np.zeros(0, dtype=np.int64)
+    radix = rows.max(axis=0) + 1
+    if np.all(rows >= 0) and float(np.prod(radix.astype(float))) < 2.0**62:
+        weights = np.concatenate([np.cumprod(radix[::-1])[::-1][1:], [1]]).astype(np.int64)
+        code = rows @ weights
+        _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+        return rows[first], inverse.ravel()
+    uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
+    return uniq, inverse.ravel()
 
 
 def _candidates(support: np.ndarray) -> np.ndarray:
@@ -84,7 +103,7 @@ def half_newton_basis(support: Sequence[Sequence[int]]) -> list[tuple[int, ...]]
 
 def _gf2_nullspace(rows: np.ndarray) -> np.ndarray:
     """Basis (as rows) of {s ∈ GF(2)^n : rows @ s = 0 mod 2}."""
-    A = (rows % 2).astype(np.uint8).copy()
+    A = unique_rows(np.asarray(rows) % 2)[0].astype(np.uint8)  # parity rows, deduplicated
     m, n = A.shape
     pivots = []
     r = 0
@@ -93,9 +112,9 @@ def _gf2_nullspace(rows: np.ndarray) -> np.ndarray:
         if piv is None:
             continue
         A[[r, piv]] = A[[piv, r]]
-        for i in range(m):
-            if i != r and A[i, c]:
-                A[i] ^= A[r]
+        hit = A[:, c].astype(bool)
+        hit[r] = False
+        A[hit] ^= A[r]
         pivots.append(c)
         r += 1
         if r == m:
@@ -136,5 +155,5 @@ def sign_symmetry_blocks(points: np.ndarray, basis: np.ndarray) -> list[np.ndarr
     if sym.shape[0] == 0:
         return [np.arange(basis.shape[0])]
     signature = (np.asarray(basis, dtype=np.int64) @ sym.T.astype(np.int64)) % 2
-    _, labels = np.unique(signature, axis=0, return_inverse=True)
-    return [np.flatnonzero(labels.ravel() == k) for k in range(labels.max() + 1)]
+    _, labels = unique_rows(signature)
+    return [np.flatnonzero(labels == k) for k in range(labels.max() + 1)]

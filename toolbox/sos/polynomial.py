@@ -110,6 +110,34 @@ class AffinePoly:
         return cls(nvars, shape, {monomial or (0,) * nvars: mat})
 
     @classmethod
+    def from_coefficients(cls, coefficients: Mapping[Monomial, float], nvars: int) -> AffinePoly:
+        """Scalar polynomial from ``{exponent tuple: coefficient}``."""
+        terms = {
+            tuple(int(e) for e in m): sp.csr_matrix([[float(v)]])
+            for m, v in coefficients.items()
+            if v != 0.0
+        }
+        if any(len(m) != nvars for m in terms):
+            raise SOSError(f"every exponent tuple must have {nvars} entries")
+        return cls(nvars, (1, 1), terms)
+
+    @classmethod
+    def from_matrix_coefficients(
+        cls, coefficients: Mapping[Monomial, np.ndarray], nvars: int
+    ) -> AffinePoly:
+        """Numeric polynomial matrix from ``{exponent tuple: matrix}``."""
+        items = list(coefficients.items())
+        shape = np.atleast_2d(items[0][1]).shape
+        return cls(
+            nvars,
+            shape,
+            {
+                tuple(int(e) for e in m): sp.csr_matrix(np.asarray(v, float).reshape(-1, 1))
+                for m, v in items
+            },
+        )
+
+    @classmethod
     def from_numeric(cls, exponents: np.ndarray, coeffs: np.ndarray) -> AffinePoly:
         """From a numeric polynomial matrix ``Σ_k coeffs[k] x^{exponents[k]}`` (e.g. a PolyMatrix)."""
         exponents = np.asarray(exponents, dtype=np.int64)

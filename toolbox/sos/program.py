@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InfeasibleConstraintError, SOSError
-from .basis import half_newton_basis, sign_symmetry_blocks
+from .basis import half_newton_basis, sign_symmetry_blocks, unique_rows
 from .polynomial import AffinePoly, Monomial
 
 __all__ = ["DecisionVariable", "SOSConstraint", "SOSProgram", "monomials_up_to", "svec_pairs"]
@@ -107,28 +107,71 @@ def _svec_index(row: int, col: int) -> int:
 
 def svec_pairs(m: int) -> np.ndarray:
     """(row, col) of each svec entry of an m×m block, in svec order; shape (m(m+1)/2, 2)."""
-    return np.array([(r, c) for c in range(m) for r in range(c + 1)], dtype=np.int64).reshape(-1, 2)
+    lr, lc = np.tril_indices(m)  # row-major lower triangle, transposed = column-major upper
+    return np.column_stack([lc, lr]).astype(np.int64)
 
 
-def _symmetric_targets(M: AffinePoly):
-    """Affine coefficients of ``y_i y_j x^α`` (i ≤ j) in ``yᵀMy``: keys and a sparse matrix."""
+def _target_entries(M: AffinePoly):
+    """Coefficients of ``y_i y_j x^α`` (i ≤ j) in ``yᵀMy`` as COO triplets.
+
+    Returns ``(keys (E, n+2) int array [α, i, j], cols, vals, ncols)``: entry
+    (i, j) and (j, i) of M both add to the key with ``i ≤ j``.
+    """
     r = M.shape[0]
-    ii, jj = np.triu_indices(r)
-    upper = ii * r + jj
-    lower = jj * r + ii
-    diag = ii == jj
-    keys, rows = [], []
     ncols = M.ncols
+    key_parts, cols, vals = [], [], []
     for mono, mat in M.terms.items():
-        mat = sp.csr_matrix((mat.data, mat.indices, mat.indptr), shape=(mat.shape[0], ncols))
-        sym = mat[upper] + mat[lower]
-        sym = sp.diags(np.where(diag, 0.5, 1.0)) @ sym  # the diagonal was counted twice
-        nz = np.flatnonzero(np.diff(sym.indptr))
-        for e in nz:
-            keys.append((mono, int(ii[e]), int(jj[e])))
-        rows.append(sym[nz])
-    target = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, ncols))
-    return keys, target
+        coo = mat.tocoo()
+        i, j = np.divmod(coo.row, r)
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        k = np.empty((coo.nnz, len(mono) + 2), dtype=np.int64)
+        k[:, :-2] = mono
+        k[:, -2], k[:, -1] = lo, hi
+        key_parts.append(k)
+        cols.append(coo.col)
+        vals.append(coo.data)
+    if not key_parts:
+        return np.zeros((0, M.nvars + 2), dtype=np.int64), np.zeros(0, int), np.zeros(0), ncols
+    return np.vstack(key_parts), np.concatenate(cols), np.concatenate(vals), ncols
+
+
+def _gram_entries(con: SOSConstraint, r: int):
+    """Keys, svec columns and coefficients of every Gram entry pair, block by block."""
+    n = con.expr.nvars
+    if not con.basis:
+        return (
+            np.zeros((0, n + 2), dtype=np.int64),
+            np.zeros(0, int),
+            np.zeros(0),
+            np.zeros(0, bool),
+            0,
+        )
+    yi = np.array([i for i, _ in con.basis], dtype=np.int64)
+    ex = np.array([m for _, m in con.basis], dtype=np.int64).reshape(len(con.basis), n)
+    keys, cols, vals, diag = [], [], [], []
+    offset = 0
+    for blk in con.blocks:
+        m = blk.size
+        pairs = svec_pairs(m)  # (a, b) with a ≤ b, in svec order
+        a, b = blk[pairs[:, 0]], blk[pairs[:, 1]]
+        k = np.empty((len(pairs), ex.shape[1] + 2), dtype=np.int64)
+        k[:, :-2] = ex[a] + ex[b]
+        k[:, -2], k[:, -1] = np.minimum(yi[a], yi[b]), np.maximum(yi[a], yi[b])
+        keys.append(k)
+        on_diag = pairs[:, 0] == pairs[:, 1]
+        cols.append(offset + np.arange(len(pairs)))
+        vals.append(np.where(on_diag, 1.0, _SQRT2))  # 2·Q_ab = √2·t_ab off the diagonal
+        diag.append(on_diag)
+        offset += len(pairs)
+    if not keys:
+        return (
+            np.zeros((0, ex.shape[1] + 2), dtype=np.int64),
+            np.zeros(0, int),
+            np.zeros(0),
+            np.zeros(0, bool),
+            0,
+        )
+    return np.vstack(keys), np.concatenate(cols), np.concatenate(vals), np.concatenate(diag), offset
 
 
 class SOSProgram:
@@ -332,55 +375,25 @@ class SOSProgram:
 
     def _compile_sos(self, con: SOSConstraint) -> None:
         M = con.expr
-        keys, target = _symmetric_targets(M)
-        key_id = {k: e for e, k in enumerate(keys)}
+        r = M.shape[0]
+        tkeys, tcols, tvals, ncols = _target_entries(M)
         if con.basis:
-            pts = [
-                np.concatenate(
-                    [
-                        np.eye(M.shape[0], dtype=np.int64)[i]
-                        + np.eye(M.shape[0], dtype=np.int64)[j],
-                        np.asarray(a),
-                    ]
-                )
-                for (a, i, j) in keys
-            ]
-            joint = np.array(
-                [
-                    np.concatenate([np.eye(M.shape[0], dtype=np.int64)[i], np.asarray(m)])
-                    for i, m in con.basis
-                ]
-            )
+            eye = np.eye(r, dtype=np.int64)
+            pts = np.hstack([eye[tkeys[:, -2]] + eye[tkeys[:, -1]], tkeys[:, :-2]])
+            joint = np.array([np.concatenate([eye[i], m]) for i, m in con.basis])
             con.blocks = (
-                sign_symmetry_blocks(np.array(pts), joint) if pts else [np.arange(len(con.basis))]
+                sign_symmetry_blocks(pts, joint) if len(pts) else [np.arange(len(con.basis))]
             )
-        rows, cols, vals, mrhs = [], [], [], {}
-        offset = 0
-        for blk in con.blocks:
-            m = blk.size
-            for a in range(m):
-                ia, ma = con.basis[blk[a]]
-                for b in range(a, m):
-                    ib, mb = con.basis[blk[b]]
-                    i, j = (ia, ib) if ia <= ib else (ib, ia)
-                    key = (tuple(p + q for p, q in zip(ma, mb, strict=True)), i, j)
-                    if key not in key_id:
-                        key_id[key] = len(keys)
-                        keys.append(key)
-                    rows.append(key_id[key])
-                    cols.append(offset + _svec_index(a, b))
-                    vals.append(1.0 if a == b else _SQRT2)  # 2·Q_ab = √2 · t_ab
-                    if a == b and con.margin:
-                        mrhs[key_id[key]] = mrhs.get(key_id[key], 0.0) + con.margin
-            offset += m * (m + 1) // 2
-        K = len(keys)
-        con.keys = keys
-        con.gram = sp.csr_matrix((vals, (rows, cols)), shape=(K, offset))
-        pad = sp.csr_matrix((K - target.shape[0], target.shape[1]))
-        con.target = sp.vstack([target, pad], format="csr")
-        con.margin_rhs = np.zeros(K)
-        for k, v in mrhs.items():
-            con.margin_rhs[k] = v
+        gkeys, gcols, gvals, gdiag, n_t = _gram_entries(con, r)
+        allkeys, inverse = unique_rows(np.vstack([tkeys, gkeys]))
+        K = allkeys.shape[0]
+        t_rows, g_rows = inverse[: len(tkeys)], inverse[len(tkeys) :]
+        con.keys = [
+            (tuple(int(v) for v in row[:-2]), int(row[-2]), int(row[-1])) for row in allkeys
+        ]
+        con.target = sp.csr_matrix((tvals, (t_rows, tcols)), shape=(K, ncols))
+        con.gram = sp.csr_matrix((gvals, (g_rows, gcols)), shape=(K, n_t))
+        con.margin_rhs = np.bincount(g_rows[gdiag], minlength=K).astype(float) * con.margin
         con.reachable = np.diff(con.gram.indptr) > 0
         self._check_constant_false(con)
 
