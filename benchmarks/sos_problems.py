@@ -21,6 +21,8 @@ import numpy as np
 from toolbox.sos import AffinePoly, SOSProgram
 
 __all__ = [
+    "agv_step1_data",
+    "build_agv_step1",
     "build_dense_bound",
     "build_matrix_sos",
     "build_step1",
@@ -112,5 +114,56 @@ def build_step1(vertices, B, eps: float = 1e-3):
         A = AffinePoly.constant(A0, 2) + x1 * AffinePoly.constant(A1, 2) + x2 * AffinePoly.constant(A2, 2)
         N = prog.new_poly(degree=1, shape=(m, n), name=f"N{j}")
         M = -((A @ P + Bc @ N).sym()) + weight * AffinePoly.identity(n, 2)
+        prog.add_matrix_sos(M, name=f"rule{j}")
+    return prog, P
+
+
+def agv_step1_data(mode: str = "sector", reduction: str = "box", leak: float = 0.95,
+                   prefer: dict | None = None):
+    """Augmented AGV vertex matrices (8) as polynomials in (Vy, Vθ), with leaky fault models.
+
+    Returns a list of (Ā_i, B̄_i) numeric polynomial matrices over the two
+    polynomial variables, from the toolbox's own fuzzy model of eq. (36).
+    """
+    from toolbox.faults import FaultModelSpec, augment
+    from toolbox.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.models import agv
+
+    fm = polynomial_fuzzy_model(agv(), mode=mode, reduction=reduction, prefer=prefer)
+    spec = FaultModelSpec(alpha=tuple(leak * a for a in (0.8, 0.16, 0.04)),
+                          beta=tuple(leak * b for b in (0.7, 0.2, 0.1)))
+    Aa, As = spec.actuator_matrix(1), spec.sensor_matrix(1)
+    keep = [fm.system.state_index("Vy"), fm.system.state_index("Vtheta")]
+    out = []
+    for i in range(fm.n_rules):
+        mats = {k: fm.matrices[k][i] for k in ("A", "B", "G", "C", "S")}
+        monos = sorted({tuple(e) for k in ("A", "B") for e in mats[k].exponents})
+        A_terms, B_terms = {}, {}
+        for e in monos:
+            def coeff(pm, e=e):
+                hit = [c for ex, c in zip(pm.exponents, pm.coeffs, strict=True) if tuple(ex) == e]
+                return hit[0] if hit else np.zeros(pm.shape)
+            const = sum(e) == 0
+            Ab, Bb, _ = augment(coeff(mats["A"]), coeff(mats["B"]), mats["G"].coeffs[0] if const else
+                                np.zeros(mats["G"].shape), mats["C"].coeffs[0], mats["S"].coeffs[0],
+                                Aa if const else 0 * Aa, As if const else 0 * As)
+            key = tuple(e[k] for k in keep)
+            A_terms[key], B_terms[key] = Ab, Bb
+        out.append((A_terms, B_terms))
+    return out
+
+
+def build_agv_step1(vertices, eps: float = 1e-3):
+    """``P ⪰ εI`` and ``−sym(Ā_i(x)P + B̄_i(x)N_i(x)) − εI`` matrix-SOS per rule (N_i of degree 1)."""
+    n = next(iter(vertices[0][0].values())).shape[0]
+    m = next(iter(vertices[0][1].values())).shape[1]
+    prog = SOSProgram(["Vy", "Vtheta"])
+    P = prog.new_symmetric(n, "P")
+    prog.add_psd(P - eps * AffinePoly.identity(n, 2), name="P>0")
+    for j, (A_terms, B_terms) in enumerate(vertices):
+        A = AffinePoly.from_matrix_coefficients(A_terms, 2)
+        B = AffinePoly.from_matrix_coefficients(B_terms, 2)
+        N = prog.new_poly(degree=1, shape=(m, n), name=f"N{j}")
+        M = -((A @ P + B @ N).sym()) - eps * AffinePoly.identity(n, 2)
         prog.add_matrix_sos(M, name=f"rule{j}")
     return prog, P

@@ -18,7 +18,6 @@ The rule memberships ``h_i`` of (3) are products over groups.
 from __future__ import annotations
 
 import itertools
-import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -288,21 +287,23 @@ def sector_group(table: AtomTable, coord: Coordinate, region) -> PremiseGroup:
 
 
 def _max_log_volume(zeta: np.ndarray) -> np.ndarray | None:
-    import cvxpy as cp
+    """argmax Σ log a_i  s.t.  ζ a ≤ 1, a > 0 (a tiny smooth concave problem, solved by SLSQP)."""
+    from scipy.optimize import minimize
 
     q = zeta.shape[1]
-    a = cp.Variable(q, pos=True)
-    prob = cp.Problem(cp.Maximize(cp.sum(cp.log(a))), [zeta @ a <= 1.0])
-    try:
-        with warnings.catch_warnings():
-            # accuracy does not matter here: containment is made rigorous afterwards
-            warnings.simplefilter("ignore")
-            prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError:
+    if np.any(zeta.max(axis=0) <= 0):
+        return None  # a facet could move off to infinity: no bounded simplex at this corner
+    a0 = np.full(q, 1.0 / (q * float(zeta.sum(axis=1).max())))
+    res = minimize(
+        lambda a: -np.sum(np.log(a)), a0, jac=lambda a: -1.0 / a, method="SLSQP",
+        bounds=[(1e-12, None)] * q,
+        constraints=[{"type": "ineq", "fun": lambda a: 1.0 - zeta @ a, "jac": lambda a: -zeta}],
+        options={"maxiter": 500, "ftol": 1e-12},
+    )
+    a = np.asarray(res.x, dtype=float)
+    if not np.all(np.isfinite(a)) or np.any(a <= 0):
         return None
-    if prob.status not in ("optimal", "optimal_inaccurate") or a.value is None:
-        return None
-    return np.maximum(np.asarray(a.value, dtype=float), 1e-12)
+    return a / max(1.0, float(np.max(zeta @ a)))  # feasible even if SLSQP stopped early
 
 
 def simplex_group(table: AtomTable, coords: list[Coordinate], region) -> PremiseGroup:
@@ -313,7 +314,8 @@ def simplex_group(table: AtomTable, coords: list[Coordinate], region) -> Premise
     maximises ``Σ log a_i`` (the smallest simplex of that shape) over dense
     samples of the curve. Containment is then made rigorous: the functional
     is bounded by interval arithmetic over the region and ``a`` shrunk if needed.
-    Every corner of the box is tried; the smallest simplex wins.
+    Every corner of the box is tried; the one whose vertices reach least far
+    beyond the box wins (then the smallest).
     """
     if len(coords) == 1:
         return sector_group(table, coords[0], region)
@@ -340,7 +342,10 @@ def simplex_group(table: AtomTable, coords: list[Coordinate], region) -> Premise
         s = np.array(signs)
         corner = np.where(s > 0, L, U)
         zeta = s * (z - corner) / (U - L)
-        a = _max_log_volume(np.maximum(zeta, 0.0))
+        # a few hundred evenly spread samples shape the simplex (denser ones only make the
+        # conic solve ill-conditioned); containment is made rigorous below
+        step = max(1, zeta.shape[0] // 400)
+        a = _max_log_volume(np.maximum(zeta[::step], 0.0))
         if a is None:
             continue
         # rigorous upper bound of Σ a_i ζ_i over the region, cell by cell
@@ -352,9 +357,11 @@ def simplex_group(table: AtomTable, coords: list[Coordinate], region) -> Premise
         m = float(np.max(upper)) * (1 + 1e-12)
         if m > 1.0:
             a = a / m
-        log_volume = -float(np.sum(np.log(a)))
-        if best is None or log_volume < best[0]:
-            best = (log_volume, s, corner, a)
+        # vertices reach 1/a_i box widths from the corner: prefer the least extreme simplex
+        # (its vertex models are closest to the true plant), then the smallest one
+        score = (round(float(np.max(1.0 / a)), 9), -float(np.sum(np.log(a))))
+        if best is None or score < best[0]:
+            best = (score, s, corner, a)
     if best is None:
         raise FuzzyModelError(f"could not build an enclosing simplex for {labels}")
     _, s, corner, a = best
