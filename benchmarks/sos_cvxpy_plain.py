@@ -50,7 +50,7 @@ def matrix_sos_cvxpy(M: dict):
     cons = [Q >> 0]
     prods = _basis_products(mono)
     for alpha in set(prods) | set(M):
-        lhs = sum(Q[a * r:(a + 1) * r, b * r:(b + 1) * r] for a, b in prods.get(alpha, []))
+        lhs = sum(Q[a * r : (a + 1) * r, b * r : (b + 1) * r] for a, b in prods.get(alpha, []))
         cons.append(lhs == M.get(alpha, np.zeros((r, r))))
     prob = cp.Problem(cp.Minimize(0), cons)
     build = time.perf_counter() - t0
@@ -68,7 +68,9 @@ def step1_cvxpy(vertices, B, eps: float = 1e-3):
         N = [cp.Variable((m, n)) for _ in range(3)]
         Q = cp.Variable((3 * n, 3 * n), symmetric=True)
         cons.append(Q >> 0)
-        blk = {(a, b): Q[a * n:(a + 1) * n, b * n:(b + 1) * n] for a in range(3) for b in range(3)}
+        blk = {
+            (a, b): Q[a * n : (a + 1) * n, b * n : (b + 1) * n] for a in range(3) for b in range(3)
+        }
 
         def sym(X):
             return X + X.T
@@ -78,7 +80,9 @@ def step1_cvxpy(vertices, B, eps: float = 1e-3):
             (0, 0): -sym(A0 @ P + B @ N[0]) - eps * np.eye(n),
             (1, 0): -sym(A1 @ P + B @ N[1]),
             (0, 1): -sym(A2 @ P + B @ N[2]),
-            (2, 0): np.eye(n), (0, 2): np.eye(n), (1, 1): np.zeros((n, n)),
+            (2, 0): np.eye(n),
+            (0, 2): np.eye(n),
+            (1, 1): np.zeros((n, n)),
         }
         gram = {
             (0, 0): blk[0, 0],

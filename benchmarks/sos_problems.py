@@ -25,6 +25,7 @@ __all__ = [
     "build_agv_step1",
     "build_dense_bound",
     "build_matrix_sos",
+    "build_matrix_sos_feasibility",
     "build_step1",
     "dense_bound_data",
     "matrix_sos_data",
@@ -60,7 +61,11 @@ def build_dense_bound(coef, margin: float = 1e-7):
 
 
 def matrix_sos_data(seed: int = 1):
-    """M(x) = F(x)ᵀF(x) + 0.1 I with F a random 6×6 matrix of degree-2 polynomials in 2 variables."""
+    """M(x) = F(x)ᵀF(x) + 0.1 (1 + x1² + x2²)² I, F a random 6×6 matrix of degree-2 polynomials.
+
+    The second term has a positive definite Gram matrix, so M is strictly inside the
+    matrix-SOS cone and a certificate can be verified.
+    """
     rng = np.random.default_rng(seed)
     monos = [m for d in range(3) for m in itertools.combinations_with_replacement(range(2), d)]
     exps = []
@@ -75,7 +80,8 @@ def matrix_sos_data(seed: int = 1):
         for eb, Fb in F.items():
             k = (ea[0] + eb[0], ea[1] + eb[1])
             M[k] = M.get(k, np.zeros((6, 6))) + Fa.T @ Fb
-    M[(0, 0)] = M[(0, 0)] + 0.1 * np.eye(6)
+    for e, c in {(0, 0): 1, (2, 0): 2, (0, 2): 2, (4, 0): 1, (2, 2): 2, (0, 4): 1}.items():
+        M[e] = M.get(e, np.zeros((6, 6))) + 0.1 * c * np.eye(6)
     return M
 
 
@@ -86,6 +92,13 @@ def build_matrix_sos(M):
     prog.add_matrix_sos(expr - t * AffinePoly.identity(6, 2))
     prog.maximize(t)
     return prog, t
+
+
+def build_matrix_sos_feasibility(M):
+    """Feasibility: M(x) is matrix-SOS (it is: FᵀF + 0.1 I)."""
+    prog = SOSProgram(["x1", "x2"])
+    con = prog.add_matrix_sos(AffinePoly.from_matrix_coefficients(M, 2))
+    return prog, con
 
 
 def step1_data(rules: int, n: int = 12, m: int = 2, seed: int = 2):
@@ -111,42 +124,69 @@ def build_step1(vertices, B, eps: float = 1e-3):
     Bc = AffinePoly.constant(B, 2)
     weight = x1**2 + x2**2 - eps
     for j, (A0, A1, A2) in enumerate(vertices):
-        A = AffinePoly.constant(A0, 2) + x1 * AffinePoly.constant(A1, 2) + x2 * AffinePoly.constant(A2, 2)
+        A = (
+            AffinePoly.constant(A0, 2)
+            + x1 * AffinePoly.constant(A1, 2)
+            + x2 * AffinePoly.constant(A2, 2)
+        )
         N = prog.new_poly(degree=1, shape=(m, n), name=f"N{j}")
         M = -((A @ P + Bc @ N).sym()) + weight * AffinePoly.identity(n, 2)
         prog.add_matrix_sos(M, name=f"rule{j}")
     return prog, P
 
 
-def agv_step1_data(mode: str = "sector", reduction: str = "box", leak: float = 0.95,
-                   prefer: dict | None = None):
+def agv_step1_data(
+    mode: str = "sector",
+    reduction: str = "box",
+    leak: float = 0.95,
+    prefer: dict | None = None,
+    nominal_input: bool = True,
+):
     """Augmented AGV vertex matrices (8) as polynomials in (Vy, Vθ), with leaky fault models.
 
     Returns a list of (Ā_i, B̄_i) numeric polynomial matrices over the two
     polynomial variables, from the toolbox's own fuzzy model of eq. (36).
+    With ``nominal_input`` the input matrix is taken at Vy = Vθ = 0: its
+    (l_f Vθ + Vy)/Vx entry times a polynomial gain gives a product of two
+    linear forms on the diagonal, which no positive definite Gram matrix can
+    carry (the synthesis issue handles that term; the benchmark keeps the shape).
     """
     from toolbox.faults import FaultModelSpec, augment
     from toolbox.fuzzy_model import polynomial_fuzzy_model
     from toolbox.models import agv
 
     fm = polynomial_fuzzy_model(agv(), mode=mode, reduction=reduction, prefer=prefer)
-    spec = FaultModelSpec(alpha=tuple(leak * a for a in (0.8, 0.16, 0.04)),
-                          beta=tuple(leak * b for b in (0.7, 0.2, 0.1)))
+    spec = FaultModelSpec(
+        alpha=tuple(leak * a for a in (0.8, 0.16, 0.04)),
+        beta=tuple(leak * b for b in (0.7, 0.2, 0.1)),
+    )
     Aa, As = spec.actuator_matrix(1), spec.sensor_matrix(1)
     keep = [fm.system.state_index("Vy"), fm.system.state_index("Vtheta")]
     out = []
     for i in range(fm.n_rules):
         mats = {k: fm.matrices[k][i] for k in ("A", "B", "G", "C", "S")}
+        if nominal_input:
+            from toolbox.polymatrix import PolyMatrix
+
+            mats["B"] = PolyMatrix.constant(mats["B"](fm.system.nominal), fm.system.n_states)
         monos = sorted({tuple(e) for k in ("A", "B") for e in mats[k].exponents})
         A_terms, B_terms = {}, {}
         for e in monos:
+
             def coeff(pm, e=e):
                 hit = [c for ex, c in zip(pm.exponents, pm.coeffs, strict=True) if tuple(ex) == e]
                 return hit[0] if hit else np.zeros(pm.shape)
+
             const = sum(e) == 0
-            Ab, Bb, _ = augment(coeff(mats["A"]), coeff(mats["B"]), mats["G"].coeffs[0] if const else
-                                np.zeros(mats["G"].shape), mats["C"].coeffs[0], mats["S"].coeffs[0],
-                                Aa if const else 0 * Aa, As if const else 0 * As)
+            Ab, Bb, _ = augment(
+                coeff(mats["A"]),
+                coeff(mats["B"]),
+                mats["G"].coeffs[0] if const else np.zeros(mats["G"].shape),
+                mats["C"].coeffs[0],
+                mats["S"].coeffs[0],
+                Aa if const else 0 * Aa,
+                As if const else 0 * As,
+            )
             key = tuple(e[k] for k in keep)
             A_terms[key], B_terms[key] = Ab, Bb
         out.append((A_terms, B_terms))

@@ -18,9 +18,9 @@ def test_model_command_writes_valid_json(tmp_path, capsys):
     out = tmp_path / "model.json"
     assert main(["model", "agv", "--reduction", "simplex", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "9 rules" in text and "L_poi" in text and "not reachable from u" in text
+    assert "18 rules" in text and "L_poi" in text and "not reachable from u" in text
     data = load_model_json(out)
-    assert data["schema"] == MODEL_SCHEMA and data["fuzzy"]["n_rules"] == 9
+    assert data["schema"] == MODEL_SCHEMA and data["fuzzy"]["n_rules"] == 18
     assert data["lipschitz"]["o"]["upper"] == pytest.approx(0.1)
     assert data["exactness"]["drift"]["max_relative_error"] <= 1e-9
 

@@ -22,16 +22,25 @@ def _assert_exact(fm, n=10_000):
 
 
 def test_agv_sector_box_is_exact(agv_box):
-    assert agv_box.n_rules == 16  # cos θ, sin θ/θ, 1/Vx, Vx: 2^4
+    assert agv_box.n_rules == 32  # cos θ, sin θ, sin θ/θ, 1/Vx, Vx: 2^5
     labels = sorted(g.labels[0] for g in agv_box.groups)
-    assert labels == ["(sin(theta))/theta", "1/Vx", "Vx", "cos(theta)"]
+    assert labels == ["(sin(theta))/theta", "1/Vx", "Vx", "cos(theta)", "sin(theta)"]
     _assert_exact(agv_box)
 
 
 def test_agv_simplex_is_exact_with_fewer_rules(agv_simplex):
-    assert agv_simplex.n_rules == 9  # two groups of two atoms, a triangle each
+    # sin θ alone (2), a triangle for (cos θ, sin θ/θ) (3), a triangle for (1/Vx, Vx) (3)
+    assert agv_simplex.n_rules == 18
     _assert_exact(agv_simplex)
-    assert all(g.spread() < 1.05 for g in agv_simplex.groups)
+    assert all(g.spread() < 1.01 for g in agv_simplex.groups)
+    assert sorted(len(g.labels) for g in agv_simplex.groups) == [1, 2, 2]
+
+
+def test_simplex_spread_limit_trades_rules_for_spread(agv_system):
+    loose = polynomial_fuzzy_model(agv_system, reduction="simplex", simplex_spread_limit=10.0)
+    assert loose.n_rules == 12  # one simplex for all three θ atoms: 4 vertices
+    assert max(g.spread() for g in loose.groups) > 2.0
+    _assert_exact(loose, n=2000)
 
 
 def test_other_plant_is_exact(other_system):
@@ -72,6 +81,11 @@ def test_default_factorisation_matches_jacobian_at_nominal(agv_simplex):
     # Vx sin θ is factored through θ, keeping the steering coupling θ → Y
     y_row = next(c for c in agv_simplex.choices["A"] if c.term == "(Vx*sin(theta))")
     assert sysm.state_names[y_row.column] == "theta"
+    # −Vy sin θ goes through Vy: the X row then has no polynomial term in Vy, which
+    # no input could compensate in the SOS conditions
+    x_row = next(c for c in agv_simplex.choices["A"] if c.term == "(-(Vy*sin(theta)))")
+    assert sysm.state_names[x_row.column] == "Vy" and x_row.reason == "degree"
+    assert agv_simplex.matrices["A"][0].variables() == (5,)  # only Vθ (from Vy·Vθ) remains in A
 
 
 def test_user_can_override_the_factorisation(agv_system):

@@ -4,8 +4,10 @@ The factorisation behind the plant rules (2) is not unique: ``Vx sin θ`` can be
 ``(sin θ)·Vx`` or ``(Vx sin θ/θ)·θ``, and the choice decides whether the later
 SOS conditions are feasible. The default picks, term by term, the factor
 whose contribution to ``A(x₀)`` best matches the Jacobian ``∂f/∂x(x₀)`` at the
-nominal operating point; among equally good choices it prefers one that adds
-no new atom, then a polynomial factor, then the lowest state index. Users can
+nominal operating point; among equally good choices it prefers the lowest
+polynomial degree in the non-premise states (rows without an input cannot
+compensate polynomial terms), then one that adds no new atom, then a
+polynomial factor, then the lowest state index. Users can
 steer it per equation (``prefer``) or pass A(x) outright.
 """
 
@@ -42,8 +44,8 @@ class FactorChoice:
     alternatives : tuple of int
         The other admissible columns.
     reason : str
-        Which rule decided: ``"jacobian"``, ``"reuse"``, ``"polynomial"``,
-        ``"index"``, ``"prefer"`` or ``"only"``.
+        Which rule decided: ``"jacobian"``, ``"degree"``, ``"reuse"``,
+        ``"polynomial"``, ``"index"``, ``"prefer"`` or ``"only"``.
     """
 
     row: int
@@ -99,12 +101,20 @@ def _candidates(key, coef, table: AtomTable) -> list[_Candidate]:
     return out
 
 
+def _free_degree(poly: Poly, premise: tuple[int, ...]) -> int:
+    """Highest degree of a Poly in the non-premise states."""
+    return max(
+        (sum(e for j, e in enumerate(mono) if j not in premise) for (mono, _a) in poly), default=0
+    )
+
+
 def factor_rows(
     rows: list[Poly],
     table: AtomTable,
     x0: np.ndarray,
     what: str,
     prefer: Mapping[int, int] | None = None,
+    premise: tuple[int, ...] = (),
 ) -> tuple[dict[tuple[int, int], Poly], list[FactorChoice]]:
     """Factor each component ``rows[k](x)`` as ``Σ_j A_kj(x) x_j``.
 
@@ -121,6 +131,10 @@ def factor_rows(
     prefer : mapping, optional
         ``{row: column}``: factor that row's terms through this state whenever it
         is admissible.
+    premise : tuple of int
+        Premise states (they become sector atoms); among equally good choices the
+        one whose A(x) entry has the lowest polynomial degree in the *other*
+        states wins, since the SOS conditions must handle that degree globally.
 
     Returns
     -------
@@ -186,10 +200,15 @@ def factor_rows(
             top = [c for c in cands if c.column == prefer[r]]
             reason = "prefer"
         elif len(top) > 1:
+            degree = {id(c): _free_degree(c.poly, premise) for c in top}
+            low_deg = min(degree.values())
+            lean = [c for c in top if degree[id(c)] == low_deg]
+            if len(lean) < len(top):
+                top, reason = lean, "degree"
             cost = {id(c): len(atoms_of(c) - forced) for c in top}
             low = min(cost.values())
             reuse = [c for c in top if cost[id(c)] == low]
-            if len(reuse) < len(top):
+            if len(top) > 1 and len(reuse) < len(top):
                 top, reason = reuse, "reuse"
             poly_first = [c for c in top if c.new_atom is None]
             if len(top) > 1 and poly_first and len(poly_first) < len(top):

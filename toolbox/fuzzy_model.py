@@ -368,7 +368,7 @@ def _resolve_prefer(system, prefer) -> dict[str, dict[int, int]]:
     return out
 
 
-def _factor_all(system, table, prefer, overrides):
+def _factor_all(system, table, prefer, overrides, premise):
     entries: dict[str, dict] = {}
     choices: dict[str, list[FactorChoice]] = {}
     terms = system.terms()
@@ -380,7 +380,7 @@ def _factor_all(system, table, prefer, overrides):
             continue
         rows = [expand(expr[k], table, f"{label}[{k}]") for k in range(expr.numel())]
         entries[name], choices[name] = factor_rows(
-            rows, table, system.nominal, label, prefer.get(name)
+            rows, table, system.nominal, label, prefer.get(name), premise
         )
     for name, term in _DIRECT.items():
         entries[name] = _expand_matrix(terms[term], table, term)
@@ -400,7 +400,48 @@ def _shapes(system) -> dict[str, tuple[int, int]]:
     }
 
 
-def _sector_groups(table, entries, region, reduction):
+def _set_partitions(items: list) -> list[list[list]]:
+    """All partitions of a short list into non-empty parts."""
+    if not items:
+        return [[]]
+    first, rest = items[0], items[1:]
+    out = []
+    for part in _set_partitions(rest):
+        out.append([[first], *part])
+        for k in range(len(part)):
+            out.append([*part[:k], [first, *part[k]], *part[k + 1 :]])
+    return out
+
+
+def _best_partition(
+    table, coords: list[Coordinate], region, spread_limit: float
+) -> list[PremiseGroup]:
+    """Split coordinates of the same states into simplex groups: fewest rules with spread ≤ limit."""
+    cache: dict[tuple, PremiseGroup] = {}
+
+    def group(part):
+        key = tuple(part)
+        if key not in cache:
+            cache[key] = simplex_group(table, list(part), region)
+        return cache[key]
+
+    parts_list = _set_partitions(sorted(coords)) if len(coords) <= 5 else [[[c] for c in coords]]
+    best = None
+    for parts in parts_list:
+        groups = [group(sorted(p)) for p in parts]
+        spread = max(g.spread() for g in groups)
+        if spread > spread_limit:
+            continue
+        rules = int(np.prod([g.n_vertices for g in groups]))
+        score = (rules, spread)
+        if best is None or score < best[0]:
+            best = (score, groups)
+    if best is None:  # pragma: no cover - singletons are sector groups with spread 1
+        return [group([c]) for c in coords]
+    return best[1]
+
+
+def _sector_groups(table, entries, region, reduction, spread_limit=1.5):
     used_terms = [
         atoms for ent in entries.values() for poly in ent.values() for (_m, atoms) in poly
     ]
@@ -409,7 +450,7 @@ def _sector_groups(table, entries, region, reduction):
         groups = [sector_group(table, c, region) for c in coords]
         factor_of = lambda atoms: [((i, p),) for i, p in atoms]  # noqa: E731
         return groups, lambda atoms: _locate(groups, factor_of(atoms))
-    # simplex: one group per set of states the atoms depend on
+    # simplex: the coordinates that depend on the same states, split for spread ≤ limit
     dep_of = {i: table.atoms[i].depends for atoms in used_terms for i, _p in atoms}
     keys = sorted(set(dep_of.values()))
     per_group: dict[tuple[int, ...], set] = {k: set() for k in keys}
@@ -418,7 +459,9 @@ def _sector_groups(table, entries, region, reduction):
             part = tuple((i, p) for i, p in atoms if dep_of[i] == k)
             if part:
                 per_group[k].add(part)
-    groups = [simplex_group(table, sorted(per_group[k]), region) for k in keys]
+    groups = [
+        g for k in keys for g in _best_partition(table, sorted(per_group[k]), region, spread_limit)
+    ]
 
     def factors(atoms):
         out = []
@@ -501,6 +544,7 @@ def polynomial_fuzzy_model(
     plateau: float = 0.0,
     prefer: Mapping[str, Mapping[str | int, str | int]] | None = None,
     overrides: Mapping[str, ca.SX] | None = None,
+    simplex_spread_limit: float = 1.5,
 ) -> FuzzyModel:
     """Derive the polynomial fuzzy model (2)-(3) of a stochastic system.
 
@@ -525,6 +569,10 @@ def polynomial_fuzzy_model(
         Factorisation hints ``{"A": {"Y": "theta"}}``: factor row Y of f(x) through θ.
     overrides : mapping, optional
         Factored matrices given outright, ``{"A": A_of_x}``; checked against the model.
+    simplex_spread_limit : float
+        Simplex reduction: atoms of the same states are split into as few simplex
+        groups as possible (fewest rules) such that no vertex reaches further than
+        this many times the atom's range (1 = the exact sector box).
 
     Returns
     -------
@@ -544,7 +592,6 @@ def polynomial_fuzzy_model(
     if bad:
         raise FuzzyModelError(f"overrides: unknown matrices {sorted(bad)}; use {list(_FACTORED)}")
     table = AtomTable(system.x, list(system.state_names))
-    entries, choices = _factor_all(system, table, _resolve_prefer(system, prefer), overrides)
     region = dict(system.region.bounds)
     if mode == "operating-points":
         ops = (
@@ -556,6 +603,9 @@ def polynomial_fuzzy_model(
             raise FuzzyModelError("operating_points are only used with mode='operating-points'")
         names = system.region.names if premise_states is None else tuple(premise_states)
         premise = tuple(sorted(system.state_index(k) for k in names))
+    entries, choices = _factor_all(
+        system, table, _resolve_prefer(system, prefer), overrides, premise
+    )
     entries = {
         k: {cell: _move_premises(p, premise, table) for cell, p in ent.items()}
         for k, ent in entries.items()
@@ -563,7 +613,7 @@ def polynomial_fuzzy_model(
     shapes = _shapes(system)
     n = system.n_states
     if mode == "sector":
-        groups, locate = _sector_groups(table, entries, region, reduction)
+        groups, locate = _sector_groups(table, entries, region, reduction, simplex_spread_limit)
     else:
         for ent in entries.values():
             for poly in ent.values():

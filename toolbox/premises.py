@@ -295,7 +295,10 @@ def _max_log_volume(zeta: np.ndarray) -> np.ndarray | None:
         return None  # a facet could move off to infinity: no bounded simplex at this corner
     a0 = np.full(q, 1.0 / (q * float(zeta.sum(axis=1).max())))
     res = minimize(
-        lambda a: -np.sum(np.log(a)), a0, jac=lambda a: -1.0 / a, method="SLSQP",
+        lambda a: -np.sum(np.log(a)),
+        a0,
+        jac=lambda a: -1.0 / a,
+        method="SLSQP",
         bounds=[(1e-12, None)] * q,
         constraints=[{"type": "ineq", "fun": lambda a: 1.0 - zeta @ a, "jac": lambda a: -zeta}],
         options={"maxiter": 500, "ftol": 1e-12},

@@ -236,7 +236,12 @@ def _check_farkas(A: sp.csc_matrix, b: np.ndarray, z: np.ndarray, n_eq: int, blo
     bz = float(b @ z)
     scale = abs(bz) if bz else 1.0
     if not z.size:
-        return {"b_dot_z": bz, "dual_residual": math.inf, "cone_violation": math.inf, "holds": False}
+        return {
+            "b_dot_z": bz,
+            "dual_residual": math.inf,
+            "cone_violation": math.inf,
+            "holds": False,
+        }
     Atz = A.T @ z
     res = float(np.max(np.abs(Atz))) / scale if Atz.size else 0.0
     worst = 0.0

@@ -1,0 +1,170 @@
+"""SOS engine benchmark: this engine against a plain cvxpy Gram model and peer packages.
+
+Run (from the repository root)::
+
+    python benchmarks/sos_bench.py --repeats 3 --out benchmarks/results/sos.json
+
+Each problem is built and solved ``repeats`` times by every route that is
+installed; the table reports medians of build and solve time, Gram sizes,
+the status each route reports and whether it is right. Peers (sospy,
+SumOfSquares, drake) are optional: install them with
+``pip install sospy sumofsquares drake`` to include them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import sos_cvxpy_plain as plain  # noqa: E402
+import sos_problems as pb  # noqa: E402
+
+
+def _engine(build, backend="clarabel"):
+    def run():
+        t0 = time.perf_counter()
+        prog, _handle = build()
+        t1 = time.perf_counter()
+        res = prog.solve(backend=backend)
+        t2 = time.perf_counter()
+        return {
+            "build": t1 - t0,
+            "solve": t2 - t1,
+            "status": res.verdict,
+            "objective": res.objective,
+            "gram": prog.size()["largest_gram"],
+            "blocks": prog.size()["gram_blocks"],
+        }
+
+    return run
+
+
+def _plain(fn, *args):
+    def run():
+        t0 = time.perf_counter()
+        out = fn(*args)
+        t2 = time.perf_counter()
+        prob, build = out[0], out[-1]
+        stats = prob.solver_stats
+        solve = stats.solve_time if stats and stats.solve_time else (t2 - t0 - build)
+        obj = prob.value if prob.status in ("optimal", "optimal_inaccurate") else None
+        return {
+            "build": t2 - t0 - solve,
+            "solve": solve,
+            "status": prob.status,
+            "objective": obj,
+            "gram": None,
+            "blocks": None,
+        }
+
+    return run
+
+
+def problems():
+    coef, gmin, z2 = pb.dense_bound_data()
+    M = pb.matrix_sos_data()
+    out = []
+    out.append(
+        (
+            "dense bound, 4 vars, degree 16",
+            {"expect": "certified", "known": gmin, "tolerance": 1e-7 * z2 + 1e-6},
+            {
+                "engine": _engine(lambda: pb.build_dense_bound(coef)),
+                "cvxpy plain": _plain(plain.dense_bound_cvxpy, coef),
+            },
+        )
+    )
+    out.append(
+        (
+            "matrix SOS 6×6, degree 4",
+            {"expect": "certified"},
+            {
+                "engine": _engine(lambda: pb.build_matrix_sos_feasibility(M)),
+                "cvxpy plain": _plain(plain.matrix_sos_cvxpy, M),
+            },
+        )
+    )
+    for rules in (4, 16):
+        v, B = pb.step1_data(rules)
+        out.append(
+            (
+                f"Step-I dense, 12×12, {rules} rules",
+                {"expect": "certified"},
+                {
+                    "engine": _engine(lambda v=v, B=B: pb.build_step1(v, B)),
+                    "engine via cvxpy": _engine(
+                        lambda v=v, B=B: pb.build_step1(v, B), "cvxpy-clarabel"
+                    ),
+                    "cvxpy plain": _plain(plain.step1_cvxpy, v, B),
+                },
+            )
+        )
+    for red in ("simplex", "box"):
+        v = pb.agv_step1_data(reduction=red)
+        out.append(
+            (
+                f"Step-I AGV (8), sector {red}, {len(v)} rules",
+                {"expect": None},
+                {
+                    "engine": _engine(lambda v=v: pb.build_agv_step1(v)),
+                    "engine via cvxpy": _engine(
+                        lambda v=v: pb.build_agv_step1(v), "cvxpy-clarabel"
+                    ),
+                },
+            )
+        )
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default=str(HERE / "results" / "sos.json"))
+    ap.add_argument("--only", default=None, help="substring of the problem names to run")
+    args = ap.parse_args(argv)
+    rows = []
+    for name, meta, routes in problems():
+        if args.only and args.only not in name:
+            continue
+        for route, run in routes.items():
+            reps = []
+            for k in range(args.repeats):
+                print(f"[{name}] {route}: run {k + 1}/{args.repeats}", file=sys.stderr, flush=True)
+                reps.append(run())
+            row = {
+                "problem": name,
+                "route": route,
+                "build_s": statistics.median(r["build"] for r in reps),
+                "solve_s": statistics.median(r["solve"] for r in reps),
+                "status": reps[-1]["status"],
+                "objective": reps[-1]["objective"],
+                "gram": reps[-1]["gram"],
+                "blocks": reps[-1]["blocks"],
+                **meta,
+            }
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr)
+    machine = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": __import__("os").cpu_count(),
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(
+        json.dumps({"machine": machine, "repeats": args.repeats, "rows": rows}, indent=1) + "\n"
+    )
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
