@@ -180,6 +180,18 @@ def eliminate(data: Assembled) -> Eliminated:
     return Eliminated(A_all, b_all, np.asarray(q).ravel(), int(zero_rows.size), R, r0)
 
 
+def full_form(data: Assembled) -> Eliminated:
+    """The plain form: x = [d; t], coefficient-matching rows, and ``−t + s = 0`` into the cones."""
+    n_x, n_dec = data.n_x, data.n_dec
+    n_t = n_x - n_dec
+    cone = sp.hstack([sp.csr_matrix((n_t, n_dec)), -sp.eye(n_t, format="csr")], format="csr")
+    A = sp.vstack([data.A_eq, cone], format="csc")
+    b = np.concatenate([data.b_eq, np.zeros(n_t)])
+    return Eliminated(
+        A, b, data.q, int(data.A_eq.shape[0]), sp.eye(n_x, format="csr"), np.zeros(n_x)
+    )
+
+
 def _clarabel_cones(data: Assembled, n_zero: int):
     import clarabel
 
@@ -189,31 +201,41 @@ def _clarabel_cones(data: Assembled, n_zero: int):
     return cones
 
 
+#: Clarabel outcomes after which the plain form is tried (the eliminated one is smaller but
+#: can be worse conditioned)
+_RETRY = ("NumericalError", "InsufficientProgress", "MaxIterations")
+
+
 def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
     import clarabel
 
-    el = eliminate(data)
-    cones = _clarabel_cones(data, el.n_zero)
-    n_y = el.R.shape[1]
-    P = sp.csc_matrix((n_y, n_y))
     opts = clarabel.DefaultSettings()
     opts.verbose = bool(verbose)
     for key, val in settings.items():
         if not hasattr(opts, key):
             raise SOSError(f"unknown Clarabel setting '{key}'")
         setattr(opts, key, val)
-    t0 = time.perf_counter()
-    solver = clarabel.DefaultSolver(P, el.q, el.A, el.b, cones, opts)
-    sol = solver.solve()
-    seconds = time.perf_counter() - t0
-    raw = str(sol.status).split(".")[-1]
+    seconds, forms = 0.0, []
+    for name, build in (("eliminated", eliminate), ("plain", full_form)):
+        form = build(data)
+        cones = _clarabel_cones(data, form.n_zero)
+        n_y = form.R.shape[1]
+        t0 = time.perf_counter()
+        sol = clarabel.DefaultSolver(
+            sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts
+        ).solve()
+        seconds += time.perf_counter() - t0
+        raw = str(sol.status).split(".")[-1]
+        forms.append(f"{name}: {raw}")
+        if raw not in _RETRY:
+            break
     status = _CLARABEL_STATUS.get(raw, "failed")
-    y = np.asarray(sol.x, dtype=float)
-    x = el.R @ y + el.r0
-    z = np.asarray(sol.z, dtype=float)
+    x = form.R @ np.asarray(sol.x, dtype=float) + form.r0
     cert = None
     if status == "infeasible":
-        cert = _check_farkas(el.A, el.b, z, el.n_zero, data.blocks)
+        cert = _check_farkas(
+            form.A, form.b, np.asarray(sol.z, dtype=float), form.n_zero, data.blocks
+        )
     obj = float(data.q @ x) + data.q0 if status in ("optimal", "inaccurate") else None
     if obj is not None and prog.sense == "max":
         obj = -obj
@@ -222,7 +244,7 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
         data=data,
         backend="clarabel",
         status=status,
-        solver_status=raw,
+        solver_status="; ".join(forms),
         x=x,
         objective=obj,
         solve_seconds=seconds,
