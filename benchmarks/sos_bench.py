@@ -113,12 +113,13 @@ def problems():
         out.append(
             (
                 f"Step-I AGV (8), sector {red}, {len(v)} rules",
-                {"expect": None},
+                {"expect": "certified"},
                 {
                     "engine": _engine(lambda v=v: pb.build_agv_step1(v)),
                     "engine via cvxpy": _engine(
                         lambda v=v: pb.build_agv_step1(v), "cvxpy-clarabel"
                     ),
+                    "cvxpy plain": _plain(plain.agv_step1_cvxpy, v),
                 },
             )
         )

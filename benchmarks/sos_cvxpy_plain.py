@@ -13,7 +13,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
-__all__ = ["dense_bound_cvxpy", "matrix_sos_cvxpy", "step1_cvxpy"]
+__all__ = ["agv_step1_cvxpy", "dense_bound_cvxpy", "matrix_sos_cvxpy", "step1_cvxpy"]
 
 
 def _basis_products(basis):
@@ -93,6 +93,41 @@ def step1_cvxpy(vertices, B, eps: float = 1e-3):
             (1, 1): blk[1, 2] + blk[2, 1],
         }
         cons += [gram[k] == coeffs[k] for k in coeffs]
+    prob = cp.Problem(cp.Minimize(0), cons)
+    build = time.perf_counter() - t0
+    prob.solve(solver=cp.CLARABEL)
+    return prob, P, build
+
+
+def agv_step1_cvxpy(vertices, eps: float = 1e-3):
+    """The AGV Step-I-shaped problem: degree-1 polynomial matrices, so the Gram basis is y ⊗ {1}.
+
+    M_j(x) = −sym(Ā_j(x)P + B̄_j N_j(x)) − εI has degree 1; its constant coefficient must
+    equal the Gram matrix and its degree-1 coefficients must vanish.
+    """
+    t0 = time.perf_counter()
+    n = next(iter(vertices[0][0].values())).shape[0]
+    m = next(iter(vertices[0][1].values())).shape[1]
+    P = cp.Variable((n, n), symmetric=True)
+    cons = [P >> eps * np.eye(n)]
+    monos = [(0, 0), (1, 0), (0, 1)]
+    for A_terms, B_terms in vertices:
+        N = {e: cp.Variable((m, n)) for e in monos}
+        Q = cp.Variable((n, n), symmetric=True)
+        cons.append(Q >> 0)
+        coeff: dict[tuple[int, int], object] = {}
+        for e, A in A_terms.items():
+            coeff[e] = coeff.get(e, 0) + A @ P
+        for eb, Bm in B_terms.items():
+            for en, Nm in N.items():
+                e = (eb[0] + en[0], eb[1] + en[1])
+                coeff[e] = coeff.get(e, 0) + Bm @ Nm
+        for e, c in coeff.items():
+            sym = -(c + c.T)
+            if e == (0, 0):
+                cons.append(sym - eps * np.eye(n) == Q)
+            else:
+                cons.append(sym == 0)
     prob = cp.Problem(cp.Minimize(0), cons)
     build = time.perf_counter() - t0
     prob.solve(solver=cp.CLARABEL)

@@ -49,12 +49,13 @@ def test_badly_scaled_data():
     x, y = prog.x
     g = prog.new_scalar("g")
     p = 1e6 * (x**4 - 2 * x**2 + 3) + 1e-6 * (y**2 + 1) - g
-    prog.add_sos(p, margin=1e-3)
+    # the margin must exceed the solver's accuracy at the data's scale (1e-8 × 1e6)
+    prog.add_sos(p, margin=1.0)
     prog.maximize(g)
     res = prog.solve()
     assert res.certified, res.summary()
-    # min is 2e6 + 1e-6; the margin costs at most 1e-3·‖z(x*)‖² = 1e-3·(1 + 1 + 1 + y*²)
-    assert res.objective == pytest.approx(2e6, rel=1e-8)
+    # min is 2e6 + 1e-6 at x = ±1, y = 0; the margin costs at most 1·‖z(x*)‖² = 3
+    assert 2e6 - 3 - 1e-2 <= res.objective <= 2e6 + 1e-2
 
 
 def test_matrix_sos_benchmark_problem_is_certified():

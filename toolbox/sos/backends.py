@@ -2,7 +2,9 @@
 
 The program becomes ``min qᵀx  s.t.  A x + s = b,  s ∈ K`` with
 ``x = [d; t]``: decision variables d and the scaled-svec entries t of every
-Gram block. ``K`` is a zero cone (coefficient matching and equalities), a
+Gram block. (Eliminating one Gram entry per equation gives a smaller problem
+but a much denser KKT system: measured 2–14× slower with Clarabel's
+factorisations, so the plain form is used.) ``K`` is a zero cone (coefficient matching and equalities), a
 non-negative cone (1×1 Gram blocks) and one PSD-triangle cone per larger
 block. Equation rows are scaled to unit max-norm, since coefficients of very
 different magnitude are normal in control problems.
@@ -112,16 +114,8 @@ _CLARABEL_STATUS = {
 
 
 @dataclass
-class Eliminated:
-    """The program with every coefficient-matching equation solved for one Gram entry.
-
-    Each Gram entry appears in exactly one equation, so every equation that
-    has Gram entries can be solved for its first one (the pivot); the others
-    stay free. Then ``x = R y + r0`` with ``y = [d; free Gram entries]``, the cones
-    act on affine functions of y, and only the equations without Gram entries
-    (and the equality constraints) remain as zero-cone rows. This removes as
-    many variables and rows as there are equations.
-    """
+class ConicForm:
+    """Clarabel data ``min qᵀy s.t. A y + s = b, s ∈ K``, and the map back ``x = R y + r0``."""
 
     A: sp.csc_matrix
     b: np.ndarray
@@ -131,63 +125,14 @@ class Eliminated:
     r0: np.ndarray
 
 
-def eliminate(data: Assembled) -> Eliminated:
-    """Build the eliminated (image) form of assembled data; see :class:`Eliminated`."""
-    n_dec, n_x = data.n_dec, data.n_x
-    n_t = n_x - n_dec
-    A = data.A_eq.tocsr()
-    A_d, G = A[:, :n_dec], A[:, n_dec:].tocsc()
-    if np.any(np.diff(G.indptr) != 1):  # pragma: no cover - guaranteed by the compiler
-        raise SOSError("internal error: a Gram entry does not appear in exactly one equation")
-    row_of = G.indices
-    g = G.data
-    cols = np.arange(n_t)
-    n_rows = A.shape[0]
-    pivot = np.full(n_rows, n_t, dtype=np.int64)
-    np.minimum.at(pivot, row_of, cols)
-    is_pivot = pivot[row_of] == cols
-    free = np.flatnonzero(~is_pivot)
-    free_index = -np.ones(n_t, dtype=np.int64)
-    free_index[free] = np.arange(free.size)
-    n_y = n_dec + free.size
-    piv_cols = np.flatnonzero(is_pivot)
-    piv_rows = row_of[piv_cols]
-    gp = g[piv_cols]
-    # pivot rows: t_p = (b_r − A_d[r]·d − Σ_o g_o f_o) / g_p
-    Dp = sp.diags(-1.0 / gp) @ A_d[piv_rows]
-    Dp = sp.coo_matrix(Dp)
-    pivot_col_of_row = np.full(n_rows, -1, dtype=np.int64)
-    pivot_col_of_row[piv_rows] = piv_cols
-    gp_of_row = np.zeros(n_rows)
-    gp_of_row[piv_rows] = gp
-    fr = row_of[free]
-    rows = np.concatenate([piv_cols[Dp.row], pivot_col_of_row[fr], free])
-    colsR = np.concatenate([Dp.col, n_dec + free_index[free], n_dec + free_index[free]])
-    vals = np.concatenate([Dp.data, -g[free] / gp_of_row[fr], np.ones(free.size)])
-    R_t = sp.csr_matrix((vals, (rows, colsR)), shape=(n_t, n_y))
-    r0_t = np.zeros(n_t)
-    r0_t[piv_cols] = data.b_eq[piv_rows] / gp
-    R = sp.vstack([sp.eye(n_dec, n_y, format="csr"), R_t], format="csr")
-    r0 = np.concatenate([np.zeros(n_dec), r0_t])
-    # equations without Gram entries stay as zero-cone rows
-    zero_rows = np.flatnonzero(pivot == n_t)  # also empty rows with b ≠ 0: infeasible as stated
-    Az = A[zero_rows] @ R
-    bz = data.b_eq[zero_rows] - A[zero_rows] @ r0
-    # cone rows: s = t = R_t y + r0_t, i.e. −R_t y + s = r0_t
-    A_all = sp.vstack([Az, -R_t], format="csc")
-    b_all = np.concatenate([bz, r0_t])
-    q = R.T @ data.q
-    return Eliminated(A_all, b_all, np.asarray(q).ravel(), int(zero_rows.size), R, r0)
-
-
-def full_form(data: Assembled) -> Eliminated:
+def full_form(data: Assembled) -> ConicForm:
     """The plain form: x = [d; t], coefficient-matching rows, and ``−t + s = 0`` into the cones."""
     n_x, n_dec = data.n_x, data.n_dec
     n_t = n_x - n_dec
     cone = sp.hstack([sp.csr_matrix((n_t, n_dec)), -sp.eye(n_t, format="csr")], format="csr")
     A = sp.vstack([data.A_eq, cone], format="csc")
     b = np.concatenate([data.b_eq, np.zeros(n_t)])
-    return Eliminated(
+    return ConicForm(
         A, b, data.q, int(data.A_eq.shape[0]), sp.eye(n_x, format="csr"), np.zeros(n_x)
     )
 
@@ -201,11 +146,6 @@ def _clarabel_cones(data: Assembled, n_zero: int):
     return cones
 
 
-#: Clarabel outcomes after which the plain form is tried (the eliminated one is smaller but
-#: can be worse conditioned)
-_RETRY = ("NumericalError", "InsufficientProgress", "MaxIterations")
-
-
 def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
     import clarabel
 
@@ -215,20 +155,15 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
         if not hasattr(opts, key):
             raise SOSError(f"unknown Clarabel setting '{key}'")
         setattr(opts, key, val)
-    seconds, forms = 0.0, []
-    for name, build in (("eliminated", eliminate), ("plain", full_form)):
-        form = build(data)
-        cones = _clarabel_cones(data, form.n_zero)
-        n_y = form.R.shape[1]
-        t0 = time.perf_counter()
-        sol = clarabel.DefaultSolver(
-            sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts
-        ).solve()
-        seconds += time.perf_counter() - t0
-        raw = str(sol.status).split(".")[-1]
-        forms.append(f"{name}: {raw}")
-        if raw not in _RETRY:
-            break
+    form = full_form(data)
+    cones = _clarabel_cones(data, form.n_zero)
+    n_y = form.R.shape[1]
+    t0 = time.perf_counter()
+    sol = clarabel.DefaultSolver(
+        sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts
+    ).solve()
+    seconds = time.perf_counter() - t0
+    raw = str(sol.status).split(".")[-1]
     status = _CLARABEL_STATUS.get(raw, "failed")
     x = form.R @ np.asarray(sol.x, dtype=float) + form.r0
     cert = None
@@ -244,7 +179,7 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
         data=data,
         backend="clarabel",
         status=status,
-        solver_status="; ".join(forms),
+        solver_status=raw,
         x=x,
         objective=obj,
         solve_seconds=seconds,
