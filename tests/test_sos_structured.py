@@ -44,18 +44,20 @@ def test_dense_step1_two_rules_certified_by_both_backends():
 
 
 def test_badly_scaled_data():
-    # coefficients spanning 12 orders of magnitude: the row scaling keeps this solvable
-    prog = SOSProgram(["x", "y"])
-    x, y = prog.x
-    g = prog.new_scalar("g")
-    p = 1e6 * (x**4 - 2 * x**2 + 3) + 1e-6 * (y**2 + 1) - g
-    # the margin must exceed the solver's accuracy at the data's scale (1e-8 × 1e6)
-    prog.add_sos(p, margin=1.0)
-    prog.maximize(g)
+    # a stiff system: eigenvalues −1e3 and −1e-2, coupling 1e2; the Lyapunov matrix has entries
+    # from 5e-4 to 5e1, and the row scaling keeps the problem well conditioned
+    import scipy.linalg
+
+    A = np.array([[-1e3, 1e2], [0.0, -1e-2]])
+    prog = SOSProgram(["x"])
+    P = prog.new_symmetric(2, "P")
+    Aa = AffinePoly.constant(A, 1)
+    prog.add_equality(Aa.T @ P + P @ Aa + AffinePoly.identity(2, 1), name="lyapunov")
+    prog.add_psd(P, name="P", margin=1e-6)
     res = prog.solve()
     assert res.certified, res.summary()
-    # min is 2e6 + 1e-6 at x = ±1, y = 0; the margin costs at most 1·‖z(x*)‖² = 3
-    assert 2e6 - 3 - 1e-2 <= res.objective <= 2e6 + 1e-2
+    expect = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(2))
+    np.testing.assert_allclose(res.value(P), expect, rtol=1e-6)
 
 
 def test_matrix_sos_benchmark_problem_is_certified():
