@@ -11,6 +11,7 @@ every exponent's parity) split the Gram matrix into independent blocks
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
 
@@ -78,6 +79,17 @@ def _in_hull(points: np.ndarray, queries: np.ndarray, tol: float = 1e-9) -> np.n
 
 
 def half_newton_basis(support: Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
+    """Monomials ``β`` with ``2β`` in the Newton polytope of ``support`` (cached; see below)."""
+    key = tuple(sorted({tuple(int(e) for e in m) for m in support}))
+    return list(_half_newton_cached(key))
+
+
+@functools.lru_cache(maxsize=4096)
+def _half_newton_cached(support: tuple[tuple[int, ...], ...]) -> tuple[tuple[int, ...], ...]:
+    return tuple(_half_newton(support))
+
+
+def _half_newton(support: Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
     """Monomials ``β`` with ``2β`` in the Newton polytope of ``support``.
 
     Parameters
