@@ -109,17 +109,28 @@ def problems():
             )
         )
     for red in ("simplex", "box"):
-        v = pb.agv_step1_data(reduction=red)
+        v = pb.agv_step1_data(reduction=red, nominal_input=False)
         out.append(
             (
-                f"Step-I AGV (8), sector {red}, {len(v)} rules",
+                f"Step-I AGV (8), B̄(x)N(x) degree 2, sector {red}, {len(v)} rules",
+                {"expect": "boundary: solver-feasible, no Gram ⪰ 1e-4·I (checked infeasible)"},
+                {
+                    "engine": _engine(lambda v=v: pb.build_agv_step1(v)),
+                    "cvxpy plain (basis y⊗{1,Vy,Vθ})": _plain(plain.agv_step1_poly_cvxpy, v),
+                },
+            )
+        )
+        v = pb.agv_step1_data(reduction=red, nominal_input=True)
+        out.append(
+            (
+                f"Step-I AGV (8), B̄ at nominal, degree 1, sector {red}, {len(v)} rules",
                 {"expect": "certified"},
                 {
                     "engine": _engine(lambda v=v: pb.build_agv_step1(v)),
                     "engine via cvxpy": _engine(
                         lambda v=v: pb.build_agv_step1(v), "cvxpy-clarabel"
                     ),
-                    "cvxpy plain": _plain(plain.agv_step1_cvxpy, v),
+                    "cvxpy plain (basis y⊗{1})": _plain(plain.agv_step1_cvxpy, v),
                 },
             )
         )
@@ -131,7 +142,13 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(HERE / "results" / "sos.json"))
     ap.add_argument("--only", default=None, help="substring of the problem names to run")
+    ap.add_argument(
+        "--markdown", default=None, help="only render an existing results JSON as Markdown"
+    )
     args = ap.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(Path(args.markdown).read_text())))
+        return
     rows = []
     for name, meta, routes in problems():
         if args.only and args.only not in name:
@@ -165,6 +182,28 @@ def main(argv=None):
         json.dumps({"machine": machine, "repeats": args.repeats, "rows": rows}, indent=1) + "\n"
     )
     print(f"wrote {args.out}")
+
+
+def markdown(results: dict) -> str:
+    """The results as a Markdown table, with total-time ratios against the engine."""
+    rows = results["rows"]
+    lines = [
+        "| problem | route | build s | solve s | total s | engine speed-up | largest Gram "
+        "| status | expected |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|",
+    ]
+    engine_total = {
+        r["problem"]: r["build_s"] + r["solve_s"] for r in rows if r["route"] == "engine"
+    }
+    for r in rows:
+        total = r["build_s"] + r["solve_s"]
+        ratio = total / engine_total[r["problem"]] if r["problem"] in engine_total else float("nan")
+        gram = "" if r["gram"] is None else str(r["gram"])
+        lines.append(
+            f"| {r['problem']} | {r['route']} | {r['build_s']:.3f} | {r['solve_s']:.3f} | "
+            f"{total:.3f} | {ratio:.2f}× | {gram} | {r['status']} | {r.get('expect') or ''} |"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

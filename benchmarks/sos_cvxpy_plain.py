@@ -13,7 +13,13 @@ import time
 import cvxpy as cp
 import numpy as np
 
-__all__ = ["agv_step1_cvxpy", "dense_bound_cvxpy", "matrix_sos_cvxpy", "step1_cvxpy"]
+__all__ = [
+    "agv_step1_cvxpy",
+    "agv_step1_poly_cvxpy",
+    "dense_bound_cvxpy",
+    "matrix_sos_cvxpy",
+    "step1_cvxpy",
+]
 
 
 def _basis_products(basis):
@@ -128,6 +134,42 @@ def agv_step1_cvxpy(vertices, eps: float = 1e-3):
                 cons.append(sym - eps * np.eye(n) == Q)
             else:
                 cons.append(sym == 0)
+    prob = cp.Problem(cp.Minimize(0), cons)
+    build = time.perf_counter() - t0
+    prob.solve(solver=cp.CLARABEL)
+    return prob, P, build
+
+
+def agv_step1_poly_cvxpy(vertices, eps: float = 1e-3):
+    """The AGV Step-I shape with B̄(x) of degree 1: M_j has degree 2, uniform basis y ⊗ {1, Vy, Vθ}."""
+    t0 = time.perf_counter()
+    n = next(iter(vertices[0][0].values())).shape[0]
+    m = next(iter(vertices[0][1].values())).shape[1]
+    P = cp.Variable((n, n), symmetric=True)
+    cons = [P >> eps * np.eye(n)]
+    basis = [(0, 0), (1, 0), (0, 1)]
+    for A_terms, B_terms in vertices:
+        N = {e: cp.Variable((m, n)) for e in basis}
+        Q = cp.Variable((3 * n, 3 * n), symmetric=True)
+        cons.append(Q >> 0)
+        coeff: dict[tuple[int, int], object] = {}
+        for e, A in A_terms.items():
+            coeff[e] = coeff.get(e, 0) + A @ P
+        for eb, Bm in B_terms.items():
+            for en, Nm in N.items():
+                e = (eb[0] + en[0], eb[1] + en[1])
+                coeff[e] = coeff.get(e, 0) + Bm @ Nm
+        gram: dict[tuple[int, int], object] = {}
+        for a, ea in enumerate(basis):
+            for b, eb in enumerate(basis):
+                e = (ea[0] + eb[0], ea[1] + eb[1])
+                gram[e] = gram.get(e, 0) + Q[a * n : (a + 1) * n, b * n : (b + 1) * n]
+        for e in set(coeff) | set(gram):
+            c = coeff.get(e)
+            lhs = -(c + c.T) if c is not None else np.zeros((n, n))
+            if e == (0, 0):
+                lhs = lhs - eps * np.eye(n)
+            cons.append(gram.get(e, np.zeros((n, n))) == lhs)
     prob = cp.Problem(cp.Minimize(0), cons)
     build = time.perf_counter() - t0
     prob.solve(solver=cp.CLARABEL)
