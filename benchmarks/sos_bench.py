@@ -113,7 +113,7 @@ def problems():
         out.append(
             (
                 f"Step-I AGV (8), B̄(x)N(x) degree 2, sector {red}, {len(v)} rules",
-                {"expect": "boundary: solver-feasible, no Gram ⪰ 1e-4·I (checked infeasible)"},
+                {"expect": "boundary: feasible, no positive definite Gram"},
                 {
                     "engine": _engine(lambda v=v: pb.build_agv_step1(v)),
                     "cvxpy plain (basis y⊗{1,Vy,Vθ})": _plain(plain.agv_step1_poly_cvxpy, v),

@@ -68,3 +68,26 @@ def test_matrix_sos_benchmark_problem_is_certified():
 
 def test_identity_helpers():
     assert AffinePoly.identity(3, 2).numeric()(np.zeros(2)).tolist() == np.eye(3).tolist()
+
+
+def test_agv_polynomial_input_gives_a_boundary_problem():
+    # B̄(x) has (l_f Vθ + Vy)/Vx·c in the V̇x row; times a degree-1 gain this puts a product of
+    # two linear forms on the diagonal, so no Gram matrix is positive definite: the solver finds
+    # a point, the engine must not certify it, and a margin makes the problem infeasible
+    vertices = pb.agv_step1_data(reduction="simplex", nominal_input=False)[:4]
+    prog, _ = pb.build_agv_step1(vertices)
+    res = prog.solve()
+    assert res.status == "optimal" and not res.certified
+    strict = SOSProgram(["Vy", "Vtheta"])
+    n, m = 12, 2
+    P = strict.new_symmetric(n)
+    strict.add_psd(P - 1e-3 * AffinePoly.identity(n, 2))
+    for A_terms, B_terms in vertices:
+        A = AffinePoly.from_matrix_coefficients(A_terms, 2)
+        B = AffinePoly.from_matrix_coefficients(B_terms, 2)
+        N = strict.new_poly(degree=1, shape=(m, n))
+        strict.add_matrix_sos(
+            -((A @ P + B @ N).sym()) - 1e-3 * AffinePoly.identity(n, 2), margin=1e-4
+        )
+    res = strict.solve()
+    assert res.status == "infeasible" and res.infeasibility["holds"], res.summary()
