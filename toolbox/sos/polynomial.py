@@ -239,16 +239,25 @@ class AffinePoly:
         self._check_compatible(other, "+")
         if self.shape != other.shape:
             raise SOSError(f"cannot add shapes {self.shape} and {other.shape}")
-        ncols = max(self.ncols, other.ncols)
-        terms = {m: _pad(v, ncols) for m, v in self.terms.items()}
+        # coefficient matrices may have fewer columns than the widest: missing ones are zero,
+        # so only monomials present on both sides need padding
+        terms = dict(self.terms)
         for m, v in other.terms.items():
-            terms[m] = terms[m] + _pad(v, ncols) if m in terms else _pad(v, ncols)
-        return AffinePoly(self.nvars, self.shape, {m: v for m, v in terms.items()})
+            terms[m] = _sum((terms[m], v)) if m in terms else v
+        return AffinePoly._trusted(self.nvars, self.shape, terms)
+
+    @classmethod
+    def _trusted(cls, nvars: int, shape: tuple[int, int], terms: dict) -> AffinePoly:
+        """Construct from terms already in canonical form (no copies, no checks)."""
+        out = cls.__new__(cls)
+        out.nvars, out.shape = nvars, shape
+        out.terms = {m: v for m, v in terms.items() if v.nnz}
+        return out
 
     __radd__ = __add__
 
     def __neg__(self) -> AffinePoly:
-        return AffinePoly(self.nvars, self.shape, {m: -v for m, v in self.terms.items()})
+        return AffinePoly._trusted(self.nvars, self.shape, {m: -v for m, v in self.terms.items()})
 
     def __sub__(self, other) -> AffinePoly:
         return self + (-self._coerce(other))

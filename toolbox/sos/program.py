@@ -121,15 +121,14 @@ def _target_entries(M: AffinePoly):
     ncols = M.ncols
     key_parts, cols, vals = [], [], []
     for mono, mat in M.terms.items():
-        coo = mat.tocoo()
-        i, j = np.divmod(coo.row, r)
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        k = np.empty((coo.nnz, len(mono) + 2), dtype=np.int64)
+        row = np.repeat(np.arange(mat.shape[0]), np.diff(mat.indptr))
+        i, j = np.divmod(row, r)
+        k = np.empty((row.size, len(mono) + 2), dtype=np.int64)
         k[:, :-2] = mono
-        k[:, -2], k[:, -1] = lo, hi
+        k[:, -2], k[:, -1] = np.minimum(i, j), np.maximum(i, j)
         key_parts.append(k)
-        cols.append(coo.col)
-        vals.append(coo.data)
+        cols.append(mat.indices)
+        vals.append(mat.data)
     if not key_parts:
         return np.zeros((0, M.nvars + 2), dtype=np.int64), np.zeros(0, int), np.zeros(0), ncols
     return np.vstack(key_parts), np.concatenate(cols), np.concatenate(vals), ncols
