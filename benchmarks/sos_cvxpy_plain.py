@@ -105,6 +105,18 @@ def step1_cvxpy(vertices, B, eps: float = 1e-3):
     return prob, P, build
 
 
+def _closed_loop_coefficients(A_terms, B_terms, P, N):
+    """Coefficients of Ā(x)P + B̄(x)N(x) per monomial, as cvxpy expressions."""
+    coeff: dict[tuple[int, int], object] = {}
+    for e, A in A_terms.items():
+        coeff[e] = coeff.get(e, 0) + A @ P
+    for eb, Bm in B_terms.items():
+        for en, Nm in N.items():
+            e = (eb[0] + en[0], eb[1] + en[1])
+            coeff[e] = coeff.get(e, 0) + Bm @ Nm
+    return coeff
+
+
 def agv_step1_cvxpy(vertices, eps: float = 1e-3):
     """The AGV Step-I-shaped problem: degree-1 polynomial matrices, so the Gram basis is y ⊗ {1}.
 
@@ -121,13 +133,7 @@ def agv_step1_cvxpy(vertices, eps: float = 1e-3):
         N = {e: cp.Variable((m, n)) for e in monos}
         Q = cp.Variable((n, n), symmetric=True)
         cons.append(Q >> 0)
-        coeff: dict[tuple[int, int], object] = {}
-        for e, A in A_terms.items():
-            coeff[e] = coeff.get(e, 0) + A @ P
-        for eb, Bm in B_terms.items():
-            for en, Nm in N.items():
-                e = (eb[0] + en[0], eb[1] + en[1])
-                coeff[e] = coeff.get(e, 0) + Bm @ Nm
+        coeff = _closed_loop_coefficients(A_terms, B_terms, P, N)
         for e, c in coeff.items():
             sym = -(c + c.T)
             if e == (0, 0):
@@ -152,13 +158,7 @@ def agv_step1_poly_cvxpy(vertices, eps: float = 1e-3):
         N = {e: cp.Variable((m, n)) for e in basis}
         Q = cp.Variable((3 * n, 3 * n), symmetric=True)
         cons.append(Q >> 0)
-        coeff: dict[tuple[int, int], object] = {}
-        for e, A in A_terms.items():
-            coeff[e] = coeff.get(e, 0) + A @ P
-        for eb, Bm in B_terms.items():
-            for en, Nm in N.items():
-                e = (eb[0] + en[0], eb[1] + en[1])
-                coeff[e] = coeff.get(e, 0) + Bm @ Nm
+        coeff = _closed_loop_coefficients(A_terms, B_terms, P, N)
         gram: dict[tuple[int, int], object] = {}
         for a, ea in enumerate(basis):
             for b, eb in enumerate(basis):

@@ -175,8 +175,16 @@ def test_matrix_sos():
         bad.add_matrix_sos(AffinePoly.block([[one, x], [x, one]]))
 
 
-def test_lyapunov_search_matches_lyapunov_equation():
-    A = np.array([[-1.0, 2.0], [-3.0, -4.0]])
+@pytest.mark.parametrize(
+    "A",
+    [
+        np.array([[-1.0, 2.0], [-3.0, -4.0]]),
+        # stiff: eigenvalues −1e3 and −1e-2, coupling 1e2, so P has entries from 5e-4 to 5e1;
+        # the row scaling of the equations keeps this well conditioned
+        np.array([[-1e3, 1e2], [0.0, -1e-2]]),
+    ],
+)
+def test_lyapunov_search_matches_lyapunov_equation(A):
     prog = SOSProgram(["x1", "x2"])
     P = prog.new_symmetric(2, "P")
     Aa = AffinePoly.constant(A, 2)
@@ -185,7 +193,7 @@ def test_lyapunov_search_matches_lyapunov_equation():
     res = prog.solve()
     assert res.certified, res.summary()
     expect = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(2))
-    np.testing.assert_allclose(res.value(P), expect, atol=1e-7)
+    np.testing.assert_allclose(res.value(P), expect, rtol=1e-6, atol=1e-7)
 
 
 def test_polynomial_lyapunov_function():

@@ -42,23 +42,6 @@ def test_dense_step1_two_rules_certified_by_both_backends():
         assert res.certified, res.summary()
 
 
-def test_badly_scaled_data():
-    # a stiff system: eigenvalues −1e3 and −1e-2, coupling 1e2; the Lyapunov matrix has entries
-    # from 5e-4 to 5e1, and the row scaling keeps the problem well conditioned
-    import scipy.linalg
-
-    A = np.array([[-1e3, 1e2], [0.0, -1e-2]])
-    prog = SOSProgram(["x"])
-    P = prog.new_symmetric(2, "P")
-    Aa = AffinePoly.constant(A, 1)
-    prog.add_equality(Aa.T @ P + P @ Aa + AffinePoly.identity(2, 1), name="lyapunov")
-    prog.add_psd(P, name="P", margin=1e-6)
-    res = prog.solve()
-    assert res.certified, res.summary()
-    expect = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(2))
-    np.testing.assert_allclose(res.value(P), expect, rtol=1e-6)
-
-
 def test_matrix_sos_benchmark_problem_is_certified():
     prog, _ = pb.build_matrix_sos_feasibility(pb.matrix_sos_data())
     res = prog.solve()
