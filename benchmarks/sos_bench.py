@@ -69,18 +69,96 @@ def _plain(fn, *args):
     return run
 
 
+def _load_peer(name: str):
+    """Import benchmarks/peers/<name>_snippets.py if its package is installed, else None."""
+    import importlib.util
+
+    path = HERE / "peers" / f"{name}_snippets.py"
+    spec = importlib.util.spec_from_file_location(f"peer_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except ImportError:
+        return None
+    return module
+
+
+def _peer_status(out: dict) -> str:
+    st = out.get("status")
+    if isinstance(st, dict):
+        return str(st.get("solution_result") or st.get("problem") or st.get("claimed"))
+    return str(st)
+
+
+def _peer(fn, *args, **kwargs):
+    def run():
+        out = fn(*args, **kwargs)
+        return {
+            "build": out["build"],
+            "solve": out["solve"],
+            "status": _peer_status(out),
+            "objective": out.get("g"),
+            "gram": out.get("gram"),
+            "blocks": None,
+        }
+
+    return run
+
+
+def _with_peers(routes: dict, problem: str) -> dict:
+    """Add the installed peers' routes for one problem; slow ones run once (value: (run, 1))."""
+    drake, sospy, sos = (_load_peer(n) for n in ("drake", "sospy", "sumofsquares"))
+    if problem == "dense":
+        if drake:
+            routes["drake (Clarabel)"] = (_peer(drake.problem1, "clarabel"), 1)
+            routes["drake (CSDP)"] = (_peer(drake.problem1, "csdp"), 1)
+        if sospy:
+            routes["SOSPy (CVXOPT)"] = (_peer(sospy.problem1, "cvxopt"), 1)
+        if sos:
+            routes["SumOfSquares (CVXOPT)"] = (_peer(sos.problem1, "cvxopt"), 1)
+    elif problem.startswith("step1-") and drake:
+        routes["drake (Clarabel)"] = _peer(drake.problem3, int(problem.split("-")[1]), "clarabel")
+    elif problem == "motzkin":
+        if drake:
+            routes["drake (Clarabel)"] = _peer(drake.motzkin, "clarabel")
+            routes["drake (SCS)"] = _peer(drake.motzkin, "scs")
+        if sospy:
+            routes["SOSPy (CVXOPT)"] = _peer(sospy.motzkin, "cvxopt")
+        if sos:
+            routes["SumOfSquares (CVXOPT)"] = _peer(sos.motzkin, "cvxopt")
+    return routes
+
+
+def _motzkin_engine():
+    from toolbox.sos import SOSProgram
+
+    prog = SOSProgram(["x", "y"])
+    x, y = prog.x
+    prog.add_sos(x**4 * y**2 + x**2 * y**4 - 3 * x**2 * y**2 + 1)
+    return prog, None
+
+
 def problems():
     coef, gmin, z2 = pb.dense_bound_data()
     M = pb.matrix_sos_data()
-    out = []
+    out = [
+        (
+            "Motzkin polynomial (not SOS)",
+            {"expect": "infeasible"},
+            _with_peers({"engine": _engine(_motzkin_engine)}, "motzkin"),
+        )
+    ]
     out.append(
         (
             "dense bound, 4 vars, degree 16",
             {"expect": "certified", "known": gmin, "tolerance": 1e-7 * z2 + 1e-6},
-            {
-                "engine": _engine(lambda: pb.build_dense_bound(coef)),
-                "cvxpy plain": _plain(plain.dense_bound_cvxpy, coef),
-            },
+            _with_peers(
+                {
+                    "engine": _engine(lambda: pb.build_dense_bound(coef)),
+                    "cvxpy plain": _plain(plain.dense_bound_cvxpy, coef),
+                },
+                "dense",
+            ),
         )
     )
     out.append(
@@ -99,13 +177,16 @@ def problems():
             (
                 f"Step-I dense, 12×12, {rules} rules",
                 {"expect": "certified"},
-                {
-                    "engine": _engine(lambda v=v, B=B: pb.build_step1(v, B)),
-                    "engine via cvxpy": _engine(
-                        lambda v=v, B=B: pb.build_step1(v, B), "cvxpy-clarabel"
-                    ),
-                    "cvxpy plain": _plain(plain.step1_cvxpy, v, B),
-                },
+                _with_peers(
+                    {
+                        "engine": _engine(lambda v=v, B=B: pb.build_step1(v, B)),
+                        "engine via cvxpy": _engine(
+                            lambda v=v, B=B: pb.build_step1(v, B), "cvxpy-clarabel"
+                        ),
+                        "cvxpy plain": _plain(plain.step1_cvxpy, v, B),
+                    },
+                    f"step1-{rules}",
+                ),
             )
         )
     for red in ("simplex", "box"):
@@ -154,13 +235,15 @@ def main(argv=None):
         if args.only and args.only not in name:
             continue
         for route, run in routes.items():
+            run, limit = run if isinstance(run, tuple) else (run, args.repeats)
             reps = []
-            for k in range(args.repeats):
+            for k in range(min(limit, args.repeats)):
                 print(f"[{name}] {route}: run {k + 1}/{args.repeats}", file=sys.stderr, flush=True)
                 reps.append(run())
             row = {
                 "problem": name,
                 "route": route,
+                "repeats": len(reps),
                 "build_s": statistics.median(r["build"] for r in reps),
                 "solve_s": statistics.median(r["solve"] for r in reps),
                 "status": reps[-1]["status"],
@@ -188,9 +271,9 @@ def markdown(results: dict) -> str:
     """The results as a Markdown table, with total-time ratios against the engine."""
     rows = results["rows"]
     lines = [
-        "| problem | route | build s | solve s | total s | engine speed-up | largest Gram "
+        "| problem | route | runs | build s | solve s | total s | engine speed-up | largest Gram "
         "| status | expected |",
-        "|---|---|---:|---:|---:|---:|---:|---|---|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     engine_total = {
         r["problem"]: r["build_s"] + r["solve_s"] for r in rows if r["route"] == "engine"
@@ -200,7 +283,8 @@ def markdown(results: dict) -> str:
         ratio = total / engine_total[r["problem"]] if r["problem"] in engine_total else float("nan")
         gram = "" if r["gram"] is None else str(r["gram"])
         lines.append(
-            f"| {r['problem']} | {r['route']} | {r['build_s']:.3f} | {r['solve_s']:.3f} | "
+            f"| {r['problem']} | {r['route']} | {r.get('repeats', '')} | {r['build_s']:.3f} | "
+            f"{r['solve_s']:.3f} | "
             f"{total:.3f} | {ratio:.2f}× | {gram} | {r['status']} | {r.get('expect') or ''} |"
         )
     return "\n".join(lines)
