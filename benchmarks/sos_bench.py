@@ -31,6 +31,9 @@ import sos_problems as pb  # noqa: E402
 
 def _engine(build, backend="clarabel"):
     def run():
+        from toolbox.sos.basis import _half_newton_cached
+
+        _half_newton_cached.cache_clear()  # every repeat pays for its own Newton polytopes
         t0 = time.perf_counter()
         prog, _handle = build()
         t1 = time.perf_counter()
