@@ -29,6 +29,46 @@ def _pad(mat: sp.csr_matrix, ncols: int) -> sp.csr_matrix:
     return sp.csr_matrix((mat.data, mat.indices, mat.indptr), shape=(mat.shape[0], ncols))
 
 
+_IND = np.zeros(1, dtype=np.int32)
+_PTR = np.array([0, 1], dtype=np.int32)
+
+
+def _scalar_csr_public(value: float) -> sp.csr_matrix:
+    return sp.csr_matrix((np.array([value]), _IND.copy(), _PTR.copy()), shape=(1, 1))
+
+
+def _scalar_csr_fast(value: float) -> sp.csr_matrix:
+    # scipy's constructor validates at ~20 µs a call; scalar polynomials can have thousands of
+    # monomials, so build the (always valid) 1×1 structure directly
+    m = sp.csr_matrix.__new__(sp.csr_matrix)
+    m._shape = (1, 1)
+    m.data = np.array([value])
+    m.indices = _IND
+    m.indptr = _PTR
+    m.maxprint = 50
+    return m
+
+
+def _pick_scalar_csr():
+    """Use the fast 1×1 constructor only if it behaves exactly like the public one here."""
+    try:
+        a, b = _scalar_csr_fast(2.5), _scalar_csr_public(2.5)
+        ok = (
+            a.shape == b.shape
+            and a.nnz == 1
+            and (a + b).toarray()[0, 0] == 5.0
+            and (sp.csr_matrix(np.ones((3, 1))) @ a).toarray().ravel().tolist() == [2.5] * 3
+            and a.tocoo().row.tolist() == [0]
+            and repr(a) != ""
+        )
+    except Exception:  # any incompatibility means: use the public path
+        ok = False
+    return _scalar_csr_fast if ok else _scalar_csr_public
+
+
+_scalar_csr = _pick_scalar_csr()
+
+
 def _add_mono(a: Monomial, b: Monomial) -> Monomial:
     return tuple(i + j for i, j in zip(a, b, strict=True))
 
@@ -92,7 +132,9 @@ class AffinePoly:
     def monomial(cls, exponents: Sequence[int], coef: float = 1.0) -> AffinePoly:
         """The scalar ``coef · x^exponents``."""
         mono = tuple(int(e) for e in exponents)
-        return cls(len(mono), (1, 1), {mono: sp.csr_matrix([[float(coef)]])})
+        if not np.isfinite(coef):
+            raise SOSError(f"monomial coefficient must be finite, got {coef}")
+        return cls._trusted(len(mono), (1, 1), {mono: _scalar_csr(float(coef))})
 
     @classmethod
     def decision(
@@ -112,14 +154,12 @@ class AffinePoly:
     @classmethod
     def from_coefficients(cls, coefficients: Mapping[Monomial, float], nvars: int) -> AffinePoly:
         """Scalar polynomial from ``{exponent tuple: coefficient}``."""
-        terms = {
-            tuple(int(e) for e in m): sp.csr_matrix([[float(v)]])
-            for m, v in coefficients.items()
-            if v != 0.0
-        }
-        if any(len(m) != nvars for m in terms):
+        items = [(tuple(int(e) for e in m), float(v)) for m, v in coefficients.items() if v != 0.0]
+        if any(len(m) != nvars for m, _v in items):
             raise SOSError(f"every exponent tuple must have {nvars} entries")
-        return cls(nvars, (1, 1), terms)
+        if not all(np.isfinite(v) for _m, v in items):
+            raise SOSError("coefficients must be finite")
+        return cls._trusted(nvars, (1, 1), {m: _scalar_csr(v) for m, v in items})
 
     @classmethod
     def from_matrix_coefficients(
