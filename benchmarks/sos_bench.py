@@ -119,6 +119,11 @@ def _with_peers(routes: dict, problem: str) -> dict:
             routes["SOSPy (CVXOPT)"] = (_peer(sospy.problem1, "cvxopt"), 1)
         if sos:
             routes["SumOfSquares (CVXOPT)"] = (_peer(sos.problem1, "cvxopt"), 1)
+    elif problem == "matrix":
+        if drake:
+            routes["drake (Clarabel)"] = _peer(drake.problem2, "clarabel")
+        if sospy:
+            routes["SOSPy (CVXOPT)"] = (_peer(sospy.problem2, "cvxopt"), 1)
     elif problem.startswith("step1-") and drake:
         routes["drake (Clarabel)"] = _peer(drake.problem3, int(problem.split("-")[1]), "clarabel")
     elif problem == "motzkin":
@@ -168,10 +173,13 @@ def problems():
         (
             "matrix SOS 6×6, degree 4",
             {"expect": "certified"},
-            {
-                "engine": _engine(lambda: pb.build_matrix_sos_feasibility(M)),
-                "cvxpy plain": _plain(plain.matrix_sos_cvxpy, M),
-            },
+            _with_peers(
+                {
+                    "engine": _engine(lambda: pb.build_matrix_sos_feasibility(M)),
+                    "cvxpy plain": _plain(plain.matrix_sos_cvxpy, M),
+                },
+                "matrix",
+            ),
         )
     )
     for rules in (4, 16):

@@ -19,16 +19,18 @@ def gen_problem1(seed=0):
     return coeffs            # 625 monomials, each exponent 0..4
 
 def gen_problem2(seed=1):
-    """M(x) = F(x)^T F(x) + 0.1 I, F random 6x6 with degree<=2 polynomial entries in (x1,x2)."""
+    """M(x) = F(x)^T F(x) + 0.1 (1 + x1^2 + x2^2)^2 I, F random 6x6 with degree<=2 entries
+    (the same data as benchmarks/sos_problems.matrix_sos_data)."""
     rng = np.random.default_rng(seed)
     mons = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
-    Fk = {m: rng.standard_normal((6, 6)) for m in mons}
+    Fk = {m: rng.standard_normal((6, 6)) / 3 for m in mons}
     M = {}
     for a in mons:
         for b in mons:
             e = (a[0] + b[0], a[1] + b[1])
             M[e] = M.get(e, np.zeros((6, 6))) + Fk[a].T @ Fk[b]
-    M[(0, 0)] = M[(0, 0)] + 0.1 * np.eye(6)
+    for e, c in {(0, 0): 1, (2, 0): 2, (0, 2): 2, (4, 0): 1, (2, 2): 2, (0, 4): 1}.items():
+        M[e] = M.get(e, np.zeros((6, 6))) + 0.1 * c * np.eye(6)
     return M                 # 15 monomials, 6x6 numpy arrays (symmetric)
 
 def gen_problem3(L=4, n=12, m=2):
