@@ -19,7 +19,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import casadi as ca
-import numpy as np
 
 from .errors import FuzzyModelError
 
@@ -313,18 +312,4 @@ def poly_to_sx(poly: Poly, table: AtomTable, atom_values: Iterable[ca.SX] | None
         for i, p in atoms:
             t = t * values[i] ** p
         out = out + t
-    return out
-
-
-def poly_degree(poly: Poly) -> int:
-    """Total degree in the states of the polynomial part (0 for an empty Poly)."""
-    return max((sum(m) for (m, _), _c in poly.items()), default=0)
-
-
-def monomial_value(mono: tuple[int, ...], xs: np.ndarray) -> np.ndarray:
-    """Value of ``x^mono`` at the rows of ``xs`` (N, n)."""
-    out = np.ones(xs.shape[0])
-    for j, m in enumerate(mono):
-        if m:
-            out = out * xs[:, j] ** m
     return out

@@ -34,7 +34,6 @@ from .polymatrix import PolyMatrix
 from .premises import (
     Coordinate,
     PremiseGroup,
-    coordinate_sx,
     operating_point_group,
     sector_group,
     simplex_group,
@@ -649,8 +648,3 @@ def polynomial_fuzzy_model(
         choices=choices,
         premise_states=premise,
     )
-
-
-def coordinate_expression(model: FuzzyModel, coord: Coordinate) -> ca.SX:
-    """SX of a coordinate of ``model`` (a product of its atoms)."""
-    return coordinate_sx(model.table, coord)

@@ -33,11 +33,6 @@ class Interval:
         """One-ulp outward widening; keeps the enclosure rigorous under rounding."""
         return Interval(np.nextafter(self.lo, -np.inf), np.nextafter(self.hi, np.inf))
 
-    @property
-    def width(self) -> np.ndarray:
-        """hi − lo."""
-        return self.hi - self.lo
-
 
 def _mul(a: Interval, b: Interval) -> Interval:
     with np.errstate(invalid="ignore"):

@@ -25,7 +25,7 @@ import numpy as np
 
 from .atoms import AtomTable
 from .errors import FuzzyModelError, UnboundedAtomError
-from .interval import Interval, grid_cells, interval_function
+from .interval import Interval, _int_power, _mul, grid_cells, interval_function
 
 __all__ = [
     "Coordinate",
@@ -117,8 +117,6 @@ def coordinate_enclosure(
     table: AtomTable, coord: Coordinate, lo: np.ndarray, hi: np.ndarray
 ) -> Interval:
     """Enclosure of a coordinate ``Π a_k^{p_k}`` on each box, from its atoms' enclosures."""
-    from .interval import _int_power, _mul  # the same rules as for whole graphs
-
     out = Interval(np.ones(lo.shape[0]))
     for idx, p in coord:
         out = _mul(out, _int_power(atom_enclosure(table, idx, lo, hi), p)).widen()

@@ -9,7 +9,7 @@ eigenvalue and the states their eigenvector lives on.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -164,8 +164,3 @@ def summarize(checks: list[RuleCheck]) -> dict:
         "plain_failures": plain,
         "augmented_failures": aug,
     }
-
-
-def as_dict(check: RuleCheck) -> dict:  # pragma: no cover - alias kept small
-    """Alias of :meth:`RuleCheck.to_dict`."""
-    return asdict(check)

@@ -37,7 +37,6 @@ class Assembled:
 
     A_eq: sp.csr_matrix
     b_eq: np.ndarray
-    row_scale: np.ndarray
     q: np.ndarray
     q0: float
     n_dec: int
@@ -99,7 +98,7 @@ def assemble(prog) -> Assembled:
         if prog.sense == "max":
             q, q0 = -q, -q0
     return Assembled(
-        sp.csr_matrix(A_eq), b_eq, scale, q, q0, n_dec, t_offsets, blocks, time.perf_counter() - t0
+        sp.csr_matrix(A_eq), b_eq, q, q0, n_dec, t_offsets, blocks, time.perf_counter() - t0
     )
 
 
