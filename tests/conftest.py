@@ -35,6 +35,27 @@ def pendulum_like() -> StochasticSystem:
     )
 
 
+def small_pendulum() -> StochasticSystem:
+    """A 2-state damped pendulum for the reduced end-to-end synthesis: one sector
+    atom (sin p / p, 2 rules), matched actuator fault, sensor fault on the angle,
+    multiplicative noise and jumps on the rate."""
+    p, q = ca.SX.sym("p"), ca.SX.sym("q")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    return StochasticSystem(
+        name="small-pendulum",
+        states=ca.vertcat(p, q),
+        inputs=u,
+        actuator_fault=fa,
+        sensor_fault=fs,
+        drift=ca.vertcat(q, -2.0 * ca.sin(p) - 0.5 * q + u + fa),
+        diffusion=ca.vertcat(0, 0.02 * q),
+        jump=ca.vertcat(0, 0.05 * q),
+        output=p + fs,
+        jump_intensity=0.1,
+        region={"p": (-1.0, 1.0)},
+    )
+
+
 @pytest.fixture(scope="session")
 def agv_system():
     return agv()

@@ -35,6 +35,30 @@ def _cmd_model(args) -> int:
     return 0
 
 
+def _cmd_design(args) -> int:
+    from .design import design, write_design_json
+    from .design_parameters import DesignParameters
+    from .fuzzy_model import polynomial_fuzzy_model
+
+    system = _load_system(args.system)
+    _log(f"[design] building the {args.mode} fuzzy model of {system.name} ...")
+    fm = polynomial_fuzzy_model(system, mode=args.mode, reduction=args.reduction)
+    options = {"rho": None if args.min_rho else args.rho, "gain_scheduling": args.gains}
+    if args.scales:
+        options["scales"] = tuple(args.scales)
+    if args.samples is not None:
+        options["verification_samples"] = args.samples
+    d = design(fm, DesignParameters(**options), log=_log)
+    path = write_design_json(d, args.out)
+    print(
+        f"design verified: ρ = {d.rho:.4g} ({'minimised' if args.min_rho else 'prescribed'}), "
+        f"sampled check max eigenvalue {d.check.max_eigenvalue:.3e} at {d.check.samples} points, "
+        f"{d.timings['total']:.1f} s"
+    )
+    print(f"wrote {path}")
+    return 0
+
+
 def _cmd_agv(args) -> int:
     from .model_report import build_model_stage, model_summary, write_model_json
 
@@ -76,6 +100,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--out", help="write model.json here")
     m.set_defaults(func=_cmd_model)
+    d = sub.add_parser("design", help="two-step SOS design of the observer-based controller")
+    d.add_argument("system", help=f"built-in model ({', '.join(_MODELS)})")
+    group = d.add_mutually_exclusive_group()
+    group.add_argument("--rho", type=float, default=1.2, help="prescribed ρ (default 1.2)")
+    group.add_argument("--min-rho", action="store_true", help="minimise ρ instead")
+    d.add_argument("--out", default="results/design.json", help="design.json path")
+    d.add_argument("--mode", choices=("sector", "operating-points"), default="operating-points")
+    d.add_argument("--reduction", choices=("box", "simplex"), default="simplex")
+    d.add_argument("--gains", choices=("pdc", "common"), default="common")
+    d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
+    d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
+    d.set_defaults(func=_cmd_design)
+
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
     a.add_argument("--out", default="results", help="output directory (default: results/)")
     a.set_defaults(func=_cmd_agv)

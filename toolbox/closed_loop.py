@@ -30,6 +30,8 @@ def disturbance_matrices(n: int, n_fa: int, n_fs: int, m: int) -> tuple[np.ndarr
 def closed_loop_blocks(Ai, Bi, Ci, Aj, Bj, Cj, Lj, K1, K2, Ar, Br, D1, D2, Hi=None, Oi=None):
     """The matrices Ã_ij, D̃_j, H̃_i, Õ_i of (19).
 
+    Every argument may carry leading batch dimensions (broadcast together).
+
     Returns
     -------
     A_tilde : ndarray (3N, 3N)
@@ -40,26 +42,29 @@ def closed_loop_blocks(Ai, Bi, Ci, Aj, Bj, Cj, Lj, K1, K2, Ar, Br, D1, D2, Hi=No
     H_tilde, O_tilde : ndarray (3N, 3N)
         ``H̄_i`` (``Ō_i``) in the x̄ and e rows of the x̄ column; zeros if not given.
     """
-    N = Ai.shape[0]
+    Ai, Bi, Aj, Bj, Lj, K1, K2 = (np.asarray(m, dtype=float) for m in (Ai, Bi, Aj, Bj, Lj, K1, K2))
+    Ci, Cj = np.asarray(Ci, dtype=float), np.asarray(Cj, dtype=float)
+    N = Ai.shape[-1]
+    batch = np.broadcast_shapes(*(m.shape[:-2] for m in (Ai, Bi, Ci, Aj, Bj, Cj, Lj, K1, K2)))
     dB = Bi - Bj
-    A = np.zeros((3 * N, 3 * N))
-    A[:N, :N] = Ar
-    A[N : 2 * N, :N] = Bi @ (K2 - K1)
-    A[N : 2 * N, N : 2 * N] = Ai + Bi @ K1
-    A[N : 2 * N, 2 * N :] = -Bi @ K1
-    A[2 * N :, :N] = dB @ (K2 - K1)
-    A[2 * N :, N : 2 * N] = Ai - Aj - Lj @ (Ci - Cj) + dB @ K1
-    A[2 * N :, 2 * N :] = Aj - Lj @ Cj - dB @ K1
+    A = np.zeros((*batch, 3 * N, 3 * N))
+    A[..., :N, :N] = Ar
+    A[..., N : 2 * N, :N] = Bi @ (K2 - K1)
+    A[..., N : 2 * N, N : 2 * N] = Ai + Bi @ K1
+    A[..., N : 2 * N, 2 * N :] = -Bi @ K1
+    A[..., 2 * N :, :N] = dB @ (K2 - K1)
+    A[..., 2 * N :, N : 2 * N] = Ai - Aj - Lj @ (Ci - Cj) + dB @ K1
+    A[..., 2 * N :, 2 * N :] = Aj - Lj @ Cj - dB @ K1
     nv, nr = D1.shape[1], Br.shape[1]
-    D = np.zeros((3 * N, nv + nr))
-    D[:N, nv:] = Br
-    D[N : 2 * N, :nv] = D1
-    D[2 * N :, :nv] = D1 - Lj @ D2
+    D = np.zeros((*batch, 3 * N, nv + nr))
+    D[..., :N, nv:] = Br
+    D[..., N : 2 * N, :nv] = D1
+    D[..., 2 * N :, :nv] = D1 - Lj @ D2
     out = [A, D]
     for M in (Hi, Oi):
-        T = np.zeros((3 * N, 3 * N))
+        T = np.zeros((*batch, 3 * N, 3 * N))
         if M is not None:
-            T[N : 2 * N, N : 2 * N] = M
-            T[2 * N :, N : 2 * N] = M
+            T[..., N : 2 * N, N : 2 * N] = M
+            T[..., 2 * N :, N : 2 * N] = M
         out.append(T)
     return tuple(out)

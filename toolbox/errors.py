@@ -12,15 +12,19 @@ __all__ = [
     "FactorizationError",
     "FuzzyModelError",
     "InfeasibleConstraintError",
+    "InfeasibleDesignError",
     "ModelError",
     "NonAffineError",
     "NonPolynomialError",
     "RegionError",
     "SOSError",
     "SchemaError",
+    "SolverFailureError",
+    "SynthesisError",
     "ToolboxError",
     "UnboundedAtomError",
     "UnknownIndeterminateError",
+    "UnverifiedDesignError",
 ]
 
 
@@ -74,3 +78,32 @@ class BilinearError(SOSError):
 
 class InfeasibleConstraintError(SOSError):
     """A constraint with no decision variables that is false as stated."""
+
+
+class SynthesisError(ToolboxError):
+    """The design (Steps I and II of Theorem 3) cannot be set up or did not succeed."""
+
+
+class InfeasibleDesignError(SynthesisError):
+    """The design conditions have no solution for the requested parameters.
+
+    Attributes
+    ----------
+    step : str
+        ``"I"`` or ``"II"``.
+    smallest_rho : float or None
+        The smallest feasible attenuation level, when it was computed.
+    """
+
+    def __init__(self, message: str, step: str = "", smallest_rho: float | None = None):
+        super().__init__(message)
+        self.step = step
+        self.smallest_rho = smallest_rho
+
+
+class SolverFailureError(SynthesisError):
+    """The conic solver stopped without a usable answer (numerical trouble, iteration limit)."""
+
+
+class UnverifiedDesignError(SynthesisError):
+    """A solution was returned but its certificate or the sampled check does not hold."""

@@ -85,24 +85,27 @@ class FaultModelSpec:
 
 
 def augment(A, B, G, C, S, Aa, As) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Augmented matrices ``Ā, B̄, C̄`` of (8) at one point.
+    """Augmented matrices ``Ā, B̄, C̄`` of (8), at one point or a batch of points.
 
     ``Ā = [[A, G T_a, 0], [0, A_a, 0], [0, 0, A_s]]``, ``B̄ = [B; 0; 0]``,
     ``C̄ = [C, 0, S T_s]`` with ``T_a = [I 0 … 0]`` (and ``T_s`` alike).
+    ``A, B, G, C, S`` may carry leading batch dimensions (shared by all five).
     """
-    A, B, G, C, S = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, G, C, S))
-    n = A.shape[0]
+    A, B, G, C, S = (np.asarray(m, dtype=float) for m in (A, B, G, C, S))
+    A, B, G, C, S = (m.reshape(1, 1) if m.ndim == 0 else m for m in (A, B, G, C, S))
+    batch = A.shape[:-2]
+    n, m_in, p = A.shape[-1], B.shape[-1], C.shape[-2]
     na, ns = Aa.shape[0], As.shape[0]
-    Ta = np.zeros((G.shape[1], na))
-    Ta[:, : G.shape[1]] = np.eye(G.shape[1])
-    Ts = np.zeros((S.shape[1], ns))
-    Ts[:, : S.shape[1]] = np.eye(S.shape[1])
+    nfa, nfs = G.shape[-1], S.shape[-1]
     N = n + na + ns
-    Abar = np.zeros((N, N))
-    Abar[:n, :n] = A
-    Abar[:n, n : n + na] = G @ Ta
-    Abar[n : n + na, n : n + na] = Aa
-    Abar[n + na :, n + na :] = As
-    Bbar = np.vstack([B, np.zeros((na + ns, B.shape[1]))])
-    Cbar = np.hstack([C, np.zeros((C.shape[0], na)), S @ Ts])
+    Abar = np.zeros((*batch, N, N))
+    Abar[..., :n, :n] = A
+    Abar[..., :n, n : n + nfa] = G  # G T_a: only the current fault sample enters
+    Abar[..., n : n + na, n : n + na] = Aa
+    Abar[..., n + na :, n + na :] = As
+    Bbar = np.zeros((*batch, N, m_in))
+    Bbar[..., :n, :] = B
+    Cbar = np.zeros((*batch, p, N))
+    Cbar[..., :n] = C
+    Cbar[..., n + na : n + na + nfs] = S
     return Abar, Bbar, Cbar

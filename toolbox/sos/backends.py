@@ -9,7 +9,9 @@ non-negative cone (1×1 Gram blocks) and one PSD-triangle cone per larger
 block. Equation rows are scaled to unit max-norm, since coefficients of very
 different magnitude are normal in control problems.
 
-Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly;
+Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly,
+``"scs"`` to SCS (first order: for many large LMIs, where an interior-point
+KKT system with one dense block per PSD cone does not fit in memory);
 ``"cvxpy-clarabel"`` and ``"cvxpy-scs"`` rebuild the same problem in cvxpy.
 """
 
@@ -187,6 +189,64 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
     )
 
 
+def _scs_order(data: Assembled, n_zero: int) -> tuple[np.ndarray, dict]:
+    """Row order and cone dict for SCS: zero rows, then 1×1 blocks, then PSD blocks.
+
+    SCS stores a PSD block as the lower triangle by columns, i.e. the upper
+    triangle by rows, while our t follows Clarabel's upper triangle by columns.
+    """
+    rows_l, rows_s, sizes = [], [], []
+    for off, m in data.blocks:
+        start = n_zero + off - data.n_dec
+        if m == 1:
+            rows_l.append(np.array([start]))
+            continue
+        pairs = svec_pairs(m)
+        rows_s.append(start + np.lexsort((pairs[:, 1], pairs[:, 0])))
+        sizes.append(int(m))
+    order = np.concatenate([np.arange(n_zero), *rows_l, *rows_s]).astype(np.int64)
+    return order, {"z": int(n_zero), "l": len(rows_l), "s": sizes}
+
+
+def _solve_scs(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
+    import scs
+
+    form = full_form(data)
+    order, cone = _scs_order(data, form.n_zero)
+    A = form.A.tocsr()[order].tocsc()
+    b = form.b[order]
+    opts = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 20000, "verbose": bool(verbose)}
+    opts.update(settings)
+    t0 = time.perf_counter()
+    sol = scs.SCS({"A": A, "b": b, "c": form.q}, cone, **opts).solve()
+    seconds = time.perf_counter() - t0
+    raw = str(sol["info"]["status"])
+    status = {
+        "solved": "optimal",
+        "solved_inaccurate": "inaccurate",
+        "infeasible": "infeasible",
+        "infeasible_inaccurate": "infeasible",
+        "unbounded": "unbounded",
+        "unbounded_inaccurate": "unbounded",
+    }.get(raw, "failed")
+    x = form.R @ np.asarray(sol["x"], dtype=float) + form.r0
+    obj = float(data.q @ x) + data.q0 if status in ("optimal", "inaccurate") else None
+    if obj is not None and prog.sense == "max":
+        obj = -obj
+    return SOSResult(
+        prog=prog,
+        data=data,
+        backend="scs",
+        status=status,
+        solver_status=raw,
+        x=x,
+        objective=obj,
+        solve_seconds=seconds,
+        iterations=int(sol["info"]["iter"]),
+        infeasibility=None,
+    )
+
+
 def _check_farkas(A: sp.csc_matrix, b: np.ndarray, z: np.ndarray, n_eq: int, blocks) -> dict:
     """Check Clarabel's primal infeasibility certificate: Aᵀz = 0, bᵀz < 0, z ∈ K*."""
     bz = float(b @ z)
@@ -275,8 +335,10 @@ def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **sett
     data = assemble(prog)
     if backend == "clarabel":
         return _solve_clarabel(prog, data, verbose, settings)
+    if backend == "scs":
+        return _solve_scs(prog, data, verbose, settings)
     if backend == "cvxpy-clarabel":
         return _solve_cvxpy(prog, data, "CLARABEL", verbose, settings)
     if backend == "cvxpy-scs":
         return _solve_cvxpy(prog, data, "SCS", verbose, settings)
-    raise SOSError(f"unknown backend '{backend}'; use clarabel, cvxpy-clarabel or cvxpy-scs")
+    raise SOSError(f"unknown backend '{backend}'; use clarabel, scs, cvxpy-clarabel or cvxpy-scs")

@@ -1,0 +1,294 @@
+"""Design conditions (Theorem 3, s = 2), Steps I and II, sampled verification, design.json."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import small_pendulum
+
+from toolbox.conditions import (
+    Weights,
+    dissipation_matrix,
+    generator_value,
+    performance_weight,
+    step1_matrix,
+)
+from toolbox.design import (
+    design,
+    design_document,
+    fault_mode_diagnostics,
+    load_design_json,
+    write_design_json,
+)
+from toolbox.design_parameters import DesignParameters
+from toolbox.errors import InfeasibleDesignError, SchemaError, SOSError, SynthesisError
+from toolbox.fuzzy_model import polynomial_fuzzy_model
+from toolbox.sos import AffinePoly, SOSProgram
+from toolbox.sos.affine import affine_from_function
+from toolbox.verification import sampled_check
+from toolbox.vertices import scheduling_corners, scheduling_variables
+
+
+def _random_case(rng, n=2, n_fa=3, n_fs=3, m=1, p=1):
+    N = n + n_fa + n_fs
+    plant = {
+        "A": rng.standard_normal((N, N)),
+        "B": rng.standard_normal((N, m)),
+        "C": rng.standard_normal((p, N)),
+        "H": np.diag(rng.uniform(0, 0.2, N)),
+        "O": np.diag(rng.uniform(0, 0.2, N)),
+    }
+    gains = {
+        "K1": rng.standard_normal((m, N)),
+        "K2": rng.standard_normal((m, N)),
+        "L": rng.standard_normal((N, p)),
+    }
+
+    def spd(k):
+        X = rng.standard_normal((k, k))
+        return X @ X.T + k * np.eye(k)
+
+    lyap = {"P1": spd(N), "P3": spd(N), "c": 2.5, "Y": np.linalg.inv(spd(N))}
+    D1 = np.hstack([np.eye(N), np.zeros((N, p))])
+    D2 = np.hstack([np.zeros((p, N)), np.eye(p)])
+    w = Weights(
+        Q=performance_weight(np.diag(rng.uniform(0.5, 2, n)), 2 * np.eye(N), N),
+        R=np.diag(rng.uniform(0.01, 1, m)),
+        Ar=-np.diag(rng.uniform(0.5, 3, N)),
+        Br=np.vstack([np.eye(n), np.zeros((N - n, n))]),
+        D1=D1,
+        D2=D2,
+        jump_intensity=0.3,
+    )
+    return plant, gains, lyap, w
+
+
+def _reduced_form(G, w):
+    """Eliminate the u block of Γ (Schur complement) → the quadratic form on [x̃; ṽ]."""
+    a, b = 3 * w.N, 3 * w.N + w.R.shape[0]
+    keep = np.r_[0:a, b : G.shape[0]]
+    Gu = G[a:b, a:b]
+    return G[np.ix_(keep, keep)] - G[np.ix_(keep, range(a, b))] @ np.linalg.solve(
+        Gu, G[np.ix_(range(a, b), keep)]
+    )
+
+
+def test_dissipation_matrix_is_the_ito_levy_generator():
+    rng = np.random.default_rng(1)
+    plant, gains, lyap, w = _random_case(rng)
+    rho = 1.7
+    W = _reduced_form(dissipation_matrix(plant, gains, lyap, w, rho), w)
+    for _ in range(20):
+        xt = rng.standard_normal(3 * w.N)
+        vt = rng.standard_normal(w.n_disturbance)
+        z = np.concatenate([xt, vt])
+        direct = generator_value(plant, gains, lyap, w, rho, xt, vt)
+        assert z @ W @ z == pytest.approx(direct, rel=1e-10, abs=1e-9)
+
+
+def test_observer_change_of_variables_is_exact():
+    rng = np.random.default_rng(2)
+    plant, gains, lyap, w = _random_case(rng)
+    with_n4 = {"K1": gains["K1"], "K2": gains["K2"], "N4": lyap["P3"] @ gains["L"]}
+    a = dissipation_matrix(plant, gains, lyap, w, 0.9)
+    b = dissipation_matrix(plant, with_n4, lyap, w, 0.9)
+    np.testing.assert_allclose(a, b, atol=1e-10)
+
+
+def test_step1_matrix_is_the_congruent_state_feedback_condition():
+    rng = np.random.default_rng(3)
+    N, m = 6, 2
+    A, B = rng.standard_normal((N, N)), rng.standard_normal((N, m))
+    X = rng.standard_normal((N, N))
+    P2 = X @ X.T + np.eye(N)
+    N1 = rng.standard_normal((m, N))
+    K1, Y = N1 @ np.linalg.inv(P2), np.linalg.inv(P2)
+    ups = step1_matrix(A, B, P2, N1, 0.3)
+    theta2 = 0.5 * (Y @ (A + B @ K1) + (A + B @ K1).T @ Y) + 0.3 * Y
+    np.testing.assert_allclose(Y @ ups @ Y, theta2, atol=1e-10)
+
+
+def test_affine_from_function_reads_exact_coefficients_and_rejects_nonaffine():
+    prog = SOSProgram(["_"])
+    P = prog.new_symmetric(3, "P")
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -2.0, -3.0]])
+    F = affine_from_function(
+        lambda v: A.T @ v["P"] + v["P"] @ A + np.eye(3), {"P": P}, prog.n_dec, prog.n
+    )
+    direct = AffinePoly.constant(A.T, 1) @ P + P @ AffinePoly.constant(A, 1) + np.eye(3)
+    d = np.random.default_rng(0).standard_normal(prog.n_dec)
+    np.testing.assert_allclose(F.coefficients(d)[(0,)], direct.coefficients(d)[(0,)])
+    with pytest.raises(SOSError, match="not affine"):
+        affine_from_function(lambda v: v["P"] @ v["P"], {"P": P}, prog.n_dec, prog.n)
+
+
+def test_scs_backend_agrees_with_clarabel_on_an_lmi():
+    prog = SOSProgram(["_"])
+    P = prog.new_symmetric(3, "P")
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -2.0, -3.0]])
+    prog.add_psd(P - AffinePoly.identity(3, 1))
+    lyap = AffinePoly.constant(A.T, 1) @ P + P @ AffinePoly.constant(A, 1)
+    prog.add_psd(-lyap, margin=1e-3)
+    trace = P[0, 0] + P[1, 1] + P[2, 2]
+    prog.minimize(trace)
+    a = prog.solve(backend="clarabel").value(trace)
+    b = prog.solve(backend="scs").value(trace)
+    assert a == pytest.approx(b, rel=1e-5)
+
+
+# -- reduced end-to-end synthesis --------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_model():
+    return polynomial_fuzzy_model(small_pendulum())
+
+
+@pytest.fixture(scope="module")
+def small_params():
+    return DesignParameters(
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(100.0, 1000.0),
+        verification_samples=10_000,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def small_design(small_model, small_params):
+    return design(small_model, small_params, log=lambda *_: None)
+
+
+def test_reduced_synthesis_is_certified_and_verified(small_design):
+    d = small_design
+    assert d.step1.summary["certificate"]["holds"]
+    assert d.step2.summary["certificate"]["holds"]
+    assert d.step1.worst_vertex_eigenvalue < 0 and d.step2.worst_vertex_eigenvalue < 0
+    assert d.check.samples >= 10_000 and d.check.holds
+    assert np.isfinite(d.rho) and d.rho > 0
+    N = 2 + 3 + 3
+    assert d.gains["K1"].shape == (2, 1, N) and d.gains["L"].shape == (2, N, 1)
+
+
+@pytest.mark.parametrize("model_name", ["small", "agv"])
+def test_vertex_conditions_imply_the_blended_inequality(model_name, small_model, agv_simplex):
+    """Random gains and Lyapunov matrices; shift Γ by the worst vertex value s, so that the
+    imposed conditions (Γ_kk ⪯ sI, Γ_ij + Γ_ji ⪯ 2sI at every scheduling corner) hold
+    with equality at worst. The blended Γ at random points and memberships must then
+    stay ⪯ sI: this exercises the PDC relaxation and the corner enumeration."""
+    from toolbox.design import _weights
+    from toolbox.vertices import augmented_rules, corner_states
+
+    fm = small_model if model_name == "small" else agv_simplex
+    params = DesignParameters(
+        scheduling_bounds={}
+        if model_name == "small"
+        else None or {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)},
+        Q_T=[2.0, 1.0] if model_name == "small" else DesignParameters().Q_T,
+    )
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, params.scheduling_bounds)
+    faults = params.leaky_faults
+    rules = augmented_rules(fm, faults, corner_states(fm, variables, corners))
+    n_rules, V, N, m = rules.B.shape
+    p = rules.C.shape[2]
+    w = _weights(fm, params, N, rules.n_fa, rules.n_fs)
+    rng = np.random.default_rng(7)
+    gains = {
+        "K1": 0.3 * rng.standard_normal((n_rules, m, N)),
+        "K2": 0.3 * rng.standard_normal((n_rules, m, N)),
+        "L": 0.3 * rng.standard_normal((n_rules, N, p)),
+    }
+    X = rng.standard_normal((3, N, N))
+    spd = X @ np.swapaxes(X, 1, 2) + N * np.eye(N)
+    lyap = {"P1": spd[0], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2])}
+    rho = 2.0
+
+    def gam(i, j, v):
+        plant = {k: getattr(rules, k)[i, v] for k in "ABCHO"}
+        return dissipation_matrix(plant, {k: gains[k][j] for k in gains}, lyap, w, rho)
+
+    s = -np.inf
+    for v in range(V):
+        for i in range(n_rules):
+            s = max(s, np.linalg.eigvalsh(gam(i, i, v)).max())
+            for j in range(i + 1, n_rules):
+                s = max(s, 0.5 * np.linalg.eigvalsh(gam(i, j, v) + gam(j, i, v)).max())
+    check = sampled_check(fm, faults, gains, lyap, w, rho, params.scheduling_bounds, 4000, seed=3)
+    assert check.max_eigenvalue <= s + 1e-9 * abs(s)
+    # and the bound is not vacuous: some sample comes within 50 % of it
+    assert check.max_eigenvalue > s - 0.5 * abs(s)
+
+
+def test_wrong_gains_fail_the_sampled_check(small_design, small_model):
+    d = small_design
+    from toolbox.design import _weights
+
+    w = _weights(small_model, d.parameters, 8, 3, 3)
+    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    bad = dict(d.gains, L=-d.gains["L"])  # an observer that amplifies the output error
+    check = sampled_check(small_model, d.parameters.leaky_faults, bad, lyap, w, d.rho, {}, 500)
+    assert not check.holds and check.max_eigenvalue > 0
+
+
+def test_prescribed_rho_below_the_minimum_reports_the_smallest(
+    small_design, small_model, small_params
+):
+    with pytest.raises(InfeasibleDesignError) as err:
+        design(small_model, replace(small_params, rho=0.5 * small_design.rho), log=lambda *_: None)
+    assert err.value.step == "II"
+    assert err.value.smallest_rho == pytest.approx(small_design.rho, rel=1e-3)
+    assert "smallest feasible ρ" in str(err.value)
+
+
+def test_prescribed_rho_above_the_minimum_is_feasible(small_design, small_model, small_params):
+    rho = 1.5 * small_design.rho
+    d = design(
+        small_model, replace(small_params, rho=rho, verification_samples=2000), log=lambda *_: None
+    )
+    assert d.rho == rho and d.check.holds
+
+
+def test_marginal_fault_modes_without_leak_are_explained():
+    with pytest.raises(SynthesisError, match=r"singular.*fault_leak"):
+        fault_mode_diagnostics(DesignParameters().faults, leak=1.0)
+    info = fault_mode_diagnostics(DesignParameters().faults, leak=0.95)
+    assert abs(info["actuator"]["slowest_mode"]) < 1e-9
+    assert info["actuator"]["slowest_mode_with_leak"] < -0.1
+
+
+def test_unbounded_scheduling_variables_are_reported(agv_simplex):
+    variables = scheduling_variables(agv_simplex)
+    assert set(variables) == {"Vy", "Vtheta"}
+    with pytest.raises(SynthesisError, match="Vy"):
+        scheduling_corners(variables, {})
+    assert scheduling_corners(variables, {"Vy": (-1, 1), "Vtheta": (-2, 2)}).shape == (4, 2)
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(SynthesisError, match="lyapunov_degree"):
+        DesignParameters(lyapunov_degree=4)
+    with pytest.raises(SynthesisError, match="gain_scheduling"):
+        DesignParameters(gain_scheduling="fuzzy")
+    with pytest.raises(SynthesisError, match="rho"):
+        DesignParameters(rho=-1.0)
+
+
+def test_design_json_round_trip_and_schema_errors(small_design, tmp_path):
+    path = write_design_json(small_design, tmp_path / "design.json")
+    data = load_design_json(path)
+    np.testing.assert_allclose(data["gains"]["K1"], small_design.gains["K1"])
+    assert data["model"]["hash"] == small_design.model_hash
+    assert data["verification"]["samples"] >= 10_000
+    doc = design_document(small_design)
+    for mutate, message in (
+        (lambda d: d.update(schema="other"), "schema"),
+        (lambda d: d.pop("gains"), "missing"),
+        (lambda d: d["verification"].update(holds=False), "does not hold"),
+        (lambda d: d["gains"].update(L=[[1.0]]), "shape"),
+    ):
+        bad = json.loads(json.dumps(doc, default=lambda o: o.tolist()))
+        mutate(bad)
+        p = tmp_path / "bad.json"
+        p.write_text(json.dumps(bad))
+        with pytest.raises(SchemaError, match=message):
+            load_design_json(p)

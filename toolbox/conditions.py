@@ -1,0 +1,244 @@
+"""The matrix inequalities of Theorem 3 for s = 2, written once in numpy.
+
+These functions are the single source of the design conditions: the SOS
+programs of Steps I and II extract their (affine) coefficients from them, the
+tests check them against the Itô–Lévy generator, and the sampled verification
+evaluates them at blended matrices. Every argument may carry leading batch
+dimensions.
+
+With s = 2 the homogeneous Lyapunov function (26) is quadratic,
+``V = ½ x̃ᵀ P̄ x̃`` with constant ``P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃)`` (27); ``c > 0``
+is the free scale on the fixed Step-I block (``adj P̄₂ = det P̄₂ · P̄₂⁻¹``).
+For the closed loop (19) with rule pair (i, j) the dissipation inequality
+``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` (20), with ``zᵀz = x̃ᵀQ̃x̃ + uᵀRu``, is the matrix
+inequality ``Γ_ij ⪯ 0`` of :func:`dissipation_matrix` (the Schur form (30)).
+See ``docs/synthesis.md`` for the derivation and how it differs from the
+printed (29)–(35).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Weights",
+    "dissipation_matrix",
+    "generator_value",
+    "performance_weight",
+    "step1_matrix",
+]
+
+
+def _he(X: np.ndarray) -> np.ndarray:
+    """``X + Xᵀ`` over the last two axes."""
+    return X + np.swapaxes(X, -1, -2)
+
+
+def _t(X: np.ndarray) -> np.ndarray:
+    return np.swapaxes(X, -1, -2)
+
+
+def step1_matrix(A, B, P2, N1, kappa: float) -> np.ndarray:
+    """Step I matrix ``Υ_ij = ½ He(Ā_i P̄₂ + B̄_i N_{j,1}) + κ P̄₂`` of (31)–(32), s = 2.
+
+    ``Υ_ij ⪯ 0`` is ``Θ²_ij ⪯ 0`` of (29) pre- and post-multiplied by ``P̄₂``
+    with ``N_{j,1} = K_{j,1} P̄₂``. ``κ`` collects the jump bound
+    ``λ((1+L_poi)^s − 1)/(s(s−1))`` and the decay rate asked of Step I.
+    """
+    return 0.5 * _he(A @ P2 + B @ N1) + kappa * P2
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Performance data of (15) and the reference model (12) in closed-loop coordinates.
+
+    Attributes
+    ----------
+    Q : ndarray (3N, 3N)
+        ``Q̃`` of (29): ``(x − x_r)ᵀQ_T(x − x_r) + eᵀQ_E e`` in ``x̃ = [x̄_r; x̄; e]``.
+    R : ndarray (m, m)
+        Input weight.
+    Ar, Br : ndarray
+        ``Ā_r``, ``B̄_r`` of (12).
+    D1, D2 : ndarray
+        Disturbance matrices of (8).
+    jump_intensity : float
+        Poisson intensity λ.
+    """
+
+    Q: np.ndarray
+    R: np.ndarray
+    Ar: np.ndarray
+    Br: np.ndarray
+    D1: np.ndarray
+    D2: np.ndarray
+    jump_intensity: float
+
+    @property
+    def N(self) -> int:
+        """Dimension of x̄."""
+        return self.Ar.shape[0]
+
+    @property
+    def n_disturbance(self) -> int:
+        """Dimension of ṽ = [v̄; r]."""
+        return self.D1.shape[1] + self.Br.shape[1]
+
+
+def performance_weight(Q_T: np.ndarray, Q_E: np.ndarray, N: int) -> np.ndarray:
+    """``Q̃`` of (29) for ``x̃ = [x̄_r; x̄; e]``: tracking on the first ``n`` entries, estimation on e.
+
+    Implements the numerator of (15): ``(x − x_r)ᵀQ_T(x − x_r) + (x̄ − x̂)ᵀQ_E(x̄ − x̂)``.
+    """
+    n = Q_T.shape[0]
+    T = np.zeros((N, N))
+    T[:n, :n] = Q_T
+    Q = np.zeros((3 * N, 3 * N))
+    Q[:N, :N] = T
+    Q[N : 2 * N, N : 2 * N] = T
+    Q[:N, N : 2 * N] = -T
+    Q[N : 2 * N, :N] = -T
+    Q[2 * N :, 2 * N :] = Q_E
+    return Q
+
+
+def _lyapunov(P1, c, Y, P3) -> np.ndarray:
+    """``P̄ = diag(P̄₁, c·Y, P̄₃)`` of (27), batched."""
+    P1, P3 = np.asarray(P1), np.asarray(P3)
+    c = np.asarray(c, dtype=float)[..., None, None]
+    cY = c * Y
+    N = Y.shape[-1]
+    batch = np.broadcast_shapes(P1.shape[:-2], P3.shape[:-2], cY.shape[:-2])
+    P = np.zeros((*batch, 3 * N, 3 * N))
+    P[..., :N, :N] = P1
+    P[..., N : 2 * N, N : 2 * N] = cY
+    P[..., 2 * N :, 2 * N :] = P3
+    return P
+
+
+def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
+    """``Ã``, ``D̃``, ``H̃``, ``Õ`` of the loop (8)+(10)+(12)+(14) with common memberships.
+
+    The x̄ rows are those of (19); the error rows are ``(Ā_i − L_j C̄_i) e``: with
+    the plant and observer scheduled at the same point, the terms of (19) in
+    ``Ā_i − Ā_j`` and ``B̄_i − B̄_j`` cancel in the blended loop (docs/synthesis.md).
+    """
+    N = w.N
+    batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in (Ai, Bi, Ci, K1, K2, L)))
+    A = np.zeros((*batch, 3 * N, 3 * N))
+    A[..., :N, :N] = w.Ar
+    A[..., N : 2 * N, :N] = Bi @ (K2 - K1)
+    A[..., N : 2 * N, N : 2 * N] = Ai + Bi @ K1
+    A[..., N : 2 * N, 2 * N :] = -(Bi @ K1)
+    A[..., 2 * N :, 2 * N :] = Ai - L @ Ci
+    nv = w.D1.shape[1]
+    D = np.zeros((*batch, 3 * N, w.n_disturbance))
+    D[..., :N, nv:] = w.Br
+    D[..., N : 2 * N, :nv] = w.D1
+    D[..., 2 * N :, :nv] = w.D1 - L @ w.D2
+    H = np.zeros((*np.shape(Hi)[:-2], 3 * N, 3 * N))
+    O = np.zeros_like(H)  # noqa: E741 - the paper's name
+    for T, M in ((H, Hi), (O, Oi)):
+        T[..., N : 2 * N, N : 2 * N] = M
+        T[..., 2 * N :, N : 2 * N] = M  # e = x̄ − x̂ inherits the plant's noise and jumps
+    return A, D, H, O
+
+
+def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) -> np.ndarray:
+    """``Γ_ij`` of (30)/(34): ``Γ_ij ⪯ 0`` gives ``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` for rule pair (i, j).
+
+    Parameters
+    ----------
+    plant : dict
+        ``A, B, C, H, O``: augmented matrices of rule i (8), or their blend.
+    gains : dict
+        ``K1, K2`` (controller (14)) and ``L`` (observer (10)) of rule j, or
+        their blend; ``N4 = P̄₃ L`` may be given instead of ``L`` (Step II's
+        linearising change of variables).
+    lyap : dict
+        ``P1, P3`` (symmetric), ``c`` (scale) and ``Y = P̄₂⁻¹``.
+    w : Weights
+    rho : float or ndarray
+        Attenuation level ρ.
+
+    Returns
+    -------
+    ndarray (..., 3N + m + n_ṽ, 3N + m + n_ṽ)
+        ``[[Θ, Mᵀ, ½P̄D̃], [M, −R⁻¹, 0], [½D̃ᵀP̄, 0, −ρI]]`` with
+        ``Θ = ½He(P̄Ã) + ½H̃ᵀP̄H̃ + (λ/2)(ÕᵀP̄ + P̄Õ + ÕᵀP̄Õ) + Q̃``.
+        The jump term is the exact increment of a quadratic V; the Schur blocks
+        carry ``uᵀRu`` and ``(1/4ρ)P̄D̃D̃ᵀP̄``.
+
+    Notes
+    -----
+    ``Γ`` is affine in every unknown of Step II (P̄₁, P̄₃, K_{j,2}, N_{j,4}, ρ)
+    when c, Y and K_{j,1} are fixed, and affine in the rule-i and rule-j data
+    separately except for the ``H̃ᵀP̄H̃`` and ``ÕᵀP̄Õ`` terms, which are convex in
+    them; so ``Σ h_i h_j Γ_ij`` bounds the blended Γ from above (Lemma 2).
+    """
+    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    N = w.N
+    if "N4" in gains:
+        L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
+        A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+            plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+            gains["K1"], gains["K2"], L_eff, w,
+        )  # fmt: skip
+        PA = P @ A
+        PD = P @ D
+        # P̄₃ L_j C̄_i and P̄₃ L_j D₂ enter through N_{j,4} = P̄₃ L_j
+        PA[..., 2 * N :, 2 * N :] -= gains["N4"] @ plant["C"]
+        PD[..., 2 * N :, : w.D1.shape[1]] -= gains["N4"] @ w.D2
+    else:
+        A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+            plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+            gains["K1"], gains["K2"], gains["L"], w,
+        )  # fmt: skip
+        PA, PD = P @ A, P @ D
+    lam = w.jump_intensity
+    PO = P @ O
+    theta = 0.5 * _he(PA) + 0.5 * _t(H) @ P @ H + 0.5 * lam * (_he(PO) + _t(O) @ P @ O) + w.Q
+    K1, K2 = np.asarray(gains["K1"]), np.asarray(gains["K2"])
+    M = np.concatenate(np.broadcast_arrays(K2 - K1, K1, -K1), axis=-1)
+    m, nd = w.R.shape[0], w.n_disturbance
+    size = 3 * N + m + nd
+    batch = np.broadcast_shapes(theta.shape[:-2], M.shape[:-2], PD.shape[:-2], np.shape(rho))
+    G = np.zeros((*batch, size, size))
+    a, b = 3 * N, 3 * N + m
+    G[..., :a, :a] = theta
+    G[..., a:b, :a] = M
+    G[..., :a, a:b] = _t(M)
+    G[..., a:b, a:b] = -np.linalg.inv(w.R)
+    G[..., :a, b:] = 0.5 * PD
+    G[..., b:, :a] = 0.5 * _t(PD)
+    G[..., b:, b:] = -np.asarray(rho, dtype=float)[..., None, None] * np.eye(nd)
+    return G
+
+
+def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
+    """``LV + zᵀz − ρ ṽᵀṽ`` evaluated directly from the closed-loop vector fields (20)-(21).
+
+    Independent of :func:`dissipation_matrix` (used to test it): drift, diffusion
+    and jump of (19) are applied to ``x̃`` and ``ṽ``, and the Itô–Lévy formula
+    for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term.
+    """
+    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+        plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+        gains["K1"], gains["K2"], gains["L"], w,
+    )  # fmt: skip
+    drift = A @ xt + D @ vt
+    diffusion = H @ xt
+    jump = O @ xt
+    V = 0.5 * xt @ P @ xt
+    LV = (
+        (P @ xt) @ drift
+        + 0.5 * diffusion @ P @ diffusion
+        + w.jump_intensity * (0.5 * (xt + jump) @ P @ (xt + jump) - V)
+    )
+    K1, K2 = gains["K1"], gains["K2"]
+    N = w.N
+    u = (K2 - K1) @ xt[:N] + K1 @ (xt[N : 2 * N] - xt[2 * N :])
+    return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt

@@ -1,0 +1,337 @@
+"""The two-step robust H∞ observer-based fault-tolerant tracking design (Theorem 3).
+
+:func:`design` runs the whole procedure with progress lines: diagnostics of
+the fault modes and of every vertex model, Step I (31)–(32), Step II (33)–(35)
+over the free scale c, the sampled check of the blended inequality (25)/(30),
+and returns a :class:`Design`. :func:`write_design_json` and
+:func:`load_design_json` store it (schema ``spfs.design`` v1,
+``docs/design-json.md``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .artefacts import atomic_write_json, load_artefact
+from .closed_loop import disturbance_matrices
+from .conditions import Weights, performance_weight
+from .design_parameters import DesignParameters
+from .errors import InfeasibleDesignError, SchemaError, SynthesisError, UnverifiedDesignError
+from .faults import FaultModelSpec, smoothed_fault_matrix
+from .fuzzy_model import FuzzyModel
+from .lipschitz import lipschitz_constants
+from .reference import extended_reference
+from .step1 import Step1Result, solve_step1
+from .step2 import Step2Result, solve_step2
+from .structure import structural_checks, summarize
+from .verification import SampledCheck, sampled_check
+from .vertices import augmented_rules, corner_states, scheduling_corners, scheduling_variables
+
+__all__ = [
+    "DESIGN_SCHEMA",
+    "DESIGN_SCHEMA_VERSION",
+    "Design",
+    "design",
+    "fault_mode_diagnostics",
+    "load_design_json",
+    "write_design_json",
+]
+
+DESIGN_SCHEMA = "spfs.design"
+DESIGN_SCHEMA_VERSION = 1
+
+
+def fault_mode_diagnostics(faults: FaultModelSpec, leak: float) -> dict:
+    """Explain the smoothed fault modes (6)-(7) before any solve.
+
+    With Σα = 1 each row of A_a sums to zero, so A_a·1 = 0: the constant-fault
+    mode is marginal, and no input reaches it. Step I needs every mode of
+    Ā_i + B̄_i K to decay, so it is infeasible as printed. The leak multiplies
+    α and β by ``leak`` < 1.
+
+    Raises
+    ------
+    SynthesisError
+        When a sum equals 1 and no leak is configured.
+    """
+    out = {}
+    for name, coeffs, fn in (
+        ("actuator", faults.alpha, faults.actuator_matrix),
+        ("sensor", faults.beta, faults.sensor_matrix),
+    ):
+        total = float(sum(coeffs))
+        eig = np.linalg.eigvals(fn(1))
+        out[name] = {"sum": total, "slowest_mode": float(eig.real.max())}
+        if abs(total - 1.0) < 1e-12 and leak >= 1.0:
+            raise SynthesisError(
+                f"the {name} fault model has Σ coefficients = 1, so its matrix is singular "
+                f"(eigenvalue {eig.real.max():.2e}): the constant-fault mode is marginal and "
+                "uncontrollable from u, and Step I cannot make it decay. Set fault_leak < 1 "
+                "(e.g. 0.95; docs/synthesis.md explains why fault estimation and compensation "
+                "are kept)."
+            )
+        leaky = np.linalg.eigvals(smoothed_fault_matrix([leak * a for a in coeffs], faults.h))
+        out[name]["slowest_mode_with_leak"] = float(leaky.real.max())
+    return out
+
+
+@dataclass
+class Design:
+    """A verified design: gains, Lyapunov data, certificates and the sampled check."""
+
+    parameters: DesignParameters
+    model_hash: str
+    fuzzy: FuzzyModel
+    scheduling: dict
+    diagnostics: dict
+    step1: Step1Result
+    step2: Step2Result
+    check: SampledCheck
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def rho(self) -> float:
+        """Attenuation level achieved (the minimum found, or the prescribed one)."""
+        return self.step2.rho
+
+    @property
+    def gains(self) -> dict[str, np.ndarray]:
+        """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)``."""
+        return {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}
+
+
+def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
+    sysm = fm.system
+    mats = params.matrices(sysm.n_states, N, sysm.n_inputs, n_fa, n_fs)
+    ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+    D1, D2 = disturbance_matrices(sysm.n_states, n_fa, n_fs, sysm.n_outputs)
+    return Weights(
+        Q=performance_weight(mats["Q_T"], mats["Q_E"], N),
+        R=mats["R"],
+        Ar=ref.A,
+        Br=ref.B,
+        D1=D1,
+        D2=D2,
+        jump_intensity=float(sysm.jump_intensity),
+    )
+
+
+def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) -> Design:
+    """Run the two-step design of Theorem 3 and verify it.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        Polynomial fuzzy model (2) of the plant.
+    params : DesignParameters, optional
+        Defaults: the paper's values for the AGV.
+    log : callable
+        Receives one progress line per step.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    SynthesisError
+        Marginal fault modes without a remedy, an augmented vertex model that is
+        not stabilisable/detectable, or a bad scheduling box.
+    InfeasibleDesignError
+        Step I or Step II has no solution (with the smallest feasible ρ when
+        a prescribed ρ fails and the minimum could be computed).
+    SolverFailureError
+        The solver stopped without an answer.
+    UnverifiedDesignError
+        A certificate or the sampled check fails.
+    """
+    params = params or DesignParameters()
+    times: dict[str, float] = {}
+    t_all = time.perf_counter()
+    sysm = fm.system
+    faults = params.leaky_faults
+    log(f"[design] {sysm.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
+    diag = {"fault_modes": fault_mode_diagnostics(params.faults, params.fault_leak)}
+    for k, v in diag["fault_modes"].items():
+        log(
+            f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
+            f" → {v['slowest_mode_with_leak']:+.3f} with leak {params.fault_leak}"
+        )
+    checks = summarize(structural_checks(fm, faults))
+    diag["pbh"] = checks
+    if checks["augmented_ok"] < checks["rules"]:
+        raise SynthesisError(
+            "the augmented system (8) fails the PBH test at some vertex: "
+            + "; ".join(checks["augmented_failures"][:3])
+        )
+    log(f"[design] PBH: all {checks['rules']} augmented vertex models stabilisable and detectable")
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, params.scheduling_bounds)
+    rules = augmented_rules(fm, faults, corner_states(fm, variables, corners))
+    L_poi = lipschitz_constants(sysm)["o"].upper
+    kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
+    log(
+        f"[design] scheduling {list(variables)} on {params.scheduling_bounds}: "
+        f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
+    )
+    t = time.perf_counter()
+    log("[design] Step I (31)-(32) ...")
+    s1 = solve_step1(rules, kappa, params.gain_scheduling, params.margin, params.backend_step1)
+    times["step1"] = time.perf_counter() - t
+    log(
+        f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
+        f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
+    )
+    N = rules.n_aug
+    weights = _weights(fm, params, N, rules.n_fa, rules.n_fs)
+    t = time.perf_counter()
+    s2 = _step2_over_scales(rules, s1, weights, params, log)
+    times["step2"] = time.perf_counter() - t
+    t = time.perf_counter()
+    log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
+    lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
+    gains = {"K1": s1.K1, "K2": s2.K2, "L": s2.L}
+    check = sampled_check(
+        fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
+        samples=params.verification_samples, seed=params.seed,
+    )  # fmt: skip
+    times["verification"] = time.perf_counter() - t
+    log(
+        f"[design] sampled check: max eigenvalue {check.max_eigenvalue:.3e} "
+        f"(tolerance {check.tolerance:.1e}) → {'holds' if check.holds else 'FAILS'}"
+    )
+    if not check.holds:
+        raise UnverifiedDesignError(
+            f"the blended inequality (30) fails at {check.worst_point} "
+            f"({check.worst_memberships} memberships): max eigenvalue {check.max_eigenvalue:.3e}"
+        )
+    times["total"] = time.perf_counter() - t_all
+    scheduling = {"variables": list(variables), "corners": corners.tolist()}
+    return Design(params, sysm.hash(), fm, scheduling, diag, s1, s2, check, times)
+
+
+def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Step2Result:
+    """Step II at each scale c; the best feasible one (smallest ρ, or the first at a fixed ρ)."""
+    best: Step2Result | None = None
+    for c in params.scales:
+        log(f"[design] Step II (33)-(35) at c = {c:g} ...")
+        r = solve_step2(
+            rules, s1, weights, c, params.rho, params.gain_scheduling, params.margin,
+            params.backend_step2,
+        )  # fmt: skip
+        state = f"ρ = {r.rho:.4g}" if r.feasible else "infeasible"
+        log(
+            f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})"
+        )
+        if r.feasible and (best is None or r.rho < best.rho):
+            best = r
+            if params.rho is not None:
+                break
+    if best is None:
+        smallest = None
+        if params.rho is not None:
+            log("[design] prescribed ρ infeasible at every scale; computing the smallest ρ ...")
+            try:
+                alt = _step2_over_scales(
+                    rules, s1, weights, _replace(params, rho=None), lambda *_: None
+                )
+                smallest = alt.rho
+            except InfeasibleDesignError:
+                smallest = None
+        msg = "Step II is infeasible at every scale c tried"
+        if params.rho is not None:
+            msg += f" for ρ = {params.rho:g}"
+            msg += (
+                f"; the smallest feasible ρ found is {smallest:.4g}"
+                if smallest is not None
+                else "; no ρ is feasible either"
+            )
+        raise InfeasibleDesignError(msg, step="II", smallest_rho=smallest)
+    return best
+
+
+def _replace(params: DesignParameters, **changes) -> DesignParameters:
+    from dataclasses import replace
+
+    return replace(params, **changes)
+
+
+def design_document(d: Design) -> dict[str, Any]:
+    """The ``design.json`` document (schema in ``docs/design-json.md``)."""
+    fm = d.fuzzy
+    sysm = fm.system
+    return {
+        "schema": DESIGN_SCHEMA,
+        "schema_version": DESIGN_SCHEMA_VERSION,
+        "model": {
+            "name": sysm.name,
+            "hash": d.model_hash,
+            "mode": fm.mode,
+            "reduction": fm.reduction,
+            "rules": fm.n_rules,
+            "states": list(sysm.state_names),
+        },
+        "parameters": d.parameters.to_dict(),
+        "scheduling": d.scheduling,
+        "diagnostics": d.diagnostics,
+        "rho": d.rho,
+        "rho_mode": "prescribed" if d.parameters.rho is not None else "minimised",
+        "gains": {
+            "description": "constant coefficient per gain rule (degree-0 polynomials); "
+            "u = Σ_j h_j(x̂)[K1_j (x̂ − x̄_r) + K2_j x̄_r], observer gain Σ_j h_j(x̂) L_j",
+            "K1": d.step1.K1.tolist(),
+            "K2": d.step2.K2.tolist(),
+            "L": d.step2.L.tolist(),
+        },
+        "lyapunov": {
+            "P2": d.step1.P2.tolist(),
+            "P1": d.step2.P1.tolist(),
+            "P3": d.step2.P3.tolist(),
+            "c": d.step2.c,
+        },
+        "certificates": {
+            "step1": d.step1.summary,
+            "step1_worst_vertex_eigenvalue": d.step1.worst_vertex_eigenvalue,
+            "step2": d.step2.summary,
+            "step2_worst_vertex_eigenvalue": d.step2.worst_vertex_eigenvalue,
+        },
+        "verification": d.check.to_dict(),
+        "timings_seconds": {k: round(v, 3) for k, v in d.timings.items()},
+    }
+
+
+def write_design_json(d: Design, path: str | Path) -> Path:
+    """Write ``design.json`` atomically."""
+    return atomic_write_json(path, design_document(d))
+
+
+_REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification")
+
+
+def load_design_json(path: str | Path) -> dict[str, Any]:
+    """Load and validate a ``design.json``; gains come back as ndarrays.
+
+    Raises
+    ------
+    SchemaError
+        Wrong schema or version, missing keys, inconsistent gain shapes, or a
+        design whose verification did not hold.
+    """
+    data = load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
+    try:
+        gains = {k: np.asarray(data["gains"][k], dtype=float) for k in ("K1", "K2", "L")}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SchemaError(f"{path}: gains are malformed ({exc})") from exc
+    if gains["K1"].ndim != 3 or gains["K1"].shape != gains["K2"].shape:
+        raise SchemaError(f"{path}: K1 and K2 must both have shape (rules, m, N)")
+    if gains["L"].ndim != 3 or gains["L"].shape[:2] != (gains["K1"].shape[0], gains["K1"].shape[2]):
+        raise SchemaError(f"{path}: L must have shape (rules, N, p) matching K1")
+    if not data["verification"].get("holds"):
+        raise SchemaError(f"{path}: the design's sampled verification does not hold")
+    data["gains"] = gains
+    return data

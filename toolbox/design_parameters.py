@@ -1,0 +1,147 @@
+"""Every number the two-step design needs, in one place, with the paper's values as defaults.
+
+The paper states (39)–(41) and ρ = 1.2; it leaves out the smoothing step h,
+the Lyapunov degree s, the basis degrees, the scheduling box of the
+non-premise states and the Step-I decay rate. Their values here are this
+toolbox's choices; ``docs/synthesis.md`` gives the reasons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .errors import SynthesisError
+from .faults import FaultModelSpec
+
+__all__ = ["DesignParameters"]
+
+
+def _diag(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(n)
+    if arr.ndim == 1 and arr.size == n:
+        return np.diag(arr)
+    if arr.shape == (n, n):
+        return arr
+    raise SynthesisError(f"{name} must be a scalar, a length-{n} diagonal or an {n}×{n} matrix")
+
+
+@dataclass(frozen=True)
+class DesignParameters:
+    """Parameters of the robust H∞ observer-based fault-tolerant tracking design.
+
+    Attributes
+    ----------
+    faults : FaultModelSpec
+        α, β of (39) (k = 2) and the smoothing step h (not in the paper: 0.1 s).
+    fault_leak : float
+        Remedy for the marginal fault modes (Σα = 1 makes A_a singular): α and
+        β are multiplied by this factor (< 1), which moves the constant-fault
+        mode to a slow stable pole. 1 means no remedy.
+    reference_A, reference_B, virtual_A : float or array
+        A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
+        Paper (40): −2, 2, −1.
+    Q_T, Q_E, R : float or array
+        Weights of (15); paper (41): diag(2I₃, I₃), 2I₁₂, 0.01I₂.
+    rho : float or None
+        Prescribed attenuation level (paper 1.2); None minimises ρ.
+    lyapunov_degree : int
+        s of the HPLF (25); only s = 2 (constant P̄) is implemented.
+    scheduling_bounds : dict
+        Box of the non-premise states the rule matrices depend on.
+    gain_scheduling : {"pdc", "common"}
+        One gain per rule (the paper) or one gain for all rules.
+    step1_decay : float
+        Decay rate σ asked of Step I, added to the jump term κ.
+    margin : float
+        ε of (32)/(35): every vertex matrix ⪯ −εI.
+    scales : tuple of float
+        Values of the free scale c on the Step-I block tried in Step II.
+    verification_samples : int
+        Points of the sampled check (≥ 10⁴ for a design to be written as valid).
+    seed : int
+        Seed of the sampled check.
+    backend_step1, backend_step2 : str
+        SOS backends.
+    """
+
+    faults: FaultModelSpec = field(default_factory=FaultModelSpec)
+    fault_leak: float = 0.95
+    reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
+    reference_B: float | list = 2.0  # noqa: N815
+    virtual_A: float | list = -1.0  # noqa: N815
+    Q_T: float | list = field(default_factory=lambda: [2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    Q_E: float | list = 2.0
+    R: float | list = 0.01
+    rho: float | None = 1.2
+    lyapunov_degree: int = 2
+    scheduling_bounds: dict = field(
+        default_factory=lambda: {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
+    )
+    gain_scheduling: str = "pdc"
+    step1_decay: float = 0.1
+    margin: float = 1e-6
+    scales: tuple = (1.0, 10.0, 0.1, 100.0)
+    verification_samples: int = 10_000
+    seed: int = 0
+    backend_step1: str = "clarabel"
+    backend_step2: str = "clarabel"
+
+    def __post_init__(self) -> None:
+        if self.lyapunov_degree != 2:
+            raise SynthesisError(
+                f"lyapunov_degree = {self.lyapunov_degree}: only s = 2 (a constant Lyapunov "
+                "Hessian) is implemented"
+            )
+        if self.gain_scheduling not in ("pdc", "common"):
+            raise SynthesisError(
+                f"gain_scheduling must be 'pdc' or 'common', got {self.gain_scheduling!r}"
+            )
+        if not (0 < self.fault_leak <= 1):
+            raise SynthesisError(f"fault_leak must be in (0, 1], got {self.fault_leak}")
+        if self.rho is not None and not (math.isfinite(self.rho) and self.rho > 0):
+            raise SynthesisError(f"rho must be positive and finite (or None), got {self.rho}")
+        for name in ("step1_decay", "margin"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise SynthesisError(f"{name} must be finite and ≥ 0, got {v}")
+        if not self.scales or any(not (math.isfinite(c) and c > 0) for c in self.scales):
+            raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
+
+    @property
+    def leaky_faults(self) -> FaultModelSpec:
+        """The fault models actually used: α and β scaled by :attr:`fault_leak`."""
+        f = self.faults
+        return FaultModelSpec(
+            alpha=tuple(self.fault_leak * a for a in f.alpha),
+            beta=tuple(self.fault_leak * b for b in f.beta),
+            h=f.h,
+        )
+
+    def matrices(self, n: int, N: int, m: int, n_fa: int, n_fs: int) -> dict[str, np.ndarray]:
+        """Weights and reference matrices at the plant's sizes."""
+        return {
+            "A_r": _diag(self.reference_A, n, "reference_A"),
+            "B_r": _diag(self.reference_B, n, "reference_B"),
+            "A_v1": _diag(self.virtual_A, n_fa, "virtual_A"),
+            "A_v2": _diag(self.virtual_A, n_fs, "virtual_A"),
+            "Q_T": _diag(self.Q_T, n, "Q_T"),
+            "Q_E": _diag(self.Q_E, N, "Q_E"),
+            "R": _diag(self.R, m, "R"),
+        }
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        d = asdict(self)
+        d["faults"] = {
+            "alpha": list(self.faults.alpha),
+            "beta": list(self.faults.beta),
+            "h": self.faults.h,
+        }
+        d["scheduling_bounds"] = {k: list(v) for k, v in self.scheduling_bounds.items()}
+        d["scales"] = list(self.scales)
+        return d

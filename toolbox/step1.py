@@ -1,0 +1,158 @@
+"""Step I of the two-step design, (31)–(32): the state-feedback part ``K_{j,1} = N_{j,1} P̄₂⁻¹``.
+
+For s = 2 the Lyapunov Hessian ``P̄₂`` is a constant matrix. The conditions are
+imposed at every vertex of the rule × scheduling-box family:
+
+* ``P̄₂ ⪰ I`` (normalisation: (31)-(32) are homogeneous in ``(P̄₂, N)``);
+* PDC gains: ``Υ_kk ⪯ −εI`` and ``Υ_ij + Υ_ji ⪯ −εI`` (i < j), the relaxation
+  of (32); common gains: ``Υ_k ⪯ −εI``;
+* ``P̄₂ ⪯ μI`` and ``‖N_{j,1}‖ ≤ t`` as LMIs; ``μ + t`` is minimised, which keeps
+  ``P̄₂`` well conditioned (Step II inverts it) and the gains moderate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conditions import step1_matrix
+from .errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
+from .sos import AffinePoly, SOSProgram
+from .sos.affine import affine_from_function
+from .vertices import AugmentedRules
+
+__all__ = ["Step1Result", "rule_pairs", "solve_step1"]
+
+
+def rule_pairs(n_rules: int, gain_scheduling: str) -> list[tuple[int, int]]:
+    """Index pairs of the vertex conditions: (k, k) and (i, j), i < j, for PDC; (k, k) else."""
+    if gain_scheduling == "common":
+        return [(k, k) for k in range(n_rules)]
+    return [(i, j) for i in range(n_rules) for j in range(i, n_rules)]
+
+
+@dataclass
+class Step1Result:
+    """Outcome of Step I.
+
+    Attributes
+    ----------
+    P2 : ndarray (N, N)
+    N1 : ndarray (l_g, m, N)
+        One ``N_{j,1}`` per gain rule (``l_g = 1`` for common gains).
+    K1 : ndarray (l_g, m, N)
+        ``K_{j,1} = N_{j,1} P̄₂⁻¹``.
+    worst_vertex_eigenvalue : float
+        Largest eigenvalue over all imposed vertex matrices (≤ −ε when it holds).
+    summary : dict
+        Solver status, iterations, sizes, certificate check, wall times.
+    """
+
+    P2: np.ndarray
+    N1: np.ndarray
+    K1: np.ndarray
+    worst_vertex_eigenvalue: float
+    summary: dict
+
+
+def solve_step1(
+    rules: AugmentedRules,
+    kappa: float,
+    gain_scheduling: str = "pdc",
+    margin: float = 1e-6,
+    backend: str = "clarabel",
+) -> Step1Result:
+    """Solve Step I, (32), on all vertices.
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        Augmented rule matrices at the scheduling corners, shapes ``(l, V, …)``.
+    kappa : float
+        ``λ((1+L_poi)^s − 1)/(s(s−1))`` plus the decay rate asked of Step I.
+    gain_scheduling : {"pdc", "common"}
+        One gain per rule (parallel distributed compensation, the paper) or one
+        gain for all rules.
+    margin : float
+        ε of (32).
+    backend : str
+        SOS backend.
+
+    Raises
+    ------
+    InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
+    """
+    t0 = time.perf_counter()
+    n_rules, V, N, m = rules.B.shape
+    prog = SOSProgram(["_"])
+    P2 = prog.new_symmetric(N, "P2")
+    n_gain = 1 if gain_scheduling == "common" else n_rules
+    N1 = [prog.new_poly(degree=0, shape=(m, N), name=f"N{j}") for j in range(n_gain)]
+    bound = prog.new_scalar("t")
+    cond = prog.new_scalar("mu")
+    prog.add_psd(P2 - AffinePoly.identity(N, 1), name="P2 ⪰ I", margin=margin)
+    prog.add_psd(cond * AffinePoly.identity(N, 1) - P2, name="P2 ⪯ μI", margin=margin)
+    for j, Nj in enumerate(N1):
+        norm = AffinePoly.block(
+            [[bound * AffinePoly.identity(m, 1), Nj], [Nj.T, bound * AffinePoly.identity(N, 1)]]
+        )
+        prog.add_psd(norm, name=f"‖N{j}‖ ≤ t", margin=margin)
+    vertex_cons = []
+    for i, j in rule_pairs(n_rules, gain_scheduling):
+        gi, gj = (0, 0) if gain_scheduling == "common" else (i, j)
+        names = {"P2": P2, f"N{gj}": N1[gj], f"N{gi}": N1[gi]}
+        for v in range(V):
+
+            def fn(vals, i=i, j=j, v=v, gi=gi, gj=gj):
+                out = step1_matrix(rules.A[i, v], rules.B[i, v], vals["P2"], vals[f"N{gj}"], kappa)
+                if i != j:
+                    out = out + step1_matrix(
+                        rules.A[j, v], rules.B[j, v], vals["P2"], vals[f"N{gi}"], kappa
+                    )
+                return out
+
+            ups = affine_from_function(fn, names, prog.n_dec, prog.n)
+            vertex_cons.append(prog.add_psd(-ups, name=f"Υ[{i},{j}] corner {v}", margin=margin))
+    prog.minimize(bound + cond)
+    build = time.perf_counter() - t0
+    res = prog.solve(backend=backend)
+    summary = _summary(res, prog, build)
+    if res.status == "infeasible":
+        raise InfeasibleDesignError(
+            "Step I is infeasible: no common P̄₂ and gains make every vertex of the augmented "
+            "model decay at the requested rate. Check the structural diagnostics (uncontrollable "
+            "fault modes need a leak), lower the Step I decay rate, or shrink the scheduling box.",
+            step="I",
+        )
+    if res.status not in ("optimal", "inaccurate"):
+        raise SolverFailureError(f"Step I: the solver stopped with '{res.solver_status}'")
+    if not res.certified:
+        raise UnverifiedDesignError(
+            f"Step I: the solver reported '{res.solver_status}' but the certificate check "
+            f"failed: {_failures(res)}"
+        )
+    P2v = res.value(P2)
+    N1v = np.stack([np.atleast_2d(res.value(Nj)) for Nj in N1])
+    K1 = N1v @ np.linalg.inv(P2v)
+    worst = max(-float(np.linalg.eigvalsh(res.value(c.expr)).min()) for c in vertex_cons)
+    return Step1Result(P2=P2v, N1=N1v, K1=K1, worst_vertex_eigenvalue=worst, summary=summary)
+
+
+def _summary(res, prog, build_seconds: float) -> dict:
+    ver = res.verify()
+    return {
+        "status": res.status,
+        "solver_status": res.solver_status,
+        "iterations": res.iterations,
+        "size": prog.size(),
+        "build_seconds": round(build_seconds, 3),
+        "solve_seconds": round(res.solve_seconds, 3),
+        "certificate": ver.summary(),
+    }
+
+
+def _failures(res) -> str:
+    """The first failing certificate checks, one per line."""
+    return "; ".join(c.describe() for c in res.verify().failures()[:3])

@@ -1,0 +1,157 @@
+"""Step II of the two-step design, (33)–(35): ``P̄₁, P̄₃, K_{j,2}, L_j = P̄₃⁻¹N_{j,4}`` and ρ.
+
+With Step I fixed (``Y = P̄₂⁻¹``, ``K_{j,1}``) and the scale c on the Step-I
+block fixed, the dissipation matrix :func:`toolbox.conditions.dissipation_matrix`
+is affine in ``P̄₁, P̄₃, K_{j,2}, N_{j,4}, ρ``. Its vertex conditions
+(``Γ_kk ⪯ −εI``, ``Γ_ij + Γ_ji ⪯ −εI``) are LMIs. ``c`` multiplies ``K_{j,2}``
+in ``c·Y·B̄_i K_{j,2}``, so it is searched outside the convex problem
+(:func:`toolbox.design.search_scale`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conditions import Weights, dissipation_matrix
+from .errors import SolverFailureError
+from .sos import AffinePoly, SOSProgram
+from .sos.affine import affine_from_function
+from .step1 import Step1Result, rule_pairs
+from .vertices import AugmentedRules
+
+__all__ = ["Step2Result", "solve_step2"]
+
+
+@dataclass
+class Step2Result:
+    """Outcome of one Step II solve (at a fixed scale c).
+
+    Attributes
+    ----------
+    feasible : bool
+        The solver found a point and its certificate checks out.
+    rho : float
+        Attenuation level (the minimum found, or the prescribed one).
+    c : float
+    P1, P3 : ndarray (N, N)
+    K2 : ndarray (l_g, m, N)
+    N4, L : ndarray (l_g, N, p)
+        ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
+    worst_vertex_eigenvalue : float
+    summary : dict
+    """
+
+    feasible: bool
+    rho: float
+    c: float
+    P1: np.ndarray | None
+    P3: np.ndarray | None
+    K2: np.ndarray | None
+    N4: np.ndarray | None
+    L: np.ndarray | None
+    worst_vertex_eigenvalue: float
+    summary: dict
+
+
+def solve_step2(
+    rules: AugmentedRules,
+    step1: Step1Result,
+    weights: Weights,
+    c: float,
+    rho: float | None,
+    gain_scheduling: str = "pdc",
+    margin: float = 1e-6,
+    backend: str = "clarabel",
+) -> Step2Result:
+    """Solve Step II at scale ``c``: minimise ρ (``rho=None``) or check a prescribed ρ.
+
+    Raises
+    ------
+    SolverFailureError
+        When the solver stops without an answer (infeasibility is reported in
+        the result, not raised: the caller searches over c).
+    """
+    t0 = time.perf_counter()
+    n_rules, V, N, m = rules.B.shape
+    p = rules.C.shape[2]
+    Y = np.linalg.inv(step1.P2)
+    prog = SOSProgram(["_"])
+    P1 = prog.new_symmetric(N, "P1")
+    P3 = prog.new_symmetric(N, "P3")
+    n_gain = step1.K1.shape[0]
+    K2 = [prog.new_poly(degree=0, shape=(m, N), name=f"K2_{j}") for j in range(n_gain)]
+    N4 = [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
+    rho_var = prog.new_scalar("rho") if rho is None else None
+    prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
+    prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
+    vertex_cons = []
+    for i, j in rule_pairs(n_rules, gain_scheduling):
+        gi, gj = (0, 0) if gain_scheduling == "common" else (i, j)
+        names = {"P1": P1, "P3": P3, f"K2_{gi}": K2[gi], f"K2_{gj}": K2[gj]}
+        names.update({f"N4_{gi}": N4[gi], f"N4_{gj}": N4[gj]})
+        if rho_var is not None:
+            names["rho"] = rho_var
+        for v in range(V):
+
+            def fn(vals, i=i, j=j, v=v, gi=gi, gj=gj):
+                lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
+                r = vals["rho"][:, 0, 0] if "rho" in vals else rho
+                out = _gamma(rules, i, v, step1.K1[gj], vals, gj, lyap, weights, r)
+                if i != j:
+                    out = out + _gamma(rules, j, v, step1.K1[gi], vals, gi, lyap, weights, r)
+                return out
+
+            G = affine_from_function(fn, names, prog.n_dec, prog.n)
+            vertex_cons.append(prog.add_psd(-G, name=f"Γ[{i},{j}] corner {v}", margin=margin))
+    if rho_var is not None:
+        prog.minimize(rho_var)
+    else:
+        trace = AffinePoly.zeros((1, 1), 1)
+        for k in range(N):
+            trace = trace + P1[k, k] + P3[k, k]
+        prog.minimize(trace)
+    build = time.perf_counter() - t0
+    res = prog.solve(backend=backend)
+    ver = res.verify() if res.status in ("optimal", "inaccurate") else None
+    summary = {
+        "status": res.status,
+        "solver_status": res.solver_status,
+        "iterations": res.iterations,
+        "size": prog.size(),
+        "build_seconds": round(build, 3),
+        "solve_seconds": round(res.solve_seconds, 3),
+        "certificate": ver.summary() if ver else None,
+        "c": c,
+    }
+    if res.status == "infeasible":
+        return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
+                           float("nan"), summary)  # fmt: skip
+    if res.status not in ("optimal", "inaccurate"):
+        raise SolverFailureError(
+            f"Step II (c = {c:g}): the solver stopped with '{res.solver_status}'"
+        )
+    P3v = res.value(P3)
+    K2v = np.stack([np.atleast_2d(res.value(X)) for X in K2])
+    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4])
+    worst = max(-float(np.linalg.eigvalsh(res.value(con.expr)).min()) for con in vertex_cons)
+    return Step2Result(
+        feasible=bool(res.certified),
+        rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
+        c=c,
+        P1=res.value(P1),
+        P3=P3v,
+        K2=K2v,
+        N4=N4v,
+        L=np.linalg.solve(P3v, N4v),
+        worst_vertex_eigenvalue=worst,
+        summary=summary,
+    )
+
+
+def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho):
+    plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
+    gains = {"K1": K1, "K2": vals[f"K2_{g}"], "N4": vals[f"N4_{g}"]}
+    return dissipation_matrix(plant, gains, lyap, weights, rho)
