@@ -66,3 +66,10 @@ def test_atomic_write_leaves_no_temporary(tmp_path):
     atomic_write_json(tmp_path / "a.json", {"v": float("inf"), "w": [1, 2]})
     assert [f.name for f in tmp_path.iterdir()] == ["a.json"]
     assert json.loads((tmp_path / "a.json").read_text()) == {"v": None, "w": [1, 2]}
+
+
+def test_design_command_rejects_bad_input_cleanly(capsys):
+    assert main(["design", "boat"]) == 2
+    assert "unknown model 'boat'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["design", "agv", "--rho", "1.2", "--min-rho"])  # mutually exclusive

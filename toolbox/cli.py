@@ -11,7 +11,11 @@ from .errors import ToolboxError
 __all__ = ["main"]
 
 _MODELS = {"agv": "toolbox.models.agv:agv"}
-_PENDING = ("design (SOS synthesis, Theorem 3)", "simulation and figures", "C code generation")
+_PENDING = (
+    "design of the AGV (`spfs design` runs; its Step II does not solve yet, docs/synthesis.md)",
+    "simulation and figures",
+    "C code generation",
+)
 
 
 def _load_system(name: str):
