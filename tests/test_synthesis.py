@@ -148,7 +148,7 @@ def small_model():
 @pytest.fixture(scope="module")
 def small_params():
     return DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(100.0, 1000.0),
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(1.0, 3.0, 10.0),
         verification_samples=10_000,
     )  # fmt: skip
 
@@ -236,8 +236,16 @@ def test_prescribed_rho_below_the_minimum_reports_the_smallest(
     with pytest.raises(InfeasibleDesignError) as err:
         design(small_model, replace(small_params, rho=0.5 * small_design.rho), log=lambda *_: None)
     assert err.value.step == "II"
-    assert err.value.smallest_rho == pytest.approx(small_design.rho, rel=1e-3)
+    smallest = err.value.smallest_rho
     assert "smallest feasible ρ" in str(err.value)
+    # same ballpark as the min-ρ design (Step I differs: it sees the requested ρ)
+    assert smallest == pytest.approx(small_design.rho, rel=0.05)
+    # and it is feasible: a design at (just above) the reported value succeeds
+    again = replace(
+        small_params, rho=1.001 * smallest, step1_rho=0.5 * small_design.rho,
+        verification_samples=2000,
+    )  # fmt: skip
+    assert design(small_model, again, log=lambda *_: None).check.holds
 
 
 def test_prescribed_rho_above_the_minimum_is_feasible(small_design, small_model, small_params):
@@ -292,3 +300,35 @@ def test_design_json_round_trip_and_schema_errors(small_design, tmp_path):
         p.write_text(json.dumps(bad))
         with pytest.raises(SchemaError, match=message):
             load_design_json(p)
+
+
+def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
+    """min t s.t. [[t, a, 0], [a, t, b], [0, b, t]] ⪰ 0 (an arrow-free chain: cliques {0,1}, {1,2})."""
+    from toolbox.sos.chordal import add_chordal_psd
+
+    def build(chordal: bool):
+        prog = SOSProgram(["_"])
+        t = prog.new_scalar("t")
+        M = AffinePoly.block(
+            [
+                [t, AffinePoly.constant([[1.0]], 1), None],
+                [AffinePoly.constant([[1.0]], 1), t, 2.0 * AffinePoly.identity(1, 1)],
+                [None, 2.0 * AffinePoly.identity(1, 1), t],
+            ]
+        )
+        if chordal:
+            add_chordal_psd(prog, M, [np.array([0, 1]), np.array([1, 2])], "chain")
+        else:
+            prog.add_psd(M)
+        prog.minimize(t)
+        return prog.solve().value(t)
+
+    assert build(True) == pytest.approx(build(False), rel=1e-6)
+    assert build(False) == pytest.approx(
+        np.sqrt(5.0), rel=1e-6
+    )  # λmax of [[0,1,0],[1,0,2],[0,2,0]]
+    prog = SOSProgram(["_"])
+    t = prog.new_scalar("t")
+    M = AffinePoly.block([[t, t], [t, t]])
+    with pytest.raises(SOSError, match="no clique covers"):
+        add_chordal_psd(prog, M, [np.array([0]), np.array([1])], "bad")

@@ -26,8 +26,10 @@ __all__ = [
     "Weights",
     "dissipation_matrix",
     "generator_value",
+    "on_reference_subspace",
     "performance_weight",
     "step1_matrix",
+    "step1_performance_matrix",
 ]
 
 
@@ -50,6 +52,32 @@ def step1_matrix(A, B, P2, N1, kappa: float) -> np.ndarray:
     return 0.5 * _he(A @ P2 + B @ N1) + kappa * P2
 
 
+def step1_performance_matrix(A, B, P2, N1, kappa: float, Q_half, R, DD) -> np.ndarray:
+    """The x̄-diagonal block of (30) at c = 1, congruent with ``P̄₂``, in Schur form.
+
+    ``[[Υ_ij + DD, P̄₂Q^{1/2}, N_{j,1}ᵀ], [·, −I, 0], [·, 0, −R⁻¹]]`` with
+    ``Υ_ij`` of :func:`step1_matrix`: it is ``⪯ 0`` iff
+    ``½He(Y(Ā+B̄K)) + κY + Q_x̄ + KᵀRK + Y·DD·Y ⪯ 0`` for ``Y = P̄₂⁻¹``, the
+    block of Γ that Step II cannot change except through c. The printed Step I
+    keeps only Υ (Θ² of (29)); the Q, R and D terms are the rest of the same
+    diagonal block of (30), so this is still a necessary condition, and it
+    gives Step I the scale of the performance index.
+    """
+    ups = step1_matrix(A, B, P2, N1, kappa) + DD
+    N, r, m = ups.shape[-1], Q_half.shape[1], R.shape[0]
+    batch = ups.shape[:-2]
+    G = np.zeros((*batch, N + r + m, N + r + m))
+    G[..., :N, :N] = ups
+    PQ = P2 @ Q_half
+    G[..., :N, N : N + r] = PQ
+    G[..., N : N + r, :N] = _t(PQ)
+    G[..., N : N + r, N : N + r] = -np.eye(r)
+    G[..., :N, N + r :] = _t(N1)
+    G[..., N + r :, :N] = N1
+    G[..., N + r :, N + r :] = -np.linalg.inv(R)
+    return G
+
+
 @dataclass(frozen=True)
 class Weights:
     """Performance data of (15) and the reference model (12) in closed-loop coordinates.
@@ -66,6 +94,10 @@ class Weights:
         Disturbance matrices of (8).
     jump_intensity : float
         Poisson intensity λ.
+    n_reference : int or None
+        Number of real reference states x_r; the remaining entries of x̄_r are
+        the virtual states of (12), identically zero (Remark 8), and
+        :func:`on_reference_subspace` removes them. None keeps them.
     """
 
     Q: np.ndarray
@@ -75,6 +107,7 @@ class Weights:
     D1: np.ndarray
     D2: np.ndarray
     jump_intensity: float
+    n_reference: int | None = None
 
     @property
     def N(self) -> int:
@@ -215,6 +248,20 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     G[..., b:, :a] = 0.5 * _t(PD)
     G[..., b:, b:] = -np.asarray(rho, dtype=float)[..., None, None] * np.eye(nd)
     return G
+
+
+def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
+    """Γ restricted to the invariant subspace ``x_{r,v1} = x_{r,v2} = 0`` of (12).
+
+    The virtual states start at zero and no input reaches them, so (20) only
+    needs ``Γ ⪯ 0`` on that subspace: dropping their rows and columns is exact
+    and makes every LMI smaller.
+    """
+    if w.n_reference is None:
+        return G
+    drop = np.arange(w.n_reference, w.N)
+    keep = np.setdiff1d(np.arange(G.shape[-1]), drop)
+    return G[..., keep[:, None], keep[None, :]]
 
 
 def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:

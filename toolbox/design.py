@@ -118,6 +118,7 @@ def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: 
         D1=D1,
         D2=D2,
         jump_intensity=float(sysm.jump_intensity),
+        n_reference=sysm.n_states,
     )
 
 
@@ -179,16 +180,19 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         f"[design] scheduling {list(variables)} on {params.scheduling_bounds}: "
         f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
     )
+    N = rules.n_aug
+    weights = _weights(fm, params, N, rules.n_fa, rules.n_fs)
     t = time.perf_counter()
     log("[design] Step I (31)-(32) ...")
-    s1 = solve_step1(rules, kappa, params.gain_scheduling, params.margin, params.backend_step1)
+    s1 = solve_step1(
+        rules, kappa, params.gain_scheduling, params.margin, params.backend_step1,
+        performance=_step1_performance(weights, params) if params.step1_performance else None,
+    )  # fmt: skip
     times["step1"] = time.perf_counter() - t
     log(
         f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
-    N = rules.n_aug
-    weights = _weights(fm, params, N, rules.n_fa, rules.n_fs)
     t = time.perf_counter()
     s2 = _step2_over_scales(rules, s1, weights, params, log)
     times["step2"] = time.perf_counter() - t
@@ -215,6 +219,18 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     return Design(params, sysm.hash(), fm, scheduling, diag, s1, s2, check, times)
 
 
+def _step1_performance(w: Weights, params: DesignParameters) -> dict:
+    """Q^{1/2}, R and the disturbance term of the x̄ block of (30), for Step I at c = 1."""
+    N = w.N
+    T = w.Q[N : 2 * N, N : 2 * N]
+    lam, vec = np.linalg.eigh(T)
+    keep = lam > 1e-12 * max(lam.max(), 1.0)
+    Q_half = vec[:, keep] * np.sqrt(lam[keep])
+    rho = params.step1_rho if params.step1_rho is not None else params.rho
+    DD = np.zeros((N, N)) if rho is None else w.D1 @ w.D1.T / (4.0 * rho)
+    return {"Q_half": Q_half, "R": w.R, "DD": DD}
+
+
 def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Step2Result:
     """Step II at each scale c; the best feasible one (smallest ρ, or the first at a fixed ρ)."""
     best: Step2Result | None = None
@@ -224,7 +240,17 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
             rules, s1, weights, c, params.rho, params.gain_scheduling, params.margin,
             params.backend_step2,
         )  # fmt: skip
-        state = f"ρ = {r.rho:.4g}" if r.feasible else "infeasible"
+        cert = r.summary.get("certificate")
+        if r.feasible:
+            state = f"ρ = {r.rho:.4g}"
+        elif cert:  # solved, but the certificate does not hold
+            state = (
+                f"not certified (ρ = {r.rho:.4g}, min Gram λ {cert['min_lambda']:.2e}, max residual "
+                f"{cert['max_residual']:.2e}, {len(cert['failures'])} failing, e.g. "
+                f"{cert['failures'][:1]})"
+            )
+        else:
+            state = "infeasible"
         log(
             f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})"
         )
@@ -247,7 +273,7 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
         if params.rho is not None:
             msg += f" for ρ = {params.rho:g}"
             msg += (
-                f"; the smallest feasible ρ found is {smallest:.4g}"
+                f"; the smallest feasible ρ found with this run's Step I is {smallest:.4g}"
                 if smallest is not None
                 else "; no ρ is feasible either"
             )

@@ -57,6 +57,12 @@ class DesignParameters:
         One gain per rule (the paper) or one gain for all rules.
     step1_decay : float
         Decay rate σ asked of Step I, added to the jump term κ.
+    step1_performance : bool
+        Impose the whole x̄-diagonal block of (30) in Step I (Q, R and the
+        disturbance term at c = 1), not only Υ of (32).
+    step1_rho : float or None
+        ρ used for the disturbance term of Step I (default: ``rho``; none when
+        ρ is minimised).
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
     scales : tuple of float
@@ -84,7 +90,9 @@ class DesignParameters:
     )
     gain_scheduling: str = "pdc"
     step1_decay: float = 0.1
-    margin: float = 1e-6
+    step1_performance: bool = True
+    step1_rho: float | None = None
+    margin: float = 1e-4
     scales: tuple = (1.0, 10.0, 0.1, 100.0)
     verification_samples: int = 10_000
     seed: int = 0

@@ -8,6 +8,11 @@ imposed at every vertex of the rule × scheduling-box family:
   of (32); common gains: ``Υ_k ⪯ −εI``;
 * ``P̄₂ ⪯ μI`` and ``‖N_{j,1}‖ ≤ t`` as LMIs; ``μ + t`` is minimised, which keeps
   ``P̄₂`` well conditioned (Step II inverts it) and the gains moderate.
+
+With ``performance`` (the default of :func:`toolbox.design.design`) the whole
+x̄ block of (30) is imposed; it is not homogeneous, so instead of ``P̄₂ ⪰ I`` the
+guaranteed cost ``trace X`` with ``X ⪰ P̄₂⁻¹`` is minimised (plus t and a
+bound μ on P̄₂).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .conditions import step1_matrix
+from .conditions import step1_matrix, step1_performance_matrix
 from .errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
@@ -63,6 +68,7 @@ def solve_step1(
     gain_scheduling: str = "pdc",
     margin: float = 1e-6,
     backend: str = "clarabel",
+    performance: dict | None = None,
 ) -> Step1Result:
     """Solve Step I, (32), on all vertices.
 
@@ -79,6 +85,10 @@ def solve_step1(
         ε of (32).
     backend : str
         SOS backend.
+    performance : dict, optional
+        ``Q_half`` (N × r), ``R`` and ``DD`` (N × N): impose the whole x̄ block
+        of (30) (:func:`toolbox.conditions.step1_performance_matrix`) instead
+        of Υ alone.
 
     Raises
     ------
@@ -91,9 +101,22 @@ def solve_step1(
     n_gain = 1 if gain_scheduling == "common" else n_rules
     N1 = [prog.new_poly(degree=0, shape=(m, N), name=f"N{j}") for j in range(n_gain)]
     bound = prog.new_scalar("t")
-    cond = prog.new_scalar("mu")
-    prog.add_psd(P2 - AffinePoly.identity(N, 1), name="P2 ⪰ I", margin=margin)
-    prog.add_psd(cond * AffinePoly.identity(N, 1) - P2, name="P2 ⪯ μI", margin=margin)
+    eye = AffinePoly.identity(N, 1)
+    if performance is None:
+        # homogeneous conditions: fix the scale, keep P̄₂ well conditioned
+        cost = prog.new_scalar("mu")
+        prog.add_psd(P2 - eye, name="P2 ⪰ I", margin=margin)
+        prog.add_psd(cost * eye - P2, name="P2 ⪯ μI", margin=margin)
+    else:
+        # guaranteed cost: X ⪰ P̄₂⁻¹ = Y, minimise trace X
+        X = prog.new_symmetric(N, "X")
+        prog.add_psd(AffinePoly.block([[X, eye], [eye, P2]]), name="X ⪰ P2⁻¹", margin=margin)
+        mu = prog.new_scalar("mu")
+        # states the cost does not see (e.g. a sensor-fault chain) would let P̄₂ grow unboundedly
+        prog.add_psd(mu * eye - P2, name="P2 ⪯ μI", margin=margin)
+        cost = mu
+        for k in range(N):
+            cost = cost + X[k, k]
     for j, Nj in enumerate(N1):
         norm = AffinePoly.block(
             [[bound * AffinePoly.identity(m, 1), Nj], [Nj.T, bound * AffinePoly.identity(N, 1)]]
@@ -106,16 +129,14 @@ def solve_step1(
         for v in range(V):
 
             def fn(vals, i=i, j=j, v=v, gi=gi, gj=gj):
-                out = step1_matrix(rules.A[i, v], rules.B[i, v], vals["P2"], vals[f"N{gj}"], kappa)
+                out = _vertex(rules, i, v, vals["P2"], vals[f"N{gj}"], kappa, performance)
                 if i != j:
-                    out = out + step1_matrix(
-                        rules.A[j, v], rules.B[j, v], vals["P2"], vals[f"N{gi}"], kappa
-                    )
+                    out = out + _vertex(rules, j, v, vals["P2"], vals[f"N{gi}"], kappa, performance)
                 return out
 
             ups = affine_from_function(fn, names, prog.n_dec, prog.n)
             vertex_cons.append(prog.add_psd(-ups, name=f"Υ[{i},{j}] corner {v}", margin=margin))
-    prog.minimize(bound + cond)
+    prog.minimize(bound + cost)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
     summary = _summary(res, prog, build)
@@ -138,6 +159,13 @@ def solve_step1(
     K1 = N1v @ np.linalg.inv(P2v)
     worst = max(-float(np.linalg.eigvalsh(res.value(c.expr)).min()) for c in vertex_cons)
     return Step1Result(P2=P2v, N1=N1v, K1=K1, worst_vertex_eigenvalue=worst, summary=summary)
+
+
+def _vertex(rules, i, v, P2, N1, kappa, performance):
+    A, B = rules.A[i, v], rules.B[i, v]
+    if performance is None:
+        return step1_matrix(A, B, P2, N1, kappa)
+    return step1_performance_matrix(A, B, P2, N1, kappa, **performance)
 
 
 def _summary(res, prog, build_seconds: float) -> dict:

@@ -15,14 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .conditions import Weights, dissipation_matrix
+from .conditions import Weights, dissipation_matrix, on_reference_subspace
 from .errors import SolverFailureError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
+from .sos.chordal import add_chordal_psd
 from .step1 import Step1Result, rule_pairs
 from .vertices import AugmentedRules
 
-__all__ = ["Step2Result", "solve_step2"]
+__all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
 
 
 @dataclass
@@ -65,8 +66,13 @@ def solve_step2(
     gain_scheduling: str = "pdc",
     margin: float = 1e-6,
     backend: str = "clarabel",
+    chordal: bool = True,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``) or check a prescribed ρ.
+
+    With ``chordal`` every vertex LMI is split over the cliques of Γ's block
+    pattern (:func:`gamma_cliques`), which is exact and much cheaper for
+    Clarabel than one large cone.
 
     Raises
     ------
@@ -87,7 +93,8 @@ def solve_step2(
     rho_var = prog.new_scalar("rho") if rho is None else None
     prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
-    vertex_cons = []
+    vertex_exprs = []
+    cliques = gamma_cliques(weights, m)
     for i, j in rule_pairs(n_rules, gain_scheduling):
         gi, gj = (0, 0) if gain_scheduling == "common" else (i, j)
         names = {"P1": P1, "P3": P3, f"K2_{gi}": K2[gi], f"K2_{gj}": K2[gj]}
@@ -105,7 +112,12 @@ def solve_step2(
                 return out
 
             G = affine_from_function(fn, names, prog.n_dec, prog.n)
-            vertex_cons.append(prog.add_psd(-G, name=f"Γ[{i},{j}] corner {v}", margin=margin))
+            label = f"Γ[{i},{j}] corner {v}"
+            if chordal:
+                add_chordal_psd(prog, -G, cliques, label, margin)
+            else:
+                prog.add_psd(-G, name=label, margin=margin)
+            vertex_exprs.append(-G)
     if rho_var is not None:
         prog.minimize(rho_var)
     else:
@@ -136,9 +148,24 @@ def solve_step2(
     P3v = res.value(P3)
     K2v = np.stack([np.atleast_2d(res.value(X)) for X in K2])
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4])
-    worst = max(-float(np.linalg.eigvalsh(res.value(con.expr)).min()) for con in vertex_cons)
+    worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
+    lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
+    # An LMI's certificate is the matrix itself at the returned decisions; with the
+    # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
+    # round-off, so the decisive check is on −Γ(d) directly.
+    summary["vertex_lmis"] = {
+        "count": len(vertex_exprs),
+        "worst_eigenvalue": worst,
+        "min_lyapunov_eigenvalue": lyap_min,
+        "holds": bool(worst < 0 and lyap_min > 0),
+    }
+    summary["certificate"]["holds_on_gram_constraints"] = all(
+        c.holds for c in ver.checks if c.kind == "sos"
+    )
     return Step2Result(
-        feasible=bool(res.certified),
+        feasible=bool(
+            worst < 0 and lyap_min > 0 and summary["certificate"]["holds_on_gram_constraints"]
+        ),
         rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
         c=c,
         P1=res.value(P1),
@@ -151,7 +178,26 @@ def solve_step2(
     )
 
 
+def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
+    """Maximal cliques of Γ's pattern on the reference subspace, running-intersection order.
+
+    Blocks ``[x_r, x̄, e, u, v̄, r]``: r meets only x_r; x_r meets x̄ and u; e
+    meets x̄, u and v̄ (the error dynamics do not see x̄_r or r). Cliques:
+    ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``.
+    """
+    N = w.N
+    nr = N if w.n_reference is None else w.n_reference
+    nv, nrc = w.D1.shape[1], w.Br.shape[1]
+    sizes = {"xr": nr, "x": N, "e": N, "u": m, "v": nv, "r": nrc}
+    start, off = {}, 0
+    for k, n in sizes.items():
+        start[k] = np.arange(off, off + n)
+        off += n
+    groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))
+    return [np.concatenate([start[k] for k in g]) for g in groups]
+
+
 def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho):
     plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
     gains = {"K1": K1, "K2": vals[f"K2_{g}"], "N4": vals[f"N4_{g}"]}
-    return dissipation_matrix(plant, gains, lyap, weights, rho)
+    return on_reference_subspace(dissipation_matrix(plant, gains, lyap, weights, rho), weights)

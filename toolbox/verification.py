@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .conditions import Weights, dissipation_matrix
+from .conditions import Weights, dissipation_matrix, on_reference_subspace
 from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel, default_sample_box
 from .vertices import augmented_rules
@@ -116,7 +116,7 @@ def sampled_check(
         plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
         hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
         blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L")}
-        G = dissipation_matrix(plant, blended, lyap, weights, rho)
+        G = on_reference_subspace(dissipation_matrix(plant, blended, lyap, weights, rho), weights)
         eig = np.linalg.eigvalsh(G)[:, -1]
         k = int(np.argmax(eig))
         scale = max(scale, float(np.abs(G).max()))
