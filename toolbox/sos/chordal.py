@@ -59,7 +59,9 @@ def _running_intersection(cliques: Sequence[np.ndarray]) -> bool:
     return True
 
 
-def add_chordal_psd(prog, M: AffinePoly, cliques: Sequence[np.ndarray], name: str, margin: float = 0.0):
+def add_chordal_psd(
+    prog, M: AffinePoly, cliques: Sequence[np.ndarray], name: str, margin: float = 0.0
+):
     """Impose ``M ⪰ margin·I`` through PSD blocks on the given cliques.
 
     Parameters
