@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from toolbox.artefacts import atomic_write_json, load_artefact
@@ -73,3 +74,19 @@ def test_design_command_rejects_bad_input_cleanly(capsys):
     assert "unknown model 'boat'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["design", "agv", "--rho", "1.2", "--min-rho"])  # mutually exclusive
+
+
+def test_agv_design_from_scratch(tmp_path, capsys):
+    """The full AGV synthesis (operating-point model, common gains, one scale): Step I,
+    Step II with minimised ρ, certificates and the sampled check at 10⁴ points."""
+    from toolbox.design import load_design_json
+
+    out = tmp_path / "design.json"
+    assert main(["design", "agv", "--min-rho", "--scales", "3", "--out", str(out)]) == 0
+    data = load_design_json(out)
+    assert data["verification"]["holds"] and data["verification"]["samples"] >= 10_000
+    assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
+    assert data["certificates"]["step1"]["certificate"]["holds"]
+    assert np.isfinite(data["rho"]) and data["rho"] > 0
+    assert data["gains"]["K1"].shape == (1, 2, 12) and data["gains"]["L"].shape == (1, 12, 3)
+    assert "design verified" in capsys.readouterr().out

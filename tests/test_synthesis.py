@@ -332,3 +332,70 @@ def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
     M = AffinePoly.block([[t, t], [t, t]])
     with pytest.raises(SOSError, match="no clique covers"):
         add_chordal_psd(prog, M, [np.array([0]), np.array([1])], "bad")
+
+
+def test_solver_failure_and_unverified_design_are_reported(small_model, small_params, monkeypatch):
+    import toolbox.design as design_mod
+    from toolbox.errors import SolverFailureError, UnverifiedDesignError
+    from toolbox.sos.program import SOSProgram as Program
+    from toolbox.verification import SampledCheck
+
+    original = Program.solve
+
+    def starved(self, backend="clarabel", verbose=False, **settings):
+        return original(self, backend=backend, verbose=verbose, max_iter=2)
+
+    with monkeypatch.context() as m:
+        m.setattr(Program, "solve", starved)
+        with pytest.raises(SolverFailureError, match="MaxIterations"):
+            design(small_model, small_params, log=lambda *_: None)
+
+    def failing_check(*args, **kwargs):
+        return SampledCheck(10_000, 0.5, 1e-9, [0.3, 0.0], "random")
+
+    monkeypatch.setattr(design_mod, "sampled_check", failing_check)
+    with pytest.raises(UnverifiedDesignError, match="fails at"):
+        design(small_model, small_params, log=lambda *_: None)
+
+
+def test_corner_weights_interpolate_multiaffine_matrices_exactly(agv_simplex):
+    from toolbox.vertices import augmented_rules, corner_states, corner_weights
+
+    fm = agv_simplex
+    variables = scheduling_variables(fm)
+    bounds = {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
+    corners = scheduling_corners(variables, bounds)
+    faults = DesignParameters().leaky_faults
+    at_corners = augmented_rules(fm, faults, corner_states(fm, variables, corners))
+    rng = np.random.default_rng(11)
+    p = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50)])
+    w = corner_weights(p, corners)
+    assert np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0)
+    at_points = augmented_rules(fm, faults, corner_states(fm, variables, p))
+    for key in ("A", "B"):
+        interp = np.einsum("sc,lc...->ls...", w, getattr(at_corners, key))
+        np.testing.assert_allclose(interp, getattr(at_points, key), atol=1e-12)
+
+
+def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
+    import casadi as ca
+
+    from toolbox.gains import GainSchedule
+
+    fm = agv_simplex
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)})
+    rng = np.random.default_rng(12)
+    N, m, p = 12, 2, 3
+    for mode, G in (("scheduled", 4), ("pdc", fm.n_rules), ("common", 1)):
+        sched = GainSchedule(
+            mode, rng.standard_normal((G, m, N)), rng.standard_normal((G, m, N)),
+            rng.standard_normal((G, N, p)), fm, variables, corners,
+        )  # fmt: skip
+        xh, xr = ca.SX.sym("xh", N), ca.SX.sym("xr", N)
+        f = ca.Function("u", [xh, xr], [sched.control_sx(xh, xr)])
+        lo, hi = np.array([-5, -5, -0.7, 10.5, -2.5, -1.2]), np.array([5, 5, 0.7, 19.5, 2.5, 1.2])
+        X = np.hstack([rng.uniform(lo, hi, (20, 6)), rng.standard_normal((20, 6))])
+        R = rng.standard_normal((20, N))
+        expect = np.array([np.asarray(f(x, r)).ravel() for x, r in zip(X, R, strict=True)])
+        np.testing.assert_allclose(sched.control(X, R), expect, rtol=1e-12, atol=1e-12)

@@ -12,7 +12,7 @@ __all__ = ["main"]
 
 _MODELS = {"agv": "toolbox.models.agv:agv"}
 _PENDING = (
-    "design of the AGV (`spfs design` runs; its Step II does not solve yet, docs/synthesis.md)",
+    "design inside this pipeline (run `spfs design agv --min-rho` on its own)",
     "simulation and figures",
     "C code generation",
 )
@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="results/design.json", help="design.json path")
     d.add_argument("--mode", choices=("sector", "operating-points"), default="operating-points")
     d.add_argument("--reduction", choices=("box", "simplex"), default="simplex")
-    d.add_argument("--gains", choices=("pdc", "common"), default="common")
+    d.add_argument("--gains", choices=("pdc", "common", "scheduled"), default="scheduled")
     d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
     d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
     d.set_defaults(func=_cmd_design)

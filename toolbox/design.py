@@ -24,6 +24,7 @@ from .design_parameters import DesignParameters
 from .errors import InfeasibleDesignError, SchemaError, SynthesisError, UnverifiedDesignError
 from .faults import FaultModelSpec, smoothed_fault_matrix
 from .fuzzy_model import FuzzyModel
+from .gains import GainSchedule
 from .lipschitz import lipschitz_constants
 from .reference import extended_reference
 from .step1 import Step1Result, solve_step1
@@ -200,9 +201,10 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
     lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
     gains = {"K1": s1.K1, "K2": s2.K2, "L": s2.L}
+    schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, variables, corners)
     check = sampled_check(
         fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
-        samples=params.verification_samples, seed=params.seed,
+        samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
     times["verification"] = time.perf_counter() - t
     log(
@@ -308,8 +310,11 @@ def design_document(d: Design) -> dict[str, Any]:
         "rho": d.rho,
         "rho_mode": "prescribed" if d.parameters.rho is not None else "minimised",
         "gains": {
-            "description": "constant coefficient per gain rule (degree-0 polynomials); "
-            "u = Σ_j h_j(x̂)[K1_j (x̂ − x̄_r) + K2_j x̄_r], observer gain Σ_j h_j(x̂) L_j",
+            "mode": d.parameters.gain_scheduling,
+            "description": "one coefficient matrix per gain index g, interpolated by "
+            "weights ω_g(x̂): memberships h_g (pdc), multilinear corner weights of the "
+            "scheduling box (scheduled: polynomial in the scheduling states) or 1 (common); "
+            "u = K1(x̂)(x̂ − x̄_r) + K2(x̂) x̄_r, observer gain L(x̂) (toolbox.gains)",
             "K1": d.step1.K1.tolist(),
             "K2": d.step2.K2.tolist(),
             "L": d.step2.L.tolist(),

@@ -53,8 +53,10 @@ class DesignParameters:
         s of the HPLF (25); only s = 2 (constant P̄) is implemented.
     scheduling_bounds : dict
         Box of the non-premise states the rule matrices depend on.
-    gain_scheduling : {"pdc", "common"}
-        One gain per rule (the paper) or one gain for all rules.
+    gain_scheduling : {"pdc", "common", "scheduled"}
+        One gain per rule (the paper's PDC), one gain for all rules, or one gain
+        per scheduling corner interpolated multilinearly, i.e. gains that are
+        polynomials in the scheduling states of x̂ (K(x̂) of (13)).
     step1_decay : float
         Decay rate σ asked of Step I, added to the jump term κ.
     step1_performance : bool
@@ -93,7 +95,7 @@ class DesignParameters:
     step1_performance: bool = True
     step1_rho: float | None = None
     margin: float = 1e-4
-    scales: tuple = (1.0, 10.0, 0.1, 100.0)
+    scales: tuple = (3.0, 1.0, 10.0)
     verification_samples: int = 10_000
     seed: int = 0
     backend_step1: str = "clarabel"
@@ -105,9 +107,10 @@ class DesignParameters:
                 f"lyapunov_degree = {self.lyapunov_degree}: only s = 2 (a constant Lyapunov "
                 "Hessian) is implemented"
             )
-        if self.gain_scheduling not in ("pdc", "common"):
+        if self.gain_scheduling not in ("pdc", "common", "scheduled"):
             raise SynthesisError(
-                f"gain_scheduling must be 'pdc' or 'common', got {self.gain_scheduling!r}"
+                "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
+                f"{self.gain_scheduling!r}"
             )
         if not (0 < self.fault_leak <= 1):
             raise SynthesisError(f"fault_leak must be in (0, 1], got {self.fault_leak}")

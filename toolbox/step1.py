@@ -26,16 +26,9 @@ from .conditions import step1_matrix, step1_performance_matrix
 from .errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
-from .vertices import AugmentedRules
+from .vertices import AugmentedRules, vertex_conditions
 
-__all__ = ["Step1Result", "rule_pairs", "solve_step1"]
-
-
-def rule_pairs(n_rules: int, gain_scheduling: str) -> list[tuple[int, int]]:
-    """Index pairs of the vertex conditions: (k, k) and (i, j), i < j, for PDC; (k, k) else."""
-    if gain_scheduling == "common":
-        return [(k, k) for k in range(n_rules)]
-    return [(i, j) for i in range(n_rules) for j in range(i, n_rules)]
+__all__ = ["Step1Result", "solve_step1"]
 
 
 @dataclass
@@ -78,9 +71,8 @@ def solve_step1(
         Augmented rule matrices at the scheduling corners, shapes ``(l, V, …)``.
     kappa : float
         ``λ((1+L_poi)^s − 1)/(s(s−1))`` plus the decay rate asked of Step I.
-    gain_scheduling : {"pdc", "common"}
-        One gain per rule (parallel distributed compensation, the paper) or one
-        gain for all rules.
+    gain_scheduling : {"pdc", "common", "scheduled"}
+        See :func:`toolbox.vertices.vertex_conditions`.
     margin : float
         ε of (32).
     backend : str
@@ -98,7 +90,7 @@ def solve_step1(
     n_rules, V, N, m = rules.B.shape
     prog = SOSProgram(["_"])
     P2 = prog.new_symmetric(N, "P2")
-    n_gain = 1 if gain_scheduling == "common" else n_rules
+    n_gain, conditions = vertex_conditions(n_rules, V, gain_scheduling)
     N1 = [prog.new_poly(degree=0, shape=(m, N), name=f"N{j}") for j in range(n_gain)]
     bound = prog.new_scalar("t")
     eye = AffinePoly.identity(N, 1)
@@ -123,19 +115,18 @@ def solve_step1(
         )
         prog.add_psd(norm, name=f"‖N{j}‖ ≤ t", margin=margin)
     vertex_cons = []
-    for i, j in rule_pairs(n_rules, gain_scheduling):
-        gi, gj = (0, 0) if gain_scheduling == "common" else (i, j)
-        names = {"P2": P2, f"N{gj}": N1[gj], f"N{gi}": N1[gi]}
-        for v in range(V):
+    for terms in conditions:
+        names = {"P2": P2, **{f"N{g}": N1[g] for _i, _v, g in terms}}
 
-            def fn(vals, i=i, j=j, v=v, gi=gi, gj=gj):
-                out = _vertex(rules, i, v, vals["P2"], vals[f"N{gj}"], kappa, performance)
-                if i != j:
-                    out = out + _vertex(rules, j, v, vals["P2"], vals[f"N{gi}"], kappa, performance)
-                return out
+        def fn(vals, terms=terms):
+            return sum(
+                _vertex(rules, i, v, vals["P2"], vals[f"N{g}"], kappa, performance)
+                for i, v, g in terms
+            )
 
-            ups = affine_from_function(fn, names, prog.n_dec, prog.n)
-            vertex_cons.append(prog.add_psd(-ups, name=f"Υ[{i},{j}] corner {v}", margin=margin))
+        ups = affine_from_function(fn, names, prog.n_dec, prog.n)
+        label = "Υ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
+        vertex_cons.append(prog.add_psd(-ups, name=label, margin=margin))
     prog.minimize(bound + cost)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)

@@ -20,8 +20,8 @@ from .errors import SolverFailureError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
 from .sos.chordal import add_chordal_psd
-from .step1 import Step1Result, rule_pairs
-from .vertices import AugmentedRules
+from .step1 import Step1Result
+from .vertices import AugmentedRules, vertex_conditions
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
 
@@ -95,29 +95,28 @@ def solve_step2(
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
     vertex_exprs = []
     cliques = gamma_cliques(weights, m)
-    for i, j in rule_pairs(n_rules, gain_scheduling):
-        gi, gj = (0, 0) if gain_scheduling == "common" else (i, j)
-        names = {"P1": P1, "P3": P3, f"K2_{gi}": K2[gi], f"K2_{gj}": K2[gj]}
-        names.update({f"N4_{gi}": N4[gi], f"N4_{gj}": N4[gj]})
+    _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
+    for terms in conditions:
+        names = {"P1": P1, "P3": P3}
+        for _i, _v, g in terms:
+            names.update({f"K2_{g}": K2[g], f"N4_{g}": N4[g]})
         if rho_var is not None:
             names["rho"] = rho_var
-        for v in range(V):
 
-            def fn(vals, i=i, j=j, v=v, gi=gi, gj=gj):
-                lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
-                r = vals["rho"][:, 0, 0] if "rho" in vals else rho
-                out = _gamma(rules, i, v, step1.K1[gj], vals, gj, lyap, weights, r)
-                if i != j:
-                    out = out + _gamma(rules, j, v, step1.K1[gi], vals, gi, lyap, weights, r)
-                return out
+        def fn(vals, terms=terms):
+            lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
+            r = vals["rho"][:, 0, 0] if "rho" in vals else rho
+            return sum(
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r) for i, v, g in terms
+            )
 
-            G = affine_from_function(fn, names, prog.n_dec, prog.n)
-            label = f"Γ[{i},{j}] corner {v}"
-            if chordal:
-                add_chordal_psd(prog, -G, cliques, label, margin)
-            else:
-                prog.add_psd(-G, name=label, margin=margin)
-            vertex_exprs.append(-G)
+        G = affine_from_function(fn, names, prog.n_dec, prog.n)
+        label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
+        if chordal:
+            add_chordal_psd(prog, -G, cliques, label, margin)
+        else:
+            prog.add_psd(-G, name=label, margin=margin)
+        vertex_exprs.append(-G)
     if rho_var is not None:
         prog.minimize(rho_var)
     else:

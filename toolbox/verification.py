@@ -91,6 +91,7 @@ def sampled_check(
     samples: int = 10_000,
     seed: int = 0,
     chunk: int = 1000,
+    gain_weights=None,
 ) -> SampledCheck:
     """Largest eigenvalue of the blended Γ of (30) over random points and memberships.
 
@@ -101,6 +102,10 @@ def sampled_check(
         ``l_g`` is 1 (common gains) or the number of rules.
     lyap : dict
         ``P1, P3, c, Y`` as in :func:`toolbox.conditions.dissipation_matrix`.
+    gain_weights : callable, optional
+        ``(xs, h) → (S, G)`` interpolation weights of the gains, e.g.
+        :meth:`toolbox.gains.GainSchedule.weights`; default: the memberships when
+        there is one gain per rule, else a single gain.
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n_rules = fm.n_rules
@@ -114,7 +119,10 @@ def sampled_check(
         h[half:] = rng.dirichlet(np.ones(n_rules), n - half)
         rules = augmented_rules(fm, faults, xs)
         plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
-        hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
+        if gain_weights is not None:
+            hg = gain_weights(xs, h)
+        else:
+            hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
         blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L")}
         G = on_reference_subspace(dissipation_matrix(plant, blended, lyap, weights, rho), weights)
         eig = np.linalg.eigvalsh(G)[:, -1]

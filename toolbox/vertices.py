@@ -25,8 +25,10 @@ __all__ = [
     "AugmentedRules",
     "augmented_rules",
     "corner_states",
+    "corner_weights",
     "scheduling_corners",
     "scheduling_variables",
+    "vertex_conditions",
 ]
 
 _NAMES = ("A", "B", "G", "H", "O", "C", "S")
@@ -192,3 +194,62 @@ def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarra
     for k, v in enumerate(variables):
         xs[:, sysm.state_index(v)] = corners[:, k]
     return xs
+
+
+def corner_weights(values: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Multilinear interpolation weights of the box corners at ``values`` (clamped to the box).
+
+    ``w_c(p) = Π_k (p_k − lo_k)/(hi_k − lo_k)`` or ``(hi_k − p_k)/(hi_k − lo_k)``
+    by the side of corner c in coordinate k: polynomials of degree one in each
+    scheduling variable, non-negative and summing to one on the box. A
+    multi-affine matrix function equals the interpolation of its corner values.
+
+    Parameters
+    ----------
+    values : ndarray (S, q)
+    corners : ndarray (2^q, q), as from :func:`scheduling_corners`
+    """
+    values = np.atleast_2d(np.asarray(values, dtype=float))
+    if corners.shape[1] == 0:
+        return np.ones((values.shape[0], 1))
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    t = (np.clip(values, lo, hi) - lo) / (hi - lo)
+    upper = corners == hi  # (C, q)
+    factors = np.where(upper[None], t[:, None, :], 1.0 - t[:, None, :])
+    return factors.prod(axis=2)
+
+
+def vertex_conditions(n_rules: int, n_corners: int, gain_scheduling: str):
+    """The vertex conditions of Steps I and II as sums of (rule, corner, gain) terms.
+
+    * ``"common"``: one gain; ``Γ(i, v, 0) ⪯ 0`` for every rule i and corner v;
+    * ``"pdc"``: one gain per rule (the paper); at every corner ``Γ(k, v, k)`` and
+      ``Γ(i, v, j) + Γ(j, v, i)`` (i < j), the relaxation of (32)/(35);
+    * ``"scheduled"``: one gain per corner, interpolated by :func:`corner_weights`,
+      so the gain is a polynomial in the scheduling states of x̂; for every rule
+      ``Γ(i, c, c)`` and ``Γ(i, c, d) + Γ(i, d, c)`` (c < d).
+
+    Returns
+    -------
+    n_gain : int
+    conditions : list of list of (int, int, int)
+    """
+    if gain_scheduling == "common":
+        return 1, [[(i, v, 0)] for i in range(n_rules) for v in range(n_corners)]
+    if gain_scheduling == "pdc":
+        out = []
+        for v in range(n_corners):
+            for i in range(n_rules):
+                out.append([(i, v, i)])
+                out.extend([(i, v, j), (j, v, i)] for j in range(i + 1, n_rules))
+        return n_rules, out
+    if gain_scheduling == "scheduled":
+        out = []
+        for i in range(n_rules):
+            for c in range(n_corners):
+                out.append([(i, c, c)])
+                out.extend([(i, c, d), (i, d, c)] for d in range(c + 1, n_corners))
+        return n_corners, out
+    raise SynthesisError(
+        f"gain_scheduling must be 'common', 'pdc' or 'scheduled', got {gain_scheduling!r}"
+    )
