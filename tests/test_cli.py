@@ -77,8 +77,9 @@ def test_design_command_rejects_bad_input_cleanly(capsys):
 
 
 def test_agv_design_from_scratch(tmp_path, capsys):
-    """The full AGV synthesis (operating-point model, common gains, one scale): Step I,
-    Step II with minimised ρ, certificates and the sampled check at 10⁴ points."""
+    """The full AGV synthesis (the paper's 4-rule model, gains scheduled on Vy, Vθ, one
+    scale): Step I, Step II with minimised ρ, certificates and the sampled check at 10⁴
+    points."""
     from toolbox.design import load_design_json
 
     out = tmp_path / "design.json"
@@ -88,5 +89,6 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert data["certificates"]["step1"]["certificate"]["holds"]
     assert np.isfinite(data["rho"]) and data["rho"] > 0
-    assert data["gains"]["K1"].shape == (1, 2, 12) and data["gains"]["L"].shape == (1, 12, 3)
+    assert data["gains"]["mode"] == "scheduled"
+    assert data["gains"]["K1"].shape == (4, 2, 12) and data["gains"]["L"].shape == (4, 12, 3)
     assert "design verified" in capsys.readouterr().out

@@ -97,7 +97,12 @@ class Design:
 
     @property
     def rho(self) -> float:
-        """Attenuation level achieved (the minimum found, or the prescribed one)."""
+        """Attenuation level guaranteed: the prescribed ρ, or the minimum found."""
+        return self.parameters.rho if self.parameters.rho is not None else self.step2.rho
+
+    @property
+    def rho_min(self) -> float:
+        """Smallest ρ of the certified Step II solution."""
         return self.step2.rho
 
     @property
@@ -203,7 +208,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     gains = {"K1": s1.K1, "K2": s2.K2, "L": s2.L}
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, variables, corners)
     check = sampled_check(
-        fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
+        fm, faults, gains, lyap, weights, params.rho or s2.rho, params.scheduling_bounds,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
     times["verification"] = time.perf_counter() - t
@@ -234,17 +239,24 @@ def _step1_performance(w: Weights, params: DesignParameters) -> dict:
 
 
 def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Step2Result:
-    """Step II at each scale c; the best feasible one (smallest ρ, or the first at a fixed ρ)."""
+    """Step II with ρ minimised at each scale c; the smallest certified ρ wins.
+
+    Γ is monotone in ρ (its ṽ block is −ρI), so a point certified at ρ_min also
+    satisfies the conditions at every prescribed ρ ≥ ρ_min: a prescribed ρ is
+    checked against ρ_min, and one pass gives both the answer and, when it
+    fails, the smallest feasible ρ. The search stops at the first scale whose
+    ρ_min meets a prescribed ρ.
+    """
     best: Step2Result | None = None
     for c in params.scales:
         log(f"[design] Step II (33)-(35) at c = {c:g} ...")
         r = solve_step2(
-            rules, s1, weights, c, params.rho, params.gain_scheduling, params.margin,
+            rules, s1, weights, c, None, params.gain_scheduling, params.margin,
             params.backend_step2,
         )  # fmt: skip
         cert = r.summary.get("certificate")
         if r.feasible:
-            state = f"ρ = {r.rho:.4g}"
+            state = f"ρ_min = {r.rho:.4g}"
         elif cert:  # solved, but the certificate does not hold
             state = (
                 f"not certified (ρ = {r.rho:.4g}, min Gram λ {cert['min_lambda']:.2e}, max residual "
@@ -258,35 +270,24 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
         )
         if r.feasible and (best is None or r.rho < best.rho):
             best = r
-            if params.rho is not None:
+            if params.rho is not None and r.rho <= params.rho:
                 break
     if best is None:
-        smallest = None
-        if params.rho is not None:
-            log("[design] prescribed ρ infeasible at every scale; computing the smallest ρ ...")
-            try:
-                alt = _step2_over_scales(
-                    rules, s1, weights, _replace(params, rho=None), lambda *_: None
-                )
-                smallest = alt.rho
-            except InfeasibleDesignError:
-                smallest = None
-        msg = "Step II is infeasible at every scale c tried"
-        if params.rho is not None:
-            msg += f" for ρ = {params.rho:g}"
-            msg += (
-                f"; the smallest feasible ρ found with this run's Step I is {smallest:.4g}"
-                if smallest is not None
-                else "; no ρ is feasible either"
-            )
-        raise InfeasibleDesignError(msg, step="II", smallest_rho=smallest)
+        raise InfeasibleDesignError(
+            f"Step II has no certified solution at any scale c in {list(params.scales)}, "
+            "for any ρ. Try other scales (--scales), a larger scheduling box margin, or "
+            "common gains.",
+            step="II",
+        )
+    if params.rho is not None and best.rho > params.rho:
+        raise InfeasibleDesignError(
+            f"Step II is infeasible for ρ = {params.rho:g} at every scale c tried; "
+            f"the smallest feasible ρ found with this run's Step I is {best.rho:.4g} "
+            f"(c = {best.c:g}). Rerun with --min-rho or --rho {best.rho * 1.01:.4g}.",
+            step="II",
+            smallest_rho=best.rho,
+        )
     return best
-
-
-def _replace(params: DesignParameters, **changes) -> DesignParameters:
-    from dataclasses import replace
-
-    return replace(params, **changes)
 
 
 def design_document(d: Design) -> dict[str, Any]:
@@ -309,6 +310,7 @@ def design_document(d: Design) -> dict[str, Any]:
         "diagnostics": d.diagnostics,
         "rho": d.rho,
         "rho_mode": "prescribed" if d.parameters.rho is not None else "minimised",
+        "rho_min": d.rho_min,
         "gains": {
             "mode": d.parameters.gain_scheduling,
             "description": "one coefficient matrix per gain index g, interpolated by "
@@ -364,5 +366,7 @@ def load_design_json(path: str | Path) -> dict[str, Any]:
         raise SchemaError(f"{path}: L must have shape (rules, N, p) matching K1")
     if not data["verification"].get("holds"):
         raise SchemaError(f"{path}: the design's sampled verification does not hold")
-    data["gains"] = gains
+    if data["gains"].get("mode") not in ("common", "pdc", "scheduled"):
+        raise SchemaError(f"{path}: gains.mode must be 'common', 'pdc' or 'scheduled'")
+    data["gains"] = {**data["gains"], **gains}
     return data
