@@ -169,17 +169,22 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
             f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
             f" → {v['slowest_mode_with_leak']:+.3f} with leak {params.fault_leak}"
         )
-    checks = summarize(structural_checks(fm, faults))
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, params.scheduling_bounds)
+    points = corner_states(fm, variables, corners)
+    # every vertex model: each rule at each scheduling corner
+    checks = summarize([c for x in points for c in structural_checks(fm, faults, point=x)])
     diag["pbh"] = checks
     if checks["augmented_ok"] < checks["rules"]:
         raise SynthesisError(
             "the augmented system (8) fails the PBH test at some vertex: "
             + "; ".join(checks["augmented_failures"][:3])
         )
-    log(f"[design] PBH: all {checks['rules']} augmented vertex models stabilisable and detectable")
-    variables = scheduling_variables(fm)
-    corners = scheduling_corners(variables, params.scheduling_bounds)
-    rules = augmented_rules(fm, faults, corner_states(fm, variables, corners))
+    log(
+        f"[design] PBH: all {checks['rules']} augmented vertex models (rules × corners) "
+        "stabilisable and detectable"
+    )
+    rules = augmented_rules(fm, faults, points)
     L_poi = lipschitz_constants(sysm)["o"].upper
     kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
     log(
