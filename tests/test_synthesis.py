@@ -169,22 +169,24 @@ def test_reduced_synthesis_is_certified_and_verified(small_design):
     assert d.gains["K1"].shape == (2, 1, N) and d.gains["L"].shape == (2, N, 1)
 
 
-@pytest.mark.parametrize("model_name", ["small", "agv"])
-def test_vertex_conditions_imply_the_blended_inequality(model_name, small_model, agv_simplex):
+@pytest.mark.parametrize(
+    ("model_name", "mode"),
+    [("small", "pdc"), ("agv", "pdc"), ("agv", "scheduled"), ("agv", "common")],
+)
+def test_vertex_conditions_imply_the_blended_inequality(model_name, mode, small_model, agv_simplex):
     """Random gains and Lyapunov matrices; shift Γ by the worst vertex value s, so that the
-    imposed conditions (Γ_kk ⪯ sI, Γ_ij + Γ_ji ⪯ 2sI at every scheduling corner) hold
-    with equality at worst. The blended Γ at random points and memberships must then
-    stay ⪯ sI: this exercises the PDC relaxation and the corner enumeration."""
+    imposed conditions (each vertex sum of k terms ⪯ k·sI) hold with equality at worst. The
+    blended Γ at random points and memberships must then stay ⪯ sI: this exercises the
+    relaxations of every gain structure and the corner enumeration."""
     from toolbox.design import _weights
-    from toolbox.vertices import augmented_rules, corner_states
+    from toolbox.gains import GainSchedule
+    from toolbox.vertices import augmented_rules, corner_states, vertex_conditions
 
     fm = small_model if model_name == "small" else agv_simplex
-    params = DesignParameters(
-        scheduling_bounds={}
-        if model_name == "small"
-        else None or {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)},
-        Q_T=[2.0, 1.0] if model_name == "small" else DesignParameters().Q_T,
-    )
+    if model_name == "small":
+        params = DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0])
+    else:
+        params = DesignParameters()
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     faults = params.leaky_faults
@@ -192,28 +194,30 @@ def test_vertex_conditions_imply_the_blended_inequality(model_name, small_model,
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     w = _weights(fm, params, N, rules.n_fa, rules.n_fs)
+    n_gain, conditions = vertex_conditions(n_rules, V, mode)
     rng = np.random.default_rng(7)
     gains = {
-        "K1": 0.3 * rng.standard_normal((n_rules, m, N)),
-        "K2": 0.3 * rng.standard_normal((n_rules, m, N)),
-        "L": 0.3 * rng.standard_normal((n_rules, N, p)),
+        "K1": 0.3 * rng.standard_normal((n_gain, m, N)),
+        "K2": 0.3 * rng.standard_normal((n_gain, m, N)),
+        "L": 0.3 * rng.standard_normal((n_gain, N, p)),
     }
     X = rng.standard_normal((3, N, N))
     spd = X @ np.swapaxes(X, 1, 2) + N * np.eye(N)
     lyap = {"P1": spd[0], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2])}
     rho = 2.0
 
-    def gam(i, j, v):
+    def gam(i, v, g):
         plant = {k: getattr(rules, k)[i, v] for k in "ABCHO"}
-        return dissipation_matrix(plant, {k: gains[k][j] for k in gains}, lyap, w, rho)
+        return dissipation_matrix(plant, {k: gains[k][g] for k in gains}, lyap, w, rho)
 
-    s = -np.inf
-    for v in range(V):
-        for i in range(n_rules):
-            s = max(s, np.linalg.eigvalsh(gam(i, i, v)).max())
-            for j in range(i + 1, n_rules):
-                s = max(s, 0.5 * np.linalg.eigvalsh(gam(i, j, v) + gam(j, i, v)).max())
-    check = sampled_check(fm, faults, gains, lyap, w, rho, params.scheduling_bounds, 4000, seed=3)
+    s = max(
+        np.linalg.eigvalsh(sum(gam(*t) for t in terms)).max() / len(terms) for terms in conditions
+    )
+    sched = GainSchedule(mode, gains["K1"], gains["K2"], gains["L"], fm, variables, corners)
+    check = sampled_check(
+        fm, faults, gains, lyap, w, rho, params.scheduling_bounds, 4000, seed=3,
+        gain_weights=sched.weights,
+    )  # fmt: skip
     assert check.max_eigenvalue <= s + 1e-9 * abs(s)
     # and the bound is not vacuous: some sample comes within 50 % of it
     assert check.max_eigenvalue > s - 0.5 * abs(s)
