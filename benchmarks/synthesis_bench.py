@@ -83,6 +83,12 @@ def _run(problem, chordal: bool) -> dict:
     }
 
 
+def _machine() -> str:
+    import os
+
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -113,7 +119,7 @@ def main(argv=None) -> int:
         print(json.dumps(row), flush=True)
     if args.out:
         Path(args.out).write_text(
-            json.dumps({"machine": platform.platform(), "rows": rows}, indent=2) + "\n"
+            json.dumps({"machine": _machine(), "rows": rows}, indent=2) + "\n"
         )
     print(
         "\n| problem | chordal solve (median) | one cone per vertex | ratio | ρ_min | certified |"
