@@ -403,3 +403,18 @@ def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
         R = rng.standard_normal((20, N))
         expect = np.array([np.asarray(f(x, r)).ravel() for x, r in zip(X, R, strict=True)])
         np.testing.assert_allclose(sched.control(X, R), expect, rtol=1e-12, atol=1e-12)
+
+
+def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
+    """At a fixed ρ Step II is a feasibility problem: feasible above ρ_min, not below."""
+    from toolbox.design import _weights
+    from toolbox.step2 import solve_step2
+    from toolbox.vertices import augmented_rules, corner_states
+
+    d, fm = small_design, small_model
+    rules = augmented_rules(fm, d.parameters.leaky_faults, corner_states(fm, (), np.zeros((1, 0))))
+    w = _weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
+    above = solve_step2(rules, d.step1, w, d.step2.c, 1.5 * d.rho_min, "pdc", 1e-4)
+    below = solve_step2(rules, d.step1, w, d.step2.c, 0.5 * d.rho_min, "pdc", 1e-4)
+    assert above.feasible and above.rho == 1.5 * d.rho_min
+    assert not below.feasible
