@@ -52,6 +52,8 @@ def _cmd_design(args) -> int:
         options["scales"] = tuple(args.scales)
     if args.samples is not None:
         options["verification_samples"] = args.samples
+    if args.margin is not None:
+        options["margin"] = args.margin
     d = design(fm, DesignParameters(**options), log=_log)
     path = write_design_json(d, args.out)
     print(
@@ -115,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--gains", choices=("pdc", "common", "scheduled"), default="scheduled")
     d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
     d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
+    d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")
     d.set_defaults(func=_cmd_design)
 
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")

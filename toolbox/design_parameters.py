@@ -94,7 +94,7 @@ class DesignParameters:
     step1_decay: float = 0.1
     step1_performance: bool = True
     step1_rho: float | None = None
-    margin: float = 1e-4
+    margin: float = 1e-3
     scales: tuple = (3.0, 1.0, 10.0)
     verification_samples: int = 10_000
     seed: int = 0
