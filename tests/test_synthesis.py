@@ -238,15 +238,17 @@ def test_prescribed_rho_below_the_minimum_reports_the_smallest(
     small_design, small_model, small_params
 ):
     with pytest.raises(InfeasibleDesignError) as err:
-        design(small_model, replace(small_params, rho=0.5 * small_design.rho), log=lambda *_: None)
+        design(
+            small_model, replace(small_params, rho=0.5 * small_design.rho_min), log=lambda *_: None
+        )
     assert err.value.step == "II"
     smallest = err.value.smallest_rho
     assert "smallest feasible ρ" in str(err.value)
     # same ballpark as the min-ρ design (Step I differs: it sees the requested ρ)
-    assert smallest == pytest.approx(small_design.rho, rel=0.05)
+    assert smallest == pytest.approx(small_design.rho_min, rel=0.05)
     # and it is feasible: a design at (just above) the reported value succeeds
     again = replace(
-        small_params, rho=1.001 * smallest, step1_rho=0.5 * small_design.rho,
+        small_params, rho=1.001 * smallest, step1_rho=0.5 * small_design.rho_min,
         verification_samples=2000,
     )  # fmt: skip
     assert design(small_model, again, log=lambda *_: None).check.holds
@@ -418,3 +420,12 @@ def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
     below = solve_step2(rules, d.step1, w, d.step2.c, 0.5 * d.rho_min, "pdc", 1e-4)
     assert above.feasible and above.rho == 1.5 * d.rho_min
     assert not below.feasible
+
+
+def test_observer_gain_polish_bounds_the_observer_gain(small_design):
+    """Min-ρ alone leaves L unbounded (measured: max |L| 1.4e4 on this plant, 1.7e6 on the
+    AGV); the polish at 1.1·ρ_min must give moderate gains, keeping the guarantee."""
+    d = small_design
+    assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9)
+    assert np.abs(d.gains["L"]).max() < 100.0
+    assert d.check.holds

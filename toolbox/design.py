@@ -97,13 +97,13 @@ class Design:
 
     @property
     def rho(self) -> float:
-        """Attenuation level guaranteed: the prescribed ρ, or the minimum found."""
-        return self.parameters.rho if self.parameters.rho is not None else self.step2.rho
+        """Attenuation level the written gains guarantee."""
+        return self.step2.rho
 
     @property
     def rho_min(self) -> float:
-        """Smallest ρ of the certified Step II solution."""
-        return self.step2.rho
+        """Smallest ρ Step II found (before the observer-gain polish)."""
+        return self.step2.summary.get("rho_min", self.step2.rho)
 
     @property
     def gains(self) -> dict[str, np.ndarray]:
@@ -206,6 +206,24 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     )
     t = time.perf_counter()
     s2 = _step2_over_scales(rules, s1, weights, params, log)
+    if params.observer_polish is not None:
+        rho_fix = params.rho if params.rho is not None else (1 + params.observer_polish) * s2.rho
+        log(
+            f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "
+            f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
+        )
+        polished = solve_step2(
+            rules, s1, weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
+            params.backend_step2,
+        )  # fmt: skip
+        if polished.feasible:
+            polished.summary["rho_min"] = s2.rho
+            s2 = polished
+            log(
+                f"[design]   max |L| = {np.abs(s2.L).max():.3g} ({s2.summary['solve_seconds']:.1f} s)"
+            )
+        else:
+            log("[design]   polish not certified; keeping the min-ρ gains")
     times["step2"] = time.perf_counter() - t
     t = time.perf_counter()
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
@@ -213,7 +231,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     gains = {"K1": s1.K1, "K2": s2.K2, "L": s2.L}
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, variables, corners)
     check = sampled_check(
-        fm, faults, gains, lyap, weights, params.rho or s2.rho, params.scheduling_bounds,
+        fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
     times["verification"] = time.perf_counter() - t

@@ -67,6 +67,10 @@ class DesignParameters:
         ρ is minimised).
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
+    observer_polish : float or None
+        After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
+        the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
+        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶).
     scales : tuple of float
         Values of the free scale c on the Step-I block tried in Step II.
     verification_samples : int
@@ -95,6 +99,7 @@ class DesignParameters:
     step1_performance: bool = True
     step1_rho: float | None = None
     margin: float = 1e-3
+    observer_polish: float | None = 0.1
     scales: tuple = (3.0, 1.0, 10.0)
     verification_samples: int = 10_000
     seed: int = 0

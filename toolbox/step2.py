@@ -68,7 +68,8 @@ def solve_step2(
     backend: str = "clarabel",
     chordal: bool = True,
 ) -> Step2Result:
-    """Solve Step II at scale ``c``: minimise ρ (``rho=None``) or check a prescribed ρ.
+    """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
+    smallest observer gains (``‖L_g‖² ≤ κ``, κ minimised).
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -120,10 +121,17 @@ def solve_step2(
     if rho_var is not None:
         prog.minimize(rho_var)
     else:
-        trace = AffinePoly.zeros((1, 1), 1)
-        for k in range(N):
-            trace = trace + P1[k, k] + P3[k, k]
-        prog.minimize(trace)
+        # at a fixed ρ: the smallest observer gains. ‖P̄₃^{-1/2}N_{g,4}‖² ≤ κ with P̄₃ ⪰ I
+        # bounds ‖L_g‖² ≤ κ; min-ρ alone leaves L unbounded (it only costs measurement noise)
+        kappa = prog.new_scalar("kappa")
+        eye_p = AffinePoly.identity(p, 1)
+        prog.add_psd(P3 - AffinePoly.identity(N, 1), name="P3 ⪰ I", margin=margin)
+        for g, X in enumerate(N4):
+            prog.add_psd(
+                AffinePoly.block([[kappa * eye_p, X.T], [X, P3]]), name=f"‖L_{g}‖² ≤ κ",
+                margin=margin,
+            )  # fmt: skip
+        prog.minimize(kappa)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
     ver = res.verify() if res.status in ("optimal", "inaccurate") else None
