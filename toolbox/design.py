@@ -212,9 +212,10 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
             f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "
             f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
         )
+        p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
         polished = solve_step2(
             rules, s1, weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
-            params.backend_step2,
+            params.backend_step2, p3_floor=0.999 * p0,
         )  # fmt: skip
         if polished.feasible:
             polished.summary["rho_min"] = s2.rho
@@ -223,7 +224,10 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
                 f"[design]   max |L| = {np.abs(s2.L).max():.3g} ({s2.summary['solve_seconds']:.1f} s)"
             )
         else:
-            log("[design]   polish not certified; keeping the min-ρ gains")
+            log(
+                f"[design]   polish not certified ({polished.summary['solver_status']}); "
+                "keeping the min-ρ gains"
+            )
     times["step2"] = time.perf_counter() - t
     t = time.perf_counter()
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")

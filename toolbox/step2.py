@@ -67,9 +67,11 @@ def solve_step2(
     margin: float = 1e-6,
     backend: str = "clarabel",
     chordal: bool = True,
+    p3_floor: float = 0.0,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
-    smallest observer gains (``‖L_g‖² ≤ κ``, κ minimised).
+    smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
+    so that ``‖L_g‖ ≤ κ/p3_floor``).
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -121,16 +123,16 @@ def solve_step2(
     if rho_var is not None:
         prog.minimize(rho_var)
     else:
-        # at a fixed ρ: the smallest observer gains. ‖P̄₃^{-1/2}N_{g,4}‖² ≤ κ with P̄₃ ⪰ I
-        # bounds ‖L_g‖² ≤ κ; min-ρ alone leaves L unbounded (it only costs measurement noise)
+        # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
+        # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
         kappa = prog.new_scalar("kappa")
-        eye_p = AffinePoly.identity(p, 1)
-        prog.add_psd(P3 - AffinePoly.identity(N, 1), name="P3 ⪰ I", margin=margin)
+        if p3_floor > 0:
+            prog.add_psd(P3 - p3_floor * AffinePoly.identity(N, 1), name="P3 ⪰ p0·I")
         for g, X in enumerate(N4):
-            prog.add_psd(
-                AffinePoly.block([[kappa * eye_p, X.T], [X, P3]]), name=f"‖L_{g}‖² ≤ κ",
-                margin=margin,
-            )  # fmt: skip
+            bound = AffinePoly.block(
+                [[kappa * AffinePoly.identity(p, 1), X.T], [X, kappa * AffinePoly.identity(N, 1)]]
+            )
+            prog.add_psd(bound, name=f"‖N4_{g}‖ ≤ κ", margin=margin)
         prog.minimize(kappa)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
