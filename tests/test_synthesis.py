@@ -429,3 +429,19 @@ def test_observer_gain_polish_bounds_the_observer_gain(small_design):
     assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9)
     assert np.abs(d.gains["L"]).max() < 100.0
     assert d.check.holds
+
+
+def test_observer_disk_places_every_vertex_observer_pole(small_model, small_params):
+    from toolbox.vertices import augmented_rules, corner_states
+
+    q, r = 20.0, 20.0
+    params = replace(small_params, observer_disk=(q, r), scales=(3.0,), verification_samples=2000)
+    d = design(small_model, params, log=lambda *_: None)
+    assert d.check.holds and d.step2.summary["vertex_lmis"]["holds"]
+    rules = augmented_rules(
+        small_model, params.leaky_faults, corner_states(small_model, (), np.zeros((1, 0)))
+    )
+    for i in range(small_model.n_rules):
+        for g in range(d.gains["L"].shape[0]):
+            eig = np.linalg.eigvals(rules.A[i, 0] - d.gains["L"][g] @ rules.C[i, 0])
+            assert np.all(np.abs(eig + q) < r), eig

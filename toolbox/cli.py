@@ -54,6 +54,8 @@ def _cmd_design(args) -> int:
         options["verification_samples"] = args.samples
     if args.margin is not None:
         options["margin"] = args.margin
+    if args.observer_disk is not None:
+        options["observer_disk"] = tuple(args.observer_disk)
     d = design(fm, DesignParameters(**options), log=_log)
     path = write_design_json(d, args.out)
     print(
@@ -118,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
     d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
     d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")
+    d.add_argument(
+        "--observer-disk", type=float, nargs=2, metavar=("Q", "R"),
+        help="observer poles in the disk |s + Q| < R (bounds the observer bandwidth)",
+    )  # fmt: skip
     d.set_defaults(func=_cmd_design)
 
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")

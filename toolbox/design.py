@@ -215,7 +215,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
         polished = solve_step2(
             rules, s1, weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
-            params.backend_step2, p3_floor=0.999 * p0,
+            params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
         )  # fmt: skip
         if polished.feasible:
             polished.summary["rho_min"] = s2.rho
@@ -279,7 +279,7 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
         log(f"[design] Step II (33)-(35) at c = {c:g} ...")
         r = solve_step2(
             rules, s1, weights, c, None, params.gain_scheduling, params.margin,
-            params.backend_step2,
+            params.backend_step2, observer_disk=params.observer_disk,
         )  # fmt: skip
         cert = r.summary.get("certificate")
         if r.feasible:

@@ -67,6 +67,9 @@ class DesignParameters:
         ρ is minimised).
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
+    observer_disk : (q, r) or None
+        Place the observer poles of every vertex in the disk |s + q| < r
+        (bounds the observer bandwidth; the gains stay certified for (30)).
     observer_polish : float or None
         After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
         the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
@@ -100,6 +103,7 @@ class DesignParameters:
     step1_rho: float | None = None
     margin: float = 1e-3
     observer_polish: float | None = 0.1
+    observer_disk: tuple | None = None
     scales: tuple = (3.0, 1.0, 10.0)
     verification_samples: int = 10_000
     seed: int = 0

@@ -68,10 +68,15 @@ def solve_step2(
     backend: str = "clarabel",
     chordal: bool = True,
     p3_floor: float = 0.0,
+    observer_disk: tuple[float, float] | None = None,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
     so that ``‖L_g‖ ≤ κ/p3_floor``).
+
+    ``observer_disk = (q, r)`` also places the poles of every vertex error
+    dynamics ``Ā_i − L_g C̄_i`` in the disk ``|s + q| < r`` (a D-region LMI
+    with the same P̄₃), which bounds the observer bandwidth.
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -120,6 +125,18 @@ def solve_step2(
         else:
             prog.add_psd(-G, name=label, margin=margin)
         vertex_exprs.append(-G)
+        if observer_disk is not None:
+            disk_names = {"P3": P3, **{f"N4_{g}": N4[g] for _i, _v, g in terms}}
+
+            def disk_fn(vals, terms=terms):
+                return sum(
+                    _disk(rules.A[i, v], rules.C[i, v], vals["P3"], vals[f"N4_{g}"], *observer_disk)
+                    for i, v, g in terms
+                )
+
+            Dm = affine_from_function(disk_fn, disk_names, prog.n_dec, prog.n)
+            prog.add_psd(-Dm, name="disk " + label, margin=margin)
+            vertex_exprs.append(-Dm)
     if rho_var is not None:
         prog.minimize(rho_var)
     else:
@@ -204,6 +221,14 @@ def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
         off += n
     groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))
     return [np.concatenate([start[k] for k in g]) for g in groups]
+
+
+def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
+    """D-region LMI of the disk ``|s + q| < r`` for ``Ā − L C̄`` with ``P̄₃L = N₄``."""
+    PM = P3 @ A - N4 @ C
+    top = np.concatenate([-r * P3, q * P3 + PM], axis=-1)
+    bottom = np.concatenate([q * P3 + np.swapaxes(PM, -1, -2), -r * P3], axis=-1)
+    return np.concatenate([top, bottom], axis=-2)
 
 
 def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho):
