@@ -206,7 +206,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     )
     t = time.perf_counter()
     s2 = _step2_over_scales(rules, s1, weights, params, log)
-    if params.observer_polish is not None:
+    if params.observer_polish is not None and params.observer_disk is None:  # a disk bounds L
         rho_fix = params.rho if params.rho is not None else (1 + params.observer_polish) * s2.rho
         log(
             f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "

@@ -73,7 +73,8 @@ class DesignParameters:
     observer_polish : float or None
         After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
         the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
-        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶).
+        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). Skipped
+        when ``observer_disk`` is set, which bounds the observer poles itself.
     scales : tuple of float
         Values of the free scale c on the Step-I block tried in Step II.
     verification_samples : int
