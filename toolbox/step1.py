@@ -130,7 +130,7 @@ def solve_step1(
     prog.minimize(bound + cost)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
-    summary = _summary(res, prog, build)
+    summary = solve_summary(res, prog, build)
     if res.status == "infeasible":
         raise InfeasibleDesignError(
             "Step I is infeasible: no common P̄₂ and gains make every vertex of the augmented "
@@ -159,8 +159,9 @@ def _vertex(rules, i, v, P2, N1, kappa, performance):
     return step1_performance_matrix(A, B, P2, N1, kappa, **performance)
 
 
-def _summary(res, prog, build_seconds: float) -> dict:
-    ver = res.verify()
+def solve_summary(res, prog, build_seconds: float) -> dict:
+    """Solver status, iterations, problem size, wall times and the certificate check."""
+    ver = res.verify() if res.status in ("optimal", "inaccurate") else None
     return {
         "status": res.status,
         "solver_status": res.solver_status,
@@ -168,7 +169,7 @@ def _summary(res, prog, build_seconds: float) -> dict:
         "size": prog.size(),
         "build_seconds": round(build_seconds, 3),
         "solve_seconds": round(res.solve_seconds, 3),
-        "certificate": ver.summary(),
+        "certificate": ver.summary() if ver else None,
     }
 
 

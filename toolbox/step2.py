@@ -20,7 +20,7 @@ from .errors import SolverFailureError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
 from .sos.chordal import add_chordal_psd
-from .step1 import Step1Result
+from .step1 import Step1Result, solve_summary
 from .vertices import AugmentedRules, vertex_conditions
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
@@ -153,17 +153,8 @@ def solve_step2(
         prog.minimize(kappa)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
-    ver = res.verify() if res.status in ("optimal", "inaccurate") else None
-    summary = {
-        "status": res.status,
-        "solver_status": res.solver_status,
-        "iterations": res.iterations,
-        "size": prog.size(),
-        "build_seconds": round(build, 3),
-        "solve_seconds": round(res.solve_seconds, 3),
-        "certificate": ver.summary() if ver else None,
-        "c": c,
-    }
+    summary = solve_summary(res, prog, build)
+    summary["c"] = c
     if res.status == "infeasible":
         return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
                            float("nan"), summary)  # fmt: skip
@@ -186,7 +177,7 @@ def solve_step2(
         "holds": bool(worst < 0 and lyap_min > 0),
     }
     summary["certificate"]["holds_on_gram_constraints"] = all(
-        c.holds for c in ver.checks if c.kind == "sos"
+        c.holds for c in res.verify().checks if c.kind == "sos"
     )
     return Step2Result(
         feasible=bool(

@@ -172,21 +172,7 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
         cert = _check_farkas(
             form.A, form.b, np.asarray(sol.z, dtype=float), form.n_zero, data.blocks
         )
-    obj = float(data.q @ x) + data.q0 if status in ("optimal", "inaccurate") else None
-    if obj is not None and prog.sense == "max":
-        obj = -obj
-    return SOSResult(
-        prog=prog,
-        data=data,
-        backend="clarabel",
-        status=status,
-        solver_status=raw,
-        x=x,
-        objective=obj,
-        solve_seconds=seconds,
-        iterations=int(sol.iterations),
-        infeasibility=cert,
-    )
+    return _result(prog, data, "clarabel", status, raw, x, seconds, int(sol.iterations), cert)
 
 
 def _scs_order(data: Assembled, n_zero: int) -> tuple[np.ndarray, dict]:
@@ -230,20 +216,25 @@ def _solve_scs(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResul
         "unbounded_inaccurate": "unbounded",
     }.get(raw, "failed")
     x = form.R @ np.asarray(sol["x"], dtype=float) + form.r0
+    return _result(prog, data, "scs", status, raw, x, seconds, int(sol["info"]["iter"]))
+
+
+def _result(prog, data, backend, status, raw, x, seconds, iterations=None, cert=None) -> SOSResult:
+    """An :class:`SOSResult`, with the objective in the program's own sense."""
     obj = float(data.q @ x) + data.q0 if status in ("optimal", "inaccurate") else None
     if obj is not None and prog.sense == "max":
         obj = -obj
     return SOSResult(
         prog=prog,
         data=data,
-        backend="scs",
+        backend=backend,
         status=status,
         solver_status=raw,
         x=x,
         objective=obj,
         solve_seconds=seconds,
-        iterations=int(sol["info"]["iter"]),
-        infeasibility=None,
+        iterations=iterations,
+        infeasibility=cert,
     )
 
 
@@ -309,23 +300,7 @@ def _solve_cvxpy(prog, data: Assembled, solver: str, verbose: bool, settings: di
         "unbounded_inaccurate": "unbounded",
     }.get(raw, "failed")
     xv = np.asarray(x.value, dtype=float) if x.value is not None else np.full(data.n_x, np.nan)
-    obj = None
-    if status in ("optimal", "inaccurate"):
-        obj = float(data.q @ xv) + data.q0
-        if prog.sense == "max":
-            obj = -obj
-    return SOSResult(
-        prog=prog,
-        data=data,
-        backend=f"cvxpy-{solver.lower()}",
-        status=status,
-        solver_status=str(raw),
-        x=xv,
-        objective=obj,
-        solve_seconds=seconds,
-        iterations=None,
-        infeasibility=None,
-    )
+    return _result(prog, data, f"cvxpy-{solver.lower()}", status, str(raw), xv, seconds)
 
 
 def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **settings) -> SOSResult:
