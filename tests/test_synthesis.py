@@ -149,7 +149,7 @@ def small_model():
 def small_params():
     return DesignParameters(
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(1.0, 3.0, 10.0),
-        verification_samples=10_000,
+        verification_samples=10_000, observer_disk=None,
     )  # fmt: skip
 
 

@@ -30,7 +30,7 @@ from .reference import extended_reference
 from .step1 import Step1Result, solve_step1
 from .step2 import Step2Result, solve_step2
 from .structure import structural_checks, summarize
-from .verification import SampledCheck, sampled_check
+from .verification import SampledCheck, observer_pole_report, sampled_check
 from .vertices import augmented_rules, corner_states, scheduling_corners, scheduling_variables
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
     "Design",
     "design",
     "fault_mode_diagnostics",
+    "fuzzy_model_for",
     "load_design_json",
     "write_design_json",
 ]
@@ -216,6 +217,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         polished = solve_step2(
             rules, s1, weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
             params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
+            feedforward=params.feedforward,
         )  # fmt: skip
         if polished.feasible:
             polished.summary["rho_min"] = s2.rho
@@ -238,7 +240,11 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
+    diag["observer_poles"] = observer_pole_report(
+        fm, faults, schedule, params.scheduling_bounds, params.observer_disk, seed=params.seed
+    )
     times["verification"] = time.perf_counter() - t
+    _log_observer_poles(diag["observer_poles"], np.abs(s2.L).max(), log)
     log(
         f"[design] sampled check: max eigenvalue {check.max_eigenvalue:.3e} "
         f"(tolerance {check.tolerance:.1e}) → {'holds' if check.holds else 'FAILS'}"
@@ -251,6 +257,20 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(variables), "corners": corners.tolist()}
     return Design(params, sysm.hash(), fm, scheduling, diag, s1, s2, check, times)
+
+
+def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
+    msg = (
+        f"[design] observer: max |L| = {max_gain:.3g}; blended poles at {poles['samples']} "
+        f"points: slowest Re {poles['max_real']:.3g}, fastest |s| {poles['max_modulus']:.3g}"
+    )
+    if "disk" in poles:
+        q, r = poles["disk"]
+        msg += (
+            f", max |s + {q:g}| = {poles['max_disk_distance']:.3g} (disk radius {r:g}; "
+            f"{100 * poles['fraction_in_disk']:.1f}% of points inside)"
+        )
+    log(msg)
 
 
 def _step1_performance(w: Weights, params: DesignParameters) -> dict:
@@ -280,6 +300,7 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
         r = solve_step2(
             rules, s1, weights, c, None, params.gain_scheduling, params.margin,
             params.backend_step2, observer_disk=params.observer_disk,
+            feedforward=params.feedforward,
         )  # fmt: skip
         cert = r.summary.get("certificate")
         if r.feasible:
@@ -397,3 +418,27 @@ def load_design_json(path: str | Path) -> dict[str, Any]:
         raise SchemaError(f"{path}: gains.mode must be 'common', 'pdc' or 'scheduled'")
     data["gains"] = {**data["gains"], **gains}
     return data
+
+
+def fuzzy_model_for(doc: dict[str, Any], system) -> FuzzyModel:
+    """Rebuild the fuzzy model a loaded design was made for, checking the model hash.
+
+    Raises
+    ------
+    SchemaError
+        When ``system`` is not the model the design was made for.
+    """
+    from .fuzzy_model import polynomial_fuzzy_model
+
+    if system.hash() != doc["model"]["hash"]:
+        raise SchemaError(
+            f"the design was made for model hash {doc['model']['hash'][:12]}…, but "
+            f"{system.name} has hash {system.hash()[:12]}…: the model changed since; "
+            "run `spfs design` again"
+        )
+    reduction = doc["model"]["reduction"]
+    return polynomial_fuzzy_model(
+        system,
+        mode=doc["model"]["mode"],
+        reduction=reduction if reduction in ("box", "simplex") else "box",
+    )

@@ -68,15 +68,23 @@ class DesignParameters:
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
     observer_disk : (q, r) or None
-        Place the observer poles of every vertex in the disk |s + q| < r
-        (bounds the observer bandwidth; the gains stay certified for (30)).
+        Place the poles of every vertex observer in the disk |s + q| < r
+        (default (50, 50): every frozen vertex observer is then also stable
+        under explicit Euler with Δt ≤ 1/q = 0.02 s). It bounds the observer
+        bandwidth; the gains stay certified for (30). None leaves L free:
+        min-ρ then drives it to ~10⁶ on the AGV.
     observer_polish : float or None
         After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
         the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
         gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). Skipped
         when ``observer_disk`` is set, which bounds the observer poles itself.
+    feedforward : bool
+        Let Step II choose the feedforward gain K_{j,2} of (14). Default False:
+        ``K₂ = 0`` and ``u = K₁(x̂)(x̂ − x̄_r)``; a free K₂ acts on x̄_r itself, which
+        ramps (see :func:`toolbox.step2.solve_step2`).
     scales : tuple of float
-        Values of the free scale c on the Step-I block tried in Step II.
+        Values of the free scale c on the Step-I block tried in Step II
+        (default c = 3, the best of {1, 3, 10} in every AGV run).
     verification_samples : int
         Points of the sampled check (≥ 10⁴ for a design to be written as valid).
     seed : int
@@ -104,8 +112,9 @@ class DesignParameters:
     step1_rho: float | None = None
     margin: float = 1e-3
     observer_polish: float | None = 0.1
-    observer_disk: tuple | None = None
-    scales: tuple = (3.0, 1.0, 10.0)
+    observer_disk: tuple | None = (50.0, 50.0)
+    feedforward: bool = False
+    scales: tuple = (3.0,)
     verification_samples: int = 10_000
     seed: int = 0
     backend_step1: str = "clarabel"
@@ -130,6 +139,13 @@ class DesignParameters:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise SynthesisError(f"{name} must be finite and ≥ 0, got {v}")
+        if self.observer_disk is not None:
+            disk = tuple(self.observer_disk)
+            if len(disk) != 2 or not all(math.isfinite(v) and v > 0 for v in disk):
+                raise SynthesisError(
+                    f"observer_disk must be (q, r) with q, r > 0 (the disk |s + q| < r), got "
+                    f"{self.observer_disk}"
+                )
         if not self.scales or any(not (math.isfinite(c) and c > 0) for c in self.scales):
             raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
 
@@ -154,6 +170,34 @@ class DesignParameters:
             "Q_E": _diag(self.Q_E, N, "Q_E"),
             "R": _diag(self.R, m, "R"),
         }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DesignParameters:
+        """Inverse of :meth:`to_dict` (e.g. the ``parameters`` of a design.json).
+
+        Raises
+        ------
+        SynthesisError
+            On an unknown key or a bad value.
+        """
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise SynthesisError(
+                f"unknown design parameter(s) {sorted(unknown)}; known: {sorted(known)}"
+            )
+        d = dict(data)
+        if "faults" in d:
+            f = d["faults"]
+            d["faults"] = FaultModelSpec(
+                alpha=tuple(f["alpha"]), beta=tuple(f["beta"]), h=float(f["h"])
+            )
+        if "scheduling_bounds" in d:
+            d["scheduling_bounds"] = {k: tuple(v) for k, v in d["scheduling_bounds"].items()}
+        for key in ("scales", "observer_disk"):
+            if d.get(key) is not None:
+                d[key] = tuple(d[key])
+        return cls(**d)
 
     def to_dict(self) -> dict:
         """JSON-ready form."""

@@ -69,14 +69,26 @@ def solve_step2(
     chordal: bool = True,
     p3_floor: float = 0.0,
     observer_disk: tuple[float, float] | None = None,
+    feedforward: bool = False,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
     so that ``‖L_g‖ ≤ κ/p3_floor``).
 
-    ``observer_disk = (q, r)`` also places the poles of every vertex error
-    dynamics ``Ā_i − L_g C̄_i`` in the disk ``|s + q| < r`` (a D-region LMI
-    with the same P̄₃), which bounds the observer bandwidth.
+    ``observer_disk = (q, r)`` also places the poles of every vertex observer,
+    ``Ā_i − L_g C̄_i`` for the single-term conditions (rule i with its own gain
+    g at each corner), in the disk ``|s + q| < r`` (a D-region LMI with the
+    same P̄₃). It bounds the observer bandwidth and is not part of the H∞
+    certificate, which Γ carries alone; the pair terms are left out because
+    they only serve the blended H∞ inequality and cost 2.6× the solve time on
+    the AGV (measured: 401 s against 152 s, and ρ_min 3339 against 3091).
+
+    ``feedforward=False`` (the default) fixes ``K_{j,2} = 0``, so the controller
+    (14) is ``u = K₁(x̂)(x̂ − x̄_r)``. A free K₂ multiplies x̄_r itself, and with a
+    reference that ramps (the AGV's X_r reaches 750 m) any K₂ column on a
+    position injects an input that grows with distance. Measured on the AGV:
+    min-ρ returns K₂ ≈ K₁ on the plant columns, which makes u ≈ K₁x̂, a
+    regulator to the origin that brakes the vehicle to a stop.
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -96,7 +108,11 @@ def solve_step2(
     P1 = prog.new_symmetric(N, "P1")
     P3 = prog.new_symmetric(N, "P3")
     n_gain = step1.K1.shape[0]
-    K2 = [prog.new_poly(degree=0, shape=(m, N), name=f"K2_{j}") for j in range(n_gain)]
+    K2 = (
+        [prog.new_poly(degree=0, shape=(m, N), name=f"K2_{j}") for j in range(n_gain)]
+        if feedforward
+        else None
+    )
     N4 = [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
     rho_var = prog.new_scalar("rho") if rho is None else None
     prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
@@ -107,7 +123,9 @@ def solve_step2(
     for terms in conditions:
         names = {"P1": P1, "P3": P3}
         for _i, _v, g in terms:
-            names.update({f"K2_{g}": K2[g], f"N4_{g}": N4[g]})
+            names[f"N4_{g}"] = N4[g]
+            if K2 is not None:
+                names[f"K2_{g}"] = K2[g]
         if rho_var is not None:
             names["rho"] = rho_var
 
@@ -125,7 +143,7 @@ def solve_step2(
         else:
             prog.add_psd(-G, name=label, margin=margin)
         vertex_exprs.append(-G)
-        if observer_disk is not None:
+        if observer_disk is not None and len(terms) == 1:  # the vertex observers
             disk_names = {"P3": P3, **{f"N4_{g}": N4[g] for _i, _v, g in terms}}
 
             def disk_fn(vals, terms=terms):
@@ -163,7 +181,10 @@ def solve_step2(
             f"Step II (c = {c:g}): the solver stopped with '{res.solver_status}'"
         )
     P3v = res.value(P3)
-    K2v = np.stack([np.atleast_2d(res.value(X)) for X in K2])
+    if K2 is None:
+        K2v = np.zeros((n_gain, m, N))
+    else:
+        K2v = np.stack([np.atleast_2d(res.value(X)) for X in K2])
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4])
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
     lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
@@ -224,5 +245,9 @@ def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
 
 def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho):
     plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
-    gains = {"K1": K1, "K2": vals[f"K2_{g}"], "N4": vals[f"N4_{g}"]}
+    N4 = vals[f"N4_{g}"]
+    K2 = vals.get(f"K2_{g}")
+    if K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
+        K2 = np.zeros((*N4.shape[:-2], K1.shape[-2], N4.shape[-2]))
+    gains = {"K1": K1, "K2": K2, "N4": N4}
     return on_reference_subspace(dissipation_matrix(plant, gains, lyap, weights, rho), weights)

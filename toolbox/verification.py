@@ -21,7 +21,7 @@ from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel, default_sample_box
 from .vertices import augmented_rules
 
-__all__ = ["SampledCheck", "sample_points", "sampled_check"]
+__all__ = ["SampledCheck", "observer_pole_report", "sample_points", "sampled_check"]
 
 
 @dataclass
@@ -138,3 +138,45 @@ def sampled_check(
         worst_point=[float(v) for v in worst_x],
         worst_memberships=worst_kind,
     )
+
+
+def observer_pole_report(
+    fm: FuzzyModel,
+    faults: FaultModelSpec,
+    schedule,
+    scheduling_bounds: dict[str, tuple[float, float]],
+    disk: tuple[float, float] | None,
+    samples: int = 2000,
+    seed: int = 0,
+) -> dict:
+    """Poles of the blended, frozen observer error dynamics ``Ā(x) − L(x)C̄(x)`` of (10).
+
+    The disk LMI is imposed at the vertex observers only, so this reports
+    (it does not certify) where the blended poles land at random points of
+    the region, with ``x̂ = x``.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``max_real`` (slowest pole), ``max_modulus`` (fastest),
+        ``max_disk_distance`` (``max |s + q|``, to compare with r) and
+        ``fraction_in_disk``.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    xs = sample_points(fm, scheduling_bounds, samples, rng)
+    h = fm.membership(xs)
+    rules = augmented_rules(fm, faults, xs)
+    A = np.einsum("sl,ls...->s...", h, rules.A)
+    C = np.einsum("sl,ls...->s...", h, rules.C)
+    eig = np.linalg.eigvals(A - schedule.blended(xs)["L"] @ C)
+    out = {
+        "samples": samples,
+        "max_real": float(eig.real.max()),
+        "max_modulus": float(np.abs(eig).max()),
+    }
+    if disk is not None:
+        dist = np.abs(eig + disk[0]).max(axis=1)
+        out["disk"] = list(disk)
+        out["max_disk_distance"] = float(dist.max())
+        out["fraction_in_disk"] = float(np.mean(dist < disk[1]))
+    return out
