@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,8 @@ from toolbox.artefacts import atomic_write_json, load_artefact
 from toolbox.cli import main
 from toolbox.errors import SchemaError
 from toolbox.model_report import MODEL_SCHEMA, load_model_json
+
+AGV_DESIGN = Path(__file__).parents[1] / "examples" / "agv" / "design.json"
 
 
 def test_model_command_writes_valid_json(tmp_path, capsys):
@@ -37,15 +41,25 @@ def test_unknown_model_is_a_clean_error(capsys):
 
 
 def test_python_dash_m_and_agv_pipeline(tmp_path):
+    """The pipeline, reusing the committed design (its model hash matches), on a short
+    horizon: model.json, metrics.json and the ten figures."""
+    shutil.copy(AGV_DESIGN, tmp_path / "design.json")
     res = subprocess.run(
-        [sys.executable, "-m", "toolbox", "agv", "--out", str(tmp_path)],
+        [sys.executable, "-m", "toolbox", "agv", "--out", str(tmp_path), "--runs", "3",
+         "--horizon", "4"],
         capture_output=True,
         text=True,
         check=False,
-    )
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
+    assert "reusing" in res.stderr and "100.0%" in res.stderr  # progress bar
     assert "not implemented yet" in res.stdout
     assert (tmp_path / "model.json").exists()
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["schema"] == "spfs.metrics" and metrics["runs"] == 3
+    assert metrics["completed_runs"] == {"proposed": 3, "baseline": 3}
+    figures = sorted(p.name for p in (tmp_path / "figures").iterdir())
+    assert len(figures) == 10 and all(f.endswith(".png") for f in figures)
 
 
 def test_schema_validation(tmp_path):
@@ -74,16 +88,24 @@ def test_design_command_rejects_bad_input_cleanly(capsys):
     assert "unknown model 'boat'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["design", "agv", "--rho", "1.2", "--min-rho"])  # mutually exclusive
+    assert main(["design", "agv", "--observer-disk", "50", "-1"]) == 2
+    assert "observer_disk must be (q, r) with q, r > 0" in capsys.readouterr().err
+    assert main(["design", "agv", "--observer-disk", "5", "5", "--no-observer-disk"]) == 2
+    assert "exclude each other" in capsys.readouterr().err
 
 
 def test_agv_design_from_scratch(tmp_path, capsys):
-    """The full AGV synthesis (the paper's 4-rule model, gains scheduled on Vy, Vθ, one
-    scale): Step I, Step II with minimised ρ, certificates and the sampled check at 10⁴
-    points."""
+    """The default AGV synthesis (the paper's 4-rule model, gains scheduled on Vy, Vθ,
+    c = 3, observer disk (50, 50)): Step I, Step II with minimised ρ, certificates, the
+    sampled check at 10⁴ points, and every vertex observer pole inside the disk."""
     from toolbox.design import load_design_json
+    from toolbox.design_parameters import DesignParameters
+    from toolbox.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.models.agv import agv
+    from toolbox.vertices import augmented_rules, corner_states
 
     out = tmp_path / "design.json"
-    assert main(["design", "agv", "--min-rho", "--scales", "3", "--out", str(out)]) == 0
+    assert main(["design", "agv", "--min-rho", "--out", str(out)]) == 0
     data = load_design_json(out)
     assert data["verification"]["holds"] and data["verification"]["samples"] >= 10_000
     assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
@@ -91,4 +113,31 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     assert np.isfinite(data["rho"]) and data["rho"] > 0
     assert data["gains"]["mode"] == "scheduled"
     assert data["gains"]["K1"].shape == (4, 2, 12) and data["gains"]["L"].shape == (4, 12, 3)
+    fm = polynomial_fuzzy_model(agv(), mode="operating-points")
+    corners = np.asarray(data["scheduling"]["corners"])
+    rules = augmented_rules(
+        fm,
+        DesignParameters().leaky_faults,
+        corner_states(fm, data["scheduling"]["variables"], corners),
+    )
+    L = data["gains"]["L"]
+    for i in range(fm.n_rules):
+        for c in range(corners.shape[0]):
+            eig = np.linalg.eigvals(rules.A[i, c] - L[c] @ rules.C[i, c])
+            assert np.all(np.abs(eig + 50.0) < 50.0), (i, c, eig)
+    assert data["diagnostics"]["observer_poles"]["max_real"] < 0
     assert "design verified" in capsys.readouterr().out
+
+
+def test_simulate_command_and_its_input_errors(tmp_path, capsys):
+    assert main(["simulate", str(tmp_path / "none.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["simulate", str(AGV_DESIGN), "--runs", "0", "--out", str(tmp_path)]) == 2
+    assert "--runs must be ≥ 1" in capsys.readouterr().err
+    args = ["simulate", str(AGV_DESIGN), "--runs", "2", "--horizon", "1", "--no-baseline"]
+    assert main([*args, "--seed", "7", "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    assert "closed loop over 2 runs (seed 7)" in captured.out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["baseline"] is None and metrics["seed"] == 7
+    assert metrics["proposed"]["fa_rmse"]["runs"] == 2

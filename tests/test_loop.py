@@ -19,7 +19,12 @@ from toolbox.simulate import simulate_sde
 def loop_parts():
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(3.0,), verification_samples=1000
+        Q_T=[2.0, 1.0],
+        scheduling_bounds={},
+        rho=None,
+        scales=(3.0,),
+        verification_samples=1000,
+        observer_disk=None,
     )
     d = design(fm, params, log=lambda *_: None)
     sched = GainSchedule("pdc", d.step1.K1, d.step2.K2, d.step2.L, fm)

@@ -11,11 +11,7 @@ from .errors import ToolboxError
 __all__ = ["main"]
 
 _MODELS = {"agv": "toolbox.models.agv:agv"}
-_PENDING = (
-    "design inside this pipeline (run `spfs design agv --min-rho` on its own)",
-    "simulation and figures",
-    "C code generation",
-)
+_PENDING = ("C code generation and its check against Python",)
 
 
 def _load_system(name: str):
@@ -54,8 +50,12 @@ def _cmd_design(args) -> int:
         options["verification_samples"] = args.samples
     if args.margin is not None:
         options["margin"] = args.margin
+    if args.observer_disk is not None and args.no_observer_disk:
+        raise ToolboxError("--observer-disk and --no-observer-disk exclude each other")
     if args.observer_disk is not None:
         options["observer_disk"] = tuple(args.observer_disk)
+    if args.no_observer_disk:
+        options["observer_disk"] = None
     d = design(fm, DesignParameters(**options), log=_log)
     path = write_design_json(d, args.out)
     print(
@@ -67,19 +67,88 @@ def _cmd_design(args) -> int:
     return 0
 
 
+def _scenario(system_name: str, horizon: float | None):
+    if system_name != "agv":
+        raise ToolboxError(f"no built-in scenario for model '{system_name}'")
+    from .models.agv_lane_change import double_lane_change
+
+    return double_lane_change(**({} if horizon is None else {"horizon": horizon}))
+
+
+def _cmd_simulate(args) -> int:
+    from .design import load_design_json
+    from .pipeline import ProgressBar, simulate_design
+
+    name = load_design_json(args.design)["model"]["name"]
+    metrics = simulate_design(
+        args.design, _load_system(name), _scenario(name, args.horizon), args.runs, args.seed,
+        args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
+    )  # fmt: skip
+    print(_metrics_summary(metrics))
+    return 0
+
+
+def _metrics_summary(m: dict) -> str:
+    def fmt(entry):
+        if entry is None or entry["mean"] is None:
+            return "n/a"
+        ci = entry["ci95"]
+        return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
+
+    lines = [f"closed loop over {m['runs']} runs (seed {m['seed']}), mean ± 95% half-width:"]
+    keys = ("max_lateral_offset_m", "mean_lateral_offset_m", "rms_position_error_m", "control_rms")
+    for loop in ("proposed", "baseline"):
+        if m.get(loop):
+            lines.append(f"  {loop:<9} " + ", ".join(f"{k} {fmt(m[loop][k])}" for k in keys))
+    p = m["proposed"]
+    lines.append(f"  faults    fa_rmse {fmt(p['fa_rmse'])}, fs_rmse {fmt(p['fs_rmse'])}")
+    a = m["attenuation"]
+    emp = "n/a" if a["empirical"] is None else f"{a['empirical']:.4g}"
+    lines.append(
+        f"  attenuation: empirical {emp} (see metrics.json for its definition), ρ {a['rho']:.4g}"
+    )
+    return "\n".join(lines)
+
+
 def _cmd_agv(args) -> int:
+    from .design import design, load_design_json, write_design_json
+    from .design_parameters import DesignParameters
+    from .errors import SchemaError
+    from .fuzzy_model import polynomial_fuzzy_model
     from .model_report import build_model_stage, model_summary, write_model_json
+    from .pipeline import ProgressBar, simulate_design
 
     out = Path(args.out)
     system = _load_system("agv")
+    _log("[agv] 1/3 model: symbolic AGV (36) → sector fuzzy model, Lipschitz constants")
     stage = build_model_stage(system, mode="sector", reduction="simplex", log=_log)
     print(model_summary(stage))
-    path = write_model_json(stage, out / "model.json")
-    print(f"\nwrote {path}")
-    print("\nPipeline stages not implemented yet: " + "; ".join(_PENDING) + ".")
-    print(
-        "The model stage above ran completely; the remaining stages will follow in later releases."
-    )
+    print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
+    design_path = out / "design.json"
+    reuse = None
+    if design_path.exists() and not args.redesign:
+        try:
+            reuse = load_design_json(design_path)
+        except SchemaError as exc:
+            _log(f"[agv] not reusing {design_path}: {exc}")
+        if reuse is not None and reuse["model"]["hash"] != system.hash():
+            _log(f"[agv] not reusing {design_path}: it was made for another model hash")
+            reuse = None
+    if reuse is not None:
+        _log(f"[agv] 2/3 design: reusing {design_path} (same model hash; --redesign to redo)")
+    else:
+        _log("[agv] 2/3 design: two-step SOS design, min ρ (paper's 4-rule model) ...")
+        fm = polynomial_fuzzy_model(system, mode="operating-points")
+        d = design(fm, DesignParameters(rho=None, gain_scheduling="scheduled"), log=_log)
+        write_design_json(d, design_path)
+        print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
+    _log(f"[agv] 3/3 simulation: {args.runs} Monte Carlo runs, proposed and baseline ...")
+    metrics = simulate_design(
+        design_path, system, _scenario("agv", args.horizon), args.runs, args.seed, out,
+        log=_log, progress=ProgressBar(),
+    )  # fmt: skip
+    print(_metrics_summary(metrics))
+    print("\nPipeline stage not implemented yet: " + "; ".join(_PENDING) + ".")
     return 0
 
 
@@ -122,12 +191,31 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")
     d.add_argument(
         "--observer-disk", type=float, nargs=2, metavar=("Q", "R"),
-        help="observer poles in the disk |s + Q| < R (bounds the observer bandwidth)",
+        help="vertex observer poles in the disk |s + Q| < R (default 50 50)",
+    )  # fmt: skip
+    d.add_argument(
+        "--no-observer-disk", action="store_true",
+        help="leave the observer gain free (min-ρ then makes it ~1e6 on the AGV)",
     )  # fmt: skip
     d.set_defaults(func=_cmd_design)
 
+    s = sub.add_parser("simulate", help="Monte Carlo closed-loop simulation of a design.json")
+    s.add_argument("design", help="design.json written by `spfs design`")
+    s.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
+    s.add_argument("--seed", type=int, default=2024, help="root seed (default 2024)")
+    s.add_argument("--out", default="results", help="output directory (default: results/)")
+    s.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
+    s.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
+    s.set_defaults(func=_cmd_simulate)
+
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
     a.add_argument("--out", default="results", help="output directory (default: results/)")
+    a.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
+    a.add_argument("--seed", type=int, default=2024, help="root seed (default 2024)")
+    a.add_argument("--horizon", type=float, help="final time in s (default: the scenario's 50)")
+    a.add_argument(
+        "--redesign", action="store_true", help="design again even if design.json matches"
+    )
     a.set_defaults(func=_cmd_agv)
     return p
 

@@ -19,7 +19,7 @@ import numpy as np
 from .fuzzy_model import FuzzyModel
 from .vertices import corner_weights
 
-__all__ = ["GainSchedule"]
+__all__ = ["GainSchedule", "schedule_from_design"]
 
 
 @dataclass
@@ -100,3 +100,26 @@ class GainSchedule:
             ca.SX.zeros(*self.K2.shape[1:]),
         )
         return ca.mtimes(K1, xhat - xr) + ca.mtimes(K2, xr)
+
+
+def schedule_from_design(doc: dict, fm: FuzzyModel) -> GainSchedule:
+    """The :class:`GainSchedule` of a loaded ``design.json`` (:func:`toolbox.design.load_design_json`).
+
+    Parameters
+    ----------
+    doc : dict
+        The validated document; its gains are ndarrays.
+    fm : FuzzyModel
+        The fuzzy model the design was made for (same hash).
+    """
+    g = doc["gains"]
+    sched = doc["scheduling"]
+    return GainSchedule(
+        g["mode"],
+        np.asarray(g["K1"]),
+        np.asarray(g["K2"]),
+        np.asarray(g["L"]),
+        fm,
+        tuple(sched["variables"]),
+        np.asarray(sched["corners"], dtype=float),
+    )

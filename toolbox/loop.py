@@ -29,10 +29,10 @@ import numpy as np
 from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel
 from .gains import GainSchedule
+from .observer import observer_function
 from .reference import ReferenceModel
-from .vertices import augmented_rules
 
-__all__ = ["ObserverBasedLoop"]
+__all__ = ["ObserverBasedLoop", "StochasticPlant"]
 
 
 def _batched(fn: ca.Function, shape: tuple[int, int]):
@@ -41,6 +41,56 @@ def _batched(fn: ca.Function, shape: tuple[int, int]):
         return vals.T.reshape(X.shape[0], shape[1], shape[0]).transpose(0, 2, 1)
 
     return call
+
+
+class StochasticPlant:
+    """The true nonlinear plant (1), batched over rows of x, with its faults and noise.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+    f_a, f_s : callable
+        True faults ``t → (n_a,)``, ``t → (n_s,)``.
+    v_std, n_std : float or ndarray
+        Standard deviations of the process noise v and the measurement noise n.
+    """
+
+    def __init__(self, system, f_a, f_s, v_std=0.0, n_std=0.0):
+        self.system, self.f_a, self.f_s = system, f_a, f_s
+        self.v_std, self.n_std = v_std, n_std
+        self.n, self.p = system.n_states, system.n_outputs
+        terms = system.terms()
+        self._terms = {
+            k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape)
+            for k in ("f", "g", "d_a", "h", "o", "c", "d_s")
+        }
+
+    @property
+    def sources(self) -> dict[str, int]:
+        """Extra noise sources of the simulator: process noise v and measurement noise n."""
+        return {"v": self.n, "n": self.p}
+
+    def drift(self, t: float, X: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``f(x) + g(x)u + d_a(x)f_a(t) + v`` of (1), v given as standard normal draws."""
+        fa = np.atleast_1d(self.f_a(t))
+        dx = self._terms["f"](X)[..., 0] + np.einsum("pij,pj->pi", self._terms["g"](X), u)
+        if fa.size:
+            dx = dx + np.einsum("pij,j->pi", self._terms["d_a"](X), fa)
+        return dx + self.v_std * v
+
+    def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
+        y = self._terms["c"](X)[..., 0]
+        fs = np.atleast_1d(self.f_s(t))
+        if fs.size:
+            y = y + np.einsum("pij,j->pi", self._terms["d_s"](X), fs)
+        return y if noise is None else y + self.n_std * noise
+
+    def stacked(self, key: str, Z: np.ndarray) -> np.ndarray:
+        """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state."""
+        out = np.zeros_like(Z)
+        out[:, : self.n] = self._terms[key](Z[:, : self.n])[..., 0]
+        return out
 
 
 @dataclass
@@ -73,65 +123,40 @@ class ObserverBasedLoop:
     n_std: float | np.ndarray = 0.0
 
     def __post_init__(self) -> None:
-        sysm = self.fm.system
-        self.n = sysm.n_states
+        self.plant = StochasticPlant(self.fm.system, self.f_a, self.f_s, self.v_std, self.n_std)
+        self.n, self.p = self.plant.n, self.plant.p
         self.N = self.reference.A.shape[0]
-        self.p = sysm.n_outputs
-        terms = sysm.terms()
-        self._terms = {
-            k: _batched(ca.Function(k, [sysm.x], [terms[k]]), terms[k].shape)
-            for k in ("f", "g", "d_a", "h", "o", "c", "d_s")
-        }
+        self._observer = observer_function(self.fm, self.faults, self.schedule)
 
     # -- pieces -------------------------------------------------------------------------
     @property
     def sources(self) -> dict[str, int]:
         """Extra noise sources of the simulator: process noise v and measurement noise n."""
-        return {"v": self.n, "n": self.p}
+        return self.plant.sources
 
     def split(self, Z: np.ndarray):
         """``x, x̂, x̄_r`` from stacked rows."""
         n, N = self.n, self.N
-        return Z[:, :n], Z[:, n : n + N], Z[:, n + N :]
+        return Z[..., :n], Z[..., n : n + N], Z[..., n + N :]
 
     def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
-        y = self._terms["c"](X)[..., 0]
-        fs = np.atleast_1d(self.f_s(t))
-        if fs.size:
-            y = y + np.einsum("pij,j->pi", self._terms["d_s"](X), fs)
-        return y if noise is None else y + self.n_std * noise
+        return self.plant.output(t, X, noise)
 
     def control(self, Xh: np.ndarray, Xr: np.ndarray) -> np.ndarray:
         """Controller (14)."""
         return self.schedule.control(Xh, Xr)
 
     def observer_drift(self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Right-hand side of the observer (10) for rows of x̂."""
-        xs = Xh[:, : self.n]
-        h = self.fm.membership(xs)
-        rules = augmented_rules(self.fm, self.faults, xs)
-        A = np.einsum("pl,lpij->pij", h, rules.A)
-        B = np.einsum("pl,lpij->pij", h, rules.B)
-        C = np.einsum("pl,lpij->pij", h, rules.C)
-        L = self.schedule.blended(xs)["L"]
-        yhat = np.einsum("pij,pj->pi", C, Xh)
-        return (
-            np.einsum("pij,pj->pi", A, Xh)
-            + np.einsum("pij,pj->pi", B, u)
-            + np.einsum("pij,pj->pi", L, y - yhat)
-        )
+        """Right-hand side of the observer (10) for rows of x̂ (:func:`toolbox.observer.observer_function`)."""
+        return np.asarray(self._observer(Xh.T, u.T, y.T)).T
 
     # -- the simulator's callbacks -------------------------------------------------------
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step."""
         X, Xh, Xr = self.split(Z)
         u = self.control(Xh, Xr)
-        fa = np.atleast_1d(self.f_a(t))
-        dx = self._terms["f"](X)[..., 0] + np.einsum("pij,pj->pi", self._terms["g"](X), u)
-        if fa.size:
-            dx = dx + np.einsum("pij,j->pi", self._terms["d_a"](X), fa)
-        dx = dx + self.v_std * xi["v"]
+        dx = self.plant.drift(t, X, u, xi["v"])
         y = self.output(t, X, xi["n"])
         dxh = self.observer_drift(Xh, u, y)
         dxr = self.reference.derivative(
@@ -141,12 +166,8 @@ class ObserverBasedLoop:
 
     def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
         """Wiener term: the plant's h(x); the observer and reference are noise-free."""
-        out = np.zeros_like(Z)
-        out[:, : self.n] = self._terms["h"](Z[:, : self.n])[..., 0]
-        return out
+        return self.plant.stacked("h", Z)
 
     def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
         """Poisson term: the plant's o(x)."""
-        out = np.zeros_like(Z)
-        out[:, : self.n] = self._terms["o"](Z[:, : self.n])[..., 0]
-        return out
+        return self.plant.stacked("o", Z)

@@ -59,11 +59,15 @@ class SimulationResult:
     x : ndarray (P, T, n)
         States at the recorded times; NaN after a path was stopped.
     events : list of Event
+    signals : ndarray (P, T, k) or None
+        Values of the ``signals`` callback at the recorded times (e.g. the
+        control input, which depends on the noise draw of the step).
     """
 
     t: np.ndarray
     x: np.ndarray
     events: list[Event] = field(default_factory=list)
+    signals: np.ndarray | None = None
 
     @property
     def ok(self) -> np.ndarray:
@@ -117,6 +121,7 @@ def simulate_sde(
     box: tuple[np.ndarray, np.ndarray] | None = None,
     record_every: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    signals: Callable | None = None,
 ) -> SimulationResult:
     """Simulate ``n_paths`` paths of ``dx = F dt + h dw + o dp`` (Euler–Maruyama, exact Poisson).
 
@@ -145,6 +150,10 @@ def simulate_sde(
         Keep every k-th step.
     progress : callable, optional
         ``progress(done_steps, total_steps)`` for a progress bar.
+    signals : callable, optional
+        ``signals(t, X, xi)`` → (P, k), evaluated at every recorded time with
+        the draws of the step that starts there (the last one with the draws
+        of the step after the horizon).
 
     Raises
     ------
@@ -168,18 +177,29 @@ def simulate_sde(
     t_rec = np.arange(n_rec) * dt * record_every
     out = np.full((n_paths, n_rec, X0.shape[1]), np.nan)
     events: list[Event] = []
+    sig: dict = {"fn": signals, "out": None}
     for start in range(0, n_paths, batch):
         idx = np.arange(start, min(start + batch, n_paths))
         _run_batch(
             drift, diffusion, jump, X0[idx], dt, n_steps, jump_intensity,
-            [gens[p] for p in idx], extra, box, record_every, out, idx, events, progress,
+            [gens[p] for p in idx], extra, box, record_every, out, idx, events, progress, sig,
         )  # fmt: skip
     events.sort(key=lambda e: (e.path, e.time))
-    return SimulationResult(t_rec, out, events)
+    return SimulationResult(t_rec, out, events, sig["out"])
+
+
+def _record_signals(sig: dict, t: float, X, xi, idx, j: int, n_paths: int, n_rec: int) -> None:
+    if sig["fn"] is None:
+        return
+    with np.errstate(all="ignore"):
+        vals = np.asarray(sig["fn"](t, X, xi), dtype=float)
+    if sig["out"] is None:
+        sig["out"] = np.full((n_paths, n_rec, vals.shape[1]), np.nan)
+    sig["out"][idx, j] = vals
 
 
 def _run_batch(drift, diffusion, jump, X, dt, n_steps, lam, gens, extra, box, every, out, idx,
-               events, progress):  # fmt: skip
+               events, progress, sig):  # fmt: skip
     P = X.shape[0]
     wiener = _Noise([g[0] for g in gens], "normal", 1, math.sqrt(dt))
     poisson = _Noise([g[1] for g in gens], "poisson", 1, lam * dt)
@@ -194,6 +214,8 @@ def _run_batch(drift, diffusion, jump, X, dt, n_steps, lam, gens, extra, box, ev
         t = k * dt
         dW, dN = wiener.next(), poisson.next()  # drawn for every path: streams stay aligned
         xi = {name: s.next() for name, s in sources.items()}
+        if k % every == 0:
+            _record_signals(sig, t, X, xi, idx, k // every, out.shape[0], out.shape[1])
         with np.errstate(all="ignore"):  # stopped paths are NaN; blow-ups are reported below
             step = drift(t, X, xi) * dt
             if diffusion is not None:
@@ -221,3 +243,6 @@ def _run_batch(drift, diffusion, jump, X, dt, n_steps, lam, gens, extra, box, ev
             out[idx, (k + 1) // every] = X
         if progress is not None and (k + 1) % 100 == 0:
             progress(k + 1, n_steps)
+    if n_steps % every == 0:
+        xi = {name: s.next() for name, s in sources.items()}
+        _record_signals(sig, n_steps * dt, X, xi, idx, n_steps // every, out.shape[0], out.shape[1])

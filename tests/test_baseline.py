@@ -1,0 +1,67 @@
+"""The baseline: deterministic SOS tracking design fed with the raw sampled measurement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import pendulum_like
+
+from toolbox.baseline import OutputFeedbackLoop, design_baseline, measured_indices
+from toolbox.design_parameters import DesignParameters
+from toolbox.errors import ToolboxError
+from toolbox.fuzzy_model import polynomial_fuzzy_model
+from toolbox.loop import StochasticPlant
+from toolbox.metrics import lateral_offset
+from toolbox.models.agv_lane_change import double_lane_change
+from toolbox.reference import extended_reference
+from toolbox.scenario import reference_input
+from toolbox.simulate import simulate_sde
+from toolbox.vertices import augmented_rules, corner_states
+
+
+@pytest.fixture(scope="module")
+def agv_baseline(agv_system):
+    fm = polynomial_fuzzy_model(agv_system, mode="operating-points")
+    params = DesignParameters(gain_scheduling="scheduled")
+    return fm, params, design_baseline(fm, params, log=lambda *_: None)
+
+
+def test_baseline_gains_stabilise_every_vertex_model(agv_baseline):
+    """The deterministic design (32) with the performance block: every rule at every
+    scheduling corner is Hurwitz with its own corner gain."""
+    fm, params, base = agv_baseline
+    assert base.step1.worst_vertex_eigenvalue < 0
+    sched = base.schedule
+    rules = augmented_rules(
+        fm, params.leaky_faults, corner_states(fm, sched.variables, sched.corners)
+    )
+    n = fm.system.n_states
+    for i in range(fm.n_rules):
+        for c in range(sched.corners.shape[0]):
+            A = rules.A[i, c, :n, :n] + rules.B[i, c, :n] @ sched.K1[c]
+            assert np.linalg.eigvals(A).real.max() < 0
+
+
+def test_measured_state_is_the_raw_output(agv_system):
+    assert measured_indices(agv_system).tolist() == [0, 1, 2]
+    with pytest.raises(ToolboxError, match="selects states"):
+        measured_indices(pendulum_like())  # y = p + 0.1p³: not a selection of states
+
+
+def test_noise_free_baseline_tracks_the_lane_change_without_faults(agv_baseline):
+    fm, params, base = agv_baseline
+    sc = double_lane_change(horizon=15.0)
+    zero = lambda t: np.zeros(1)  # noqa: E731
+    mats = params.matrices(6, 6, 2, 0, 0)
+    ref = extended_reference(mats["A_r"], mats["B_r"], np.zeros((0, 0)), np.zeros((0, 0)))
+    plant = StochasticPlant(fm.system, zero, zero)
+    loop = OutputFeedbackLoop(
+        plant, base, ref, reference_input(sc.desired, mats["A_r"], mats["B_r"])
+    )
+    xd0 = sc.desired(0.0)[0]
+    res = simulate_sde(loop.drift, None, None, np.concatenate([xd0, xd0]), sc.dt, sc.n_steps,
+                       extra_sources=loop.sources, record_every=10)  # fmt: skip
+    assert not res.events
+    lat = lateral_offset(res.x[0, :, :6], res.x[0, :, 6:])
+    assert np.abs(lat).max() < 0.5, np.abs(lat).max()
+    assert abs(lat[-1]) < 0.05

@@ -1,0 +1,96 @@
+"""Monte Carlo campaigns: batch independence, common random numbers, recorded signals."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import small_pendulum
+
+from toolbox.baseline import design_baseline
+from toolbox.campaign import _noise_energy, run_campaign
+from toolbox.design import design, fuzzy_model_for, load_design_json, write_design_json
+from toolbox.design_parameters import DesignParameters
+from toolbox.errors import SchemaError, ToolboxError
+from toolbox.fuzzy_model import polynomial_fuzzy_model
+from toolbox.scenario import Scenario
+from toolbox.simulate import simulate_sde
+
+
+@pytest.fixture(scope="module")
+def pendulum_case(tmp_path_factory):
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, verification_samples=10_000,
+        observer_disk=(20.0, 20.0),
+    )  # fmt: skip
+    path = tmp_path_factory.mktemp("design") / "design.json"
+    write_design_json(design(fm, params, log=lambda *_: None), path)
+    doc = load_design_json(path)
+    scenario = Scenario(
+        name="pendulum-step",
+        horizon=2.0,
+        dt=2e-3,
+        desired=lambda t: (np.array([0.2, 0.0]), np.zeros(2)),
+        f_a=lambda t: np.array([0.1]),
+        f_s=lambda t: np.array([0.05 * np.sin(t)]),
+        v_std=np.array([0.0, 0.3]),
+        n_std=np.array([0.3]),
+        x0=np.array([0.3, 0.0]),
+        xhat0=np.zeros(2),
+    )
+    base = design_baseline(fm, replace(params, gain_scheduling="pdc"), log=lambda *_: None)
+    return fm, doc, scenario, base
+
+
+def test_campaign_is_identical_whatever_the_batch(pendulum_case):
+    fm, doc, sc, base = pendulum_case
+    a = run_campaign(doc, fm, sc, runs=3, seed=11, baseline=base)
+    b = run_campaign(doc, fm, sc, runs=3, seed=11, baseline=base, batch_size=2)
+    for la, lb in ((a.proposed, b.proposed), (a.baseline, b.baseline)):
+        assert np.array_equal(la.x, lb.x, equal_nan=True)
+        assert np.array_equal(la.u, lb.u, equal_nan=True)
+    assert np.all(np.isfinite(a.proposed.x)) and np.all(np.isfinite(a.baseline.u))
+    assert not np.array_equal(a.proposed.x[0], a.proposed.x[1])  # runs differ
+
+
+def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
+    """Common random numbers: both loops draw v and n from the same streams; the replay in
+    :func:`_noise_energy` must give the energy of the draws the loops really used."""
+    fm, doc, sc, base = pendulum_case
+    c = run_campaign(doc, fm, sc, runs=2, seed=4, baseline=base, record_every=1)
+    from toolbox.campaign import _loops
+
+    proposed, baseline, _ = _loops(doc, fm, sc, base, noisy=True)
+    assert proposed.sources == baseline.sources
+    draws = simulate_sde(
+        lambda t, X, xi: np.zeros_like(X), None, None, np.zeros(1), sc.dt, sc.n_steps,
+        n_paths=2, seed=4, extra_sources=proposed.sources, record_every=1,
+        signals=lambda t, X, xi: np.hstack([xi["v"], xi["n"]]),
+    )  # fmt: skip
+    v = draws.signals[:, :-1, :2] * sc.v_std
+    n = draws.signals[:, :-1, 2:] * sc.n_std
+    assert np.allclose(c.v, np.sum(v**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
+    assert np.allclose(c.n, np.sum(n**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
+    ev, en = _noise_energy(sc, 2, 4, fm.system, 1)
+    assert np.array_equal(ev, c.v) and np.array_equal(en, c.n)
+
+
+def test_recorded_control_is_the_controller_output(pendulum_case):
+    fm, doc, sc, _ = pendulum_case
+    c = run_campaign(doc, fm, sc, runs=1, seed=0, baseline=None)
+    from toolbox.gains import schedule_from_design
+
+    sched = schedule_from_design(doc, fm)
+    u = sched.control(c.proposed.xhat[0], np.concatenate(
+        [c.proposed.xr[0], np.zeros((c.t.size, c.proposed.xhat.shape[-1] - 2))], axis=1))  # fmt: skip
+    assert np.allclose(u, c.proposed.u[0], atol=1e-12)
+
+
+def test_campaign_rejects_a_design_of_another_model(pendulum_case, agv_system):
+    fm, doc, sc, _ = pendulum_case
+    with pytest.raises(SchemaError, match="model hash"):
+        fuzzy_model_for(doc, agv_system)
+    with pytest.raises(ToolboxError, match="runs must be"):
+        run_campaign(doc, fm, sc, runs=0, seed=0)

@@ -1,0 +1,235 @@
+"""Monte Carlo campaign: the proposed loop and the baseline on the same noise realisations.
+
+Run j of a campaign with seed s uses ``SeedSequence(s).spawn(runs)[j]`` for
+both loops, and both loops draw the same sources in the same order (Wiener,
+Poisson, process noise v, measurement noise n), so run j of the proposed loop
+and run j of the baseline see identical noise: common random numbers. The
+simulator spawns per path, so a run's numbers do not depend on the batch.
+
+A noise-free companion run (no v, n, Wiener or Poisson) of each loop gives
+the deterministic part of the response, for the empirical attenuation of
+:mod:`toolbox.metrics`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .baseline import BaselineDesign, OutputFeedbackLoop
+from .design_parameters import DesignParameters
+from .errors import ToolboxError
+from .fuzzy_model import FuzzyModel
+from .gains import schedule_from_design
+from .loop import ObserverBasedLoop, StochasticPlant
+from .reference import extended_reference
+from .scenario import Scenario, reference_input
+from .simulate import SimulationResult, simulate_sde
+
+__all__ = ["CampaignResult", "LoopRun", "run_campaign"]
+
+
+@dataclass
+class LoopRun:
+    """Recorded runs of one loop.
+
+    Attributes
+    ----------
+    x : ndarray (R, T, n)
+        Plant states.
+    xr : ndarray (R, T, n)
+        Reference states x_r.
+    u : ndarray (R, T, m)
+        Control inputs.
+    xhat : ndarray (R, T, N) or None
+        Observer estimates of the augmented state (proposed loop only).
+    events : list
+        Paths stopped by the simulator (non-finite or outside the box).
+    """
+
+    x: np.ndarray
+    xr: np.ndarray
+    u: np.ndarray
+    xhat: np.ndarray | None
+    events: list
+
+
+@dataclass
+class CampaignResult:
+    """Proposed and baseline runs, their noise-free companions, and the true faults."""
+
+    t: np.ndarray
+    proposed: LoopRun
+    baseline: LoopRun | None
+    proposed_clean: LoopRun
+    baseline_clean: LoopRun | None
+    f_a: np.ndarray
+    f_s: np.ndarray
+    v: np.ndarray
+    n: np.ndarray
+    runs: int
+    seed: int
+    scenario: Scenario
+
+
+def _loops(doc: dict, fm: FuzzyModel, scenario: Scenario, baseline: BaselineDesign | None,
+           noisy: bool):  # fmt: skip
+    params = DesignParameters.from_dict(doc["parameters"])
+    sysm = fm.system
+    n, m = sysm.n_states, sysm.n_inputs
+    N = np.asarray(doc["gains"]["L"]).shape[1]
+    n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
+    k1 = params.faults.k + 1
+    mats = params.matrices(n, N, m, k1 * n_fa, k1 * n_fs)
+    r = reference_input(scenario.desired, mats["A_r"], mats["B_r"])
+    v_std = scenario.v_std if noisy else 0.0
+    n_std = scenario.n_std if noisy else 0.0
+    ext = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+    proposed = ObserverBasedLoop(
+        fm, params.leaky_faults, schedule_from_design(doc, fm), ext, r,
+        scenario.f_a, scenario.f_s, v_std, n_std,
+    )  # fmt: skip
+    base = None
+    if baseline is not None:
+        plain = extended_reference(mats["A_r"], mats["B_r"], np.zeros((0, 0)), np.zeros((0, 0)))
+        plant = StochasticPlant(sysm, scenario.f_a, scenario.f_s, v_std, n_std)
+        base = OutputFeedbackLoop(plant, baseline, plain, r)
+    return proposed, base, N
+
+
+def _simulate(loop, z0, scenario, runs, seed, noisy, record_every, batch_size, box, progress,
+              control) -> SimulationResult:  # fmt: skip
+    lam = loop.plant.system.jump_intensity if noisy else 0.0
+    return simulate_sde(
+        loop.drift, loop.diffusion if noisy else None, loop.jump if noisy else None, z0,
+        scenario.dt, scenario.n_steps, lam, n_paths=runs, seed=seed, batch_size=batch_size,
+        extra_sources=loop.sources, box=box, record_every=record_every, progress=progress,
+        signals=control,
+    )  # fmt: skip
+
+
+def _box(fm: FuzzyModel, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stop a run whose plant state leaves the modelling region (other rows unbounded)."""
+    sysm = fm.system
+    lo, hi = np.full(width, -np.inf), np.full(width, np.inf)
+    for name, (a, b) in sysm.region.bounds.items():
+        j = sysm.state_index(name)
+        lo[j], hi[j] = a, b
+    return lo, hi
+
+
+def run_campaign(
+    doc: dict,
+    fm: FuzzyModel,
+    scenario: Scenario,
+    runs: int,
+    seed: int,
+    baseline: BaselineDesign | None = None,
+    record_every: int = 4,
+    batch_size: int | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> CampaignResult:
+    """Simulate ``runs`` noisy runs of the proposed loop (and the baseline) plus noise-free ones.
+
+    Parameters
+    ----------
+    doc : dict
+        A loaded design (:func:`toolbox.design.load_design_json`).
+    fm : FuzzyModel
+        Its fuzzy model (the hash is checked).
+    scenario : Scenario
+    runs, seed : int
+    baseline : BaselineDesign, optional
+    record_every : int
+        Keep every k-th step.
+    batch_size : int, optional
+        Runs simulated together; the result does not depend on it.
+    progress : callable, optional
+        ``progress(label, done_steps, total_steps)``.
+
+    Raises
+    ------
+    ToolboxError
+        Bad counts, or a design made for another model.
+    """
+    if runs < 1:
+        raise ToolboxError(f"runs must be ≥ 1, got {runs}")
+    if doc["model"]["hash"] != fm.system.hash():
+        raise ToolboxError(
+            f"design.json was made for model hash {doc['model']['hash'][:12]}…, this model is "
+            f"{fm.system.hash()[:12]}…; redesign with `spfs design`"
+        )
+    sysm = fm.system
+    n = sysm.n_states
+    xd0 = scenario.desired(0.0)[0]
+    out = {}
+    for noisy, count in ((True, runs), (False, 1)):
+        proposed, base, N = _loops(doc, fm, scenario, baseline, noisy)
+        xh0 = np.concatenate([scenario.xhat0, np.zeros(N - n)])
+        xr0 = np.concatenate([xd0, np.zeros(N - n)])
+        z0 = np.concatenate([scenario.x0, xh0, xr0])
+        label = "proposed" if noisy else "noise-free"
+        res = _simulate(
+            proposed, z0, scenario, count, seed, noisy, record_every, batch_size,
+            _box(fm, z0.size), _progress(progress, label),
+            lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:]),
+        )  # fmt: skip
+        X, Xh, Xr = proposed.split(res.x)
+        runs_p = LoopRun(X, Xr[..., :n], res.signals, Xh, res.events)
+        runs_b = None
+        if base is not None:
+            zb = np.concatenate([scenario.x0, xd0])
+            resb = _simulate(
+                base, zb, scenario, count, seed, noisy, record_every, batch_size,
+                _box(fm, zb.size), _progress(progress, label.replace("proposed", "baseline")),
+                lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]),
+            )  # fmt: skip
+            runs_b = LoopRun(resb.x[..., :n], resb.x[..., n:], resb.signals, None, resb.events)
+        out[noisy] = (res.t, runs_p, runs_b)
+    t = out[True][0]
+    v, nn = _noise_energy(scenario, runs, seed, sysm, record_every)
+    return CampaignResult(
+        t=t,
+        proposed=out[True][1],
+        baseline=out[True][2],
+        proposed_clean=out[False][1],
+        baseline_clean=out[False][2],
+        f_a=np.stack([scenario.f_a(s) for s in t]),
+        f_s=np.stack([scenario.f_s(s) for s in t]),
+        v=v,
+        n=nn,
+        runs=runs,
+        seed=seed,
+        scenario=scenario,
+    )
+
+
+def _noise_energy(scenario, runs, seed, sysm, record_every):
+    """``∫|v|²dt`` and ``∫|n|²dt`` per run, from the same streams the loops drew."""
+    from .simulate import path_generators
+
+    n, p = sysm.n_states, sysm.n_outputs
+    steps = scenario.n_steps
+    ev, en = np.zeros(runs), np.zeros(runs)
+    for j, g in enumerate(path_generators(seed, runs, 4)):
+        v = _draw(g[2], steps, n) * scenario.v_std
+        nn = _draw(g[3], steps, p) * scenario.n_std
+        ev[j] = np.sum(v**2) * scenario.dt
+        en[j] = np.sum(nn**2) * scenario.dt
+    return ev, en
+
+
+def _draw(gen: np.random.Generator, steps: int, dim: int) -> np.ndarray:
+    """The standard normal draws of one source, in the simulator's block order."""
+    from .simulate import _BLOCK
+
+    blocks = -(-steps // _BLOCK)
+    return np.concatenate([gen.standard_normal((_BLOCK, dim)) for _ in range(blocks)])[:steps]
+
+
+def _progress(progress, label):
+    if progress is None:
+        return None
+    return lambda done, total: progress(label, done, total)
