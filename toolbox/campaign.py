@@ -170,10 +170,10 @@ def run_campaign(
         xh0 = np.concatenate([scenario.xhat0, np.zeros(N - n)])
         xr0 = np.concatenate([xd0, np.zeros(N - n)])
         z0 = np.concatenate([scenario.x0, xh0, xr0])
-        label = "proposed" if noisy else "noise-free"
+        suffix = "" if noisy else " (noise-free)"
         res = _simulate(
             proposed, z0, scenario, count, seed, noisy, record_every, batch_size,
-            _box(fm, z0.size), _progress(progress, label),
+            _box(fm, z0.size), _progress(progress, "proposed" + suffix),
             lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:]),
         )  # fmt: skip
         X, Xh, Xr = proposed.split(res.x)
@@ -183,7 +183,7 @@ def run_campaign(
             zb = np.concatenate([scenario.x0, xd0])
             resb = _simulate(
                 base, zb, scenario, count, seed, noisy, record_every, batch_size,
-                _box(fm, zb.size), _progress(progress, label.replace("proposed", "baseline")),
+                _box(fm, zb.size), _progress(progress, "baseline" + suffix),
                 lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]),
             )  # fmt: skip
             runs_b = LoopRun(resb.x[..., :n], resb.x[..., n:], resb.signals, None, resb.events)

@@ -16,13 +16,13 @@ from .metrics import lateral_offset
 
 __all__ = ["write_figures"]
 
-_STATES = (
-    ("X", "m"),
-    ("Y", "m"),
-    ("θ", "rad"),
-    ("Vx", "m/s"),
-    ("Vy", "m/s"),
-    ("Vθ", "rad/s"),
+_STATES = (  # label, unit, ASCII name for file names
+    ("X", "m", "X"),
+    ("Y", "m", "Y"),
+    ("θ", "rad", "theta"),
+    ("Vx", "m/s", "Vx"),
+    ("Vy", "m/s", "Vy"),
+    ("Vθ", "rad/s", "Vtheta"),
 )
 _COLORS = {
     "reference": "k",
@@ -70,7 +70,7 @@ def _state_figure(c: CampaignResult, out: Path, number: int, rows: tuple[int, in
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     p, b = c.proposed, c.baseline
     for ax, j in zip(axes, rows, strict=True):
-        name, unit = _STATES[j]
+        name, unit, _ = _STATES[j]
         ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
         ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
         if b is not None:
@@ -81,7 +81,7 @@ def _state_figure(c: CampaignResult, out: Path, number: int, rows: tuple[int, in
     axes[-1].set_xlabel("t (s)")
     names = " and ".join(_STATES[j][0] for j in rows)
     axes[0].set_title(f"Fig. {number}: {names} (run 0)")
-    return _save(fig, out, f"fig{number}_{_STATES[rows[0]][0]}_{_STATES[rows[1]][0]}.png")
+    return _save(fig, out, f"fig{number}_{_STATES[rows[0]][2]}_{_STATES[rows[1]][2]}.png")
 
 
 def _fault_figure(c: CampaignResult, out: Path, k1: int) -> Path:
@@ -128,7 +128,7 @@ def _error_figure(c: CampaignResult, out: Path, number: int, rows: tuple[int, in
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     p = c.proposed
     for ax, j in zip(axes, rows, strict=True):
-        name, unit = _STATES[j]
+        name, unit, _ = _STATES[j]
         ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"{name} − {name}̂ ({unit})")
@@ -137,7 +137,7 @@ def _error_figure(c: CampaignResult, out: Path, number: int, rows: tuple[int, in
     names = " and ".join(_STATES[j][0] for j in rows)
     axes[0].set_title(f"Fig. {number}: estimation errors of {names} (run 0)")
     return _save(
-        fig, out, f"fig{number}_estimation_{_STATES[rows[0]][0]}_{_STATES[rows[1]][0]}.png"
+        fig, out, f"fig{number}_estimation_{_STATES[rows[0]][2]}_{_STATES[rows[1]][2]}.png"
     )
 
 

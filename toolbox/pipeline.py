@@ -42,10 +42,8 @@ class ProgressBar:
         filled = int(frac * self.width)
         bar = "█" * filled + "░" * (self.width - filled)
         elapsed = time.perf_counter() - self._t0[label]
-        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
-        line = (
-            f"[simulate] {label:<11} {bar} {100 * frac:5.1f}%  {elapsed:5.1f} s, ETA {eta:5.1f} s"
-        )
+        eta = f"{elapsed * (1 - frac) / frac:5.1f} s" if elapsed > 0.05 else "    —"
+        line = f"[simulate] {label:<23} {bar} {100 * frac:5.1f}%  {elapsed:5.1f} s, ETA {eta}"
         end = "\n" if (done >= total or not self.tty) else "\r"
         print(line, end=end, file=self.stream, flush=True)
 

@@ -1,0 +1,60 @@
+"""metrics.json: the definitions, recomputed by hand on a short AGV campaign."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from toolbox.campaign import run_campaign
+from toolbox.design import fuzzy_model_for, load_design_json
+from toolbox.metrics import campaign_metrics, lateral_offset
+from toolbox.models.agv_lane_change import double_lane_change
+
+AGV_DESIGN = Path(__file__).parents[1] / "examples" / "agv" / "design.json"
+
+
+def test_lateral_offset_is_the_cross_track_error():
+    xr = np.zeros((1, 3, 6))
+    xr[..., 2] = [0.0, np.pi / 2, np.pi / 4]
+    x = xr.copy()
+    x[0, 0, :2] = [5.0, 0.3]  # heading +X: along-track 5 m, cross-track 0.3 m
+    x[0, 1, :2] = [-0.4, 7.0]  # heading +Y: cross-track is −X
+    x[0, 2, :2] = [1.0, 1.0]  # along the 45° heading: no cross-track error
+    assert np.allclose(lateral_offset(x, xr)[0], [0.3, 0.4, 0.0])
+
+
+@pytest.fixture(scope="module")
+def short_campaign(agv_system):
+    doc = load_design_json(AGV_DESIGN)
+    fm = fuzzy_model_for(doc, agv_system)
+    c = run_campaign(doc, fm, double_lane_change(horizon=3.0), runs=4, seed=9, record_every=10)
+    return doc, c, campaign_metrics(c, doc, window=(1.0, 3.0))
+
+
+def test_metrics_match_their_definitions(short_campaign):
+    doc, c, m = short_campaign
+    p = c.proposed
+    mask = (c.t >= 1.0) & (c.t <= 3.0)
+    fa = np.sqrt(np.mean((p.xhat[:, mask, 6] - c.f_a[mask, 0]) ** 2, axis=1))
+    half = stats.t.ppf(0.975, 3) * fa.std(ddof=1) / 2.0
+    assert m["proposed"]["fa_rmse"]["mean"] == pytest.approx(fa.mean(), rel=1e-12)
+    assert m["proposed"]["fa_rmse"]["ci95"] == pytest.approx(half, rel=1e-12)
+    fs = np.sqrt(np.mean((p.xhat[:, mask, 9] - c.f_s[mask, 0]) ** 2, axis=1))
+    assert m["proposed"]["fs_rmse"]["mean"] == pytest.approx(fs.mean(), rel=1e-12)
+    pos = np.sqrt(np.mean(np.sum((p.x[:, mask, :2] - p.xr[:, mask, :2]) ** 2, -1), axis=1))
+    assert m["proposed"]["rms_position_error_m"]["mean"] == pytest.approx(pos.mean(), rel=1e-12)
+    vx = np.sqrt(np.mean((p.xhat[:, mask, 3] - p.x[:, mask, 3]) ** 2, axis=1))
+    assert m["proposed"]["state_estimation_rmse"]["Vx"]["mean"] == pytest.approx(vx.mean())
+    assert m["baseline"] is None and m["runs"] == 4 and m["seed"] == 9
+    assert m["attenuation"]["rho"] == doc["rho"]
+    assert m["attenuation"]["empirical"] > 0 and "Δ" in m["attenuation"]["definition"]
+
+
+def test_noise_free_companion_has_no_noise(short_campaign):
+    _, c, _ = short_campaign
+    clean = c.proposed_clean
+    assert clean.x.shape[0] == 1 and np.all(np.isfinite(clean.x))
+    assert not np.allclose(c.proposed.x[0], clean.x[0])  # the noisy runs differ from it
