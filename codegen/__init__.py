@@ -1,4 +1,57 @@
-"""C code generation for the observer and controller (standalone C99, CasADi kernels).
+"""C code generation for the observer and controller: standalone C99 with CasADi kernels.
 
-Not implemented yet: see the project's issues.
+:func:`generate` turns a ``design.json`` into ``<model>_ftc.{h,c}`` (the C API)
+and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
+:mod:`codegen.emit` for the embedded rules the code follows and
+``docs/codegen.md`` for its use.
 """
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .emit import C_FLAGS, KERNEL_FLAGS, emit_c
+from .kernels import Kernels, build_kernels, flop_count
+
+__all__ = [
+    "C_FLAGS",
+    "KERNEL_FLAGS",
+    "Kernels",
+    "build_kernels",
+    "emit_c",
+    "flop_count",
+    "generate",
+]
+
+
+def generate(design_path: str | Path, system, out: str | Path, dt: float = 1e-3) -> list[Path]:
+    """Emit the C deployment of a design into ``out``.
+
+    Parameters
+    ----------
+    design_path : path
+        A ``design.json`` (validated; its model hash must match ``system``).
+    system : StochasticSystem
+        The model the design was made for.
+    out : path
+        Output directory.
+    dt : float
+        Sample time of the deployed loop (s); the Python simulator's Δt.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    import math
+
+    from toolbox.design import fuzzy_model_for, load_design_json
+    from toolbox.errors import ToolboxError
+
+    if not (math.isfinite(dt) and dt > 0):
+        raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
+    doc = load_design_json(design_path)
+    fm = fuzzy_model_for(doc, system)
+    name = f"{system.name}_ftc"
+    kernels = build_kernels(doc, fm, dt, prefix=f"{name}_k_")
+    return emit_c(kernels, out, name, doc["model"]["hash"])

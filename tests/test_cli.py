@@ -42,7 +42,8 @@ def test_unknown_model_is_a_clean_error(capsys):
 
 def test_python_dash_m_and_agv_pipeline(tmp_path):
     """The pipeline, reusing the committed design (its model hash matches), on a short
-    horizon: model.json, metrics.json and the ten figures."""
+    horizon: model.json, metrics.json, the ten figures, and the C code checked against
+    Python."""
     shutil.copy(AGV_DESIGN, tmp_path / "design.json")
     res = subprocess.run(
         [sys.executable, "-m", "toolbox", "agv", "--out", str(tmp_path), "--runs", "3",
@@ -53,8 +54,9 @@ def test_python_dash_m_and_agv_pipeline(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "reusing" in res.stderr and "100.0%" in res.stderr  # progress bar
-    assert "not implemented yet" in res.stdout
+    assert "C against Python, max relative error" in res.stdout
     assert (tmp_path / "model.json").exists()
+    assert (tmp_path / "generated" / "agv_ftc.c").exists()
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["schema"] == "spfs.metrics" and metrics["runs"] == 3
     assert metrics["completed_runs"] == {"proposed": 3, "baseline": 3}
@@ -141,3 +143,14 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["baseline"] is None and metrics["seed"] == 7
     assert metrics["proposed"]["fa_rmse"]["runs"] == 2
+
+
+def test_codegen_command_and_its_input_errors(tmp_path, capsys):
+    assert main(["codegen", str(AGV_DESIGN), "--out", str(tmp_path), "--dt", "-1"]) == 2
+    assert "dt must be positive" in capsys.readouterr().err
+    assert main(["codegen", str(AGV_DESIGN), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "C against Python" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "agv_ftc.c", "agv_ftc.h", "agv_ftc_kernels.c", "agv_ftc_kernels.h",
+    ]  # fmt: skip

@@ -11,7 +11,6 @@ from .errors import ToolboxError
 __all__ = ["main"]
 
 _MODELS = {"agv": "toolbox.models.agv:agv"}
-_PENDING = ("C code generation and its check against Python",)
 
 
 def _load_system(name: str):
@@ -110,6 +109,57 @@ def _metrics_summary(m: dict) -> str:
     return "\n".join(lines)
 
 
+def _cmd_codegen(args) -> int:
+    from .design import load_design_json
+
+    name = load_design_json(args.design)["model"]["name"]
+    report = _codegen(args.design, _load_system(name), args.out, args.dt, check=not args.no_check)
+    print(report)
+    return 0
+
+
+def _codegen(design_path, system, out, dt: float, check: bool = True) -> str:
+    """Emit the C deployment, compile it and compare its kernels with Python."""
+    import shutil
+    import tempfile
+
+    from codegen import build_kernels, generate
+    from codegen.check import check_kernels
+    from codegen.harness import CController, build_shared
+
+    from .design import fuzzy_model_for, load_design_json
+    from .design_parameters import DesignParameters
+
+    _log(f"[codegen] emitting C99 for {system.name} (Δt = {dt:g} s) into {out} ...")
+    paths = generate(design_path, system, out, dt=dt)
+    lines = [f"wrote {', '.join(str(p) for p in paths)}"]
+    if not check:
+        return "\n".join([*lines, "check against Python skipped (--no-check)"])
+    if shutil.which("gcc") is None:
+        raise ToolboxError("gcc is not on PATH, so the generated C cannot be checked against "
+                           "Python; install gcc or pass --no-check")  # fmt: skip
+    doc = load_design_json(design_path)
+    fm = fuzzy_model_for(doc, system)
+    name = f"{system.name}_ftc"
+    kernels = build_kernels(doc, fm, dt, prefix=f"{name}_k_")
+    with tempfile.TemporaryDirectory() as build:
+        _log(
+            "[codegen] compiling with -std=c99 -Wall -Wextra -pedantic -Werror, checking 2000 points ..."
+        )
+        c = CController(build_shared(out, name, build), name, kernels.sizes)
+        worst = check_kernels(
+            c, kernels, fm, DesignParameters.from_dict(doc["parameters"]), 2000, 0
+        )
+    lines.append(
+        "C against Python, max relative error at 2000 points (a tenth on the boundary): "
+        + ", ".join(f"{k} {v:.1e}" for k, v in worst.items())
+    )
+    if max(worst.values()) > 1e-12:
+        raise ToolboxError("the generated C differs from the Python reference by more than 1e-12: "
+                           + "\n".join(lines))  # fmt: skip
+    return "\n".join(lines)
+
+
 def _cmd_agv(args) -> int:
     from .design import design, load_design_json, write_design_json
     from .design_parameters import DesignParameters
@@ -120,7 +170,7 @@ def _cmd_agv(args) -> int:
 
     out = Path(args.out)
     system = _load_system("agv")
-    _log("[agv] 1/3 model: symbolic AGV (36) → sector fuzzy model, Lipschitz constants")
+    _log("[agv] 1/4 model: symbolic AGV (36) → sector fuzzy model, Lipschitz constants")
     stage = build_model_stage(system, mode="sector", reduction="simplex", log=_log)
     print(model_summary(stage))
     print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
@@ -135,20 +185,21 @@ def _cmd_agv(args) -> int:
             _log(f"[agv] not reusing {design_path}: it was made for another model hash")
             reuse = None
     if reuse is not None:
-        _log(f"[agv] 2/3 design: reusing {design_path} (same model hash; --redesign to redo)")
+        _log(f"[agv] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
     else:
-        _log("[agv] 2/3 design: two-step SOS design, min ρ (paper's 4-rule model) ...")
+        _log("[agv] 2/4 design: two-step SOS design, min ρ (paper's 4-rule model) ...")
         fm = polynomial_fuzzy_model(system, mode="operating-points")
         d = design(fm, DesignParameters(rho=None, gain_scheduling="scheduled"), log=_log)
         write_design_json(d, design_path)
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
-    _log(f"[agv] 3/3 simulation: {args.runs} Monte Carlo runs, proposed and baseline ...")
+    _log(f"[agv] 3/4 simulation: {args.runs} Monte Carlo runs, proposed and baseline ...")
     metrics = simulate_design(
         design_path, system, _scenario("agv", args.horizon), args.runs, args.seed, out,
         log=_log, progress=ProgressBar(),
     )  # fmt: skip
     print(_metrics_summary(metrics))
-    print("\nPipeline stage not implemented yet: " + "; ".join(_PENDING) + ".")
+    _log("[agv] 4/4 C code: observer, reference model and controller ...")
+    print(_codegen(design_path, system, out / "generated", _scenario("agv", None).dt))
     return 0
 
 
@@ -207,6 +258,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
     s.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
     s.set_defaults(func=_cmd_simulate)
+
+    g = sub.add_parser(
+        "codegen", help="emit standalone C for a design.json, checked against Python"
+    )
+    g.add_argument("design", help="design.json written by `spfs design`")
+    g.add_argument("--out", default="generated", help="output directory (default: generated/)")
+    g.add_argument("--dt", type=float, default=1e-3, help="sample time in s (default 0.001)")
+    g.add_argument("--no-check", action="store_true", help="do not compile and compare with Python")
+    g.set_defaults(func=_cmd_codegen)
 
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
     a.add_argument("--out", default="results", help="output directory (default: results/)")

@@ -1,0 +1,69 @@
+"""Compare the compiled C kernels with the Python reference at random points of the region."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from toolbox.design_parameters import DesignParameters
+from toolbox.fuzzy_model import FuzzyModel
+from toolbox.observer import observer_drift_reference
+from toolbox.verification import sample_points
+
+from .harness import CController
+from .kernels import Kernels
+
+__all__ = ["check_kernels", "check_points"]
+
+
+def check_points(fm: FuzzyModel, bounds: dict, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Plant states inside the region and the scheduling box; a tenth put on its boundary."""
+    xs = sample_points(fm, bounds, count, rng)
+    box = {**fm.system.region.bounds, **bounds}
+    names = list(box)
+    for k in range(count // 10):
+        name = names[k % len(names)]
+        xs[k, fm.system.state_index(name)] = box[name][(k // len(names)) % 2]
+    return xs
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
+
+
+def check_kernels(
+    c: CController, k: Kernels, fm: FuzzyModel, params: DesignParameters, samples: int, seed: int
+) -> dict[str, float]:
+    """Largest relative error ``‖C − Python‖∞ / ‖Python‖∞`` of each kernel over the samples.
+
+    The references: :meth:`toolbox.fuzzy_model.FuzzyModel.membership`,
+    :meth:`toolbox.gains.GainSchedule.control`, ``x̂ + Δt·``
+    :func:`toolbox.observer.observer_drift_reference` and
+    ``x̄_r + Δt·`` :meth:`toolbox.reference.ReferenceModel.derivative`.
+    A kernel that returns an error code counts as an infinite error.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    n, N = k.sizes["nx"], k.sizes["n_aug"]
+    xs = check_points(fm, params.scheduling_bounds, samples, rng)
+    Xh = np.hstack([xs, 0.2 * rng.standard_normal((samples, N - n))])
+    Xr = Xh + rng.standard_normal(Xh.shape)
+    U = rng.standard_normal((samples, k.sizes["nu"]))
+    Y = xs[:, : k.sizes["ny"]] + rng.standard_normal((samples, k.sizes["ny"]))
+    R = 10 * rng.standard_normal((samples, k.sizes["nr"]))
+    refs = {
+        "membership": fm.membership(xs),
+        "control": k.schedule.control(Xh, Xr),
+        "observer_step": Xh
+        + k.dt * observer_drift_reference(fm, params.leaky_faults, k.schedule, Xh, U, Y),
+        "reference_step": Xr + k.dt * k.reference.derivative(Xr, R),
+    }
+    worst = dict.fromkeys(refs, 0.0)
+    for j in range(samples):
+        for key, (status, got) in (
+            ("membership", c.membership(xs[j])),
+            ("control", c.control(Xh[j], Xr[j])),
+            ("observer_step", c.observer_step(Xh[j], U[j], Y[j])),
+            ("reference_step", c.reference_step(Xr[j], R[j])),
+        ):
+            err = _rel(got, refs[key][j]) if status == 0 else float("inf")
+            worst[key] = max(worst[key], err)
+    return worst

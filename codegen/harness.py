@@ -1,0 +1,124 @@
+"""Build the generated C into a shared library and call it through ctypes (tests, benchmarks).
+
+The API files are compiled with :data:`codegen.emit.C_FLAGS` and the kernels
+with :data:`codegen.emit.KERNEL_FLAGS`, so a warning fails the build exactly
+as it would in a deployment.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from toolbox.errors import ToolboxError
+
+from .emit import C_FLAGS, KERNEL_FLAGS
+
+__all__ = ["CController", "build_shared"]
+
+
+def _gcc() -> str:
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        raise ToolboxError("gcc is not on PATH: install it (e.g. `apt-get install gcc`)")
+    return gcc
+
+
+def build_shared(src: str | Path, name: str, build: str | Path) -> Path:
+    """Compile ``name.c`` and ``name_kernels.c`` from ``src`` into ``build/lib<name>.so``.
+
+    Raises
+    ------
+    ToolboxError
+        With the compiler's messages, when a file does not compile warning-free.
+    """
+    src, build = Path(src), Path(build)
+    build.mkdir(parents=True, exist_ok=True)
+    gcc = _gcc()
+    objs = []
+    for stem, flags in ((name, C_FLAGS), (f"{name}_kernels", KERNEL_FLAGS)):
+        obj = build / f"{stem}.o"
+        cmd = [gcc, *flags, "-fPIC", "-I", str(src), "-c", str(src / f"{stem}.c"), "-o", str(obj)]
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if res.returncode != 0:
+            raise ToolboxError(f"{stem}.c does not compile with {' '.join(flags)}:\n{res.stderr}")
+        objs.append(str(obj))
+    lib = build / f"lib{name}.so"
+    res = subprocess.run([gcc, "-shared", *objs, "-lm", "-o", str(lib)], capture_output=True,
+                         text=True, check=False)  # fmt: skip
+    if res.returncode != 0:
+        raise ToolboxError(f"linking {lib.name} failed:\n{res.stderr}")
+    return lib
+
+
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_D)
+
+
+class CController:
+    """The generated API through ctypes; every call returns ``(status, outputs...)``."""
+
+    def __init__(self, lib: str | Path, name: str, sizes: dict[str, int]):
+        self.lib = ctypes.CDLL(str(lib))
+        self.name, self.sizes = name, sizes
+        N = sizes["n_aug"]
+
+        class State(ctypes.Structure):
+            _fields_ = [
+                ("xhat", ctypes.c_double * N),
+                ("xr", ctypes.c_double * N),
+                ("steps", ctypes.c_ulong),
+            ]
+
+        self.State = State
+        for fn in ("init", "step", "membership", "control", "observer_step", "reference_step"):
+            getattr(self.lib, f"{name}_{fn}").restype = ctypes.c_int
+
+    def _f(self, fn: str):
+        return getattr(self.lib, f"{self.name}_{fn}")
+
+    @staticmethod
+    def _in(v) -> np.ndarray:
+        return np.ascontiguousarray(v, dtype=float)
+
+    def membership(self, x):
+        """``h(x)``."""
+        h = np.zeros(self.sizes["rules"])
+        return self._f("membership")(_ptr(self._in(x)), _ptr(h)), h
+
+    def control(self, xhat, xr):
+        """``u = K₁(x̂)(x̂ − x̄_r)``."""
+        u = np.zeros(self.sizes["nu"])
+        return self._f("control")(_ptr(self._in(xhat)), _ptr(self._in(xr)), _ptr(u)), u
+
+    def observer_step(self, xhat, u, y):
+        """``x̂ + Δt·f_obs(x̂, u, y)``."""
+        out = np.zeros(self.sizes["n_aug"])
+        st = self._f("observer_step")(
+            _ptr(self._in(xhat)), _ptr(self._in(u)), _ptr(self._in(y)), _ptr(out)
+        )
+        return st, out
+
+    def reference_step(self, xr, r):
+        """``x̄_r + Δt(Ā_r x̄_r + B̄_r r)``."""
+        out = np.zeros(self.sizes["n_aug"])
+        return self._f("reference_step")(_ptr(self._in(xr)), _ptr(self._in(r)), _ptr(out)), out
+
+    def new_state(self, xhat0, xr0):
+        """A state struct after ``init``; returns ``(status, state)``."""
+        s = self.State()
+        st = self._f("init")(ctypes.byref(s), _ptr(self._in(xhat0)), _ptr(self._in(xr0)))
+        return st, s
+
+    def step(self, state, y, r):
+        """One sample; returns ``(status, u)`` and advances ``state`` in place."""
+        u = np.zeros(self.sizes["nu"])
+        st = self._f("step")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)), _ptr(u))
+        return st, u

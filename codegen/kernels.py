@@ -1,0 +1,107 @@
+"""The CasADi kernels of the deployed controller, built from a loaded ``design.json``.
+
+One step of the deployment is the Python simulator's Euler step
+(:func:`toolbox.simulate.simulate_sde`), in the same order:
+
+1. ``u_k = K₁(x̂_k)(x̂_k − x̄_{r,k})``                        controller (14)
+2. ``x̂_{k+1} = x̂_k + Δt·f_obs(x̂_k, u_k, y_k)``              observer (10)
+3. ``x̄_{r,k+1} = x̄_{r,k} + Δt·(Ā_r x̄_{r,k} + B̄_r r_k)``      reference model (12)
+
+with the memberships of (3), premises clamped to the modelling region.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from toolbox.design_parameters import DesignParameters
+from toolbox.fuzzy_model import FuzzyModel
+from toolbox.gains import GainSchedule, schedule_from_design
+from toolbox.observer import observer_function
+from toolbox.reference import ReferenceModel, extended_reference
+
+__all__ = ["Kernels", "build_kernels", "flop_count"]
+
+
+@dataclass
+class Kernels:
+    """CasADi functions of one deployment and the sizes the C API needs.
+
+    Attributes
+    ----------
+    functions : dict of str to ca.Function
+        ``membership, control, observer_step, reference_step, step``.
+    sizes : dict of str to int
+        ``nx, n_aug, nu, ny, nr, rules``.
+    dt : float
+    schedule : GainSchedule
+    reference : ReferenceModel
+    """
+
+    functions: dict[str, ca.Function]
+    sizes: dict[str, int]
+    dt: float
+    schedule: GainSchedule
+    reference: ReferenceModel
+
+
+def build_kernels(doc: dict, fm: FuzzyModel, dt: float, prefix: str) -> Kernels:
+    """Build the kernels of a design for a sample time ``dt``.
+
+    Parameters
+    ----------
+    doc : dict
+        A loaded design (:func:`toolbox.design.load_design_json`).
+    fm : FuzzyModel
+        Its fuzzy model (:func:`toolbox.design.fuzzy_model_for`).
+    dt : float
+        Sample time of the deployed loop (s).
+    prefix : str
+        C name prefix of the kernels.
+    """
+    params = DesignParameters.from_dict(doc["parameters"])
+    schedule = schedule_from_design(doc, fm)
+    sysm = fm.system
+    n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
+    N = schedule.L.shape[1]
+    k1 = params.faults.k + 1
+    mats = params.matrices(n, N, m, k1 * sysm.n_actuator_faults, k1 * sysm.n_sensor_faults)
+    ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+    nr = ref.B.shape[1]
+    x = ca.SX.sym("x", n)
+    xh, xr = ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
+    u, y, r = ca.SX.sym("u", m), ca.SX.sym("y", p), ca.SX.sym("r", nr)
+    rhs = observer_function(fm, params.leaky_faults, schedule)
+    control = schedule.control_sx(xh, xr)
+    obs_next = xh + dt * rhs(xh, u, y)
+    ref_next = xr + dt * (ca.mtimes(ca.DM(ref.A), xr) + ca.mtimes(ca.DM(ref.B), r))
+    u_k = control
+    step_out = [u_k, ca.substitute(obs_next, u, u_k), ref_next]
+    functions = {
+        "membership": ca.Function(f"{prefix}membership", [x], [fm.membership_sx(x)], ["x"], ["h"]),
+        "control": ca.Function(f"{prefix}control", [xh, xr], [control], ["xhat", "xr"], ["u"]),
+        "observer_step": ca.Function(
+            f"{prefix}observer_step", [xh, u, y], [obs_next], ["xhat", "u", "y"], ["xhat_next"]
+        ),
+        "reference_step": ca.Function(
+            f"{prefix}reference_step", [xr, r], [ref_next], ["xr", "r"], ["xr_next"]
+        ),
+        "step": ca.Function(
+            f"{prefix}step", [xh, xr, y, r], step_out, ["xhat", "xr", "y", "r"],
+            ["u", "xhat_next", "xr_next"],
+        ),
+    }  # fmt: skip
+    sizes = {"nx": n, "n_aug": N, "nu": m, "ny": p, "nr": nr, "rules": fm.n_rules}
+    return Kernels(functions, sizes, float(dt), schedule, ref)
+
+
+def flop_count(fn: ca.Function) -> dict[str, int]:
+    """Operation counts of an SX function: arithmetic operations and all instructions."""
+    from casadi import OP_ASSIGN, OP_CONST, OP_INPUT, OP_OUTPUT, OP_PARAMETER
+
+    skip = {OP_ASSIGN, OP_CONST, OP_INPUT, OP_OUTPUT, OP_PARAMETER}
+    ops = [fn.instruction_id(k) for k in range(fn.n_instructions())]
+    return {"instructions": len(ops), "flops": int(np.sum([op not in skip for op in ops]))}

@@ -1,0 +1,53 @@
+/* replay.c: run the generated AGV controller on a logged measurement file.
+ *
+ * Usage: agv_ftc_replay LOG
+ * LOG, whitespace separated: first line the initial estimate of the six plant
+ * states (also the initial reference state); then one line per sample with
+ * y[AGV_FTC_NY] then r[AGV_FTC_NR]. Prints u[AGV_FTC_NU] per sample.
+ */
+#include <stdio.h>
+
+#include "agv_ftc.h"
+
+static int read_values(FILE *f, double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (fscanf(f, "%lf", &v[i]) != 1) return 0;
+    }
+    return 1;
+}
+
+int main(int argc, char **argv)
+{
+    agv_ftc_state s; /* the caller owns the state: no allocation anywhere */
+    double x0[AGV_FTC_NX], y[AGV_FTC_NY], r[AGV_FTC_NR], u[AGV_FTC_NU];
+    FILE *f;
+    int k, status;
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s LOG\n", argv[0]);
+        return 2;
+    }
+    f = fopen(argv[1], "r");
+    if (!f) {
+        fprintf(stderr, "cannot open %s\n", argv[1]);
+        return 2;
+    }
+    if (!read_values(f, x0, AGV_FTC_NX) || agv_ftc_init(&s, x0, x0) != AGV_FTC_OK) {
+        fprintf(stderr, "bad initial state in %s\n", argv[1]);
+        fclose(f);
+        return 2;
+    }
+    while (read_values(f, y, AGV_FTC_NY) && read_values(f, r, AGV_FTC_NR)) {
+        status = agv_ftc_step(&s, y, r, u);
+        if (status != AGV_FTC_OK) {
+            fprintf(stderr, "sample %lu: agv_ftc_step returned %d\n", s.steps, status);
+            fclose(f);
+            return 1;
+        }
+        for (k = 0; k < AGV_FTC_NU; ++k) printf(k ? " %.17g" : "%.17g", u[k]);
+        printf("\n");
+    }
+    fclose(f);
+    return 0;
+}

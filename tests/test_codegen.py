@@ -1,0 +1,148 @@
+"""Generated C against the Python reference: kernels, error paths, a 50 s closed loop."""
+
+from __future__ import annotations
+
+import ctypes
+import filecmp
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen import build_kernels, generate
+from codegen.check import check_kernels
+from codegen.harness import CController, build_shared
+from toolbox.design import fuzzy_model_for, load_design_json
+from toolbox.design_parameters import DesignParameters
+from toolbox.loop import ObserverBasedLoop
+from toolbox.models.agv_lane_change import double_lane_change
+from toolbox.scenario import reference_input
+from toolbox.simulate import simulate_sde
+
+ROOT = Path(__file__).parents[1]
+AGV_DESIGN = ROOT / "examples" / "agv" / "design.json"
+GENERATED = ROOT / "generated"
+NAME = "agv_ftc"
+DT = 1e-3
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed")
+
+
+@pytest.fixture(scope="module")
+def deployment(agv_system, tmp_path_factory):
+    doc = load_design_json(AGV_DESIGN)
+    fm = fuzzy_model_for(doc, agv_system)
+    kernels = build_kernels(doc, fm, DT, prefix=f"{NAME}_k_")
+    lib = build_shared(GENERATED, NAME, tmp_path_factory.mktemp("build"))
+    params = DesignParameters.from_dict(doc["parameters"])
+    return doc, fm, params, kernels, CController(lib, NAME, kernels.sizes)
+
+
+def test_committed_files_are_fresh(agv_system, tmp_path):
+    """`spfs codegen examples/agv/design.json --out generated/` must reproduce the committed
+    files byte for byte; a change of the design or of the generator makes this fail."""
+    generate(AGV_DESIGN, agv_system, tmp_path, dt=DT)
+    for f in sorted(GENERATED.glob("agv_ftc*")):
+        assert filecmp.cmp(f, tmp_path / f.name, shallow=False), f"{f.name} is stale: regenerate"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        p.name for p in GENERATED.glob("agv_ftc*")
+    )
+
+
+def test_kernels_match_the_python_reference(deployment):
+    """Membership, controller, observer and reference steps at 10⁴ points, a tenth of them on
+    the boundary of the region and of the scheduling box: relative error ≤ 1e-12."""
+    _, fm, params, k, c = deployment
+    worst = check_kernels(c, k, fm, params, samples=10_000, seed=12)
+    assert all(v <= 1e-12 for v in worst.values()), worst
+
+
+def test_non_finite_input_is_an_error_and_leaves_the_state_unchanged(deployment):
+    c = deployment[-1]
+    st, s = c.new_state(np.array([0, 0, 0, 15.0, 0, 0]), np.array([0, 0, 0, 15.0, 0, 0]))
+    assert st == 0
+    y, r = np.array([0.1, 0.0, 0.0]), np.zeros(6)
+    assert c.step(s, y, r)[0] == 0
+    before = (list(s.xhat), list(s.xr), s.steps)
+    for bad_y, bad_r in ((np.array([np.nan, 0, 0]), r), (y, np.array([0, np.inf, 0, 0, 0, 0]))):
+        assert c.step(s, bad_y, bad_r)[0] == -2
+        assert (list(s.xhat), list(s.xr), s.steps) == before
+    assert c.new_state(np.array([np.nan, 0, 0, 15, 0, 0]), np.zeros(6))[0] == -2
+    assert c.membership(np.array([0, 0, np.inf, 15, 0, 0]))[0] == -2
+    assert c.control(np.full(12, np.nan), np.zeros(12))[0] == -2
+    assert c.observer_step(np.zeros(12), np.array([np.nan, 0]), np.zeros(3))[0] == -2
+    assert c.reference_step(np.zeros(12), np.full(6, -np.inf))[0] == -2
+    null = ctypes.POINTER(ctypes.c_double)()
+    assert c.lib.agv_ftc_step(ctypes.byref(s), null, null, null) == -1
+
+
+class _CInTheLoop(ObserverBasedLoop):
+    """The proposed loop with the generated C as observer, controller and reference model."""
+
+    c: CController | None = None
+
+    def drift(self, t, Z, xi):
+        X, Xh, Xr = self.split(Z)
+        y = self.output(t, X, xi["n"])
+        st, s = self.c.new_state(np.zeros(6), np.zeros(6))
+        ctypes.memmove(s.xhat, Xh[0].ctypes.data, Xh[0].nbytes)
+        ctypes.memmove(s.xr, Xr[0].ctypes.data, Xr[0].nbytes)
+        st, u = self.c.step(s, y[0], self.r(t))
+        assert st == 0
+        dxh = (np.array(s.xhat) - Xh[0]) / DT
+        dxr = (np.array(s.xr) - Xr[0]) / DT
+        dx = self.plant.drift(t, X, u[None], xi["v"])
+        return np.hstack([dx, dxh[None], dxr[None]])
+
+
+def test_closed_loop_with_the_c_code_matches_python(deployment):
+    """50 s of the AGV lane change on the same noise: C observer + controller against Python."""
+    _, fm, params, k, c = deployment
+    sc = double_lane_change(dt=DT)
+    mats = params.matrices(6, 12, 2, 3, 3)
+    r = reference_input(sc.desired, mats["A_r"], mats["B_r"])
+    args = (fm, params.leaky_faults, k.schedule, k.reference, r, sc.f_a, sc.f_s, sc.v_std, sc.n_std)
+    py, cl = ObserverBasedLoop(*args), _CInTheLoop(*args)
+    cl.c = c
+    xd0 = sc.desired(0.0)[0]
+    z0 = np.concatenate([sc.x0, sc.xhat0, np.zeros(6), xd0, np.zeros(6)])
+    runs = []
+    for loop in (py, cl):
+        res = simulate_sde(
+            loop.drift, loop.diffusion, loop.jump, z0, DT, sc.n_steps, fm.system.jump_intensity,
+            n_paths=1, seed=77, extra_sources=loop.sources, record_every=50,
+        )  # fmt: skip
+        assert not res.events
+        runs.append(res.x[0])
+    scale = np.max(np.abs(runs[0]), axis=0)
+    assert np.max(np.abs(runs[1] - runs[0]) / np.maximum(scale, 1.0)) <= 1e-9
+
+
+def test_c_example_builds_and_replays_a_logged_run(deployment, tmp_path):
+    """examples/c: make, then run on a measurement log written from Python; its u must match."""
+    c = deployment[-1]
+    build = tmp_path / "build"
+    res = subprocess.run(
+        ["make", "-C", str(ROOT / "examples" / "c"), f"BUILD={build}"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr
+    rng = np.random.default_rng(5)
+    steps = 200
+    xhat0 = np.array([0.0, 0.0, 0.0, 15.0, 0.0, 0.0])
+    y = np.column_stack([15 * DT * np.arange(steps), 0.05 * rng.standard_normal((steps, 2))])
+    r = np.tile([0.0, 0.0, 0.0, 15.0, 0.0, 0.0], (steps, 1))
+    r[:, 0] = 15 * DT * np.arange(steps) + 7.5
+    log = tmp_path / "log.txt"
+    lines = [" ".join(f"{v:.17g}" for v in xhat0)]
+    lines += [" ".join(f"{v:.17g}" for v in (*y[j], *r[j])) for j in range(steps)]
+    log.write_text("\n".join(lines) + "\n")
+    out = subprocess.run([str(build / "agv_ftc_replay"), str(log)], capture_output=True, text=True,
+                         check=True).stdout.split("\n")  # fmt: skip
+    got = np.array([[float(v) for v in line.split()] for line in out if line.strip()])
+    _, s = c.new_state(xhat0, xhat0)
+    want = np.array([c.step(s, y[j], r[j])[1] for j in range(steps)])
+    assert got.shape == want.shape
+    assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
