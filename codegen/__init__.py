@@ -24,6 +24,14 @@ __all__ = [
 ]
 
 
+def c_name(system) -> str:
+    """The C prefix of a plant's deployment: ``<model name>_ftc`` as a C identifier."""
+    import re
+
+    stem = re.sub(r"\W", "_", system.name)
+    return f"{'m_' if stem[:1].isdigit() else ''}{stem}_ftc"
+
+
 def generate(design_path: str | Path, system, out: str | Path, dt: float = 1e-3) -> list[Path]:
     """Emit the C deployment of a design into ``out``.
 
@@ -52,6 +60,6 @@ def generate(design_path: str | Path, system, out: str | Path, dt: float = 1e-3)
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
     doc = load_design_json(design_path)
     fm = fuzzy_model_for(doc, system)
-    name = f"{system.name}_ftc"
+    name = c_name(system)
     kernels = build_kernels(doc, fm, dt, prefix=f"{name}_k_")
     return emit_c(kernels, out, name, doc["model"]["hash"])

@@ -37,7 +37,7 @@ def test_operating_point_mode_from_cli(capsys):
 
 def test_unknown_model_is_a_clean_error(capsys):
     assert main(["model", "boat"]) == 2
-    assert "unknown model 'boat'" in capsys.readouterr().err
+    assert "model reference 'boat' is neither a built-in model" in capsys.readouterr().err
 
 
 def test_python_dash_m_and_agv_pipeline(tmp_path):
@@ -87,7 +87,7 @@ def test_atomic_write_leaves_no_temporary(tmp_path):
 
 def test_design_command_rejects_bad_input_cleanly(capsys):
     assert main(["design", "boat"]) == 2
-    assert "unknown model 'boat'" in capsys.readouterr().err
+    assert "model reference 'boat' is neither a built-in model" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["design", "agv", "--rho", "1.2", "--min-rho"])  # mutually exclusive
     assert main(["design", "agv", "--observer-disk", "50", "-1"]) == 2

@@ -10,16 +10,15 @@ from .errors import ToolboxError
 
 __all__ = ["main"]
 
-_MODELS = {"agv": "toolbox.models.agv:agv"}
+
+def _load_system(ref: str):
+    from .user_model import load_system
+
+    return load_system(ref)
 
 
-def _load_system(name: str):
-    if name not in _MODELS:
-        raise ToolboxError(f"unknown model '{name}'; built-in models: {', '.join(_MODELS)}")
-    module, func = _MODELS[name].split(":")
-    import importlib
-
-    return getattr(importlib.import_module(module), func)()
+def _design_source(doc: dict) -> str:
+    return doc["model"].get("source", doc["model"]["name"])
 
 
 def _cmd_model(args) -> int:
@@ -35,30 +34,49 @@ def _cmd_model(args) -> int:
 
 
 def _cmd_design(args) -> int:
+    from dataclasses import replace
+
+    from .config import load_config
     from .design import design, write_design_json
     from .design_parameters import DesignParameters
     from .fuzzy_model import polynomial_fuzzy_model
 
     system = _load_system(args.system)
-    _log(f"[design] building the {args.mode} fuzzy model of {system.name} ...")
-    fm = polynomial_fuzzy_model(system, mode=args.mode, reduction=args.reduction)
-    options = {"rho": None if args.min_rho else args.rho, "gain_scheduling": args.gains}
+    if args.config:
+        cfg = load_config(args.config)
+        params, mode, reduction, simulation = (
+            cfg.parameters, cfg.mode, cfg.reduction, cfg.simulation,
+        )  # fmt: skip
+    else:
+        params = DesignParameters(gain_scheduling="scheduled")
+        mode, reduction, simulation = "operating-points", "simplex", None
+    options: dict = {}
+    if args.min_rho:
+        options["rho"] = None
+    elif args.rho is not None:
+        options["rho"] = args.rho
+    for flag, key in (("gains", "gain_scheduling"), ("samples", "verification_samples"),
+                      ("margin", "margin")):  # fmt: skip
+        if getattr(args, flag) is not None:
+            options[key] = getattr(args, flag)
     if args.scales:
         options["scales"] = tuple(args.scales)
-    if args.samples is not None:
-        options["verification_samples"] = args.samples
-    if args.margin is not None:
-        options["margin"] = args.margin
     if args.observer_disk is not None and args.no_observer_disk:
         raise ToolboxError("--observer-disk and --no-observer-disk exclude each other")
     if args.observer_disk is not None:
         options["observer_disk"] = tuple(args.observer_disk)
     if args.no_observer_disk:
         options["observer_disk"] = None
-    d = design(fm, DesignParameters(**options), log=_log)
-    path = write_design_json(d, args.out)
+    params = replace(params, **options)
+    mode = args.mode or mode
+    reduction = args.reduction or reduction
+    _log(f"[design] building the {mode} fuzzy model of {system.name} ...")
+    fm = polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+    d = design(fm, params, log=_log)
+    source = args.system if ".py:" not in args.system else _absolute_ref(args.system)
+    path = write_design_json(d, args.out, source=source, simulation=simulation)
     print(
-        f"design verified: ρ = {d.rho:.4g} ({'minimised' if args.min_rho else 'prescribed'}), "
+        f"design verified: ρ = {d.rho:.4g} ({'minimised' if params.rho is None else 'prescribed'}), "
         f"sampled check max eigenvalue {d.check.max_eigenvalue:.3e} at {d.check.samples} points, "
         f"{d.timings['total']:.1f} s"
     )
@@ -66,21 +84,37 @@ def _cmd_design(args) -> int:
     return 0
 
 
-def _scenario(system_name: str, horizon: float | None):
-    if system_name != "agv":
-        raise ToolboxError(f"no built-in scenario for model '{system_name}'")
-    from .models.agv_lane_change import double_lane_change
+def _absolute_ref(ref: str) -> str:
+    target, func = ref.rsplit(":", 1)
+    return f"{Path(target).resolve()}:{func}"
 
-    return double_lane_change(**({} if horizon is None else {"horizon": horizon}))
+
+def _scenario(source: str, horizon: float | None):
+    """The built-in AGV lane change, or ``make_scenario(**settings)`` of a user's model file."""
+    settings = {} if horizon is None else {"horizon": horizon}
+    if source == "agv":
+        from .models.agv_lane_change import double_lane_change
+
+        return double_lane_change(**settings)
+    from .user_model import load_module
+
+    target = source.rsplit(":", 1)[0]
+    fn = getattr(load_module(target), "make_scenario", None) if target.endswith(".py") else None
+    if fn is None:
+        raise ToolboxError(
+            f"no scenario for model '{source}': define make_scenario(**settings) returning a "
+            "toolbox.scenario.Scenario in the model file"
+        )
+    return fn(**settings)
 
 
 def _cmd_simulate(args) -> int:
     from .design import load_design_json
     from .pipeline import ProgressBar, simulate_design
 
-    name = load_design_json(args.design)["model"]["name"]
+    source = _design_source(load_design_json(args.design))
     metrics = simulate_design(
-        args.design, _load_system(name), _scenario(name, args.horizon), args.runs, args.seed,
+        args.design, _load_system(source), _scenario(source, args.horizon), args.runs, args.seed,
         args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
     )  # fmt: skip
     print(_metrics_summary(metrics))
@@ -112,8 +146,8 @@ def _metrics_summary(m: dict) -> str:
 def _cmd_codegen(args) -> int:
     from .design import load_design_json
 
-    name = load_design_json(args.design)["model"]["name"]
-    report = _codegen(args.design, _load_system(name), args.out, args.dt, check=not args.no_check)
+    source = _design_source(load_design_json(args.design))
+    report = _codegen(args.design, _load_system(source), args.out, args.dt, check=not args.no_check)
     print(report)
     return 0
 
@@ -123,7 +157,7 @@ def _codegen(design_path, system, out, dt: float, check: bool = True) -> str:
     import shutil
     import tempfile
 
-    from codegen import build_kernels, generate
+    from codegen import build_kernels, c_name, generate
     from codegen.check import check_kernels
     from codegen.harness import CController, build_shared
 
@@ -140,7 +174,7 @@ def _codegen(design_path, system, out, dt: float, check: bool = True) -> str:
                            "Python; install gcc or pass --no-check")  # fmt: skip
     doc = load_design_json(design_path)
     fm = fuzzy_model_for(doc, system)
-    name = f"{system.name}_ftc"
+    name = c_name(system)
     kernels = build_kernels(doc, fm, dt, prefix=f"{name}_k_")
     with tempfile.TemporaryDirectory() as build:
         _log(
@@ -218,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True)
     m = sub.add_parser("model", help="derive and check the polynomial fuzzy model of a plant")
-    m.add_argument("system", help=f"built-in model ({', '.join(_MODELS)})")
+    m.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
     m.add_argument("--mode", choices=("sector", "operating-points"), default="sector")
     m.add_argument(
         "--reduction",
@@ -229,14 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", help="write model.json here")
     m.set_defaults(func=_cmd_model)
     d = sub.add_parser("design", help="two-step SOS design of the observer-based controller")
-    d.add_argument("system", help=f"built-in model ({', '.join(_MODELS)})")
+    d.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
+    d.add_argument("--config", help="design file (design.toml, docs/design-toml.md)")
     group = d.add_mutually_exclusive_group()
-    group.add_argument("--rho", type=float, default=1.2, help="prescribed ρ (default 1.2)")
+    group.add_argument("--rho", type=float, help="prescribed ρ (default: the config's, or 1.2)")
     group.add_argument("--min-rho", action="store_true", help="minimise ρ instead")
     d.add_argument("--out", default="results/design.json", help="design.json path")
-    d.add_argument("--mode", choices=("sector", "operating-points"), default="operating-points")
-    d.add_argument("--reduction", choices=("box", "simplex"), default="simplex")
-    d.add_argument("--gains", choices=("pdc", "common", "scheduled"), default="scheduled")
+    d.add_argument("--mode", choices=("sector", "operating-points"),
+                   help="fuzzy model (default: the config's, or operating-points)")  # fmt: skip
+    d.add_argument("--reduction", choices=("box", "simplex"))
+    d.add_argument("--gains", choices=("pdc", "common", "scheduled"),
+                   help="gain structure (default: the config's, or scheduled)")  # fmt: skip
     d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
     d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
     d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")

@@ -338,11 +338,18 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
     return best
 
 
-def design_document(d: Design) -> dict[str, Any]:
-    """The ``design.json`` document (schema in ``docs/design-json.md``)."""
+def design_document(
+    d: Design, source: str | None = None, simulation: dict | None = None
+) -> dict[str, Any]:
+    """The ``design.json`` document (schema in ``docs/design-json.md``).
+
+    ``source`` is the model reference (``"agv"`` or ``"path/model.py:function"``)
+    that ``spfs simulate`` and ``spfs codegen`` load the plant from;
+    ``simulation`` the design file's ``[simulation]`` table.
+    """
     fm = d.fuzzy
     sysm = fm.system
-    return {
+    doc = {
         "schema": DESIGN_SCHEMA,
         "schema_version": DESIGN_SCHEMA_VERSION,
         "model": {
@@ -384,11 +391,17 @@ def design_document(d: Design) -> dict[str, Any]:
         "verification": d.check.to_dict(),
         "timings_seconds": {k: round(v, 3) for k, v in d.timings.items()},
     }
+    doc["model"]["source"] = source if source is not None else sysm.name
+    if simulation:
+        doc["simulation"] = simulation
+    return doc
 
 
-def write_design_json(d: Design, path: str | Path) -> Path:
-    """Write ``design.json`` atomically."""
-    return atomic_write_json(path, design_document(d))
+def write_design_json(
+    d: Design, path: str | Path, source: str | None = None, simulation: dict | None = None
+) -> Path:
+    """Write ``design.json`` atomically (see :func:`design_document`)."""
+    return atomic_write_json(path, design_document(d, source, simulation))
 
 
 _REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "BilinearError",
+    "ConfigError",
     "FactorizationError",
     "FuzzyModelError",
     "InfeasibleConstraintError",
@@ -54,6 +55,10 @@ class FactorizationError(FuzzyModelError):
 
 class UnboundedAtomError(FuzzyModelError):
     """A non-polynomial atom is unbounded on the region, or depends on a state with no bounds."""
+
+
+class ConfigError(ToolboxError):
+    """A design file (design.toml) has an unknown key or a bad value; the message names it."""
 
 
 class SchemaError(ToolboxError):

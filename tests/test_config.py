@@ -1,0 +1,122 @@
+"""design.toml and user model files: validation errors that name the key, and the AGV config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolbox.cli import main
+from toolbox.config import load_config
+from toolbox.design import load_design_json
+from toolbox.design_parameters import DesignParameters
+from toolbox.errors import ConfigError, ModelError
+from toolbox.user_model import load_system
+
+ROOT = Path(__file__).parents[1]
+AGV_TOML = ROOT / "examples" / "agv" / "design.toml"
+
+PENDULUM = """
+import casadi as ca
+from toolbox.model import StochasticSystem
+
+
+def make_system():
+    p, q = ca.SX.sym("p"), ca.SX.sym("q")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    return StochasticSystem(
+        name="user-pendulum", states=ca.vertcat(p, q), inputs=u, actuator_fault=fa,
+        sensor_fault=fs, drift=ca.vertcat(q, -2.0 * ca.sin(p) - 0.5 * q + u + fa),
+        diffusion=ca.vertcat(0, 0.02 * q), jump=ca.vertcat(0, 0.05 * q), output=p + fs,
+        jump_intensity=0.1, region={"p": (-1.0, 1.0)},
+    )
+
+
+def not_a_system():
+    return 42
+
+
+def broken():
+    raise RuntimeError("no plant today")
+"""
+
+
+def _toml(tmp_path, text: str) -> Path:
+    path = tmp_path / "design.toml"
+    path.write_text(text)
+    return path
+
+
+def test_agv_design_file_gives_the_cli_defaults():
+    cfg = load_config(AGV_TOML)
+    assert (cfg.mode, cfg.reduction) == ("operating-points", "simplex")
+    defaults = DesignParameters(gain_scheduling="scheduled", rho=None)
+    assert cfg.parameters.to_dict() == defaults.to_dict()
+    assert cfg.simulation["runs"] == 50 and cfg.simulation["scenario"].endswith(
+        "model.py:make_scenario"
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[desgin]\nrho = 2.0\n", r"\[desgin\]: unknown section"),
+        ("[design]\nrhoo = 2.0\n", r"\[design\] rhoo: unknown key"),
+        ("[design]\nrho = -3.0\n", r"\[design\] rho: must be a positive number"),
+        ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of scheduled, pdc, common"),
+        ("[design]\nscales = 3\n", r"\[design\] scales: must be list"),
+        ("[design]\nobserver_disk = [50, -1]\n", "observer_disk must be"),
+        ("[faults]\nleak = 1.5\n", "fault_leak must be in"),
+        ("[faults]\nalpha = [0.9, 0.1]\n", "alpha, beta: must have the same length"),
+        ("[weights]\nQ_T = [1.0, 2.0]\n[design]\nlyapunov_degree = 4\n", "lyapunov_degree = 4"),
+        ("[model]\nmode = 'exact'\n", r"\[model\] mode: must be one of"),
+        ("[simulation]\nruns = 0\n", r"\[simulation\] runs: must be ≥ 1"),
+        ("schema_version = 7\n", "schema_version: 7 is not supported"),
+        ("[design\nrho = 1\n", "not valid TOML"),
+        ("[design]\nfeedforward = 1\n", r"\[design\] feedforward: must be bool"),
+    ],
+)
+def test_bad_design_files_name_the_key(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(_toml(tmp_path, text))
+
+
+def test_missing_design_file(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_user_model_references(tmp_path):
+    f = tmp_path / "plant.py"
+    f.write_text(PENDULUM)
+    assert load_system(f"{f}:make_system").name == "user-pendulum"
+    assert load_system("agv").name == "agv"
+    for ref, message in (
+        (f"{tmp_path / 'none.py'}:make_system", "does not exist"),
+        (f"{f}:make_plant", "has no function 'make_plant'"),
+        (f"{f}:not_a_system", "returned int, not a StochasticSystem"),
+        (f"{f}:broken", "RuntimeError: no plant today"),
+        ("boat", "neither a built-in model"),
+    ):
+        with pytest.raises(ModelError, match=message):
+            load_system(ref)
+
+
+def test_design_a_user_model_from_its_design_file(tmp_path, capsys):
+    """`spfs design plant.py:make_system --config design.toml`: the design records its source,
+    and `spfs codegen` finds the plant again from it."""
+    f = tmp_path / "plant.py"
+    f.write_text(PENDULUM)
+    toml = _toml(tmp_path, "[model]\nmode = 'sector'\nreduction = 'box'\n"
+                 "[weights]\nQ_T = [2.0, 1.0]\n[design]\nrho = 'min'\ngains = 'pdc'\n"
+                 "observer_disk = [20.0, 20.0]\n[design.scheduling_bounds]\n")  # fmt: skip
+    out = tmp_path / "design.json"
+    assert main(["design", f"{f}:make_system", "--config", str(toml), "--out", str(out)]) == 0
+    doc = load_design_json(out)
+    assert doc["model"]["source"] == f"{f.resolve()}:make_system"
+    assert doc["gains"]["mode"] == "pdc" and doc["verification"]["holds"]
+    assert np.isfinite(doc["rho"])
+    assert main(["codegen", str(out), "--out", str(tmp_path / "c"), "--no-check"]) == 0
+    assert (tmp_path / "c" / "user_pendulum_ftc.h").exists()
+    capsys.readouterr()

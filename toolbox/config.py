@@ -1,0 +1,197 @@
+"""The design file, ``design.toml``: everything between a user's model and a design.json.
+
+Schema (version 1, documented in ``docs/design-toml.md``); every section and
+key is optional and defaults to :class:`toolbox.design_parameters.DesignParameters`:
+
+.. code-block:: toml
+
+    schema_version = 1
+    [model]       mode = "operating-points" | "sector", reduction = "box" | "simplex"
+    [faults]      alpha, beta (lists, k = len − 1), h, leak
+    [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
+    [weights]     Q_T, Q_E, R
+    [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
+                  feedforward, step1_decay, lyapunov_degree, observer_polish,
+                  verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
+    [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
+                  [simulation.settings] keyword arguments of the scenario function
+
+An unknown section or key, or a value of the wrong type, raises
+:class:`toolbox.errors.ConfigError` naming the file, the section and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .design_parameters import DesignParameters
+from .errors import ConfigError, SynthesisError
+from .faults import FaultModelSpec
+
+__all__ = ["CONFIG_SCHEMA_VERSION", "DesignConfig", "load_config"]
+
+CONFIG_SCHEMA_VERSION = 1
+
+_NUMBER = (int, float)
+_MATRIX = (int, float, list)
+_SCHEMA: dict[str, dict[str, tuple]] = {
+    "model": {"mode": (str,), "reduction": (str,)},
+    "faults": {"alpha": (list,), "beta": (list,), "h": _NUMBER, "leak": _NUMBER},
+    "reference": {"A": _MATRIX, "B": _MATRIX, "virtual_A": _MATRIX},
+    "weights": {"Q_T": _MATRIX, "Q_E": _MATRIX, "R": _MATRIX},
+    "design": {
+        "rho": (int, float, str),
+        "gains": (str,),
+        "scales": (list,),
+        "margin": _NUMBER,
+        "observer_disk": (list, bool),
+        "feedforward": (bool,),
+        "step1_decay": _NUMBER,
+        "lyapunov_degree": (int,),
+        "observer_polish": (int, float, bool),
+        "verification_samples": (int,),
+        "seed": (int,),
+        "scheduling_bounds": (dict,),
+    },
+    "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,)},
+}
+_CHOICES = {
+    ("model", "mode"): ("operating-points", "sector"),
+    ("model", "reduction"): ("box", "simplex"),
+    ("design", "gains"): ("scheduled", "pdc", "common"),
+}
+
+
+@dataclass
+class DesignConfig:
+    """A validated design file.
+
+    Attributes
+    ----------
+    path : Path
+    mode, reduction : str
+        Fuzzy model construction (:func:`toolbox.fuzzy_model.polynomial_fuzzy_model`).
+    parameters : DesignParameters
+    simulation : dict
+        ``runs``, ``seed``, ``scenario`` (a reference resolved against the
+        file's folder) and ``settings``.
+    """
+
+    path: Path
+    mode: str = "operating-points"
+    reduction: str = "simplex"
+    parameters: DesignParameters = field(default_factory=DesignParameters)
+    simulation: dict[str, Any] = field(default_factory=dict)
+
+
+def _fail(path: Path, where: str, msg: str) -> ConfigError:
+    return ConfigError(f"{path.name}: {where}: {msg}")
+
+
+def _check_types(path: Path, data: dict) -> None:
+    for section, body in data.items():
+        if section == "schema_version":
+            continue
+        if section not in _SCHEMA:
+            raise _fail(path, f"[{section}]", f"unknown section; known: {', '.join(_SCHEMA)}")
+        if not isinstance(body, dict):
+            raise _fail(path, section, "must be a table ([section])")
+        for key, value in body.items():
+            where = f"[{section}] {key}"
+            if key not in _SCHEMA[section]:
+                known = ", ".join(_SCHEMA[section])
+                raise _fail(path, where, f"unknown key; known in [{section}]: {known}")
+            types = _SCHEMA[section][key]
+            if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+                names = " or ".join(t.__name__ for t in types)
+                raise _fail(path, where, f"must be {names}, got {value!r}")
+            choices = _CHOICES.get((section, key))
+            if choices and value not in choices:
+                raise _fail(path, where, f"must be one of {', '.join(choices)}, got {value!r}")
+
+
+def _rho(path: Path, value) -> float | None:
+    if value == "min":
+        return None
+    if isinstance(value, str) or not (math.isfinite(value) and value > 0):
+        raise _fail(path, "[design] rho", f'must be a positive number or "min", got {value!r}')
+    return float(value)
+
+
+def _parameters(path: Path, data: dict) -> DesignParameters:
+    base = DesignParameters()
+    f, d = data.get("faults", {}), data.get("design", {})
+    opts: dict[str, Any] = {}
+    if {"alpha", "beta", "h"} & set(f):
+        opts["faults"] = FaultModelSpec(
+            alpha=tuple(float(a) for a in f.get("alpha", base.faults.alpha)),
+            beta=tuple(float(b) for b in f.get("beta", base.faults.beta)),
+            h=float(f.get("h", base.faults.h)),
+        )
+        if len(opts["faults"].alpha) != len(opts["faults"].beta):
+            raise _fail(path, "[faults] alpha, beta", "must have the same length k + 1")
+    if "leak" in f:
+        opts["fault_leak"] = float(f["leak"])
+    ref = data.get("reference", {})
+    for key, name in (("A", "reference_A"), ("B", "reference_B"), ("virtual_A", "virtual_A")):
+        if key in ref:
+            opts[name] = ref[key]
+    opts.update(data.get("weights", {}))
+    renames = {"gains": "gain_scheduling"}
+    for key, value in d.items():
+        if key == "rho":
+            opts["rho"] = _rho(path, value)
+        elif key == "observer_disk":
+            opts[key] = None if value is False else tuple(value)
+        elif key == "observer_polish":
+            opts[key] = None if value is False else value
+        elif key == "scales":
+            opts[key] = tuple(value)
+        elif key == "scheduling_bounds":
+            opts[key] = {k: tuple(v) for k, v in value.items()}
+        else:
+            opts[renames.get(key, key)] = value
+    try:
+        return replace(base, **opts)
+    except (SynthesisError, TypeError, ValueError) as exc:
+        raise _fail(path, "[design]/[faults]/[weights]", str(exc)) from exc
+
+
+def load_config(path: str | Path) -> DesignConfig:
+    """Read and validate a design file.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, bad TOML, unknown section or key, wrong type or value.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"design file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path.name}: not valid TOML ({exc})") from exc
+    version = data.get("schema_version", CONFIG_SCHEMA_VERSION)
+    if version != CONFIG_SCHEMA_VERSION:
+        raise _fail(path, "schema_version", f"{version!r} is not supported (this toolbox reads 1)")
+    _check_types(path, data)
+    model = data.get("model", {})
+    sim = dict(data.get("simulation", {}))
+    if "scenario" in sim and ".py:" in sim["scenario"]:
+        target, func = sim["scenario"].rsplit(":", 1)
+        sim["scenario"] = f"{(path.parent / target).resolve()}:{func}"
+    for key in ("runs",):
+        if key in sim and sim[key] < 1:
+            raise _fail(path, f"[simulation] {key}", f"must be ≥ 1, got {sim[key]}")
+    return DesignConfig(
+        path=path,
+        mode=model.get("mode", "operating-points"),
+        reduction=model.get("reduction", "simplex"),
+        parameters=_parameters(path, data),
+        simulation=sim,
+    )
