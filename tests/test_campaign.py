@@ -94,3 +94,60 @@ def test_campaign_rejects_a_design_of_another_model(pendulum_case, agv_system):
         fuzzy_model_for(doc, agv_system)
     with pytest.raises(ToolboxError, match="runs must be"):
         run_campaign(doc, fm, sc, runs=0, seed=0)
+
+
+@pytest.fixture(scope="module")
+def agv_short():
+    from pathlib import Path
+
+    from toolbox.models import agv
+    from toolbox.models.agv_lane_change import double_lane_change
+
+    doc = load_design_json(Path(__file__).parents[1] / "examples" / "agv" / "design.json")
+    fm = fuzzy_model_for(doc, agv())
+    base = design_baseline(fm, DesignParameters.from_dict(doc["parameters"]), log=lambda *_: None)
+    return doc, fm, double_lane_change(horizon=0.6), base
+
+
+def _same(a, b):
+    for la, lb in ((a.proposed, b.proposed), (a.baseline, b.baseline)):
+        for attr in ("x", "xr", "u", "xhat"):
+            va, vb = getattr(la, attr), getattr(lb, attr)
+            assert (va is None and vb is None) or np.array_equal(va, vb, equal_nan=True), attr
+        assert la.events == lb.events
+
+
+def test_process_pool_gives_the_in_process_result(agv_short):
+    """Jobs of 2 runs on 2 worker processes, each rebuilding model, scenario and baseline from
+    the design: bitwise the in-process campaign (per-run SeedSequence children)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    doc, fm, sc, base = agv_short
+    ref = run_campaign(doc, fm, sc, runs=5, seed=21, baseline=base, record_every=20)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        got = run_campaign(doc, fm, sc, runs=5, seed=21, baseline=base, record_every=20,
+                           executor=pool, runs_per_job=2)  # fmt: skip
+    _same(ref, got)
+
+
+def test_dask_cluster_gives_the_in_process_result(agv_short):
+    distributed = pytest.importorskip("distributed")
+    doc, fm, sc, base = agv_short
+    ref = run_campaign(doc, fm, sc, runs=3, seed=8, baseline=base, record_every=20)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,  # fmt: skip
+        distributed.Client(cluster) as client,
+    ):
+        got = run_campaign(doc, fm, sc, runs=3, seed=8, baseline=base, record_every=20,
+                           executor=client.get_executor(), runs_per_job=1)  # fmt: skip
+    _same(ref, got)
+
+
+def test_a_scenario_without_factory_cannot_go_to_other_processes(pendulum_case):
+    from concurrent.futures import ThreadPoolExecutor
+
+    fm, doc, sc, _ = pendulum_case
+    with ThreadPoolExecutor(1) as pool, pytest.raises(ToolboxError, match="has no factory"):
+        run_campaign(doc, fm, sc, runs=2, seed=0, executor=pool)

@@ -54,6 +54,7 @@ def test_python_dash_m_and_agv_pipeline(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "reusing" in res.stderr and "100.0%" in res.stderr  # progress bar
+    assert "local processes" in res.stderr
     assert "C against Python, max relative error" in res.stdout
     assert (tmp_path / "model.json").exists()
     assert (tmp_path / "generated" / "agv_ftc.c").exists()
@@ -136,6 +137,8 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert main(["simulate", str(AGV_DESIGN), "--runs", "0", "--out", str(tmp_path)]) == 2
     assert "--runs must be ≥ 1" in capsys.readouterr().err
+    assert main(["simulate", str(AGV_DESIGN), "--workers", "0", "--out", str(tmp_path)]) == 2
+    assert "--workers must be ≥ 1" in capsys.readouterr().err
     args = ["simulate", str(AGV_DESIGN), "--runs", "2", "--horizon", "1", "--no-baseline"]
     assert main([*args, "--seed", "7", "--out", str(tmp_path)]) == 0
     captured = capsys.readouterr()

@@ -13,7 +13,9 @@ the deterministic part of the response, for the empirical attenuation of
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,14 +101,14 @@ def _loops(doc: dict, fm: FuzzyModel, scenario: Scenario, baseline: BaselineDesi
     return proposed, base, N
 
 
-def _simulate(loop, z0, scenario, runs, seed, noisy, record_every, batch_size, box, progress,
+def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, progress,
               control) -> SimulationResult:  # fmt: skip
     lam = loop.plant.system.jump_intensity if noisy else 0.0
     return simulate_sde(
         loop.drift, loop.diffusion if noisy else None, loop.jump if noisy else None, z0,
-        scenario.dt, scenario.n_steps, lam, n_paths=runs, seed=seed, batch_size=batch_size,
-        extra_sources=loop.sources, box=box, record_every=record_every, progress=progress,
-        signals=control,
+        scenario.dt, scenario.n_steps, lam, n_paths=len(seeds), seed=list(seeds),
+        batch_size=batch_size, extra_sources=loop.sources, box=box, record_every=record_every,
+        progress=progress, signals=control,
     )  # fmt: skip
 
 
@@ -120,6 +122,95 @@ def _box(fm: FuzzyModel, width: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _simulate_loops(doc, fm, scenario, baseline, noisy, seeds, record_every, batch_size,
+                    progress, offset: int = 0):  # fmt: skip
+    """Both loops on the runs of ``seeds`` (SeedSequences); event paths shifted by ``offset``."""
+    n = fm.system.n_states
+    xd0 = scenario.desired(0.0)[0]
+    proposed, base, N = _loops(doc, fm, scenario, baseline, noisy)
+    z0 = np.concatenate([scenario.x0, scenario.xhat0, np.zeros(N - n), xd0, np.zeros(N - n)])
+    suffix = "" if noisy else " (noise-free)"
+    res = _simulate(
+        proposed, z0, scenario, seeds, noisy, record_every, batch_size, _box(fm, z0.size),
+        _progress(progress, "proposed" + suffix),
+        lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:]),
+    )  # fmt: skip
+    X, Xh, Xr = proposed.split(res.x)
+    runs_p = LoopRun(X, Xr[..., :n], res.signals, Xh, _shift(res.events, offset))
+    runs_b = None
+    if base is not None:
+        zb = np.concatenate([scenario.x0, xd0])
+        resb = _simulate(
+            base, zb, scenario, seeds, noisy, record_every, batch_size, _box(fm, zb.size),
+            _progress(progress, "baseline" + suffix),
+            lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]),
+        )  # fmt: skip
+        runs_b = LoopRun(resb.x[..., :n], resb.x[..., n:], resb.signals, None,
+                         _shift(resb.events, offset))  # fmt: skip
+    return res.t, runs_p, runs_b
+
+
+def _shift(events, offset: int):
+    from dataclasses import replace
+
+    return [replace(e, path=e.path + offset) for e in events]
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What a worker process needs to rebuild a campaign (all picklable)."""
+
+    doc: dict
+    system_source: str
+    scenario_factory: str
+    scenario_settings: dict
+    baseline_gains: np.ndarray | None
+    record_every: int
+    batch_size: int | None
+
+
+def _run_job(job: _Job, seeds: list, offset: int):
+    """Worker: rebuild model, scenario and baseline, then simulate these runs."""
+    from .design import fuzzy_model_for
+    from .user_model import load_module, load_system
+
+    system = load_system(job.system_source)
+    fm = fuzzy_model_for(job.doc, system)
+    target, func = job.scenario_factory.rsplit(":", 1)
+    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
+    scenario = getattr(module, func)(**job.scenario_settings)
+    baseline = None
+    if job.baseline_gains is not None:
+        baseline = BaselineDesign(_baseline_schedule(job.doc, fm, job.baseline_gains), None)
+    return _simulate_loops(job.doc, fm, scenario, baseline, True, seeds, job.record_every,
+                           job.batch_size, None, offset)  # fmt: skip
+
+
+def _baseline_schedule(doc, fm, K):
+    from .gains import GainSchedule
+
+    sched = doc["scheduling"]
+    n, p = fm.system.n_states, fm.system.n_outputs
+    return GainSchedule(doc["gains"]["mode"], K, np.zeros_like(K), np.zeros((K.shape[0], n, p)),
+                        fm, tuple(sched["variables"]), np.asarray(sched["corners"], dtype=float))  # fmt: skip
+
+
+def _merge(parts):
+    def cat(attr, runs):
+        vals = [getattr(r, attr) for r in runs]
+        return None if vals[0] is None else np.concatenate(vals)
+
+    out = []
+    for k in (1, 2):
+        runs = [part[k] for part in parts]
+        if runs[0] is None:
+            out.append(None)
+            continue
+        out.append(LoopRun(cat("x", runs), cat("xr", runs), cat("u", runs), cat("xhat", runs),
+                           [e for r in runs for e in r.events]))  # fmt: skip
+    return parts[0][0], out[0], out[1]
+
+
 def run_campaign(
     doc: dict,
     fm: FuzzyModel,
@@ -130,6 +221,8 @@ def run_campaign(
     record_every: int = 4,
     batch_size: int | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    executor: Executor | None = None,
+    runs_per_job: int = 10,
 ) -> CampaignResult:
     """Simulate ``runs`` noisy runs of the proposed loop (and the baseline) plus noise-free ones.
 
@@ -147,12 +240,19 @@ def run_campaign(
     batch_size : int, optional
         Runs simulated together; the result does not depend on it.
     progress : callable, optional
-        ``progress(label, done_steps, total_steps)``.
+        ``progress(label, done_steps, total_steps)`` (in-process runs only).
+    executor : concurrent.futures.Executor, optional
+        Run the noisy runs as jobs of ``runs_per_job`` runs on it (e.g. a
+        ``ProcessPoolExecutor``, or ``distributed.Client.get_executor()``).
+        Each job gets its runs' own SeedSequence children, so the result is
+        identical to the in-process one. The design must record its model
+        source and the scenario its factory.
 
     Raises
     ------
     ToolboxError
-        Bad counts, or a design made for another model.
+        Bad counts, a design made for another model, or a campaign that cannot
+        be rebuilt in another process.
     """
     if runs < 1:
         raise ToolboxError(f"runs must be ≥ 1, got {runs}")
@@ -162,40 +262,23 @@ def run_campaign(
             f"{fm.system.hash()[:12]}…; redesign with `spfs design`"
         )
     sysm = fm.system
-    n = sysm.n_states
-    xd0 = scenario.desired(0.0)[0]
-    out = {}
-    for noisy, count in ((True, runs), (False, 1)):
-        proposed, base, N = _loops(doc, fm, scenario, baseline, noisy)
-        xh0 = np.concatenate([scenario.xhat0, np.zeros(N - n)])
-        xr0 = np.concatenate([xd0, np.zeros(N - n)])
-        z0 = np.concatenate([scenario.x0, xh0, xr0])
-        suffix = "" if noisy else " (noise-free)"
-        res = _simulate(
-            proposed, z0, scenario, count, seed, noisy, record_every, batch_size,
-            _box(fm, z0.size), _progress(progress, "proposed" + suffix),
-            lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:]),
-        )  # fmt: skip
-        X, Xh, Xr = proposed.split(res.x)
-        runs_p = LoopRun(X, Xr[..., :n], res.signals, Xh, res.events)
-        runs_b = None
-        if base is not None:
-            zb = np.concatenate([scenario.x0, xd0])
-            resb = _simulate(
-                base, zb, scenario, count, seed, noisy, record_every, batch_size,
-                _box(fm, zb.size), _progress(progress, "baseline" + suffix),
-                lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]),
-            )  # fmt: skip
-            runs_b = LoopRun(resb.x[..., :n], resb.x[..., n:], resb.signals, None, resb.events)
-        out[noisy] = (res.t, runs_p, runs_b)
-    t = out[True][0]
+    children = np.random.SeedSequence(seed).spawn(runs)
+    if executor is None:
+        noisy = _simulate_loops(doc, fm, scenario, baseline, True, children, record_every,
+                                batch_size, progress)  # fmt: skip
+    else:
+        noisy = _run_on(executor, doc, scenario, baseline, children, record_every, batch_size,
+                        runs_per_job, progress)  # fmt: skip
+    clean = _simulate_loops(doc, fm, scenario, baseline, False, children[:1], record_every,
+                            batch_size, progress)  # fmt: skip
+    t = noisy[0]
     v, nn = _noise_energy(scenario, runs, seed, sysm, record_every)
     return CampaignResult(
         t=t,
-        proposed=out[True][1],
-        baseline=out[True][2],
-        proposed_clean=out[False][1],
-        baseline_clean=out[False][2],
+        proposed=noisy[1],
+        baseline=noisy[2],
+        proposed_clean=clean[1],
+        baseline_clean=clean[2],
         f_a=np.stack([scenario.f_a(s) for s in t]),
         f_s=np.stack([scenario.f_s(s) for s in t]),
         v=v,
@@ -204,6 +287,28 @@ def run_campaign(
         seed=seed,
         scenario=scenario,
     )
+
+
+def _run_on(executor, doc, scenario, baseline, children, record_every, batch_size, per_job,
+            progress):  # fmt: skip
+    if not scenario.factory:
+        raise ToolboxError(
+            f"scenario '{scenario.name}' has no factory, so other processes cannot rebuild it; "
+            "set Scenario.factory and Scenario.settings"
+        )
+    job = _Job(
+        doc, doc["model"].get("source", doc["model"]["name"]), scenario.factory,
+        dict(scenario.settings), None if baseline is None else np.asarray(baseline.schedule.K1),
+        record_every, batch_size,
+    )  # fmt: skip
+    starts = range(0, len(children), per_job)
+    futures = [executor.submit(_run_job, job, children[a : a + per_job], a) for a in starts]
+    parts = []
+    for k, f in enumerate(futures):
+        parts.append(f.result())
+        if progress is not None:
+            progress("jobs", k + 1, len(futures))
+    return _merge(parts)
 
 
 def _noise_energy(scenario, runs, seed, sysm, record_every):

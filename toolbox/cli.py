@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 from pathlib import Path
 
@@ -105,7 +107,10 @@ def _scenario(source: str, horizon: float | None):
             f"no scenario for model '{source}': define make_scenario(**settings) returning a "
             "toolbox.scenario.Scenario in the model file"
         )
-    return fn(**settings)
+    scenario = fn(**settings)
+    if not scenario.factory:
+        scenario.factory, scenario.settings = f"{target}:make_scenario", settings
+    return scenario
 
 
 def _cmd_simulate(args) -> int:
@@ -113,12 +118,41 @@ def _cmd_simulate(args) -> int:
     from .pipeline import ProgressBar, simulate_design
 
     source = _design_source(load_design_json(args.design))
-    metrics = simulate_design(
-        args.design, _load_system(source), _scenario(source, args.horizon), args.runs, args.seed,
-        args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
-    )  # fmt: skip
+    with _executor(args.workers, args.scheduler) as executor:
+        metrics = simulate_design(
+            args.design, _load_system(source), _scenario(source, args.horizon), args.runs,
+            args.seed, args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
+            executor=executor,
+        )  # fmt: skip
     print(_metrics_summary(metrics))
     return 0
+
+
+@contextlib.contextmanager
+def _executor(workers: int | None, scheduler: str | None):
+    """Local processes (default), a Dask cluster (``--scheduler``), or in-process (``--workers 1``)."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError as exc:
+            raise ToolboxError(
+                "--scheduler needs the dask extra: pip install 'spfs-toolbox[dask]'"
+            ) from exc
+        with Client(scheduler) as client:
+            _log(f"[simulate] runs on the Dask cluster at {scheduler}")
+            yield client.get_executor()
+        return
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ToolboxError(f"--workers must be ≥ 1, got {workers}")
+    if workers == 1:
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        _log(f"[simulate] runs on {workers} local processes")
+        yield pool
 
 
 def _metrics_summary(m: dict) -> str:
@@ -227,10 +261,11 @@ def _cmd_agv(args) -> int:
         write_design_json(d, design_path)
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
     _log(f"[agv] 3/4 simulation: {args.runs} Monte Carlo runs, proposed and baseline ...")
-    metrics = simulate_design(
-        design_path, system, _scenario("agv", args.horizon), args.runs, args.seed, out,
-        log=_log, progress=ProgressBar(),
-    )  # fmt: skip
+    with _executor(None, None) as executor:
+        metrics = simulate_design(
+            design_path, system, _scenario("agv", args.horizon), args.runs, args.seed, out,
+            log=_log, progress=ProgressBar(), executor=executor,
+        )  # fmt: skip
     print(_metrics_summary(metrics))
     _log("[agv] 4/4 C code: observer, reference model and controller ...")
     print(_codegen(design_path, system, out / "generated", _scenario("agv", None).dt))
@@ -294,6 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="results", help="output directory (default: results/)")
     s.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
     s.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
+    s.add_argument("--workers", type=int,
+                   help="local worker processes (default: one per core; 1 runs in-process)")  # fmt: skip
+    s.add_argument("--scheduler", help="address of a Dask scheduler (needs the dask extra)")
     s.set_defaults(func=_cmd_simulate)
 
     g = sub.add_parser(

@@ -59,6 +59,7 @@ def simulate_design(
     progress: Callable | None = None,
     baseline: bool = True,
     batch_size: int | None = None,
+    executor=None,
 ) -> dict:
     """Simulate a design on a scenario, write ``metrics.json`` and the figures into ``out``.
 
@@ -75,6 +76,9 @@ def simulate_design(
         Output directory.
     baseline : bool
         Also design and run the baseline (:mod:`toolbox.baseline`).
+    executor : concurrent.futures.Executor, optional
+        Where the noisy runs go (:func:`toolbox.campaign.run_campaign`); the
+        numbers do not depend on it.
 
     Returns
     -------
@@ -94,9 +98,11 @@ def simulate_design(
         f"Δt = {scenario.dt:g} s, seed {seed}"
     )
     t0 = time.perf_counter()
+    per_job = max(1, -(-runs // (2 * getattr(executor, "_max_workers", 2))))
     c = run_campaign(
-        doc, fm, scenario, runs, seed, baseline=base, batch_size=batch_size, progress=progress
-    )
+        doc, fm, scenario, runs, seed, baseline=base, batch_size=batch_size, progress=progress,
+        executor=executor, runs_per_job=per_job,
+    )  # fmt: skip
     for name, run in (("proposed", c.proposed), ("baseline", c.baseline)):
         if run is not None and run.events:
             log(f"[simulate] {name}: {len({e.path for e in run.events})} run(s) stopped, e.g. "

@@ -86,6 +86,11 @@ class Scenario:
         Initial estimate of the plant states (fault states start at zero).
     description : dict
         Documented choices, written into metrics.json.
+    factory : str
+        ``"module:function"`` or ``"path.py:function"`` that rebuilds this
+        scenario from ``settings`` (needed to run a campaign in other processes).
+    settings : dict
+        Keyword arguments of ``factory``.
     """
 
     name: str
@@ -99,6 +104,8 @@ class Scenario:
     x0: np.ndarray
     xhat0: np.ndarray
     description: dict = field(default_factory=dict)
+    factory: str = ""
+    settings: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0 and self.horizon > self.dt):

@@ -76,12 +76,30 @@ class SimulationResult:
         return np.array([p not in bad for p in range(self.x.shape[0])])
 
 
-def path_generators(seed: int | np.random.SeedSequence, n_paths: int, n_sources: int):
-    """``gens[p][s]``: generator of noise source s on path p (see the module docstring)."""
-    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+def path_generators(seed, n_paths: int, n_sources: int):
+    """``gens[p][s]``: generator of noise source s on path p (see the module docstring).
+
+    ``seed`` is an int or a SeedSequence (its first ``n_paths`` children are the
+    paths), or a sequence of ``n_paths`` SeedSequences used as the paths' own:
+    so a campaign can hand runs j..k of ``SeedSequence(s).spawn(runs)`` to a
+    worker and get the same numbers as in one process.
+    """
+    if isinstance(seed, list | tuple):
+        if len(seed) != n_paths or not all(isinstance(c, np.random.SeedSequence) for c in seed):
+            raise ToolboxError(
+                f"simulate_sde: a seed sequence needs {n_paths} SeedSequences, one per path"
+            )
+        # fresh copies: spawn() counts its children, so a reused SeedSequence would differ
+        children = [
+            np.random.SeedSequence(c.entropy, spawn_key=c.spawn_key, pool_size=c.pool_size)
+            for c in seed
+        ]
+    else:
+        root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        children = root.spawn(n_paths)
     return [
         [np.random.Generator(np.random.PCG64(ss)) for ss in child.spawn(n_sources)]
-        for child in root.spawn(n_paths)
+        for child in children
     ]
 
 
@@ -138,7 +156,8 @@ def simulate_sde(
     jump_intensity : float
         λ of the Poisson counter.
     n_paths : int
-    seed : int or SeedSequence
+    seed : int, SeedSequence or list of SeedSequence
+        See :func:`path_generators`.
     batch_size : int, optional
         Paths simulated together (default all); the result does not depend on it.
     extra_sources : mapping, optional

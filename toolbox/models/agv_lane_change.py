@@ -144,4 +144,6 @@ def double_lane_change(**overrides: float) -> Scenario:
             "faults": "f_a = 0.15 (t ≤ 24 s), 0.1 (t ≥ 26 s), quintic joint; f_s = sin(0.2πt)",
             "noise": "v₄..₆ ~ N(0, 0.1), n₁, n₂ ~ N(0, 0.1), n₃ = 0, drawn per step and held",
         },
+        factory="toolbox.models.agv_lane_change:double_lane_change",
+        settings=dict(overrides),
     )
