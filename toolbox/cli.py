@@ -163,10 +163,11 @@ def _metrics_summary(m: dict) -> str:
         return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
 
     lines = [f"closed loop over {m['runs']} runs (seed {m['seed']}), mean ± 95% half-width:"]
-    keys = ("max_lateral_offset_m", "mean_lateral_offset_m", "rms_position_error_m", "control_rms")
     for loop in ("proposed", "baseline"):
         if m.get(loop):
-            lines.append(f"  {loop:<9} " + ", ".join(f"{k} {fmt(m[loop][k])}" for k in keys))
+            stats = [k for k, v in m[loop].items() if isinstance(v, dict) and "mean" in v]
+            stats = [k for k in stats if k not in ("fa_rmse", "fs_rmse")]
+            lines.append(f"  {loop:<9} " + ", ".join(f"{k} {fmt(m[loop][k])}" for k in stats))
     p = m["proposed"]
     lines.append(f"  faults    fa_rmse {fmt(p['fa_rmse'])}, fs_rmse {fmt(p['fs_rmse'])}")
     a = m["attenuation"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .campaign import CampaignResult
-from .metrics import lateral_offset
+from .metrics import is_planar_vehicle, lateral_offset
 
 __all__ = ["write_figures"]
 
@@ -141,12 +141,16 @@ def _error_figure(c: CampaignResult, out: Path, number: int, rows: tuple[int, in
     )
 
 
-def _band_figure(c: CampaignResult, out: Path) -> Path:
+def _band_figure(
+    c: CampaignResult, out: Path, error=None, label: str = "lateral offset (m)"
+) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))
     loops = [("proposed", c.proposed)] + ([("baseline", c.baseline)] if c.baseline else [])
+    lateral = error is None
+    error = error or (lambda r: lateral_offset(r.x, r.xr))
     for name, run in loops:
-        lat = lateral_offset(run.x, run.xr)
+        lat = error(run)
         ok = np.all(np.isfinite(lat), axis=1)
         lat = lat[ok]
         lo, hi = np.percentile(lat, [5, 95], axis=0)
@@ -155,15 +159,67 @@ def _band_figure(c: CampaignResult, out: Path) -> Path:
         ax.plot(c.t, lat.mean(axis=0), color=_COLORS[name], lw=1.2, label=f"{name}: mean")
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("lateral offset (m)")
-    ax.set_title(f"Lateral offset from the reference path over {c.runs} Monte Carlo runs")
+    ax.set_ylabel(label)
+    ax.set_title(
+        f"{label[:1].upper()}{label[1:]} over {c.runs} Monte Carlo runs: mean and 5–95% band"
+    )
     ax.legend(loc="best", ncol=2)
     ax.grid(alpha=0.3)
-    return _save(fig, out, "mc_lateral_band.png")
+    return _save(fig, out, "mc_lateral_band.png" if lateral else "mc_tracking_band.png")
 
 
-def write_figures(c: CampaignResult, out: str | Path, fault_chain_length: int) -> list[Path]:
-    """Write Figs. 1–9 and the Monte Carlo band into ``out``.
+def _generic_figures(c: CampaignResult, out: Path, names: list[str], k1: int) -> list[Path]:
+    """States, faults, inputs, estimation errors and a band, for a plant other than the AGV."""
+    plt = _plt()
+    p, b = c.proposed, c.baseline
+    n = len(names)
+    paths = []
+    for title, fname, draw in (
+        ("states against the reference (run 0)", "fig_states.png", "states"),
+        ("estimation errors (run 0)", "fig_estimation.png", "errors"),
+    ):
+        fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
+        for j, ax in enumerate(axes[:, 0]):
+            if draw == "states":
+                ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
+                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
+                if b is not None:
+                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.9, label="baseline")
+                ax.set_ylabel(names[j])
+            else:
+                ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
+                ax.axhline(0.0, color="k", lw=0.5)
+                ax.set_ylabel(f"{names[j]} − estimate")
+            ax.grid(alpha=0.3)
+        if draw == "states":
+            axes[0, 0].legend(loc="best")
+        axes[-1, 0].set_xlabel("t (s)")
+        axes[0, 0].set_title(title)
+        paths.append(_save(fig, out, fname))
+    paths.append(_fault_figure(c, out, k1))
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for j in range(p.u.shape[-1]):
+        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.8, label=f"proposed u{j + 1}")
+        if b is not None:
+            ax.plot(
+                c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, label=f"baseline u{j + 1}"
+            )
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("u")
+    ax.set_title("control input (run 0)")
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out, "fig_control.png"))
+    paths.append(
+        _band_figure(c, out, lambda r: r.x[..., 0] - r.xr[..., 0], f"{names[0]} − reference")
+    )
+    return paths
+
+
+def write_figures(
+    c: CampaignResult, out: str | Path, fault_chain_length: int, names: list[str]
+) -> list[Path]:
+    """Write the figures into ``out``: Figs. 1–9 and the band for the AGV, a generic set otherwise.
 
     Parameters
     ----------
@@ -172,9 +228,13 @@ def write_figures(c: CampaignResult, out: str | Path, fault_chain_length: int) -
         Output directory (created).
     fault_chain_length : int
         k + 1, the length of each smoothed fault chain (6)/(7), to find f̂_s in x̂.
+    names : list of str
+        State names of the plant.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if not is_planar_vehicle(names):
+        return _generic_figures(c, out, names, fault_chain_length)
     paths = [_path_figure(c, out)]
     for number, rows in ((2, (0, 3)), (3, (1, 4)), (4, (2, 5))):
         paths.append(_state_figure(c, out, number, rows))

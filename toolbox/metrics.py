@@ -23,6 +23,7 @@ __all__ = [
     "METRICS_SCHEMA",
     "METRICS_SCHEMA_VERSION",
     "campaign_metrics",
+    "is_planar_vehicle",
     "lateral_offset",
     "write_metrics_json",
 ]
@@ -66,13 +67,27 @@ def _rms(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(sq[:, mask], axis=1))
 
 
-def _tracking(run: LoopRun, mask: np.ndarray) -> dict:
-    pos = run.x[..., :2] - run.xr[..., :2]
-    lat = lateral_offset(run.x, run.xr)
+def is_planar_vehicle(names) -> bool:
+    """Whether the first three states are X, Y, θ (the AGV's path metrics apply)."""
+    return list(names[:3]) == ["X", "Y", "theta"]
+
+
+def _tracking(run: LoopRun, mask: np.ndarray, names) -> dict:
+    if is_planar_vehicle(names):
+        pos = run.x[..., :2] - run.xr[..., :2]
+        lat = lateral_offset(run.x, run.xr)
+        return {
+            "max_lateral_offset_m": _summary(np.max(np.abs(lat), axis=1)),
+            "mean_lateral_offset_m": _summary(np.mean(lat[:, mask], axis=1)),
+            "rms_position_error_m": _summary(_rms(pos, mask)),
+            "control_rms": _summary(_rms(run.u, mask)),
+        }
+    err = run.x[..., 0] - run.xr[..., 0]  # any other plant: its first state
     return {
-        "max_lateral_offset_m": _summary(np.max(np.abs(lat), axis=1)),
-        "mean_lateral_offset_m": _summary(np.mean(lat[:, mask], axis=1)),
-        "rms_position_error_m": _summary(_rms(pos, mask)),
+        "tracked_state": names[0],
+        "max_tracking_error": _summary(np.max(np.abs(err), axis=1)),
+        "mean_tracking_error": _summary(np.mean(err[:, mask], axis=1)),
+        "rms_tracking_error": _summary(_rms(err, mask)),
         "control_rms": _summary(_rms(run.u, mask)),
     }
 
@@ -147,7 +162,7 @@ def campaign_metrics(
     )
     w = params.matrices(n, N, p.u.shape[-1], k1 * n_fa, k1 * n_fs)
     names = doc["model"]["states"]
-    proposed = _tracking(p, mask)
+    proposed = _tracking(p, mask, names)
     proposed["fa_rmse"] = _summary(_rms(p.xhat[..., n] - c.f_a[None, :, 0], mask))
     proposed["fs_rmse"] = _summary(_rms(p.xhat[..., n + k1 * n_fa] - c.f_s[None, :, 0], mask))
     proposed["state_estimation_rmse"] = {
@@ -170,7 +185,7 @@ def campaign_metrics(
         },
         "window_s": list(window),
         "proposed": proposed,
-        "baseline": None if c.baseline is None else _tracking(c.baseline, mask),
+        "baseline": None if c.baseline is None else _tracking(c.baseline, mask, names),
         "attenuation": {
             "rho": float(doc["rho"]),
             "empirical": float(np.mean(num[ok]) / np.mean(noise[ok])) if ok.any() else None,

@@ -121,6 +121,6 @@ def simulate_design(
         }
     out = Path(out)
     path = write_metrics_json(metrics, out / "metrics.json")
-    figures = write_figures(c, out / "figures", params.faults.k + 1)
+    figures = write_figures(c, out / "figures", params.faults.k + 1, doc["model"]["states"])
     log(f"[simulate] wrote {path} and {len(figures)} figures in {out / 'figures'}")
     return metrics

@@ -1,0 +1,74 @@
+"""The second example plant (examples/ship): a Norrbin ship-heading autopilot, end to end, reduced."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen import build_kernels, c_name, generate
+from codegen.check import check_kernels
+from codegen.harness import CController, build_shared
+from toolbox.baseline import design_baseline
+from toolbox.campaign import run_campaign
+from toolbox.cli import _scenario, main
+from toolbox.design import fuzzy_model_for, load_design_json
+from toolbox.design_parameters import DesignParameters
+from toolbox.figures import write_figures
+from toolbox.fuzzy_model import polynomial_fuzzy_model
+from toolbox.metrics import campaign_metrics
+from toolbox.user_model import load_system
+
+SHIP = Path(__file__).parents[1] / "examples" / "ship"
+REF = f"{SHIP / 'model.py'}:make_system"
+
+
+@pytest.fixture(scope="module")
+def ship_design(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ship") / "design.json"
+    args = ["design", REF, "--config", str(SHIP / "design.toml"), "--out", str(out)]
+    assert main(args) == 0
+    return out, load_design_json(out)
+
+
+def test_ship_fuzzy_model_is_exact_with_its_own_nonlinearity():
+    system = load_system(REF)
+    fm = polynomial_fuzzy_model(system, mode="sector", reduction="box")
+    assert fm.n_rules == 2  # the sector of r² (cubic yaw damping)
+    ex = fm.exactness()
+    assert (
+        max(ex[k]["max_relative_error"] for k in ("drift", "output", "diffusion", "jump")) < 1e-12
+    )
+
+
+def test_ship_design_is_certified(ship_design):
+    _, doc = ship_design
+    assert doc["verification"]["holds"] and doc["verification"]["samples"] >= 10_000
+    assert doc["certificates"]["step2"]["vertex_lmis"]["holds"]
+    assert doc["diagnostics"]["observer_poles"]["fraction_in_disk"] == 1.0
+    assert doc["model"]["source"].endswith("model.py:make_system")
+
+
+def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
+    path, doc = ship_design
+    system = load_system(doc["model"]["source"])
+    fm = fuzzy_model_for(doc, system)
+    params = DesignParameters.from_dict(doc["parameters"])
+    sc = _scenario(doc["model"]["source"], 30.0)
+    base = design_baseline(fm, params, log=lambda *_: None)
+    c = run_campaign(doc, fm, sc, runs=4, seed=3, baseline=base, record_every=10)
+    assert not c.proposed.events and not c.baseline.events
+    m = campaign_metrics(c, doc, window=(10.0, 30.0))
+    assert m["proposed"]["tracked_state"] == "psi"
+    assert np.isfinite(m["proposed"]["rms_tracking_error"]["mean"])
+    assert len(write_figures(c, tmp_path / "fig", params.faults.k + 1, doc["model"]["states"])) == 5
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    generate(path, system, tmp_path / "c")
+    name = c_name(system)
+    k = build_kernels(doc, fm, 1e-3, prefix=f"{name}_k_")
+    lib = CController(build_shared(tmp_path / "c", name, tmp_path / "b"), name, k.sizes)
+    worst = check_kernels(lib, k, fm, params, samples=2000, seed=1)
+    assert max(worst.values()) <= 1e-12, worst
