@@ -146,6 +146,13 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["baseline"] is None and metrics["seed"] == 7
     assert metrics["proposed"]["fa_rmse"]["runs"] == 2
+    report = tmp_path / "report.md"
+    args = ["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "metrics.json")]
+    assert main([*args, "--out", str(report)]) == 0
+    text = report.read_text()
+    assert "# Design report: agv" in text and "| ρ (minimised) | 6987" in text
+    assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
+    assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2
 
 
 def test_codegen_command_and_its_input_errors(tmp_path, capsys):

@@ -18,7 +18,7 @@ from typing import Any
 
 from .errors import SchemaError
 
-__all__ = ["atomic_write_json", "jsonable", "load_artefact"]
+__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact"]
 
 
 def jsonable(obj: Any) -> Any:
@@ -43,9 +43,15 @@ def jsonable(obj: Any) -> Any:
 
 def atomic_write_json(path: str | os.PathLike, data: Mapping[str, Any]) -> Path:
     """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
+    text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
+    return atomic_write_text(path, text)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (plus a final newline) to ``path`` atomically; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
+    text = text.rstrip("\n")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:

@@ -229,6 +229,36 @@ def _codegen(design_path, system, out, dt: float, check: bool = True) -> str:
     return "\n".join(lines)
 
 
+def _cmd_report(args) -> int:
+    import json
+
+    from .artefacts import atomic_write_text
+    from .design import load_design_json
+    from .errors import SchemaError
+    from .report import design_report
+
+    design_path = Path(args.design)
+    doc = load_design_json(design_path)
+    metrics_path = Path(args.metrics) if args.metrics else design_path.parent / "metrics.json"
+    metrics, figures = None, []
+    if metrics_path.exists():
+        try:
+            metrics = json.loads(metrics_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SchemaError(f"{metrics_path}: not valid JSON ({exc})") from exc
+        if metrics.get("schema") != "spfs.metrics":
+            raise SchemaError(f"{metrics_path}: expected schema 'spfs.metrics'")
+        figures = sorted((metrics_path.parent / "figures").glob("*.png"))
+    elif args.metrics:
+        raise ToolboxError(f"metrics file {metrics_path} does not exist")
+    out = Path(args.out) if args.out else design_path.parent / "report.md"
+    text = design_report(doc, metrics, figures, base=out.parent)
+    atomic_write_text(out, text)
+    print(text)
+    print(f"wrote {out}")
+    return 0
+
+
 def _cmd_agv(args) -> int:
     from .design import design, load_design_json, write_design_json
     from .design_parameters import DesignParameters
@@ -343,6 +373,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dt", type=float, default=1e-3, help="sample time in s (default 0.001)")
     g.add_argument("--no-check", action="store_true", help="do not compile and compare with Python")
     g.set_defaults(func=_cmd_codegen)
+
+    rp = sub.add_parser("report", help="one-page Markdown summary of a design and its metrics")
+    rp.add_argument("design", help="design.json")
+    rp.add_argument("--metrics", help="metrics.json (default: next to the design, if present)")
+    rp.add_argument("--out", help="report path (default: report.md next to the design)")
+    rp.set_defaults(func=_cmd_report)
 
     a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
     a.add_argument("--out", default="results", help="output directory (default: results/)")
