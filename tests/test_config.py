@@ -53,9 +53,8 @@ def test_agv_design_file_gives_the_cli_defaults():
     assert (cfg.mode, cfg.reduction) == ("operating-points", "simplex")
     defaults = DesignParameters(gain_scheduling="scheduled", rho=None)
     assert cfg.parameters.to_dict() == defaults.to_dict()
-    assert cfg.simulation["runs"] == 50 and cfg.simulation["scenario"].endswith(
-        "model.py:make_scenario"
-    )
+    assert cfg.simulation["runs"] == 50
+    assert cfg.simulation["scenario"] == "toolbox.models.agv_lane_change:double_lane_change"
 
 
 @pytest.mark.parametrize(

@@ -13,13 +13,14 @@ from codegen.check import check_kernels
 from codegen.harness import CController, build_shared
 from toolbox.baseline import design_baseline
 from toolbox.campaign import run_campaign
-from toolbox.cli import _scenario, main
+from toolbox.cli import main
 from toolbox.design import fuzzy_model_for, load_design_json
 from toolbox.design_parameters import DesignParameters
 from toolbox.figures import write_figures
 from toolbox.fuzzy_model import polynomial_fuzzy_model
 from toolbox.metrics import campaign_metrics
 from toolbox.user_model import load_system
+from toolbox.workflow import scenario_for
 
 SHIP = Path(__file__).parents[1] / "examples" / "ship"
 REF = f"{SHIP / 'model.py'}:make_system"
@@ -56,7 +57,7 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     system = load_system(doc["model"]["source"])
     fm = fuzzy_model_for(doc, system)
     params = DesignParameters.from_dict(doc["parameters"])
-    sc = _scenario(doc["model"]["source"], 30.0)
+    sc = scenario_for(doc, 30.0)
     base = design_baseline(fm, params, log=lambda *_: None)
     c = run_campaign(doc, fm, sc, runs=4, seed=3, baseline=base, record_every=10)
     assert not c.proposed.events and not c.baseline.events
@@ -72,3 +73,15 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     lib = CController(build_shared(tmp_path / "c", name, tmp_path / "b"), name, k.sizes)
     worst = check_kernels(lib, k, fm, params, samples=2000, seed=1)
     assert max(worst.values()) <= 1e-12, worst
+
+
+def test_spfs_run_does_the_whole_workflow_for_the_ship(tmp_path, capsys):
+    args = ["run", REF, "--config", str(SHIP / "design.toml"), "--out", str(tmp_path)]
+    assert main([*args, "--runs", "2", "--horizon", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "design verified" in out and "C against Python" in out
+    for f in ("model.json", "design.json", "metrics.json", "generated/ship_ftc.c"):
+        assert (tmp_path / f).exists(), f
+    doc = load_design_json(tmp_path / "design.json")
+    assert doc["simulation"]["runs"] == 50  # the design file's, recorded; --runs overrode it
+    assert len(list((tmp_path / "figures").glob("*.png"))) == 5

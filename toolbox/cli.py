@@ -91,37 +91,19 @@ def _absolute_ref(ref: str) -> str:
     return f"{Path(target).resolve()}:{func}"
 
 
-def _scenario(source: str, horizon: float | None):
-    """The built-in AGV lane change, or ``make_scenario(**settings)`` of a user's model file."""
-    settings = {} if horizon is None else {"horizon": horizon}
-    if source == "agv":
-        from .models.agv_lane_change import double_lane_change
-
-        return double_lane_change(**settings)
-    from .user_model import load_module
-
-    target = source.rsplit(":", 1)[0]
-    fn = getattr(load_module(target), "make_scenario", None) if target.endswith(".py") else None
-    if fn is None:
-        raise ToolboxError(
-            f"no scenario for model '{source}': define make_scenario(**settings) returning a "
-            "toolbox.scenario.Scenario in the model file"
-        )
-    scenario = fn(**settings)
-    if not scenario.factory:
-        scenario.factory, scenario.settings = f"{target}:make_scenario", settings
-    return scenario
-
-
 def _cmd_simulate(args) -> int:
     from .design import load_design_json
     from .pipeline import ProgressBar, simulate_design
+    from .workflow import scenario_for
 
-    source = _design_source(load_design_json(args.design))
+    doc = load_design_json(args.design)
+    sim = doc.get("simulation") or {}
+    runs = args.runs if args.runs is not None else sim.get("runs", 50)
+    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
     with _executor(args.workers, args.scheduler) as executor:
         metrics = simulate_design(
-            args.design, _load_system(source), _scenario(source, args.horizon), args.runs,
-            args.seed, args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
+            args.design, _load_system(_design_source(doc)), scenario_for(doc, args.horizon), runs,
+            seed, args.out, log=_log, progress=ProgressBar(), baseline=not args.no_baseline,
             executor=executor,
         )  # fmt: skip
     print(_metrics_summary(metrics))
@@ -259,47 +241,57 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    return _run_workflow(args.system, args.config, args)
+
+
 def _cmd_agv(args) -> int:
+    from .workflow import AGV_DESIGN_FILE
+
+    return _run_workflow("agv", AGV_DESIGN_FILE, args)
+
+
+def _run_workflow(ref: str, config_path, args) -> int:
+    """Model → design (or reuse) → Monte Carlo, figures, metrics → C checked against Python."""
+    from .config import load_config
     from .design import design, load_design_json, write_design_json
-    from .design_parameters import DesignParameters
-    from .errors import SchemaError
     from .fuzzy_model import polynomial_fuzzy_model
     from .model_report import build_model_stage, model_summary, write_model_json
     from .pipeline import ProgressBar, simulate_design
+    from .workflow import reusable_design, scenario_for
 
     out = Path(args.out)
-    system = _load_system("agv")
-    _log("[agv] 1/4 model: symbolic AGV (36) → sector fuzzy model, Lipschitz constants")
-    stage = build_model_stage(system, mode="sector", reduction="simplex", log=_log)
+    system = _load_system(ref)
+    cfg = load_config(config_path)
+    source = ref if ".py:" not in ref else _absolute_ref(ref)
+    _log(f"[run] 1/4 model: {system.name} → {cfg.mode} fuzzy model, Lipschitz constants, PBH")
+    stage = build_model_stage(system, mode=cfg.mode, reduction=cfg.reduction, log=_log)
     print(model_summary(stage))
     print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
     design_path = out / "design.json"
-    reuse = None
-    if design_path.exists() and not args.redesign:
-        try:
-            reuse = load_design_json(design_path)
-        except SchemaError as exc:
-            _log(f"[agv] not reusing {design_path}: {exc}")
-        if reuse is not None and reuse["model"]["hash"] != system.hash():
-            _log(f"[agv] not reusing {design_path}: it was made for another model hash")
-            reuse = None
+    reuse = None if args.redesign else reusable_design(design_path, system, _log)
     if reuse is not None:
-        _log(f"[agv] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
+        _log(f"[run] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
     else:
-        _log("[agv] 2/4 design: two-step SOS design, min ρ (paper's 4-rule model) ...")
-        fm = polynomial_fuzzy_model(system, mode="operating-points")
-        d = design(fm, DesignParameters(rho=None, gain_scheduling="scheduled"), log=_log)
-        write_design_json(d, design_path)
+        _log(f"[run] 2/4 design: two-step SOS design from {Path(config_path).name} ...")
+        fm = polynomial_fuzzy_model(system, mode=cfg.mode, reduction=cfg.reduction)
+        d = design(fm, cfg.parameters, log=_log)
+        write_design_json(d, design_path, source=source, simulation=cfg.simulation)
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
-    _log(f"[agv] 3/4 simulation: {args.runs} Monte Carlo runs, proposed and baseline ...")
+    doc = load_design_json(design_path)
+    sim = doc.get("simulation") or cfg.simulation
+    runs = args.runs if args.runs is not None else sim.get("runs", 50)
+    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
+    scenario = scenario_for({**doc, "simulation": sim}, args.horizon)
+    _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed and baseline ...")
     with _executor(None, None) as executor:
         metrics = simulate_design(
-            design_path, system, _scenario("agv", args.horizon), args.runs, args.seed, out,
-            log=_log, progress=ProgressBar(), executor=executor,
+            design_path, system, scenario, runs, seed, out, log=_log, progress=ProgressBar(),
+            executor=executor,
         )  # fmt: skip
     print(_metrics_summary(metrics))
-    _log("[agv] 4/4 C code: observer, reference model and controller ...")
-    print(_codegen(design_path, system, out / "generated", _scenario("agv", None).dt))
+    _log("[run] 4/4 C code: observer, reference model and controller ...")
+    print(_codegen(design_path, system, out / "generated", scenario.dt))
     return 0
 
 
@@ -355,8 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="Monte Carlo closed-loop simulation of a design.json")
     s.add_argument("design", help="design.json written by `spfs design`")
-    s.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
-    s.add_argument("--seed", type=int, default=2024, help="root seed (default 2024)")
+    s.add_argument("--runs", type=int, help="Monte Carlo runs (default: the design's, or 50)")
+    s.add_argument("--seed", type=int, help="root seed (default: the design's, or 2024)")
     s.add_argument("--out", default="results", help="output directory (default: results/)")
     s.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
     s.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
@@ -380,14 +372,19 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", help="report path (default: report.md next to the design)")
     rp.set_defaults(func=_cmd_report)
 
-    a = sub.add_parser("agv", help="run the AGV pipeline of the paper")
-    a.add_argument("--out", default="results", help="output directory (default: results/)")
-    a.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
-    a.add_argument("--seed", type=int, default=2024, help="root seed (default 2024)")
-    a.add_argument("--horizon", type=float, help="final time in s (default: the scenario's 50)")
-    a.add_argument(
-        "--redesign", action="store_true", help="design again even if design.json matches"
-    )
+    w = sub.add_parser("run", help="the whole workflow for a model file and its design file")
+    w.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
+    w.add_argument("--config", required=True, help="design file (design.toml)")
+    a = sub.add_parser("agv", help="the AGV pipeline of the paper (`run` with its design file)")
+    for q in (w, a):
+        q.add_argument("--out", default="results", help="output directory (default: results/)")
+        q.add_argument("--runs", type=int, help="Monte Carlo runs (default: the design file's)")
+        q.add_argument("--seed", type=int, help="root seed (default: the design file's)")
+        q.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
+        q.add_argument(
+            "--redesign", action="store_true", help="design again even if design.json matches"
+        )
+    w.set_defaults(func=_cmd_run)
     a.set_defaults(func=_cmd_agv)
     return p
 
