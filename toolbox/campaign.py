@@ -303,6 +303,8 @@ def _run_on(executor, doc, scenario, baseline, children, record_every, batch_siz
     )  # fmt: skip
     starts = range(0, len(children), per_job)
     futures = [executor.submit(_run_job, job, children[a : a + per_job], a) for a in starts]
+    if progress is not None:
+        progress("jobs", 0, len(futures))  # starts the clock at submission
     parts = []
     for k, f in enumerate(futures):
         parts.append(f.result())
