@@ -85,3 +85,16 @@ def test_spfs_run_does_the_whole_workflow_for_the_ship(tmp_path, capsys):
     doc = load_design_json(tmp_path / "design.json")
     assert doc["simulation"]["runs"] == 50  # the design file's, recorded; --runs overrode it
     assert len(list((tmp_path / "figures").glob("*.png"))) == 5
+
+
+def test_a_runaway_solve_is_explained(tmp_path, capsys):
+    """h = 0.1 s with R = 1 drives Step I's objective to ~1e7 until Clarabel gives up: the
+    error must say where it stopped and what to check, not just the solver's status."""
+    text = (SHIP / "design.toml").read_text()
+    text = text.replace("h = 0.25", "h = 0.1 #").replace("R = 0.1 ", "R = 1.0 #")
+    bad = tmp_path / "design.toml"
+    bad.write_text(text.replace('"model.py:make_scenario"', f'"{SHIP / "model.py"}:make_scenario"'))
+    assert main(["design", REF, "--config", str(bad), "--out", str(tmp_path / "d.json")]) == 2
+    err = capsys.readouterr().err
+    assert "last objective" in err or "infeasible" in err, err
+    assert not (tmp_path / "d.json").exists()

@@ -28,7 +28,7 @@ from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
 from .vertices import AugmentedRules, vertex_conditions
 
-__all__ = ["Step1Result", "solve_step1"]
+__all__ = ["Step1Result", "failure_hint", "solve_step1"]
 
 
 @dataclass
@@ -53,6 +53,17 @@ class Step1Result:
     K1: np.ndarray
     worst_vertex_eigenvalue: float
     summary: dict
+
+
+def failure_hint(res) -> str:
+    """``", last objective X"`` from a failed solve's last iterate, when it is finite."""
+    x = getattr(res, "x", None)
+    if x is None or not np.all(np.isfinite(x)):
+        return ""
+    obj = float(res.data.q @ x) + res.data.q0
+    if res.prog.sense == "max":
+        obj = -obj
+    return f" (last objective {obj:.3g} after {res.iterations} iterations)"
 
 
 def solve_step1(
@@ -139,7 +150,12 @@ def solve_step1(
             step="I",
         )
     if res.status not in ("optimal", "inaccurate"):
-        raise SolverFailureError(f"Step I: the solver stopped with '{res.solver_status}'")
+        raise SolverFailureError(
+            f"Step I: the solver stopped with '{res.solver_status}'{failure_hint(res)}. If the "
+            "objective ran away, the conditions are probably infeasible or feasible only with "
+            "unbounded matrices: check that κ (jump term + step1_decay) is below the slowest "
+            "fault-mode decay printed above, or change R, h or the leak."
+        )
     if not res.certified:
         raise UnverifiedDesignError(
             f"Step I: the solver reported '{res.solver_status}' but the certificate check "

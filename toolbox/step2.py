@@ -20,7 +20,7 @@ from .errors import SolverFailureError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
 from .sos.chordal import add_chordal_psd
-from .step1 import Step1Result, solve_summary
+from .step1 import Step1Result, failure_hint, solve_summary
 from .vertices import AugmentedRules, vertex_conditions
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
@@ -179,6 +179,8 @@ def solve_step2(
     if res.status not in ("optimal", "inaccurate"):
         raise SolverFailureError(
             f"Step II (c = {c:g}): the solver stopped with '{res.solver_status}'"
+            f"{failure_hint(res)}; try another scale (--scales), a larger margin or a looser "
+            "observer disk"
         )
     P3v = res.value(P3)
     if K2 is None:
