@@ -74,6 +74,7 @@ def test_agv_design_file_gives_the_cli_defaults():
         ("schema_version = 7\n", "schema_version: 7 is not supported"),
         ("[design\nrho = 1\n", "not valid TOML"),
         ("[design]\nfeedforward = 1\n", r"\[design\] feedforward: must be bool"),
+        ("[design]\nbasis_degree = 2\n", r"\[design\] basis_degree: 2: only 0 is implemented"),
     ],
 )
 def test_bad_design_files_name_the_key(tmp_path, text, message):

@@ -11,7 +11,7 @@ key is optional and defaults to :class:`toolbox.design_parameters.DesignParamete
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
     [weights]     Q_T, Q_E, R
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
-                  feedforward, step1_decay, lyapunov_degree, observer_polish,
+                  feedforward, step1_decay, lyapunov_degree, basis_degree, observer_polish,
                   verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
     [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
                   [simulation.settings] keyword arguments of the scenario function
@@ -52,6 +52,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "feedforward": (bool,),
         "step1_decay": _NUMBER,
         "lyapunov_degree": (int,),
+        "basis_degree": (int,),
         "observer_polish": (int, float, bool),
         "verification_samples": (int,),
         "seed": (int,),
@@ -143,6 +144,13 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
     opts.update(data.get("weights", {}))
     renames = {"gains": "gain_scheduling"}
     for key, value in d.items():
+        if key == "basis_degree":
+            if value != 0:
+                raise _fail(path, "[design] basis_degree", f"{value}: only 0 is implemented "
+                            "(constant gain coefficients per rule or scheduling corner; the "
+                            "scheduled gains are still polynomial in x̂ through the corner "
+                            "weights)")  # fmt: skip
+            continue
         if key == "rho":
             opts["rho"] = _rho(path, value)
         elif key == "observer_disk":
