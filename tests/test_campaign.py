@@ -73,7 +73,7 @@ def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
     n = draws.signals[:, :-1, 2:] * sc.n_std
     assert np.allclose(c.v, np.sum(v**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
     assert np.allclose(c.n, np.sum(n**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
-    ev, en = _noise_energy(sc, 2, 4, fm.system, 1)
+    ev, en = _noise_energy(sc, 2, 4, fm.system)
     assert np.array_equal(ev, c.v) and np.array_equal(en, c.n)
 
 

@@ -272,7 +272,7 @@ def run_campaign(
     clean = _simulate_loops(doc, fm, scenario, baseline, False, children[:1], record_every,
                             batch_size, progress)  # fmt: skip
     t = noisy[0]
-    v, nn = _noise_energy(scenario, runs, seed, sysm, record_every)
+    v, nn = _noise_energy(scenario, runs, seed, sysm)
     return CampaignResult(
         t=t,
         proposed=noisy[1],
@@ -313,8 +313,12 @@ def _run_on(executor, doc, scenario, baseline, children, record_every, batch_siz
     return _merge(parts)
 
 
-def _noise_energy(scenario, runs, seed, sysm, record_every):
-    """``∫|v|²dt`` and ``∫|n|²dt`` per run, from the same streams the loops drew."""
+def _noise_energy(scenario, runs, seed, sysm):
+    """``∫|v|²dt`` and ``∫|n|²dt`` per run, from the same streams the loops drew.
+
+    Sources 2 and 3 of each run are v and n (after Wiener and Poisson, see
+    :func:`toolbox.simulate.path_generators`).
+    """
     from .simulate import path_generators
 
     n, p = sysm.n_states, sysm.n_outputs

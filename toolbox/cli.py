@@ -39,9 +39,7 @@ def _cmd_design(args) -> int:
     from dataclasses import replace
 
     from .config import load_config
-    from .design import design, write_design_json
     from .design_parameters import DesignParameters
-    from .fuzzy_model import polynomial_fuzzy_model
 
     system = _load_system(args.system)
     if args.config:
@@ -72,11 +70,9 @@ def _cmd_design(args) -> int:
     params = replace(params, **options)
     mode = args.mode or mode
     reduction = args.reduction or reduction
-    _log(f"[design] building the {mode} fuzzy model of {system.name} ...")
-    fm = polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
-    d = design(fm, params, log=_log)
     source = args.system if ".py:" not in args.system else _absolute_ref(args.system)
-    path = write_design_json(d, args.out, source=source, simulation=simulation)
+    d = _design_and_write(system, source, params, mode, reduction, simulation, args.out)
+    path = Path(args.out)
     print(
         f"design verified: ρ = {d.rho:.4g} ({'minimised' if params.rho is None else 'prescribed'}), "
         f"sampled check max eigenvalue {d.check.max_eigenvalue:.3e} at {d.check.samples} points, "
@@ -84,6 +80,18 @@ def _cmd_design(args) -> int:
     )
     print(f"wrote {path}")
     return 0
+
+
+def _design_and_write(system, source, params, mode, reduction, simulation, out):
+    """Build the fuzzy model, run the design, write design.json; returns the Design."""
+    from .design import design, write_design_json
+    from .fuzzy_model import polynomial_fuzzy_model
+
+    _log(f"[design] building the {mode} fuzzy model of {system.name} ...")
+    fm = polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+    d = design(fm, params, log=_log)
+    write_design_json(d, out, source=source, simulation=simulation)
+    return d
 
 
 def _absolute_ref(ref: str) -> str:
@@ -254,8 +262,7 @@ def _cmd_agv(args) -> int:
 def _run_workflow(ref: str, config_path, args) -> int:
     """Model → design (or reuse) → Monte Carlo, figures, metrics → C checked against Python."""
     from .config import load_config
-    from .design import design, load_design_json, write_design_json
-    from .fuzzy_model import polynomial_fuzzy_model
+    from .design import load_design_json
     from .model_report import build_model_stage, model_summary, write_model_json
     from .pipeline import ProgressBar, simulate_design
     from .workflow import reusable_design, scenario_for
@@ -274,9 +281,8 @@ def _run_workflow(ref: str, config_path, args) -> int:
         _log(f"[run] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
     else:
         _log(f"[run] 2/4 design: two-step SOS design from {Path(config_path).name} ...")
-        fm = polynomial_fuzzy_model(system, mode=cfg.mode, reduction=cfg.reduction)
-        d = design(fm, cfg.parameters, log=_log)
-        write_design_json(d, design_path, source=source, simulation=cfg.simulation)
+        d = _design_and_write(system, source, cfg.parameters, cfg.mode, cfg.reduction,
+                              cfg.simulation, design_path)  # fmt: skip
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
     doc = load_design_json(design_path)
     sim = doc.get("simulation") or cfg.simulation

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -98,7 +99,7 @@ def simulate_design(
         f"Δt = {scenario.dt:g} s, seed {seed}"
     )
     t0 = time.perf_counter()
-    per_job = max(1, -(-runs // (2 * getattr(executor, "_max_workers", 2))))
+    per_job = max(1, -(-runs // (2 * (os.cpu_count() or 1))))  # about two jobs per core
     c = run_campaign(
         doc, fm, scenario, runs, seed, baseline=base, batch_size=batch_size, progress=progress,
         executor=executor, runs_per_job=per_job,
