@@ -150,7 +150,8 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     args = ["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "metrics.json")]
     assert main([*args, "--out", str(report)]) == 0
     text = report.read_text()
-    assert "# Design report: agv" in text and "| ρ (minimised) | 6987" in text
+    rho = json.loads(AGV_DESIGN.read_text())["rho"]
+    assert "# Design report: agv" in text and f"| ρ (minimised) | {rho:.4g} (" in text
     assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
     assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2
 

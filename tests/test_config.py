@@ -66,7 +66,9 @@ def test_agv_design_file_gives_the_cli_defaults():
         ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of scheduled, pdc, common"),
         ("[design]\nscales = 3\n", r"\[design\] scales: must be list"),
         ("[design]\nobserver_disk = [50, -1]\n", "observer_disk must be"),
-        ("[faults]\nleak = 1.5\n", "fault_leak must be in"),
+        ("[faults]\nleak = 1.5\n", "fault_leak must be a number in"),
+        ("[faults]\nleak = [1.0, 0.9, 0.8]\n", r"\[faults\] leak: must be a number or \[actuator"),
+        ("[faults]\ntreatment = 'cancel'\n", r"\[faults\] treatment: must be one of leak, matched"),
         ("[faults]\nalpha = [0.9, 0.1]\n", "alpha, beta: must have the same length"),
         ("[weights]\nQ_T = [1.0, 2.0]\n[design]\nlyapunov_degree = 4\n", "lyapunov_degree = 4"),
         ("[model]\nmode = 'exact'\n", r"\[model\] mode: must be one of"),
@@ -80,6 +82,12 @@ def test_agv_design_file_gives_the_cli_defaults():
 def test_bad_design_files_name_the_key(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message):
         load_config(_toml(tmp_path, text))
+
+
+def test_fault_treatment_and_per_fault_leaks_are_read(tmp_path):
+    text = "[faults]\ntreatment = 'matched'\nleak = [1.0, 0.95]\n"
+    p = load_config(_toml(tmp_path, text)).parameters
+    assert p.matched and p.leaks == (1.0, 0.95)
 
 
 def test_missing_design_file(tmp_path):

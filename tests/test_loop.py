@@ -24,7 +24,7 @@ def loop_parts():
         rho=None,
         scales=(3.0,),
         verification_samples=1000,
-        observer_disk=None,
+        observer_disk=(20.0, 20.0),
     )
     d = design(fm, params, log=lambda *_: None)
     sched = GainSchedule("pdc", d.step1.K1, d.step2.K2, d.step2.L, fm)

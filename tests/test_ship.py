@@ -57,13 +57,21 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     system = load_system(doc["model"]["source"])
     fm = fuzzy_model_for(doc, system)
     params = DesignParameters.from_dict(doc["parameters"])
-    sc = scenario_for(doc, 30.0)
+    sc = scenario_for(doc, 80.0)
     base = design_baseline(fm, params, log=lambda *_: None)
     c = run_campaign(doc, fm, sc, runs=4, seed=3, baseline=base, record_every=10)
     assert not c.proposed.events and not c.baseline.events
-    m = campaign_metrics(c, doc, window=(10.0, 30.0))
+    m = campaign_metrics(c, doc, window=(10.0, 80.0))
     assert m["proposed"]["tracked_state"] == "psi"
     assert np.isfinite(m["proposed"]["rms_tracking_error"]["mean"])
+    # both faults are estimated: the rudder bias without steady-state error (the exact fault
+    # model integrates; the former leak left it far below), the gyro drift to a fraction of it
+    n = fm.system.n_states
+    late = c.t >= 70.0
+    fa_hat = c.proposed.xhat[:, late, n].mean()
+    assert abs(fa_hat - c.f_a[late, 0].mean()) < 0.1 * c.f_a[late, 0].mean(), fa_hat
+    fs_rms = np.sqrt(np.mean(c.f_s[(c.t >= 10.0), 0] ** 2))
+    assert m["proposed"]["fs_rmse"]["mean"] < 0.5 * fs_rms, (m["proposed"]["fs_rmse"], fs_rms)
     assert len(write_figures(c, tmp_path / "fig", params.faults.k + 1, doc["model"]["states"])) == 5
     if shutil.which("gcc") is None:
         pytest.skip("gcc is not installed")

@@ -147,9 +147,11 @@ def small_model():
 
 @pytest.fixture(scope="module")
 def small_params():
+    # the leaky treatment (matched compensation: tests/test_compensation.py)
     return DesignParameters(
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(1.0, 3.0, 10.0),
-        verification_samples=10_000, observer_disk=None,
+        verification_samples=10_000, observer_disk=None, fault_treatment="leak",
+        fault_leak=0.95,
     )  # fmt: skip
 
 
@@ -170,23 +172,34 @@ def test_reduced_synthesis_is_certified_and_verified(small_design):
 
 
 @pytest.mark.parametrize(
-    ("model_name", "mode"),
-    [("small", "pdc"), ("agv", "pdc"), ("agv", "scheduled"), ("agv", "common")],
+    ("model_name", "mode", "treatment"),
+    [
+        ("small", "pdc", "leak"),
+        ("small", "pdc", "matched"),
+        ("agv", "pdc", "leak"),
+        ("agv", "scheduled", "leak"),
+        ("agv", "scheduled", "matched"),
+        ("agv", "common", "leak"),
+    ],
 )
-def test_vertex_conditions_imply_the_blended_inequality(model_name, mode, small_model, agv_simplex):
+def test_vertex_conditions_imply_the_blended_inequality(
+    model_name, mode, treatment, small_model, agv_simplex
+):
     """Random gains and Lyapunov matrices; shift Γ by the worst vertex value s, so that the
     imposed conditions (each vertex sum of k terms ⪯ k·sI) hold with equality at worst. The
     blended Γ at random points and memberships must then stay ⪯ sI: this exercises the
     relaxations of every gain structure and the corner enumeration."""
+    from toolbox.compensation import compensated_gains, matched_input_map
     from toolbox.design import _weights
     from toolbox.gains import GainSchedule
     from toolbox.vertices import augmented_rules, corner_states, vertex_conditions
 
     fm = small_model if model_name == "small" else agv_simplex
+    treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
     if model_name == "small":
-        params = DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0])
+        params = DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat)
     else:
-        params = DesignParameters()
+        params = DesignParameters(**treat)
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     faults = params.leaky_faults
@@ -201,9 +214,13 @@ def test_vertex_conditions_imply_the_blended_inequality(model_name, mode, small_
         "K2": 0.3 * rng.standard_normal((n_gain, m, N)),
         "L": 0.3 * rng.standard_normal((n_gain, N, p)),
     }
+    t = w.n_tracked
+    if params.matched:
+        Pi = matched_input_map(rules, fm.system.n_actuator_faults)
+        gains["K1"] = compensated_gains(gains["K1"][..., : rules.n], Pi, N)
     X = rng.standard_normal((3, N, N))
     spd = X @ np.swapaxes(X, 1, 2) + N * np.eye(N)
-    lyap = {"P1": spd[0], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2])}
+    lyap = {"P1": spd[0][:t, :t], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2][:t, :t])}
     rho = 2.0
 
     def gam(i, v, g):

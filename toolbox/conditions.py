@@ -84,8 +84,12 @@ class Weights:
 
     Attributes
     ----------
-    Q : ndarray (3N, 3N)
+    Q : ndarray (2N_t + N, 2N_t + N)
         ``Q̃`` of (29): ``(x − x_r)ᵀQ_T(x − x_r) + eᵀQ_E e`` in ``x̃ = [x̄_r; x̄; e]``.
+        ``N_t`` (:attr:`n_tracked`) is the size of the x̄ block: ``N`` with the
+        leaky fault models, ``n`` under matched compensation, where the fault
+        states leave the tracking block (they are exogenous and cancelled by
+        the compensation, see :func:`dissipation_matrix`).
     R : ndarray (m, m)
         Input weight.
     Ar, Br : ndarray
@@ -111,7 +115,12 @@ class Weights:
 
     @property
     def N(self) -> int:
-        """Dimension of x̄."""
+        """Dimension of x̄ (and of the estimation error e)."""
+        return self.D1.shape[0]
+
+    @property
+    def n_tracked(self) -> int:
+        """Dimension of the x̄ block of x̃: ``N``, or ``n`` under matched compensation."""
         return self.Ar.shape[0]
 
     @property
@@ -120,20 +129,24 @@ class Weights:
         return self.D1.shape[1] + self.Br.shape[1]
 
 
-def performance_weight(Q_T: np.ndarray, Q_E: np.ndarray, N: int) -> np.ndarray:
+def performance_weight(
+    Q_T: np.ndarray, Q_E: np.ndarray, N: int, n_tracked: int | None = None
+) -> np.ndarray:
     """``Q̃`` of (29) for ``x̃ = [x̄_r; x̄; e]``: tracking on the first ``n`` entries, estimation on e.
 
     Implements the numerator of (15): ``(x − x_r)ᵀQ_T(x − x_r) + (x̄ − x̂)ᵀQ_E(x̄ − x̂)``.
+    ``n_tracked`` is the size of the x̄_r and x̄ blocks (default N).
     """
     n = Q_T.shape[0]
-    T = np.zeros((N, N))
+    Nt = N if n_tracked is None else n_tracked
+    T = np.zeros((Nt, Nt))
     T[:n, :n] = Q_T
-    Q = np.zeros((3 * N, 3 * N))
-    Q[:N, :N] = T
-    Q[N : 2 * N, N : 2 * N] = T
-    Q[:N, N : 2 * N] = -T
-    Q[N : 2 * N, :N] = -T
-    Q[2 * N :, 2 * N :] = Q_E
+    Q = np.zeros((2 * Nt + N, 2 * Nt + N))
+    Q[:Nt, :Nt] = T
+    Q[Nt : 2 * Nt, Nt : 2 * Nt] = T
+    Q[:Nt, Nt : 2 * Nt] = -T
+    Q[Nt : 2 * Nt, :Nt] = -T
+    Q[2 * Nt :, 2 * Nt :] = Q_E
     return Q
 
 
@@ -142,12 +155,12 @@ def _lyapunov(P1, c, Y, P3) -> np.ndarray:
     P1, P3 = np.asarray(P1), np.asarray(P3)
     c = np.asarray(c, dtype=float)[..., None, None]
     cY = c * Y
-    N = Y.shape[-1]
+    Nt, N = Y.shape[-1], P3.shape[-1]
     batch = np.broadcast_shapes(P1.shape[:-2], P3.shape[:-2], cY.shape[:-2])
-    P = np.zeros((*batch, 3 * N, 3 * N))
-    P[..., :N, :N] = P1
-    P[..., N : 2 * N, N : 2 * N] = cY
-    P[..., 2 * N :, 2 * N :] = P3
+    P = np.zeros((*batch, 2 * Nt + N, 2 * Nt + N))
+    P[..., :Nt, :Nt] = P1
+    P[..., Nt : 2 * Nt, Nt : 2 * Nt] = cY
+    P[..., 2 * Nt :, 2 * Nt :] = P3
     return P
 
 
@@ -157,25 +170,32 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
     The x̄ rows are those of (19); the error rows are ``(Ā_i − L_j C̄_i) e``: with
     the plant and observer scheduled at the same point, the terms of (19) in
     ``Ā_i − Ā_j`` and ``B̄_i − B̄_j`` cancel in the blended loop (docs/synthesis.md).
+
+    Under matched compensation (``N_t = n < N``) the x̄ block holds the plant
+    states only: the fault columns of K₁ are ``−Π T_a``, so ``B̄_i K₁`` cancels
+    ``G_i T_a`` in the x rows and the fault states leave x̃ (the caller checks
+    ``G_i = B_i Π``, :func:`toolbox.compensation.matched_residual`).
     """
-    N = w.N
+    N, t = w.N, w.n_tracked
+    e = 2 * t
     batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in (Ai, Bi, Ci, K1, K2, L)))
-    A = np.zeros((*batch, 3 * N, 3 * N))
-    A[..., :N, :N] = w.Ar
-    A[..., N : 2 * N, :N] = Bi @ (K2 - K1)
-    A[..., N : 2 * N, N : 2 * N] = Ai + Bi @ K1
-    A[..., N : 2 * N, 2 * N :] = -(Bi @ K1)
-    A[..., 2 * N :, 2 * N :] = Ai - L @ Ci
+    Bt = Bi[..., :t, :]
+    A = np.zeros((*batch, e + N, e + N))
+    A[..., :t, :t] = w.Ar
+    A[..., t:e, :t] = Bt @ (K2[..., :t] - K1[..., :t])
+    A[..., t:e, t:e] = Ai[..., :t, :t] + Bt @ K1[..., :t]
+    A[..., t:e, e:] = -(Bt @ K1)
+    A[..., e:, e:] = Ai - L @ Ci
     nv = w.D1.shape[1]
-    D = np.zeros((*batch, 3 * N, w.n_disturbance))
-    D[..., :N, nv:] = w.Br
-    D[..., N : 2 * N, :nv] = w.D1
-    D[..., 2 * N :, :nv] = w.D1 - L @ w.D2
-    H = np.zeros((*np.shape(Hi)[:-2], 3 * N, 3 * N))
+    D = np.zeros((*batch, e + N, w.n_disturbance))
+    D[..., :t, nv:] = w.Br
+    D[..., t:e, :nv] = w.D1[:t]
+    D[..., e:, :nv] = w.D1 - L @ w.D2
+    H = np.zeros((*np.shape(Hi)[:-2], e + N, e + N))
     O = np.zeros_like(H)  # noqa: E741 - the paper's name
     for T, M in ((H, Hi), (O, Oi)):
-        T[..., N : 2 * N, N : 2 * N] = M
-        T[..., 2 * N :, N : 2 * N] = M  # e = x̄ − x̂ inherits the plant's noise and jumps
+        T[..., t:e, t:e] = M[..., :t, :t]
+        T[..., e:, t:e] = M[..., :, :t]  # e = x̄ − x̂ inherits the plant's noise and jumps
     return A, D, H, O
 
 
@@ -198,7 +218,7 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
 
     Returns
     -------
-    ndarray (..., 3N + m + n_ṽ, 3N + m + n_ṽ)
+    ndarray (..., 2N_t + N + m + n_ṽ, 2N_t + N + m + n_ṽ)
         ``[[Θ, Mᵀ, ½P̄D̃], [M, −R⁻¹, 0], [½D̃ᵀP̄, 0, −ρI]]`` with
         ``Θ = ½He(P̄Ã) + ½H̃ᵀP̄H̃ + (λ/2)(ÕᵀP̄ + P̄Õ + ÕᵀP̄Õ) + Q̃``.
         The jump term is the exact increment of a quadratic V; the Schur blocks
@@ -210,9 +230,14 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     when c, Y and K_{j,1} are fixed, and affine in the rule-i and rule-j data
     separately except for the ``H̃ᵀP̄H̃`` and ``ÕᵀP̄Õ`` terms, which are convex in
     them; so ``Σ h_i h_j Γ_ij`` bounds the blended Γ from above (Lemma 2).
+
+    Under matched compensation (``w.n_tracked = n``) the weighted input is the
+    net actuation ``u + Π f_a = K₁(x̂ − x̄_r) + Π(f_a − f̂_a)``, the input the
+    plant feels: the compensation ``−Π f̂_a`` itself tracks an exogenous fault
+    and is not a cost.
     """
     P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
-    N = w.N
+    N, e = w.N, 2 * w.n_tracked
     if "N4" in gains:
         L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
@@ -222,8 +247,8 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
         PA = P @ A
         PD = P @ D
         # P̄₃ L_j C̄_i and P̄₃ L_j D₂ enter through N_{j,4} = P̄₃ L_j
-        PA[..., 2 * N :, 2 * N :] -= gains["N4"] @ plant["C"]
-        PD[..., 2 * N :, : w.D1.shape[1]] -= gains["N4"] @ w.D2
+        PA[..., e:, e:] -= gains["N4"] @ plant["C"]
+        PD[..., e:, : w.D1.shape[1]] -= gains["N4"] @ w.D2
     else:
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
             plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
@@ -233,13 +258,12 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     lam = w.jump_intensity
     PO = P @ O
     theta = 0.5 * _he(PA) + 0.5 * _t(H) @ P @ H + 0.5 * lam * (_he(PO) + _t(O) @ P @ O) + w.Q
-    K1, K2 = np.asarray(gains["K1"]), np.asarray(gains["K2"])
-    M = np.concatenate(np.broadcast_arrays(K2 - K1, K1, -K1), axis=-1)
+    M = _input_map(gains, w.n_tracked)
     m, nd = w.R.shape[0], w.n_disturbance
-    size = 3 * N + m + nd
+    size = e + N + m + nd
     batch = np.broadcast_shapes(theta.shape[:-2], M.shape[:-2], PD.shape[:-2], np.shape(rho))
     G = np.zeros((*batch, size, size))
-    a, b = 3 * N, 3 * N + m
+    a, b = e + N, e + N + m
     G[..., :a, :a] = theta
     G[..., a:b, :a] = M
     G[..., :a, a:b] = _t(M)
@@ -259,7 +283,7 @@ def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
     """
     if w.n_reference is None:
         return G
-    drop = np.arange(w.n_reference, w.N)
+    drop = np.arange(w.n_reference, w.n_tracked)
     keep = np.setdiff1d(np.arange(G.shape[-1]), drop)
     return G[..., keep[:, None], keep[None, :]]
 
@@ -285,7 +309,13 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
         + 0.5 * diffusion @ P @ diffusion
         + w.jump_intensity * (0.5 * (xt + jump) @ P @ (xt + jump) - V)
     )
-    K1, K2 = gains["K1"], gains["K2"]
-    N = w.N
-    u = (K2 - K1) @ xt[:N] + K1 @ (xt[N : 2 * N] - xt[2 * N :])
+    u = _input_map(gains, w.n_tracked) @ xt
     return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt
+
+
+def _input_map(gains: dict, t: int) -> np.ndarray:
+    """``M`` with ``u = M x̃``: ``[(K₂ − K₁)_t, (K₁)_t, −K₁]`` on ``[x̄_r; x̄; e]``."""
+    K1, K2 = np.asarray(gains["K1"]), np.asarray(gains["K2"])
+    parts = (K2[..., :t] - K1[..., :t], K1[..., :t], -K1)
+    batch = np.broadcast_shapes(*(p.shape[:-1] for p in parts))
+    return np.concatenate([np.broadcast_to(p, (*batch, p.shape[-1])) for p in parts], axis=-1)

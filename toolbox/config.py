@@ -7,7 +7,8 @@ key is optional and defaults to :class:`toolbox.design_parameters.DesignParamete
 
     schema_version = 1
     [model]       mode = "operating-points" | "sector", reduction = "box" | "simplex"
-    [faults]      alpha, beta (lists, k = len − 1), h, leak
+    [faults]      alpha, beta (lists, k = len − 1), h, leak = x | [actuator, sensor],
+                  treatment = "leak" | "matched"
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
     [weights]     Q_T, Q_E, R
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
@@ -40,7 +41,13 @@ _NUMBER = (int, float)
 _MATRIX = (int, float, list)
 _SCHEMA: dict[str, dict[str, tuple]] = {
     "model": {"mode": (str,), "reduction": (str,)},
-    "faults": {"alpha": (list,), "beta": (list,), "h": _NUMBER, "leak": _NUMBER},
+    "faults": {
+        "alpha": (list,),
+        "beta": (list,),
+        "h": _NUMBER,
+        "leak": (int, float, list),
+        "treatment": (str,),
+    },
     "reference": {"A": _MATRIX, "B": _MATRIX, "virtual_A": _MATRIX},
     "weights": {"Q_T": _MATRIX, "Q_E": _MATRIX, "R": _MATRIX},
     "design": {
@@ -64,6 +71,7 @@ _CHOICES = {
     ("model", "mode"): ("operating-points", "sector"),
     ("model", "reduction"): ("box", "simplex"),
     ("design", "gains"): ("scheduled", "pdc", "common"),
+    ("faults", "treatment"): ("leak", "matched"),
 }
 
 
@@ -136,7 +144,17 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
         if len(opts["faults"].alpha) != len(opts["faults"].beta):
             raise _fail(path, "[faults] alpha, beta", "must have the same length k + 1")
     if "leak" in f:
-        opts["fault_leak"] = float(f["leak"])
+        leak = f["leak"]
+        if isinstance(leak, list):
+            if len(leak) != 2 or not all(isinstance(v, _NUMBER) for v in leak):
+                raise _fail(
+                    path, "[faults] leak", f"must be a number or [actuator, sensor], got {leak!r}"
+                )
+            opts["fault_leak"] = tuple(float(v) for v in leak)
+        else:
+            opts["fault_leak"] = float(leak)
+    if "treatment" in f:
+        opts["fault_treatment"] = f["treatment"]
     ref = data.get("reference", {})
     for key, name in (("A", "reference_A"), ("B", "reference_B"), ("virtual_A", "virtual_A")):
         if key in ref:

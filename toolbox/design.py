@@ -19,6 +19,7 @@ import numpy as np
 
 from .artefacts import atomic_write_json, load_artefact
 from .closed_loop import disturbance_matrices
+from .compensation import compensated_gains, matched_input_map, tracked_rules
 from .conditions import Weights, performance_weight
 from .design_parameters import DesignParameters
 from .errors import InfeasibleDesignError, SchemaError, SynthesisError, UnverifiedDesignError
@@ -29,7 +30,7 @@ from .lipschitz import lipschitz_constants
 from .reference import extended_reference
 from .step1 import Step1Result, solve_step1
 from .step2 import Step2Result, solve_step2
-from .structure import structural_checks, summarize
+from .structure import blocking_failures, structural_checks, summarize
 from .verification import SampledCheck, observer_pole_report, sampled_check
 from .vertices import augmented_rules, corner_states, scheduling_corners, scheduling_variables
 
@@ -48,36 +49,46 @@ DESIGN_SCHEMA = "spfs.design"
 DESIGN_SCHEMA_VERSION = 1
 
 
-def fault_mode_diagnostics(faults: FaultModelSpec, leak: float) -> dict:
+def fault_mode_diagnostics(
+    faults: FaultModelSpec, leak: float | tuple[float, float], treatment: str = "leak"
+) -> dict:
     """Explain the smoothed fault modes (6)-(7) before any solve.
 
     With Σα = 1 each row of A_a sums to zero, so A_a·1 = 0: the constant-fault
     mode is marginal, and no input reaches it. Step I needs every mode of
     Ā_i + B̄_i K to decay, so it is infeasible as printed. The leak multiplies
-    α and β by ``leak`` < 1.
+    α (β) by ``leak`` < 1 (a pair: actuator, sensor factor). Under matched
+    compensation (``treatment="matched"``) the fault states leave Step I, so
+    Σ = 1 is allowed: only detectability (the PBH check) matters.
 
     Raises
     ------
     SynthesisError
-        When a sum equals 1 and no leak is configured.
+        When a sum equals 1, no leak is configured and the fault states stay
+        in the tracking block.
     """
+    leaks = np.broadcast_to(np.asarray(leak, dtype=float), (2,))
     out = {}
-    for name, coeffs, fn in (
-        ("actuator", faults.alpha, faults.actuator_matrix),
-        ("sensor", faults.beta, faults.sensor_matrix),
+    for (name, coeffs, fn), lk in zip(
+        (
+            ("actuator", faults.alpha, faults.actuator_matrix),
+            ("sensor", faults.beta, faults.sensor_matrix),
+        ),
+        leaks,
+        strict=True,
     ):
         total = float(sum(coeffs))
         eig = np.linalg.eigvals(fn(1))
         out[name] = {"sum": total, "slowest_mode": float(eig.real.max())}
-        if abs(total - 1.0) < 1e-12 and leak >= 1.0:
+        if abs(total - 1.0) < 1e-12 and lk >= 1.0 and treatment != "matched":
             raise SynthesisError(
                 f"the {name} fault model has Σ coefficients = 1, so its matrix is singular "
                 f"(eigenvalue {eig.real.max():.2e}): the constant-fault mode is marginal and "
                 "uncontrollable from u, and Step I cannot make it decay. Set fault_leak < 1 "
-                "(e.g. 0.95; docs/synthesis.md explains why fault estimation and compensation "
-                "are kept)."
+                "(e.g. 0.95), or fault_treatment = 'matched' when the actuator fault enters "
+                "through the inputs (docs/synthesis.md)."
             )
-        leaky = np.linalg.eigvals(smoothed_fault_matrix([leak * a for a in coeffs], faults.h))
+        leaky = np.linalg.eigvals(smoothed_fault_matrix([lk * a for a in coeffs], faults.h))
         out[name]["slowest_mode_with_leak"] = float(leaky.real.max())
     return out
 
@@ -114,9 +125,20 @@ class Design:
 
 def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
     sysm = fm.system
-    mats = params.matrices(sysm.n_states, N, sysm.n_inputs, n_fa, n_fs)
+    n = sysm.n_states
+    mats = params.matrices(n, N, sysm.n_inputs, n_fa, n_fs)
+    D1, D2 = disturbance_matrices(n, n_fa, n_fs, sysm.n_outputs)
+    if params.matched:  # fault states exogenous: x̄_r and x̄ blocks hold the plant states only
+        return Weights(
+            Q=performance_weight(mats["Q_T"], mats["Q_E"], N, n_tracked=n),
+            R=mats["R"],
+            Ar=mats["A_r"],
+            Br=mats["B_r"],
+            D1=D1,
+            D2=D2,
+            jump_intensity=float(sysm.jump_intensity),
+        )
     ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
-    D1, D2 = disturbance_matrices(sysm.n_states, n_fa, n_fs, sysm.n_outputs)
     return Weights(
         Q=performance_weight(mats["Q_T"], mats["Q_E"], N),
         R=mats["R"],
@@ -125,7 +147,7 @@ def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: 
         D1=D1,
         D2=D2,
         jump_intensity=float(sysm.jump_intensity),
-        n_reference=sysm.n_states,
+        n_reference=n,
     )
 
 
@@ -164,28 +186,44 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     sysm = fm.system
     faults = params.leaky_faults
     log(f"[design] {sysm.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
-    diag = {"fault_modes": fault_mode_diagnostics(params.faults, params.fault_leak)}
-    for k, v in diag["fault_modes"].items():
+    diag = {
+        "fault_modes": fault_mode_diagnostics(params.faults, params.leaks, params.fault_treatment),
+        "fault_treatment": params.fault_treatment,
+    }
+    for (k, v), lk in zip(diag["fault_modes"].items(), params.leaks, strict=True):
         log(
             f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
-            f" → {v['slowest_mode_with_leak']:+.3f} with leak {params.fault_leak}"
+            f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
         )
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     points = corner_states(fm, variables, corners)
     # every vertex model: each rule at each scheduling corner
-    checks = summarize([c for x in points for c in structural_checks(fm, faults, point=x)])
+    vertex_checks = [c for x in points for c in structural_checks(fm, faults, point=x)]
+    checks = summarize(vertex_checks)
     diag["pbh"] = checks
-    if checks["augmented_ok"] < checks["rules"]:
+    needed = blocking_failures(vertex_checks, params.matched)
+    if needed:
         raise SynthesisError(
-            "the augmented system (8) fails the PBH test at some vertex: "
-            + "; ".join(checks["augmented_failures"][:3])
+            f"{'the plant (A, B) and the augmented (Ā, C̄)' if params.matched else 'the augmented system (8)'}"
+            " fail the PBH test at some vertex: " + "; ".join(needed[:3])
         )
     log(
-        f"[design] PBH: all {checks['rules']} augmented vertex models (rules × corners) "
-        "stabilisable and detectable"
+        f"[design] PBH: all {checks['rules']} vertex models (rules × corners) "
+        + (
+            "stabilisable on x and detectable on x̄ (matched compensation)"
+            if params.matched
+            else "stabilisable and detectable"
+        )
     )
     rules = augmented_rules(fm, faults, points)
+    compensation = None
+    if params.matched:
+        compensation = matched_input_map(rules, sysm.n_actuator_faults)
+        diag["compensation"] = {"Pi": compensation.tolist()}
+        log(
+            f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {compensation.tolist()}"
+        )
     L_poi = lipschitz_constants(sysm)["o"].upper
     kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
     log(
@@ -197,9 +235,12 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t = time.perf_counter()
     log("[design] Step I (31)-(32) ...")
     s1 = solve_step1(
-        rules, kappa, params.gain_scheduling, params.margin, params.backend_step1,
+        tracked_rules(rules) if params.matched else rules, kappa, params.gain_scheduling,
+        params.margin, params.backend_step1,
         performance=_step1_performance(weights, params) if params.step1_performance else None,
     )  # fmt: skip
+    if compensation is not None:
+        s1.K1 = compensated_gains(s1.K1, compensation, N)
     times["step1"] = time.perf_counter() - t
     log(
         f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
@@ -275,13 +316,14 @@ def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
 
 def _step1_performance(w: Weights, params: DesignParameters) -> dict:
     """Q^{1/2}, R and the disturbance term of the x̄ block of (30), for Step I at c = 1."""
-    N = w.N
-    T = w.Q[N : 2 * N, N : 2 * N]
+    t = w.n_tracked
+    T = w.Q[t : 2 * t, t : 2 * t]
     lam, vec = np.linalg.eigh(T)
     keep = lam > 1e-12 * max(lam.max(), 1.0)
     Q_half = vec[:, keep] * np.sqrt(lam[keep])
     rho = params.step1_rho if params.step1_rho is not None else params.rho
-    DD = np.zeros((N, N)) if rho is None else w.D1 @ w.D1.T / (4.0 * rho)
+    D = w.D1[:t]
+    DD = np.zeros((t, t)) if rho is None else D @ D.T / (4.0 * rho)
     return {"Q_half": Q_half, "R": w.R, "DD": DD}
 
 

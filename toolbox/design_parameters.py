@@ -38,10 +38,23 @@ class DesignParameters:
     ----------
     faults : FaultModelSpec
         α, β of (39) (k = 2) and the smoothing step h (not in the paper: 0.1 s).
-    fault_leak : float
-        Remedy for the marginal fault modes (Σα = 1 makes A_a singular): α and
-        β are multiplied by this factor (< 1), which moves the constant-fault
-        mode to a slow stable pole. 1 means no remedy.
+    fault_treatment : {"leak", "matched"}
+        How the marginal fault modes (Σα = 1 makes A_a singular) are handled.
+        ``"leak"``: the fault states stay in the tracking block of (19) and
+        the leak below makes them decay. ``"matched"`` (default): the
+        actuator fault is cancelled through the inputs (``G = BΠ``, K₁'s
+        fault columns are ``−ΠT_a``), so the fault states are exogenous,
+        leave the tracking block and appear only in the estimation error; the
+        observer can then keep the exact fault model
+        (:mod:`toolbox.compensation`). On the AGV it gives a smaller ρ, a
+        faster design and an unbiased f̂_a (docs/synthesis.md).
+    fault_leak : float or (float, float)
+        α and β are multiplied by this factor (< 1), which moves the
+        constant-fault mode to a slow stable pole; a pair gives the actuator
+        and the sensor factor. 1 means no leak. Default (1, 0.95): the exact
+        actuator model, and a leak on the sensor model, because a constant
+        bias on an output whose state nothing else sees (the AGV's X) is
+        undetectable.
     reference_A, reference_B, virtual_A : float or array
         A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
         Paper (40): −2, 2, −1.
@@ -94,7 +107,8 @@ class DesignParameters:
     """
 
     faults: FaultModelSpec = field(default_factory=FaultModelSpec)
-    fault_leak: float = 0.95
+    fault_treatment: str = "matched"
+    fault_leak: float | tuple = (1.0, 0.95)
     reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
     reference_B: float | list = 2.0  # noqa: N815
     virtual_A: float | list = -1.0  # noqa: N815
@@ -131,8 +145,16 @@ class DesignParameters:
                 "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
                 f"{self.gain_scheduling!r}"
             )
-        if not (0 < self.fault_leak <= 1):
-            raise SynthesisError(f"fault_leak must be in (0, 1], got {self.fault_leak}")
+        if self.fault_treatment not in ("leak", "matched"):
+            raise SynthesisError(
+                f"fault_treatment must be 'leak' or 'matched', got {self.fault_treatment!r}"
+            )
+        leaks = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
+        if leaks.size not in (1, 2) or not np.all((leaks > 0) & (leaks <= 1)):
+            raise SynthesisError(
+                "fault_leak must be a number in (0, 1] or a pair (actuator, sensor) of them, "
+                f"got {self.fault_leak}"
+            )
         if self.rho is not None and not (math.isfinite(self.rho) and self.rho > 0):
             raise SynthesisError(f"rho must be positive and finite (or None), got {self.rho}")
         for name in ("step1_decay", "margin"):
@@ -150,14 +172,24 @@ class DesignParameters:
             raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
 
     @property
+    def leaks(self) -> tuple[float, float]:
+        """Leak factors ``(actuator, sensor)``."""
+        v = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
+        return (float(v[0]), float(v[-1]))
+
+    @property
     def leaky_faults(self) -> FaultModelSpec:
-        """The fault models actually used: α and β scaled by :attr:`fault_leak`."""
+        """The fault models actually used: α and β scaled by :attr:`leaks`."""
         f = self.faults
+        la, ls = self.leaks
         return FaultModelSpec(
-            alpha=tuple(self.fault_leak * a for a in f.alpha),
-            beta=tuple(self.fault_leak * b for b in f.beta),
-            h=f.h,
+            alpha=tuple(la * a for a in f.alpha), beta=tuple(ls * b for b in f.beta), h=f.h
         )
+
+    @property
+    def matched(self) -> bool:
+        """Whether the actuator fault is compensated through the inputs (``"matched"``)."""
+        return self.fault_treatment == "matched"
 
     def matrices(self, n: int, N: int, m: int, n_fa: int, n_fs: int) -> dict[str, np.ndarray]:
         """Weights and reference matrices at the plant's sizes."""
@@ -194,6 +226,8 @@ class DesignParameters:
             )
         if "scheduling_bounds" in d:
             d["scheduling_bounds"] = {k: tuple(v) for k, v in d["scheduling_bounds"].items()}
+        if isinstance(d.get("fault_leak"), list):
+            d["fault_leak"] = tuple(d["fault_leak"])
         for key in ("scales", "observer_disk"):
             if d.get(key) is not None:
                 d[key] = tuple(d[key])
@@ -209,4 +243,6 @@ class DesignParameters:
         }
         d["scheduling_bounds"] = {k: list(v) for k, v in self.scheduling_bounds.items()}
         d["scales"] = list(self.scales)
+        if isinstance(self.fault_leak, tuple | list):
+            d["fault_leak"] = list(self.fault_leak)
         return d

@@ -104,12 +104,13 @@ def solve_step2(
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     Y = np.linalg.inv(step1.P2)
+    t = weights.n_tracked  # N, or n under matched compensation
     prog = SOSProgram(["_"])
-    P1 = prog.new_symmetric(N, "P1")
+    P1 = prog.new_symmetric(t, "P1")
     P3 = prog.new_symmetric(N, "P3")
     n_gain = step1.K1.shape[0]
     K2 = (
-        [prog.new_poly(degree=0, shape=(m, N), name=f"K2_{j}") for j in range(n_gain)]
+        [prog.new_poly(degree=0, shape=(m, t), name=f"K2_{j}") for j in range(n_gain)]
         if feedforward
         else None
     )
@@ -186,7 +187,8 @@ def solve_step2(
     if K2 is None:
         K2v = np.zeros((n_gain, m, N))
     else:
-        K2v = np.stack([np.atleast_2d(res.value(X)) for X in K2])
+        K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
+        K2v[..., :t] = np.stack([np.atleast_2d(res.value(X)) for X in K2])
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4])
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
     lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
@@ -225,10 +227,10 @@ def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
     meets x̄, u and v̄ (the error dynamics do not see x̄_r or r). Cliques:
     ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``.
     """
-    N = w.N
-    nr = N if w.n_reference is None else w.n_reference
+    t = w.n_tracked
+    nr = t if w.n_reference is None else w.n_reference
     nv, nrc = w.D1.shape[1], w.Br.shape[1]
-    sizes = {"xr": nr, "x": N, "e": N, "u": m, "v": nv, "r": nrc}
+    sizes = {"xr": nr, "x": t, "e": w.N, "u": m, "v": nv, "r": nrc}
     start, off = {}, 0
     for k, n in sizes.items():
         start[k] = np.arange(off, off + n)

@@ -16,7 +16,14 @@ import numpy as np
 from .faults import FaultModelSpec, augment
 from .fuzzy_model import FuzzyModel
 
-__all__ = ["ModeFailure", "RuleCheck", "pbh_failures", "structural_checks"]
+__all__ = [
+    "ModeFailure",
+    "RuleCheck",
+    "blocking_failures",
+    "pbh_failures",
+    "structural_checks",
+    "summarize",
+]
 
 
 @dataclass(frozen=True)
@@ -151,6 +158,22 @@ def structural_checks(
         Ab, Bb, Cb = augment(A, B, G, C, S, Aa, As)
         out.append(RuleCheck(i, plain, pbh_failures(Ab, Bb, Cb, aug_names)))
     return out
+
+
+def blocking_failures(checks: list[RuleCheck], matched: bool = False) -> list[str]:
+    """The PBH failures that make the design impossible, as distinct descriptions.
+
+    With the fault states in the tracking block every augmented failure
+    counts. Under matched compensation the fault states are exogenous: the
+    plant (A, B) must be stabilisable and the augmented (Ā, C̄) detectable,
+    while the fault modes are unreachable from u by construction.
+    """
+    if not matched:
+        found = [f for c in checks for f in c.augmented]
+    else:
+        found = [f for c in checks for f in c.plain if f.test == "stabilisability"]
+        found += [f for c in checks for f in c.augmented if f.test == "detectability"]
+    return sorted({f.describe() for f in found})
 
 
 def summarize(checks: list[RuleCheck]) -> dict:

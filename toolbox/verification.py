@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compensation import matched_residual
 from .conditions import Weights, dissipation_matrix, on_reference_subspace
 from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel, default_sample_box
@@ -39,6 +40,10 @@ class SampledCheck:
         Plant state of the worst sample.
     worst_memberships : str
         ``"model"`` or ``"random"``.
+    compensation_residual : float or None
+        Under matched compensation, ``max |(Ā + B̄K̄₁)[x, faults]|`` over the
+        samples (:func:`toolbox.compensation.matched_residual`): the coupling
+        Γ leaves out, which must vanish to round-off.
     """
 
     samples: int
@@ -46,11 +51,13 @@ class SampledCheck:
     tolerance: float
     worst_point: list[float]
     worst_memberships: str
+    compensation_residual: float | None = None
 
     @property
     def holds(self) -> bool:
         """Whether the blended inequality holds on every sample, up to the tolerance."""
-        return self.max_eigenvalue <= self.tolerance
+        cancelled = self.compensation_residual is None or self.compensation_residual <= 1e-9
+        return self.max_eigenvalue <= self.tolerance and cancelled
 
     def to_dict(self) -> dict:
         """JSON-ready summary."""
@@ -61,6 +68,7 @@ class SampledCheck:
             "holds": self.holds,
             "worst_point": self.worst_point,
             "worst_memberships": self.worst_memberships,
+            "compensation_residual": self.compensation_residual,
         }
 
 
@@ -110,6 +118,8 @@ def sampled_check(
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n_rules = fm.n_rules
     worst, worst_x, worst_kind, scale = -np.inf, None, "model", 0.0
+    matched = weights.n_tracked < weights.N
+    residual = 0.0 if matched else None
     done = 0
     while done < samples:
         n = min(chunk, samples - done)
@@ -124,6 +134,11 @@ def sampled_check(
         else:
             hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
         blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L")}
+        if matched:
+            residual = max(
+                residual,
+                matched_residual(plant["A"], plant["B"], blended["K1"], weights.n_tracked),
+            )
         G = on_reference_subspace(dissipation_matrix(plant, blended, lyap, weights, rho), weights)
         eig = np.linalg.eigvalsh(G)[:, -1]
         k = int(np.argmax(eig))
@@ -137,6 +152,7 @@ def sampled_check(
         tolerance=1e-9 * scale,
         worst_point=[float(v) for v in worst_x],
         worst_memberships=worst_kind,
+        compensation_residual=residual,
     )
 
 

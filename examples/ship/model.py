@@ -2,12 +2,17 @@
 
     ψ̇ = r
     ṙ = −(r + a·r³)/T + (K/T)(δ + f_a)          (cubic yaw damping, rudder fault f_a)
-    y = ψ + f_s                                  (gyro-compass bias f_s)
+    y = [ψ, r + f_s]                             (compass, rate gyro with bias f_s)
 
 with multiplicative wave noise 0.02·r dw on the yaw rate and yaw jumps 0.05·r dp
 (slamming) at λ = 0.2 /s. Parameters of a small cargo ship (K = 0.5 /s,
 T = 10 s, a = 10 s²). The nonlinearity is the cubic damping r³, which the
 fuzzy model turns into the sector of r² on the region |r| ≤ 0.3 rad/s.
+
+The sensor fault sits on the rate gyro, not on the compass: a compass bias
+is structurally invisible (a heading offset gives the same measurement, the
+PBH check names the mode), while a gyro bias is seen against ψ̇ of the
+compass (docs/ship.md).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ def make_system() -> StochasticSystem:
         drift=ca.vertcat(r, -(r + a * r**3) / T + K / T * (delta + fa)),
         diffusion=ca.vertcat(0, 0.02 * r),
         jump=ca.vertcat(0, 0.05 * r),
-        output=psi + fs,
+        output=ca.vertcat(psi, r + fs),
         jump_intensity=PARAMETERS["lambda"],
         region={"r": (-0.3, 0.3)},
     )
@@ -50,7 +55,7 @@ def make_scenario(
     change_start: float = 20.0,
     change_duration: float = 30.0,
 ) -> Scenario:
-    """A 30° course change, a rudder bias of 2° from 60 s and a compass drift.
+    """A 30° course change, a rudder bias of 2° from 60 s and a drifting gyro bias.
 
     The desired heading is a quintic smooth step, so ψ_d and r_d = ψ̇_d are
     consistent; the reference model (11) reproduces them through
@@ -72,9 +77,9 @@ def make_scenario(
         dt=dt,
         desired=desired,
         f_a=lambda t: np.array([math.radians(2.0) * float(smooth_step(t, 60.0, 62.0))]),
-        f_s=lambda t: np.array([0.02 * math.sin(2 * math.pi * t / 40.0)]),
+        f_s=lambda t: np.array([0.005 * math.sin(2 * math.pi * t / 40.0)]),
         v_std=np.array([0.0, 0.002]),
-        n_std=np.array([0.005]),
+        n_std=np.array([0.005, 0.0005]),
         x0=np.array([math.radians(5.0), 0.0]),
         xhat0=np.zeros(2),
         description={
@@ -83,8 +88,10 @@ def make_scenario(
             "change_duration_s": change_duration,
             "horizon_s": horizon,
             "dt_s": dt,
-            "faults": "f_a: 2° rudder bias from 60 s (2-s quintic ramp); f_s = 0.02 sin(2πt/40) rad",
-            "noise": "v_r ~ N(0, 0.002²) held per step; n ~ N(0, 0.005²) on the compass",
+            "faults": "f_a: 2° rudder bias from 60 s (2-s quintic ramp); "
+            "f_s = 0.005 sin(2πt/40) rad/s on the rate gyro",
+            "noise": "v_r ~ N(0, 0.002²) held per step; n ~ N(0, 0.005²) on the compass, "
+            "N(0, 0.0005²) on the gyro",
             "initial": "ψ(0) = 5°, r(0) = 0; the observer starts at 0",
         },
         factory=f"{__file__}:make_scenario",
