@@ -46,12 +46,17 @@ def _problem(name: str):
         from conftest import small_pendulum
 
         fm = polynomial_fuzzy_model(small_pendulum())
-        params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None)
+        # the leaky treatment, as in the recorded results (the split is the same for both)
+        params = DesignParameters(
+            Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, fault_treatment="leak", fault_leak=0.95
+        )
     else:
         from toolbox.models import agv
 
         fm = polynomial_fuzzy_model(agv(), mode="operating-points")
-        params = DesignParameters(rho=None, gain_scheduling="scheduled")
+        params = DesignParameters(
+            rho=None, gain_scheduling="scheduled", fault_treatment="leak", fault_leak=0.95
+        )
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     rules = augmented_rules(fm, params.leaky_faults, corner_states(fm, variables, corners))

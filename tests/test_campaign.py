@@ -60,9 +60,9 @@ def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
     :func:`_noise_energy` must give the energy of the draws the loops really used."""
     fm, doc, sc, base = pendulum_case
     c = run_campaign(doc, fm, sc, runs=2, seed=4, baseline=base, record_every=1)
-    from toolbox.campaign import _loops
+    from toolbox.campaign import closed_loops
 
-    proposed, baseline, _ = _loops(doc, fm, sc, base, noisy=True)
+    proposed, baseline, _ = closed_loops(doc, fm, sc, base, noisy=True)
     assert proposed.sources == baseline.sources
     draws = simulate_sde(
         lambda t, X, xi: np.zeros_like(X), None, None, np.zeros(1), sc.dt, sc.n_steps,

@@ -65,3 +65,28 @@ def test_noisy_loop_is_reproducible_whatever_the_batch(loop_parts):
     b = _run(loop, n_paths=3, seed=5, steps=3000, batch_size=2)
     assert np.array_equal(a.x, b.x)
     assert np.all(np.isfinite(a.x))
+
+
+def test_compiled_vector_fields_equal_the_casadi_route(loop_parts):
+    import shutil
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    noise = dict(v_std=np.sqrt(0.1) * np.array([0.0, 1.0]), n_std=np.sqrt(0.1))
+    fast, plain = (
+        _loop(loop_parts, compiled=True, **noise),
+        _loop(loop_parts, compiled=False, **noise),
+    )
+    assert fast.compiled and not plain.compiled
+    rng = np.random.default_rng(3)
+    Z = rng.standard_normal((7, 2 + 8 + 8))
+    xi = {"v": rng.standard_normal((7, 2)), "n": rng.standard_normal((7, 1))}
+    for a, b in (
+        (fast.drift(0.3, Z, xi), plain.drift(0.3, Z, xi)),
+        (fast.diffusion(0.3, Z), plain.diffusion(0.3, Z)),
+        (fast.jump(0.3, Z), plain.jump(0.3, Z)),
+    ):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # and whole noisy runs agree to round-off
+    a, b = _run(fast, n_paths=3, seed=5, steps=2000), _run(plain, n_paths=3, seed=5, steps=2000)
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-9)

@@ -30,7 +30,7 @@ from .reference import extended_reference
 from .scenario import Scenario, reference_input
 from .simulate import SimulationResult, simulate_sde
 
-__all__ = ["CampaignResult", "LoopRun", "run_campaign"]
+__all__ = ["CampaignResult", "LoopRun", "closed_loops", "run_campaign"]
 
 
 @dataclass
@@ -76,8 +76,23 @@ class CampaignResult:
     scenario: Scenario
 
 
-def _loops(doc: dict, fm: FuzzyModel, scenario: Scenario, baseline: BaselineDesign | None,
-           noisy: bool):  # fmt: skip
+def closed_loops(
+    doc: dict,
+    fm: FuzzyModel,
+    scenario: Scenario,
+    baseline: BaselineDesign | None,
+    noisy: bool,
+    compiled: bool | None = None,
+):
+    """The proposed loop (8)+(10)+(12)+(14) of a design, and the baseline's, on a scenario.
+
+    Returns
+    -------
+    (ObserverBasedLoop, OutputFeedbackLoop or None, int)
+        The loops and N, the size of x̄. ``compiled`` is passed to
+        :class:`toolbox.loop.ObserverBasedLoop`; ``noisy=False`` gives the
+        noise-free companion.
+    """
     params = DesignParameters.from_dict(doc["parameters"])
     sysm = fm.system
     n, m = sysm.n_states, sysm.n_inputs
@@ -91,7 +106,7 @@ def _loops(doc: dict, fm: FuzzyModel, scenario: Scenario, baseline: BaselineDesi
     ext = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
     proposed = ObserverBasedLoop(
         fm, params.leaky_faults, schedule_from_design(doc, fm), ext, r,
-        scenario.f_a, scenario.f_s, v_std, n_std,
+        scenario.f_a, scenario.f_s, v_std, n_std, compiled,
     )  # fmt: skip
     base = None
     if baseline is not None:
@@ -127,7 +142,7 @@ def _simulate_loops(doc, fm, scenario, baseline, noisy, seeds, record_every, bat
     """Both loops on the runs of ``seeds`` (SeedSequences); event paths shifted by ``offset``."""
     n = fm.system.n_states
     xd0 = scenario.desired(0.0)[0]
-    proposed, base, N = _loops(doc, fm, scenario, baseline, noisy)
+    proposed, base, N = closed_loops(doc, fm, scenario, baseline, noisy)
     z0 = np.concatenate([scenario.x0, scenario.xhat0, np.zeros(N - n), xd0, np.zeros(N - n)])
     suffix = "" if noisy else " (noise-free)"
     res = _simulate(

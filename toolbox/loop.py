@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .errors import ToolboxError
 from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel
 from .gains import GainSchedule
@@ -33,6 +34,12 @@ from .observer import observer_function
 from .reference import ReferenceModel
 
 __all__ = ["ObserverBasedLoop", "StochasticPlant"]
+
+_PER_PATH = (True, False, False, False, True, True)  # z, r, f_a, f_s, v, n
+
+
+def _column(std, k: int) -> ca.DM:
+    return ca.DM(np.broadcast_to(np.asarray(std, dtype=float), (k,)).copy())
 
 
 def _batched(fn: ca.Function, shape: tuple[int, int]):
@@ -110,6 +117,11 @@ class ObserverBasedLoop:
         True faults ``f_a(t)``, ``f_s(t)`` → arrays of the fault dimensions.
     v_std, n_std : float or ndarray
         Standard deviations of the process and measurement noise.
+    compiled : bool or None
+        Evaluate the stacked vector fields through one compiled C function
+        over all paths (:mod:`codegen.batch`): None (default) when gcc is
+        available, True to require it, False for the CasADi/numpy path. Both
+        evaluate the same expressions (they agree to round-off; tests).
     """
 
     fm: FuzzyModel
@@ -121,12 +133,50 @@ class ObserverBasedLoop:
     f_s: Callable[[float], np.ndarray]
     v_std: float | np.ndarray = 0.0
     n_std: float | np.ndarray = 0.0
+    compiled: bool | None = None
 
     def __post_init__(self) -> None:
         self.plant = StochasticPlant(self.fm.system, self.f_a, self.f_s, self.v_std, self.n_std)
         self.n, self.p = self.plant.n, self.plant.p
         self.N = self.reference.A.shape[0]
         self._observer = observer_function(self.fm, self.faults, self.schedule)
+        self._batch = None
+        self._cache: tuple | None = None
+        if self.compiled is not False:
+            from codegen.batch import compile_batch
+
+            try:
+                self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
+            except ToolboxError:
+                if self.compiled:
+                    raise
+        self.compiled = self._batch is not None
+
+    def fields_function(self) -> ca.Function:
+        """``(z, r, f_a, f_s, v, n) → (drift, h, o)`` of the stacked loop, one CasADi function.
+
+        The same expressions as :meth:`drift`, :meth:`diffusion` and
+        :meth:`jump`, for one path, with the noise draws v, n of the step.
+        """
+        sysm = self.fm.system
+        n, N, p = self.n, self.N, self.p
+        z = ca.SX.sym("z", n + 2 * N)
+        r = ca.SX.sym("r", self.reference.B.shape[1])
+        fa, fs = ca.SX.sym("f_a", sysm.n_actuator_faults), ca.SX.sym("f_s", sysm.n_sensor_faults)
+        v, nn = ca.SX.sym("v", n), ca.SX.sym("n", p)
+        x, xh, xr = z[:n], z[n : n + N], z[n + N :]
+        terms = sysm.terms()
+        keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
+        f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
+        u = self.schedule.control_sx(xh, xr)
+        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, n) * v
+        y = c + ca.mtimes(ds, fs) + _column(self.n_std, p) * nn
+        dxr = ca.mtimes(ca.DM(self.reference.A), xr) + ca.mtimes(ca.DM(self.reference.B), r)
+        zero = ca.SX.zeros(2 * N, 1)
+        drift = ca.vertcat(dx, self._observer(xh, u, y), dxr)
+        return ca.Function(
+            "loop_fields", [z, r, fa, fs, v, nn], [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
+        )
 
     # -- pieces -------------------------------------------------------------------------
     @property
@@ -154,6 +204,11 @@ class ObserverBasedLoop:
     # -- the simulator's callbacks -------------------------------------------------------
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step."""
+        if self._batch is not None:
+            shared = (self.r(t), self.f_a(t), self.f_s(t))
+            F, H, O = self._batch(Z, *shared, xi["v"], xi["n"])  # noqa: E741
+            self._cache = (Z, H, O)  # the simulator asks h and o next, at the same Z
+            return F
         X, Xh, Xr = self.split(Z)
         u = self.control(Xh, Xr)
         dx = self.plant.drift(t, X, u, xi["v"])
@@ -166,8 +221,12 @@ class ObserverBasedLoop:
 
     def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
         """Wiener term: the plant's h(x); the observer and reference are noise-free."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[1]
         return self.plant.stacked("h", Z)
 
     def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
         """Poisson term: the plant's o(x)."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[2]
         return self.plant.stacked("o", Z)

@@ -47,6 +47,14 @@ def _bump(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (np.where(inside, v, 0.0) for v in (b, db, ddb))
 
 
+def _bump_scalar(s: float) -> tuple[float, float, float]:
+    """:func:`_bump` at one point, with math instead of numpy (it runs once per time step)."""
+    if not 0.0 <= s <= 1.0:
+        return 0.0, 0.0, 0.0
+    sn, cs = math.sin(math.pi * s), math.cos(math.pi * s)
+    return sn**4, 4 * math.pi * sn**3 * cs, 4 * math.pi**2 * (3 * sn**2 * cs**2 - sn**4)
+
+
 class _Trajectory:
     """``t → (x_d, ẋ_d)`` of the double lane change, positions integrated on a fine grid."""
 
@@ -77,8 +85,15 @@ class _Trajectory:
         Y = np.concatenate([[0.0], np.cumsum(0.5 * h * (vy[1:] + vy[:-1]))])
         return X, Y
 
+    def heading_at(self, t: float) -> tuple[float, float, float]:
+        """:meth:`heading` at one time."""
+        p, T, m = self.p, self.p["duration"], self.theta_m
+        b1 = _bump_scalar((t - p["first_change"]) / T)
+        b2 = _bump_scalar((t - p["second_change"]) / T)
+        return m * (b1[0] - b2[0]), m * (b1[1] - b2[1]) / T, m * (b1[2] - b2[2]) / T**2
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        th, dth, ddth = (float(v) for v in self.heading(t))
+        th, dth, ddth = self.heading_at(float(t))
         U = self.p["speed"]
         X, Y = np.interp(t, self.grid, self.X), np.interp(t, self.grid, self.Y)
         xd = np.array([X, Y, th, U, 0.0, dth])

@@ -1,0 +1,129 @@
+"""Throughput of the full AGV closed loop (plant, observer, controller, reference) in the simulator.
+
+Run (from the repository root)::
+
+    python benchmarks/simulate_bench.py --repeats 3 --out benchmarks/results/simulate.json
+
+Side by side in one run, the committed design ``examples/agv/design.json`` on
+the double lane change (Δt = 1 ms, all noise sources on), medians over the
+repeats:
+
+* vectorised + compiled (the default): 1000 paths × 5000 steps through
+  :func:`toolbox.simulate.simulate_sde` with the stacked vector fields as one
+  C function over all paths (:mod:`codegen.batch`);
+* vectorised CasADi/numpy (``compiled=False``): the same paths, the vector
+  fields as CasADi and numpy calls on (P × n) arrays, 500 steps;
+* per-path Python loop: one path at a time through the CasADi/numpy vector
+  fields, 20 paths × 500 steps.
+
+Rates are path·steps per second; the ratios are taken against the per-path
+loop. Targets (issue 5): 1000 × 5000 in under 10 s; goal ≥ 5·10⁶ path·steps/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+
+def _setup(compiled: bool):
+    from toolbox.campaign import closed_loops
+    from toolbox.design import fuzzy_model_for, load_design_json
+    from toolbox.models import agv
+    from toolbox.workflow import scenario_for
+
+    doc = load_design_json(ROOT / "examples" / "agv" / "design.json")
+    fm = fuzzy_model_for(doc, agv())
+    sc = scenario_for(doc, 5.0)
+    loop, _, N = closed_loops(doc, fm, sc, None, True, compiled=compiled)
+    n = fm.system.n_states
+    z0 = np.concatenate([sc.x0, sc.xhat0, np.zeros(N - n), sc.desired(0.0)[0], np.zeros(N - n)])
+    return loop, z0, sc, fm.system.jump_intensity
+
+
+def _rate(setup, paths: int, steps: int, runs: int = 1) -> tuple[float, float]:
+    """(seconds, path·steps/s) of ``runs`` separate simulations of ``paths`` paths."""
+    from toolbox.simulate import simulate_sde
+
+    loop, z0, sc, lam = setup
+    t0 = time.perf_counter()
+    for k in range(runs):
+        res = simulate_sde(
+            loop.drift, loop.diffusion, loop.jump, z0, sc.dt, steps, lam, n_paths=paths,
+            seed=k, extra_sources=loop.sources, record_every=50,
+        )  # fmt: skip
+        if res.events:
+            raise RuntimeError(f"benchmark run stopped early: {res.events[0].describe()}")
+    seconds = time.perf_counter() - t0
+    return seconds, paths * steps * runs / seconds
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--paths", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    fast, plain = _setup(True), _setup(False)
+    if not fast[0].compiled:
+        print("gcc is not available: the compiled route falls back to CasADi", file=sys.stderr)
+    routes = {
+        "vectorised_compiled": (fast, args.paths, args.steps, 1),
+        "vectorised_casadi": (plain, args.paths, 500, 1),
+        "per_path_python_loop": (plain, 1, 500, 20),
+    }
+    samples: dict[str, list[tuple[float, float]]] = {k: [] for k in routes}
+    for _ in range(args.repeats):  # interleaved: every route sees the same machine state
+        for key, (setup, paths, steps, runs) in routes.items():
+            samples[key].append(_rate(setup, paths, steps, runs))
+    loop_rate = statistics.median(r for _, r in samples["per_path_python_loop"])
+    rows = {}
+    for key, (_, paths, steps, runs) in routes.items():
+        rate = statistics.median(r for _, r in samples[key])
+        rows[key] = {
+            "paths": paths * runs,
+            "steps": steps,
+            "median_seconds": statistics.median(s for s, _ in samples[key]),
+            "path_steps_per_second": rate,
+            "ratio_to_per_path_loop": rate / loop_rate,
+        }
+    full = rows["vectorised_compiled"]
+    result = {
+        "benchmark": "simulate",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+        "repeats": args.repeats,
+        "compiled": bool(fast[0].compiled),
+        "routes": rows,
+        "target": {
+            "run": f"{args.paths} paths × {args.steps} steps",
+            "seconds": full["median_seconds"],
+            "under_10_s": full["median_seconds"] < 10.0,
+            "goal_path_steps_per_second": 5e6,
+            "goal_met": full["path_steps_per_second"] >= 5e6,
+        },
+    }
+    print("| route | paths × steps | median time | path·steps/s | ratio to per-path loop |")
+    print("|---|---|---|---|---|")
+    for key, r in rows.items():
+        print(f"| {key} | {r['paths']} × {r['steps']} | {r['median_seconds']:.2f} s | "
+              f"{r['path_steps_per_second']:.3g} | {r['ratio_to_per_path_loop']:.0f}× |")  # fmt: skip
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
