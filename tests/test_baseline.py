@@ -65,3 +65,30 @@ def test_noise_free_baseline_tracks_the_lane_change_without_faults(agv_baseline)
     lat = lateral_offset(res.x[0, :, :6], res.x[0, :, 6:])
     assert np.abs(lat).max() < 0.5, np.abs(lat).max()
     assert abs(lat[-1]) < 0.05
+
+
+def test_compiled_baseline_fields_equal_the_numpy_route(agv_baseline):
+    import shutil
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    fm, params, base = agv_baseline
+    sc = double_lane_change(horizon=1.0)
+    mats = params.matrices(6, 6, 2, 0, 0)
+    ref = extended_reference(mats["A_r"], mats["B_r"], np.zeros((0, 0)), np.zeros((0, 0)))
+    r = reference_input(sc.desired, mats["A_r"], mats["B_r"])
+    loops = [
+        OutputFeedbackLoop(
+            StochasticPlant(fm.system, sc.f_a, sc.f_s, sc.v_std, sc.n_std), base, ref, r, compiled=c
+        )
+        for c in (True, False)
+    ]
+    assert loops[0].compiled and not loops[1].compiled
+    rng = np.random.default_rng(2)
+    xd0 = sc.desired(0.0)[0]
+    Z = np.concatenate([xd0, xd0]) + 0.1 * rng.standard_normal((5, 12))
+    xi = {"v": rng.standard_normal((5, 6)), "n": rng.standard_normal((5, 3))}
+    fast, plain = (lp.drift(0.7, Z, xi) for lp in loops)
+    np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=1e-10)
+    for name in ("diffusion", "jump"):
+        np.testing.assert_allclose(getattr(loops[0], name)(0.7, Z), getattr(loops[1], name)(0.7, Z))

@@ -30,7 +30,7 @@ from .design_parameters import DesignParameters
 from .errors import ToolboxError
 from .fuzzy_model import FuzzyModel
 from .gains import GainSchedule
-from .loop import StochasticPlant
+from .loop import CompiledFields, StochasticPlant
 from .reference import ReferenceModel
 from .step1 import Step1Result, solve_step1
 from .vertices import (
@@ -128,7 +128,7 @@ def measured_indices(system) -> np.ndarray:
 
 
 @dataclass
-class OutputFeedbackLoop:
+class OutputFeedbackLoop(CompiledFields):
     """Closed loop of the baseline: plant (1), reference model (11), ``u = K(x̃)(x̃ − x_r)``.
 
     The stacked state is ``[x; x_r]``. The measured states in ``x̃`` are the
@@ -139,10 +139,31 @@ class OutputFeedbackLoop:
     design: BaselineDesign
     reference: ReferenceModel
     r: object
+    compiled: bool | None = None
 
     def __post_init__(self) -> None:
         self.n = self.plant.n
         self.measured = measured_indices(self.plant.system)
+        self.compiled = self._init_fields(self.compiled)
+
+    def fields_function(self):
+        """``(z, r, f_a, f_s, v, n) → (drift, h, o)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
+        import casadi as ca
+
+        n, nr = self.n, self.reference.A.shape[0]
+        args = self.plant.symbols(n + nr, self.reference.B.shape[1])
+        z, r, fa, fs, v, nn = args
+        x, xr = z[:n], z[n:]
+        # u from the raw measurement: the measured rows of x replaced by y
+        _, y, _, _ = self.plant.fields_sx(x, ca.SX.zeros(self.plant.system.n_inputs), fa, fs, v, nn)
+        rows = [y[list(self.measured).index(i)] if i in self.measured else x[i] for i in range(n)]
+        u = self.design.schedule.control_sx(ca.vertcat(*rows), xr)
+        dx, _, h, o = self.plant.fields_sx(x, u, fa, fs, v, nn)
+        zero = ca.SX.zeros(nr, 1)
+        drift = ca.vertcat(dx, self.reference.derivative_sx(xr, r))
+        return ca.Function(
+            "baseline_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
+        )
 
     @property
     def sources(self) -> dict[str, int]:
@@ -161,15 +182,9 @@ class OutputFeedbackLoop:
 
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of ``[x; x_r]``."""
+        if self._batch is not None:
+            return self._compiled_drift(t, Z, xi)
         X, Xr = Z[:, : self.n], Z[:, self.n :]
         u = self.control(t, X, Xr, xi["n"])
         dxr = self.reference.derivative(Xr, np.broadcast_to(self.r(t), Xr.shape))
         return np.hstack([self.plant.drift(t, X, u, xi["v"]), dxr])
-
-    def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """The plant's Wiener term."""
-        return self.plant.stacked("h", Z)
-
-    def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """The plant's Poisson term."""
-        return self.plant.stacked("o", Z)

@@ -33,7 +33,7 @@ from .gains import GainSchedule
 from .observer import observer_function
 from .reference import ReferenceModel
 
-__all__ = ["ObserverBasedLoop", "StochasticPlant"]
+__all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant"]
 
 _PER_PATH = (True, False, False, False, True, True)  # z, r, f_a, f_s, v, n
 
@@ -99,9 +99,71 @@ class StochasticPlant:
         out[:, : self.n] = self._terms[key](Z[:, : self.n])[..., 0]
         return out
 
+    def fields_sx(self, x: ca.SX, u: ca.SX, fa: ca.SX, fs: ca.SX, v: ca.SX, n: ca.SX):
+        """``(dx, y, h, o)`` of (1) as CasADi expressions, v and n the standard normal draws."""
+        sysm = self.system
+        keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
+        terms = sysm.terms()
+        f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
+        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, self.n) * v
+        y = c + ca.mtimes(ds, fs) + _column(self.n_std, self.p) * n
+        return dx, y, h, o
+
+    def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
+        """Inputs ``z, r, f_a, f_s, v, n`` of a stacked loop's fields function."""
+        sysm = self.system
+        return (
+            ca.SX.sym("z", width),
+            ca.SX.sym("r", n_reference),
+            ca.SX.sym("f_a", sysm.n_actuator_faults),
+            ca.SX.sym("f_s", sysm.n_sensor_faults),
+            ca.SX.sym("v", self.n),
+            ca.SX.sym("n", self.p),
+        )
+
+
+class CompiledFields:
+    """Mixin: a stacked loop's drift, Wiener and Poisson terms through one compiled function.
+
+    The loop provides ``plant``, ``r`` and ``fields_function()`` with inputs
+    ``(z, r, f_a, f_s, v, n)`` and outputs ``(drift, h, o)``. ``drift``
+    computes all three at once and keeps h and o for the simulator's next
+    two calls at the same state array.
+    """
+
+    def _init_fields(self, compiled: bool | None) -> bool:
+        self._batch, self._cache = None, None
+        if compiled is not False:
+            from codegen.batch import compile_batch
+
+            try:
+                self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
+            except ToolboxError:
+                if compiled:
+                    raise
+        return self._batch is not None
+
+    def _compiled_drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
+        shared = (self.r(t), self.plant.f_a(t), self.plant.f_s(t))
+        F, H, O = self._batch(Z, *shared, xi["v"], xi["n"])  # noqa: E741
+        self._cache = (Z, H, O)
+        return F
+
+    def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """Wiener term: the plant's h(x); the rest of the stacked state is noise-free."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[1]
+        return self.plant.stacked("h", Z)
+
+    def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """Poisson term: the plant's o(x)."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[2]
+        return self.plant.stacked("o", Z)
+
 
 @dataclass
-class ObserverBasedLoop:
+class ObserverBasedLoop(CompiledFields):
     """Vector fields of the closed loop, for :func:`toolbox.simulate.simulate_sde`.
 
     Attributes
@@ -140,17 +202,7 @@ class ObserverBasedLoop:
         self.n, self.p = self.plant.n, self.plant.p
         self.N = self.reference.A.shape[0]
         self._observer = observer_function(self.fm, self.faults, self.schedule)
-        self._batch = None
-        self._cache: tuple | None = None
-        if self.compiled is not False:
-            from codegen.batch import compile_batch
-
-            try:
-                self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
-            except ToolboxError:
-                if self.compiled:
-                    raise
-        self.compiled = self._batch is not None
+        self.compiled = self._init_fields(self.compiled)
 
     def fields_function(self) -> ca.Function:
         """``(z, r, f_a, f_s, v, n) → (drift, h, o)`` of the stacked loop, one CasADi function.
@@ -158,24 +210,16 @@ class ObserverBasedLoop:
         The same expressions as :meth:`drift`, :meth:`diffusion` and
         :meth:`jump`, for one path, with the noise draws v, n of the step.
         """
-        sysm = self.fm.system
-        n, N, p = self.n, self.N, self.p
-        z = ca.SX.sym("z", n + 2 * N)
-        r = ca.SX.sym("r", self.reference.B.shape[1])
-        fa, fs = ca.SX.sym("f_a", sysm.n_actuator_faults), ca.SX.sym("f_s", sysm.n_sensor_faults)
-        v, nn = ca.SX.sym("v", n), ca.SX.sym("n", p)
+        n, N = self.n, self.N
+        args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
+        z, r, fa, fs, v, nn = args
         x, xh, xr = z[:n], z[n : n + N], z[n + N :]
-        terms = sysm.terms()
-        keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
-        f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
         u = self.schedule.control_sx(xh, xr)
-        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, n) * v
-        y = c + ca.mtimes(ds, fs) + _column(self.n_std, p) * nn
-        dxr = ca.mtimes(ca.DM(self.reference.A), xr) + ca.mtimes(ca.DM(self.reference.B), r)
+        dx, y, h, o = self.plant.fields_sx(x, u, fa, fs, v, nn)
         zero = ca.SX.zeros(2 * N, 1)
-        drift = ca.vertcat(dx, self._observer(xh, u, y), dxr)
+        drift = ca.vertcat(dx, self._observer(xh, u, y), self.reference.derivative_sx(xr, r))
         return ca.Function(
-            "loop_fields", [z, r, fa, fs, v, nn], [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
+            "loop_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
         )
 
     # -- pieces -------------------------------------------------------------------------
@@ -205,10 +249,7 @@ class ObserverBasedLoop:
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step."""
         if self._batch is not None:
-            shared = (self.r(t), self.f_a(t), self.f_s(t))
-            F, H, O = self._batch(Z, *shared, xi["v"], xi["n"])  # noqa: E741
-            self._cache = (Z, H, O)  # the simulator asks h and o next, at the same Z
-            return F
+            return self._compiled_drift(t, Z, xi)
         X, Xh, Xr = self.split(Z)
         u = self.control(Xh, Xr)
         dx = self.plant.drift(t, X, u, xi["v"])
@@ -218,15 +259,3 @@ class ObserverBasedLoop:
             Xr, np.broadcast_to(self.r(t), (Z.shape[0], self.reference.B.shape[1]))
         )
         return np.hstack([dx, dxh, dxr])
-
-    def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """Wiener term: the plant's h(x); the observer and reference are noise-free."""
-        if self._cache is not None and self._cache[0] is Z:
-            return self._cache[1]
-        return self.plant.stacked("h", Z)
-
-    def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """Poisson term: the plant's o(x)."""
-        if self._cache is not None and self._cache[0] is Z:
-            return self._cache[2]
-        return self.plant.stacked("o", Z)

@@ -28,6 +28,12 @@ class ReferenceModel:
         """``Ā_r x̄_r + B̄_r r`` (rows of ``xr``, ``r`` may be batched)."""
         return np.asarray(xr) @ self.A.T + np.asarray(r) @ self.B.T
 
+    def derivative_sx(self, xr, r):
+        """:meth:`derivative` as a CasADi expression of one column ``xr``, ``r``."""
+        import casadi as ca
+
+        return ca.mtimes(ca.DM(self.A), xr) + ca.mtimes(ca.DM(self.B), r)
+
 
 def _hurwitz(M: np.ndarray, name: str) -> None:
     eig = np.linalg.eigvals(M)
