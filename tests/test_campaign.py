@@ -151,3 +151,18 @@ def test_a_scenario_without_factory_cannot_go_to_other_processes(pendulum_case):
     fm, doc, sc, _ = pendulum_case
     with ThreadPoolExecutor(1) as pool, pytest.raises(ToolboxError, match="has no factory"):
         run_campaign(doc, fm, sc, runs=2, seed=0, executor=pool)
+
+
+def test_figures_and_metrics_survive_a_campaign_where_every_run_stopped(pendulum_case, tmp_path):
+    from toolbox.figures import write_figures
+    from toolbox.metrics import campaign_metrics
+
+    fm, doc, sc, base = pendulum_case
+    c = run_campaign(doc, fm, sc, runs=2, seed=1, baseline=base, record_every=10)
+    stopped = replace(c.proposed, x=np.full_like(c.proposed.x, np.nan))
+    c = replace(c, proposed=stopped)
+    paths = write_figures(c, tmp_path, 3, list(fm.system.state_names))
+    assert all(p.exists() for p in paths)
+    m = campaign_metrics(c, doc, window=(0.0, sc.horizon))
+    assert m["proposed"]["rms_tracking_error"] == {"mean": None, "ci95": None, "runs": 0}
+    assert m["baseline"]["rms_tracking_error"]["runs"] == 2

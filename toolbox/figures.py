@@ -153,6 +153,9 @@ def _band_figure(
         lat = error(run)
         ok = np.all(np.isfinite(lat), axis=1)
         lat = lat[ok]
+        if not ok.any():  # every run stopped: nothing to draw a band from, say so
+            ax.plot([], [], color=_COLORS[name], label=f"{name}: no completed run")
+            continue
         lo, hi = np.percentile(lat, [5, 95], axis=0)
         ax.fill_between(c.t, lo, hi, color=_COLORS[name], alpha=0.25, lw=0,
                         label=f"{name}: 5–95% band")  # fmt: skip
