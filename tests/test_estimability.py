@@ -16,7 +16,13 @@ def test_a_kalman_filter_with_the_papers_fault_model_class_meets_the_fs_target()
 
 
 def test_the_fs_estimate_rests_on_the_noise_free_heading():
-    sd_exact, fast = est.steady_state_bound(0.0)
+    sd_exact, _ = est.steady_state_bound(0.0)
     sd_noisy, _ = est.steady_state_bound(1e-4)  # θ as noisy as X and Y
     assert sd_exact < 0.2 < 0.3 < sd_noisy
-    assert fast > 1e3  # and the optimal filter is far faster than the observer disk (|s| < 100)
+
+
+def test_a_slow_filter_with_fault_priors_suffices():
+    # a slowly varying actuator fault, a faster sensor fault: below the target with poles
+    # well inside the observer disk |s + 50| < 50, so bandwidth is not what the design lacks
+    sd, fastest = est.steady_state_bound(1e-6, q_s=0.1, q_a=1e-4)
+    assert sd < 0.2 and fastest < 50.0

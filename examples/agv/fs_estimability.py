@@ -129,12 +129,14 @@ def filter_rmse(
     return float(np.sqrt(np.mean(err[:, mask] ** 2)))
 
 
-def steady_state_bound(theta_intensity: float, q: float = 1.0) -> tuple[float, float]:
+def steady_state_bound(
+    theta_intensity: float, q_s: float = 1.0, q_a: float = 1.0
+) -> tuple[float, float]:
     """Stationary f_s standard deviation and fastest pole of the continuous Kalman filter.
 
-    Random-walk fault models of intensity ``q``, the scenario's plant and
-    measurement intensities, and ``theta_intensity`` on θ (0 in (38); a
-    floor of 10⁻¹² keeps the Riccati equation regular).
+    Random-walk fault models of intensities ``q_s``, ``q_a``, the scenario's
+    plant and measurement intensities, and ``theta_intensity`` on θ (0 in
+    (38); a floor of 10⁻¹² keeps the Riccati equation regular).
     """
     A, G, C, S, h, o, lam = linearisation()
     n = A.shape[0]
@@ -142,7 +144,7 @@ def steady_state_bound(theta_intensity: float, q: float = 1.0) -> tuple[float, f
     Aa[:n, :n], Aa[:n, n] = A, G[:, 0]
     Ca = np.hstack([C, np.zeros((C.shape[0], 1)), S])
     white = np.r_[np.zeros(3), np.full(3, 0.1 * STEP)]
-    Qa = sla.block_diag(np.diag(white) + np.outer(h, h) + lam * np.outer(o, o), [[q]], [[q]])
+    Qa = sla.block_diag(np.diag(white) + np.outer(h, h) + lam * np.outer(o, o), [[q_a]], [[q_s]])
     R = np.diag([0.1 * STEP, 0.1 * STEP, max(theta_intensity, 1e-12)])
     P = sla.solve_continuous_are(Aa.T, Ca.T, Qa, R)
     L = P @ Ca.T @ np.linalg.inv(R)
@@ -167,10 +169,12 @@ def main(argv=None) -> int:
     print(
         f"  random walk              {filter_rmse('random walk', 1.0, 1.0, args.runs, args.seed):.3f}"
     )
-    print("stationary continuous Kalman filter, random-walk faults, q = 1:")
-    for r3 in (0.0, 1e-6, 0.1 * STEP):
-        sd, pole = steady_state_bound(r3)
-        print(f"  θ noise intensity {r3:7.1e}: f_s std {sd:.3f}, fastest pole {pole:8.1f} s⁻¹")
+    print("stationary continuous Kalman filter, random-walk faults:")
+    for q_s, q_a in ((1.0, 1.0), (0.1, 1e-4)):
+        for r3 in (0.0, 1e-6, 0.1 * STEP):
+            sd, pole = steady_state_bound(r3, q_s, q_a)
+            print(f"  q_s = {q_s:g}, q_a = {q_a:g}, θ noise intensity {r3:7.1e}: "
+                  f"f_s std {sd:.3f}, fastest pole {pole:8.1f} s⁻¹")  # fmt: skip
     return 0
 
 
