@@ -153,6 +153,7 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     rho = json.loads(AGV_DESIGN.read_text())["rho"]
     assert "# Design report: agv" in text and f"| ρ (minimised) | {rho:.4g} (" in text
     assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
+    assert "| fault treatment | matched, leak [1.0, 0.95], compensation residual" in text
     assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2
 
 

@@ -14,6 +14,14 @@ def _fmt(entry) -> str:
     return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
 
 
+def _treatment(params: dict, ver: dict) -> str:
+    """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
+    text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
+    if ver.get("compensation_residual") is not None:
+        text += f", compensation residual {ver['compensation_residual']:.2g}"
+    return text
+
+
 def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     lines = [
         "## Closed loop",
@@ -76,6 +84,7 @@ def design_report(doc: dict, metrics: dict | None = None, figures: list[Path] | 
         "|---|---|",
         f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g} (smallest found {doc['rho_min']:.4g}) |",
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
+        f"| fault treatment | {_treatment(params, ver)} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
         f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",
         f"| Step II | {s2['status']}, worst vertex eigenvalue "
