@@ -14,6 +14,7 @@ key is optional and defaults to :class:`toolbox.design_parameters.DesignParamete
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
                   feedforward, step1_decay, lyapunov_degree, basis_degree, observer_polish,
                   verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
+    [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s
     [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
                   [simulation.settings] keyword arguments of the scenario function
 
@@ -65,6 +66,13 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "seed": (int,),
         "scheduling_bounds": (dict,),
     },
+    "observer": {
+        "kind": (str,),
+        "process": (list,),
+        "measurement": (list,),
+        "q_a": _NUMBER,
+        "q_s": _NUMBER,
+    },
     "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,)},
 }
 _CHOICES = {
@@ -72,6 +80,7 @@ _CHOICES = {
     ("model", "reduction"): ("box", "simplex"),
     ("design", "gains"): ("scheduled", "pdc", "common"),
     ("faults", "treatment"): ("leak", "matched"),
+    ("observer", "kind"): ("hinf", "kalman"),
 }
 
 
@@ -160,6 +169,11 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
         if key in ref:
             opts[name] = ref[key]
     opts.update(data.get("weights", {}))
+    obs = dict(data.get("observer", {}))
+    if "kind" in obs:
+        opts["observer"] = obs.pop("kind")
+    if obs:
+        opts["kalman_noise"] = obs
     renames = {"gains": "gain_scheduling"}
     for key, value in d.items():
         if key == "basis_degree":
@@ -184,7 +198,7 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
     try:
         return replace(base, **opts)
     except (SynthesisError, TypeError, ValueError) as exc:
-        raise _fail(path, "[design]/[faults]/[weights]", str(exc)) from exc
+        raise _fail(path, "[design]/[faults]/[weights]/[observer]", str(exc)) from exc
 
 
 def load_config(path: str | Path) -> DesignConfig:

@@ -26,13 +26,20 @@ from .errors import InfeasibleDesignError, SchemaError, SynthesisError, Unverifi
 from .faults import FaultModelSpec, smoothed_fault_matrix
 from .fuzzy_model import FuzzyModel
 from .gains import GainSchedule
+from .kalman import kalman_gains
 from .lipschitz import lipschitz_constants
 from .reference import extended_reference
 from .step1 import Step1Result, solve_step1
 from .step2 import Step2Result, solve_step2
 from .structure import blocking_failures, structural_checks, summarize
 from .verification import SampledCheck, observer_pole_report, sampled_check
-from .vertices import augmented_rules, corner_states, scheduling_corners, scheduling_variables
+from .vertices import (
+    augmented_rules,
+    corner_states,
+    scheduling_corners,
+    scheduling_variables,
+    vertex_conditions,
+)
 
 __all__ = [
     "DESIGN_SCHEMA",
@@ -221,9 +228,8 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     if params.matched:
         compensation = matched_input_map(rules, sysm.n_actuator_faults)
         diag["compensation"] = {"Pi": compensation.tolist()}
-        log(
-            f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {compensation.tolist()}"
-        )
+        shown = (np.round(compensation, 12) + 0.0).tolist()  # + 0.0: no "-0.0" in the log
+        log(f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {shown}")
     L_poi = lipschitz_constants(sysm)["o"].upper
     kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
     log(
@@ -247,8 +253,23 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
     t = time.perf_counter()
-    s2 = _step2_over_scales(rules, s1, weights, params, log)
-    if params.observer_polish is not None and params.observer_disk is None:  # a disk bounds L
+    fixed_L = None
+    if params.observer == "kalman":
+        fixed_L = kalman_gains(fm, faults, params.noise, params.gain_scheduling, corners, points)
+        poles = max(
+            float(np.abs(np.linalg.eigvals(rules.A[i, v] - fixed_L[g] @ rules.C[i, v])).max())
+            for terms in vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)[1]
+            for i, v, g in terms
+        )
+        log(
+            f"[design] Kalman observer gains: {fixed_L.shape[0]} sets, max |L| "
+            f"{np.abs(fixed_L).max():.3g}, fastest vertex-observer pole {poles:.3g} s⁻¹; Step II "
+            "certifies ρ for them"
+        )
+    s2 = _step2_over_scales(rules, s1, weights, params, log, fixed_L)
+    if (
+        params.observer_polish is not None and params.observer_disk is None and fixed_L is None
+    ):  # a disk bounds L; fixed gains need no polish
         rho_fix = params.rho if params.rho is not None else (1 + params.observer_polish) * s2.rho
         log(
             f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "
@@ -327,7 +348,9 @@ def _step1_performance(w: Weights, params: DesignParameters) -> dict:
     return {"Q_half": Q_half, "R": w.R, "DD": DD}
 
 
-def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Step2Result:
+def _step2_over_scales(
+    rules, s1, weights, params: DesignParameters, log, fixed_L=None
+) -> Step2Result:
     """Step II with ρ minimised at each scale c; the smallest certified ρ wins.
 
     Γ is monotone in ρ (its ṽ block is −ρI), so a point certified at ρ_min also
@@ -342,7 +365,7 @@ def _step2_over_scales(rules, s1, weights, params: DesignParameters, log) -> Ste
         r = solve_step2(
             rules, s1, weights, c, None, params.gain_scheduling, params.margin,
             params.backend_step2, observer_disk=params.observer_disk,
-            feedforward=params.feedforward,
+            feedforward=params.feedforward, fixed_L=fixed_L,
         )  # fmt: skip
         cert = r.summary.get("certificate")
         if r.feasible:

@@ -91,6 +91,14 @@ class DesignParameters:
         the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
         gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). Skipped
         when ``observer_disk`` is set, which bounds the observer poles itself.
+    observer : {"hinf", "kalman"}
+        ``"hinf"`` (default, the paper's): the observer gains are decisions of
+        Step II. ``"kalman"``: stationary Kalman gains of the augmented model
+        from :attr:`kalman_noise` (:mod:`toolbox.kalman`), fixed, with ρ
+        certified for them by Step II (a deviation; docs/simulation.md).
+    kalman_noise : dict or None
+        ``process`` (n intensities), ``measurement`` (p), ``q_a``, ``q_s``
+        (:class:`toolbox.kalman.KalmanNoise`); needed for ``"kalman"``.
     feedforward : bool
         Let Step II choose the feedforward gain K_{j,2} of (14). Default False:
         ``K₂ = 0`` and ``u = K₁(x̂)(x̂ − x̄_r)``; a free K₂ acts on x̄_r itself, which
@@ -128,6 +136,8 @@ class DesignParameters:
     observer_polish: float | None = 0.1
     observer_disk: tuple | None = (50.0, 50.0)
     feedforward: bool = False
+    observer: str = "hinf"
+    kalman_noise: dict | None = None
     scales: tuple = (3.0,)
     verification_samples: int = 10_000
     seed: int = 0
@@ -145,6 +155,17 @@ class DesignParameters:
                 "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
                 f"{self.gain_scheduling!r}"
             )
+        if self.observer not in ("hinf", "kalman"):
+            raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
+        if self.observer == "kalman":
+            if not isinstance(self.kalman_noise, dict) or not {"process", "measurement"} <= set(
+                self.kalman_noise
+            ):
+                raise SynthesisError(
+                    "observer = 'kalman' needs kalman_noise = {process: [n intensities], "
+                    "measurement: [p intensities], q_a, q_s}"
+                )
+            self.noise  # noqa: B018 - validates the values
         if self.fault_treatment not in ("leak", "matched"):
             raise SynthesisError(
                 f"fault_treatment must be 'leak' or 'matched', got {self.fault_treatment!r}"
@@ -185,6 +206,21 @@ class DesignParameters:
         return FaultModelSpec(
             alpha=tuple(la * a for a in f.alpha), beta=tuple(ls * b for b in f.beta), h=f.h
         )
+
+    @property
+    def noise(self):
+        """The :class:`toolbox.kalman.KalmanNoise` of :attr:`kalman_noise`."""
+        from .kalman import KalmanNoise
+
+        k = self.kalman_noise or {}
+        extra = {key: float(k[key]) for key in ("q_a", "q_s") if key in k}
+        unknown = set(k) - {"process", "measurement", "q_a", "q_s"}
+        if unknown:
+            raise SynthesisError(f"unknown kalman_noise key(s) {sorted(unknown)}")
+        return KalmanNoise(
+            tuple(float(v) for v in k["process"]), tuple(float(v) for v in k["measurement"]),
+            **extra,
+        )  # fmt: skip
 
     @property
     def matched(self) -> bool:

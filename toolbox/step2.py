@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .conditions import Weights, dissipation_matrix, on_reference_subspace
-from .errors import SolverFailureError
+from .errors import SolverFailureError, SynthesisError
 from .sos import AffinePoly, SOSProgram
 from .sos.affine import affine_from_function
 from .sos.chordal import add_chordal_psd
@@ -70,6 +70,7 @@ def solve_step2(
     p3_floor: float = 0.0,
     observer_disk: tuple[float, float] | None = None,
     feedforward: bool = False,
+    fixed_L: np.ndarray | None = None,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
@@ -89,6 +90,11 @@ def solve_step2(
     position injects an input that grows with distance. Measured on the AGV:
     min-ρ returns K₂ ≈ K₁ on the plant columns, which makes u ≈ K₁x̂, a
     regulator to the origin that brakes the vehicle to a stop.
+
+    ``fixed_L`` (G, N, p) fixes the observer gains (e.g. Kalman gains,
+    :mod:`toolbox.kalman`): Γ is then affine in P̄₁, P̄₃, K₂ and ρ alone, the
+    disk and the gain bound are not imposed, and Step II certifies ρ for
+    those gains.
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -114,7 +120,11 @@ def solve_step2(
         if feedforward
         else None
     )
-    N4 = [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
+    N4 = (
+        [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
+        if fixed_L is None
+        else None
+    )
     rho_var = prog.new_scalar("rho") if rho is None else None
     prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
@@ -124,7 +134,8 @@ def solve_step2(
     for terms in conditions:
         names = {"P1": P1, "P3": P3}
         for _i, _v, g in terms:
-            names[f"N4_{g}"] = N4[g]
+            if N4 is not None:
+                names[f"N4_{g}"] = N4[g]
             if K2 is not None:
                 names[f"K2_{g}"] = K2[g]
         if rho_var is not None:
@@ -134,7 +145,8 @@ def solve_step2(
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             return sum(
-                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r) for i, v, g in terms
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, fixed_L)
+                for i, v, g in terms
             )
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
@@ -144,7 +156,7 @@ def solve_step2(
         else:
             prog.add_psd(-G, name=label, margin=margin)
         vertex_exprs.append(-G)
-        if observer_disk is not None and len(terms) == 1:  # the vertex observers
+        if observer_disk is not None and N4 is not None and len(terms) == 1:  # vertex observers
             disk_names = {"P3": P3, **{f"N4_{g}": N4[g] for _i, _v, g in terms}}
 
             def disk_fn(vals, terms=terms):
@@ -158,6 +170,8 @@ def solve_step2(
             vertex_exprs.append(-Dm)
     if rho_var is not None:
         prog.minimize(rho_var)
+    elif N4 is None:
+        raise SynthesisError("Step II with fixed observer gains minimises ρ: pass rho=None")
     else:
         # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
         # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
@@ -189,7 +203,7 @@ def solve_step2(
     else:
         K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
         K2v[..., :t] = np.stack([np.atleast_2d(res.value(X)) for X in K2])
-    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4])
+    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ fixed_L
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
     lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
     # An LMI's certificate is the matrix itself at the returned decisions; with the
@@ -214,7 +228,7 @@ def solve_step2(
         P3=P3v,
         K2=K2v,
         N4=N4v,
-        L=np.linalg.solve(P3v, N4v),
+        L=np.linalg.solve(P3v, N4v) if fixed_L is None else np.asarray(fixed_L, dtype=float),
         worst_vertex_eigenvalue=worst,
         summary=summary,
     )
@@ -247,11 +261,15 @@ def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
     return np.concatenate([top, bottom], axis=-2)
 
 
-def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho):
+def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None):
     plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
-    N4 = vals[f"N4_{g}"]
+    if fixed_L is None:
+        observer = {"N4": vals[f"N4_{g}"]}
+    else:  # P̄₃ L C̄ is affine in P̄₃ when L is fixed
+        observer = {"L": fixed_L[g]}
+    batch = vals["P3"].shape[:-2]
     K2 = vals.get(f"K2_{g}")
     if K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
-        K2 = np.zeros((*N4.shape[:-2], K1.shape[-2], N4.shape[-2]))
-    gains = {"K1": K1, "K2": K2, "N4": N4}
+        K2 = np.zeros((*batch, K1.shape[-2], K1.shape[-1]))
+    gains = {"K1": K1, "K2": K2, **observer}
     return on_reference_subspace(dissipation_matrix(plant, gains, lyap, weights, rho), weights)
