@@ -386,10 +386,14 @@ def _step2_over_scales(
             if params.rho is not None and r.rho <= params.rho:
                 break
     if best is None:
+        hints = ["other scales (--scales)", "a larger margin"]
+        if params.observer == "kalman":
+            hints.append("smaller fault priors q_a, q_s (slower Kalman gains)")
+        if params.gain_scheduling != "common":
+            hints.append("common gains")
         raise InfeasibleDesignError(
             f"Step II has no certified solution at any scale c in {list(params.scales)}, "
-            "for any ρ. Try other scales (--scales), a larger scheduling box margin, or "
-            "common gains.",
+            f"for any ρ (the log above gives each solve's certificate). Try {', '.join(hints)}.",
             step="II",
         )
     if params.rho is not None and best.rho > params.rho:
