@@ -14,7 +14,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 from toolbox.errors import ToolboxError
 
 from .emit import KERNEL_FLAGS
+from .harness import _gcc
 
 __all__ = ["BatchFunction", "compile_batch"]
 
@@ -68,9 +68,7 @@ def _cache_dir() -> Path:
 
 
 def _compile(files: dict[str, str], name: str) -> Path:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        raise ToolboxError("gcc is not on PATH: install it (e.g. `apt-get install gcc`)")
+    gcc = _gcc()
     key = hashlib.sha256("".join(files[k] for k in sorted(files)).encode()).hexdigest()[:16]
     lib = _cache_dir() / f"lib{name}_{key}.so"
     if lib.exists():

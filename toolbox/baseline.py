@@ -154,11 +154,13 @@ class OutputFeedbackLoop(CompiledFields):
         args = self.plant.symbols(n + nr, self.reference.B.shape[1])
         z, r, fa, fs, v, nn = args
         x, xr = z[:n], z[n:]
-        # u from the raw measurement: the measured rows of x replaced by y
-        _, y, _, _ = self.plant.fields_sx(x, ca.SX.zeros(self.plant.system.n_inputs), fa, fs, v, nn)
-        rows = [y[list(self.measured).index(i)] if i in self.measured else x[i] for i in range(n)]
-        u = self.design.schedule.control_sx(ca.vertcat(*rows), xr)
-        dx, _, h, o = self.plant.fields_sx(x, u, fa, fs, v, nn)
+        measured = list(self.measured)
+
+        def control(y):  # from the raw measurement: the measured rows of x replaced by y
+            rows = [y[measured.index(i)] if i in measured else x[i] for i in range(n)]
+            return self.design.schedule.control_sx(ca.vertcat(*rows), xr)
+
+        dx, _, h, o = self.plant.fields_sx(x, control, fa, fs, v, nn)
         zero = ca.SX.zeros(nr, 1)
         drift = ca.vertcat(dx, self.reference.derivative_sx(xr, r))
         return ca.Function(

@@ -256,10 +256,14 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     fixed_L = None
     if params.observer == "kalman":
         fixed_L = kalman_gains(fm, faults, params.noise, params.gain_scheduling, corners, points)
+        vertex_observers = {
+            t
+            for terms in vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)[1]
+            for t in terms
+        }
         poles = max(
             float(np.abs(np.linalg.eigvals(rules.A[i, v] - fixed_L[g] @ rules.C[i, v])).max())
-            for terms in vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)[1]
-            for i, v, g in terms
+            for i, v, g in vertex_observers
         )
         log(
             f"[design] Kalman observer gains: {fixed_L.shape[0]} sets, max |L| "

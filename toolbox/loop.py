@@ -99,14 +99,20 @@ class StochasticPlant:
         out[:, : self.n] = self._terms[key](Z[:, : self.n])[..., 0]
         return out
 
-    def fields_sx(self, x: ca.SX, u: ca.SX, fa: ca.SX, fs: ca.SX, v: ca.SX, n: ca.SX):
-        """``(dx, y, h, o)`` of (1) as CasADi expressions, v and n the standard normal draws."""
+    def fields_sx(self, x: ca.SX, control, fa: ca.SX, fs: ca.SX, v: ca.SX, n: ca.SX):
+        """``(dx, y, h, o)`` of (1) as CasADi expressions, v and n the standard normal draws.
+
+        ``control(y) → u``: the input may depend on the measurement (the
+        baseline's) or not (the observer-based loop's); the model terms are
+        evaluated once either way.
+        """
         sysm = self.system
         keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
         terms = sysm.terms()
         f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
-        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, self.n) * v
         y = c + ca.mtimes(ds, fs) + _column(self.n_std, self.p) * n
+        u = control(y)
+        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, self.n) * v
         return dx, y, h, o
 
     def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
@@ -215,7 +221,7 @@ class ObserverBasedLoop(CompiledFields):
         z, r, fa, fs, v, nn = args
         x, xh, xr = z[:n], z[n : n + N], z[n + N :]
         u = self.schedule.control_sx(xh, xr)
-        dx, y, h, o = self.plant.fields_sx(x, u, fa, fs, v, nn)
+        dx, y, h, o = self.plant.fields_sx(x, lambda _y: u, fa, fs, v, nn)
         zero = ca.SX.zeros(2 * N, 1)
         drift = ca.vertcat(dx, self._observer(xh, u, y), self.reference.derivative_sx(xr, r))
         return ca.Function(
