@@ -101,7 +101,7 @@ def main() -> None:
         return u, xh_next, xr_next
 
     step = k.functions["step"]
-    args_ca = (xh[0], xr[0], y[0], r[0])
+    args_ca = (xh[0], xr[0], y[0], r[0], 0.0)
     c_ns = _c_ns(args.repeats, args.calls)
     py_ns = _per_call(python_step, 2000, args.repeats)
     ca_ns = _per_call(lambda: step(*args_ca), 20_000, args.repeats)

@@ -30,6 +30,14 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
 
 
+def _check_times(schedule, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """Times of the observer check: spread over and around a start-up window, else 0."""
+    if schedule.startup is None:
+        return np.zeros(samples)
+    t0, t1 = schedule.startup
+    return rng.uniform(0.0, t1 + (t1 - t0), samples)
+
+
 def check_kernels(
     c: CController, k: Kernels, fm: FuzzyModel, params: DesignParameters, samples: int, seed: int
 ) -> dict[str, float]:
@@ -49,11 +57,12 @@ def check_kernels(
     U = rng.standard_normal((samples, k.sizes["nu"]))
     Y = xs[:, : k.sizes["ny"]] + rng.standard_normal((samples, k.sizes["ny"]))
     R = 10 * rng.standard_normal((samples, k.sizes["nr"]))
+    T = _check_times(k.schedule, samples, rng)
     refs = {
         "membership": fm.membership(xs),
         "control": k.schedule.control(Xh, Xr),
         "observer_step": Xh
-        + k.dt * observer_drift_reference(fm, params.leaky_faults, k.schedule, Xh, U, Y),
+        + k.dt * observer_drift_reference(fm, params.leaky_faults, k.schedule, Xh, U, Y, T),
         "reference_step": Xr + k.dt * k.reference.derivative(Xr, R),
     }
     worst = dict.fromkeys(refs, 0.0)
@@ -61,7 +70,7 @@ def check_kernels(
         for key, (status, got) in (
             ("membership", c.membership(xs[j])),
             ("control", c.control(Xh[j], Xr[j])),
-            ("observer_step", c.observer_step(Xh[j], U[j], Y[j])),
+            ("observer_step", c.observer_step(Xh[j], U[j], Y[j], T[j])),
             ("reference_step", c.reference_step(Xr[j], R[j])),
         ):
             err = _rel(got, refs[key][j]) if status == 0 else float("inf")

@@ -45,8 +45,10 @@ def _header(name: str, k: Kernels, design_hash: str) -> str:
  * One call of {name}_step is one sample of period {up}_DT, the discretisation
  * of the Python simulator (explicit Euler):
  *   u        = K1(xhat) (xhat - xr)                      controller (14)
- *   xhat    += DT * observer(xhat, u, y)                 fuzzy observer (10)
+ *   xhat    += DT * observer(xhat, u, y, t)              fuzzy observer (10)
  *   xr      += DT * (Ar xr + Br r)                       reference model (12)
+ * with t = steps * DT, the time since init (the observer uses it only to blend
+ * start-up gains into the running ones, when the design has them).
  * The state struct is owned by the caller; nothing is allocated and there is
  * no global state, so any number of controllers may run side by side.
  */
@@ -84,7 +86,7 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
 int {name}_membership(const double x[{up}_NX], double h[{up}_RULES]);
 int {name}_control(const double xhat[{up}_N], const double xr[{up}_N], double u[{up}_NU]);
 int {name}_observer_step(const double xhat[{up}_N], const double u[{up}_NU],
-                         const double y[{up}_NY], double xhat_next[{up}_N]);
+                         const double y[{up}_NY], double t, double xhat_next[{up}_N]);
 int {name}_reference_step(const double xr[{up}_N], const double r[{up}_NR],
                           double xr_next[{up}_N]);
 
@@ -108,7 +110,7 @@ def _source(name: str) -> str:
     up = name.upper()
 
     def fn(signature: str, checks: list[tuple[str, str]], body: str, outs: list[tuple[str, str]]):
-        null = " || ".join(f"!{a}" for a, _ in checks + outs)
+        null = " || ".join(f"!{a}" for a, _ in checks + outs if a[0] != "&")  # &t: a scalar
         fin = "".join(
             f"    if (!all_finite({a}, {n})) return {up}_E_NONFINITE;\n" for a, n in checks
         )
@@ -160,10 +162,12 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
                 double u[{up}_NU])
 {{
     double u_tmp[{up}_NU], xhat_tmp[{up}_N], xr_tmp[{up}_N];
+    double t;
     if (!s || !y || !r || !u) return {up}_E_NULL;
+    t = (double)s->steps * {up}_DT;
     if (!all_finite(y, {up}_NY) || !all_finite(r, {up}_NR)) return {up}_E_NONFINITE;
 """
-        + _call(name, "step", ["s->xhat", "s->xr", "y", "r"], ["u_tmp", "xhat_tmp", "xr_tmp"])
+        + _call(name, "step", ["s->xhat", "s->xr", "y", "r", "&t"], ["u_tmp", "xhat_tmp", "xr_tmp"])
         + f"""    if (!all_finite(u_tmp, {up}_NU) || !all_finite(xhat_tmp, {up}_N)
         || !all_finite(xr_tmp, {up}_N)) return {up}_E_NONFINITE;
     copy(u, u_tmp, {up}_NU);
@@ -188,9 +192,9 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
         ),
         fn(
             f"int {name}_observer_step(const double xhat[{up}_N], const double u[{up}_NU],\n"
-            f"                         const double y[{up}_NY], double xhat_next[{up}_N])",
-            [("xhat", f"{up}_N"), ("u", f"{up}_NU"), ("y", f"{up}_NY")],
-            _call(name, "observer_step", ["xhat", "u", "y"], ["xhat_next_tmp"]),
+            f"                         const double y[{up}_NY], double t, double xhat_next[{up}_N])",
+            [("xhat", f"{up}_N"), ("u", f"{up}_NU"), ("y", f"{up}_NY"), ("&t", "1")],
+            _call(name, "observer_step", ["xhat", "u", "y", "&t"], ["xhat_next_tmp"]),
             [("xhat_next", f"{up}_N")],
         ),
         fn(

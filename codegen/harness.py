@@ -98,11 +98,15 @@ class CController:
         u = np.zeros(self.sizes["nu"])
         return self._f("control")(_ptr(self._in(xhat)), _ptr(self._in(xr)), _ptr(u)), u
 
-    def observer_step(self, xhat, u, y):
-        """``x̂ + Δt·f_obs(x̂, u, y)``."""
+    def observer_step(self, xhat, u, y, t: float = 0.0):
+        """``x̂ + Δt·f_obs(x̂, u, y, t)``."""
         out = np.zeros(self.sizes["n_aug"])
         st = self._f("observer_step")(
-            _ptr(self._in(xhat)), _ptr(self._in(u)), _ptr(self._in(y)), _ptr(out)
+            _ptr(self._in(xhat)),
+            _ptr(self._in(u)),
+            _ptr(self._in(y)),
+            ctypes.c_double(t),
+            _ptr(out),
         )
         return st, out
 

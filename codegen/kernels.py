@@ -4,10 +4,12 @@ One step of the deployment is the Python simulator's Euler step
 (:func:`toolbox.simulate.simulate_sde`), in the same order:
 
 1. ``u_k = K₁(x̂_k)(x̂_k − x̄_{r,k})``                        controller (14)
-2. ``x̂_{k+1} = x̂_k + Δt·f_obs(x̂_k, u_k, y_k)``              observer (10)
+2. ``x̂_{k+1} = x̂_k + Δt·f_obs(x̂_k, u_k, y_k, t_k)``         observer (10), t_k = kΔt
 3. ``x̄_{r,k+1} = x̄_{r,k} + Δt·(Ā_r x̄_{r,k} + B̄_r r_k)``      reference model (12)
 
-with the memberships of (3), premises clamped to the modelling region.
+with the memberships of (3), premises clamped to the modelling region. The
+observer sees t_k only through an optional start-up gain blend
+(:class:`toolbox.gains.GainSchedule`).
 """
 
 from __future__ import annotations
@@ -74,9 +76,10 @@ def build_kernels(doc: dict, fm: FuzzyModel, dt: float, prefix: str) -> Kernels:
     x = ca.SX.sym("x", n)
     xh, xr = ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
     u, y, r = ca.SX.sym("u", m), ca.SX.sym("y", p), ca.SX.sym("r", nr)
+    t = ca.SX.sym("t")
     rhs = observer_function(fm, params.leaky_faults, schedule)
     control = schedule.control_sx(xh, xr)
-    obs_next = xh + dt * rhs(xh, u, y)
+    obs_next = xh + dt * rhs(xh, u, y, t)
     ref_next = xr + dt * (ca.mtimes(ca.DM(ref.A), xr) + ca.mtimes(ca.DM(ref.B), r))
     u_k = control
     step_out = [u_k, ca.substitute(obs_next, u, u_k), ref_next]
@@ -84,13 +87,14 @@ def build_kernels(doc: dict, fm: FuzzyModel, dt: float, prefix: str) -> Kernels:
         "membership": ca.Function(f"{prefix}membership", [x], [fm.membership_sx(x)], ["x"], ["h"]),
         "control": ca.Function(f"{prefix}control", [xh, xr], [control], ["xhat", "xr"], ["u"]),
         "observer_step": ca.Function(
-            f"{prefix}observer_step", [xh, u, y], [obs_next], ["xhat", "u", "y"], ["xhat_next"]
+            f"{prefix}observer_step", [xh, u, y, t], [obs_next], ["xhat", "u", "y", "t"],
+            ["xhat_next"],
         ),
         "reference_step": ca.Function(
             f"{prefix}reference_step", [xr, r], [ref_next], ["xr", "r"], ["xr_next"]
         ),
         "step": ca.Function(
-            f"{prefix}step", [xh, xr, y, r], step_out, ["xhat", "xr", "y", "r"],
+            f"{prefix}step", [xh, xr, y, r, t], step_out, ["xhat", "xr", "y", "r", "t"],
             ["u", "xhat_next", "xr_next"],
         ),
     }  # fmt: skip

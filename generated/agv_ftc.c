@@ -35,10 +35,12 @@ int agv_ftc_step(agv_ftc_state *s, const double y[AGV_FTC_NY], const double r[AG
                 double u[AGV_FTC_NU])
 {
     double u_tmp[AGV_FTC_NU], xhat_tmp[AGV_FTC_N], xr_tmp[AGV_FTC_N];
+    double t;
     if (!s || !y || !r || !u) return AGV_FTC_E_NULL;
+    t = (double)s->steps * AGV_FTC_DT;
     if (!all_finite(y, AGV_FTC_NY) || !all_finite(r, AGV_FTC_NR)) return AGV_FTC_E_NONFINITE;
     {
-        const double *arg[agv_ftc_k_step_SZ_ARG > 0 ? agv_ftc_k_step_SZ_ARG : 1] = {s->xhat, s->xr, y, r};
+        const double *arg[agv_ftc_k_step_SZ_ARG > 0 ? agv_ftc_k_step_SZ_ARG : 1] = {s->xhat, s->xr, y, r, &t};
         double *res[agv_ftc_k_step_SZ_RES > 0 ? agv_ftc_k_step_SZ_RES : 1] = {u_tmp, xhat_tmp, xr_tmp};
         casadi_int iw[agv_ftc_k_step_SZ_IW > 0 ? agv_ftc_k_step_SZ_IW : 1];
         double w[agv_ftc_k_step_SZ_W > 0 ? agv_ftc_k_step_SZ_W : 1];
@@ -89,15 +91,16 @@ int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], do
 }
 
 int agv_ftc_observer_step(const double xhat[AGV_FTC_N], const double u[AGV_FTC_NU],
-                         const double y[AGV_FTC_NY], double xhat_next[AGV_FTC_N])
+                         const double y[AGV_FTC_NY], double t, double xhat_next[AGV_FTC_N])
 {
     double xhat_next_tmp[AGV_FTC_N];
     if (!xhat || !u || !y || !xhat_next) return AGV_FTC_E_NULL;
     if (!all_finite(xhat, AGV_FTC_N)) return AGV_FTC_E_NONFINITE;
     if (!all_finite(u, AGV_FTC_NU)) return AGV_FTC_E_NONFINITE;
     if (!all_finite(y, AGV_FTC_NY)) return AGV_FTC_E_NONFINITE;
+    if (!all_finite(&t, 1)) return AGV_FTC_E_NONFINITE;
     {
-        const double *arg[agv_ftc_k_observer_step_SZ_ARG > 0 ? agv_ftc_k_observer_step_SZ_ARG : 1] = {xhat, u, y};
+        const double *arg[agv_ftc_k_observer_step_SZ_ARG > 0 ? agv_ftc_k_observer_step_SZ_ARG : 1] = {xhat, u, y, &t};
         double *res[agv_ftc_k_observer_step_SZ_RES > 0 ? agv_ftc_k_observer_step_SZ_RES : 1] = {xhat_next_tmp};
         casadi_int iw[agv_ftc_k_observer_step_SZ_IW > 0 ? agv_ftc_k_observer_step_SZ_IW : 1];
         double w[agv_ftc_k_observer_step_SZ_W > 0 ? agv_ftc_k_observer_step_SZ_W : 1];

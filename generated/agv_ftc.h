@@ -6,8 +6,10 @@
  * One call of agv_ftc_step is one sample of period AGV_FTC_DT, the discretisation
  * of the Python simulator (explicit Euler):
  *   u        = K1(xhat) (xhat - xr)                      controller (14)
- *   xhat    += DT * observer(xhat, u, y)                 fuzzy observer (10)
+ *   xhat    += DT * observer(xhat, u, y, t)              fuzzy observer (10)
  *   xr      += DT * (Ar xr + Br r)                       reference model (12)
+ * with t = steps * DT, the time since init (the observer uses it only to blend
+ * start-up gains into the running ones, when the design has them).
  * The state struct is owned by the caller; nothing is allocated and there is
  * no global state, so any number of controllers may run side by side.
  */
@@ -19,7 +21,7 @@
 #define AGV_FTC_NU 2      /* inputs */
 #define AGV_FTC_NY 3      /* measured outputs */
 #define AGV_FTC_NR 6      /* reference inputs */
-#define AGV_FTC_RULES 4   /* fuzzy rules */
+#define AGV_FTC_RULES 18   /* fuzzy rules */
 #define AGV_FTC_DT 0.001  /* sample time (s) */
 
 #define AGV_FTC_OK 0
@@ -45,7 +47,7 @@ int agv_ftc_step(agv_ftc_state *s, const double y[AGV_FTC_NY], const double r[AG
 int agv_ftc_membership(const double x[AGV_FTC_NX], double h[AGV_FTC_RULES]);
 int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], double u[AGV_FTC_NU]);
 int agv_ftc_observer_step(const double xhat[AGV_FTC_N], const double u[AGV_FTC_NU],
-                         const double y[AGV_FTC_NY], double xhat_next[AGV_FTC_N]);
+                         const double y[AGV_FTC_NY], double t, double xhat_next[AGV_FTC_N]);
 int agv_ftc_reference_step(const double xr[AGV_FTC_N], const double r[AGV_FTC_NR],
                           double xr_next[AGV_FTC_N]);
 

@@ -67,7 +67,7 @@ const casadi_int* agv_ftc_k_observer_step_sparsity_in(casadi_int i);
 const casadi_int* agv_ftc_k_observer_step_sparsity_out(casadi_int i);
 int agv_ftc_k_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int agv_ftc_k_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define agv_ftc_k_observer_step_SZ_ARG 3
+#define agv_ftc_k_observer_step_SZ_ARG 4
 #define agv_ftc_k_observer_step_SZ_RES 1
 #define agv_ftc_k_observer_step_SZ_IW 0
 #define agv_ftc_k_observer_step_SZ_W 0
@@ -103,7 +103,7 @@ const casadi_int* agv_ftc_k_step_sparsity_in(casadi_int i);
 const casadi_int* agv_ftc_k_step_sparsity_out(casadi_int i);
 int agv_ftc_k_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int agv_ftc_k_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define agv_ftc_k_step_SZ_ARG 4
+#define agv_ftc_k_step_SZ_ARG 5
 #define agv_ftc_k_step_SZ_RES 3
 #define agv_ftc_k_step_SZ_IW 0
 #define agv_ftc_k_step_SZ_W 0

@@ -150,8 +150,12 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     args = ["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "metrics.json")]
     assert main([*args, "--out", str(report)]) == 0
     text = report.read_text()
-    rho = json.loads(AGV_DESIGN.read_text())["rho"]
-    assert "# Design report: agv" in text and f"| ρ (minimised) | {rho:.4g} (" in text
+    doc = json.loads(AGV_DESIGN.read_text())
+    assert "# Design report: agv" in text and f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}" in text
+    assert (
+        "| observer gains | Kalman, fixed (q_a 0.0001, q_s 0.1); start-up gains (q_s 0.01) "
+        "blended in over [2, 5] s |" in text
+    )
     assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
     assert "| fault treatment | matched, leak [1.0, 0.95], compensation residual" in text
     assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2

@@ -73,6 +73,7 @@ def test_non_finite_input_is_an_error_and_leaves_the_state_unchanged(deployment)
     assert c.membership(np.array([0, 0, np.inf, 15, 0, 0]))[0] == -2
     assert c.control(np.full(12, np.nan), np.zeros(12))[0] == -2
     assert c.observer_step(np.zeros(12), np.array([np.nan, 0]), np.zeros(3))[0] == -2
+    assert c.observer_step(np.zeros(12), np.zeros(2), np.zeros(3), np.inf)[0] == -2
     assert c.reference_step(np.zeros(12), np.full(6, -np.inf))[0] == -2
     null = ctypes.POINTER(ctypes.c_double)()
     assert c.lib.agv_ftc_step(ctypes.byref(s), null, null, null) == -1
@@ -87,6 +88,7 @@ class _CInTheLoop(ObserverBasedLoop):
         X, Xh, Xr = self.split(Z)
         y = self.output(t, X, xi["n"])
         st, s = self.c.new_state(np.zeros(6), np.zeros(6))
+        s.steps = round(t / DT)  # the C observer's clock: t = steps·Δt
         ctypes.memmove(s.xhat, Xh[0].ctypes.data, Xh[0].nbytes)
         ctypes.memmove(s.xr, Xr[0].ctypes.data, Xr[0].nbytes)
         st, u = self.c.step(s, y[0], self.r(t))

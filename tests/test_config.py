@@ -48,13 +48,23 @@ def _toml(tmp_path, text: str) -> Path:
     return path
 
 
-def test_agv_design_file_gives_the_cli_defaults():
-    cfg = load_config(AGV_TOML)
-    assert (cfg.mode, cfg.reduction) == ("operating-points", "simplex")
+def test_agv_design_files():
+    """design_hinf.toml is `spfs design agv --min-rho` (the paper's observer and model); the
+    default design file differs from it in exactly the documented deviations."""
+    hinf = load_config(AGV_TOML.parent / "design_hinf.toml")
+    assert (hinf.mode, hinf.reduction) == ("operating-points", "simplex")
     defaults = DesignParameters(gain_scheduling="scheduled", rho=None)
-    assert cfg.parameters.to_dict() == defaults.to_dict()
-    assert cfg.simulation["runs"] == 50
-    assert cfg.simulation["scenario"] == "toolbox.models.agv_lane_change:double_lane_change"
+    assert hinf.parameters.to_dict() == defaults.to_dict()
+    cfg = load_config(AGV_TOML)
+    assert (cfg.mode, cfg.reduction) == ("sector", "simplex")
+    got, paper = cfg.parameters.to_dict(), hinf.parameters.to_dict()
+    changed = {k for k in got if got[k] != paper[k]}
+    assert changed == {"gain_scheduling", "rho", "observer", "kalman_noise"}
+    assert got["gain_scheduling"] == "common" and got["rho"] == 2e6
+    assert cfg.parameters.noise.startup_window == (2.0, 5.0)
+    for c in (cfg, hinf):
+        assert c.simulation["runs"] == 50
+        assert c.simulation["scenario"] == "toolbox.models.agv_lane_change:double_lane_change"
 
 
 @pytest.mark.parametrize(

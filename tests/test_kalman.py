@@ -13,7 +13,7 @@ from toolbox.design_parameters import DesignParameters
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.fuzzy_model import polynomial_fuzzy_model
 from toolbox.kalman import KalmanNoise, kalman_gains
-from toolbox.vertices import augmented_rules
+from toolbox.vertices import augmented_rules, vertex_conditions
 
 NOISE = {"process": [0.0, 1e-3], "measurement": [1e-3], "q_a": 1e-3, "q_s": 1e-2}
 
@@ -78,3 +78,100 @@ def test_kalman_observer_needs_its_noise_model(tmp_path):
     f.write_text('[observer]\nkind = "kalman"\n')
     with pytest.raises(ConfigError, match="needs kalman_noise"):
         load_config(f)
+
+
+def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
+    """Start-up and running Kalman gains share one certificate, so every blend holds."""
+    from toolbox.design import load_design_json, write_design_json
+    from toolbox.gains import schedule_from_design
+    from toolbox.verification import sampled_check
+
+    noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
+    params = DesignParameters(
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, observer="kalman", kalman_noise=noise
+    )
+    d = design(fm, params, log=lambda *_: None)
+    start, running = (
+        kalman_gains(fm, params.leaky_faults, k, "pdc", np.zeros((1, 0)), None)
+        for k in params.noise.phases
+    )
+    np.testing.assert_array_equal(d.L_start, start)
+    np.testing.assert_array_equal(d.step2.L, running)
+    assert np.abs(start - running).max() > 1e-3 * np.abs(running).max()  # two distinct sets
+    assert d.step2.feasible and d.check.holds and d.startup == (1.0, 2.0)
+    both = d.diagnostics["startup"]["sampled_max_eigenvalue"]
+    assert both["startup"] < 0 and both["running"] < 0
+    per_phase = len(vertex_conditions(fm.n_rules, 1, "pdc")[1])
+    assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
+    # an independent check of a blend that Step II never saw
+    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    blend = 0.3 * start + 0.7 * running
+    from toolbox.design import _weights
+
+    rules = augmented_rules(fm, params.leaky_faults, np.asarray(fm.system.nominal)[None])
+    w = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    check = sampled_check(fm, params.leaky_faults, {"K1": d.step1.K1, "K2": d.step2.K2,
+                                                    "L": blend}, lyap, w, d.rho, {},
+                          samples=2000)  # fmt: skip
+    assert check.holds, check.max_eigenvalue
+    path = write_design_json(d, tmp_path / "design.json")
+    sched = schedule_from_design(load_design_json(path), fm)
+    assert sched.startup == (1.0, 2.0)
+    np.testing.assert_array_equal(sched.L_start, start)
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ({"startup_q_s": 1e-3}, "both startup_q_s and startup_window"),
+        ({"startup_window": [1.0, 2.0]}, "both startup_q_s and startup_window"),
+        ({"startup_q_s": 1e-3, "startup_window": [2.0, 1.0]}, "0 ≤ t0 < t1"),
+        ({"startup_q_s": 1e-3, "startup_window": 2.0}, "lists of numbers"),
+        ({"startup_q_s": -1.0, "startup_window": [1.0, 2.0]}, "finite and ≥ 0"),
+    ],
+)
+def test_startup_gains_need_a_valid_window(extra, match):
+    with pytest.raises(SynthesisError, match=match):
+        DesignParameters(observer="kalman", kalman_noise={**NOISE, **extra})
+
+
+def test_fixed_gains_at_a_prescribed_rho_are_one_feasibility_solve(fm):
+    """A prescribed ρ with fixed gains is solved as feasibility at that ρ; below ρ_min it fails."""
+    from toolbox.errors import InfeasibleDesignError
+
+    base = {"Q_T": [2.0, 1.0], "scheduling_bounds": {}, "observer": "kalman",
+            "kalman_noise": NOISE}  # fmt: skip
+    rho_min = design(fm, DesignParameters(rho=None, **base), log=lambda *_: None).rho
+    log: list[str] = []
+    d = design(fm, DesignParameters(rho=2 * rho_min, **base), log=log.append)
+    assert d.rho == 2 * rho_min and d.step2.feasible and d.check.holds
+    assert sum("Step II (33)-(35)" in line for line in log) == 1
+    assert any(f"feasibility at ρ = {2 * rho_min:.4g}" in line for line in log)
+    with pytest.raises(InfeasibleDesignError, match=r"at ρ = .*a larger ρ, or ρ minimised"):
+        design(fm, DesignParameters(rho=0.5 * rho_min, **base), log=lambda *_: None)
+
+
+def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
+    """When the min-ρ point of fixed gains misses its certificate, Step II is solved again as
+    feasibility at (1 + observer_polish)·ρ, and that point is what the design certifies."""
+    import dataclasses
+
+    import toolbox.design as design_module
+
+    calls = []
+    real = design_module.solve_step2
+
+    def spoiled(*args, **kwargs):
+        r = real(*args, **kwargs)
+        calls.append(args[4])  # rho
+        if args[4] is None:  # the min-ρ solve: pretend its certificate failed
+            r = dataclasses.replace(r, feasible=False)
+        return r
+
+    monkeypatch.setattr(design_module, "solve_step2", spoiled)
+    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, observer="kalman",
+                              kalman_noise=NOISE)  # fmt: skip
+    d = design(fm, params, log=lambda *_: None)
+    first = d.step2.summary["rho_min_uncertified"]
+    assert calls == [None, pytest.approx(1.1 * first)]
+    assert d.rho == pytest.approx(1.1 * first) and d.step2.feasible and d.check.holds

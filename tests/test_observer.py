@@ -6,14 +6,19 @@ import numpy as np
 import pytest
 
 from toolbox.design_parameters import DesignParameters
+from toolbox.errors import SchemaError
 from toolbox.gains import GainSchedule
 from toolbox.observer import observer_drift_reference, observer_function
 from toolbox.verification import sample_points
 from toolbox.vertices import scheduling_corners, scheduling_variables
 
 
-@pytest.mark.parametrize(("model", "mode"), [("agv_points", "scheduled"), ("agv_simplex", "pdc")])
-def test_casadi_observer_matches_the_numpy_reference(model, mode, request):
+@pytest.mark.parametrize(
+    ("model", "mode", "startup"),
+    [("agv_points", "scheduled", False), ("agv_simplex", "pdc", False),
+     ("agv_points", "scheduled", True)],
+)  # fmt: skip
+def test_casadi_observer_matches_the_numpy_reference(model, mode, startup, request):
     fm = request.getfixturevalue(model)
     params = DesignParameters(gain_scheduling=mode)
     variables = scheduling_variables(fm)
@@ -21,14 +26,43 @@ def test_casadi_observer_matches_the_numpy_reference(model, mode, request):
     n_gain = corners.shape[0] if mode == "scheduled" else fm.n_rules
     N, m, p = 12, 2, 3
     rng = np.random.default_rng(3)
+    extra = (100 * rng.standard_normal((n_gain, N, p)), (1.0, 3.0)) if startup else ()
     sched = GainSchedule(
         mode, rng.standard_normal((n_gain, m, N)), rng.standard_normal((n_gain, m, N)),
-        100 * rng.standard_normal((n_gain, N, p)), fm, variables, corners,
+        100 * rng.standard_normal((n_gain, N, p)), fm, variables, corners, *extra,
     )  # fmt: skip
     xs = sample_points(fm, params.scheduling_bounds, 2000, rng)
     Xh = np.hstack([xs, rng.standard_normal((2000, N - 6))])
     U, Y = rng.standard_normal((2000, m)), 10 * rng.standard_normal((2000, p))
-    ref = observer_drift_reference(fm, params.leaky_faults, sched, Xh, U, Y)
+    T = rng.uniform(0.0, 4.0, 2000)  # before, inside and after the start-up window
+    ref = observer_drift_reference(fm, params.leaky_faults, sched, Xh, U, Y, T)
     fn = observer_function(fm, params.leaky_faults, sched)
-    got = np.asarray(fn(Xh.T, U.T, Y.T)).T
+    got = np.asarray(fn(Xh.T, U.T, Y.T, T[None, :])).T
     assert np.max(np.abs(got - ref) / (1 + np.abs(ref))) < 1e-12
+
+
+def test_startup_gain_blends_from_the_startup_to_the_running_gains(agv_points):
+    """L(t) = L_start before t₀, L after t₁, the quintic blend in between."""
+    rng = np.random.default_rng(0)
+    N, m, p = 12, 2, 3
+    L, L0 = rng.standard_normal((2, 1, N, p))
+    sched = GainSchedule("common", np.zeros((1, m, N)), np.zeros((1, m, N)), L, agv_points,
+                         L_start=L0, startup=(2.0, 5.0))  # fmt: skip
+    x = np.zeros((1, 6))
+    np.testing.assert_array_equal(sched.observer_gain(x, 1.0)[0], L0[0])
+    np.testing.assert_array_equal(sched.observer_gain(x, 5.0)[0], L[0])
+    mid = sched.observer_gain(x, 3.5)[0]  # s = 1/2: σ = 1/2
+    np.testing.assert_allclose(mid, 0.5 * (L[0] + L0[0]), rtol=0, atol=1e-15)
+    plain = GainSchedule("common", np.zeros((1, m, N)), np.zeros((1, m, N)), L, agv_points)
+    np.testing.assert_array_equal(plain.observer_gain(x, 0.0)[0], L[0])
+
+
+def test_startup_gains_are_checked_for_consistency(agv_points):
+    z = np.zeros((1, 2, 12))
+    L = np.zeros((1, 12, 3))
+    with pytest.raises(SchemaError, match="both or neither"):
+        GainSchedule("common", z, z, L, agv_points, L_start=L)
+    with pytest.raises(SchemaError, match="must match"):
+        GainSchedule("common", z, z, L, agv_points, L_start=np.zeros((2, 12, 3)), startup=(0, 1))
+    with pytest.raises(SchemaError, match="t₀ < t₁"):
+        GainSchedule("common", z, z, L, agv_points, L_start=L, startup=(3.0, 1.0))

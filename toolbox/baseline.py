@@ -147,12 +147,12 @@ class OutputFeedbackLoop(CompiledFields):
         self.compiled = self._init_fields(self.compiled)
 
     def fields_function(self):
-        """``(z, r, f_a, f_s, v, n) → (drift, h, o)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
+        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
         import casadi as ca
 
         n, nr = self.n, self.reference.A.shape[0]
         args = self.plant.symbols(n + nr, self.reference.B.shape[1])
-        z, r, fa, fs, v, nn = args
+        z, r, fa, fs, v, nn, _t = args
         x, xr = z[:n], z[n:]
         measured = list(self.measured)
 

@@ -14,7 +14,8 @@ key is optional and defaults to :class:`toolbox.design_parameters.DesignParamete
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
                   feedforward, step1_decay, lyapunov_degree, basis_degree, observer_polish,
                   verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
-    [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s
+    [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
+                  startup_q_s, startup_window = [t0, t1] (start-up gains)
     [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
                   [simulation.settings] keyword arguments of the scenario function
 
@@ -72,6 +73,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "measurement": (list,),
         "q_a": _NUMBER,
         "q_s": _NUMBER,
+        "startup_q_s": _NUMBER,
+        "startup_window": (list,),
     },
     "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,)},
 }

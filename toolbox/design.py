@@ -11,7 +11,7 @@ and returns a :class:`Design`. :func:`write_design_json` and
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -113,6 +113,8 @@ class Design:
     step2: Step2Result
     check: SampledCheck
     timings: dict = field(default_factory=dict)
+    L_start: np.ndarray | None = None
+    startup: tuple[float, float] | None = None
 
     @property
     def rho(self) -> float:
@@ -253,23 +255,11 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
     t = time.perf_counter()
-    fixed_L = None
+    fixed_L, L_start, startup = None, None, None
     if params.observer == "kalman":
-        fixed_L = kalman_gains(fm, faults, params.noise, params.gain_scheduling, corners, points)
-        vertex_observers = {
-            t
-            for terms in vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)[1]
-            for t in terms
-        }
-        poles = max(
-            float(np.abs(np.linalg.eigvals(rules.A[i, v] - fixed_L[g] @ rules.C[i, v])).max())
-            for i, v, g in vertex_observers
-        )
-        log(
-            f"[design] Kalman observer gains: {fixed_L.shape[0]} sets, max |L| "
-            f"{np.abs(fixed_L).max():.3g}, fastest vertex-observer pole {poles:.3g} s⁻¹; Step II "
-            "certifies ρ for them"
-        )
+        fixed_L = _kalman_phases(fm, faults, params, rules, corners, points, log)
+        if fixed_L.shape[0] > 1:
+            L_start, startup = fixed_L[0], params.noise.startup_window
     s2 = _step2_over_scales(rules, s1, weights, params, log, fixed_L)
     if (
         params.observer_polish is not None and params.observer_disk is None and fixed_L is None
@@ -300,12 +290,20 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t = time.perf_counter()
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
     lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
-    gains = {"K1": s1.K1, "K2": s2.K2, "L": s2.L}
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, variables, corners)
-    check = sampled_check(
-        fm, faults, gains, lyap, weights, s2.rho, params.scheduling_bounds,
-        samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
-    )  # fmt: skip
+    phases = [s2.L] if L_start is None else [L_start, s2.L]
+    checks = [_check(fm, faults, params, s1.K1, s2.K2, L, lyap, weights, s2.rho, schedule)
+              for L in phases]  # fmt: skip
+    check = next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
+    if L_start is not None:
+        diag["startup"] = {
+            "window_s": list(startup),
+            "sampled_max_eigenvalue": {"startup": checks[0].max_eigenvalue,
+                                       "running": checks[1].max_eigenvalue},
+            "observer_poles": observer_pole_report(fm, faults, replace(schedule, L=L_start),
+                                                   params.scheduling_bounds, params.observer_disk,
+                                                   seed=params.seed),
+        }  # fmt: skip
     diag["observer_poles"] = observer_pole_report(
         fm, faults, schedule, params.scheduling_bounds, params.observer_disk, seed=params.seed
     )
@@ -322,7 +320,65 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         )
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(variables), "corners": corners.tolist()}
-    return Design(params, sysm.hash(), fm, scheduling, diag, s1, s2, check, times)
+    return Design(params, sysm.hash(), fm, scheduling, diag, s1, s2, check, times, L_start,
+                  startup)  # fmt: skip
+
+
+def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> Step2Result:
+    """Fixed observer gains whose min-ρ point is not certified: solve again at a ρ above it.
+
+    At the min-ρ optimum the vertex inequalities are active, and with ρ ~ 10⁶
+    the solver's round-off can leave a clique Gram slightly indefinite. A
+    feasibility problem at ``(1 + observer_polish)·ρ`` (or 10% above) is solved
+    to an interior point, whose certificate has slack.
+    """
+    rho = (1.0 + (params.observer_polish or 0.1)) * first.rho
+    cert = first.summary["certificate"]
+    log(
+        f"[design]   min-ρ point (ρ = {first.rho:.4g}) not certified (min Gram λ "
+        f"{cert['min_lambda']:.2e}); feasibility at ρ = {rho:.4g} ..."
+    )
+    r = solve_step2(
+        rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
+        feedforward=params.feedforward, fixed_L=fixed_L,
+    )  # fmt: skip
+    r.summary["rho_min_uncertified"] = first.rho
+    return r
+
+
+def _check(fm, faults, params, K1, K2, L, lyap, weights, rho, schedule) -> SampledCheck:
+    """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
+    cover every start-up blend)."""
+    return sampled_check(
+        fm, faults, {"K1": K1, "K2": K2, "L": L}, lyap, weights, rho, params.scheduling_bounds,
+        samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
+    )  # fmt: skip
+
+
+def _kalman_phases(fm, faults, params: DesignParameters, rules, corners, points, log) -> np.ndarray:
+    """Kalman observer gains of each phase (S, G, N, p): [start-up,] running."""
+    phases = np.stack([
+        kalman_gains(fm, faults, noise, params.gain_scheduling, corners, points)
+        for noise in params.noise.phases
+    ])  # fmt: skip
+    _n, conditions = vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)
+    vertex_observers = {t for terms in conditions for t in terms}
+    for k, L in enumerate(phases):
+        poles = max(
+            float(np.abs(np.linalg.eigvals(rules.A[i, v] - L[g] @ rules.C[i, v])).max())
+            for i, v, g in vertex_observers
+        )
+        name = "start-up" if k < len(phases) - 1 else "running"
+        log(
+            f"[design] Kalman observer gains ({name}): {L.shape[0]} sets, max |L| "
+            f"{np.abs(L).max():.3g}, fastest vertex-observer pole {poles:.3g} s⁻¹"
+        )
+    if len(phases) > 1:
+        t0, t1 = params.noise.startup_window
+        log(f"[design]   start-up gains blend into the running ones over [{t0:g}, {t1:g}] s")
+    log("[design]   Step II certifies ρ for " + ("both sets with one Lyapunov function"
+                                                  if len(phases) > 1 else "them"))  # fmt: skip
+    return phases
 
 
 def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
@@ -362,18 +418,28 @@ def _step2_over_scales(
     checked against ρ_min, and one pass gives both the answer and, when it
     fails, the smallest feasible ρ. The search stops at the first scale whose
     ρ_min meets a prescribed ρ.
+
+    With fixed observer gains and a prescribed ρ, each scale is one
+    feasibility problem at that ρ instead: with ρ ~ 10⁶ the min-ρ point can
+    miss its certificate by round-off (:func:`_certify_fixed_gains`), and one
+    solve at a ρ with slack halves the time.
     """
     best: Step2Result | None = None
+    direct = fixed_L is not None and params.rho is not None
     for c in params.scales:
-        log(f"[design] Step II (33)-(35) at c = {c:g} ...")
+        log(f"[design] Step II (33)-(35) at c = {c:g}"
+            + (f", feasibility at ρ = {params.rho:.4g} ..." if direct else " ..."))  # fmt: skip
         r = solve_step2(
-            rules, s1, weights, c, None, params.gain_scheduling, params.margin,
-            params.backend_step2, observer_disk=params.observer_disk,
+            rules, s1, weights, c, params.rho if direct else None, params.gain_scheduling,
+            params.margin, params.backend_step2, observer_disk=params.observer_disk,
             feedforward=params.feedforward, fixed_L=fixed_L,
         )  # fmt: skip
         cert = r.summary.get("certificate")
+        if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):
+            r = _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, r)
+            cert = r.summary.get("certificate")
         if r.feasible:
-            state = f"ρ_min = {r.rho:.4g}"
+            state = f"ρ = {r.rho:.4g} certified" if direct else f"ρ_min = {r.rho:.4g}"
         elif cert:  # solved, but the certificate does not hold
             state = (
                 f"not certified (ρ = {r.rho:.4g}, min Gram λ {cert['min_lambda']:.2e}, max residual "
@@ -395,9 +461,12 @@ def _step2_over_scales(
             hints.append("smaller fault priors q_a, q_s (slower Kalman gains)")
         if params.gain_scheduling != "common":
             hints.append("common gains")
+        where = f"at ρ = {params.rho:g}" if direct else "for any ρ"
+        if direct:
+            hints.insert(0, "a larger ρ, or ρ minimised (--min-rho)")
         raise InfeasibleDesignError(
             f"Step II has no certified solution at any scale c in {list(params.scales)}, "
-            f"for any ρ (the log above gives each solve's certificate). Try {', '.join(hints)}.",
+            f"{where} (the log above gives each solve's certificate). Try {', '.join(hints)}.",
             step="II",
         )
     if params.rho is not None and best.rho > params.rho:
@@ -448,6 +517,8 @@ def design_document(
             "K1": d.step1.K1.tolist(),
             "K2": d.step2.K2.tolist(),
             "L": d.step2.L.tolist(),
+            "L_start": None if d.L_start is None else d.L_start.tolist(),
+            "startup": None if d.startup is None else list(d.startup),
         },
         "lyapunov": {
             "P2": d.step1.P2.tolist(),
@@ -498,6 +569,19 @@ def load_design_json(path: str | Path) -> dict[str, Any]:
         raise SchemaError(f"{path}: K1 and K2 must both have shape (rules, m, N)")
     if gains["L"].ndim != 3 or gains["L"].shape[:2] != (gains["K1"].shape[0], gains["K1"].shape[2]):
         raise SchemaError(f"{path}: L must have shape (rules, N, p) matching K1")
+    start, window = data["gains"].get("L_start"), data["gains"].get("startup")
+    if (start is None) != (window is None):
+        raise SchemaError(
+            f"{path}: gains.L_start and gains.startup come together (both or neither)"
+        )
+    if start is not None:
+        gains["L_start"] = np.asarray(start, dtype=float)
+        if gains["L_start"].shape != gains["L"].shape:
+            raise SchemaError(f"{path}: gains.L_start must have the shape of L {gains['L'].shape}")
+        if len(window) != 2 or not 0 <= float(window[0]) < float(window[1]):
+            raise SchemaError(
+                f"{path}: gains.startup must be [t0, t1] with 0 ≤ t0 < t1, got {window}"
+            )
     if not data["verification"].get("holds"):
         raise SchemaError(f"{path}: the design's sampled verification does not hold")
     if data["gains"].get("mode") not in ("common", "pdc", "scheduled"):

@@ -97,8 +97,9 @@ class DesignParameters:
         from :attr:`kalman_noise` (:mod:`toolbox.kalman`), fixed, with ρ
         certified for them by Step II (a deviation; docs/simulation.md).
     kalman_noise : dict or None
-        ``process`` (n intensities), ``measurement`` (p), ``q_a``, ``q_s``
-        (:class:`toolbox.kalman.KalmanNoise`); needed for ``"kalman"``.
+        ``process`` (n intensities), ``measurement`` (p), ``q_a``, ``q_s`` and
+        optionally ``startup_q_s``, ``startup_window`` (start-up gains;
+        :class:`toolbox.kalman.KalmanNoise`); needed for ``"kalman"``.
     feedforward : bool
         Let Step II choose the feedforward gain K_{j,2} of (14). Default False:
         ``K₂ = 0`` and ``u = K₁(x̂)(x̂ − x̄_r)``; a free K₂ acts on x̄_r itself, which
@@ -213,14 +214,19 @@ class DesignParameters:
         from .kalman import KalmanNoise
 
         k = self.kalman_noise or {}
-        extra = {key: float(k[key]) for key in ("q_a", "q_s") if key in k}
-        unknown = set(k) - {"process", "measurement", "q_a", "q_s"}
+        unknown = set(k) - {"process", "measurement", "q_a", "q_s", "startup_q_s", "startup_window"}
         if unknown:
             raise SynthesisError(f"unknown kalman_noise key(s) {sorted(unknown)}")
-        return KalmanNoise(
-            tuple(float(v) for v in k["process"]), tuple(float(v) for v in k["measurement"]),
-            **extra,
-        )  # fmt: skip
+        try:
+            extra = {key: float(k[key]) for key in ("q_a", "q_s", "startup_q_s") if key in k}
+            lists = {key: tuple(float(v) for v in k[key]) for key in
+                     ("process", "measurement", "startup_window") if key in k}  # fmt: skip
+        except (TypeError, ValueError) as exc:
+            raise SynthesisError(
+                f"kalman_noise: q_a, q_s, startup_q_s must be numbers and process, measurement, "
+                f"startup_window lists of numbers ({exc})"
+            ) from exc
+        return KalmanNoise(**lists, **extra)
 
     @property
     def matched(self) -> bool:

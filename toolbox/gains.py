@@ -7,6 +7,13 @@ are polynomials in the scheduling states; for ``"common"`` a single 1.
 So ``K₁(x̂) = Σ_g ω_g(x̂) K_{g,1}`` and the controller (14) is
 ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂) x̄_r``. Both numpy (batched) and CasADi forms
 are given; the CasADi form is what the code generator emits.
+
+An optional start-up observer gain ``L_start`` (Kalman observers,
+:mod:`toolbox.kalman`) is blended into the running gain over a time window
+``[t₀, t₁]``: ``L(t, x̂) = (1 − σ(t)) L_start(x̂) + σ(t) L(x̂)`` with σ the
+quintic :func:`toolbox.scenario.smooth_step`. Both gain sets are certified
+with the same Lyapunov function (:func:`toolbox.step2.solve_step2`), and Γ is
+affine in L, so every blend is certified too.
 """
 
 from __future__ import annotations
@@ -16,7 +23,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .errors import SchemaError
 from .fuzzy_model import FuzzyModel
+from .scenario import smooth_step
 from .vertices import corner_weights
 
 __all__ = ["GainSchedule", "schedule_from_design"]
@@ -36,6 +45,10 @@ class GainSchedule:
         Scheduling variables (``"scheduled"``).
     corners : ndarray (G, q)
         Scheduling corners (``"scheduled"``).
+    L_start : ndarray (G, N, p) or None
+        Start-up observer gains, blended into ``L`` over ``startup``.
+    startup : (float, float) or None
+        The blend window ``[t₀, t₁]`` (s): ``L_start`` before t₀, ``L`` after t₁.
     """
 
     mode: str
@@ -45,6 +58,51 @@ class GainSchedule:
     fm: FuzzyModel
     variables: tuple[str, ...] = ()
     corners: np.ndarray | None = None
+    L_start: np.ndarray | None = None
+    startup: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.L_start is None) != (self.startup is None):
+            raise SchemaError("gains: L_start and startup come together (both or neither)")
+        if self.L_start is not None and np.shape(self.L_start) != np.shape(self.L):
+            raise SchemaError(
+                f"gains: L_start has shape {np.shape(self.L_start)}, L {np.shape(self.L)}; they must match"
+            )
+        if self.startup is not None and not (0.0 <= self.startup[0] < self.startup[1]):
+            raise SchemaError(f"gains: startup window {self.startup} must be 0 ≤ t₀ < t₁ (s)")
+
+    def startup_weight(self, t):
+        """σ(t): 0 on the start-up gains, 1 on the running gains (1 without a start-up).
+
+        ``t`` is a float, an array or a CasADi SX scalar.
+        """
+        if self.startup is None:
+            return 1.0
+        t0, t1 = self.startup
+        if isinstance(t, ca.SX):
+            s = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
+            return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+        return smooth_step(t, t0, t1)
+
+    def observer_gain(
+        self, xs: np.ndarray, t: float | np.ndarray, h: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``L(t, x̂)`` of (10) at the plant-state rows of ``xs`` → (S, N, p); t scalar or (S,)."""
+        w = self.weights(xs, h)
+        L = np.einsum("sg,g...->s...", w, self.L)
+        if self.startup is None:
+            return L
+        sigma = np.broadcast_to(self.startup_weight(t), (w.shape[0],))[:, None, None]
+        return sigma * L + (1.0 - sigma) * np.einsum("sg,g...->s...", w, self.L_start)
+
+    def observer_gain_sx(self, x: ca.SX, t: ca.SX) -> ca.SX:
+        """``L(t, x̂)`` as a CasADi matrix of the plant states of x̂ and the time t."""
+        w = self.weights_sx(x)
+        L = _blend_sx(w, self.L)
+        if self.startup is None:
+            return L
+        sigma = self.startup_weight(t)
+        return sigma * L + (1 - sigma) * _blend_sx(w, self.L_start)
 
     def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
         """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships."""
@@ -91,15 +149,12 @@ class GainSchedule:
     def control_sx(self, xhat: ca.SX, xr: ca.SX) -> ca.SX:
         """Controller (14) as a CasADi expression of x̂ (N) and x̄_r (N)."""
         w = self.weights_sx(xhat[: self.fm.system.n_states])
-        K1 = sum(
-            (w[g] * ca.DM(self.K1[g]) for g in range(self.K1.shape[0])),
-            ca.SX.zeros(*self.K1.shape[1:]),
-        )
-        K2 = sum(
-            (w[g] * ca.DM(self.K2[g]) for g in range(self.K2.shape[0])),
-            ca.SX.zeros(*self.K2.shape[1:]),
-        )
-        return ca.mtimes(K1, xhat - xr) + ca.mtimes(K2, xr)
+        return ca.mtimes(_blend_sx(w, self.K1), xhat - xr) + ca.mtimes(_blend_sx(w, self.K2), xr)
+
+
+def _blend_sx(w: ca.SX, mats: np.ndarray) -> ca.SX:
+    """``Σ_g w_g M_g`` as a CasADi matrix."""
+    return sum((w[g] * ca.DM(mats[g]) for g in range(mats.shape[0])), ca.SX.zeros(*mats.shape[1:]))
 
 
 def schedule_from_design(doc: dict, fm: FuzzyModel) -> GainSchedule:
@@ -114,6 +169,7 @@ def schedule_from_design(doc: dict, fm: FuzzyModel) -> GainSchedule:
     """
     g = doc["gains"]
     sched = doc["scheduling"]
+    start = g.get("L_start")
     return GainSchedule(
         g["mode"],
         np.asarray(g["K1"]),
@@ -122,4 +178,6 @@ def schedule_from_design(doc: dict, fm: FuzzyModel) -> GainSchedule:
         fm,
         tuple(sched["variables"]),
         np.asarray(sched["corners"], dtype=float),
+        None if start is None else np.asarray(start, dtype=float),
+        None if g.get("startup") is None else tuple(float(v) for v in g["startup"]),
     )

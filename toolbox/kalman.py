@@ -9,6 +9,14 @@ jump intensities, the stated process and measurement noise intensities, and
 random-walk intensities ``q_a``, ``q_s`` for the fault-model errors. Step II
 then certifies ρ for these fixed gains (:func:`toolbox.step2.solve_step2`,
 ``fixed_L``); nothing about the H∞ guarantee is assumed.
+
+A stationary filter assumes it has converged: with a fast sensor-fault prior
+it reads a large initial estimation error as a sensor fault (on the AGV a
+1-m lateral offset drives the loop out of its region in 0.04 s). Optional
+start-up gains, from a slower prior ``startup_q_s``, run first and are
+blended into the running gains over ``startup_window``
+(:class:`toolbox.gains.GainSchedule`); Step II certifies both sets with one
+Lyapunov function, which certifies every blend.
 """
 
 from __future__ import annotations
@@ -40,17 +48,41 @@ class KalmanNoise:
     q_a, q_s : float
         Intensities of the actuator and sensor fault-model errors (on every
         sample of the fault chains).
+    startup_q_s : float or None
+        Sensor-fault intensity of the start-up gains (None: no start-up gains).
+    startup_window : (float, float) or None
+        Blend window ``[t₀, t₁]`` (s) from the start-up to the running gains.
     """
 
     process: tuple[float, ...]
     measurement: tuple[float, ...]
     q_a: float = 1e-4
     q_s: float = 1e-2
+    startup_q_s: float | None = None
+    startup_window: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         values = [*self.process, *self.measurement, self.q_a, self.q_s]
+        if self.startup_q_s is not None:
+            values.append(self.startup_q_s)
         if not all(np.isfinite(v) and v >= 0 for v in values):
             raise SynthesisError(f"Kalman noise intensities must be finite and ≥ 0, got {self}")
+        if (self.startup_q_s is None) != (self.startup_window is None):
+            raise SynthesisError(
+                "Kalman start-up gains need both startup_q_s and startup_window = [t0, t1] (s); "
+                f"got startup_q_s = {self.startup_q_s}, startup_window = {self.startup_window}"
+            )
+        w = self.startup_window
+        if w is not None and not (len(w) == 2 and np.all(np.isfinite(w)) and 0 <= w[0] < w[1]):
+            raise SynthesisError(f"startup_window must be [t0, t1] with 0 ≤ t0 < t1 (s), got {w}")
+
+    @property
+    def phases(self) -> list[KalmanNoise]:
+        """The noise of each gain phase: ``[start-up, running]``, or ``[running]``."""
+        if self.startup_q_s is None:
+            return [self]
+        start = KalmanNoise(self.process, self.measurement, self.q_a, self.startup_q_s)
+        return [start, KalmanNoise(self.process, self.measurement, self.q_a, self.q_s)]
 
 
 def _points(fm: FuzzyModel, mode: str, corners: np.ndarray, corner_states: np.ndarray):

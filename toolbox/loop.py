@@ -35,7 +35,7 @@ from .reference import ReferenceModel
 
 __all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant"]
 
-_PER_PATH = (True, False, False, False, True, True)  # z, r, f_a, f_s, v, n
+_PER_PATH = (True, False, False, False, True, True, False)  # z, r, f_a, f_s, v, n, t
 
 
 def _column(std, k: int) -> ca.DM:
@@ -116,7 +116,7 @@ class StochasticPlant:
         return dx, y, h, o
 
     def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
-        """Inputs ``z, r, f_a, f_s, v, n`` of a stacked loop's fields function."""
+        """Inputs ``z, r, f_a, f_s, v, n, t`` of a stacked loop's fields function."""
         sysm = self.system
         return (
             ca.SX.sym("z", width),
@@ -125,6 +125,7 @@ class StochasticPlant:
             ca.SX.sym("f_s", sysm.n_sensor_faults),
             ca.SX.sym("v", self.n),
             ca.SX.sym("n", self.p),
+            ca.SX.sym("t"),
         )
 
 
@@ -132,7 +133,7 @@ class CompiledFields:
     """Mixin: a stacked loop's drift, Wiener and Poisson terms through one compiled function.
 
     The loop provides ``plant``, ``r`` and ``fields_function()`` with inputs
-    ``(z, r, f_a, f_s, v, n)`` and outputs ``(drift, h, o)``. ``drift``
+    ``(z, r, f_a, f_s, v, n, t)`` and outputs ``(drift, h, o)``. ``drift``
     computes all three at once and keeps h and o for the simulator's next
     two calls at the same state array.
     """
@@ -151,7 +152,7 @@ class CompiledFields:
 
     def _compiled_drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         shared = (self.r(t), self.plant.f_a(t), self.plant.f_s(t))
-        F, H, O = self._batch(Z, *shared, xi["v"], xi["n"])  # noqa: E741
+        F, H, O = self._batch(Z, *shared, xi["v"], xi["n"], np.array([t]))  # noqa: E741
         self._cache = (Z, H, O)
         return F
 
@@ -211,19 +212,19 @@ class ObserverBasedLoop(CompiledFields):
         self.compiled = self._init_fields(self.compiled)
 
     def fields_function(self) -> ca.Function:
-        """``(z, r, f_a, f_s, v, n) → (drift, h, o)`` of the stacked loop, one CasADi function.
+        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of the stacked loop, one CasADi function.
 
         The same expressions as :meth:`drift`, :meth:`diffusion` and
         :meth:`jump`, for one path, with the noise draws v, n of the step.
         """
         n, N = self.n, self.N
         args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
-        z, r, fa, fs, v, nn = args
+        z, r, fa, fs, v, nn, t = args
         x, xh, xr = z[:n], z[n : n + N], z[n + N :]
         u = self.schedule.control_sx(xh, xr)
         dx, y, h, o = self.plant.fields_sx(x, lambda _y: u, fa, fs, v, nn)
         zero = ca.SX.zeros(2 * N, 1)
-        drift = ca.vertcat(dx, self._observer(xh, u, y), self.reference.derivative_sx(xr, r))
+        drift = ca.vertcat(dx, self._observer(xh, u, y, t), self.reference.derivative_sx(xr, r))
         return ca.Function(
             "loop_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
         )
@@ -247,9 +248,11 @@ class ObserverBasedLoop(CompiledFields):
         """Controller (14)."""
         return self.schedule.control(Xh, Xr)
 
-    def observer_drift(self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def observer_drift(
+        self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray, t: float = 0.0
+    ) -> np.ndarray:
         """Right-hand side of the observer (10) for rows of x̂ (:func:`toolbox.observer.observer_function`)."""
-        return np.asarray(self._observer(Xh.T, u.T, y.T)).T
+        return np.asarray(self._observer(Xh.T, u.T, y.T, t)).T
 
     # -- the simulator's callbacks -------------------------------------------------------
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
@@ -260,7 +263,7 @@ class ObserverBasedLoop(CompiledFields):
         u = self.control(Xh, Xr)
         dx = self.plant.drift(t, X, u, xi["v"])
         y = self.output(t, X, xi["n"])
-        dxh = self.observer_drift(Xh, u, y)
+        dxh = self.observer_drift(Xh, u, y, t)
         dxr = self.reference.derivative(
             Xr, np.broadcast_to(self.r(t), (Z.shape[0], self.reference.B.shape[1]))
         )

@@ -1,11 +1,12 @@
 """The polynomial fuzzy observer (10) as one CasADi function.
 
-``dx̂ = Σ_i h_i(x̂)[Ā_i(x̂)x̂ + B̄_i(x̂)u] + L(x̂)(y − Σ_i h_i(x̂)C̄_i(x̂)x̂)``
+``dx̂ = Σ_i h_i(x̂)[Ā_i(x̂)x̂ + B̄_i(x̂)u] + L(t, x̂)(y − Σ_i h_i(x̂)C̄_i(x̂)x̂)``
 
 with the augmented matrices (8) built symbolically (:func:`augmented_sx`),
 the memberships of the premise states of x̂ clamped to the modelling region
 (:meth:`toolbox.fuzzy_model.FuzzyModel.membership_sx`) and the observer gain
-``L(x̂) = Σ_g ω_g(x̂)L_g`` (:meth:`toolbox.gains.GainSchedule.weights_sx`). The
+``L(x̂) = Σ_g ω_g(x̂)L_g`` (:meth:`toolbox.gains.GainSchedule.observer_gain_sx`;
+it depends on t only through an optional start-up blend). The
 same expression drives the simulator (batched over paths) and the C code
 generator.
 """
@@ -56,7 +57,7 @@ def augmented_sx(fm: FuzzyModel, faults: FaultModelSpec, i: int, x: ca.SX):
 def observer_function(
     fm: FuzzyModel, faults: FaultModelSpec, schedule: GainSchedule
 ) -> ca.Function:
-    """``observer(x̂, u, y) → dx̂/dt`` of (10), a CasADi function (SX, no loops in its graph).
+    """``observer(x̂, u, y, t) → dx̂/dt`` of (10), a CasADi function (SX, no loops in its graph).
 
     Parameters
     ----------
@@ -64,7 +65,7 @@ def observer_function(
     faults : FaultModelSpec
         The smoothed fault models of the design (with its leak).
     schedule : GainSchedule
-        Supplies ``L(x̂)``.
+        Supplies ``L(t, x̂)``.
     """
     sysm = fm.system
     n = sysm.n_states
@@ -72,6 +73,7 @@ def observer_function(
     xh = ca.SX.sym("xhat", N)
     u = ca.SX.sym("u", sysm.n_inputs)
     y = ca.SX.sym("y", sysm.n_outputs)
+    t = ca.SX.sym("t")
     xs = xh[:n]
     h = fm.membership_sx(xs)
     drift = ca.SX.zeros(N, 1)
@@ -80,18 +82,21 @@ def observer_function(
         A, B, C = augmented_sx(fm, faults, i, xs)
         drift += h[i] * (ca.mtimes(A, xh) + ca.mtimes(B, u))
         yhat += h[i] * ca.mtimes(C, xh)
-    w = schedule.weights_sx(xs)
-    L = sum(
-        (w[g] * ca.DM(schedule.L[g]) for g in range(schedule.L.shape[0])),
-        ca.SX.zeros(N, sysm.n_outputs),
-    )
+    L = schedule.observer_gain_sx(xs, t)
     return ca.Function(
-        "observer", [xh, u, y], [drift + ca.mtimes(L, y - yhat)], ["xhat", "u", "y"], ["dxhat"]
-    )
+        "observer", [xh, u, y, t], [drift + ca.mtimes(L, y - yhat)], ["xhat", "u", "y", "t"],
+        ["dxhat"],
+    )  # fmt: skip
 
 
 def observer_drift_reference(
-    fm: FuzzyModel, faults: FaultModelSpec, schedule: GainSchedule, Xh, u, y
+    fm: FuzzyModel,
+    faults: FaultModelSpec,
+    schedule: GainSchedule,
+    Xh,
+    u,
+    y,
+    t: float | np.ndarray = 0.0,
 ) -> np.ndarray:
     """The observer (10) in plain numpy, batched over rows: the reference for the CasADi form.
 
@@ -106,7 +111,7 @@ def observer_drift_reference(
     A = np.einsum("pl,lpij->pij", h, rules.A)
     B = np.einsum("pl,lpij->pij", h, rules.B)
     C = np.einsum("pl,lpij->pij", h, rules.C)
-    L = schedule.blended(xs)["L"]
+    L = schedule.observer_gain(xs, t)
     yhat = np.einsum("pij,pj->pi", C, Xh)
     return (
         np.einsum("pij,pj->pi", A, Xh)

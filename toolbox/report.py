@@ -14,6 +14,20 @@ def _fmt(entry) -> str:
     return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
 
 
+def _observer(params: dict, gains: dict) -> str:
+    """The observer line: Step II's gains, or Kalman gains with their priors and start-up."""
+    if params.get("observer", "hinf") != "kalman":
+        return "decisions of Step II (the paper's)"
+    k = params.get("kalman_noise") or {}
+    text = f"Kalman, fixed (q_a {k.get('q_a', 1e-4):g}, q_s {k.get('q_s', 1e-2):g})"
+    if gains.get("startup") is not None:
+        t0, t1 = gains["startup"]
+        text += (
+            f"; start-up gains (q_s {k.get('startup_q_s'):g}) blended in over [{t0:g}, {t1:g}] s"
+        )
+    return text
+
+
 def _treatment(params: dict, ver: dict) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
@@ -82,8 +96,10 @@ def design_report(doc: dict, metrics: dict | None = None, figures: list[Path] | 
         "",
         "| item | value |",
         "|---|---|",
-        f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g} (smallest found {doc['rho_min']:.4g}) |",
+        f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}"
+        + (f" (smallest found {doc['rho_min']:.4g}) |" if doc["rho_mode"] == "minimised" else " |"),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
+        f"| observer gains | {_observer(params, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver)} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
         f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",

@@ -93,8 +93,13 @@ def solve_step2(
 
     ``fixed_L`` (G, N, p) fixes the observer gains (e.g. Kalman gains,
     :mod:`toolbox.kalman`): Γ is then affine in P̄₁, P̄₃, K₂ and ρ alone, the
-    disk and the gain bound are not imposed, and Step II certifies ρ for
-    those gains.
+    disk and the gain bound are not imposed, and Step II minimises ρ for
+    those gains (``rho=None``) or, at a given ρ, finds any feasible point.
+    With ``fixed_L`` of shape (S, G, N, p), S gain phases (e.g. start-up and
+    running gains), every vertex condition is imposed for every
+    phase with the same decisions; Γ is affine in L, so any convex blend of
+    the phases, even one varying in time, is certified too. The result's L
+    is the last phase.
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
@@ -131,7 +136,8 @@ def solve_step2(
     vertex_exprs = []
     cliques = gamma_cliques(weights, m)
     _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
-    for terms in conditions:
+    phases = [None] if fixed_L is None else list(_phases(fixed_L))
+    for terms, phase_L in ((t, f) for f in phases for t in conditions):
         names = {"P1": P1, "P3": P3}
         for _i, _v, g in terms:
             if N4 is not None:
@@ -141,16 +147,18 @@ def solve_step2(
         if rho_var is not None:
             names["rho"] = rho_var
 
-        def fn(vals, terms=terms):
+        def fn(vals, terms=terms, phase_L=phase_L):
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             return sum(
-                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, fixed_L)
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L)
                 for i, v, g in terms
             )
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
         label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
+        if len(phases) > 1:
+            label += f" phase {next(k for k, f in enumerate(phases) if f is phase_L)}"
         if chordal:
             add_chordal_psd(prog, -G, cliques, label, margin)
         else:
@@ -171,7 +179,7 @@ def solve_step2(
     if rho_var is not None:
         prog.minimize(rho_var)
     elif N4 is None:
-        raise SynthesisError("Step II with fixed observer gains minimises ρ: pass rho=None")
+        pass  # fixed gains at a fixed ρ: a feasibility problem, solved to an interior point
     else:
         # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
         # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
@@ -203,7 +211,8 @@ def solve_step2(
     else:
         K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
         K2v[..., :t] = np.stack([np.atleast_2d(res.value(X)) for X in K2])
-    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ fixed_L
+    L_run = None if fixed_L is None else phases[-1]
+    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
     lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
     # An LMI's certificate is the matrix itself at the returned decisions; with the
@@ -228,10 +237,20 @@ def solve_step2(
         P3=P3v,
         K2=K2v,
         N4=N4v,
-        L=np.linalg.solve(P3v, N4v) if fixed_L is None else np.asarray(fixed_L, dtype=float),
+        L=np.linalg.solve(P3v, N4v) if fixed_L is None else L_run,
         worst_vertex_eigenvalue=worst,
         summary=summary,
     )
+
+
+def _phases(fixed_L) -> np.ndarray:
+    """Fixed observer gains as phases (S, G, N, p)."""
+    L = np.asarray(fixed_L, dtype=float)
+    if L.ndim == 3:
+        return L[None]
+    if L.ndim != 4:
+        raise SynthesisError(f"fixed_L must be (G, N, p) or (S, G, N, p), got shape {L.shape}")
+    return L
 
 
 def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
