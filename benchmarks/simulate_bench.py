@@ -18,6 +18,11 @@ repeats:
 
 Rates are path·steps per second; the ratios are taken against the per-path
 loop. Targets (issue 5): 1000 × 5000 in under 10 s; goal ≥ 5·10⁶ path·steps/s.
+
+Also measured, for the same 1000 × 5000: the two parts no time loop can avoid,
+the compiled vector fields alone (5000 calls over 1000 paths) and the noise
+draws alone (the simulator's per-path, per-source streams). Their sum bounds
+the rate of any single-core simulator with this design and these streams.
 """
 
 from __future__ import annotations
@@ -70,6 +75,29 @@ def _rate(setup, paths: int, steps: int, runs: int = 1) -> tuple[float, float]:
     return seconds, paths * steps * runs / seconds
 
 
+def _floor(setup, paths: int, steps: int) -> dict[str, float]:
+    """Seconds of the vector fields alone and of the noise draws alone, for paths × steps."""
+    from toolbox.simulate import _Noise, path_generators
+
+    loop, z0, sc, lam = setup
+    Z = np.tile(z0, (paths, 1))
+    xi = {name: np.zeros((paths, dim)) for name, dim in loop.sources.items()}
+    t0 = time.perf_counter()
+    for k in range(steps):
+        loop.drift(k * sc.dt, Z, xi)
+    fields = time.perf_counter() - t0
+    gens = path_generators(0, paths, 2 + len(loop.sources))
+    sources = [_Noise([g[0] for g in gens], "normal", 1, 1.0),
+               _Noise([g[1] for g in gens], "poisson", 1, lam * sc.dt)]  # fmt: skip
+    sources += [_Noise([g[2 + j] for g in gens], "normal", dim, 1.0)
+                for j, dim in enumerate(loop.sources.values())]  # fmt: skip
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for src in sources:
+            src.next()
+    return {"vector_fields_s": fields, "noise_draws_s": time.perf_counter() - t0}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -86,9 +114,11 @@ def main(argv=None) -> int:
         "per_path_python_loop": (plain, 1, 500, 20),
     }
     samples: dict[str, list[tuple[float, float]]] = {k: [] for k in routes}
+    floors: list[dict[str, float]] = []
     for _ in range(args.repeats):  # interleaved: every route sees the same machine state
         for key, (setup, paths, steps, runs) in routes.items():
             samples[key].append(_rate(setup, paths, steps, runs))
+        floors.append(_floor(fast, args.paths, args.steps))
     loop_rate = statistics.median(r for _, r in samples["per_path_python_loop"])
     rows = {}
     for key, (_, paths, steps, runs) in routes.items():
@@ -101,12 +131,16 @@ def main(argv=None) -> int:
             "ratio_to_per_path_loop": rate / loop_rate,
         }
     full = rows["vectorised_compiled"]
+    floor = {k: statistics.median(f[k] for f in floors) for k in floors[0]}
+    floor["sum_s"] = floor["vector_fields_s"] + floor["noise_draws_s"]
+    floor["rate_bound_path_steps_per_second"] = args.paths * args.steps / floor["sum_s"]
     result = {
         "benchmark": "simulate",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "repeats": args.repeats,
         "compiled": bool(fast[0].compiled),
         "routes": rows,
+        "floor": floor,
         "target": {
             "run": f"{args.paths} paths × {args.steps} steps",
             "seconds": full["median_seconds"],
@@ -120,6 +154,9 @@ def main(argv=None) -> int:
     for key, r in rows.items():
         print(f"| {key} | {r['paths']} × {r['steps']} | {r['median_seconds']:.2f} s | "
               f"{r['path_steps_per_second']:.3g} | {r['ratio_to_per_path_loop']:.0f}× |")  # fmt: skip
+    print(f"floor at {args.paths} × {args.steps}: vector fields alone {floor['vector_fields_s']:.2f} s, "
+          f"noise draws alone {floor['noise_draws_s']:.2f} s; sum {floor['sum_s']:.2f} s, a bound "
+          f"of {floor['rate_bound_path_steps_per_second']:.3g} path·steps/s")  # fmt: skip
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     return 0
