@@ -166,3 +166,20 @@ def test_figures_and_metrics_survive_a_campaign_where_every_run_stopped(pendulum
     m = campaign_metrics(c, doc, window=(0.0, sc.horizon))
     assert m["proposed"]["rms_tracking_error"] == {"mean": None, "ci95": None, "runs": 0}
     assert m["baseline"]["rms_tracking_error"]["runs"] == 2
+
+
+def test_agv_design_needs_its_startup_gains(agv_short):
+    """The committed design's running Kalman gains alone read the initial estimation error as a
+    sensor fault and the loop leaves its region within 0.1 s; with the start-up gains blended
+    in (the design as committed) every run completes."""
+    import copy
+
+    doc, fm, sc, _ = agv_short
+    assert doc["gains"]["startup"] == [2.0, 5.0]
+    with_startup = run_campaign(doc, fm, sc, runs=2, seed=3, record_every=20)
+    assert not with_startup.proposed.events
+    running_only = copy.deepcopy(doc)
+    running_only["gains"]["L_start"] = running_only["gains"]["startup"] = None
+    without = run_campaign(running_only, fm, sc, runs=2, seed=3, record_every=20)
+    assert {e.path for e in without.proposed.events} == {0, 1}
+    assert all(e.kind == "left region" and e.time < 0.1 for e in without.proposed.events)
