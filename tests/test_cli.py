@@ -24,6 +24,7 @@ def test_model_command_writes_valid_json(tmp_path, capsys):
     assert main(["model", "agv", "--reduction", "simplex", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "18 rules" in text and "L_poi" in text and "not reachable from u" in text
+    assert "matched compensation (the default): 18/18 rules with (A, B) stabilisable" in text
     data = load_model_json(out)
     assert data["schema"] == MODEL_SCHEMA and data["fuzzy"]["n_rules"] == 18
     assert data["lipschitz"]["o"]["upper"] == pytest.approx(0.1)

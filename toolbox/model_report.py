@@ -18,7 +18,7 @@ from .faults import FaultModelSpec
 from .fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from .lipschitz import LipschitzBound, lipschitz_constants
 from .model import StochasticSystem
-from .structure import RuleCheck, structural_checks, summarize
+from .structure import RuleCheck, blocking_failures, structural_checks, summarize
 
 __all__ = [
     "MODEL_SCHEMA",
@@ -328,4 +328,11 @@ def model_summary(stage: ModelStage) -> str:
     )
     for f in s["augmented_failures"]:
         lines.append(f"    {f}")
+    # the default treatment cancels a matched f_a through u: its modes need not be reachable
+    ok = sum(1 for c in stage.checks if not blocking_failures([c], matched=True))
+    lines.append(
+        f"  matched compensation (the default): {ok}/{s['rules']} rules with (A, B) stabilisable "
+        "and (Ā, C̄) detectable; fault modes need not be reachable from u (the design "
+        "checks every vertex model)"
+    )
     return "\n".join(lines)
