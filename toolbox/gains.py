@@ -78,11 +78,7 @@ class GainSchedule:
         """
         if self.startup is None:
             return 1.0
-        t0, t1 = self.startup
-        if isinstance(t, ca.SX):
-            s = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
-            return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-        return smooth_step(t, t0, t1)
+        return smooth_step(t, *self.startup)
 
     def observer_gain(
         self, xs: np.ndarray, t: float | np.ndarray, h: np.ndarray | None = None

@@ -18,13 +18,13 @@ def _observer(params: dict, gains: dict) -> str:
     """The observer line: Step II's gains, or Kalman gains with their priors and start-up."""
     if params.get("observer", "hinf") != "kalman":
         return "decisions of Step II (the paper's)"
-    k = params.get("kalman_noise") or {}
-    text = f"Kalman, fixed (q_a {k.get('q_a', 1e-4):g}, q_s {k.get('q_s', 1e-2):g})"
+    from .design_parameters import DesignParameters
+
+    k = DesignParameters.from_dict(params).noise  # the defaults of KalmanNoise fill gaps
+    text = f"Kalman, fixed (q_a {k.q_a:g}, q_s {k.q_s:g})"
     if gains.get("startup") is not None:
         t0, t1 = gains["startup"]
-        text += (
-            f"; start-up gains (q_s {k.get('startup_q_s'):g}) blended in over [{t0:g}, {t1:g}] s"
-        )
+        text += f"; start-up gains (q_s {k.startup_q_s:g}) blended in over [{t0:g}, {t1:g}] s"
     return text
 
 

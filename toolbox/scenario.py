@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from .errors import ToolboxError
@@ -19,13 +20,18 @@ from .errors import ToolboxError
 __all__ = ["Scenario", "reference_input", "smooth_step"]
 
 
-def smooth_step(t: np.ndarray | float, t0: float, t1: float) -> np.ndarray:
+def smooth_step(t, t0: float, t1: float):
     """Quintic ``0 → 1`` on ``[t0, t1]``, with zero first and second derivatives at both ends.
 
     Used for the smooth joint of f_a in (37) ("fitted by a smooth function
-    within 24 s < t < 26 s").
+    within 24 s < t < 26 s") and for the start-up blend of observer gains
+    (:class:`toolbox.gains.GainSchedule`). ``t`` is a float, an array or a
+    CasADi SX expression (then so is the result).
     """
-    s = np.clip((np.asarray(t, dtype=float) - t0) / (t1 - t0), 0.0, 1.0)
+    if isinstance(t, ca.SX):
+        s = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
+    else:
+        s = np.clip((np.asarray(t, dtype=float) - t0) / (t1 - t0), 0.0, 1.0)
     return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
 
 

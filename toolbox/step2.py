@@ -137,7 +137,7 @@ def solve_step2(
     cliques = gamma_cliques(weights, m)
     _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
-    for terms, phase_L in ((t, f) for f in phases for t in conditions):
+    for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in conditions):
         names = {"P1": P1, "P3": P3}
         for _i, _v, g in terms:
             if N4 is not None:
@@ -158,7 +158,7 @@ def solve_step2(
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
         label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
         if len(phases) > 1:
-            label += f" phase {next(k for k, f in enumerate(phases) if f is phase_L)}"
+            label += f" phase {k}"
         if chordal:
             add_chordal_psd(prog, -G, cliques, label, margin)
         else:
