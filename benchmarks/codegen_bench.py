@@ -76,15 +76,13 @@ def main() -> None:
     args = ap.parse_args()
 
     from codegen import build_kernels, flop_count
-    from toolbox.design import fuzzy_model_for, load_design_json
-    from toolbox.design_parameters import DesignParameters
+    from toolbox.augmented.observer import observer_drift_reference
     from toolbox.models import agv
-    from toolbox.observer import observer_drift_reference
+    from toolbox.synthesis.record import Design
 
-    doc = load_design_json(ROOT / "examples" / "agv" / "design.json")
-    fm = fuzzy_model_for(doc, agv())
-    params = DesignParameters.from_dict(doc["parameters"])
-    k = build_kernels(doc, fm, DT, prefix="agv_ftc_k_")
+    doc = Design.load(ROOT / "examples" / "agv" / "design.json", agv())
+    fm, params = doc.fuzzy, doc.parameters
+    k = build_kernels(doc, DT, prefix="agv_ftc_k_")
     N = k.sizes["n_aug"]
     xh = np.zeros((1, N))
     xh[0, :6] = [0.0, 0.5, 0.0, 15.0, 0.0, 0.0]

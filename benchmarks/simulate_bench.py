@@ -9,8 +9,8 @@ the double lane change (Δt = 1 ms, all noise sources on), medians over the
 repeats:
 
 * vectorised + compiled (the default): 1000 paths × 5000 steps through
-  :func:`toolbox.simulate.simulate_sde` with the stacked vector fields as one
-  C function over all paths (:mod:`codegen.batch`);
+  :func:`toolbox.simulation.sde.simulate_sde` with the stacked vector fields as one
+  C function over all paths (:mod:`toolbox.simulation.compiled`);
 * vectorised CasADi/numpy (``compiled=False``): the same paths, the vector
   fields as CasADi and numpy calls on (P × n) arrays, 500 steps;
 * per-path Python loop: one path at a time through the CasADi/numpy vector
@@ -44,15 +44,15 @@ sys.path.insert(0, str(ROOT))
 
 
 def _setup(compiled: bool):
-    from toolbox.campaign import closed_loops
-    from toolbox.design import fuzzy_model_for, load_design_json
+    from toolbox.app.workflow import scenario_for
     from toolbox.models import agv
-    from toolbox.workflow import scenario_for
+    from toolbox.simulation.campaign import closed_loops
+    from toolbox.synthesis.record import Design
 
-    doc = load_design_json(ROOT / "examples" / "agv" / "design.json")
-    fm = fuzzy_model_for(doc, agv())
+    doc = Design.load(ROOT / "examples" / "agv" / "design.json", agv())
+    fm = doc.fuzzy
     sc = scenario_for(doc, 5.0)
-    loop, _, N = closed_loops(doc, fm, sc, None, True, compiled=compiled)
+    loop, _, N = closed_loops(doc, sc, None, True, compiled=compiled)
     n = fm.system.n_states
     z0 = np.concatenate([sc.x0, sc.xhat0, np.zeros(N - n), sc.desired(0.0)[0], np.zeros(N - n)])
     return loop, z0, sc, fm.system.jump_intensity
@@ -60,7 +60,7 @@ def _setup(compiled: bool):
 
 def _rate(setup, paths: int, steps: int, runs: int = 1) -> tuple[float, float]:
     """(seconds, path·steps/s) of ``runs`` separate simulations of ``paths`` paths."""
-    from toolbox.simulate import simulate_sde
+    from toolbox.simulation.sde import simulate_sde
 
     loop, z0, sc, lam = setup
     t0 = time.perf_counter()
@@ -77,7 +77,7 @@ def _rate(setup, paths: int, steps: int, runs: int = 1) -> tuple[float, float]:
 
 def _floor(setup, paths: int, steps: int) -> dict[str, float]:
     """Seconds of the vector fields alone and of the noise draws alone, for paths × steps."""
-    from toolbox.simulate import _Noise, path_generators
+    from toolbox.simulation.sde import _Noise, path_generators
 
     loop, z0, sc, lam = setup
     Z = np.tile(z0, (paths, 1))

@@ -151,8 +151,8 @@ def agv_step1_data(
     linear forms on the diagonal, which no positive definite Gram matrix can
     carry (the synthesis issue handles that term; the benchmark keeps the shape).
     """
-    from toolbox.faults import FaultModelSpec, augment
-    from toolbox.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.augmented.faults import FaultModelSpec, augment
+    from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
     from toolbox.models import agv
 
     fm = polynomial_fuzzy_model(agv(), mode=mode, reduction=reduction, prefer=prefer)
@@ -166,7 +166,7 @@ def agv_step1_data(
     for i in range(fm.n_rules):
         mats = {k: fm.matrices[k][i] for k in ("A", "B", "G", "C", "S")}
         if nominal_input:
-            from toolbox.polymatrix import PolyMatrix
+            from toolbox.sos.polymatrix import PolyMatrix
 
             mats["B"] = PolyMatrix.constant(mats["B"](fm.system.nominal), fm.system.n_states)
         monos = sorted({tuple(e) for k in ("A", "B") for e in mats[k].exponents})

@@ -30,17 +30,17 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 
 def _problem(name: str):
-    from toolbox.design import _step1_performance, _weights
-    from toolbox.design_parameters import DesignParameters
-    from toolbox.fuzzy_model import polynomial_fuzzy_model
-    from toolbox.lipschitz import lipschitz_constants
-    from toolbox.step1 import solve_step1
-    from toolbox.vertices import (
+    from toolbox.augmented.vertices import (
         augmented_rules,
         corner_states,
         scheduling_corners,
         scheduling_variables,
     )
+    from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.fuzzy.lipschitz import lipschitz_constants
+    from toolbox.synthesis.design import _step1_performance, _weights
+    from toolbox.synthesis.parameters import DesignParameters
+    from toolbox.synthesis.step1 import solve_step1
 
     if name == "pendulum":
         from conftest import small_pendulum
@@ -48,14 +48,14 @@ def _problem(name: str):
         fm = polynomial_fuzzy_model(small_pendulum())
         # the leaky treatment, as in the recorded results (the split is the same for both)
         params = DesignParameters(
-            Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, fault_treatment="leak", fault_leak=0.95
+            Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", fault_treatment="leak", fault_leak=0.95
         )
     else:
         from toolbox.models import agv
 
         fm = polynomial_fuzzy_model(agv(), mode="operating-points")
         params = DesignParameters(
-            rho=None, gain_scheduling="scheduled", fault_treatment="leak", fault_leak=0.95
+            rho="minimise", gain_scheduling="scheduled", fault_treatment="leak", fault_leak=0.95
         )
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
@@ -71,7 +71,7 @@ def _problem(name: str):
 
 
 def _run(problem, chordal: bool) -> dict:
-    from toolbox.step2 import solve_step2
+    from toolbox.synthesis.step2 import solve_step2
 
     rules, s1, w, params = problem
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -1,6 +1,6 @@
 """C code generation for the observer and controller: standalone C99 with CasADi kernels.
 
-:func:`generate` turns a ``design.json`` into ``<model>_ftc.{h,c}`` (the C API)
+:func:`generate` turns a :class:`~toolbox.synthesis.record.Design` into ``<model>_ftc.{h,c}`` (the C API)
 and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
 :mod:`codegen.emit` for the embedded rules the code follows and
 ``docs/codegen.md`` for its use.
@@ -8,14 +8,26 @@ and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
 
 from __future__ import annotations
 
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-from .emit import C_FLAGS, KERNEL_FLAGS, emit_c
-from .kernels import Kernels, build_kernels, flop_count
+from codegen.check import check_kernels
+from codegen.emit import emit_c
+from codegen.harness import CController, build_shared
+from codegen.kernels import Kernels, build_kernels, flop_count
+from toolbox.errors import ToolboxError
+from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
+from toolbox.synthesis.record import Design
 
 __all__ = [
     "C_FLAGS",
     "KERNEL_FLAGS",
+    "TOLERANCE",
+    "Deployment",
     "Kernels",
     "build_kernels",
     "emit_c",
@@ -32,34 +44,101 @@ def c_name(system) -> str:
     return f"{'m_' if stem[:1].isdigit() else ''}{stem}_ftc"
 
 
-def generate(design_path: str | Path, system, out: str | Path, dt: float = 1e-3) -> list[Path]:
-    """Emit the C deployment of a design into ``out``.
+@dataclass
+class Deployment:
+    """The C files of a design and how they compare with the Python reference.
+
+    Attributes
+    ----------
+    paths : list of Path
+        ``<name>.h, <name>.c, <name>_kernels.h, <name>_kernels.c``.
+    errors : dict of str to float or None
+        Largest relative error of each kernel against Python at the check
+        points (:func:`codegen.check.check_kernels`); None when not checked.
+    samples : int
+        Check points (a tenth on the region's boundary).
+    """
+
+    paths: list[Path]
+    errors: dict[str, float] | None
+    samples: int
+
+    def summary(self) -> str:
+        """One line per fact, for a terminal."""
+        lines = [f"wrote {', '.join(str(p) for p in self.paths)}"]
+        if self.errors is None:
+            lines.append("check against Python skipped")
+        else:
+            lines.append(
+                f"C against Python, max relative error at {self.samples} points (a tenth on the "
+                "boundary): " + ", ".join(f"{k} {v:.1e}" for k, v in self.errors.items())
+            )
+        return "\n".join(lines)
+
+
+#: Largest relative error of a kernel against the Python reference that passes.
+TOLERANCE = 1e-12
+
+
+def generate(
+    design: Design, out: str | Path, dt: float = 1e-3, check: bool = True, samples: int = 2000,
+    log: Callable[[str], None] | None = None,
+) -> Deployment:
+    """Emit the C deployment of a design into ``out``, compiled and checked against Python first.
+
+    The files are generated into a staging directory beside ``out``, compiled
+    warning-free and compared with the Python reference kernel by kernel; only
+    then are they moved into ``out``. A failed check leaves ``out`` as it was.
 
     Parameters
     ----------
-    design_path : path
-        A ``design.json`` (validated; its model hash must match ``system``).
-    system : StochasticSystem
-        The model the design was made for.
+    design : Design
     out : path
         Output directory.
     dt : float
         Sample time of the deployed loop (s); the Python simulator's Δt.
+    check : bool
+        Compile with gcc and compare with Python (needs gcc on PATH).
+    samples : int
+        Check points.
+    log : callable, optional
+        Receives a line per stage.
 
     Returns
     -------
-    list of Path
-        The files written.
+    Deployment
+
+    Raises
+    ------
+    ToolboxError
+        A bad ``dt``, no gcc (with ``check``), a compile error, or a kernel
+        that differs from Python by more than :data:`TOLERANCE`.
     """
-    import math
-
-    from toolbox.design import fuzzy_model_for, load_design_json
-    from toolbox.errors import ToolboxError
-
     if not (math.isfinite(dt) and dt > 0):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
-    doc = load_design_json(design_path)
-    fm = fuzzy_model_for(doc, system)
-    name = c_name(system)
-    kernels = build_kernels(doc, fm, dt, prefix=f"{name}_k_")
-    return emit_c(kernels, out, name, doc["model"]["hash"])
+    log = log or (lambda _msg: None)
+    out = Path(out)
+    name = c_name(design.system)
+    if check:
+        find_gcc()  # before any work: say so now, not after the kernels are built
+    kernels = build_kernels(design, dt, prefix=f"{name}_k_")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{out.name}-") as stage:
+        staged = emit_c(kernels, Path(stage) / "src", name, design.model_hash)
+        errors = None
+        if check:
+            log(f"[codegen] compiling with {' '.join(C_FLAGS)}, checking {samples} points ...")
+            c = CController(build_shared(Path(stage) / "src", name, Path(stage) / "build"), name,
+                            kernels.sizes)  # fmt: skip
+            errors = check_kernels(c, kernels, design, samples, 0)
+            if max(errors.values()) > TOLERANCE:
+                raise ToolboxError(
+                    f"the generated C differs from the Python reference by more than {TOLERANCE:g} "
+                    f"({errors}); {out} is left as it was"
+                )
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for src in staged:
+            os.replace(src, out / src.name)
+            paths.append(out / src.name)
+    return Deployment(paths, errors, samples if check else 0)

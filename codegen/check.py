@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolbox.design_parameters import DesignParameters
-from toolbox.fuzzy_model import FuzzyModel
-from toolbox.observer import observer_drift_reference
-from toolbox.verification import sample_points
-
-from .harness import CController
-from .kernels import Kernels
+from codegen.harness import CController
+from codegen.kernels import Kernels
+from toolbox.augmented.observer import observer_drift_reference
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.synthesis.record import Design
+from toolbox.synthesis.verification import sample_points
 
 __all__ = ["check_kernels", "check_points"]
 
@@ -39,16 +38,17 @@ def _check_times(schedule, samples: int, rng: np.random.Generator) -> np.ndarray
 
 
 def check_kernels(
-    c: CController, k: Kernels, fm: FuzzyModel, params: DesignParameters, samples: int, seed: int
+    c: CController, k: Kernels, design: Design, samples: int = 2000, seed: int = 0
 ) -> dict[str, float]:
     """Largest relative error ``‖C − Python‖∞ / ‖Python‖∞`` of each kernel over the samples.
 
-    The references: :meth:`toolbox.fuzzy_model.FuzzyModel.membership`,
-    :meth:`toolbox.gains.GainSchedule.control`, ``x̂ + Δt·``
-    :func:`toolbox.observer.observer_drift_reference` and
-    ``x̄_r + Δt·`` :meth:`toolbox.reference.ReferenceModel.derivative`.
+    The references: :meth:`toolbox.fuzzy.fuzzy_model.FuzzyModel.membership`,
+    :meth:`toolbox.augmented.gains.GainSchedule.control`, ``x̂ + Δt·``
+    :func:`toolbox.augmented.observer.observer_drift_reference` and
+    ``x̄_r + Δt·`` :meth:`toolbox.augmented.reference.ReferenceModel.derivative`.
     A kernel that returns an error code counts as an infinite error.
     """
+    fm, params = design.fuzzy, design.parameters
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n, N = k.sizes["nx"], k.sizes["n_aug"]
     xs = check_points(fm, params.scheduling_bounds, samples, rng)

@@ -22,14 +22,11 @@ from pathlib import Path
 
 import casadi as ca
 
-from .kernels import Kernels
+from codegen.kernels import Kernels
+from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS
 
 __all__ = ["C_FLAGS", "KERNEL_FLAGS", "emit_c"]
 
-#: Flags the API files must compile with, warning-free.
-C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror")
-#: The kernels add this one: CasADi's uniform kernel signature has unused parameters.
-KERNEL_FLAGS = (*C_FLAGS, "-Wno-unused-parameter")
 
 _KERNELS = ("membership", "control", "observer_step", "reference_step", "step")
 

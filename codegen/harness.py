@@ -1,31 +1,22 @@
 """Build the generated C into a shared library and call it through ctypes (tests, benchmarks).
 
-The API files are compiled with :data:`codegen.emit.C_FLAGS` and the kernels
-with :data:`codegen.emit.KERNEL_FLAGS`, so a warning fails the build exactly
+The API files are compiled with :data:`toolbox.simulation.compiled.C_FLAGS` and the kernels
+with :data:`toolbox.simulation.compiled.KERNEL_FLAGS`, so a warning fails the build exactly
 as it would in a deployment.
 """
 
 from __future__ import annotations
 
 import ctypes
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 
 from toolbox.errors import ToolboxError
-
-from .emit import C_FLAGS, KERNEL_FLAGS
+from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 
 __all__ = ["CController", "build_shared"]
-
-
-def _gcc() -> str:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        raise ToolboxError("gcc is not on PATH: install it (e.g. `apt-get install gcc`)")
-    return gcc
 
 
 def build_shared(src: str | Path, name: str, build: str | Path) -> Path:
@@ -38,7 +29,7 @@ def build_shared(src: str | Path, name: str, build: str | Path) -> Path:
     """
     src, build = Path(src), Path(build)
     build.mkdir(parents=True, exist_ok=True)
-    gcc = _gcc()
+    gcc = find_gcc()
     objs = []
     for stem, flags in ((name, C_FLAGS), (f"{name}_kernels", KERNEL_FLAGS)):
         obj = build / f"{stem}.o"

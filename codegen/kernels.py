@@ -1,7 +1,7 @@
-"""The CasADi kernels of the deployed controller, built from a loaded ``design.json``.
+"""The CasADi kernels of the deployed controller, built from a :class:`~toolbox.synthesis.record.Design`.
 
 One step of the deployment is the Python simulator's Euler step
-(:func:`toolbox.simulate.simulate_sde`), in the same order:
+(:func:`toolbox.simulation.sde.simulate_sde`), in the same order:
 
 1. ``u_k = K₁(x̂_k)(x̂_k − x̄_{r,k})``                        controller (14)
 2. ``x̂_{k+1} = x̂_k + Δt·f_obs(x̂_k, u_k, y_k, t_k)``         observer (10), t_k = kΔt
@@ -9,7 +9,7 @@ One step of the deployment is the Python simulator's Euler step
 
 with the memberships of (3), premises clamped to the modelling region. The
 observer sees t_k only through an optional start-up gain blend
-(:class:`toolbox.gains.GainSchedule`).
+(:class:`toolbox.augmented.gains.GainSchedule`).
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from toolbox.design_parameters import DesignParameters
-from toolbox.fuzzy_model import FuzzyModel
-from toolbox.gains import GainSchedule, schedule_from_design
-from toolbox.observer import observer_function
-from toolbox.reference import ReferenceModel, extended_reference
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.observer import observer_function
+from toolbox.augmented.reference import ReferenceModel
+from toolbox.synthesis.record import Design
 
 __all__ = ["Kernels", "build_kernels", "flop_count"]
 
@@ -50,34 +49,29 @@ class Kernels:
     reference: ReferenceModel
 
 
-def build_kernels(doc: dict, fm: FuzzyModel, dt: float, prefix: str) -> Kernels:
+def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
     """Build the kernels of a design for a sample time ``dt``.
 
     Parameters
     ----------
-    doc : dict
-        A loaded design (:func:`toolbox.design.load_design_json`).
-    fm : FuzzyModel
-        Its fuzzy model (:func:`toolbox.design.fuzzy_model_for`).
+    design : Design
+        The design; its :meth:`~toolbox.synthesis.record.Design.controller` is used.
     dt : float
         Sample time of the deployed loop (s).
     prefix : str
         C name prefix of the kernels.
     """
-    params = DesignParameters.from_dict(doc["parameters"])
-    schedule = schedule_from_design(doc, fm)
+    ctl = design.controller()
+    fm, schedule, ref = ctl.fuzzy, ctl.schedule, ctl.reference
     sysm = fm.system
     n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
-    N = schedule.L.shape[1]
-    k1 = params.faults.k + 1
-    mats = params.matrices(n, N, m, k1 * sysm.n_actuator_faults, k1 * sysm.n_sensor_faults)
-    ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+    N = ctl.n_aug
     nr = ref.B.shape[1]
     x = ca.SX.sym("x", n)
     xh, xr = ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
     u, y, r = ca.SX.sym("u", m), ca.SX.sym("y", p), ca.SX.sym("r", nr)
     t = ca.SX.sym("t")
-    rhs = observer_function(fm, params.leaky_faults, schedule)
+    rhs = observer_function(fm, ctl.faults, schedule)
     control = schedule.control_sx(xh, xr)
     obs_next = xh + dt * rhs(xh, u, y, t)
     ref_next = xr + dt * (ca.mtimes(ca.DM(ref.A), xr) + ca.mtimes(ca.DM(ref.B), r))

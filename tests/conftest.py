@@ -5,8 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import pytest
 
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.model import StochasticSystem
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.model.system import StochasticSystem
 from toolbox.models import agv
 
 

@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.atoms import AtomTable, expand, poly_to_sx
 from toolbox.errors import FuzzyModelError
+from toolbox.fuzzy.atoms import AtomTable, expand, poly_to_sx
 
 
 def _table():

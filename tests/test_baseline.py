@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 from conftest import pendulum_like
 
-from toolbox.baseline import OutputFeedbackLoop, design_baseline, measured_indices
-from toolbox.design_parameters import DesignParameters
+from toolbox.augmented.reference import extended_reference
+from toolbox.augmented.vertices import augmented_rules, corner_states
 from toolbox.errors import ToolboxError
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.loop import StochasticPlant
-from toolbox.metrics import lateral_offset
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.models.agv_lane_change import double_lane_change
-from toolbox.reference import extended_reference
-from toolbox.scenario import reference_input
-from toolbox.simulate import simulate_sde
-from toolbox.vertices import augmented_rules, corner_states
+from toolbox.simulation.baseline import OutputFeedbackLoop, design_baseline, measured_indices
+from toolbox.simulation.loop import StochasticPlant
+from toolbox.simulation.metrics import lateral_offset
+from toolbox.simulation.scenario import reference_input
+from toolbox.simulation.sde import simulate_sde
+from toolbox.synthesis.parameters import DesignParameters
 
 
 @pytest.fixture(scope="module")

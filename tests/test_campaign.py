@@ -8,26 +8,27 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
-from toolbox.baseline import design_baseline
-from toolbox.campaign import _noise_energy, run_campaign
-from toolbox.design import design, fuzzy_model_for, load_design_json, write_design_json
-from toolbox.design_parameters import DesignParameters
 from toolbox.errors import SchemaError, ToolboxError
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.scenario import Scenario
-from toolbox.simulate import simulate_sde
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.simulation.baseline import design_baseline
+from toolbox.simulation.campaign import _noise_energy, run_campaign
+from toolbox.simulation.scenario import Scenario
+from toolbox.simulation.sde import simulate_sde
+from toolbox.synthesis.design import design
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
 
 
 @pytest.fixture(scope="module")
 def pendulum_case(tmp_path_factory):
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, verification_samples=10_000,
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", verification_samples=10_000,
         observer_disk=(20.0, 20.0),
     )  # fmt: skip
     path = tmp_path_factory.mktemp("design") / "design.json"
-    write_design_json(design(fm, params, log=lambda *_: None), path)
-    doc = load_design_json(path)
+    design(fm, params, log=lambda *_: None).save(path)
+    doc = Design.load(path, fm)
     scenario = Scenario(
         name="pendulum-step",
         horizon=2.0,
@@ -45,9 +46,9 @@ def pendulum_case(tmp_path_factory):
 
 
 def test_campaign_is_identical_whatever_the_batch(pendulum_case):
-    fm, doc, sc, base = pendulum_case
-    a = run_campaign(doc, fm, sc, runs=3, seed=11, baseline=base)
-    b = run_campaign(doc, fm, sc, runs=3, seed=11, baseline=base, batch_size=2)
+    _fm, doc, sc, base = pendulum_case
+    a = run_campaign(doc, sc, runs=3, seed=11, baseline=base)
+    b = run_campaign(doc, sc, runs=3, seed=11, baseline=base, batch_size=2)
     for la, lb in ((a.proposed, b.proposed), (a.baseline, b.baseline)):
         assert np.array_equal(la.x, lb.x, equal_nan=True)
         assert np.array_equal(la.u, lb.u, equal_nan=True)
@@ -58,11 +59,11 @@ def test_campaign_is_identical_whatever_the_batch(pendulum_case):
 def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
     """Common random numbers: both loops draw v and n from the same streams; the replay in
     :func:`_noise_energy` must give the energy of the draws the loops really used."""
-    fm, doc, sc, base = pendulum_case
-    c = run_campaign(doc, fm, sc, runs=2, seed=4, baseline=base, record_every=1)
-    from toolbox.campaign import closed_loops
+    _fm, doc, sc, base = pendulum_case
+    c = run_campaign(doc, sc, runs=2, seed=4, baseline=base, record_every=1)
+    from toolbox.simulation.campaign import closed_loops
 
-    proposed, baseline, _ = closed_loops(doc, fm, sc, base, noisy=True)
+    proposed, baseline, _ = closed_loops(doc, sc, base, noisy=True)
     assert proposed.sources == baseline.sources
     draws = simulate_sde(
         lambda t, X, xi: np.zeros_like(X), None, None, np.zeros(1), sc.dt, sc.n_steps,
@@ -73,27 +74,25 @@ def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
     n = draws.signals[:, :-1, 2:] * sc.n_std
     assert np.allclose(c.v, np.sum(v**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
     assert np.allclose(c.n, np.sum(n**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
-    ev, en = _noise_energy(sc, 2, 4, fm.system)
+    ev, en = _noise_energy(sc, 2, 4, doc.system)
     assert np.array_equal(ev, c.v) and np.array_equal(en, c.n)
 
 
 def test_recorded_control_is_the_controller_output(pendulum_case):
-    fm, doc, sc, _ = pendulum_case
-    c = run_campaign(doc, fm, sc, runs=1, seed=0, baseline=None)
-    from toolbox.gains import schedule_from_design
-
-    sched = schedule_from_design(doc, fm)
+    _fm, doc, sc, _ = pendulum_case
+    c = run_campaign(doc, sc, runs=1, seed=0, baseline=None)
+    sched = doc.controller().schedule
     u = sched.control(c.proposed.xhat[0], np.concatenate(
         [c.proposed.xr[0], np.zeros((c.t.size, c.proposed.xhat.shape[-1] - 2))], axis=1))  # fmt: skip
     assert np.allclose(u, c.proposed.u[0], atol=1e-12)
 
 
 def test_campaign_rejects_a_design_of_another_model(pendulum_case, agv_system):
-    fm, doc, sc, _ = pendulum_case
+    _fm, doc, sc, _ = pendulum_case
     with pytest.raises(SchemaError, match="model hash"):
-        fuzzy_model_for(doc, agv_system)
+        Design.from_dict(doc.to_dict(), agv_system)
     with pytest.raises(ToolboxError, match="runs must be"):
-        run_campaign(doc, fm, sc, runs=0, seed=0)
+        run_campaign(doc, sc, runs=0, seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -103,9 +102,9 @@ def agv_short():
     from toolbox.models import agv
     from toolbox.models.agv_lane_change import double_lane_change
 
-    doc = load_design_json(Path(__file__).parents[1] / "examples" / "agv" / "design.json")
-    fm = fuzzy_model_for(doc, agv())
-    base = design_baseline(fm, DesignParameters.from_dict(doc["parameters"]), log=lambda *_: None)
+    doc = Design.load(Path(__file__).parents[1] / "examples" / "agv" / "design.json", agv())
+    fm = doc.fuzzy
+    base = design_baseline(fm, doc.parameters, log=lambda *_: None)
     return doc, fm, double_lane_change(horizon=0.6), base
 
 
@@ -122,25 +121,25 @@ def test_process_pool_gives_the_in_process_result(agv_short):
     the design: bitwise the in-process campaign (per-run SeedSequence children)."""
     from concurrent.futures import ProcessPoolExecutor
 
-    doc, fm, sc, base = agv_short
-    ref = run_campaign(doc, fm, sc, runs=5, seed=21, baseline=base, record_every=20)
+    doc, _fm, sc, base = agv_short
+    ref = run_campaign(doc, sc, runs=5, seed=21, baseline=base, record_every=20)
     with ProcessPoolExecutor(max_workers=2) as pool:
-        got = run_campaign(doc, fm, sc, runs=5, seed=21, baseline=base, record_every=20,
+        got = run_campaign(doc, sc, runs=5, seed=21, baseline=base, record_every=20,
                            executor=pool, runs_per_job=2)  # fmt: skip
     _same(ref, got)
 
 
 def test_dask_cluster_gives_the_in_process_result(agv_short):
     distributed = pytest.importorskip("distributed")
-    doc, fm, sc, base = agv_short
-    ref = run_campaign(doc, fm, sc, runs=3, seed=8, baseline=base, record_every=20)
+    doc, _fm, sc, base = agv_short
+    ref = run_campaign(doc, sc, runs=3, seed=8, baseline=base, record_every=20)
     with (
         distributed.LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
         ) as cluster,  # fmt: skip
         distributed.Client(cluster) as client,
     ):
-        got = run_campaign(doc, fm, sc, runs=3, seed=8, baseline=base, record_every=20,
+        got = run_campaign(doc, sc, runs=3, seed=8, baseline=base, record_every=20,
                            executor=client.get_executor(), runs_per_job=1)  # fmt: skip
     _same(ref, got)
 
@@ -148,22 +147,22 @@ def test_dask_cluster_gives_the_in_process_result(agv_short):
 def test_a_scenario_without_factory_cannot_go_to_other_processes(pendulum_case):
     from concurrent.futures import ThreadPoolExecutor
 
-    fm, doc, sc, _ = pendulum_case
+    _fm, doc, sc, _ = pendulum_case
     with ThreadPoolExecutor(1) as pool, pytest.raises(ToolboxError, match="has no factory"):
-        run_campaign(doc, fm, sc, runs=2, seed=0, executor=pool)
+        run_campaign(doc, sc, runs=2, seed=0, executor=pool)
 
 
 def test_figures_and_metrics_survive_a_campaign_where_every_run_stopped(pendulum_case, tmp_path):
-    from toolbox.figures import write_figures
-    from toolbox.metrics import campaign_metrics
+    from toolbox.simulation.figures import write_figures
+    from toolbox.simulation.metrics import campaign_metrics
 
-    fm, doc, sc, base = pendulum_case
-    c = run_campaign(doc, fm, sc, runs=2, seed=1, baseline=base, record_every=10)
+    _fm, doc, sc, base = pendulum_case
+    c = run_campaign(doc, sc, runs=2, seed=1, baseline=base, record_every=10)
     stopped = replace(c.proposed, x=np.full_like(c.proposed.x, np.nan))
     c = replace(c, proposed=stopped)
-    paths = write_figures(c, tmp_path, 3, list(fm.system.state_names))
+    paths = write_figures(c, tmp_path)
     assert all(p.exists() for p in paths)
-    m = campaign_metrics(c, doc, window=(0.0, sc.horizon))
+    m = campaign_metrics(c, window=(0.0, sc.horizon))
     assert m["proposed"]["rms_tracking_error"] == {"mean": None, "ci95": None, "runs": 0}
     assert m["baseline"]["rms_tracking_error"]["runs"] == 2
 
@@ -174,12 +173,13 @@ def test_agv_design_needs_its_startup_gains(agv_short):
     in (the design as committed) every run completes."""
     import copy
 
-    doc, fm, sc, _ = agv_short
-    assert doc["gains"]["startup"] == [2.0, 5.0]
-    with_startup = run_campaign(doc, fm, sc, runs=2, seed=3, record_every=20)
+    doc, _fm, sc, _ = agv_short
+    assert doc.startup == (2.0, 5.0)
+    with_startup = run_campaign(doc, sc, runs=2, seed=3, record_every=20)
     assert not with_startup.proposed.events
-    running_only = copy.deepcopy(doc)
-    running_only["gains"]["L_start"] = running_only["gains"]["startup"] = None
-    without = run_campaign(running_only, fm, sc, runs=2, seed=3, record_every=20)
+    running_only = copy.copy(doc)
+    running_only.L_start = running_only.startup = None
+    running_only.__dict__.pop("_controller", None)  # the copy builds its own controller
+    without = run_campaign(running_only, sc, runs=2, seed=3, record_every=20)
     assert {e.path for e in without.proposed.events} == {0, 1}
     assert all(e.kind == "left region" and e.time < 0.1 for e in without.proposed.events)

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from toolbox.app.cli import main
+from toolbox.app.model_report import MODEL_SCHEMA, load_model_json
 from toolbox.artefacts import atomic_write_json, load_artefact
-from toolbox.cli import main
 from toolbox.errors import SchemaError
-from toolbox.model_report import MODEL_SCHEMA, load_model_json
 
 AGV_DESIGN = Path(__file__).parents[1] / "examples" / "agv" / "design.json"
 
@@ -54,7 +54,7 @@ def test_python_dash_m_and_agv_pipeline(tmp_path):
         check=False,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
-    assert "reusing" in res.stderr and "100.0%" in res.stderr  # progress bar
+    assert "reusing" in res.stderr and "100%|" in res.stderr  # tqdm progress bar
     assert "local processes" in res.stderr
     assert "C against Python, max relative error" in res.stdout
     assert (tmp_path / "model.json").exists()
@@ -102,21 +102,21 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     """The default AGV synthesis (the paper's 4-rule model, gains scheduled on Vy, Vθ,
     c = 3, observer disk (50, 50)): Step I, Step II with minimised ρ, certificates, the
     sampled check at 10⁴ points, and every vertex observer pole inside the disk."""
-    from toolbox.design import load_design_json
-    from toolbox.design_parameters import DesignParameters
-    from toolbox.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.augmented.vertices import augmented_rules, corner_states
+    from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
     from toolbox.models.agv import agv
-    from toolbox.vertices import augmented_rules, corner_states
+    from toolbox.synthesis.parameters import DesignParameters
+    from toolbox.synthesis.record import Design
 
     out = tmp_path / "design.json"
     assert main(["design", "agv", "--min-rho", "--out", str(out)]) == 0
-    data = load_design_json(out)
+    data = Design.read(out)
     assert data["verification"]["holds"] and data["verification"]["samples"] >= 10_000
     assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert data["certificates"]["step1"]["certificate"]["holds"]
     assert np.isfinite(data["rho"]) and data["rho"] > 0
     assert data["gains"]["mode"] == "scheduled"
-    assert data["gains"]["K1"].shape == (4, 2, 12) and data["gains"]["L"].shape == (4, 12, 3)
+    assert np.shape(data["gains"]["K1"]) == (4, 2, 12) and np.shape(data["gains"]["L"]) == (4, 12, 3)
     fm = polynomial_fuzzy_model(agv(), mode="operating-points")
     corners = np.asarray(data["scheduling"]["corners"])
     rules = augmented_rules(

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.closed_loop import closed_loop_blocks, disturbance_matrices
+from toolbox.augmented.closed_loop import closed_loop_blocks, disturbance_matrices
+from toolbox.augmented.reference import extended_reference
 from toolbox.errors import ToolboxError
-from toolbox.reference import extended_reference
 
 RNG = np.random.default_rng(4)
 

@@ -14,12 +14,11 @@ import pytest
 from codegen import build_kernels, generate
 from codegen.check import check_kernels
 from codegen.harness import CController, build_shared
-from toolbox.design import fuzzy_model_for, load_design_json
-from toolbox.design_parameters import DesignParameters
-from toolbox.loop import ObserverBasedLoop
 from toolbox.models.agv_lane_change import double_lane_change
-from toolbox.scenario import reference_input
-from toolbox.simulate import simulate_sde
+from toolbox.simulation.loop import ObserverBasedLoop
+from toolbox.simulation.scenario import reference_input
+from toolbox.simulation.sde import simulate_sde
+from toolbox.synthesis.record import Design
 
 ROOT = Path(__file__).parents[1]
 AGV_DESIGN = ROOT / "examples" / "agv" / "design.json"
@@ -32,18 +31,16 @@ pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not 
 
 @pytest.fixture(scope="module")
 def deployment(agv_system, tmp_path_factory):
-    doc = load_design_json(AGV_DESIGN)
-    fm = fuzzy_model_for(doc, agv_system)
-    kernels = build_kernels(doc, fm, DT, prefix=f"{NAME}_k_")
+    doc = Design.load(AGV_DESIGN, agv_system)
+    kernels = build_kernels(doc, DT, prefix=f"{NAME}_k_")
     lib = build_shared(GENERATED, NAME, tmp_path_factory.mktemp("build"))
-    params = DesignParameters.from_dict(doc["parameters"])
-    return doc, fm, params, kernels, CController(lib, NAME, kernels.sizes)
+    return doc, doc.fuzzy, doc.parameters, kernels, CController(lib, NAME, kernels.sizes)
 
 
 def test_committed_files_are_fresh(agv_system, tmp_path):
     """`spfs codegen examples/agv/design.json --out generated/` must reproduce the committed
     files byte for byte; a change of the design or of the generator makes this fail."""
-    generate(AGV_DESIGN, agv_system, tmp_path, dt=DT)
+    generate(Design.load(AGV_DESIGN, agv_system), tmp_path, dt=DT)
     for f in sorted(GENERATED.glob("agv_ftc*")):
         assert filecmp.cmp(f, tmp_path / f.name, shallow=False), f"{f.name} is stale: regenerate"
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
@@ -54,8 +51,8 @@ def test_committed_files_are_fresh(agv_system, tmp_path):
 def test_kernels_match_the_python_reference(deployment):
     """Membership, controller, observer and reference steps at 10⁴ points, a tenth of them on
     the boundary of the region and of the scheduling box: relative error ≤ 1e-12."""
-    _, fm, params, k, c = deployment
-    worst = check_kernels(c, k, fm, params, samples=10_000, seed=12)
+    doc, _, _, k, c = deployment
+    worst = check_kernels(c, k, doc, samples=10_000, seed=12)
     assert all(v <= 1e-12 for v in worst.values()), worst
 
 

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
-from toolbox.compensation import compensated_gains, matched_input_map, matched_residual
-from toolbox.conditions import Weights, dissipation_matrix, performance_weight
-from toolbox.design import design, fault_mode_diagnostics
-from toolbox.design_parameters import DesignParameters
+from toolbox.augmented.faults import FaultModelSpec, augment
+from toolbox.augmented.vertices import AugmentedRules
 from toolbox.errors import SynthesisError
-from toolbox.faults import FaultModelSpec, augment
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.vertices import AugmentedRules
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.synthesis.compensation import compensated_gains, matched_input_map, matched_residual
+from toolbox.synthesis.conditions import Weights, dissipation_matrix, performance_weight
+from toolbox.synthesis.design import design, fault_mode_diagnostics
+from toolbox.synthesis.parameters import DesignParameters
 
 
 def _matched_case(rng, n=3, m=2, d=1, k=2, p=2, unmatched=0.0):
@@ -160,7 +160,7 @@ def test_matched_treatment_allows_exact_fault_models():
 def matched_design():
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(3.0,),
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", scales=(3.0,),
         verification_samples=10_000, observer_disk=(20.0, 20.0),
         fault_treatment="matched", fault_leak=(1.0, 0.95),
     )  # fmt: skip
@@ -187,7 +187,7 @@ def test_matched_design_rejects_undetectable_exact_fault_models():
     # bias f_s cancel in y, so one output cannot separate two constant faults
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, fault_treatment="matched",
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", fault_treatment="matched",
         fault_leak=1.0, observer_disk=None,
     )  # fmt: skip
     with pytest.raises(SynthesisError, match=r"PBH.*λ = \S+ on \[p, fa\(t\).*not visible in y"):
@@ -195,10 +195,11 @@ def test_matched_design_rejects_undetectable_exact_fault_models():
 
 
 def test_matched_design_keeps_its_treatment_in_design_json(matched_design, tmp_path):
-    from toolbox.design import load_design_json, write_design_json
+    from toolbox.synthesis.record import Design
 
-    path = write_design_json(matched_design, tmp_path / "design.json")
-    doc = load_design_json(path)
+    path = matched_design.save(tmp_path / "design.json")
+    doc = Design.read(path)
+    assert Design.load(path, matched_design.fuzzy).parameters == matched_design.parameters
     assert doc["parameters"]["fault_treatment"] == "matched"
     assert doc["parameters"]["fault_leak"] == [1.0, 0.95]
     assert doc["verification"]["compensation_residual"] < 1e-12

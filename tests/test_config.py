@@ -7,19 +7,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.cli import main
-from toolbox.config import load_config
-from toolbox.design import load_design_json
-from toolbox.design_parameters import DesignParameters
+from toolbox.app.cli import main
+from toolbox.app.config import load_config
 from toolbox.errors import ConfigError, ModelError
-from toolbox.user_model import load_system
+from toolbox.model.loading import load_system
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
 
 ROOT = Path(__file__).parents[1]
 AGV_TOML = ROOT / "examples" / "agv" / "design.toml"
 
 PENDULUM = """
 import casadi as ca
-from toolbox.model import StochasticSystem
+from toolbox.model.system import StochasticSystem
 
 
 def make_system():
@@ -53,7 +53,7 @@ def test_agv_design_files():
     default design file differs from it in exactly the documented deviations."""
     hinf = load_config(AGV_TOML.parent / "design_hinf.toml")
     assert (hinf.mode, hinf.reduction) == ("operating-points", "simplex")
-    defaults = DesignParameters(gain_scheduling="scheduled", rho=None)
+    defaults = DesignParameters(gain_scheduling="scheduled", rho="minimise")
     assert hinf.parameters.to_dict() == defaults.to_dict()
     cfg = load_config(AGV_TOML)
     assert (cfg.mode, cfg.reduction) == ("sector", "simplex")
@@ -131,7 +131,7 @@ def test_design_a_user_model_from_its_design_file(tmp_path, capsys):
                  "observer_disk = [20.0, 20.0]\n[design.scheduling_bounds]\n")  # fmt: skip
     out = tmp_path / "design.json"
     assert main(["design", f"{f}:make_system", "--config", str(toml), "--out", str(out)]) == 0
-    doc = load_design_json(out)
+    doc = Design.read(out)
     assert doc["model"]["source"] == f"{f.resolve()}:make_system"
     assert doc["gains"]["mode"] == "pdc" and doc["verification"]["holds"]
     assert np.isfinite(doc["rho"])

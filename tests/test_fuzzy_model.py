@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from toolbox import FactorizationError, FuzzyModelError, StochasticSystem, UnboundedAtomError
-from toolbox.fuzzy_model import polynomial_fuzzy_model
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 
 TOL = 1e-9  # the exactness target; observed errors are ~1e-15 (rounding only)
 

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.interval import enclose, interval_function
+from toolbox.model.interval import enclose, interval_function
 
 
 def _fn(expr, x):

@@ -1,4 +1,4 @@
-"""Kalman observer gains (toolbox.kalman), certified for ρ by Step II with the gains fixed."""
+"""Kalman observer gains (toolbox.synthesis.kalman), certified for ρ by Step II with the gains fixed."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import pytest
 import scipy.linalg as sla
 from conftest import small_pendulum
 
-from toolbox.config import load_config
-from toolbox.design import design
-from toolbox.design_parameters import DesignParameters
+from toolbox.app.config import load_config
+from toolbox.augmented.vertices import augmented_rules, vertex_conditions
 from toolbox.errors import ConfigError, SynthesisError
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.kalman import KalmanNoise, kalman_gains
-from toolbox.vertices import augmented_rules, vertex_conditions
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.synthesis.design import design
+from toolbox.synthesis.kalman import KalmanNoise, kalman_gains
+from toolbox.synthesis.parameters import DesignParameters
 
 NOISE = {"process": [0.0, 1e-3], "measurement": [1e-3], "q_a": 1e-3, "q_s": 1e-2}
 
@@ -50,7 +50,7 @@ def test_kalman_gains_solve_the_filter_riccati_equation(fm):
 
 def test_kalman_observer_design_is_certified_with_the_gains_fixed(fm):
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, observer="kalman", kalman_noise=NOISE
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=NOISE
     )
     d = design(fm, params, log=lambda *_: None)
     expected = kalman_gains(fm, params.leaky_faults, params.noise, "pdc", np.zeros((1, 0)), None)
@@ -82,13 +82,12 @@ def test_kalman_observer_needs_its_noise_model(tmp_path):
 
 def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     """Start-up and running Kalman gains share one certificate, so every blend holds."""
-    from toolbox.design import load_design_json, write_design_json
-    from toolbox.gains import schedule_from_design
-    from toolbox.verification import sampled_check
+    from toolbox.synthesis.record import Design
+    from toolbox.synthesis.verification import sampled_check
 
     noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, observer="kalman", kalman_noise=noise
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise
     )
     d = design(fm, params, log=lambda *_: None)
     start, running = (
@@ -106,7 +105,7 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     # an independent check of a blend that Step II never saw
     lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
     blend = 0.3 * start + 0.7 * running
-    from toolbox.design import _weights
+    from toolbox.synthesis.design import _weights
 
     rules = augmented_rules(fm, params.leaky_faults, np.asarray(fm.system.nominal)[None])
     w = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
@@ -114,8 +113,8 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
                                                     "L": blend}, lyap, w, d.rho, {},
                           samples=2000)  # fmt: skip
     assert check.holds, check.max_eigenvalue
-    path = write_design_json(d, tmp_path / "design.json")
-    sched = schedule_from_design(load_design_json(path), fm)
+    path = d.save(tmp_path / "design.json")
+    sched = Design.load(path, fm).controller().schedule
     assert sched.startup == (1.0, 2.0)
     np.testing.assert_array_equal(sched.L_start, start)
 
@@ -141,7 +140,7 @@ def test_fixed_gains_at_a_prescribed_rho_are_one_feasibility_solve(fm):
 
     base = {"Q_T": [2.0, 1.0], "scheduling_bounds": {}, "observer": "kalman",
             "kalman_noise": NOISE}  # fmt: skip
-    rho_min = design(fm, DesignParameters(rho=None, **base), log=lambda *_: None).rho
+    rho_min = design(fm, DesignParameters(rho="minimise", **base), log=lambda *_: None).rho
     log: list[str] = []
     d = design(fm, DesignParameters(rho=2 * rho_min, **base), log=log.append)
     assert d.rho == 2 * rho_min and d.step2.feasible and d.check.holds
@@ -156,7 +155,7 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
     feasibility at (1 + observer_polish)·ρ, and that point is what the design certifies."""
     import dataclasses
 
-    import toolbox.design as design_module
+    import toolbox.synthesis.design as design_module
 
     calls = []
     real = design_module.solve_step2
@@ -169,7 +168,7 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
         return r
 
     monkeypatch.setattr(design_module, "solve_step2", spoiled)
-    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, observer="kalman",
+    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
                               kalman_noise=NOISE)  # fmt: skip
     d = design(fm, params, log=lambda *_: None)
     first = d.step2.summary["rho_min_uncertified"]

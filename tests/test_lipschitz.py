@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.lipschitz import lipschitz_bound, lipschitz_constants
+from toolbox.fuzzy.lipschitz import lipschitz_bound, lipschitz_constants
 
 X = ca.SX.sym("x", 2)
 NAMES = ["x1", "x2"]

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
-from toolbox.design import design
-from toolbox.design_parameters import DesignParameters
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.gains import GainSchedule
-from toolbox.loop import ObserverBasedLoop
-from toolbox.reference import extended_reference
-from toolbox.simulate import simulate_sde
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.reference import extended_reference
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.simulation.loop import ObserverBasedLoop
+from toolbox.simulation.sde import simulate_sde
+from toolbox.synthesis.design import design
+from toolbox.synthesis.parameters import DesignParameters
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def loop_parts():
     params = DesignParameters(
         Q_T=[2.0, 1.0],
         scheduling_bounds={},
-        rho=None,
+        rho="minimise",
         scales=(3.0,),
         verification_samples=1000,
         observer_disk=(20.0, 20.0),

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from toolbox.campaign import run_campaign
-from toolbox.design import fuzzy_model_for, load_design_json
-from toolbox.metrics import campaign_metrics, lateral_offset
 from toolbox.models.agv_lane_change import double_lane_change
+from toolbox.simulation.campaign import run_campaign
+from toolbox.simulation.metrics import campaign_metrics, lateral_offset
+from toolbox.synthesis.record import Design
 
 AGV_DESIGN = Path(__file__).parents[1] / "examples" / "agv" / "design.json"
 
@@ -28,10 +28,9 @@ def test_lateral_offset_is_the_cross_track_error():
 
 @pytest.fixture(scope="module")
 def short_campaign(agv_system):
-    doc = load_design_json(AGV_DESIGN)
-    fm = fuzzy_model_for(doc, agv_system)
-    c = run_campaign(doc, fm, double_lane_change(horizon=3.0), runs=4, seed=9, record_every=10)
-    return doc, c, campaign_metrics(c, doc, window=(1.0, 3.0))
+    doc = Design.load(AGV_DESIGN, agv_system)
+    c = run_campaign(doc, double_lane_change(horizon=3.0), runs=4, seed=9, record_every=10)
+    return doc, c, campaign_metrics(c, window=(1.0, 3.0))
 
 
 def test_metrics_match_their_definitions(short_campaign):
@@ -49,7 +48,7 @@ def test_metrics_match_their_definitions(short_campaign):
     vx = np.sqrt(np.mean((p.xhat[:, mask, 3] - p.x[:, mask, 3]) ** 2, axis=1))
     assert m["proposed"]["state_estimation_rmse"]["Vx"]["mean"] == pytest.approx(vx.mean())
     assert m["baseline"] is None and m["runs"] == 4 and m["seed"] == 9
-    assert m["attenuation"]["rho"] == doc["rho"]
+    assert m["attenuation"]["rho"] == doc.rho
     assert m["attenuation"]["empirical"] > 0 and "Δ" in m["attenuation"]["definition"]
 
 

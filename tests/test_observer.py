@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.design_parameters import DesignParameters
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.observer import observer_drift_reference, observer_function
+from toolbox.augmented.vertices import scheduling_corners, scheduling_variables
 from toolbox.errors import SchemaError
-from toolbox.gains import GainSchedule
-from toolbox.observer import observer_drift_reference, observer_function
-from toolbox.verification import sample_points
-from toolbox.vertices import scheduling_corners, scheduling_variables
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.verification import sample_points
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,7 @@ import pytest
 
 from toolbox.errors import ToolboxError
 from toolbox.models.agv_lane_change import LANE_CHANGE, double_lane_change
-from toolbox.scenario import reference_input, smooth_step
+from toolbox.simulation.scenario import reference_input, smooth_step
 
 
 @pytest.fixture(scope="module")

@@ -11,16 +11,15 @@ import pytest
 from codegen import build_kernels, c_name, generate
 from codegen.check import check_kernels
 from codegen.harness import CController, build_shared
-from toolbox.baseline import design_baseline
-from toolbox.campaign import run_campaign
-from toolbox.cli import main
-from toolbox.design import fuzzy_model_for, load_design_json
-from toolbox.design_parameters import DesignParameters
-from toolbox.figures import write_figures
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.metrics import campaign_metrics
-from toolbox.user_model import load_system
-from toolbox.workflow import scenario_for
+from toolbox.app.cli import main
+from toolbox.app.workflow import scenario_for
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.model.loading import load_system
+from toolbox.simulation.baseline import design_baseline
+from toolbox.simulation.campaign import run_campaign
+from toolbox.simulation.figures import write_figures
+from toolbox.simulation.metrics import campaign_metrics
+from toolbox.synthesis.record import Design
 
 SHIP = Path(__file__).parents[1] / "examples" / "ship"
 REF = f"{SHIP / 'model.py'}:make_system"
@@ -31,7 +30,7 @@ def ship_design(tmp_path_factory):
     out = tmp_path_factory.mktemp("ship") / "design.json"
     args = ["design", REF, "--config", str(SHIP / "design.toml"), "--out", str(out)]
     assert main(args) == 0
-    return out, load_design_json(out)
+    return out, Design.read(out)
 
 
 def test_ship_fuzzy_model_is_exact_with_its_own_nonlinearity():
@@ -55,13 +54,13 @@ def test_ship_design_is_certified(ship_design):
 def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     path, doc = ship_design
     system = load_system(doc["model"]["source"])
-    fm = fuzzy_model_for(doc, system)
-    params = DesignParameters.from_dict(doc["parameters"])
-    sc = scenario_for(doc, 80.0)
-    base = design_baseline(fm, params, log=lambda *_: None)
-    c = run_campaign(doc, fm, sc, runs=4, seed=3, baseline=base, record_every=10)
+    d = Design.load(path, system)
+    fm = d.fuzzy
+    sc = scenario_for(d, 80.0)
+    base = design_baseline(fm, d.parameters, log=lambda *_: None)
+    c = run_campaign(d, sc, runs=4, seed=3, baseline=base, record_every=10)
     assert not c.proposed.events and not c.baseline.events
-    m = campaign_metrics(c, doc, window=(10.0, 80.0))
+    m = campaign_metrics(c, window=(10.0, 80.0))
     assert m["proposed"]["tracked_state"] == "psi"
     assert np.isfinite(m["proposed"]["rms_tracking_error"]["mean"])
     # both faults are estimated: the rudder bias without steady-state error (the exact fault
@@ -72,14 +71,14 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     assert abs(fa_hat - c.f_a[late, 0].mean()) < 0.1 * c.f_a[late, 0].mean(), fa_hat
     fs_rms = np.sqrt(np.mean(c.f_s[(c.t >= 10.0), 0] ** 2))
     assert m["proposed"]["fs_rmse"]["mean"] < 0.5 * fs_rms, (m["proposed"]["fs_rmse"], fs_rms)
-    assert len(write_figures(c, tmp_path / "fig", params.faults.k + 1, doc["model"]["states"])) == 5
+    assert len(write_figures(c, tmp_path / "fig")) == 5
     if shutil.which("gcc") is None:
         pytest.skip("gcc is not installed")
-    generate(path, system, tmp_path / "c")
+    generate(d, tmp_path / "c", check=False)
     name = c_name(system)
-    k = build_kernels(doc, fm, 1e-3, prefix=f"{name}_k_")
+    k = build_kernels(d, 1e-3, prefix=f"{name}_k_")
     lib = CController(build_shared(tmp_path / "c", name, tmp_path / "b"), name, k.sizes)
-    worst = check_kernels(lib, k, fm, params, samples=2000, seed=1)
+    worst = check_kernels(lib, k, d, samples=2000, seed=1)
     assert max(worst.values()) <= 1e-12, worst
 
 
@@ -90,7 +89,7 @@ def test_spfs_run_does_the_whole_workflow_for_the_ship(tmp_path, capsys):
     assert "design verified" in out and "C against Python" in out
     for f in ("model.json", "design.json", "metrics.json", "generated/ship_ftc.c"):
         assert (tmp_path / f).exists(), f
-    doc = load_design_json(tmp_path / "design.json")
+    doc = Design.read(tmp_path / "design.json")
     assert doc["simulation"]["runs"] == 50  # the design file's, recorded; --runs overrode it
     assert len(list((tmp_path / "figures").glob("*.png"))) == 5
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from toolbox.errors import ToolboxError
-from toolbox.simulate import simulate_sde
+from toolbox.simulation.sde import simulate_sde
 
 A, B, C, LAM = -0.8, 0.3, 0.25, 2.0
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from toolbox.errors import BilinearError, NonPolynomialError, SOSError, UnknownIndeterminateError
+from toolbox.fuzzy.atoms import affine_poly_from_sx
 from toolbox.sos import AffinePoly, SOSProgram
 
 RNG = np.random.default_rng(11)
@@ -78,7 +79,7 @@ def test_substitution():
 def test_from_sx_is_exact_and_rejects_bad_input():
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     expr = ca.vertcat(ca.horzcat(3 * x**2 * y - 0.25, (x - y) ** 3), ca.horzcat(1.5, x * y / 4))
-    p = AffinePoly.from_sx(expr, [x, y])
+    p = affine_poly_from_sx(expr, [x, y])
     pts = RNG.uniform(-2, 2, (100, 2))
     fn = ca.Function("f", [x, y], [expr])
     for k in range(5):
@@ -86,11 +87,11 @@ def test_from_sx_is_exact_and_rejects_bad_input():
             p.numeric()(pts[k]), np.asarray(fn(*pts[k])), rtol=1e-14, atol=1e-14
         )
     with pytest.raises(NonPolynomialError, match="sin"):
-        AffinePoly.from_sx(ca.sin(x) * y, [x, y])
+        affine_poly_from_sx(ca.sin(x) * y, [x, y])
     with pytest.raises(NonPolynomialError, match="1/x"):
-        AffinePoly.from_sx(y / x, [x, y])
+        affine_poly_from_sx(y / x, [x, y])
     with pytest.raises(UnknownIndeterminateError, match="'z'"):
-        AffinePoly.from_sx(x * ca.SX.sym("z"), [x, y])
+        affine_poly_from_sx(x * ca.SX.sym("z"), [x, y])
 
 
 def test_shape_and_name_errors():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.faults import FaultModelSpec, augment, smoothed_fault_matrix
-from toolbox.structure import pbh_failures, structural_checks, summarize
+from toolbox.augmented.faults import FaultModelSpec, augment, smoothed_fault_matrix
+from toolbox.augmented.structure import pbh_failures, structural_checks, summarize
 
 
 def test_smoothed_fault_matrix_by_hand():

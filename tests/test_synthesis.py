@@ -9,27 +9,22 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
-from toolbox.conditions import (
+from toolbox.augmented.vertices import scheduling_corners, scheduling_variables
+from toolbox.errors import InfeasibleDesignError, SchemaError, SOSError, SynthesisError
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.sos import AffinePoly, SOSProgram
+from toolbox.sos.affine import affine_from_function
+from toolbox.synthesis.conditions import (
     Weights,
     dissipation_matrix,
     generator_value,
     performance_weight,
     step1_matrix,
 )
-from toolbox.design import (
-    design,
-    design_document,
-    fault_mode_diagnostics,
-    load_design_json,
-    write_design_json,
-)
-from toolbox.design_parameters import DesignParameters
-from toolbox.errors import InfeasibleDesignError, SchemaError, SOSError, SynthesisError
-from toolbox.fuzzy_model import polynomial_fuzzy_model
-from toolbox.sos import AffinePoly, SOSProgram
-from toolbox.sos.affine import affine_from_function
-from toolbox.verification import sampled_check
-from toolbox.vertices import scheduling_corners, scheduling_variables
+from toolbox.synthesis.design import design, fault_mode_diagnostics
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
+from toolbox.synthesis.verification import sampled_check
 
 
 def _random_case(rng, n=2, n_fa=3, n_fs=3, m=1, p=1):
@@ -149,7 +144,7 @@ def small_model():
 def small_params():
     # the leaky treatment (matched compensation: tests/test_compensation.py)
     return DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho=None, scales=(1.0, 3.0, 10.0),
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", scales=(1.0, 3.0, 10.0),
         verification_samples=10_000, observer_disk=None, fault_treatment="leak",
         fault_leak=0.95,
     )  # fmt: skip
@@ -189,10 +184,10 @@ def test_vertex_conditions_imply_the_blended_inequality(
     imposed conditions (each vertex sum of k terms ⪯ k·sI) hold with equality at worst. The
     blended Γ at random points and memberships must then stay ⪯ sI: this exercises the
     relaxations of every gain structure and the corner enumeration."""
-    from toolbox.compensation import compensated_gains, matched_input_map
-    from toolbox.design import _weights
-    from toolbox.gains import GainSchedule
-    from toolbox.vertices import augmented_rules, corner_states, vertex_conditions
+    from toolbox.augmented.gains import GainSchedule
+    from toolbox.augmented.vertices import augmented_rules, corner_states, vertex_conditions
+    from toolbox.synthesis.compensation import compensated_gains, matched_input_map
+    from toolbox.synthesis.design import _weights
 
     fm = small_model if model_name == "small" else agv_simplex
     treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
@@ -242,7 +237,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
 
 def test_wrong_gains_fail_the_sampled_check(small_design, small_model):
     d = small_design
-    from toolbox.design import _weights
+    from toolbox.synthesis.design import _weights
 
     w = _weights(small_model, d.parameters, 8, 3, 3)
     lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
@@ -305,12 +300,14 @@ def test_bad_parameters_are_rejected():
 
 
 def test_design_json_round_trip_and_schema_errors(small_design, tmp_path):
-    path = write_design_json(small_design, tmp_path / "design.json")
-    data = load_design_json(path)
-    np.testing.assert_allclose(data["gains"]["K1"], small_design.gains["K1"])
-    assert data["model"]["hash"] == small_design.model_hash
-    assert data["verification"]["samples"] >= 10_000
-    doc = design_document(small_design)
+    path = small_design.save(tmp_path / "design.json")
+    data = Design.load(path, small_design.fuzzy)
+    for key in ("K1", "K2", "L"):
+        np.testing.assert_array_equal(data.gains[key], small_design.gains[key])
+    assert data.model_hash == small_design.model_hash and data.rho == small_design.rho
+    assert data.check.samples >= 10_000 and data.check.holds
+    assert data.to_dict() == json.loads(json.dumps(small_design.to_dict()))  # a fixed point
+    doc = small_design.to_dict()
     for mutate, message in (
         (lambda d: d.update(schema="other"), "schema"),
         (lambda d: d.pop("gains"), "missing"),
@@ -322,7 +319,7 @@ def test_design_json_round_trip_and_schema_errors(small_design, tmp_path):
         p = tmp_path / "bad.json"
         p.write_text(json.dumps(bad))
         with pytest.raises(SchemaError, match=message):
-            load_design_json(p)
+            Design.load(p, small_design.fuzzy)
 
 
 def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
@@ -358,10 +355,10 @@ def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
 
 
 def test_solver_failure_and_unverified_design_are_reported(small_model, small_params, monkeypatch):
-    import toolbox.design as design_mod
+    import toolbox.synthesis.design as design_mod
     from toolbox.errors import SolverFailureError, UnverifiedDesignError
     from toolbox.sos.program import SOSProgram as Program
-    from toolbox.verification import SampledCheck
+    from toolbox.synthesis.verification import SampledCheck
 
     original = Program.solve
 
@@ -382,7 +379,7 @@ def test_solver_failure_and_unverified_design_are_reported(small_model, small_pa
 
 
 def test_corner_weights_interpolate_multiaffine_matrices_exactly(agv_simplex):
-    from toolbox.vertices import augmented_rules, corner_states, corner_weights
+    from toolbox.augmented.vertices import augmented_rules, corner_states, corner_weights
 
     fm = agv_simplex
     variables = scheduling_variables(fm)
@@ -403,7 +400,7 @@ def test_corner_weights_interpolate_multiaffine_matrices_exactly(agv_simplex):
 def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
     import casadi as ca
 
-    from toolbox.gains import GainSchedule
+    from toolbox.augmented.gains import GainSchedule
 
     fm = agv_simplex
     variables = scheduling_variables(fm)
@@ -426,9 +423,9 @@ def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
 
 def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
     """At a fixed ρ Step II is a feasibility problem: feasible above ρ_min, not below."""
-    from toolbox.design import _weights
-    from toolbox.step2 import solve_step2
-    from toolbox.vertices import augmented_rules, corner_states
+    from toolbox.augmented.vertices import augmented_rules, corner_states
+    from toolbox.synthesis.design import _weights
+    from toolbox.synthesis.step2 import solve_step2
 
     d, fm = small_design, small_model
     rules = augmented_rules(fm, d.parameters.leaky_faults, corner_states(fm, (), np.zeros((1, 0))))
@@ -449,7 +446,7 @@ def test_observer_gain_polish_bounds_the_observer_gain(small_design):
 
 
 def test_observer_disk_places_every_vertex_observer_pole(small_model, small_params):
-    from toolbox.vertices import augmented_rules, corner_states
+    from toolbox.augmented.vertices import augmented_rules, corner_states
 
     q, r = 20.0, 20.0
     params = replace(small_params, observer_disk=(q, r), scales=(3.0,), verification_samples=2000)

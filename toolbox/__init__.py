@@ -1,30 +1,82 @@
 """spfs-toolbox: robust H∞ observer-based fault-tolerant tracking control of
-stochastic polynomial fuzzy systems, designed by SOS programming and deployed as C."""
+stochastic polynomial fuzzy systems, designed by SOS programming and deployed as C.
 
-from .errors import (
+The pipeline in Python, stage by stage (the paper's order)::
+
+    import toolbox
+    from toolbox.models import agv
+    from toolbox.models.agv_lane_change import double_lane_change
+
+    plant = agv()                                     # plant (1), CasADi symbolics
+    fm = toolbox.fuzzy_model(plant)                   # fuzzy model (2)-(3)
+    d = toolbox.design(fm, toolbox.DesignParameters())  # Theorem 3, verified
+    res = toolbox.simulate(d, double_lane_change(), runs=10, seed=0)
+    res.metrics(); res.plot()                         # nothing written unless asked
+    import codegen; codegen.generate(d, "out/", check=True)   # C, checked against Python
+
+Subpackages: :mod:`toolbox.model`, :mod:`toolbox.fuzzy`, :mod:`toolbox.augmented`,
+:mod:`toolbox.synthesis`, :mod:`toolbox.simulation` (the stages), :mod:`toolbox.sos`
+(the SOS engine, usable on its own), :mod:`toolbox.models` (example plants) and
+:mod:`toolbox.app` (the ``spfs`` command line).
+"""
+
+from toolbox.augmented.interop import controller_iosys, plant_iosys
+from toolbox.errors import (
+    USER_ERRORS,
+    ConfigError,
     FactorizationError,
     FuzzyModelError,
+    InfeasibleDesignError,
     ModelError,
     NonAffineError,
     RegionError,
     SchemaError,
+    SolverFailureError,
+    SOSError,
+    SynthesisError,
     ToolboxError,
     UnboundedAtomError,
+    UnverifiedDesignError,
 )
-from .model import Region, StochasticSystem
-
-__version__ = "0.1.0"
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model as fuzzy_model
+from toolbox.model.loading import load_system
+from toolbox.model.system import Region, StochasticSystem
+from toolbox.simulation.monte_carlo import MonteCarloResult, simulate
+from toolbox.simulation.scenario import Scenario
+from toolbox.synthesis.design import design
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
+from toolbox.version import __version__
 
 __all__ = [
+    "USER_ERRORS",
+    "ConfigError",
+    "Design",
+    "DesignParameters",
     "FactorizationError",
+    "FuzzyModel",
     "FuzzyModelError",
+    "InfeasibleDesignError",
     "ModelError",
+    "MonteCarloResult",
     "NonAffineError",
     "Region",
     "RegionError",
+    "SOSError",
+    "Scenario",
     "SchemaError",
+    "SolverFailureError",
     "StochasticSystem",
+    "SynthesisError",
     "ToolboxError",
     "UnboundedAtomError",
+    "UnverifiedDesignError",
     "__version__",
+    "controller_iosys",
+    "design",
+    "fuzzy_model",
+    "load_system",
+    "plant_iosys",
+    "simulate",
 ]

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import SchemaError
+from toolbox.errors import SchemaError
 
 __all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact"]
 

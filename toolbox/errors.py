@@ -1,13 +1,24 @@
 """The toolbox's own exception hierarchy.
 
 Every error raised for a user mistake derives from :class:`ToolboxError`, so
-callers can catch one class. Messages say what was wrong, where, and what to
+callers can catch one class; the SOS engine (:mod:`toolbox.sos`), a library
+on its own, raises :class:`SOSError`, re-exported here. :data:`USER_ERRORS`
+holds both. Messages say what was wrong, where, and what to
 do about it.
 """
 
 from __future__ import annotations
 
+from toolbox.sos.errors import (
+    BilinearError,
+    InfeasibleConstraintError,
+    NonPolynomialError,
+    SOSError,
+    UnknownIndeterminateError,
+)
+
 __all__ = [
+    "USER_ERRORS",
     "BilinearError",
     "ConfigError",
     "FactorizationError",
@@ -34,7 +45,7 @@ class ToolboxError(Exception):
 
 
 class ModelError(ToolboxError):
-    """A :class:`~toolbox.model.StochasticSystem` is malformed (dimensions, symbols, values)."""
+    """A :class:`~toolbox.model.system.StochasticSystem` is malformed (dimensions, symbols, values)."""
 
 
 class NonAffineError(ModelError):
@@ -65,26 +76,6 @@ class SchemaError(ToolboxError):
     """A saved artefact (model.json, design.json, ...) does not match its documented schema."""
 
 
-class SOSError(ToolboxError):
-    """An SOS program is malformed: non-polynomial data, unknown indeterminate, bilinear term, ..."""
-
-
-class NonPolynomialError(SOSError):
-    """An expression given to the SOS engine is not polynomial in the indeterminates."""
-
-
-class UnknownIndeterminateError(SOSError):
-    """An expression uses a symbol that is not an indeterminate of the program."""
-
-
-class BilinearError(SOSError):
-    """A product of two expressions that both contain decision variables."""
-
-
-class InfeasibleConstraintError(SOSError):
-    """A constraint with no decision variables that is false as stated."""
-
-
 class SynthesisError(ToolboxError):
     """The design (Steps I and II of Theorem 3) cannot be set up or did not succeed."""
 
@@ -112,3 +103,7 @@ class SolverFailureError(SynthesisError):
 
 class UnverifiedDesignError(SynthesisError):
     """A solution was returned but its certificate or the sampled check does not hold."""
+
+
+#: Every exception the toolbox raises on purpose: catch this tuple.
+USER_ERRORS: tuple[type[Exception], ...] = (ToolboxError, SOSError)

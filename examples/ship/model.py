@@ -22,8 +22,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from toolbox.model import StochasticSystem
-from toolbox.scenario import Scenario, smooth_step
+from toolbox.model.system import StochasticSystem
+from toolbox.simulation.scenario import Scenario, smooth_step
 
 PARAMETERS = {"K": 0.5, "T": 10.0, "a": 10.0, "lambda": 0.2}
 
@@ -59,7 +59,7 @@ def make_scenario(
 
     The desired heading is a quintic smooth step, so ψ_d and r_d = ψ̇_d are
     consistent; the reference model (11) reproduces them through
-    :func:`toolbox.scenario.reference_input`.
+    :func:`toolbox.simulation.scenario.reference_input`.
     """
     dpsi = math.radians(course_change_deg)
     t0, t1 = change_start, change_start + change_duration

@@ -6,7 +6,7 @@ import math
 
 import casadi as ca
 
-from ..model import StochasticSystem
+from toolbox.model.system import StochasticSystem
 
 __all__ = ["AGV_PARAMETERS", "agv"]
 
@@ -53,7 +53,7 @@ def agv(
     if parameters:
         unknown = set(parameters) - set(p)
         if unknown:
-            from ..errors import ModelError
+            from toolbox.errors import ModelError
 
             raise ModelError(f"unknown AGV parameter(s) {sorted(unknown)}; known: {sorted(p)}")
         p.update({k: float(v) for k, v in parameters.items()})

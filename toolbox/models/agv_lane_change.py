@@ -9,7 +9,7 @@ heading ``θ_d(t) = θ_m [b((t − t₁)/T) − b((t − t₂)/T)]`` with the bu
 ``b(s) = sin⁴(πs)`` on ``[0, 1]`` (zero, with zero first and second
 derivatives, outside), ``Ẋ_d = U cos θ_d``, ``Ẏ_d = U sin θ_d``,
 ``Vθ_d = θ̇_d``. θ_m is set so that each manoeuvre shifts the vehicle by one
-lane width D. r(t) follows from :func:`toolbox.scenario.reference_input`.
+lane width D. r(t) follows from :func:`toolbox.simulation.scenario.reference_input`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..scenario import Scenario, smooth_step
+from toolbox.simulation.scenario import Scenario, smooth_step
 
 __all__ = ["LANE_CHANGE", "double_lane_change"]
 
@@ -130,7 +130,7 @@ def double_lane_change(**overrides: float) -> Scenario:
     """
     unknown = set(overrides) - set(LANE_CHANGE)
     if unknown:
-        from ..errors import ToolboxError
+        from toolbox.errors import ToolboxError
 
         raise ToolboxError(
             f"unknown lane-change setting(s) {sorted(unknown)}; known: {sorted(LANE_CHANGE)}"

@@ -1,6 +1,6 @@
 """Affine matrix functions of decision variables, read off a numeric implementation.
 
-A design condition is written once, in numpy (``toolbox.conditions``). When it
+A design condition is written once, in numpy (``toolbox.synthesis.conditions``). When it
 is affine in the decision variables, evaluating it at zero and at every unit
 vector gives its exact coefficients, which become an :class:`AffinePoly` for
 the SOS program. So the condition the solver sees is, by construction, the one
@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import SOSError
+from .errors import SOSError
 from .polynomial import AffinePoly
 
 __all__ = ["affine_from_function", "variable_values"]

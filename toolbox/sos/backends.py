@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import SOSError
-from .program import svec_pairs
+from .errors import SOSError
 from .result import SOSResult, gram_blocks_from_t
+from .svec import svec_pairs
 
 __all__ = ["Assembled", "assemble", "solve_program"]
 

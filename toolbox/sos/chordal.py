@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import SOSError
+from .errors import SOSError
 from .polynomial import AffinePoly
 
 __all__ = ["add_chordal_psd", "check_cliques"]

@@ -16,7 +16,7 @@ from numbers import Real
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import BilinearError, NonPolynomialError, SOSError, UnknownIndeterminateError
+from .errors import BilinearError, SOSError
 
 __all__ = ["AffinePoly", "Monomial"]
 
@@ -187,49 +187,6 @@ class AffinePoly:
             out = out + cls(
                 exponents.shape[1], c.shape, {tuple(e): sp.csr_matrix(c.reshape(-1, 1))}
             )
-        return out
-
-    @classmethod
-    def from_sx(cls, expr, symbols) -> AffinePoly:
-        """Exact conversion of a polynomial CasADi SX expression (matrix) in ``symbols``.
-
-        Raises
-        ------
-        NonPolynomialError
-            When an entry contains a non-polynomial operation (sin, division by
-            a variable, ...).
-        UnknownIndeterminateError
-            When an entry uses a symbol that is not among ``symbols``.
-        """
-        import casadi as ca
-
-        from ..atoms import AtomTable, expand
-        from ..errors import FuzzyModelError
-
-        x = ca.vertcat(*symbols) if isinstance(symbols, (list, tuple)) else symbols
-        names = [x[k].name() for k in range(x.numel())]
-        expr = ca.SX(expr)
-        n = x.numel()
-        out = cls.zeros(expr.shape, n)
-        for r in range(expr.shape[0]):
-            for c in range(expr.shape[1]):
-                table = AtomTable(x, names)
-                try:
-                    poly = expand(expr[r, c], table, f"entry ({r}, {c})")
-                except FuzzyModelError as exc:
-                    raise UnknownIndeterminateError(
-                        f"entry ({r}, {c}) of {expr[r, c]}: {exc}; the indeterminates are {names}"
-                    ) from None
-                if table.atoms:
-                    raise NonPolynomialError(
-                        f"entry ({r}, {c}) = {expr[r, c]} is not polynomial: it contains "
-                        f"{', '.join(a.key for a in table.atoms)}; the SOS engine takes polynomials "
-                        "only (use the fuzzy model's sector rules for non-polynomial terms)"
-                    )
-                for (mono, _atoms), coef in poly.items():
-                    e = np.zeros((expr.shape[0], expr.shape[1]))
-                    e[r, c] = coef
-                    out = out + cls(n, expr.shape, {mono: sp.csr_matrix(e.reshape(-1, 1))})
         return out
 
     # -- properties -----------------------------------------------------------
@@ -487,8 +444,8 @@ class AffinePoly:
         return out
 
     def numeric(self, decision_values: np.ndarray | None = None):
-        """The matrix as a :class:`toolbox.polymatrix.PolyMatrix` at the given decision values."""
-        from ..polymatrix import PolyMatrix
+        """The matrix as a :class:`toolbox.sos.polymatrix.PolyMatrix` at the given decision values."""
+        from .polymatrix import PolyMatrix
 
         coeffs = self.coefficients(decision_values)
         if not coeffs:

@@ -16,11 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InfeasibleConstraintError, SOSError
 from .basis import half_newton_basis, sign_symmetry_blocks, unique_rows
+from .errors import InfeasibleConstraintError, SOSError
 from .polynomial import AffinePoly, Monomial
+from .svec import svec_pairs
 
-__all__ = ["DecisionVariable", "SOSConstraint", "SOSProgram", "monomials_up_to", "svec_pairs"]
+__all__ = ["DecisionVariable", "SOSConstraint", "SOSProgram", "monomials_up_to"]
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -103,12 +104,6 @@ class SOSConstraint:
 def _svec_index(row: int, col: int) -> int:
     """Column-major upper-triangle index of (row, col), row ≤ col (Clarabel's svec order)."""
     return col * (col + 1) // 2 + row
-
-
-def svec_pairs(m: int) -> np.ndarray:
-    """(row, col) of each svec entry of an m×m block, in svec order; shape (m(m+1)/2, 2)."""
-    lr, lc = np.tril_indices(m)  # row-major lower triangle, transposed = column-major upper
-    return np.column_stack([lc, lr]).astype(np.int64)
 
 
 def _target_entries(M: AffinePoly):

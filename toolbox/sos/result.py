@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .program import svec_pairs
+from .svec import svec_pairs
 
 __all__ = ["ConstraintCheck", "SOSResult", "Verification"]
 
@@ -145,7 +145,7 @@ class SOSResult:
         """Value of an expression at the solution.
 
         A scalar constant in x gives a float, a constant matrix an ndarray, and
-        anything that depends on x a :class:`toolbox.polymatrix.PolyMatrix`.
+        anything that depends on x a :class:`toolbox.sos.polymatrix.PolyMatrix`.
         """
         pm = expr.numeric(self.decisions)
         if pm.degree == 0:

@@ -1,0 +1,129 @@
+"""The layout follows the paper's pipeline: each stage imports only the stages before it.
+
+Every import statement is read from the source (``ast``), including imports
+inside functions, so a lazy import cannot hide a backward edge or a circle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: The stages in the paper's order; a module may import its own stage and earlier ones.
+STAGES = (
+    "toolbox.sos",  # the SOS engine, a library on its own
+    "toolbox.version",
+    "toolbox.errors",
+    "toolbox.artefacts",
+    "toolbox.model",  # (1)
+    "toolbox.fuzzy",  # (2)-(3)
+    "toolbox.augmented",  # (4)-(14), (19)
+    "toolbox.synthesis",  # Theorem 3
+    "toolbox.simulation",  # (36), Monte Carlo
+    "toolbox.models",  # the catalogue of example plants
+    "codegen",  # C deployment
+    "toolbox.app",  # CLI, design files, reports
+)
+#: The package façade re-exports the API; ``python -m toolbox`` runs the CLI.
+TOP = ("toolbox", "toolbox.__main__")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for base in ("toolbox", "codegen"):
+        for p in (ROOT / base).rglob("*.py"):
+            parts = list(p.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """Every toolbox or codegen module ``name`` imports, at any depth of the file."""
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            targets = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        else:
+            continue
+        found.update(t for t in targets if t in MODULES and t != name)
+    return found
+
+
+GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
+
+
+def _stage(name: str) -> int | None:
+    hits = [k for k, s in enumerate(STAGES) if name == s or name.startswith(s + ".")]
+    return max(hits) if hits else None
+
+
+def test_every_module_has_a_stage():
+    lost = [m for m in MODULES if m not in TOP and _stage(m) is None]
+    assert not lost, f"modules outside every stage: {lost}"
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if m not in TOP))
+def test_no_stage_imports_a_later_one(name):
+    later = sorted(d for d in GRAPH[name] if d in TOP or _stage(d) > _stage(name))
+    assert not later, f"{name} (stage {STAGES[_stage(name)]}) imports later stages: {later}"
+
+
+def test_sos_imports_nothing_else_of_the_toolbox():
+    outside = {
+        (m, d) for m, deps in GRAPH.items() if m.startswith("toolbox.sos")
+        for d in deps if not d.startswith("toolbox.sos")
+    }  # fmt: skip
+    assert not outside, f"toolbox.sos imports the rest of the toolbox: {sorted(outside)}"
+
+
+def test_no_import_circle():
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(GRAPH[m]):
+            if state.get(d) == 1:
+                return [*stack[stack.index(d):], d]
+            if d not in state and (cycle := visit(d)):
+                return cycle
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(GRAPH):
+        if m not in state and (cycle := visit(m)):
+            pytest.fail("import circle: " + " → ".join(cycle))
+
+
+def test_the_checker_sees_a_lazy_backward_import(tmp_path):
+    """The checker itself can fail: a function-level import of a later stage is found."""
+    src = tmp_path / "m.py"
+    src.write_text("def f():\n    from toolbox.app.cli import main\n    return main\n")
+    MODULES_BAK = dict(MODULES)
+    try:
+        MODULES["toolbox.fuzzy.fake"] = src
+        deps = _imports("toolbox.fuzzy.fake", src)
+    finally:
+        MODULES.clear()
+        MODULES.update(MODULES_BAK)
+    assert "toolbox.app.cli" in deps
+    assert _stage("toolbox.app.cli") > _stage("toolbox.fuzzy.fake")

@@ -1,0 +1,387 @@
+"""Command-line interface: ``spfs`` (also ``python -m toolbox``)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+from pathlib import Path
+
+from toolbox.errors import USER_ERRORS, ToolboxError
+
+__all__ = ["main"]
+
+
+def _load_system(ref: str):
+    from toolbox.model.loading import load_system
+
+    return load_system(ref)
+
+
+def _design_source(doc: dict) -> str:
+    return doc["model"].get("source", doc["model"]["name"])
+
+
+def _cmd_model(args) -> int:
+    from toolbox.app.model_report import build_model_stage, model_summary, write_model_json
+
+    system = _load_system(args.system)
+    stage = build_model_stage(system, mode=args.mode, reduction=args.reduction, log=_log)
+    print(model_summary(stage))
+    if args.out:
+        path = write_model_json(stage, args.out)
+        print(f"\nwrote {path}")
+    return 0
+
+
+def _cmd_design(args) -> int:
+    from dataclasses import replace
+
+    from toolbox.app.config import load_config
+    from toolbox.synthesis.parameters import MINIMISE, DesignParameters
+
+    system = _load_system(args.system)
+    if args.config:
+        cfg = load_config(args.config)
+        params, mode, reduction, simulation = (
+            cfg.parameters, cfg.mode, cfg.reduction, cfg.simulation,
+        )  # fmt: skip
+    else:
+        params = DesignParameters(gain_scheduling="scheduled")
+        mode, reduction, simulation = "operating-points", "simplex", None
+    options: dict = {}
+    if args.min_rho:
+        options["rho"] = MINIMISE
+    elif args.rho is not None:
+        options["rho"] = args.rho
+    for flag, key in (("gains", "gain_scheduling"), ("samples", "verification_samples"),
+                      ("margin", "margin")):  # fmt: skip
+        if getattr(args, flag) is not None:
+            options[key] = getattr(args, flag)
+    if args.scales:
+        options["scales"] = tuple(args.scales)
+    if args.observer_disk is not None and args.no_observer_disk:
+        raise ToolboxError("--observer-disk and --no-observer-disk exclude each other")
+    if args.observer_disk is not None:
+        options["observer_disk"] = tuple(args.observer_disk)
+    if args.no_observer_disk:
+        options["observer_disk"] = None
+    params = replace(params, **options)
+    mode = args.mode or mode
+    reduction = args.reduction or reduction
+    source = args.system if ".py:" not in args.system else _absolute_ref(args.system)
+    d = _design_and_write(_fuzzy(system, mode, reduction), source, params, simulation, args.out)
+    path = Path(args.out)
+    how = "minimised" if params.prescribed_rho is None else "prescribed"
+    print(
+        f"design verified: ρ = {d.rho:.4g} ({how}), "
+        f"sampled check max eigenvalue {d.check.max_eigenvalue:.3e} at {d.check.samples} points, "
+        f"{d.timings['total']:.1f} s"
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def _fuzzy(system, mode: str, reduction: str):
+    from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+
+    _log(f"[design] building the {mode} fuzzy model of {system.name} ...")
+    return polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+
+
+def _design_and_write(fm, source, params, simulation, out):
+    """Run the design on a fuzzy model and write design.json; returns the Design."""
+    from toolbox.synthesis.design import design
+
+    d = design(fm, params, log=_log)
+    d.source, d.simulation = source, simulation
+    d.save(out)
+    return d
+
+
+def _load_design(path):
+    """A design.json with the plant it names (its hash checked): the file is read once."""
+    from toolbox.synthesis.record import Design
+
+    doc = Design.read(path)
+    return Design.from_dict(doc, _load_system(_design_source(doc)), where=str(path))
+
+
+def _absolute_ref(ref: str) -> str:
+    target, func = ref.rsplit(":", 1)
+    return f"{Path(target).resolve()}:{func}"
+
+
+def _cmd_simulate(args) -> int:
+    from toolbox.app.pipeline import ProgressBars, simulate_and_write
+    from toolbox.app.workflow import scenario_for
+
+    d = _load_design(args.design)
+    sim = d.simulation or {}
+    runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
+    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
+    with _executor(args.workers, args.scheduler) as executor:
+        result = simulate_and_write(
+            d, args.design, scenario_for(d, args.horizon), runs, seed, args.out, log=_log,
+            progress=ProgressBars(), baseline=not args.no_baseline, executor=executor,
+        )  # fmt: skip
+    print(_metrics_summary(result.metrics()))
+    return 0
+
+
+def _positive_runs(runs: int) -> int:
+    """The Monte Carlo run count, checked before any worker starts."""
+    if runs < 1:
+        raise ToolboxError(f"--runs must be ≥ 1, got {runs}")
+    return runs
+
+
+@contextlib.contextmanager
+def _executor(workers: int | None, scheduler: str | None):
+    """Local processes (default), a Dask cluster (``--scheduler``), or in-process (``--workers 1``)."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError as exc:
+            raise ToolboxError(
+                "--scheduler needs the dask extra: pip install 'spfs-toolbox[dask]'"
+            ) from exc
+        with Client(scheduler) as client:
+            _log(f"[simulate] runs on the Dask cluster at {scheduler}")
+            yield client.get_executor()
+        return
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ToolboxError(f"--workers must be ≥ 1, got {workers}")
+    if workers == 1:
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        _log(f"[simulate] runs on {workers} local processes")
+        yield pool
+
+
+def _metrics_summary(m: dict) -> str:
+    def fmt(entry):
+        if entry is None or entry["mean"] is None:
+            return "n/a"
+        ci = entry["ci95"]
+        return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
+
+    lines = [f"closed loop over {m['runs']} runs (seed {m['seed']}), mean ± 95% half-width:"]
+    for loop in ("proposed", "baseline"):
+        if m.get(loop):
+            stats = [k for k, v in m[loop].items() if isinstance(v, dict) and "mean" in v]
+            stats = [k for k in stats if k not in ("fa_rmse", "fs_rmse")]
+            lines.append(f"  {loop:<9} " + ", ".join(f"{k} {fmt(m[loop][k])}" for k in stats))
+    p = m["proposed"]
+    lines.append(f"  faults    fa_rmse {fmt(p['fa_rmse'])}, fs_rmse {fmt(p['fs_rmse'])}")
+    a = m["attenuation"]
+    emp = "n/a" if a["empirical"] is None else f"{a['empirical']:.4g}"
+    lines.append(
+        f"  attenuation: empirical {emp} (see metrics.json for its definition), ρ {a['rho']:.4g}"
+    )
+    return "\n".join(lines)
+
+
+def _cmd_codegen(args) -> int:
+    print(_codegen(_load_design(args.design), args.out, args.dt, check=not args.no_check))
+    return 0
+
+
+def _codegen(design, out, dt: float, check: bool = True) -> str:
+    """Emit the C deployment, compiled and compared with Python before it is moved into place."""
+    import codegen
+
+    _log(f"[codegen] emitting C99 for {design.system.name} (Δt = {dt:g} s) into {out} ...")
+    return codegen.generate(design, out, dt=dt, check=check, log=_log).summary()
+
+
+def _cmd_report(args) -> int:
+    import json
+
+    from toolbox.app.report import design_report
+    from toolbox.artefacts import atomic_write_text
+    from toolbox.errors import SchemaError
+
+    design_path = Path(args.design)
+    design = _load_design(design_path)
+    metrics_path = Path(args.metrics) if args.metrics else design_path.parent / "metrics.json"
+    metrics, figures = None, []
+    if metrics_path.exists():
+        try:
+            metrics = json.loads(metrics_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SchemaError(f"{metrics_path}: not valid JSON ({exc})") from exc
+        if metrics.get("schema") != "spfs.metrics":
+            raise SchemaError(f"{metrics_path}: expected schema 'spfs.metrics'")
+        figures = sorted((metrics_path.parent / "figures").glob("*.png"))
+    elif args.metrics:
+        raise ToolboxError(f"metrics file {metrics_path} does not exist")
+    out = Path(args.out) if args.out else design_path.parent / "report.md"
+    text = design_report(design, metrics, figures, base=out.parent)
+    atomic_write_text(out, text)
+    print(text)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    return _run_workflow(args.system, args.config, args)
+
+
+def _cmd_agv(args) -> int:
+    from toolbox.app.workflow import AGV_DESIGN_FILE
+
+    return _run_workflow("agv", AGV_DESIGN_FILE, args)
+
+
+def _run_workflow(ref: str, config_path, args) -> int:
+    """Model → design (or reuse) → Monte Carlo, figures, metrics → C checked against Python.
+
+    One fuzzy model, one Design: every stage takes the objects the previous one made.
+    """
+    from toolbox.app.config import load_config
+    from toolbox.app.model_report import build_model_stage, model_summary, write_model_json
+    from toolbox.app.pipeline import ProgressBars, simulate_and_write
+    from toolbox.app.workflow import reusable_design, scenario_for
+
+    out = Path(args.out)
+    system = _load_system(ref)
+    cfg = load_config(config_path)
+    source = ref if ".py:" not in ref else _absolute_ref(ref)
+    _log(f"[run] 1/4 model: {system.name} → {cfg.mode} fuzzy model, Lipschitz constants, PBH")
+    stage = build_model_stage(system, mode=cfg.mode, reduction=cfg.reduction, log=_log,
+                              compare_reductions=False)  # fmt: skip
+    print(model_summary(stage))
+    print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
+    design_path = out / "design.json"
+    d = None if args.redesign else reusable_design(design_path, stage.fuzzy, _log)
+    if d is not None:
+        _log(f"[run] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
+    else:
+        _log(f"[run] 2/4 design: two-step SOS design from {Path(config_path).name} ...")
+        d = _design_and_write(stage.fuzzy, source, cfg.parameters, cfg.simulation, design_path)
+        print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
+    sim = d.simulation or cfg.simulation
+    d.simulation = sim
+    runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
+    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
+    scenario = scenario_for(d, args.horizon)
+    _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed and baseline ...")
+    with _executor(None, None) as executor:
+        result = simulate_and_write(
+            d, design_path, scenario, runs, seed, out, log=_log, progress=ProgressBars(),
+            executor=executor,
+        )  # fmt: skip
+    print(_metrics_summary(result.metrics()))
+    _log("[run] 4/4 C code: observer, reference model and controller ...")
+    print(_codegen(d, out / "generated", scenario.dt))
+    return 0
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``spfs``."""
+    p = argparse.ArgumentParser(
+        prog="spfs",
+        description=(
+            "Robust H∞ observer-based fault-tolerant tracking control of stochastic polynomial "
+            "fuzzy systems: model → gains → simulation → C."
+        ),
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("model", help="derive and check the polynomial fuzzy model of a plant")
+    m.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
+    m.add_argument("--mode", choices=("sector", "operating-points"), default="sector")
+    m.add_argument(
+        "--reduction",
+        choices=("box", "simplex"),
+        default="box",
+        help="sector mode: 2^p rules (box, default) or one simplex per group of atoms",
+    )
+    m.add_argument("--out", help="write model.json here")
+    m.set_defaults(func=_cmd_model)
+    d = sub.add_parser("design", help="two-step SOS design of the observer-based controller")
+    d.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
+    d.add_argument("--config", help="design file (design.toml, docs/design-toml.md)")
+    group = d.add_mutually_exclusive_group()
+    group.add_argument("--rho", type=float, help="prescribed ρ (default: the config's, or 1.2)")
+    group.add_argument("--min-rho", action="store_true", help="minimise ρ instead")
+    d.add_argument("--out", default="results/design.json", help="design.json path")
+    d.add_argument("--mode", choices=("sector", "operating-points"),
+                   help="fuzzy model (default: the config's, or operating-points)")  # fmt: skip
+    d.add_argument("--reduction", choices=("box", "simplex"))
+    d.add_argument("--gains", choices=("pdc", "common", "scheduled"),
+                   help="gain structure (default: the config's, or scheduled)")  # fmt: skip
+    d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
+    d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
+    d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")
+    d.add_argument(
+        "--observer-disk", type=float, nargs=2, metavar=("Q", "R"),
+        help="vertex observer poles in the disk |s + Q| < R (default 50 50)",
+    )  # fmt: skip
+    d.add_argument(
+        "--no-observer-disk", action="store_true",
+        help="leave the observer gain free (min-ρ then makes it ~1e6 on the AGV)",
+    )  # fmt: skip
+    d.set_defaults(func=_cmd_design)
+
+    s = sub.add_parser("simulate", help="Monte Carlo closed-loop simulation of a design.json")
+    s.add_argument("design", help="design.json written by `spfs design`")
+    s.add_argument("--runs", type=int, help="Monte Carlo runs (default: the design's, or 50)")
+    s.add_argument("--seed", type=int, help="root seed (default: the design's, or 2024)")
+    s.add_argument("--out", default="results", help="output directory (default: results/)")
+    s.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
+    s.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
+    s.add_argument("--workers", type=int,
+                   help="local worker processes (default: one per core; 1 runs in-process)")  # fmt: skip
+    s.add_argument("--scheduler", help="address of a Dask scheduler (needs the dask extra)")
+    s.set_defaults(func=_cmd_simulate)
+
+    g = sub.add_parser(
+        "codegen", help="emit standalone C for a design.json, checked against Python"
+    )
+    g.add_argument("design", help="design.json written by `spfs design`")
+    g.add_argument("--out", default="generated", help="output directory (default: generated/)")
+    g.add_argument("--dt", type=float, default=1e-3, help="sample time in s (default 0.001)")
+    g.add_argument("--no-check", action="store_true", help="do not compile and compare with Python")
+    g.set_defaults(func=_cmd_codegen)
+
+    rp = sub.add_parser("report", help="one-page Markdown summary of a design and its metrics")
+    rp.add_argument("design", help="design.json")
+    rp.add_argument("--metrics", help="metrics.json (default: next to the design, if present)")
+    rp.add_argument("--out", help="report path (default: report.md next to the design)")
+    rp.set_defaults(func=_cmd_report)
+
+    w = sub.add_parser("run", help="the whole workflow for a model file and its design file")
+    w.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
+    w.add_argument("--config", required=True, help="design file (design.toml)")
+    a = sub.add_parser("agv", help="the AGV pipeline of the paper (`run` with its design file)")
+    for q in (w, a):
+        q.add_argument("--out", default="results", help="output directory (default: results/)")
+        q.add_argument("--runs", type=int, help="Monte Carlo runs (default: the design file's)")
+        q.add_argument("--seed", type=int, help="root seed (default: the design file's)")
+        q.add_argument("--horizon", type=float, help="final time in s (default: the scenario's)")
+        q.add_argument(
+            "--redesign", action="store_true", help="design again even if design.json matches"
+        )
+    w.set_defaults(func=_cmd_run)
+    a.set_defaults(func=_cmd_agv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as exc:
+        print(f"spfs: error: {exc}", file=sys.stderr)
+        return 2

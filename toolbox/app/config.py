@@ -1,0 +1,240 @@
+"""The design file, ``design.toml``: everything between a user's model and a design.json.
+
+Schema (version 1, documented in ``docs/design-toml.md``); every section and
+key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParameters`:
+
+.. code-block:: toml
+
+    schema_version = 1
+    [model]       mode = "operating-points" | "sector", reduction = "box" | "simplex"
+    [faults]      alpha, beta (lists, k = len − 1), h, leak = x | [actuator, sensor],
+                  treatment = "leak" | "matched"
+    [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
+    [weights]     Q_T, Q_E, R
+    [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
+                  feedforward, step1_decay, lyapunov_degree, basis_degree, observer_polish,
+                  verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
+    [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
+                  startup_q_s, startup_window = [t0, t1] (start-up gains)
+    [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
+                  [simulation.settings] keyword arguments of the scenario function
+
+An unknown section or key, or a value of the wrong type, raises
+:class:`toolbox.errors.ConfigError` naming the file, the section and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from toolbox.augmented.faults import FaultModelSpec
+from toolbox.errors import ConfigError, SynthesisError
+from toolbox.synthesis.parameters import MINIMISE, DesignParameters
+
+__all__ = ["CONFIG_SCHEMA_VERSION", "DesignConfig", "load_config"]
+
+CONFIG_SCHEMA_VERSION = 1
+
+_NUMBER = (int, float)
+_MATRIX = (int, float, list)
+_SCHEMA: dict[str, dict[str, tuple]] = {
+    "model": {"mode": (str,), "reduction": (str,)},
+    "faults": {
+        "alpha": (list,),
+        "beta": (list,),
+        "h": _NUMBER,
+        "leak": (int, float, list),
+        "treatment": (str,),
+    },
+    "reference": {"A": _MATRIX, "B": _MATRIX, "virtual_A": _MATRIX},
+    "weights": {"Q_T": _MATRIX, "Q_E": _MATRIX, "R": _MATRIX},
+    "design": {
+        "rho": (int, float, str),
+        "gains": (str,),
+        "scales": (list,),
+        "margin": _NUMBER,
+        "observer_disk": (list, bool),
+        "feedforward": (bool,),
+        "step1_decay": _NUMBER,
+        "lyapunov_degree": (int,),
+        "basis_degree": (int,),
+        "observer_polish": (int, float, bool),
+        "verification_samples": (int,),
+        "seed": (int,),
+        "scheduling_bounds": (dict,),
+    },
+    "observer": {
+        "kind": (str,),
+        "process": (list,),
+        "measurement": (list,),
+        "q_a": _NUMBER,
+        "q_s": _NUMBER,
+        "startup_q_s": _NUMBER,
+        "startup_window": (list,),
+    },
+    "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,)},
+}
+_CHOICES = {
+    ("model", "mode"): ("operating-points", "sector"),
+    ("model", "reduction"): ("box", "simplex"),
+    ("design", "gains"): ("scheduled", "pdc", "common"),
+    ("faults", "treatment"): ("leak", "matched"),
+    ("observer", "kind"): ("hinf", "kalman"),
+}
+
+
+@dataclass
+class DesignConfig:
+    """A validated design file.
+
+    Attributes
+    ----------
+    path : Path
+    mode, reduction : str
+        Fuzzy model construction (:func:`toolbox.fuzzy.fuzzy_model.polynomial_fuzzy_model`).
+    parameters : DesignParameters
+    simulation : dict
+        ``runs``, ``seed``, ``scenario`` (a reference resolved against the
+        file's folder) and ``settings``.
+    """
+
+    path: Path
+    mode: str = "operating-points"
+    reduction: str = "simplex"
+    parameters: DesignParameters = field(default_factory=DesignParameters)
+    simulation: dict[str, Any] = field(default_factory=dict)
+
+
+def _fail(path: Path, where: str, msg: str) -> ConfigError:
+    return ConfigError(f"{path.name}: {where}: {msg}")
+
+
+def _check_types(path: Path, data: dict) -> None:
+    for section, body in data.items():
+        if section == "schema_version":
+            continue
+        if section not in _SCHEMA:
+            raise _fail(path, f"[{section}]", f"unknown section; known: {', '.join(_SCHEMA)}")
+        if not isinstance(body, dict):
+            raise _fail(path, section, "must be a table ([section])")
+        for key, value in body.items():
+            where = f"[{section}] {key}"
+            if key not in _SCHEMA[section]:
+                known = ", ".join(_SCHEMA[section])
+                raise _fail(path, where, f"unknown key; known in [{section}]: {known}")
+            types = _SCHEMA[section][key]
+            if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+                names = " or ".join(t.__name__ for t in types)
+                raise _fail(path, where, f"must be {names}, got {value!r}")
+            choices = _CHOICES.get((section, key))
+            if choices and value not in choices:
+                raise _fail(path, where, f"must be one of {', '.join(choices)}, got {value!r}")
+
+
+def _rho(path: Path, value) -> float | str:
+    if value in ("min", MINIMISE):
+        return MINIMISE
+    if isinstance(value, str) or not (math.isfinite(value) and value > 0):
+        raise _fail(path, "[design] rho", f'must be a positive number or "min", got {value!r}')
+    return float(value)
+
+
+def _parameters(path: Path, data: dict) -> DesignParameters:
+    base = DesignParameters()
+    f, d = data.get("faults", {}), data.get("design", {})
+    opts: dict[str, Any] = {}
+    if {"alpha", "beta", "h"} & set(f):
+        opts["faults"] = FaultModelSpec(
+            alpha=tuple(float(a) for a in f.get("alpha", base.faults.alpha)),
+            beta=tuple(float(b) for b in f.get("beta", base.faults.beta)),
+            h=float(f.get("h", base.faults.h)),
+        )
+        if len(opts["faults"].alpha) != len(opts["faults"].beta):
+            raise _fail(path, "[faults] alpha, beta", "must have the same length k + 1")
+    if "leak" in f:
+        leak = f["leak"]
+        if isinstance(leak, list):
+            if len(leak) != 2 or not all(isinstance(v, _NUMBER) for v in leak):
+                raise _fail(
+                    path, "[faults] leak", f"must be a number or [actuator, sensor], got {leak!r}"
+                )
+            opts["fault_leak"] = tuple(float(v) for v in leak)
+        else:
+            opts["fault_leak"] = float(leak)
+    if "treatment" in f:
+        opts["fault_treatment"] = f["treatment"]
+    ref = data.get("reference", {})
+    for key, name in (("A", "reference_A"), ("B", "reference_B"), ("virtual_A", "virtual_A")):
+        if key in ref:
+            opts[name] = ref[key]
+    opts.update(data.get("weights", {}))
+    obs = dict(data.get("observer", {}))
+    if "kind" in obs:
+        opts["observer"] = obs.pop("kind")
+    if obs:
+        opts["kalman_noise"] = obs
+    renames = {"gains": "gain_scheduling"}
+    for key, value in d.items():
+        if key == "basis_degree":
+            if value != 0:
+                raise _fail(path, "[design] basis_degree", f"{value}: only 0 is implemented "
+                            "(constant gain coefficients per rule or scheduling corner; the "
+                            "scheduled gains are still polynomial in x̂ through the corner "
+                            "weights)")  # fmt: skip
+            continue
+        if key == "rho":
+            opts["rho"] = _rho(path, value)
+        elif key == "observer_disk":
+            opts[key] = None if value is False else tuple(value)
+        elif key == "observer_polish":
+            opts[key] = None if value is False else value
+        elif key == "scales":
+            opts[key] = tuple(value)
+        elif key == "scheduling_bounds":
+            opts[key] = {k: tuple(v) for k, v in value.items()}
+        else:
+            opts[renames.get(key, key)] = value
+    try:
+        return replace(base, **opts)
+    except (SynthesisError, TypeError, ValueError) as exc:
+        raise _fail(path, "[design]/[faults]/[weights]/[observer]", str(exc)) from exc
+
+
+def load_config(path: str | Path) -> DesignConfig:
+    """Read and validate a design file.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, bad TOML, unknown section or key, wrong type or value.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"design file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path.name}: not valid TOML ({exc})") from exc
+    version = data.get("schema_version", CONFIG_SCHEMA_VERSION)
+    if version != CONFIG_SCHEMA_VERSION:
+        raise _fail(path, "schema_version", f"{version!r} is not supported (this toolbox reads 1)")
+    _check_types(path, data)
+    model = data.get("model", {})
+    sim = dict(data.get("simulation", {}))
+    if "scenario" in sim and ".py:" in sim["scenario"]:
+        target, func = sim["scenario"].rsplit(":", 1)
+        sim["scenario"] = f"{(path.parent / target).resolve()}:{func}"
+    for key in ("runs",):
+        if key in sim and sim[key] < 1:
+            raise _fail(path, f"[simulation] {key}", f"must be ≥ 1, got {sim[key]}")
+    return DesignConfig(
+        path=path,
+        mode=model.get("mode", "operating-points"),
+        reduction=model.get("reduction", "simplex"),
+        parameters=_parameters(path, data),
+        simulation=sim,
+    )

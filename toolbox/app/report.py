@@ -1,0 +1,120 @@
+"""``spfs report``: a one-page Markdown summary of a design and, if present, its closed-loop metrics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
+
+__all__ = ["design_report"]
+
+
+def _fmt(entry) -> str:
+    if not isinstance(entry, dict) or entry.get("mean") is None:
+        return "n/a"
+    ci = entry.get("ci95")
+    return f"{entry['mean']:.4g}" + ("" if ci is None else f" ± {ci:.2g}")
+
+
+def _observer(params: DesignParameters, gains: dict) -> str:
+    """The observer line: Step II's gains, or Kalman gains with their priors and start-up."""
+    if params.observer != "kalman":
+        return "decisions of Step II (the paper's)"
+    k = params.noise
+    text = f"Kalman, fixed (q_a {k.q_a:g}, q_s {k.q_s:g})"
+    if gains.get("startup") is not None:
+        t0, t1 = gains["startup"]
+        text += f"; start-up gains (q_s {k.startup_q_s:g}) blended in over [{t0:g}, {t1:g}] s"
+    return text
+
+
+def _treatment(params: dict, ver: dict) -> str:
+    """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
+    text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
+    if ver.get("compensation_residual") is not None:
+        text += f", compensation residual {ver['compensation_residual']:.2g}"
+    return text
+
+
+def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
+    lines = [
+        "## Closed loop",
+        "",
+        f"{m['runs']} Monte Carlo runs, seed {m['seed']}; completed: proposed "
+        f"{m['completed_runs']['proposed']}, baseline {m['completed_runs']['baseline']}. "
+        f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.",
+        "",
+        "| figure | proposed | baseline |",
+        "|---|---|---|",
+    ]
+    p, b = m["proposed"], m.get("baseline") or {}
+    for key, val in p.items():
+        if key == "state_estimation_rmse":
+            continue
+        if isinstance(val, dict):
+            lines.append(f"| {key} | {_fmt(val)} | {_fmt(b.get(key))} |")
+    est = ", ".join(f"{k} {_fmt(v)}" for k, v in p.get("state_estimation_rmse", {}).items())
+    a = m["attenuation"]
+    lines += [
+        "",
+        f"State estimation RMSE: {est}.",
+        "",
+        f"Empirical attenuation {a['empirical']:.4g} against the guaranteed ρ = {a['rho']:.4g} "
+        f"({a['definition'].split('. ')[0]}).",
+        "",
+    ]
+    for fig in figures:
+        rel = fig.relative_to(base) if fig.is_relative_to(base) else fig
+        lines.append(f"![{fig.stem}]({rel.as_posix()})")
+    return lines
+
+
+def design_report(design: Design, metrics: dict | None = None, figures: list[Path] | None = None,
+                  base: Path | None = None) -> str:  # fmt: skip
+    """The report text.
+
+    Parameters
+    ----------
+    design : Design
+    metrics : dict, optional
+        A metrics.json of a campaign of this design.
+    figures : list of Path, optional
+        PNG files to embed, linked relative to ``base``.
+    """
+    doc = design.to_dict()
+    mdl, ver = doc["model"], doc["verification"]
+    s1, s2 = doc["certificates"]["step1"], doc["certificates"]["step2"]
+    poles = doc["diagnostics"].get("observer_poles", {})
+    params = doc["parameters"]
+    lines = [
+        f"# Design report: {mdl['name']}",
+        "",
+        f"Model `{mdl.get('source', mdl['name'])}`, hash `{mdl['hash'][:16]}`; "
+        f"{mdl['mode']} fuzzy model with {mdl['rules']} rules; states {', '.join(mdl['states'])}.",
+        "",
+        "## Certificates",
+        "",
+        "| item | value |",
+        "|---|---|",
+        f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}"
+        + (f" (smallest found {doc['rho_min']:.4g}) |" if doc["rho_mode"] == "minimised" else " |"),
+        f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
+        f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
+        f"| fault treatment | {_treatment(params, ver)} |",
+        f"| Step I | {s1['status']}, worst vertex eigenvalue "
+        f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",
+        f"| Step II | {s2['status']}, worst vertex eigenvalue "
+        f"{doc['certificates']['step2_worst_vertex_eigenvalue']:.3g}, "
+        f"{s2['solve_seconds']:.1f} s, vertex LMIs hold: {s2['vertex_lmis']['holds']} |",
+        f"| sampled check of (30) | max eigenvalue {ver['max_eigenvalue']:.3g} at "
+        f"{ver['samples']} points (tolerance {ver['tolerance']:.2g}): "
+        f"{'holds' if ver['holds'] else 'FAILS'} |",
+        f"| observer poles (blended, sampled) | slowest Re {poles.get('max_real', float('nan')):.3g}, "
+        f"fastest {poles.get('max_modulus', float('nan')):.3g}, disk {params.get('observer_disk')} |",
+        f"| total design time | {doc['timings_seconds'].get('total', float('nan')):.1f} s |",
+        "",
+    ]
+    if metrics is not None:
+        lines += _metrics_section(metrics, figures or [], base or Path("."))
+    return "\n".join(lines) + "\n"

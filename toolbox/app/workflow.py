@@ -1,0 +1,84 @@
+"""The model → gains → simulation → C workflow of a model file and its design file.
+
+``spfs run MODEL --config design.toml --out DIR`` runs it for any plant; ``spfs agv``
+is the same call with the AGV and the design file shipped with the package
+(``toolbox/models/agv_design.toml``, linked from ``examples/agv/design.toml``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+
+from toolbox.errors import SchemaError, ToolboxError
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.simulation.scenario import Scenario
+from toolbox.synthesis.record import Design
+
+__all__ = ["AGV_DESIGN_FILE", "reusable_design", "scenario_for"]
+
+#: The AGV design of the paper as a design file.
+AGV_DESIGN_FILE = Path(__file__).parents[1] / "models" / "agv_design.toml"
+
+
+def _factory(ref: str) -> Callable[..., Scenario]:
+    from toolbox.model.loading import load_module
+
+    target, func = ref.rsplit(":", 1)
+    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
+    fn = getattr(module, func, None)
+    if not callable(fn):
+        raise ToolboxError(f"scenario function '{ref}' does not exist")
+    return fn
+
+
+def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
+    """The simulation scenario of a design.
+
+    In order: the design file's ``[simulation] scenario`` and ``settings``
+    (recorded in the design), the built-in AGV lane change, or
+    ``make_scenario`` of the model file. ``horizon`` overrides the final time.
+
+    Raises
+    ------
+    ToolboxError
+        When no scenario can be found.
+    """
+    sim = design.simulation or {}
+    settings = dict(sim.get("settings") or {})
+    if horizon is not None:
+        settings["horizon"] = horizon
+    source = design.source or design.system.name
+    if sim.get("scenario"):
+        ref = sim["scenario"]
+    elif source == "agv":
+        ref = "toolbox.models.agv_lane_change:double_lane_change"
+    elif ".py:" in source:
+        ref = source.rsplit(":", 1)[0] + ":make_scenario"
+    else:
+        raise ToolboxError(f"no scenario for model '{source}': give [simulation] scenario")
+    try:
+        fn = _factory(ref)
+    except ToolboxError as exc:
+        raise ToolboxError(
+            f"{exc}; define make_scenario(**settings) returning a toolbox.simulation.scenario."
+            "Scenario in the model file, or name one in [simulation] scenario"
+        ) from exc
+    scenario = fn(**settings)
+    if not isinstance(scenario, Scenario):
+        raise ToolboxError(f"{ref} returned {type(scenario).__name__}, not a Scenario")
+    if not scenario.factory:
+        scenario.factory, scenario.settings = ref, settings
+    return scenario
+
+
+def reusable_design(path: Path, fuzzy: FuzzyModel, log: Callable[[str], None]) -> Design | None:
+    """A valid design.json at ``path`` made for this fuzzy model (same model hash), or None."""
+    if not path.exists():
+        return None
+    try:
+        return Design.load(path, fuzzy)
+    except SchemaError as exc:
+        log(f"[run] not reusing {path}: {exc}")
+        return None

@@ -1,0 +1,111 @@
+"""Smoothed fault models (6)-(7) and the augmented system (8).
+
+A fault signal is embedded with its k delayed samples,
+``F = [f(t), f(t−h), …, f(t−kh)]``, ``dF = A_f F dt``; ``A_f`` combines the
+right-derivative relations (4) with the extrapolation (5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from toolbox.errors import ToolboxError
+
+__all__ = ["FaultModelSpec", "augment", "smoothed_fault_matrix"]
+
+
+def smoothed_fault_matrix(coefficients: Sequence[float], h: float, dim: int = 1) -> np.ndarray:
+    """System matrix of the smoothed fault model, ``A_a`` of (6) (``A_s`` of (7)).
+
+    Parameters
+    ----------
+    coefficients : sequence of float
+        Extrapolation coefficients ``α_0..α_k`` (``β`` for the sensor fault).
+    h : float
+        Smoothing step h > 0.
+    dim : int
+        Dimension of the fault signal (blocks are ``coefficient · I_dim``).
+
+    Returns
+    -------
+    ndarray, shape (dim(k+1), dim(k+1))
+        First block row ``[(−1+α_0)/h, α_1/h, …, α_k/h]``, then the delay chain
+        ``(f(t−(i−1)h) − f(t−ih))/h``.
+
+    Notes
+    -----
+    Each row sums to ``(Σα − 1)/h`` (first) or 0, so ``Σα = 1`` puts an
+    eigenvalue at 0: the constant-fault mode is marginal.
+    """
+    a = np.asarray(coefficients, dtype=float).ravel()
+    if a.size < 1 or not np.all(np.isfinite(a)):
+        raise ToolboxError(
+            f"extrapolation coefficients must be finite and non-empty, got {coefficients}"
+        )
+    if not (np.isfinite(h) and h > 0):
+        raise ToolboxError(f"smoothing step h must be positive and finite, got {h}")
+    k = a.size - 1
+    base = np.zeros((k + 1, k + 1))
+    base[0, :] = a / h
+    base[0, 0] += -1.0 / h
+    for i in range(1, k + 1):
+        base[i, i - 1] = 1.0 / h
+        base[i, i] = -1.0 / h
+    return np.kron(base, np.eye(dim))
+
+
+@dataclass(frozen=True)
+class FaultModelSpec:
+    """Parameters of the smoothed fault models (6)-(7).
+
+    Defaults are the paper's (39) with k = 2; the paper does not state h,
+    0.1 s is this toolbox's choice.
+    """
+
+    alpha: tuple[float, ...] = (0.8, 0.16, 0.04)
+    beta: tuple[float, ...] = (0.7, 0.2, 0.1)
+    h: float = 0.1
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def k(self) -> int:
+        """Number of delayed samples k (needs len(alpha) == len(beta))."""
+        return len(self.alpha) - 1
+
+    def actuator_matrix(self, dim: int) -> np.ndarray:
+        """``A_a`` of (6)."""
+        return smoothed_fault_matrix(self.alpha, self.h, dim)
+
+    def sensor_matrix(self, dim: int) -> np.ndarray:
+        """``A_s`` of (7)."""
+        return smoothed_fault_matrix(self.beta, self.h, dim)
+
+
+def augment(A, B, G, C, S, Aa, As) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Augmented matrices ``Ā, B̄, C̄`` of (8), at one point or a batch of points.
+
+    ``Ā = [[A, G T_a, 0], [0, A_a, 0], [0, 0, A_s]]``, ``B̄ = [B; 0; 0]``,
+    ``C̄ = [C, 0, S T_s]`` with ``T_a = [I 0 … 0]`` (and ``T_s`` alike).
+    ``A, B, G, C, S`` may carry leading batch dimensions (shared by all five).
+    """
+    A, B, G, C, S = (np.asarray(m, dtype=float) for m in (A, B, G, C, S))
+    A, B, G, C, S = (m.reshape(1, 1) if m.ndim == 0 else m for m in (A, B, G, C, S))
+    batch = A.shape[:-2]
+    n, m_in, p = A.shape[-1], B.shape[-1], C.shape[-2]
+    na, ns = Aa.shape[0], As.shape[0]
+    nfa, nfs = G.shape[-1], S.shape[-1]
+    N = n + na + ns
+    Abar = np.zeros((*batch, N, N))
+    Abar[..., :n, :n] = A
+    Abar[..., :n, n : n + nfa] = G  # G T_a: only the current fault sample enters
+    Abar[..., n : n + na, n : n + na] = Aa
+    Abar[..., n + na :, n + na :] = As
+    Bbar = np.zeros((*batch, N, m_in))
+    Bbar[..., :n, :] = B
+    Cbar = np.zeros((*batch, p, N))
+    Cbar[..., :n] = C
+    Cbar[..., n + na : n + na + nfs] = S
+    return Abar, Bbar, Cbar

@@ -1,0 +1,255 @@
+"""Rule matrices of the augmented system (8) at points and at the vertices of a scheduling box.
+
+After the sector construction the rule matrices ``A_i(x), B_i(x), …`` are
+polynomial in the states that are not premise variables (for the AGV: Vy and
+Vθ). With constant Lyapunov matrices and constant gains the design conditions
+are affine in these matrices, so when the matrices are multi-affine in those
+*scheduling variables* the conditions hold on a box of them if and only if
+they hold at its corners. This module finds the scheduling variables, checks
+multi-affinity, and evaluates the augmented matrices.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.augmented.faults import FaultModelSpec, augment
+from toolbox.errors import SynthesisError
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+
+__all__ = [
+    "AugmentedRules",
+    "augmented_rules",
+    "corner_states",
+    "corner_weights",
+    "scheduling_corners",
+    "scheduling_variables",
+    "vertex_conditions",
+]
+
+_NAMES = ("A", "B", "G", "H", "O", "C", "S")
+_CONSTANT_IN_SCHEDULING = ("H", "O")  # they enter the conditions quadratically
+
+
+def scheduling_variables(fm: FuzzyModel) -> tuple[str, ...]:
+    """States on which some rule matrix still depends polynomially.
+
+    Raises
+    ------
+    SynthesisError
+        When a rule matrix is not multi-affine in them (a square or higher power
+        of one variable), or when ``H`` or ``O`` depend on them: the corner
+        enumeration would then not be exact.
+    """
+    names = fm.system.state_names
+    used: set[int] = set()
+    for key in _NAMES:
+        for i, mat in enumerate(fm.matrices.get(key, [])):
+            for e, c in zip(mat.exponents, mat.coeffs, strict=True):
+                if not np.any(c):
+                    continue
+                if np.any(e > 1):
+                    raise SynthesisError(
+                        f"rule {i}: {key} contains the monomial "
+                        f"{_monomial_text(e, names)}, a power of one state; corner enumeration "
+                        "needs matrices that are affine in each non-premise state. Make that "
+                        "state a premise variable (premise_states=...) or refactor the model."
+                    )
+                if key in _CONSTANT_IN_SCHEDULING and np.any(e):
+                    raise SynthesisError(
+                        f"rule {i}: {key} depends on {_monomial_text(e, names)}; the diffusion "
+                        "and jump matrices enter the conditions quadratically and must not "
+                        "depend on non-premise states. Make those states premise variables."
+                    )
+                used.update(int(k) for k in np.flatnonzero(e))
+    return tuple(names[k] for k in sorted(used))
+
+
+def _monomial_text(e: np.ndarray, names: tuple[str, ...]) -> str:
+    parts = [f"{names[k]}^{int(p)}" if p > 1 else names[k] for k, p in enumerate(e) if p]
+    return "·".join(parts) or "1"
+
+
+def scheduling_corners(
+    variables: tuple[str, ...], bounds: Mapping[str, tuple[float, float]]
+) -> np.ndarray:
+    """The ``2^q`` corners of the scheduling box, one row per corner.
+
+    Raises
+    ------
+    SynthesisError
+        When a scheduling variable has no bound, or a bound is not an interval.
+    """
+    missing = [v for v in variables if v not in bounds]
+    if missing:
+        raise SynthesisError(
+            f"the rule matrices depend on {missing}, which the modelling region does not "
+            "bound; give scheduling bounds for them (DesignParameters.scheduling_bounds), "
+            "e.g. the largest lateral speed and yaw rate the manoeuvre will see"
+        )
+    extra = sorted(set(bounds) - set(variables))
+    if extra:
+        raise SynthesisError(
+            f"scheduling bounds given for {extra}, on which no rule matrix depends; "
+            f"the scheduling variables are {list(variables)}"
+        )
+    pairs = []
+    for v in variables:
+        lo, hi = (float(b) for b in bounds[v])
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise SynthesisError(
+                f"scheduling bound of {v} must be a finite interval, got {bounds[v]}"
+            )
+        pairs.append((lo, hi))
+    if not pairs:
+        return np.zeros((1, 0))
+    return np.array(list(itertools.product(*pairs)), dtype=float)
+
+
+@dataclass(frozen=True)
+class AugmentedRules:
+    """Augmented rule matrices (8) at a batch of points.
+
+    Attributes
+    ----------
+    A, B, C, H, O : ndarray
+        Shapes ``(l, P, N, N)``, ``(l, P, N, m)``, ``(l, P, p, N)``,
+        ``(l, P, N, N)``, ``(l, P, N, N)``: rule i at point k. ``H`` and ``O``
+        are ``diag(H_i, 0, 0)`` and ``diag(O_i, 0, 0)``.
+    n, n_fa, n_fs : int
+        Sizes of x, F_a and F_s.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    H: np.ndarray
+    O: np.ndarray  # noqa: E741 - the paper's name
+    n: int
+    n_fa: int
+    n_fs: int
+
+    @property
+    def n_aug(self) -> int:
+        """Dimension N of the augmented state x̄."""
+        return self.n + self.n_fa + self.n_fs
+
+
+def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> AugmentedRules:
+    """Evaluate every rule's augmented matrices (8) at the rows of ``xs``.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2).
+    faults : FaultModelSpec
+        Smoothed fault models (6)-(7).
+    xs : ndarray, shape (P, n)
+        Plant states (only the scheduling variables matter).
+    """
+    xs = np.atleast_2d(np.asarray(xs, dtype=float))
+    sysm = fm.system
+    n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
+    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
+    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
+    n = sysm.n_states
+    P = xs.shape[0]
+
+    def rule(key: str, i: int, shape: tuple[int, int]) -> np.ndarray:
+        mats = fm.matrices.get(key)
+        return mats[i](xs) if mats else np.zeros((P, *shape))
+
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("A", "B", "C", "H", "O")}
+    p = sysm.n_outputs
+    for i in range(fm.n_rules):
+        Ab, Bb, Cb = augment(
+            rule("A", i, (n, n)),
+            rule("B", i, (n, sysm.n_inputs)),
+            rule("G", i, (n, n_fa)),
+            rule("C", i, (p, n)),
+            rule("S", i, (p, n_fs)),
+            Aa,
+            As,
+        )
+        N = Ab.shape[-1]
+        for key in ("H", "O"):
+            full = np.zeros((P, N, N))
+            full[:, :n, :n] = rule(key, i, (n, n))
+            out[key].append(full)
+        out["A"].append(Ab)
+        out["B"].append(Bb)
+        out["C"].append(Cb)
+    arrays = {k: np.stack(v) for k, v in out.items()}
+    return AugmentedRules(n=n, n_fa=Aa.shape[0], n_fs=As.shape[0], **arrays)
+
+
+def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarray) -> np.ndarray:
+    """Plant states at the scheduling corners (other states at the nominal point, or 0)."""
+    sysm = fm.system
+    xs = np.tile(np.asarray(sysm.nominal, dtype=float), (corners.shape[0], 1))
+    for k, v in enumerate(variables):
+        xs[:, sysm.state_index(v)] = corners[:, k]
+    return xs
+
+
+def corner_weights(values: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Multilinear interpolation weights of the box corners at ``values`` (clamped to the box).
+
+    ``w_c(p) = Π_k (p_k − lo_k)/(hi_k − lo_k)`` or ``(hi_k − p_k)/(hi_k − lo_k)``
+    by the side of corner c in coordinate k: polynomials of degree one in each
+    scheduling variable, non-negative and summing to one on the box. A
+    multi-affine matrix function equals the interpolation of its corner values.
+
+    Parameters
+    ----------
+    values : ndarray (S, q)
+    corners : ndarray (2^q, q), as from :func:`scheduling_corners`
+    """
+    values = np.atleast_2d(np.asarray(values, dtype=float))
+    if corners.shape[1] == 0:
+        return np.ones((values.shape[0], 1))
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    t = (np.clip(values, lo, hi) - lo) / (hi - lo)
+    upper = corners == hi  # (C, q)
+    factors = np.where(upper[None], t[:, None, :], 1.0 - t[:, None, :])
+    return factors.prod(axis=2)
+
+
+def vertex_conditions(n_rules: int, n_corners: int, gain_scheduling: str):
+    """The vertex conditions of Steps I and II as sums of (rule, corner, gain) terms.
+
+    * ``"common"``: one gain; ``Γ(i, v, 0) ⪯ 0`` for every rule i and corner v;
+    * ``"pdc"``: one gain per rule (the paper); at every corner ``Γ(k, v, k)`` and
+      ``Γ(i, v, j) + Γ(j, v, i)`` (i < j), the relaxation of (32)/(35);
+    * ``"scheduled"``: one gain per corner, interpolated by :func:`corner_weights`,
+      so the gain is a polynomial in the scheduling states of x̂; for every rule
+      ``Γ(i, c, c)`` and ``Γ(i, c, d) + Γ(i, d, c)`` (c < d).
+
+    Returns
+    -------
+    n_gain : int
+    conditions : list of list of (int, int, int)
+    """
+    if gain_scheduling == "common":
+        return 1, [[(i, v, 0)] for i in range(n_rules) for v in range(n_corners)]
+    if gain_scheduling == "pdc":
+        out = []
+        for v in range(n_corners):
+            for i in range(n_rules):
+                out.append([(i, v, i)])
+                out.extend([(i, v, j), (j, v, i)] for j in range(i + 1, n_rules))
+        return n_rules, out
+    if gain_scheduling == "scheduled":
+        out = []
+        for i in range(n_rules):
+            for c in range(n_corners):
+                out.append([(i, c, c)])
+                out.extend([(i, c, d), (i, d, c)] for d in range(c + 1, n_corners))
+        return n_corners, out
+    raise SynthesisError(
+        f"gain_scheduling must be 'common', 'pdc' or 'scheduled', got {gain_scheduling!r}"
+    )

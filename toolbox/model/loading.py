@@ -1,0 +1,87 @@
+"""Load a plant from a model reference: a built-in name or ``path/to/model.py:function``.
+
+The function takes no arguments and returns a
+:class:`toolbox.model.system.StochasticSystem`. The same file may define
+``make_scenario(**settings)`` returning a :class:`toolbox.simulation.scenario.Scenario`
+for ``spfs simulate``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+from toolbox.errors import ModelError
+from toolbox.model.system import StochasticSystem
+
+__all__ = ["BUILTIN_MODELS", "load_module", "load_system"]
+
+#: Built-in models, by name.
+BUILTIN_MODELS = {"agv": "toolbox.models.agv:agv"}
+
+
+def load_module(path: str | Path) -> ModuleType:
+    """Import a Python file as a module (once per resolved path).
+
+    Raises
+    ------
+    ModelError
+        When the file does not exist or raises while importing.
+    """
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise ModelError(f"model file {path} does not exist")
+    name = "spfs_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:
+        del sys.modules[name]
+        raise ModelError(f"importing {path} failed: {type(exc).__name__}: {exc}") from exc
+    return module
+
+
+def _split(ref: str) -> tuple[str, str]:
+    if ref in BUILTIN_MODELS:
+        return tuple(BUILTIN_MODELS[ref].split(":"))  # type: ignore[return-value]
+    if ":" not in ref:
+        raise ModelError(
+            f"model reference '{ref}' is neither a built-in model ({', '.join(BUILTIN_MODELS)}) "
+            "nor 'path/to/model.py:function'"
+        )
+    target, func = ref.rsplit(":", 1)
+    return target, func
+
+
+def load_system(ref: str) -> StochasticSystem:
+    """The plant named by ``ref``: ``"agv"`` or ``"path/to/model.py:make_system"``.
+
+    Raises
+    ------
+    ModelError
+        Unknown name, missing file or function, or a function that fails or
+        does not return a StochasticSystem.
+    """
+    target, func = _split(ref)
+    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
+    fn = getattr(module, func, None)
+    if not callable(fn):
+        raise ModelError(f"{target} has no function '{func}' (model reference '{ref}')")
+    try:
+        system = fn()
+    except Exception as exc:
+        raise ModelError(f"{ref}() failed: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(system, StochasticSystem):
+        raise ModelError(
+            f"{ref}() returned {type(system).__name__}, not a StochasticSystem "
+            "(build one with toolbox.model.system.StochasticSystem)"
+        )
+    return system

@@ -1,0 +1,387 @@
+"""Symbolic nonlinear stochastic plant, eq. (1) of the paper.
+
+``dx = [f(x) + g(x)u + d_a(x)f_a + v]dt + h(x)dw + o(x)dp``,
+``y = c(x) + d_s(x)f_s + n``, with ``w`` a 1-D Wiener process and ``p`` a
+Poisson counting process of intensity ``λ``.
+
+The user writes the drift and the output as CasADi SX expressions; the
+toolbox splits them into ``f, g, d_a`` and ``c, d_s`` and checks that they are
+affine in the input and the faults.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from toolbox.errors import ModelError, NonAffineError, RegionError
+
+__all__ = ["Region", "StochasticSystem", "as_column", "nonfinite_constants"]
+
+
+@dataclass(frozen=True)
+class Region:
+    """A box on some states: ``bounds[name] = (lower, upper)`` with lower < upper.
+
+    The modelling region of the sector-nonlinearity construction: every state
+    that a non-polynomial term depends on must be bounded here.
+    """
+
+    bounds: Mapping[str, tuple[float, float]]
+
+    def __post_init__(self) -> None:
+        clean: dict[str, tuple[float, float]] = {}
+        for name, pair in self.bounds.items():
+            try:
+                lo, hi = (float(v) for v in pair)
+            except (TypeError, ValueError) as exc:
+                raise RegionError(
+                    f"region bound for '{name}' must be a pair (lower, upper) of numbers, "
+                    f"got {pair!r}"
+                ) from exc
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                raise RegionError(
+                    f"region bound for '{name}' is not finite: [{lo}, {hi}]; give finite limits"
+                )
+            if lo > hi:
+                raise RegionError(
+                    f"region bound for '{name}' is inverted: lower {lo} > upper {hi}; swap them"
+                )
+            if lo == hi:
+                raise RegionError(
+                    f"region bound for '{name}' is empty: lower = upper = {lo}; "
+                    "give an interval of positive width"
+                )
+            clean[name] = (lo, hi)
+        object.__setattr__(self, "bounds", dict(clean))
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.bounds
+
+    def __getitem__(self, name: str) -> tuple[float, float]:
+        return self.bounds[name]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the bounded states, in insertion order."""
+        return tuple(self.bounds)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """Plain-JSON form ``{name: [lower, upper]}``."""
+        return {k: [lo, hi] for k, (lo, hi) in self.bounds.items()}
+
+
+def as_column(expr: object, what: str) -> ca.SX:
+    """Convert a scalar, list, numpy array, DM or SX into an SX column vector.
+
+    Raises :class:`ModelError` naming ``what`` when the value cannot be converted.
+    """
+    if isinstance(expr, ca.SX):
+        out = expr
+    elif isinstance(expr, (list, tuple)):
+        try:
+            out = ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in expr])
+        except Exception as exc:  # casadi raises NotImplementedError/RuntimeError
+            raise ModelError(f"{what}: cannot build a vector from {expr!r}") from exc
+    else:
+        try:
+            out = (
+                ca.SX(np.asarray(expr, dtype=float)) if not isinstance(expr, ca.DM) else ca.SX(expr)
+            )
+        except Exception as exc:
+            raise ModelError(f"{what}: expected a CasADi SX expression, got {type(expr)}") from exc
+    if out.is_empty():
+        return ca.SX(0, 1)
+    if out.shape[1] != 1:
+        if out.shape[0] == 1:
+            out = out.T
+        else:
+            raise ModelError(f"{what} must be a vector, got shape {out.shape}")
+    return out
+
+
+def nonfinite_constants(expr: ca.SX) -> list[float]:
+    """Return the non-finite numeric constants that appear in ``expr``."""
+    fn = ca.Function("scan", list(ca.symvar(expr)), [expr])
+    bad = []
+    for k in range(fn.n_instructions()):
+        if fn.instruction_id(k) == ca.OP_CONST:
+            c = fn.instruction_constant(k)
+            if not math.isfinite(c):
+                bad.append(c)
+    return bad
+
+
+def _symbol_vector(sym: object, what: str, allow_empty: bool) -> ca.SX:
+    vec = as_column(sym, what) if sym is not None else ca.SX(0, 1)
+    if vec.numel() == 0 and not allow_empty:
+        raise ModelError(f"{what} must contain at least one symbol")
+    for k in range(vec.numel()):
+        if not vec[k].is_symbolic():
+            raise ModelError(
+                f"{what}[{k}] = {vec[k]} is not a plain symbol; declare it with casadi.SX.sym"
+            )
+    return vec
+
+
+def _names(vec: ca.SX) -> list[str]:
+    return [vec[k].name() for k in range(vec.numel())]
+
+
+class StochasticSystem:
+    """Nonlinear stochastic plant (1) held as CasADi SX expressions.
+
+    Parameters
+    ----------
+    states, inputs : casadi.SX
+        Column vectors of distinct plain symbols: the state ``x`` and input ``u``.
+    drift : casadi.SX
+        ``f(x) + g(x)u + d_a(x)f_a`` (length n). Must be affine in ``u`` and ``f_a``.
+    diffusion : casadi.SX
+        ``h(x)``, the coefficient of the 1-D Wiener increment ``dw`` (length n).
+    jump : casadi.SX
+        ``o(x)``, the jump size at a Poisson event (length n).
+    output : casadi.SX
+        ``c(x) + d_s(x)f_s`` (length m). Must be affine in ``f_s``.
+    actuator_fault, sensor_fault : casadi.SX, optional
+        Symbols of the system fault ``f_a`` and the sensor fault ``f_s``.
+    jump_intensity : float
+        Poisson intensity ``λ > 0``.
+    region : mapping
+        Modelling region: ``{state name: (lower, upper)}``.
+    nominal : mapping or sequence
+        Nominal operating point (values of all states); unnamed states default to 0.
+    name : str
+        A short identifier of the model.
+
+    Notes
+    -----
+    Implements plant (1). The split ``f = drift|_{u=0,f_a=0}``, ``g = ∂drift/∂u``,
+    ``d_a = ∂drift/∂f_a`` is exact because affinity is checked symbolically.
+    """
+
+    def __init__(
+        self,
+        *,
+        states: ca.SX,
+        inputs: ca.SX,
+        drift: ca.SX,
+        diffusion: ca.SX,
+        jump: ca.SX,
+        output: ca.SX,
+        actuator_fault: ca.SX | None = None,
+        sensor_fault: ca.SX | None = None,
+        jump_intensity: float,
+        region: Mapping[str, tuple[float, float]] | Region,
+        nominal: Mapping[str, float] | Sequence[float] | None = None,
+        name: str = "system",
+    ) -> None:
+        self.name = str(name)
+        self.x = _symbol_vector(states, "states", allow_empty=False)
+        self.u = _symbol_vector(inputs, "inputs", allow_empty=False)
+        self.fa = _symbol_vector(actuator_fault, "actuator_fault", allow_empty=True)
+        self.fs = _symbol_vector(sensor_fault, "sensor_fault", allow_empty=True)
+        self.state_names = _names(self.x)
+        self.input_names = _names(self.u)
+        self.actuator_fault_names = _names(self.fa)
+        self.sensor_fault_names = _names(self.fs)
+        all_names = (
+            self.state_names
+            + self.input_names
+            + self.actuator_fault_names
+            + self.sensor_fault_names
+        )
+        dup = sorted({n for n in all_names if all_names.count(n) > 1})
+        if dup:
+            raise ModelError(f"symbol names must be distinct; repeated: {', '.join(dup)}")
+        n = self.n_states
+        drift = self._term(drift, "drift", n, [self.x, self.u, self.fa])
+        self.h = self._term(diffusion, "diffusion h(x)", n, [self.x])
+        self.o = self._term(jump, "jump o(x)", n, [self.x])
+        output = self._term(output, "output", None, [self.x, self.fs])
+        if output.numel() == 0:
+            raise ModelError("output must have at least one component")
+        self.f, self.g, self.d_a = self._split_affine(drift, "drift", [self.u, self.fa])
+        self.c, (self.d_s,) = self._split_affine_single(output, "output", self.fs)
+        lam = float(jump_intensity)
+        if not (math.isfinite(lam) and lam >= 0.0):
+            raise ModelError(f"jump_intensity λ must be finite and ≥ 0, got {jump_intensity!r}")
+        self.jump_intensity = lam
+        self.region = region if isinstance(region, Region) else Region(dict(region))
+        unknown = [k for k in self.region.names if k not in self.state_names]
+        if unknown:
+            raise RegionError(
+                f"region names unknown states {unknown}; states are {self.state_names}"
+            )
+        self.nominal = self._nominal(nominal)
+
+    # -- construction helpers -------------------------------------------------
+    def _term(self, expr: object, what: str, length: int | None, allowed: list[ca.SX]) -> ca.SX:
+        vec = as_column(expr, what)
+        if length is not None and vec.numel() != length:
+            raise ModelError(
+                f"{what} has {vec.numel()} components, expected {length} (one per state)"
+            )
+        allowed_names = {s.name() for grp in allowed for s in ca.symvar(grp)} if allowed else set()
+        for k in range(vec.numel()):
+            used = {s.name() for s in ca.symvar(vec[k])}
+            stray = sorted(used - allowed_names)
+            if stray:
+                raise ModelError(
+                    f"{what}[{k}] uses undeclared or disallowed symbol(s) {stray}; "
+                    f"allowed here: {sorted(allowed_names)}"
+                )
+            bad = nonfinite_constants(vec[k])
+            if bad:
+                raise ModelError(
+                    f"{what}[{k}] contains non-finite parameter value(s) {bad}; "
+                    "check the model's parameters"
+                )
+        return vec
+
+    def _split_affine(self, expr: ca.SX, what: str, groups: list[ca.SX]):
+        zero_subs = [g for g in groups if g.numel() > 0]
+        base = expr
+        for g in zero_subs:
+            base = ca.substitute(base, g, ca.DM.zeros(g.numel()))
+        mats = []
+        for g in groups:
+            if g.numel() == 0:
+                mats.append(ca.SX(expr.numel(), 0))
+                continue
+            jac = ca.jacobian(expr, g)
+            for r in range(jac.shape[0]):
+                for col in range(jac.shape[1]):
+                    entry = jac[r, col]
+                    for other in zero_subs:
+                        if ca.depends_on(entry, other):
+                            raise NonAffineError(
+                                f"{what}[{r}] ({self._row_name(what, r)}) is not affine in "
+                                f"'{g[col].name()}': ∂/∂{g[col].name()} = {entry} still depends on "
+                                f"{[s.name() for s in ca.symvar(other)]}; plant (1) needs "
+                                "f(x) + g(x)u + d_a(x)f_a — rewrite the term or add the input as a state"
+                            )
+            mats.append(jac)
+        return (ca.simplify(base), *mats)
+
+    def _split_affine_single(self, expr: ca.SX, what: str, sym: ca.SX):
+        base, mat = self._split_affine(expr, what, [sym])
+        return base, (mat,)
+
+    def _row_name(self, what: str, r: int) -> str:
+        if what == "drift" and r < len(self.state_names):
+            return f"d{self.state_names[r]}/dt"
+        return f"y{r + 1}"
+
+    def _nominal(self, nominal) -> np.ndarray:
+        x0 = np.zeros(self.n_states)
+        if nominal is None:
+            pass
+        elif isinstance(nominal, Mapping):
+            for k, v in nominal.items():
+                if k not in self.state_names:
+                    raise ModelError(
+                        f"nominal point names unknown state '{k}'; states are {self.state_names}"
+                    )
+                x0[self.state_names.index(k)] = float(v)
+        else:
+            arr = np.asarray(nominal, dtype=float).ravel()
+            if arr.size != self.n_states:
+                raise ModelError(f"nominal point has {arr.size} values, expected {self.n_states}")
+            x0[:] = arr
+        if not np.all(np.isfinite(x0)):
+            raise ModelError(f"nominal point is not finite: {x0.tolist()}")
+        for k, (lo, hi) in self.region.bounds.items():
+            v = x0[self.state_names.index(k)]
+            if not lo <= v <= hi:
+                raise RegionError(
+                    f"nominal value {k} = {v} lies outside the region [{lo}, {hi}]; "
+                    "pick a nominal point inside the modelling region"
+                )
+        return x0
+
+    # -- sizes and names ------------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        """Number of states n."""
+        return int(self.x.numel())
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs."""
+        return int(self.u.numel())
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of measured outputs m."""
+        return int(self.c.numel())
+
+    @property
+    def n_actuator_faults(self) -> int:
+        """Dimension n_a of the system fault f_a."""
+        return int(self.fa.numel())
+
+    @property
+    def n_sensor_faults(self) -> int:
+        """Dimension m_s of the sensor fault f_s."""
+        return int(self.fs.numel())
+
+    def state_index(self, name: str) -> int:
+        """Index of a state by name; raises :class:`ModelError` if unknown."""
+        try:
+            return self.state_names.index(name)
+        except ValueError as exc:
+            raise ModelError(f"unknown state '{name}'; states are {self.state_names}") from exc
+
+    # -- numerical evaluation -------------------------------------------------
+    def terms(self) -> dict[str, ca.SX]:
+        """All the model's terms by name: f, g, d_a, h, o, c, d_s (SX, functions of x)."""
+        return {
+            "f": self.f,
+            "g": self.g,
+            "d_a": self.d_a,
+            "h": self.h,
+            "o": self.o,
+            "c": self.c,
+            "d_s": self.d_s,
+        }
+
+    def term_function(self, name: str) -> ca.Function:
+        """CasADi Function x ↦ term (flattened column-major) for one of :meth:`terms`."""
+        expr = self.terms()[name]
+        return ca.Function(name, [self.x], [ca.vec(expr)])
+
+    def evaluate(self, name: str, xs: np.ndarray) -> np.ndarray:
+        """Evaluate a term at the rows of ``xs`` (N, n); returns (N, rows, cols)."""
+        xs = np.atleast_2d(np.asarray(xs, dtype=float))
+        expr = self.terms()[name]
+        if expr.numel() == 0:
+            return np.zeros((xs.shape[0], *expr.shape))
+        vals = np.asarray(self.term_function(name)(xs.T))
+        return vals.T.reshape(xs.shape[0], expr.shape[1], expr.shape[0]).transpose(0, 2, 1)
+
+    def hash(self) -> str:
+        """SHA-256 of a canonical text form of the model (names, terms, λ, region, nominal)."""
+        parts = [
+            self.name,
+            repr(self.state_names),
+            repr(self.input_names),
+            repr(self.actuator_fault_names),
+            repr(self.sensor_fault_names),
+            *(f"{k}={v}" for k, v in self.terms().items()),
+            repr(self.jump_intensity),
+            repr(sorted(self.region.to_dict().items())),
+            repr(self.nominal.tolist()),
+        ]
+        return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+    def __repr__(self) -> str:
+        return (
+            f"StochasticSystem('{self.name}', states={self.state_names}, inputs={self.input_names}, "
+            f"f_a={self.actuator_fault_names}, f_s={self.sensor_fault_names}, λ={self.jump_intensity})"
+        )

@@ -1,0 +1,252 @@
+"""Figures 1–9 of Section IV and a Monte Carlo band, as PNG files.
+
+Figures 1–9 show one run (run 0, as the paper shows one realisation); the
+band figure shows the mean and the 5–95% band of the lateral offset over all
+runs, proposed against baseline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from toolbox.simulation.campaign import CampaignResult
+from toolbox.simulation.metrics import is_planar_vehicle, lateral_offset
+
+__all__ = ["write_figures"]
+
+_STATES = (  # label, unit, ASCII name for file names
+    ("X", "m", "X"),
+    ("Y", "m", "Y"),
+    ("θ", "rad", "theta"),
+    ("Vx", "m/s", "Vx"),
+    ("Vy", "m/s", "Vy"),
+    ("Vθ", "rad/s", "Vtheta"),
+)
+_COLORS = {
+    "reference": "k",
+    "proposed": "tab:blue",
+    "baseline": "tab:orange",
+    "estimate": "tab:red",
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path | None, name: str):
+    """Write ``fig`` as ``out/name`` and close it (→ the path), or keep it open (``out=None``)."""
+    fig.tight_layout()
+    if out is None:
+        fig.set_label(name)
+        return fig
+    path = out / name
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def _path_figure(c: CampaignResult, out: Path | None):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    p, b = c.proposed, c.baseline
+    ax.plot(p.xr[0, :, 0], p.xr[0, :, 1], color=_COLORS["reference"], lw=1.2, label="reference")
+    ax.plot(p.x[0, :, 0], p.x[0, :, 1], color=_COLORS["proposed"], lw=1, label="proposed")
+    if b is not None:
+        ax.plot(b.x[0, :, 0], b.x[0, :, 1], color=_COLORS["baseline"], lw=1, label="baseline")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_title("Fig. 1: double lane change, 2-D path (run 0)")
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    return _save(fig, out, "fig1_path.png")
+
+
+def _state_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[int, int]):
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    p, b = c.proposed, c.baseline
+    for ax, j in zip(axes, rows, strict=True):
+        name, unit, _ = _STATES[j]
+        ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
+        ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
+        if b is not None:
+            ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.9, label="baseline")
+        ax.set_ylabel(f"{name} ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("t (s)")
+    names = " and ".join(_STATES[j][0] for j in rows)
+    axes[0].set_title(f"Fig. {number}: {names} (run 0)")
+    return _save(fig, out, f"fig{number}_{_STATES[rows[0]][2]}_{_STATES[rows[1]][2]}.png")
+
+
+def _fault_figure(c: CampaignResult, out: Path | None, k1: int):
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    p = c.proposed
+    n = p.x.shape[-1]
+    n_fa = c.f_a.shape[1]
+    for ax, true, col, name in (
+        (axes[0], c.f_a[:, 0], n, "f_a"),
+        (axes[1], c.f_s[:, 0], n + k1 * n_fa, "f_s"),
+    ):
+        ax.plot(c.t, true, color=_COLORS["reference"], lw=1.2, label=f"{name}")
+        ax.plot(
+            c.t, p.xhat[0, :, col], color=_COLORS["estimate"], lw=0.9, label=f"estimate of {name}"
+        )
+        ax.set_ylabel(f"{name} (rad)" if name == "f_a" else f"{name} (-)")
+        ax.legend(loc="best")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title("Fig. 5: system and sensor faults with their estimates (run 0)")
+    return _save(fig, out, "fig5_faults.png")
+
+
+def _control_figure(c: CampaignResult, out: Path | None):
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    labels = (("δ_f", "rad"), ("δ_b", "-"))
+    for j, ax in enumerate(axes):
+        ax.plot(c.t, c.proposed.u[0, :, j], color=_COLORS["proposed"], lw=0.8, label="proposed")
+        if c.baseline is not None:
+            ax.plot(c.t, c.baseline.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.8,
+                    label="baseline")  # fmt: skip
+        ax.set_ylabel(f"{labels[j][0]} ({labels[j][1]})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title("Fig. 6: control inputs, steering δ_f and brake/acceleration δ_b (run 0)")
+    return _save(fig, out, "fig6_control.png")
+
+
+def _error_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[int, int]):
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    p = c.proposed
+    for ax, j in zip(axes, rows, strict=True):
+        name, unit, _ = _STATES[j]
+        ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(f"{name} − {name}̂ ({unit})")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    names = " and ".join(_STATES[j][0] for j in rows)
+    axes[0].set_title(f"Fig. {number}: estimation errors of {names} (run 0)")
+    return _save(
+        fig, out, f"fig{number}_estimation_{_STATES[rows[0]][2]}_{_STATES[rows[1]][2]}.png"
+    )
+
+
+def _band_figure(
+    c: CampaignResult, out: Path | None, error=None, label: str = "lateral offset (m)"
+):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    loops = [("proposed", c.proposed)] + ([("baseline", c.baseline)] if c.baseline else [])
+    lateral = error is None
+    error = error or (lambda r: lateral_offset(r.x, r.xr))
+    for name, run in loops:
+        lat = error(run)
+        ok = np.all(np.isfinite(lat), axis=1)
+        lat = lat[ok]
+        if not ok.any():  # every run stopped: nothing to draw a band from, say so
+            ax.plot([], [], color=_COLORS[name], label=f"{name}: no completed run")
+            continue
+        lo, hi = np.percentile(lat, [5, 95], axis=0)
+        ax.fill_between(c.t, lo, hi, color=_COLORS[name], alpha=0.25, lw=0,
+                        label=f"{name}: 5–95% band")  # fmt: skip
+        ax.plot(c.t, lat.mean(axis=0), color=_COLORS[name], lw=1.2, label=f"{name}: mean")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(label)
+    ax.set_title(
+        f"{label[:1].upper()}{label[1:]} over {c.runs} Monte Carlo runs: mean and 5–95% band"
+    )
+    ax.legend(loc="best", ncol=2)
+    ax.grid(alpha=0.3)
+    return _save(fig, out, "mc_lateral_band.png" if lateral else "mc_tracking_band.png")
+
+
+def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: int):
+    """States, faults, inputs, estimation errors and a band, for a plant other than the AGV."""
+    plt = _plt()
+    p, b = c.proposed, c.baseline
+    n = len(names)
+    paths = []
+    for title, fname, draw in (
+        ("states against the reference (run 0)", "fig_states.png", "states"),
+        ("estimation errors (run 0)", "fig_estimation.png", "errors"),
+    ):
+        fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
+        for j, ax in enumerate(axes[:, 0]):
+            if draw == "states":
+                ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
+                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
+                if b is not None:
+                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.9, label="baseline")
+                ax.set_ylabel(names[j])
+            else:
+                ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
+                ax.axhline(0.0, color="k", lw=0.5)
+                ax.set_ylabel(f"{names[j]} − estimate")
+            ax.grid(alpha=0.3)
+        if draw == "states":
+            axes[0, 0].legend(loc="best")
+        axes[-1, 0].set_xlabel("t (s)")
+        axes[0, 0].set_title(title)
+        paths.append(_save(fig, out, fname))
+    paths.append(_fault_figure(c, out, k1))
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for j in range(p.u.shape[-1]):
+        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.8, label=f"proposed u{j + 1}")
+        if b is not None:
+            ax.plot(
+                c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, label=f"baseline u{j + 1}"
+            )
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("u")
+    ax.set_title("control input (run 0)")
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out, "fig_control.png"))
+    paths.append(
+        _band_figure(c, out, lambda r: r.x[..., 0] - r.xr[..., 0], f"{names[0]} − reference")
+    )
+    return paths
+
+
+def write_figures(c: CampaignResult, out: str | Path | None = None) -> list:
+    """Figs. 1–9 and the band for the AGV, a generic set otherwise.
+
+    Parameters
+    ----------
+    c : CampaignResult
+    out : path, optional
+        Output directory (created): the figures are written there as PNG and
+        closed, and their paths returned. Without it nothing is written, and
+        the open matplotlib figures are returned (each labelled with its file name).
+    """
+    fault_chain_length = c.design.parameters.faults.k + 1
+    names = list(c.design.system.state_names)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+    if not is_planar_vehicle(names):
+        return _generic_figures(c, out, names, fault_chain_length)
+    paths = [_path_figure(c, out)]
+    for number, rows in ((2, (0, 3)), (3, (1, 4)), (4, (2, 5))):
+        paths.append(_state_figure(c, out, number, rows))
+    paths.append(_fault_figure(c, out, fault_chain_length))
+    paths.append(_control_figure(c, out))
+    for number, rows in ((7, (0, 3)), (8, (1, 4)), (9, (2, 5))):
+        paths.append(_error_figure(c, out, number, rows))
+    paths.append(_band_figure(c, out))
+    return paths

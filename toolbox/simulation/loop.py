@@ -1,0 +1,273 @@
+"""The closed loop of Section III: true plant (1), fuzzy observer (10), reference model (12), controller (14).
+
+The stacked state is ``z = [x; x̂; x̄_r]``: the true nonlinear state (not the
+fuzzy model), the observer's estimate of the augmented state (8) (plant
+states and both smoothed fault chains), and the extended reference. With
+``ω(x̂)`` the gain weights (:class:`toolbox.augmented.gains.GainSchedule`) and ``h(x̂)``
+the memberships:
+
+* ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r`` (14); the columns of K₁ on the fault
+  states feed the estimated faults back: active fault compensation;
+* ``dx = [f(x) + g(x)u + d_a(x)f_a(t) + v]dt + h(x)dw + o(x)dp`` (1);
+* ``y = c(x) + d_s(x)f_s(t) + n``;
+* ``dx̂ = Σ h_i(x̂)[Ā_i(x̂)x̂ + B̄_i(x̂)u] + L(x̂)(y − Σ h_i C̄_i(x̂)x̂)`` (10);
+* ``dx̄_r = Ā_r x̄_r + B̄_r r(t)`` (12).
+
+Noise convention (the paper states variances only): the process noise v and
+the measurement noise n are drawn once per step, ``N(0, σ²)``, and held over
+the step; the observer sees the measurement of the current step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from toolbox.augmented.faults import FaultModelSpec
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.observer import observer_function
+from toolbox.augmented.reference import ReferenceModel
+from toolbox.errors import ToolboxError
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+
+__all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant"]
+
+_PER_PATH = (True, False, False, False, True, True, False)  # z, r, f_a, f_s, v, n, t
+
+
+def _column(std, k: int) -> ca.DM:
+    return ca.DM(np.broadcast_to(np.asarray(std, dtype=float), (k,)).copy())
+
+
+def _batched(fn: ca.Function, shape: tuple[int, int]):
+    def call(X: np.ndarray) -> np.ndarray:
+        vals = np.asarray(fn(X.T))
+        return vals.T.reshape(X.shape[0], shape[1], shape[0]).transpose(0, 2, 1)
+
+    return call
+
+
+class StochasticPlant:
+    """The true nonlinear plant (1), batched over rows of x, with its faults and noise.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+    f_a, f_s : callable
+        True faults ``t → (n_a,)``, ``t → (n_s,)``.
+    v_std, n_std : float or ndarray
+        Standard deviations of the process noise v and the measurement noise n.
+    """
+
+    def __init__(self, system, f_a, f_s, v_std=0.0, n_std=0.0):
+        self.system, self.f_a, self.f_s = system, f_a, f_s
+        self.v_std, self.n_std = v_std, n_std
+        self.n, self.p = system.n_states, system.n_outputs
+        terms = system.terms()
+        self._terms = {
+            k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape)
+            for k in ("f", "g", "d_a", "h", "o", "c", "d_s")
+        }
+
+    @property
+    def sources(self) -> dict[str, int]:
+        """Extra noise sources of the simulator: process noise v and measurement noise n."""
+        return {"v": self.n, "n": self.p}
+
+    def drift(self, t: float, X: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``f(x) + g(x)u + d_a(x)f_a(t) + v`` of (1), v given as standard normal draws."""
+        fa = np.atleast_1d(self.f_a(t))
+        dx = self._terms["f"](X)[..., 0] + np.einsum("pij,pj->pi", self._terms["g"](X), u)
+        if fa.size:
+            dx = dx + np.einsum("pij,j->pi", self._terms["d_a"](X), fa)
+        return dx + self.v_std * v
+
+    def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
+        y = self._terms["c"](X)[..., 0]
+        fs = np.atleast_1d(self.f_s(t))
+        if fs.size:
+            y = y + np.einsum("pij,j->pi", self._terms["d_s"](X), fs)
+        return y if noise is None else y + self.n_std * noise
+
+    def stacked(self, key: str, Z: np.ndarray) -> np.ndarray:
+        """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state."""
+        out = np.zeros_like(Z)
+        out[:, : self.n] = self._terms[key](Z[:, : self.n])[..., 0]
+        return out
+
+    def fields_sx(self, x: ca.SX, control, fa: ca.SX, fs: ca.SX, v: ca.SX, n: ca.SX):
+        """``(dx, y, h, o)`` of (1) as CasADi expressions, v and n the standard normal draws.
+
+        ``control(y) → u``: the input may depend on the measurement (the
+        baseline's) or not (the observer-based loop's); the model terms are
+        evaluated once either way.
+        """
+        sysm = self.system
+        keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
+        terms = sysm.terms()
+        f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
+        y = c + ca.mtimes(ds, fs) + _column(self.n_std, self.p) * n
+        u = control(y)
+        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, self.n) * v
+        return dx, y, h, o
+
+    def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
+        """Inputs ``z, r, f_a, f_s, v, n, t`` of a stacked loop's fields function."""
+        sysm = self.system
+        return (
+            ca.SX.sym("z", width),
+            ca.SX.sym("r", n_reference),
+            ca.SX.sym("f_a", sysm.n_actuator_faults),
+            ca.SX.sym("f_s", sysm.n_sensor_faults),
+            ca.SX.sym("v", self.n),
+            ca.SX.sym("n", self.p),
+            ca.SX.sym("t"),
+        )
+
+
+class CompiledFields:
+    """Mixin: a stacked loop's drift, Wiener and Poisson terms through one compiled function.
+
+    The loop provides ``plant``, ``r`` and ``fields_function()`` with inputs
+    ``(z, r, f_a, f_s, v, n, t)`` and outputs ``(drift, h, o)``. ``drift``
+    computes all three at once and keeps h and o for the simulator's next
+    two calls at the same state array.
+    """
+
+    def _init_fields(self, compiled: bool | None) -> bool:
+        self._batch, self._cache = None, None
+        if compiled is not False:
+            from toolbox.simulation.compiled import compile_batch
+
+            try:
+                self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
+            except ToolboxError:
+                if compiled:
+                    raise
+        return self._batch is not None
+
+    def _compiled_drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
+        shared = (self.r(t), self.plant.f_a(t), self.plant.f_s(t))
+        F, H, O = self._batch(Z, *shared, xi["v"], xi["n"], np.array([t]))  # noqa: E741
+        self._cache = (Z, H, O)
+        return F
+
+    def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """Wiener term: the plant's h(x); the rest of the stacked state is noise-free."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[1]
+        return self.plant.stacked("h", Z)
+
+    def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """Poisson term: the plant's o(x)."""
+        if self._cache is not None and self._cache[0] is Z:
+            return self._cache[2]
+        return self.plant.stacked("o", Z)
+
+
+@dataclass
+class ObserverBasedLoop(CompiledFields):
+    """Vector fields of the closed loop, for :func:`toolbox.simulation.sde.simulate_sde`.
+
+    Attributes
+    ----------
+    fm : FuzzyModel
+    faults : FaultModelSpec
+        The smoothed fault models the observer uses (with the design's leak).
+    schedule : GainSchedule
+    reference : ReferenceModel
+    r : callable
+        Reference input ``r(t)`` → (n_r,).
+    f_a, f_s : callable
+        True faults ``f_a(t)``, ``f_s(t)`` → arrays of the fault dimensions.
+    v_std, n_std : float or ndarray
+        Standard deviations of the process and measurement noise.
+    compiled : bool or None
+        Evaluate the stacked vector fields through one compiled C function
+        over all paths (:mod:`toolbox.simulation.compiled`): None (default) when gcc is
+        available, True to require it, False for the CasADi/numpy path. Both
+        evaluate the same expressions (they agree to round-off; tests).
+    """
+
+    fm: FuzzyModel
+    faults: FaultModelSpec
+    schedule: GainSchedule
+    reference: ReferenceModel
+    r: Callable[[float], np.ndarray]
+    f_a: Callable[[float], np.ndarray]
+    f_s: Callable[[float], np.ndarray]
+    v_std: float | np.ndarray = 0.0
+    n_std: float | np.ndarray = 0.0
+    compiled: bool | None = None
+
+    def __post_init__(self) -> None:
+        self.plant = StochasticPlant(self.fm.system, self.f_a, self.f_s, self.v_std, self.n_std)
+        self.n, self.p = self.plant.n, self.plant.p
+        self.N = self.reference.A.shape[0]
+        self._observer = observer_function(self.fm, self.faults, self.schedule)
+        self.compiled = self._init_fields(self.compiled)
+
+    def fields_function(self) -> ca.Function:
+        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of the stacked loop, one CasADi function.
+
+        The same expressions as :meth:`drift`, :meth:`diffusion` and
+        :meth:`jump`, for one path, with the noise draws v, n of the step.
+        """
+        n, N = self.n, self.N
+        args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
+        z, r, fa, fs, v, nn, t = args
+        x, xh, xr = z[:n], z[n : n + N], z[n + N :]
+        u = self.schedule.control_sx(xh, xr)
+        dx, y, h, o = self.plant.fields_sx(x, lambda _y: u, fa, fs, v, nn)
+        zero = ca.SX.zeros(2 * N, 1)
+        drift = ca.vertcat(dx, self._observer(xh, u, y, t), self.reference.derivative_sx(xr, r))
+        return ca.Function(
+            "loop_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
+        )
+
+    # -- pieces -------------------------------------------------------------------------
+    @property
+    def sources(self) -> dict[str, int]:
+        """Extra noise sources of the simulator: process noise v and measurement noise n."""
+        return self.plant.sources
+
+    def split(self, Z: np.ndarray):
+        """``x, x̂, x̄_r`` from stacked rows."""
+        n, N = self.n, self.N
+        return Z[..., :n], Z[..., n : n + N], Z[..., n + N :]
+
+    def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
+        return self.plant.output(t, X, noise)
+
+    def control(self, Xh: np.ndarray, Xr: np.ndarray) -> np.ndarray:
+        """Controller (14)."""
+        return self.schedule.control(Xh, Xr)
+
+    def observer_drift(
+        self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray, t: float = 0.0
+    ) -> np.ndarray:
+        """Right-hand side of the observer (10) for rows of x̂.
+
+        See :func:`toolbox.augmented.observer.observer_function`.
+        """
+        return np.asarray(self._observer(Xh.T, u.T, y.T, t)).T
+
+    # -- the simulator's callbacks -------------------------------------------------------
+    def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
+        """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step."""
+        if self._batch is not None:
+            return self._compiled_drift(t, Z, xi)
+        X, Xh, Xr = self.split(Z)
+        u = self.control(Xh, Xr)
+        dx = self.plant.drift(t, X, u, xi["v"])
+        y = self.output(t, X, xi["n"])
+        dxh = self.observer_drift(Xh, u, y, t)
+        dxr = self.reference.derivative(
+            Xr, np.broadcast_to(self.r(t), (Z.shape[0], self.reference.B.shape[1]))
+        )
+        return np.hstack([dx, dxh, dxr])

@@ -1,0 +1,154 @@
+"""Monte Carlo of a design: :func:`simulate` and the :class:`MonteCarloResult` it returns.
+
+The proposed loop and the baseline run on common random numbers
+(:mod:`toolbox.simulation.campaign`). Nothing is written unless asked:
+:meth:`MonteCarloResult.metrics` is a dict, :meth:`MonteCarloResult.plot`
+gives open figures, :meth:`MonteCarloResult.save` writes ``metrics.json`` and
+the PNG figures.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from toolbox.errors import ToolboxError
+from toolbox.simulation.baseline import BaselineDesign, design_baseline
+from toolbox.simulation.campaign import CampaignResult, run_campaign
+from toolbox.simulation.figures import write_figures
+from toolbox.simulation.metrics import campaign_metrics, write_metrics_json
+from toolbox.simulation.scenario import Scenario
+from toolbox.synthesis.record import Design
+
+__all__ = ["MonteCarloResult", "simulate"]
+
+
+def _quiet(_msg: str) -> None:
+    return None
+
+
+@dataclass
+class MonteCarloResult:
+    """The runs of one Monte Carlo campaign, with its metrics and figures on demand.
+
+    Attributes
+    ----------
+    campaign : CampaignResult
+        Recorded states, estimates, inputs and faults of every run.
+    baseline : BaselineDesign or None
+        The comparison design the baseline loop ran.
+    window : (float, float)
+        Time window (s) of the RMS figures.
+    seconds : float
+        Wall time of the simulation.
+    """
+
+    campaign: CampaignResult
+    baseline: BaselineDesign | None
+    window: tuple[float, float]
+    seconds: float
+
+    @property
+    def design(self) -> Design:
+        """The design that ran."""
+        return self.campaign.design
+
+    @functools.cached_property
+    def _metrics(self) -> dict:
+        m = campaign_metrics(self.campaign, window=self.window)
+        m["simulation_seconds"] = round(self.seconds, 2)
+        m["design"] = {"model_hash": self.design.model_hash}
+        if self.baseline is not None:
+            m["baseline_design"] = {
+                "description": "deterministic SOS tracking design (32) on the plant states, "
+                "u = K(x̃)(x̃ − x_r) with x̃ the raw sampled measurement (toolbox.simulation.baseline)",
+                "K": np.asarray(self.baseline.step1.K1).tolist(),
+                "worst_vertex_eigenvalue": self.baseline.step1.worst_vertex_eigenvalue,
+                "status": self.baseline.step1.summary["status"],
+            }
+        return m
+
+    def metrics(self) -> dict:
+        """The campaign's metrics, JSON-ready (schema in ``docs/metrics-json.md``)."""
+        return self._metrics
+
+    def plot(self, out: str | Path | None = None) -> list:
+        """The figures: open matplotlib figures, or written as PNG into ``out`` (→ paths)."""
+        return write_figures(self.campaign, out)
+
+    def save(self, out: str | Path) -> dict[str, object]:
+        """Write ``metrics.json`` and ``figures/*.png`` into ``out``; returns their paths."""
+        out = Path(out)
+        figures = self.plot(out / "figures")
+        return {"metrics": write_metrics_json(self.metrics(), out / "metrics.json"),
+                "figures": figures}  # fmt: skip
+
+
+def simulate(
+    design: Design,
+    scenario: Scenario,
+    runs: int = 50,
+    seed: int = 0,
+    baseline: bool = True,
+    executor: Executor | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+    log: Callable[[str], None] = _quiet,
+    batch_size: int | None = None,
+    window: tuple[float, float] | None = None,
+) -> MonteCarloResult:
+    """Monte Carlo simulation of the designed closed loop (and the baseline) on a scenario.
+
+    Parameters
+    ----------
+    design : Design
+    scenario : Scenario
+        Reference, faults, noise, initial state, step and horizon.
+    runs, seed : int
+        Noisy runs, and the root seed: run j uses ``SeedSequence(seed).spawn(runs)[j]``,
+        so the numbers do not depend on the batch size or the executor.
+    baseline : bool
+        Also design and run the baseline (:mod:`toolbox.simulation.baseline`).
+    executor : concurrent.futures.Executor, optional
+        Where the noisy runs go (processes, a Dask cluster); None runs in-process.
+    progress : callable, optional
+        ``progress(label, done, total)``.
+    log : callable
+        Receives one line per stage.
+    window : (float, float), optional
+        RMS window; default ``(min(10, T/2), T)`` for the horizon T.
+
+    Returns
+    -------
+    MonteCarloResult
+
+    Raises
+    ------
+    ToolboxError
+        ``runs < 1``, or a campaign that cannot be rebuilt in another process.
+    """
+    if runs < 1:
+        raise ToolboxError(f"runs must be ≥ 1, got {runs}")
+    base = design_baseline(design.fuzzy, design.parameters, log=log) if baseline else None
+    log(
+        f"[simulate] {scenario.name}: {runs} runs + 1 noise-free, {scenario.horizon:g} s at "
+        f"Δt = {scenario.dt:g} s, seed {seed}"
+    )
+    t0 = time.perf_counter()
+    per_job = max(1, -(-runs // (2 * (os.cpu_count() or 1))))  # about two jobs per core
+    c = run_campaign(
+        design, scenario, runs, seed, baseline=base, batch_size=batch_size, progress=progress,
+        executor=executor, runs_per_job=per_job,
+    )  # fmt: skip
+    for name, run in (("proposed", c.proposed), ("baseline", c.baseline)):
+        if run is not None and run.events:
+            log(f"[simulate] {name}: {len({e.path for e in run.events})} run(s) stopped, e.g. "
+                + run.events[0].describe())  # fmt: skip
+    window = window or (min(10.0, scenario.horizon / 2), scenario.horizon)
+    return MonteCarloResult(c, base, window, time.perf_counter() - t0)

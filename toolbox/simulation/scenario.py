@@ -1,0 +1,115 @@
+"""A closed-loop simulation scenario: reference, faults, noise levels, horizon and initial states.
+
+The paper's reference model (11) is ``dx_r = A_r x_r + B_r r``. To make ``x_r``
+a consistent, drivable trajectory, the scenario starts from a desired
+trajectory ``x_d(t)`` (built from the plant's kinematics) and inverts the
+reference model: ``r = B_r⁻¹(ẋ_d − A_r x_d)``. With ``x_r(0) = x_d(0)`` the
+reference model then reproduces ``x_d`` exactly (:func:`reference_input`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from toolbox.augmented.gains import smooth_step
+from toolbox.errors import ToolboxError
+
+__all__ = ["Scenario", "reference_input", "smooth_step"]
+
+
+def reference_input(
+    trajectory: Callable[[float], tuple[np.ndarray, np.ndarray]],
+    A_r: np.ndarray,
+    B_r: np.ndarray,
+) -> Callable[[float], np.ndarray]:
+    """``r(t) = B_r⁻¹(ẋ_d(t) − A_r x_d(t))``: the input of (11) that reproduces ``x_d``.
+
+    Parameters
+    ----------
+    trajectory : callable
+        ``t → (x_d, ẋ_d)``.
+    A_r, B_r : ndarray
+        Reference model (11); ``B_r`` must be square and invertible.
+
+    Raises
+    ------
+    ToolboxError
+        When ``B_r`` is not square or is singular.
+    """
+    A_r, B_r = np.atleast_2d(A_r), np.atleast_2d(B_r)
+    if B_r.shape[0] != B_r.shape[1] or np.linalg.matrix_rank(B_r) < B_r.shape[0]:
+        raise ToolboxError(
+            f"reference_input: B_r (shape {B_r.shape}) must be square and invertible to "
+            "reproduce a desired trajectory; give r(t) directly instead"
+        )
+    B_inv = np.linalg.inv(B_r)
+
+    def r(t: float) -> np.ndarray:
+        xd, dxd = trajectory(t)
+        return B_inv @ (dxd - A_r @ xd)
+
+    return r
+
+
+@dataclass
+class Scenario:
+    """Everything a closed-loop run needs besides the design.
+
+    Attributes
+    ----------
+    name : str
+    horizon : float
+        Final time t_f (s).
+    dt : float
+        Simulation step (s); the baseline samples y at the same step.
+    desired : callable
+        ``t → (x_d, ẋ_d)``, the trajectory the reference model reproduces.
+    f_a, f_s : callable
+        True faults ``t → (n_a,)``, ``t → (n_s,)``.
+    v_std, n_std : ndarray
+        Standard deviations of the process noise v (n,) and measurement noise n (p,).
+    x0 : ndarray (n,)
+        Initial plant state.
+    xhat0 : ndarray (n,)
+        Initial estimate of the plant states (fault states start at zero).
+    description : dict
+        Documented choices, written into metrics.json.
+    factory : str
+        ``"module:function"`` or ``"path.py:function"`` that rebuilds this
+        scenario from ``settings`` (needed to run a campaign in other processes).
+    settings : dict
+        Keyword arguments of ``factory``.
+    """
+
+    name: str
+    horizon: float
+    dt: float
+    desired: Callable[[float], tuple[np.ndarray, np.ndarray]]
+    f_a: Callable[[float], np.ndarray]
+    f_s: Callable[[float], np.ndarray]
+    v_std: np.ndarray
+    n_std: np.ndarray
+    x0: np.ndarray
+    xhat0: np.ndarray
+    description: dict = field(default_factory=dict)
+    factory: str = ""
+    settings: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and self.dt > 0 and self.horizon > self.dt):
+            raise ToolboxError(
+                f"scenario '{self.name}': need 0 < dt < horizon, got dt = {self.dt}, "
+                f"horizon = {self.horizon}"
+            )
+        self.v_std = np.asarray(self.v_std, dtype=float)
+        self.n_std = np.asarray(self.n_std, dtype=float)
+        self.x0 = np.asarray(self.x0, dtype=float)
+        self.xhat0 = np.asarray(self.xhat0, dtype=float)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of simulation steps."""
+        return round(self.horizon / self.dt)

@@ -1,0 +1,321 @@
+"""The matrix inequalities of Theorem 3 for s = 2, written once in numpy.
+
+These functions are the single source of the design conditions: the SOS
+programs of Steps I and II extract their (affine) coefficients from them, the
+tests check them against the Itô–Lévy generator, and the sampled verification
+evaluates them at blended matrices. Every argument may carry leading batch
+dimensions.
+
+With s = 2 the homogeneous Lyapunov function (26) is quadratic,
+``V = ½ x̃ᵀ P̄ x̃`` with constant ``P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃)`` (27); ``c > 0``
+is the free scale on the fixed Step-I block (``adj P̄₂ = det P̄₂ · P̄₂⁻¹``).
+For the closed loop (19) with rule pair (i, j) the dissipation inequality
+``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` (20), with ``zᵀz = x̃ᵀQ̃x̃ + uᵀRu``, is the matrix
+inequality ``Γ_ij ⪯ 0`` of :func:`dissipation_matrix` (the Schur form (30)).
+See ``docs/synthesis.md`` for the derivation and how it differs from the
+printed (29)–(35).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Weights",
+    "dissipation_matrix",
+    "generator_value",
+    "on_reference_subspace",
+    "performance_weight",
+    "step1_matrix",
+    "step1_performance_matrix",
+]
+
+
+def _he(X: np.ndarray) -> np.ndarray:
+    """``X + Xᵀ`` over the last two axes."""
+    return X + np.swapaxes(X, -1, -2)
+
+
+def _t(X: np.ndarray) -> np.ndarray:
+    return np.swapaxes(X, -1, -2)
+
+
+def step1_matrix(A, B, P2, N1, kappa: float) -> np.ndarray:
+    """Step I matrix ``Υ_ij = ½ He(Ā_i P̄₂ + B̄_i N_{j,1}) + κ P̄₂`` of (31)–(32), s = 2.
+
+    ``Υ_ij ⪯ 0`` is ``Θ²_ij ⪯ 0`` of (29) pre- and post-multiplied by ``P̄₂``
+    with ``N_{j,1} = K_{j,1} P̄₂``. ``κ`` collects the jump bound
+    ``λ((1+L_poi)^s − 1)/(s(s−1))`` and the decay rate asked of Step I.
+    """
+    return 0.5 * _he(A @ P2 + B @ N1) + kappa * P2
+
+
+def step1_performance_matrix(A, B, P2, N1, kappa: float, Q_half, R, DD) -> np.ndarray:
+    """The x̄-diagonal block of (30) at c = 1, congruent with ``P̄₂``, in Schur form.
+
+    ``[[Υ_ij + DD, P̄₂Q^{1/2}, N_{j,1}ᵀ], [·, −I, 0], [·, 0, −R⁻¹]]`` with
+    ``Υ_ij`` of :func:`step1_matrix`: it is ``⪯ 0`` iff
+    ``½He(Y(Ā+B̄K)) + κY + Q_x̄ + KᵀRK + Y·DD·Y ⪯ 0`` for ``Y = P̄₂⁻¹``, the
+    block of Γ that Step II cannot change except through c. The printed Step I
+    keeps only Υ (Θ² of (29)); the Q, R and D terms are the rest of the same
+    diagonal block of (30), so this is still a necessary condition, and it
+    gives Step I the scale of the performance index.
+    """
+    ups = step1_matrix(A, B, P2, N1, kappa) + DD
+    N, r, m = ups.shape[-1], Q_half.shape[1], R.shape[0]
+    batch = ups.shape[:-2]
+    G = np.zeros((*batch, N + r + m, N + r + m))
+    G[..., :N, :N] = ups
+    PQ = P2 @ Q_half
+    G[..., :N, N : N + r] = PQ
+    G[..., N : N + r, :N] = _t(PQ)
+    G[..., N : N + r, N : N + r] = -np.eye(r)
+    G[..., :N, N + r :] = _t(N1)
+    G[..., N + r :, :N] = N1
+    G[..., N + r :, N + r :] = -np.linalg.inv(R)
+    return G
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Performance data of (15) and the reference model (12) in closed-loop coordinates.
+
+    Attributes
+    ----------
+    Q : ndarray (2N_t + N, 2N_t + N)
+        ``Q̃`` of (29): ``(x − x_r)ᵀQ_T(x − x_r) + eᵀQ_E e`` in ``x̃ = [x̄_r; x̄; e]``.
+        ``N_t`` (:attr:`n_tracked`) is the size of the x̄ block: ``N`` with the
+        leaky fault models, ``n`` under matched compensation, where the fault
+        states leave the tracking block (they are exogenous and cancelled by
+        the compensation, see :func:`dissipation_matrix`).
+    R : ndarray (m, m)
+        Input weight.
+    Ar, Br : ndarray
+        ``Ā_r``, ``B̄_r`` of (12).
+    D1, D2 : ndarray
+        Disturbance matrices of (8).
+    jump_intensity : float
+        Poisson intensity λ.
+    n_reference : int or None
+        Number of real reference states x_r; the remaining entries of x̄_r are
+        the virtual states of (12), identically zero (Remark 8), and
+        :func:`on_reference_subspace` removes them. None keeps them.
+    """
+
+    Q: np.ndarray
+    R: np.ndarray
+    Ar: np.ndarray
+    Br: np.ndarray
+    D1: np.ndarray
+    D2: np.ndarray
+    jump_intensity: float
+    n_reference: int | None = None
+
+    @property
+    def N(self) -> int:
+        """Dimension of x̄ (and of the estimation error e)."""
+        return self.D1.shape[0]
+
+    @property
+    def n_tracked(self) -> int:
+        """Dimension of the x̄ block of x̃: ``N``, or ``n`` under matched compensation."""
+        return self.Ar.shape[0]
+
+    @property
+    def n_disturbance(self) -> int:
+        """Dimension of ṽ = [v̄; r]."""
+        return self.D1.shape[1] + self.Br.shape[1]
+
+
+def performance_weight(
+    Q_T: np.ndarray, Q_E: np.ndarray, N: int, n_tracked: int | None = None
+) -> np.ndarray:
+    """``Q̃`` of (29) for ``x̃ = [x̄_r; x̄; e]``: tracking on the first ``n`` entries, estimation on e.
+
+    Implements the numerator of (15): ``(x − x_r)ᵀQ_T(x − x_r) + (x̄ − x̂)ᵀQ_E(x̄ − x̂)``.
+    ``n_tracked`` is the size of the x̄_r and x̄ blocks (default N).
+    """
+    n = Q_T.shape[0]
+    Nt = N if n_tracked is None else n_tracked
+    T = np.zeros((Nt, Nt))
+    T[:n, :n] = Q_T
+    Q = np.zeros((2 * Nt + N, 2 * Nt + N))
+    Q[:Nt, :Nt] = T
+    Q[Nt : 2 * Nt, Nt : 2 * Nt] = T
+    Q[:Nt, Nt : 2 * Nt] = -T
+    Q[Nt : 2 * Nt, :Nt] = -T
+    Q[2 * Nt :, 2 * Nt :] = Q_E
+    return Q
+
+
+def _lyapunov(P1, c, Y, P3) -> np.ndarray:
+    """``P̄ = diag(P̄₁, c·Y, P̄₃)`` of (27), batched."""
+    P1, P3 = np.asarray(P1), np.asarray(P3)
+    c = np.asarray(c, dtype=float)[..., None, None]
+    cY = c * Y
+    Nt, N = Y.shape[-1], P3.shape[-1]
+    batch = np.broadcast_shapes(P1.shape[:-2], P3.shape[:-2], cY.shape[:-2])
+    P = np.zeros((*batch, 2 * Nt + N, 2 * Nt + N))
+    P[..., :Nt, :Nt] = P1
+    P[..., Nt : 2 * Nt, Nt : 2 * Nt] = cY
+    P[..., 2 * Nt :, 2 * Nt :] = P3
+    return P
+
+
+def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
+    """``Ã``, ``D̃``, ``H̃``, ``Õ`` of the loop (8)+(10)+(12)+(14) with common memberships.
+
+    The x̄ rows are those of (19); the error rows are ``(Ā_i − L_j C̄_i) e``: with
+    the plant and observer scheduled at the same point, the terms of (19) in
+    ``Ā_i − Ā_j`` and ``B̄_i − B̄_j`` cancel in the blended loop (docs/synthesis.md).
+
+    Under matched compensation (``N_t = n < N``) the x̄ block holds the plant
+    states only: the fault columns of K₁ are ``−Π T_a``, so ``B̄_i K₁`` cancels
+    ``G_i T_a`` in the x rows and the fault states leave x̃ (the caller checks
+    ``G_i = B_i Π``, :func:`toolbox.synthesis.compensation.matched_residual`).
+    """
+    N, t = w.N, w.n_tracked
+    e = 2 * t
+    batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in (Ai, Bi, Ci, K1, K2, L)))
+    Bt = Bi[..., :t, :]
+    A = np.zeros((*batch, e + N, e + N))
+    A[..., :t, :t] = w.Ar
+    A[..., t:e, :t] = Bt @ (K2[..., :t] - K1[..., :t])
+    A[..., t:e, t:e] = Ai[..., :t, :t] + Bt @ K1[..., :t]
+    A[..., t:e, e:] = -(Bt @ K1)
+    A[..., e:, e:] = Ai - L @ Ci
+    nv = w.D1.shape[1]
+    D = np.zeros((*batch, e + N, w.n_disturbance))
+    D[..., :t, nv:] = w.Br
+    D[..., t:e, :nv] = w.D1[:t]
+    D[..., e:, :nv] = w.D1 - L @ w.D2
+    H = np.zeros((*np.shape(Hi)[:-2], e + N, e + N))
+    O = np.zeros_like(H)  # noqa: E741 - the paper's name
+    for T, M in ((H, Hi), (O, Oi)):
+        T[..., t:e, t:e] = M[..., :t, :t]
+        T[..., e:, t:e] = M[..., :, :t]  # e = x̄ − x̂ inherits the plant's noise and jumps
+    return A, D, H, O
+
+
+def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) -> np.ndarray:
+    """``Γ_ij`` of (30)/(34): ``Γ_ij ⪯ 0`` gives ``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` for rule pair (i, j).
+
+    Parameters
+    ----------
+    plant : dict
+        ``A, B, C, H, O``: augmented matrices of rule i (8), or their blend.
+    gains : dict
+        ``K1, K2`` (controller (14)) and ``L`` (observer (10)) of rule j, or
+        their blend; ``N4 = P̄₃ L`` may be given instead of ``L`` (Step II's
+        linearising change of variables).
+    lyap : dict
+        ``P1, P3`` (symmetric), ``c`` (scale) and ``Y = P̄₂⁻¹``.
+    w : Weights
+    rho : float or ndarray
+        Attenuation level ρ.
+
+    Returns
+    -------
+    ndarray (..., 2N_t + N + m + n_ṽ, 2N_t + N + m + n_ṽ)
+        ``[[Θ, Mᵀ, ½P̄D̃], [M, −R⁻¹, 0], [½D̃ᵀP̄, 0, −ρI]]`` with
+        ``Θ = ½He(P̄Ã) + ½H̃ᵀP̄H̃ + (λ/2)(ÕᵀP̄ + P̄Õ + ÕᵀP̄Õ) + Q̃``.
+        The jump term is the exact increment of a quadratic V; the Schur blocks
+        carry ``uᵀRu`` and ``(1/4ρ)P̄D̃D̃ᵀP̄``.
+
+    Notes
+    -----
+    ``Γ`` is affine in every unknown of Step II (P̄₁, P̄₃, K_{j,2}, N_{j,4}, ρ)
+    when c, Y and K_{j,1} are fixed, and affine in the rule-i and rule-j data
+    separately except for the ``H̃ᵀP̄H̃`` and ``ÕᵀP̄Õ`` terms, which are convex in
+    them; so ``Σ h_i h_j Γ_ij`` bounds the blended Γ from above (Lemma 2).
+
+    Under matched compensation (``w.n_tracked = n``) the weighted input is the
+    net actuation ``u + Π f_a = K₁(x̂ − x̄_r) + Π(f_a − f̂_a)``, the input the
+    plant feels: the compensation ``−Π f̂_a`` itself tracks an exogenous fault
+    and is not a cost.
+    """
+    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    N, e = w.N, 2 * w.n_tracked
+    if "N4" in gains:
+        L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
+        A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+            plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+            gains["K1"], gains["K2"], L_eff, w,
+        )  # fmt: skip
+        PA = P @ A
+        PD = P @ D
+        # P̄₃ L_j C̄_i and P̄₃ L_j D₂ enter through N_{j,4} = P̄₃ L_j
+        PA[..., e:, e:] -= gains["N4"] @ plant["C"]
+        PD[..., e:, : w.D1.shape[1]] -= gains["N4"] @ w.D2
+    else:
+        A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+            plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+            gains["K1"], gains["K2"], gains["L"], w,
+        )  # fmt: skip
+        PA, PD = P @ A, P @ D
+    lam = w.jump_intensity
+    PO = P @ O
+    theta = 0.5 * _he(PA) + 0.5 * _t(H) @ P @ H + 0.5 * lam * (_he(PO) + _t(O) @ P @ O) + w.Q
+    M = _input_map(gains, w.n_tracked)
+    m, nd = w.R.shape[0], w.n_disturbance
+    size = e + N + m + nd
+    batch = np.broadcast_shapes(theta.shape[:-2], M.shape[:-2], PD.shape[:-2], np.shape(rho))
+    G = np.zeros((*batch, size, size))
+    a, b = e + N, e + N + m
+    G[..., :a, :a] = theta
+    G[..., a:b, :a] = M
+    G[..., :a, a:b] = _t(M)
+    G[..., a:b, a:b] = -np.linalg.inv(w.R)
+    G[..., :a, b:] = 0.5 * PD
+    G[..., b:, :a] = 0.5 * _t(PD)
+    G[..., b:, b:] = -np.asarray(rho, dtype=float)[..., None, None] * np.eye(nd)
+    return G
+
+
+def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
+    """Γ restricted to the invariant subspace ``x_{r,v1} = x_{r,v2} = 0`` of (12).
+
+    The virtual states start at zero and no input reaches them, so (20) only
+    needs ``Γ ⪯ 0`` on that subspace: dropping their rows and columns is exact
+    and makes every LMI smaller.
+    """
+    if w.n_reference is None:
+        return G
+    drop = np.arange(w.n_reference, w.n_tracked)
+    keep = np.setdiff1d(np.arange(G.shape[-1]), drop)
+    return G[..., keep[:, None], keep[None, :]]
+
+
+def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
+    """``LV + zᵀz − ρ ṽᵀṽ`` evaluated directly from the closed-loop vector fields (20)-(21).
+
+    Independent of :func:`dissipation_matrix` (used to test it): drift, diffusion
+    and jump of (19) are applied to ``x̃`` and ``ṽ``, and the Itô–Lévy formula
+    for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term.
+    """
+    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
+        plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+        gains["K1"], gains["K2"], gains["L"], w,
+    )  # fmt: skip
+    drift = A @ xt + D @ vt
+    diffusion = H @ xt
+    jump = O @ xt
+    V = 0.5 * xt @ P @ xt
+    LV = (
+        (P @ xt) @ drift
+        + 0.5 * diffusion @ P @ diffusion
+        + w.jump_intensity * (0.5 * (xt + jump) @ P @ (xt + jump) - V)
+    )
+    u = _input_map(gains, w.n_tracked) @ xt
+    return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt
+
+
+def _input_map(gains: dict, t: int) -> np.ndarray:
+    """``M`` with ``u = M x̃``: ``[(K₂ − K₁)_t, (K₁)_t, −K₁]`` on ``[x̄_r; x̄; e]``."""
+    K1, K2 = np.asarray(gains["K1"]), np.asarray(gains["K2"])
+    parts = (K2[..., :t] - K1[..., :t], K1[..., :t], -K1)
+    batch = np.broadcast_shapes(*(p.shape[:-1] for p in parts))
+    return np.concatenate([np.broadcast_to(p, (*batch, p.shape[-1])) for p in parts], axis=-1)

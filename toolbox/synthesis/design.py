@@ -1,0 +1,488 @@
+"""The two-step robust H∞ observer-based fault-tolerant tracking design (Theorem 3).
+
+:func:`design` runs the whole procedure with progress lines: diagnostics of
+the fault modes and of every vertex model, Step I (31)–(32), Step II (33)–(35)
+over the free scale c, the sampled check of the blended inequality (25)/(30),
+and returns a :class:`~toolbox.synthesis.record.Design`, which stores itself
+(:meth:`~toolbox.synthesis.record.Design.save`, schema ``spfs.design`` v1,
+``docs/design-json.md``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from toolbox.augmented.closed_loop import disturbance_matrices
+from toolbox.augmented.faults import FaultModelSpec, smoothed_fault_matrix
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.reference import extended_reference
+from toolbox.augmented.structure import blocking_failures, structural_checks, summarize
+from toolbox.augmented.vertices import (
+    AugmentedRules,
+    augmented_rules,
+    corner_states,
+    scheduling_corners,
+    scheduling_variables,
+    vertex_conditions,
+)
+from toolbox.errors import InfeasibleDesignError, SynthesisError, UnverifiedDesignError
+from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.fuzzy.lipschitz import lipschitz_constants
+from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
+from toolbox.synthesis.conditions import Weights, performance_weight
+from toolbox.synthesis.kalman import kalman_gains
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.record import Design
+from toolbox.synthesis.step1 import Step1Result, solve_step1
+from toolbox.synthesis.step2 import Step2Result, solve_step2
+from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
+
+__all__ = ["design", "fault_mode_diagnostics"]
+
+
+def fault_mode_diagnostics(
+    faults: FaultModelSpec, leak: float | tuple[float, float], treatment: str = "leak"
+) -> dict:
+    """Explain the smoothed fault modes (6)-(7) before any solve.
+
+    With Σα = 1 each row of A_a sums to zero, so A_a·1 = 0: the constant-fault
+    mode is marginal, and no input reaches it. Step I needs every mode of
+    Ā_i + B̄_i K to decay, so it is infeasible as printed. The leak multiplies
+    α (β) by ``leak`` < 1 (a pair: actuator, sensor factor). Under matched
+    compensation (``treatment="matched"``) the fault states leave Step I, so
+    Σ = 1 is allowed: only detectability (the PBH check) matters.
+
+    Raises
+    ------
+    SynthesisError
+        When a sum equals 1, no leak is configured and the fault states stay
+        in the tracking block.
+    """
+    leaks = np.broadcast_to(np.asarray(leak, dtype=float), (2,))
+    out = {}
+    for (name, coeffs, fn), lk in zip(
+        (
+            ("actuator", faults.alpha, faults.actuator_matrix),
+            ("sensor", faults.beta, faults.sensor_matrix),
+        ),
+        leaks,
+        strict=True,
+    ):
+        total = float(sum(coeffs))
+        eig = np.linalg.eigvals(fn(1))
+        out[name] = {"sum": total, "slowest_mode": float(eig.real.max())}
+        if abs(total - 1.0) < 1e-12 and lk >= 1.0 and treatment != "matched":
+            raise SynthesisError(
+                f"the {name} fault model has Σ coefficients = 1, so its matrix is singular "
+                f"(eigenvalue {eig.real.max():.2e}): the constant-fault mode is marginal and "
+                "uncontrollable from u, and Step I cannot make it decay. Set fault_leak < 1 "
+                "(e.g. 0.95), or fault_treatment = 'matched' when the actuator fault enters "
+                "through the inputs (docs/synthesis.md)."
+            )
+        leaky = np.linalg.eigvals(smoothed_fault_matrix([lk * a for a in coeffs], faults.h))
+        out[name]["slowest_mode_with_leak"] = float(leaky.real.max())
+    return out
+
+
+def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
+    sysm = fm.system
+    n = sysm.n_states
+    mats = params.matrices(n, N, sysm.n_inputs, n_fa, n_fs)
+    D1, D2 = disturbance_matrices(n, n_fa, n_fs, sysm.n_outputs)
+    if params.matched:  # fault states exogenous: x̄_r and x̄ blocks hold the plant states only
+        return Weights(
+            Q=performance_weight(mats["Q_T"], mats["Q_E"], N, n_tracked=n),
+            R=mats["R"],
+            Ar=mats["A_r"],
+            Br=mats["B_r"],
+            D1=D1,
+            D2=D2,
+            jump_intensity=float(sysm.jump_intensity),
+        )
+    ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+    return Weights(
+        Q=performance_weight(mats["Q_T"], mats["Q_E"], N),
+        R=mats["R"],
+        Ar=ref.A,
+        Br=ref.B,
+        D1=D1,
+        D2=D2,
+        jump_intensity=float(sysm.jump_intensity),
+        n_reference=n,
+    )
+
+
+@dataclass
+class _Setup:
+    """What the prechecks find and every later stage uses."""
+
+    variables: tuple[str, ...]
+    corners: np.ndarray
+    points: np.ndarray
+    rules: AugmentedRules
+    compensation: np.ndarray | None
+    kappa: float
+    weights: Weights
+    diagnostics: dict
+
+
+def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) -> Design:
+    """Run the two-step design of Theorem 3 and verify it.
+
+    The stages, each a function below: :func:`_prechecks` (fault modes (6)-(7),
+    PBH of every vertex model, matched compensation, κ), :func:`_step1` (31)-(32),
+    :func:`_observer_gains` (Kalman gains, when asked), :func:`_step2_search`
+    (33)-(35) over the scales c, and :func:`_verify` (the sampled check of (30)).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        Polynomial fuzzy model (2) of the plant.
+    params : DesignParameters, optional
+        Defaults: the paper's values for the AGV.
+    log : callable
+        Receives one progress line per step.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    SynthesisError
+        Marginal fault modes without a remedy, an augmented vertex model that is
+        not stabilisable/detectable, or a bad scheduling box.
+    InfeasibleDesignError
+        Step I or Step II has no solution (with the smallest feasible ρ when
+        a prescribed ρ fails and the minimum could be computed).
+    SolverFailureError
+        The solver stopped without an answer.
+    UnverifiedDesignError
+        A certificate or the sampled check fails.
+    """
+    params = params or DesignParameters()
+    times: dict[str, float] = {}
+    t_all = time.perf_counter()
+    log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
+    setup = _prechecks(fm, params, log)
+    t = time.perf_counter()
+    s1 = _step1(setup, params, log)
+    times["step1"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fixed_L = _observer_gains(fm, setup, params, log)
+    s2 = _step2_search(setup.rules, s1, setup.weights, params, log, fixed_L)
+    if fixed_L is None:
+        s2 = _polish(setup, s1, s2, params, log)
+    times["step2"] = time.perf_counter() - t
+    L_start, startup = None, None
+    if fixed_L is not None and fixed_L.shape[0] > 1:
+        L_start, startup = fixed_L[0], params.noise.startup_window
+    t = time.perf_counter()
+    check = _verify(fm, setup, s1, s2, params, L_start, startup, log)
+    times["verification"] = time.perf_counter() - t
+    times["total"] = time.perf_counter() - t_all
+    scheduling = {"variables": list(setup.variables), "corners": setup.corners.tolist()}
+    return Design(params, fm.system.hash(), fm, scheduling, setup.diagnostics, s1, s2, check,
+                  times, L_start, startup)  # fmt: skip
+
+
+def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
+    """Fault modes, PBH of every vertex model (rule × scheduling corner), compensation, κ."""
+    sysm = fm.system
+    faults = params.leaky_faults
+    diag = {
+        "fault_modes": fault_mode_diagnostics(params.faults, params.leaks, params.fault_treatment),
+        "fault_treatment": params.fault_treatment,
+    }
+    for (k, v), lk in zip(diag["fault_modes"].items(), params.leaks, strict=True):
+        log(
+            f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
+            f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
+        )
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, params.scheduling_bounds)
+    points = corner_states(fm, variables, corners)
+    vertex_checks = [c for x in points for c in structural_checks(fm, faults, point=x)]
+    checks = summarize(vertex_checks)
+    diag["pbh"] = checks
+    needed = blocking_failures(vertex_checks, params.matched)
+    if needed:
+        raise SynthesisError(
+            f"{'the plant (A, B) and the augmented (Ā, C̄)' if params.matched else 'the augmented system (8)'}"
+            " fail the PBH test at some vertex: " + "; ".join(needed[:3])
+        )
+    log(
+        f"[design] PBH: all {checks['rules']} vertex models (rules × corners) "
+        + (
+            "stabilisable on x and detectable on x̄ (matched compensation)"
+            if params.matched
+            else "stabilisable and detectable"
+        )
+    )
+    rules = augmented_rules(fm, faults, points)
+    compensation = None
+    if params.matched:
+        compensation = matched_input_map(rules, sysm.n_actuator_faults)
+        diag["compensation"] = {"Pi": compensation.tolist()}
+        shown = (np.round(compensation, 12) + 0.0).tolist()  # + 0.0: no "-0.0" in the log
+        log(f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {shown}")
+    L_poi = lipschitz_constants(sysm)["o"].upper
+    kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
+    log(
+        f"[design] scheduling {list(variables)} on {params.scheduling_bounds}: "
+        f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
+    )
+    weights = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    return _Setup(variables, corners, points, rules, compensation, kappa, weights, diag)
+
+
+def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
+    """Step I (31)-(32): P̄₂ and K₁ (on the tracked block under matched compensation)."""
+    log("[design] Step I (31)-(32) ...")
+    rules = setup.rules
+    s1 = solve_step1(
+        tracked_rules(rules) if params.matched else rules, setup.kappa, params.gain_scheduling,
+        params.margin, params.backend_step1,
+        performance=_step1_performance(setup.weights, params) if params.step1_performance else None,
+    )  # fmt: skip
+    if setup.compensation is not None:
+        s1.K1 = compensated_gains(s1.K1, setup.compensation, rules.n_aug)
+    log(
+        f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
+        f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
+    )
+    return s1
+
+
+def _observer_gains(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):
+    """Fixed observer gains per phase (Kalman), or None when Step II chooses L (the paper's)."""
+    if params.observer != "kalman":
+        return None
+    return _kalman_phases(fm, params.leaky_faults, params, setup.rules, setup.corners,
+                          setup.points, log)  # fmt: skip
+
+
+def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParameters,
+            log) -> Step2Result:  # fmt: skip
+    """Step II again at ρ slightly above the minimum, for the smallest observer gains.
+
+    Only without an observer disk: a disk bounds L already.
+    """
+    if params.observer_polish is None or params.observer_disk is not None:
+        return s2
+    rho_fix = params.prescribed_rho or (1 + params.observer_polish) * s2.rho
+    log(
+        f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "
+        f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
+    )
+    p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
+    polished = solve_step2(
+        setup.rules, s1, setup.weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
+        params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
+        feedforward=params.feedforward,
+    )  # fmt: skip
+    if not polished.feasible:
+        log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
+            "keeping the min-ρ gains")  # fmt: skip
+        return s2
+    polished.summary["rho_min"] = s2.rho
+    log(f"[design]   max |L| = {np.abs(polished.L).max():.3g} "
+        f"({polished.summary['solve_seconds']:.1f} s)")  # fmt: skip
+    return polished
+
+
+def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startup,
+            log) -> SampledCheck:  # fmt: skip
+    """The sampled check of (25)/(30) for every observer-gain phase, and the observer poles."""
+    faults, diag = params.leaky_faults, setup.diagnostics
+    log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
+    lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
+    schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
+                            setup.corners)  # fmt: skip
+    phases = [s2.L] if L_start is None else [L_start, s2.L]
+    checks = [_check(fm, faults, params, s1.K1, s2.K2, L, lyap, setup.weights, s2.rho, schedule)
+              for L in phases]  # fmt: skip
+    check = next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
+    if L_start is not None:
+        diag["startup"] = {
+            "window_s": list(startup),
+            "sampled_max_eigenvalue": {"startup": checks[0].max_eigenvalue,
+                                       "running": checks[1].max_eigenvalue},
+            "observer_poles": observer_pole_report(fm, faults, replace(schedule, L=L_start),
+                                                   params.scheduling_bounds, params.observer_disk,
+                                                   seed=params.seed),
+        }  # fmt: skip
+    diag["observer_poles"] = observer_pole_report(
+        fm, faults, schedule, params.scheduling_bounds, params.observer_disk, seed=params.seed
+    )
+    _log_observer_poles(diag["observer_poles"], np.abs(s2.L).max(), log)
+    log(
+        f"[design] sampled check: max eigenvalue {check.max_eigenvalue:.3e} "
+        f"(tolerance {check.tolerance:.1e}) → {'holds' if check.holds else 'FAILS'}"
+    )
+    if not check.holds:
+        raise UnverifiedDesignError(
+            f"the blended inequality (30) fails at {check.worst_point} "
+            f"({check.worst_memberships} memberships): max eigenvalue {check.max_eigenvalue:.3e}"
+        )
+    return check
+
+
+def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> Step2Result:
+    """Fixed observer gains whose min-ρ point is not certified: solve again at a ρ above it.
+
+    At the min-ρ optimum the vertex inequalities are active, and with ρ ~ 10⁶
+    the solver's round-off can leave a clique Gram slightly indefinite. A
+    feasibility problem at ``(1 + observer_polish)·ρ`` (or 10% above) is solved
+    to an interior point, whose certificate has slack.
+    """
+    rho = (1.0 + (params.observer_polish or 0.1)) * first.rho
+    cert = first.summary["certificate"]
+    log(
+        f"[design]   min-ρ point (ρ = {first.rho:.4g}) not certified (min Gram λ "
+        f"{cert['min_lambda']:.2e}); feasibility at ρ = {rho:.4g} ..."
+    )
+    r = solve_step2(
+        rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
+        feedforward=params.feedforward, fixed_L=fixed_L,
+    )  # fmt: skip
+    r.summary["rho_min_uncertified"] = first.rho
+    return r
+
+
+def _check(fm, faults, params, K1, K2, L, lyap, weights, rho, schedule) -> SampledCheck:
+    """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
+    cover every start-up blend)."""
+    return sampled_check(
+        fm, faults, {"K1": K1, "K2": K2, "L": L}, lyap, weights, rho, params.scheduling_bounds,
+        samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
+    )  # fmt: skip
+
+
+def _kalman_phases(fm, faults, params: DesignParameters, rules, corners, points, log) -> np.ndarray:
+    """Kalman observer gains of each phase (S, G, N, p): [start-up,] running."""
+    phases = np.stack([
+        kalman_gains(fm, faults, noise, params.gain_scheduling, corners, points)
+        for noise in params.noise.phases
+    ])  # fmt: skip
+    _n, conditions = vertex_conditions(fm.n_rules, corners.shape[0], params.gain_scheduling)
+    vertex_observers = {t for terms in conditions for t in terms}
+    for k, L in enumerate(phases):
+        poles = max(
+            float(np.abs(np.linalg.eigvals(rules.A[i, v] - L[g] @ rules.C[i, v])).max())
+            for i, v, g in vertex_observers
+        )
+        name = "start-up" if k < len(phases) - 1 else "running"
+        log(
+            f"[design] Kalman observer gains ({name}): {L.shape[0]} sets, max |L| "
+            f"{np.abs(L).max():.3g}, fastest vertex-observer pole {poles:.3g} s⁻¹"
+        )
+    if len(phases) > 1:
+        t0, t1 = params.noise.startup_window
+        log(f"[design]   start-up gains blend into the running ones over [{t0:g}, {t1:g}] s")
+    log("[design]   Step II certifies ρ for " + ("both sets with one Lyapunov function"
+                                                  if len(phases) > 1 else "them"))  # fmt: skip
+    return phases
+
+
+def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
+    msg = (
+        f"[design] observer: max |L| = {max_gain:.3g}; blended poles at {poles['samples']} "
+        f"points: slowest Re {poles['max_real']:.3g}, fastest |s| {poles['max_modulus']:.3g}"
+    )
+    if "disk" in poles:
+        q, r = poles["disk"]
+        msg += (
+            f", max |s + {q:g}| = {poles['max_disk_distance']:.3g} (disk radius {r:g}; "
+            f"{100 * poles['fraction_in_disk']:.1f}% of points inside)"
+        )
+    log(msg)
+
+
+def _step1_performance(w: Weights, params: DesignParameters) -> dict:
+    """Q^{1/2}, R and the disturbance term of the x̄ block of (30), for Step I at c = 1."""
+    t = w.n_tracked
+    T = w.Q[t : 2 * t, t : 2 * t]
+    lam, vec = np.linalg.eigh(T)
+    keep = lam > 1e-12 * max(lam.max(), 1.0)
+    Q_half = vec[:, keep] * np.sqrt(lam[keep])
+    rho = params.step1_rho if params.step1_rho is not None else params.prescribed_rho
+    D = w.D1[:t]
+    DD = np.zeros((t, t)) if rho is None else D @ D.T / (4.0 * rho)
+    return {"Q_half": Q_half, "R": w.R, "DD": DD}
+
+
+def _step2_search(
+    rules, s1, weights, params: DesignParameters, log, fixed_L=None
+) -> Step2Result:
+    """Step II with ρ minimised at each scale c; the smallest certified ρ wins.
+
+    Γ is monotone in ρ (its ṽ block is −ρI), so a point certified at ρ_min also
+    satisfies the conditions at every prescribed ρ ≥ ρ_min: a prescribed ρ is
+    checked against ρ_min, and one pass gives both the answer and, when it
+    fails, the smallest feasible ρ. The search stops at the first scale whose
+    ρ_min meets a prescribed ρ.
+
+    With fixed observer gains and a prescribed ρ, each scale is one
+    feasibility problem at that ρ instead: with ρ ~ 10⁶ the min-ρ point can
+    miss its certificate by round-off (:func:`_certify_fixed_gains`), and one
+    solve at a ρ with slack halves the time.
+    """
+    best: Step2Result | None = None
+    target = params.prescribed_rho
+    direct = fixed_L is not None and target is not None
+    for c in params.scales:
+        log(f"[design] Step II (33)-(35) at c = {c:g}"
+            + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
+        r = solve_step2(
+            rules, s1, weights, c, target if direct else None, params.gain_scheduling,
+            params.margin, params.backend_step2, observer_disk=params.observer_disk,
+            feedforward=params.feedforward, fixed_L=fixed_L,
+        )  # fmt: skip
+        cert = r.summary.get("certificate")
+        if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):
+            r = _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, r)
+            cert = r.summary.get("certificate")
+        if r.feasible:
+            state = f"ρ = {r.rho:.4g} certified" if direct else f"ρ_min = {r.rho:.4g}"
+        elif cert:  # solved, but the certificate does not hold
+            state = (
+                f"not certified (ρ = {r.rho:.4g}, min Gram λ {cert['min_lambda']:.2e}, max residual "
+                f"{cert['max_residual']:.2e}, {len(cert['failures'])} failing, e.g. "
+                f"{cert['failures'][:1]})"
+            )
+        else:
+            state = "infeasible"
+        log(
+            f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})"
+        )
+        if r.feasible and (best is None or r.rho < best.rho):
+            best = r
+            if target is not None and r.rho <= target:
+                break
+    if best is None:
+        hints = ["other scales (--scales)", "a larger margin"]
+        if params.observer == "kalman":
+            hints.append("smaller fault priors q_a, q_s (slower Kalman gains)")
+        if params.gain_scheduling != "common":
+            hints.append("common gains")
+        where = f"at ρ = {target:g}" if direct else "for any ρ"
+        if direct:
+            hints.insert(0, "a larger ρ, or ρ minimised (--min-rho)")
+        raise InfeasibleDesignError(
+            f"Step II has no certified solution at any scale c in {list(params.scales)}, "
+            f"{where} (the log above gives each solve's certificate). Try {', '.join(hints)}.",
+            step="II",
+        )
+    if target is not None and best.rho > target:
+        raise InfeasibleDesignError(
+            f"Step II is infeasible for ρ = {target:g} at every scale c tried; "
+            f"the smallest feasible ρ found with this run's Step I is {best.rho:.4g} "
+            f"(c = {best.c:g}). Rerun with --min-rho or --rho {best.rho * 1.01:.4g}.",
+            step="II",
+            smallest_rho=best.rho,
+        )
+    return best

@@ -1,0 +1,306 @@
+"""Every number the two-step design needs, in one place, with the paper's values as defaults.
+
+The paper states (39)–(41) and ρ = 1.2; it leaves out the smoothing step h,
+the Lyapunov degree s, the basis degrees, the scheduling box of the
+non-premise states and the Step-I decay rate. Their values here are this
+toolbox's choices; ``docs/synthesis.md`` gives the reasons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from toolbox.augmented.faults import FaultModelSpec
+from toolbox.errors import SynthesisError
+
+__all__ = ["MINIMISE", "DesignParameters"]
+
+#: ``DesignParameters(rho=MINIMISE)``: Step II minimises ρ instead of checking a given one.
+MINIMISE = "minimise"
+
+
+def _diag(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(n)
+    if arr.ndim == 1 and arr.size == n:
+        return np.diag(arr)
+    if arr.shape == (n, n):
+        return arr
+    raise SynthesisError(f"{name} must be a scalar, a length-{n} diagonal or an {n}×{n} matrix")
+
+
+@dataclass(frozen=True)
+class DesignParameters:
+    """Parameters of the robust H∞ observer-based fault-tolerant tracking design.
+
+    Attributes
+    ----------
+    faults : FaultModelSpec
+        α, β of (39) (k = 2) and the smoothing step h (not in the paper: 0.1 s).
+    fault_treatment : {"leak", "matched"}
+        How the marginal fault modes (Σα = 1 makes A_a singular) are handled.
+        ``"leak"``: the fault states stay in the tracking block of (19) and
+        the leak below makes them decay. ``"matched"`` (default): the
+        actuator fault is cancelled through the inputs (``G = BΠ``, K₁'s
+        fault columns are ``−ΠT_a``), so the fault states are exogenous,
+        leave the tracking block and appear only in the estimation error; the
+        observer can then keep the exact fault model
+        (:mod:`toolbox.synthesis.compensation`). On the AGV it gives a smaller ρ, a
+        faster design and an unbiased f̂_a (docs/synthesis.md).
+    fault_leak : float or (float, float)
+        α and β are multiplied by this factor (< 1), which moves the
+        constant-fault mode to a slow stable pole; a pair gives the actuator
+        and the sensor factor. 1 means no leak. Default (1, 0.95): the exact
+        actuator model, and a leak on the sensor model, because a constant
+        bias on an output whose state nothing else sees (the AGV's X) is
+        undetectable.
+    reference_A, reference_B, virtual_A : float or array
+        A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
+        Paper (40): −2, 2, −1.
+    Q_T, Q_E, R : float or array
+        Weights of (15); paper (41): diag(2I₃, I₃), 2I₁₂, 0.01I₂.
+    rho : float or "minimise"
+        Prescribed attenuation level (paper 1.2), or ``"minimise"`` (:data:`MINIMISE`)
+        for the smallest ρ Step II certifies.
+    lyapunov_degree : int
+        s of the HPLF (25); only s = 2 (constant P̄) is implemented.
+    scheduling_bounds : dict
+        Box of the non-premise states the rule matrices depend on.
+    gain_scheduling : {"pdc", "common", "scheduled"}
+        One gain per rule (the paper's PDC), one gain for all rules, or one gain
+        per scheduling corner interpolated multilinearly, i.e. gains that are
+        polynomials in the scheduling states of x̂ (K(x̂) of (13)).
+    step1_decay : float
+        Decay rate σ asked of Step I, added to the jump term κ.
+    step1_performance : bool
+        Impose the whole x̄-diagonal block of (30) in Step I (Q, R and the
+        disturbance term at c = 1), not only Υ of (32).
+    step1_rho : float or None
+        ρ used for the disturbance term of Step I (default: ``rho``; none when
+        ρ is minimised).
+    margin : float
+        ε of (32)/(35): every vertex matrix ⪯ −εI.
+    observer_disk : (q, r) or None
+        Place the poles of every vertex observer in the disk |s + q| < r
+        (default (50, 50): every frozen vertex observer is then also stable
+        under explicit Euler with Δt ≤ 1/q = 0.02 s). It bounds the observer
+        bandwidth; the gains stay certified for (30). None leaves L free:
+        min-ρ then drives it to ~10⁶ on the AGV.
+    observer_polish : float or None
+        After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
+        the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
+        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). Skipped
+        when ``observer_disk`` is set, which bounds the observer poles itself.
+    observer : {"hinf", "kalman"}
+        ``"hinf"`` (default, the paper's): the observer gains are decisions of
+        Step II. ``"kalman"``: stationary Kalman gains of the augmented model
+        from :attr:`kalman_noise` (:mod:`toolbox.synthesis.kalman`), fixed, with ρ
+        certified for them by Step II (a deviation; docs/simulation.md).
+    kalman_noise : dict or None
+        ``process`` (n intensities), ``measurement`` (p), ``q_a``, ``q_s`` and
+        optionally ``startup_q_s``, ``startup_window`` (start-up gains;
+        :class:`toolbox.synthesis.kalman.KalmanNoise`); needed for ``"kalman"``.
+    feedforward : bool
+        Let Step II choose the feedforward gain K_{j,2} of (14). Default False:
+        ``K₂ = 0`` and ``u = K₁(x̂)(x̂ − x̄_r)``; a free K₂ acts on x̄_r itself, which
+        ramps (see :func:`toolbox.synthesis.step2.solve_step2`).
+    scales : tuple of float
+        Values of the free scale c on the Step-I block tried in Step II
+        (default c = 3, the best of {1, 3, 10} in every AGV run).
+    verification_samples : int
+        Points of the sampled check (≥ 10⁴ for a design to be written as valid).
+    seed : int
+        Seed of the sampled check.
+    backend_step1, backend_step2 : str
+        SOS backends.
+    """
+
+    faults: FaultModelSpec = field(default_factory=FaultModelSpec)
+    fault_treatment: str = "matched"
+    fault_leak: float | tuple = (1.0, 0.95)
+    reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
+    reference_B: float | list = 2.0  # noqa: N815
+    virtual_A: float | list = -1.0  # noqa: N815
+    Q_T: float | list = field(default_factory=lambda: [2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    Q_E: float | list = 2.0
+    R: float | list = 0.01
+    rho: float | str = 1.2
+    lyapunov_degree: int = 2
+    scheduling_bounds: dict = field(
+        default_factory=lambda: {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
+    )
+    gain_scheduling: str = "pdc"
+    step1_decay: float = 0.1
+    step1_performance: bool = True
+    step1_rho: float | None = None
+    margin: float = 1e-3
+    observer_polish: float | None = 0.1
+    observer_disk: tuple | None = (50.0, 50.0)
+    feedforward: bool = False
+    observer: str = "hinf"
+    kalman_noise: dict | None = None
+    scales: tuple = (3.0,)
+    verification_samples: int = 10_000
+    seed: int = 0
+    backend_step1: str = "clarabel"
+    backend_step2: str = "clarabel"
+
+    def __post_init__(self) -> None:
+        if self.lyapunov_degree != 2:
+            raise SynthesisError(
+                f"lyapunov_degree = {self.lyapunov_degree}: only s = 2 (a constant Lyapunov "
+                "Hessian) is implemented"
+            )
+        if self.gain_scheduling not in ("pdc", "common", "scheduled"):
+            raise SynthesisError(
+                "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
+                f"{self.gain_scheduling!r}"
+            )
+        if self.observer not in ("hinf", "kalman"):
+            raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
+        if self.observer == "kalman":
+            if not isinstance(self.kalman_noise, dict) or not {"process", "measurement"} <= set(
+                self.kalman_noise
+            ):
+                raise SynthesisError(
+                    "observer = 'kalman' needs kalman_noise = {process: [n intensities], "
+                    "measurement: [p intensities], q_a, q_s}"
+                )
+            self.noise  # noqa: B018 - validates the values
+        if self.fault_treatment not in ("leak", "matched"):
+            raise SynthesisError(
+                f"fault_treatment must be 'leak' or 'matched', got {self.fault_treatment!r}"
+            )
+        leaks = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
+        if leaks.size not in (1, 2) or not np.all((leaks > 0) & (leaks <= 1)):
+            raise SynthesisError(
+                "fault_leak must be a number in (0, 1] or a pair (actuator, sensor) of them, "
+                f"got {self.fault_leak}"
+            )
+        if self.rho != MINIMISE and (
+            isinstance(self.rho, str | bool) or self.rho is None
+            or not (math.isfinite(self.rho) and self.rho > 0)
+        ):  # fmt: skip
+            raise SynthesisError(
+                f"rho must be a positive finite number or {MINIMISE!r}, got {self.rho!r}"
+            )
+        for name in ("step1_decay", "margin"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise SynthesisError(f"{name} must be finite and ≥ 0, got {v}")
+        if self.observer_disk is not None:
+            disk = tuple(self.observer_disk)
+            if len(disk) != 2 or not all(math.isfinite(v) and v > 0 for v in disk):
+                raise SynthesisError(
+                    f"observer_disk must be (q, r) with q, r > 0 (the disk |s + q| < r), got "
+                    f"{self.observer_disk}"
+                )
+        if not self.scales or any(not (math.isfinite(c) and c > 0) for c in self.scales):
+            raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
+
+    @property
+    def prescribed_rho(self) -> float | None:
+        """The prescribed ρ, or None when ρ is minimised."""
+        return None if self.rho == MINIMISE else float(self.rho)
+
+    @property
+    def leaks(self) -> tuple[float, float]:
+        """Leak factors ``(actuator, sensor)``."""
+        v = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
+        return (float(v[0]), float(v[-1]))
+
+    @property
+    def leaky_faults(self) -> FaultModelSpec:
+        """The fault models actually used: α and β scaled by :attr:`leaks`."""
+        f = self.faults
+        la, ls = self.leaks
+        return FaultModelSpec(
+            alpha=tuple(la * a for a in f.alpha), beta=tuple(ls * b for b in f.beta), h=f.h
+        )
+
+    @property
+    def noise(self):
+        """The :class:`toolbox.synthesis.kalman.KalmanNoise` of :attr:`kalman_noise`."""
+        from toolbox.synthesis.kalman import KalmanNoise
+
+        k = self.kalman_noise or {}
+        unknown = set(k) - {"process", "measurement", "q_a", "q_s", "startup_q_s", "startup_window"}
+        if unknown:
+            raise SynthesisError(f"unknown kalman_noise key(s) {sorted(unknown)}")
+        try:
+            extra = {key: float(k[key]) for key in ("q_a", "q_s", "startup_q_s") if key in k}
+            lists = {key: tuple(float(v) for v in k[key]) for key in
+                     ("process", "measurement", "startup_window") if key in k}  # fmt: skip
+        except (TypeError, ValueError) as exc:
+            raise SynthesisError(
+                f"kalman_noise: q_a, q_s, startup_q_s must be numbers and process, measurement, "
+                f"startup_window lists of numbers ({exc})"
+            ) from exc
+        return KalmanNoise(**lists, **extra)
+
+    @property
+    def matched(self) -> bool:
+        """Whether the actuator fault is compensated through the inputs (``"matched"``)."""
+        return self.fault_treatment == "matched"
+
+    def matrices(self, n: int, N: int, m: int, n_fa: int, n_fs: int) -> dict[str, np.ndarray]:
+        """Weights and reference matrices at the plant's sizes."""
+        return {
+            "A_r": _diag(self.reference_A, n, "reference_A"),
+            "B_r": _diag(self.reference_B, n, "reference_B"),
+            "A_v1": _diag(self.virtual_A, n_fa, "virtual_A"),
+            "A_v2": _diag(self.virtual_A, n_fs, "virtual_A"),
+            "Q_T": _diag(self.Q_T, n, "Q_T"),
+            "Q_E": _diag(self.Q_E, N, "Q_E"),
+            "R": _diag(self.R, m, "R"),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DesignParameters:
+        """Inverse of :meth:`to_dict` (e.g. the ``parameters`` of a design.json).
+
+        Raises
+        ------
+        SynthesisError
+            On an unknown key or a bad value.
+        """
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise SynthesisError(
+                f"unknown design parameter(s) {sorted(unknown)}; known: {sorted(known)}"
+            )
+        d = dict(data)
+        if "rho" in d and d["rho"] is None:  # design.json before the explicit spec
+            d["rho"] = MINIMISE
+        if "faults" in d:
+            f = d["faults"]
+            d["faults"] = FaultModelSpec(
+                alpha=tuple(f["alpha"]), beta=tuple(f["beta"]), h=float(f["h"])
+            )
+        if "scheduling_bounds" in d:
+            d["scheduling_bounds"] = {k: tuple(v) for k, v in d["scheduling_bounds"].items()}
+        if isinstance(d.get("fault_leak"), list):
+            d["fault_leak"] = tuple(d["fault_leak"])
+        for key in ("scales", "observer_disk"):
+            if d.get(key) is not None:
+                d[key] = tuple(d[key])
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        d = asdict(self)
+        d["faults"] = {
+            "alpha": list(self.faults.alpha),
+            "beta": list(self.faults.beta),
+            "h": self.faults.h,
+        }
+        d["scheduling_bounds"] = {k: list(v) for k, v in self.scheduling_bounds.items()}
+        d["scales"] = list(self.scales)
+        if isinstance(self.fault_leak, tuple | list):
+            d["fault_leak"] = list(self.fault_leak)
+        return d

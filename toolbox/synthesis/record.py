@@ -1,0 +1,309 @@
+"""The design as an object: :class:`Design`, its ``design.json`` schema and its controller.
+
+A :class:`Design` is what :func:`toolbox.synthesis.design.design` returns, and
+what :meth:`Design.load` gives back from a ``design.json`` (schema
+``spfs.design`` v1, ``docs/design-json.md``). The simulator, the metrics, the
+figures, the reports and the C code generator take a Design; only the command
+line deals in paths.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolbox.artefacts import atomic_write_json, load_artefact
+from toolbox.augmented.controller import ObserverController
+from toolbox.augmented.gains import GainSchedule
+from toolbox.augmented.reference import extended_reference
+from toolbox.errors import SchemaError, ToolboxError
+from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
+from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.step1 import Step1Result
+from toolbox.synthesis.step2 import Step2Result
+from toolbox.synthesis.verification import SampledCheck
+
+__all__ = ["DESIGN_SCHEMA", "DESIGN_SCHEMA_VERSION", "Design"]
+
+DESIGN_SCHEMA = "spfs.design"
+DESIGN_SCHEMA_VERSION = 1
+
+_REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification")
+
+_GAINS_DESCRIPTION = (
+    "one coefficient matrix per gain index g, interpolated by weights ω_g(x̂): memberships h_g "
+    "(pdc), multilinear corner weights of the scheduling box (scheduled: polynomial in the "
+    "scheduling states) or 1 (common); u = K1(x̂)(x̂ − x̄_r) + K2(x̂) x̄_r, observer gain L(x̂) "
+    "(toolbox.augmented.gains)"
+)
+
+
+@dataclass
+class Design:
+    """A verified design of Theorem 3: gains, Lyapunov data, certificates and the sampled check.
+
+    Attributes
+    ----------
+    parameters : DesignParameters
+    model_hash : str
+        :meth:`StochasticSystem.hash` of the plant it was made for.
+    fuzzy : FuzzyModel
+        The polynomial fuzzy model (2) of the design.
+    scheduling : dict
+        ``variables`` (names) and ``corners`` of the scheduling box.
+    diagnostics : dict
+        Fault modes, PBH checks, compensation, observer poles.
+    step1, step2 : Step1Result, Step2Result
+        K₁, P̄₂ of Step I (31)-(32); P̄₁, P̄₃, K₂, L, c and ρ of Step II (33)-(35).
+    check : SampledCheck
+        The sampled check of the blended inequality (25)/(30).
+    timings : dict
+        Seconds per stage.
+    L_start, startup
+        Start-up observer gains and their blend window, or None.
+    source : str or None
+        The model reference (``"agv"`` or ``"path/model.py:function"``) the plant
+        is loaded from in another process.
+    simulation : dict or None
+        The design file's ``[simulation]`` table (scenario, runs, seed, settings).
+    """
+
+    parameters: DesignParameters
+    model_hash: str
+    fuzzy: FuzzyModel
+    scheduling: dict
+    diagnostics: dict
+    step1: Step1Result
+    step2: Step2Result
+    check: SampledCheck
+    timings: dict = field(default_factory=dict)
+    L_start: np.ndarray | None = None
+    startup: tuple[float, float] | None = None
+    source: str | None = None
+    simulation: dict | None = None
+
+    # -- what the design guarantees ----------------------------------------------
+    @property
+    def system(self) -> StochasticSystem:
+        """The plant (1)."""
+        return self.fuzzy.system
+
+    @property
+    def rho(self) -> float:
+        """Attenuation level the written gains guarantee."""
+        return self.step2.rho
+
+    @property
+    def rho_min(self) -> float:
+        """Smallest ρ Step II found (before the observer-gain polish)."""
+        return self.step2.summary.get("rho_min", self.step2.rho)
+
+    @property
+    def gains(self) -> dict[str, np.ndarray]:
+        """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)``."""
+        return {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}
+
+    # -- what the loop runs ------------------------------------------------------
+    def schedule(self, K1: np.ndarray | None = None) -> GainSchedule:
+        """The gain schedule of (10), (14); ``K1`` replaces the controller gains (baseline)."""
+        L = self.step2.L
+        if K1 is not None:  # state feedback only: no K₂, no observer
+            n, p = self.system.n_states, self.system.n_outputs
+            return GainSchedule(
+                self.parameters.gain_scheduling, K1, np.zeros_like(K1), np.zeros((K1.shape[0], n, p)),
+                self.fuzzy, tuple(self.scheduling["variables"]),
+                np.asarray(self.scheduling["corners"], dtype=float),
+            )  # fmt: skip
+        return GainSchedule(
+            self.parameters.gain_scheduling, self.step1.K1, self.step2.K2, L, self.fuzzy,
+            tuple(self.scheduling["variables"]), np.asarray(self.scheduling["corners"], dtype=float),
+            self.L_start, self.startup,
+        )  # fmt: skip
+
+    def matrices(self) -> dict[str, np.ndarray]:
+        """Weights and reference matrices of :meth:`DesignParameters.matrices` at this plant's sizes."""
+        sysm = self.system
+        k1 = self.parameters.faults.k + 1
+        return self.parameters.matrices(
+            sysm.n_states, self.step2.L.shape[1], sysm.n_inputs,
+            k1 * sysm.n_actuator_faults, k1 * sysm.n_sensor_faults,
+        )  # fmt: skip
+
+    @functools.cached_property
+    def _controller(self) -> ObserverController:
+        mats = self.matrices()
+        ext = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
+        return ObserverController(
+            self.fuzzy, self.parameters.leaky_faults, ext, self.schedule(), mats["A_r"], mats["B_r"]
+        )
+
+    def controller(self) -> ObserverController:
+        """The observer (10), reference model (12) and controller (14), built once per design."""
+        return self._controller
+
+    # -- the design.json schema --------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The ``design.json`` document (schema in ``docs/design-json.md``)."""
+        fm, sysm, p = self.fuzzy, self.system, self.parameters
+        doc = {
+            "schema": DESIGN_SCHEMA,
+            "schema_version": DESIGN_SCHEMA_VERSION,
+            "model": {
+                "name": sysm.name,
+                "hash": self.model_hash,
+                "mode": fm.mode,
+                "reduction": fm.reduction,
+                "rules": fm.n_rules,
+                "states": list(sysm.state_names),
+            },
+            "parameters": p.to_dict(),
+            "scheduling": self.scheduling,
+            "diagnostics": self.diagnostics,
+            "rho": self.rho,
+            "rho_mode": "prescribed" if p.prescribed_rho is not None else "minimised",
+            "rho_min": self.rho_min,
+            "gains": {
+                "mode": p.gain_scheduling,
+                "description": _GAINS_DESCRIPTION,
+                "K1": self.step1.K1.tolist(),
+                "K2": self.step2.K2.tolist(),
+                "L": self.step2.L.tolist(),
+                "L_start": None if self.L_start is None else self.L_start.tolist(),
+                "startup": None if self.startup is None else list(self.startup),
+            },
+            "lyapunov": {
+                "P2": self.step1.P2.tolist(),
+                "P1": self.step2.P1.tolist(),
+                "P3": self.step2.P3.tolist(),
+                "c": self.step2.c,
+            },
+            "certificates": {
+                "step1": self.step1.summary,
+                "step1_worst_vertex_eigenvalue": self.step1.worst_vertex_eigenvalue,
+                "step2": self.step2.summary,
+                "step2_worst_vertex_eigenvalue": self.step2.worst_vertex_eigenvalue,
+            },
+            "verification": self.check.to_dict(),
+            "timings_seconds": {k: round(v, 3) for k, v in self.timings.items()},
+        }
+        doc["model"]["source"] = self.source if self.source is not None else sysm.name
+        if self.simulation:
+            doc["simulation"] = self.simulation
+        return doc
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``design.json`` atomically; returns its path."""
+        return atomic_write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
+        """Read a ``design.json`` written by :meth:`save`, for the plant it was made for.
+
+        Parameters
+        ----------
+        path : path
+        model : StochasticSystem or FuzzyModel
+            The plant (its hash is checked), or its fuzzy model when one is
+            already built (its mode and reduction are checked too).
+
+        Raises
+        ------
+        SchemaError
+            Wrong schema or version, missing keys, inconsistent gain shapes, a
+            design whose verification did not hold, or another model.
+        """
+        return cls.from_dict(cls.read(path), model, where=str(path))
+
+    @staticmethod
+    def read(path: str | Path) -> dict[str, Any]:
+        """The raw ``design.json`` document, schema and version checked (no model needed)."""
+        return load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
+
+    @classmethod
+    def from_dict(
+        cls, doc: dict[str, Any], model: StochasticSystem | FuzzyModel, where: str = "design"
+    ) -> Design:
+        """Inverse of :meth:`to_dict`; see :meth:`load`."""
+        gains = _gains(doc, where)
+        fm = _fuzzy_model(doc, model, where)
+        try:
+            params = DesignParameters.from_dict(doc["parameters"])
+        except ToolboxError as exc:
+            raise SchemaError(f"{where}: parameters: {exc}") from exc
+        lyap = {k: np.asarray(doc["lyapunov"][k], dtype=float) for k in ("P1", "P2", "P3")}
+        cert = doc["certificates"]
+        K1, K2, L = gains["K1"], gains["K2"], gains["L"]
+        # N₁ and N₄ are Step I/II decisions that design.json does not keep (K₁, L are)
+        step1 = Step1Result(lyap["P2"], None, K1, cert["step1_worst_vertex_eigenvalue"],
+                            cert["step1"])  # fmt: skip
+        step2 = Step2Result(
+            True, float(doc["rho"]), float(doc["lyapunov"]["c"]), lyap["P1"], lyap["P3"], K2,
+            None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"],
+        )  # fmt: skip
+        v = doc["verification"]
+        check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],
+                             v["worst_memberships"], v.get("compensation_residual"))  # fmt: skip
+        window = doc["gains"].get("startup")
+        return cls(
+            params, doc["model"]["hash"], fm, doc["scheduling"], doc.get("diagnostics", {}), step1,
+            step2, check, dict(doc.get("timings_seconds", {})), gains.get("L_start"),
+            None if window is None else (float(window[0]), float(window[1])),
+            doc["model"].get("source"), doc.get("simulation"),
+        )  # fmt: skip
+
+
+def _gains(data: dict, where: str) -> dict[str, np.ndarray]:
+    """The gain arrays of a design.json, shapes checked."""
+    try:
+        gains = {k: np.asarray(data["gains"][k], dtype=float) for k in ("K1", "K2", "L")}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SchemaError(f"{where}: gains are malformed ({exc})") from exc
+    if gains["K1"].ndim != 3 or gains["K1"].shape != gains["K2"].shape:
+        raise SchemaError(f"{where}: K1 and K2 must both have shape (rules, m, N)")
+    if gains["L"].ndim != 3 or gains["L"].shape[:2] != (gains["K1"].shape[0], gains["K1"].shape[2]):
+        raise SchemaError(f"{where}: L must have shape (rules, N, p) matching K1")
+    start, window = data["gains"].get("L_start"), data["gains"].get("startup")
+    if (start is None) != (window is None):
+        raise SchemaError(
+            f"{where}: gains.L_start and gains.startup come together (both or neither)"
+        )
+    if start is not None:
+        gains["L_start"] = np.asarray(start, dtype=float)
+        if gains["L_start"].shape != gains["L"].shape:
+            raise SchemaError(f"{where}: gains.L_start must have the shape of L {gains['L'].shape}")
+        if len(window) != 2 or not 0 <= float(window[0]) < float(window[1]):
+            raise SchemaError(
+                f"{where}: gains.startup must be [t0, t1] with 0 ≤ t0 < t1, got {window}"
+            )
+    if not data["verification"].get("holds"):
+        raise SchemaError(f"{where}: the design's sampled verification does not hold")
+    if data["gains"].get("mode") not in ("common", "pdc", "scheduled"):
+        raise SchemaError(f"{where}: gains.mode must be 'common', 'pdc' or 'scheduled'")
+    return gains
+
+
+def _fuzzy_model(doc: dict, model: StochasticSystem | FuzzyModel, where: str) -> FuzzyModel:
+    """The design's fuzzy model: ``model`` itself, or built from the plant; hash checked."""
+    system = model.system if isinstance(model, FuzzyModel) else model
+    if system.hash() != doc["model"]["hash"]:
+        raise SchemaError(
+            f"{where} was made for model hash {doc['model']['hash'][:12]}…, but "
+            f"{system.name} has hash {system.hash()[:12]}…: the model changed since; "
+            "run `spfs design` again"
+        )
+    mode = doc["model"]["mode"]
+    reduction = doc["model"]["reduction"]
+    reduction = reduction if reduction in ("box", "simplex") else "box"
+    if isinstance(model, FuzzyModel):
+        if model.mode != mode or (mode == "sector" and model.reduction != reduction):
+            raise SchemaError(
+                f"{where} was made on the {mode} fuzzy model ({reduction}), the one given is "
+                f"{model.mode} ({model.reduction}); pass the plant instead"
+            )
+        return model
+    return polynomial_fuzzy_model(system, mode=mode, reduction=reduction)

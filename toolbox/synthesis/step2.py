@@ -1,0 +1,294 @@
+"""Step II of the two-step design, (33)–(35): ``P̄₁, P̄₃, K_{j,2}, L_j = P̄₃⁻¹N_{j,4}`` and ρ.
+
+With Step I fixed (``Y = P̄₂⁻¹``, ``K_{j,1}``) and the scale c on the Step-I
+block fixed, the dissipation matrix :func:`toolbox.synthesis.conditions.dissipation_matrix`
+is affine in ``P̄₁, P̄₃, K_{j,2}, N_{j,4}, ρ``. Its vertex conditions
+(``Γ_kk ⪯ −εI``, ``Γ_ij + Γ_ji ⪯ −εI``) are LMIs. ``c`` multiplies ``K_{j,2}``
+in ``c·Y·B̄_i K_{j,2}``, so it is searched outside the convex problem
+(:func:`toolbox.synthesis.design.search_scale`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.augmented.vertices import AugmentedRules, vertex_conditions
+from toolbox.errors import SolverFailureError, SynthesisError
+from toolbox.sos import AffinePoly, SOSProgram
+from toolbox.sos.affine import affine_from_function
+from toolbox.sos.chordal import add_chordal_psd
+from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
+from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
+
+__all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
+
+
+@dataclass
+class Step2Result:
+    """Outcome of one Step II solve (at a fixed scale c).
+
+    Attributes
+    ----------
+    feasible : bool
+        The solver found a point and its certificate checks out.
+    rho : float
+        Attenuation level (the minimum found, or the prescribed one).
+    c : float
+    P1, P3 : ndarray (N, N)
+    K2 : ndarray (l_g, m, N)
+    N4, L : ndarray (l_g, N, p)
+        ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
+    worst_vertex_eigenvalue : float
+    summary : dict
+    """
+
+    feasible: bool
+    rho: float
+    c: float
+    P1: np.ndarray | None
+    P3: np.ndarray | None
+    K2: np.ndarray | None
+    N4: np.ndarray | None
+    L: np.ndarray | None
+    worst_vertex_eigenvalue: float
+    summary: dict
+
+
+def solve_step2(
+    rules: AugmentedRules,
+    step1: Step1Result,
+    weights: Weights,
+    c: float,
+    rho: float | None,
+    gain_scheduling: str = "pdc",
+    margin: float = 1e-6,
+    backend: str = "clarabel",
+    chordal: bool = True,
+    p3_floor: float = 0.0,
+    observer_disk: tuple[float, float] | None = None,
+    feedforward: bool = False,
+    fixed_L: np.ndarray | None = None,
+) -> Step2Result:
+    """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
+    smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
+    so that ``‖L_g‖ ≤ κ/p3_floor``).
+
+    ``observer_disk = (q, r)`` also places the poles of every vertex observer,
+    ``Ā_i − L_g C̄_i`` for the single-term conditions (rule i with its own gain
+    g at each corner), in the disk ``|s + q| < r`` (a D-region LMI with the
+    same P̄₃). It bounds the observer bandwidth and is not part of the H∞
+    certificate, which Γ carries alone; the pair terms are left out because
+    they only serve the blended H∞ inequality and cost 2.6× the solve time on
+    the AGV (measured: 401 s against 152 s, and ρ_min 3339 against 3091).
+
+    ``feedforward=False`` (the default) fixes ``K_{j,2} = 0``, so the controller
+    (14) is ``u = K₁(x̂)(x̂ − x̄_r)``. A free K₂ multiplies x̄_r itself, and with a
+    reference that ramps (the AGV's X_r reaches 750 m) any K₂ column on a
+    position injects an input that grows with distance. Measured on the AGV:
+    min-ρ returns K₂ ≈ K₁ on the plant columns, which makes u ≈ K₁x̂, a
+    regulator to the origin that brakes the vehicle to a stop.
+
+    ``fixed_L`` (G, N, p) fixes the observer gains (e.g. Kalman gains,
+    :mod:`toolbox.synthesis.kalman`): Γ is then affine in P̄₁, P̄₃, K₂ and ρ alone, the
+    disk and the gain bound are not imposed, and Step II minimises ρ for
+    those gains (``rho=None``) or, at a given ρ, finds any feasible point.
+    With ``fixed_L`` of shape (S, G, N, p), S gain phases (e.g. start-up and
+    running gains), every vertex condition is imposed for every
+    phase with the same decisions; Γ is affine in L, so any convex blend of
+    the phases, even one varying in time, is certified too. The result's L
+    is the last phase.
+
+    With ``chordal`` every vertex LMI is split over the cliques of Γ's block
+    pattern (:func:`gamma_cliques`), which is exact and much cheaper for
+    Clarabel than one large cone.
+
+    Raises
+    ------
+    SolverFailureError
+        When the solver stops without an answer (infeasibility is reported in
+        the result, not raised: the caller searches over c).
+    """
+    t0 = time.perf_counter()
+    n_rules, V, N, m = rules.B.shape
+    p = rules.C.shape[2]
+    Y = np.linalg.inv(step1.P2)
+    t = weights.n_tracked  # N, or n under matched compensation
+    prog = SOSProgram(["_"])
+    P1 = prog.new_symmetric(t, "P1")
+    P3 = prog.new_symmetric(N, "P3")
+    n_gain = step1.K1.shape[0]
+    K2 = (
+        [prog.new_poly(degree=0, shape=(m, t), name=f"K2_{j}") for j in range(n_gain)]
+        if feedforward
+        else None
+    )
+    N4 = (
+        [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
+        if fixed_L is None
+        else None
+    )
+    rho_var = prog.new_scalar("rho") if rho is None else None
+    prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
+    prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
+    vertex_exprs = []
+    cliques = gamma_cliques(weights, m)
+    _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
+    phases = [None] if fixed_L is None else list(_phases(fixed_L))
+    for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in conditions):
+        names = {"P1": P1, "P3": P3}
+        for _i, _v, g in terms:
+            if N4 is not None:
+                names[f"N4_{g}"] = N4[g]
+            if K2 is not None:
+                names[f"K2_{g}"] = K2[g]
+        if rho_var is not None:
+            names["rho"] = rho_var
+
+        def fn(vals, terms=terms, phase_L=phase_L):
+            lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
+            r = vals["rho"][:, 0, 0] if "rho" in vals else rho
+            return sum(
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L)
+                for i, v, g in terms
+            )
+
+        G = affine_from_function(fn, names, prog.n_dec, prog.n)
+        label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
+        if len(phases) > 1:
+            label += f" phase {k}"
+        if chordal:
+            add_chordal_psd(prog, -G, cliques, label, margin)
+        else:
+            prog.add_psd(-G, name=label, margin=margin)
+        vertex_exprs.append(-G)
+        if observer_disk is not None and N4 is not None and len(terms) == 1:  # vertex observers
+            disk_names = {"P3": P3, **{f"N4_{g}": N4[g] for _i, _v, g in terms}}
+
+            def disk_fn(vals, terms=terms):
+                return sum(
+                    _disk(rules.A[i, v], rules.C[i, v], vals["P3"], vals[f"N4_{g}"], *observer_disk)
+                    for i, v, g in terms
+                )
+
+            Dm = affine_from_function(disk_fn, disk_names, prog.n_dec, prog.n)
+            prog.add_psd(-Dm, name="disk " + label, margin=margin)
+            vertex_exprs.append(-Dm)
+    if rho_var is not None:
+        prog.minimize(rho_var)
+    elif N4 is None:
+        pass  # fixed gains at a fixed ρ: a feasibility problem, solved to an interior point
+    else:
+        # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
+        # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
+        kappa = prog.new_scalar("kappa")
+        if p3_floor > 0:
+            prog.add_psd(P3 - p3_floor * AffinePoly.identity(N, 1), name="P3 ⪰ p0·I")
+        for g, X in enumerate(N4):
+            bound = AffinePoly.block(
+                [[kappa * AffinePoly.identity(p, 1), X.T], [X, kappa * AffinePoly.identity(N, 1)]]
+            )
+            prog.add_psd(bound, name=f"‖N4_{g}‖ ≤ κ", margin=margin)
+        prog.minimize(kappa)
+    build = time.perf_counter() - t0
+    res = prog.solve(backend=backend)
+    summary = solve_summary(res, prog, build)
+    summary["c"] = c
+    if res.status == "infeasible":
+        return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
+                           float("nan"), summary)  # fmt: skip
+    if res.status not in ("optimal", "inaccurate"):
+        raise SolverFailureError(
+            f"Step II (c = {c:g}): the solver stopped with '{res.solver_status}'"
+            f"{failure_hint(res)}; try another scale (--scales), a larger margin or a looser "
+            "observer disk"
+        )
+    P3v = res.value(P3)
+    if K2 is None:
+        K2v = np.zeros((n_gain, m, N))
+    else:
+        K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
+        K2v[..., :t] = np.stack([np.atleast_2d(res.value(X)) for X in K2])
+    L_run = None if fixed_L is None else phases[-1]
+    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
+    worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
+    lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
+    # An LMI's certificate is the matrix itself at the returned decisions; with the
+    # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
+    # round-off, so the decisive check is on −Γ(d) directly.
+    summary["vertex_lmis"] = {
+        "count": len(vertex_exprs),
+        "worst_eigenvalue": worst,
+        "min_lyapunov_eigenvalue": lyap_min,
+        "holds": bool(worst < 0 and lyap_min > 0),
+    }
+    summary["certificate"]["holds_on_gram_constraints"] = all(
+        c.holds for c in res.verify().checks if c.kind == "sos"
+    )
+    return Step2Result(
+        feasible=bool(
+            worst < 0 and lyap_min > 0 and summary["certificate"]["holds_on_gram_constraints"]
+        ),
+        rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
+        c=c,
+        P1=res.value(P1),
+        P3=P3v,
+        K2=K2v,
+        N4=N4v,
+        L=np.linalg.solve(P3v, N4v) if fixed_L is None else L_run,
+        worst_vertex_eigenvalue=worst,
+        summary=summary,
+    )
+
+
+def _phases(fixed_L) -> np.ndarray:
+    """Fixed observer gains as phases (S, G, N, p)."""
+    L = np.asarray(fixed_L, dtype=float)
+    if L.ndim == 3:
+        return L[None]
+    if L.ndim != 4:
+        raise SynthesisError(f"fixed_L must be (G, N, p) or (S, G, N, p), got shape {L.shape}")
+    return L
+
+
+def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
+    """Maximal cliques of Γ's pattern on the reference subspace, running-intersection order.
+
+    Blocks ``[x_r, x̄, e, u, v̄, r]``: r meets only x_r; x_r meets x̄ and u; e
+    meets x̄, u and v̄ (the error dynamics do not see x̄_r or r). Cliques:
+    ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``.
+    """
+    t = w.n_tracked
+    nr = t if w.n_reference is None else w.n_reference
+    nv, nrc = w.D1.shape[1], w.Br.shape[1]
+    sizes = {"xr": nr, "x": t, "e": w.N, "u": m, "v": nv, "r": nrc}
+    start, off = {}, 0
+    for k, n in sizes.items():
+        start[k] = np.arange(off, off + n)
+        off += n
+    groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))
+    return [np.concatenate([start[k] for k in g]) for g in groups]
+
+
+def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
+    """D-region LMI of the disk ``|s + q| < r`` for ``Ā − L C̄`` with ``P̄₃L = N₄``."""
+    PM = P3 @ A - N4 @ C
+    top = np.concatenate([-r * P3, q * P3 + PM], axis=-1)
+    bottom = np.concatenate([q * P3 + np.swapaxes(PM, -1, -2), -r * P3], axis=-1)
+    return np.concatenate([top, bottom], axis=-2)
+
+
+def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None):
+    plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
+    if fixed_L is None:
+        observer = {"N4": vals[f"N4_{g}"]}
+    else:  # P̄₃ L C̄ is affine in P̄₃ when L is fixed
+        observer = {"L": fixed_L[g]}
+    batch = vals["P3"].shape[:-2]
+    K2 = vals.get(f"K2_{g}")
+    if K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
+        K2 = np.zeros((*batch, K1.shape[-2], K1.shape[-1]))
+    gains = {"K1": K1, "K2": K2, **observer}
+    return on_reference_subspace(dissipation_matrix(plant, gains, lyap, weights, rho), weights)
