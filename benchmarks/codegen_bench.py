@@ -8,8 +8,9 @@ Side by side in one run, medians over the repeats:
 
 * C: ``agv_ftc_step`` in a loop of 10⁶ calls (``benchmarks/c/step_bench.c``,
   compiled with the deployment flags, ``-O2``);
-* Python reference: controller (14), ``observer_drift_reference`` and the
-  reference model, numpy on one row, per call;
+* Python reference: controller (14) and observer (10) through the toolbox's numeric
+  API (``GainSchedule.control``, ``observer_function``) and the reference model, on
+  one row, per call;
 * CasADi: the ``step`` Function the C is generated from, called from Python.
 
 Also reports the operation count of one step (``codegen.flop_count``).
@@ -76,7 +77,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from codegen import build_kernels, flop_count
-    from toolbox.augmented.observer import observer_drift_reference
+    from toolbox.augmented.observer import observer_function
     from toolbox.models import agv
     from toolbox.synthesis.record import Design
 
@@ -90,11 +91,11 @@ def main() -> None:
     xr[0, 3] = 15.0
     y = xh[:, :3].copy()
     r = np.array([[0.0, 0.0, 0.0, 15.0, 0.0, 0.0]])
-    faults = params.leaky_faults
+    observer = observer_function(fm, params.leaky_faults, k.schedule)
 
     def python_step():
         u = k.schedule.control(xh, xr)
-        xh_next = xh + DT * observer_drift_reference(fm, faults, k.schedule, xh, u, y)
+        xh_next = xh + DT * np.asarray(observer(xh.T, u.T, y.T, 0.0)).T
         xr_next = xr + DT * k.reference.derivative(xr, r)
         return u, xh_next, xr_next
 

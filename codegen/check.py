@@ -6,7 +6,7 @@ import numpy as np
 
 from codegen.harness import CController
 from codegen.kernels import Kernels
-from toolbox.augmented.observer import observer_drift_reference
+from toolbox.augmented.observer import observer_function
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.verification import sample_points
@@ -44,7 +44,7 @@ def check_kernels(
 
     The references: :meth:`toolbox.fuzzy.fuzzy_model.FuzzyModel.membership`,
     :meth:`toolbox.augmented.gains.GainSchedule.control`, ``x̂ + Δt·``
-    :func:`toolbox.augmented.observer.observer_drift_reference` and
+    :func:`toolbox.augmented.observer.observer_function` (evaluated by CasADi) and
     ``x̄_r + Δt·`` :meth:`toolbox.augmented.reference.ReferenceModel.derivative`.
     A kernel that returns an error code counts as an infinite error.
     """
@@ -62,7 +62,8 @@ def check_kernels(
         "membership": fm.membership(xs),
         "control": k.schedule.control(Xh, Xr),
         "observer_step": Xh
-        + k.dt * observer_drift_reference(fm, params.leaky_faults, k.schedule, Xh, U, Y, T),
+        + k.dt * np.asarray(observer_function(fm, params.leaky_faults, k.schedule)(
+            Xh.T, U.T, Y.T, T[None, :])).T,
         "reference_step": Xr + k.dt * k.reference.derivative(Xr, R),
     }
     worst = dict.fromkeys(refs, 0.0)

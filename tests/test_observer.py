@@ -1,13 +1,17 @@
-"""The CasADi observer (10) against the independent numpy reference, on random gains."""
+"""The CasADi builders of (8), (10), (14) against the independent numpy oracles, on random gains."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from oracle import augmented_rules as augmented_rules_oracle
+from oracle import control as control_oracle
+from oracle import gain_weights, observer_drift
+from oracle import observer_gain as observer_gain_oracle
 
 from toolbox.augmented.gains import GainSchedule
-from toolbox.augmented.observer import observer_drift_reference, observer_function
-from toolbox.augmented.vertices import scheduling_corners, scheduling_variables
+from toolbox.augmented.observer import observer_function
+from toolbox.augmented.vertices import augmented_rules, scheduling_corners, scheduling_variables
 from toolbox.errors import SchemaError
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.verification import sample_points
@@ -35,10 +39,23 @@ def test_casadi_observer_matches_the_numpy_reference(model, mode, startup, reque
     Xh = np.hstack([xs, rng.standard_normal((2000, N - 6))])
     U, Y = rng.standard_normal((2000, m)), 10 * rng.standard_normal((2000, p))
     T = rng.uniform(0.0, 4.0, 2000)  # before, inside and after the start-up window
-    ref = observer_drift_reference(fm, params.leaky_faults, sched, Xh, U, Y, T)
+    ref = observer_drift(fm, params.leaky_faults, sched, Xh, U, Y, T)
     fn = observer_function(fm, params.leaky_faults, sched)
     got = np.asarray(fn(Xh.T, U.T, Y.T, T[None, :])).T
     assert np.max(np.abs(got - ref) / (1 + np.abs(ref))) < 1e-12
+    # (14) and its gains, numerically through the CasADi functions of the same builders
+    Xr = Xh + rng.standard_normal(Xh.shape)
+    close = {"rtol": 1e-12, "atol": 1e-12}
+    np.testing.assert_allclose(sched.control(Xh, Xr), control_oracle(sched, Xh, Xr), **close)
+    np.testing.assert_allclose(sched.weights(xs), gain_weights(sched, xs), **close)
+    np.testing.assert_allclose(sched.observer_gain(xs, T), observer_gain_oracle(sched, xs, T), **close)
+    running = sched.blended(xs)
+    np.testing.assert_allclose(running["L"], observer_gain_oracle(sched, xs, 10.0), **close)
+    # (8) at the same points
+    rules, oracle = augmented_rules(fm, params.leaky_faults, xs), augmented_rules_oracle(
+        fm, params.leaky_faults, xs)  # fmt: skip
+    for key in ("A", "B", "C", "H", "O"):
+        np.testing.assert_allclose(getattr(rules, key), oracle[key], **close)
 
 
 def test_startup_gain_blends_from_the_startup_to_the_running_gains(agv_points):

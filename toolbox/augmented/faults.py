@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from toolbox.errors import ToolboxError
@@ -84,28 +85,35 @@ class FaultModelSpec:
         return smoothed_fault_matrix(self.beta, self.h, dim)
 
 
-def augment(A, B, G, C, S, Aa, As) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Augmented matrices ``Ā, B̄, C̄`` of (8), at one point or a batch of points.
+def augment(A, B, G, C, S, Aa, As):
+    """Augmented matrices ``Ā, B̄, C̄`` of (8), the one builder of (8).
 
     ``Ā = [[A, G T_a, 0], [0, A_a, 0], [0, 0, A_s]]``, ``B̄ = [B; 0; 0]``,
-    ``C̄ = [C, 0, S T_s]`` with ``T_a = [I 0 … 0]`` (and ``T_s`` alike).
-    ``A, B, G, C, S`` may carry leading batch dimensions (shared by all five).
+    ``C̄ = [C, 0, S T_s]`` with ``T_a = [I 0 … 0]`` (and ``T_s`` alike). ``A, B, G,
+    C, S`` are CasADi matrices (SX, functions of the state), or numpy arrays at one
+    point, which give numpy arrays back.
     """
-    A, B, G, C, S = (np.asarray(m, dtype=float) for m in (A, B, G, C, S))
-    A, B, G, C, S = (m.reshape(1, 1) if m.ndim == 0 else m for m in (A, B, G, C, S))
-    batch = A.shape[:-2]
-    n, m_in, p = A.shape[-1], B.shape[-1], C.shape[-2]
+    numeric = not any(isinstance(m, ca.SX) for m in (A, B, G, C, S))
+    A, B, G, C, S = (ca.SX(ca.DM(np.atleast_2d(m))) if not isinstance(m, ca.SX) else m
+                     for m in (A, B, G, C, S))  # fmt: skip
+    n, m_in, p = A.shape[1], B.shape[1], C.shape[0]
     na, ns = Aa.shape[0], As.shape[0]
-    nfa, nfs = G.shape[-1], S.shape[-1]
+    nfa, nfs = G.shape[1], S.shape[1]
     N = n + na + ns
-    Abar = np.zeros((*batch, N, N))
-    Abar[..., :n, :n] = A
-    Abar[..., :n, n : n + nfa] = G  # G T_a: only the current fault sample enters
-    Abar[..., n : n + na, n : n + na] = Aa
-    Abar[..., n + na :, n + na :] = As
-    Bbar = np.zeros((*batch, N, m_in))
-    Bbar[..., :n, :] = B
-    Cbar = np.zeros((*batch, p, N))
-    Cbar[..., :n] = C
-    Cbar[..., n + na : n + na + nfs] = S
+    Abar = ca.SX.zeros(N, N)
+    Abar[:n, :n] = A
+    if nfa:
+        Abar[:n, n : n + nfa] = G  # G T_a: only the current fault sample enters
+    if na:
+        Abar[n : n + na, n : n + na] = ca.DM(Aa)
+    if ns:
+        Abar[n + na :, n + na :] = ca.DM(As)
+    Bbar = ca.SX.zeros(N, m_in)
+    Bbar[:n, :] = B
+    Cbar = ca.SX.zeros(p, N)
+    Cbar[:, :n] = C
+    if nfs:
+        Cbar[:, n + na : n + na + nfs] = S
+    if numeric:
+        return tuple(np.array(ca.evalf(M), dtype=float) for M in (Abar, Bbar, Cbar))
     return Abar, Bbar, Cbar

@@ -18,12 +18,12 @@ affine in L, so every blend is certified too.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from toolbox.augmented.vertices import corner_weights
 from toolbox.errors import SchemaError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 
@@ -94,48 +94,7 @@ class GainSchedule:
             return 1.0
         return smooth_step(t, *self.startup)
 
-    def observer_gain(
-        self, xs: np.ndarray, t: float | np.ndarray, h: np.ndarray | None = None
-    ) -> np.ndarray:
-        """``L(t, x̂)`` of (10) at the plant-state rows of ``xs`` → (S, N, p); t scalar or (S,)."""
-        w = self.weights(xs, h)
-        L = np.einsum("sg,g...->s...", w, self.L)
-        if self.startup is None:
-            return L
-        sigma = np.broadcast_to(self.startup_weight(t), (w.shape[0],))[:, None, None]
-        return sigma * L + (1.0 - sigma) * np.einsum("sg,g...->s...", w, self.L_start)
-
-    def observer_gain_sx(self, x: ca.SX, t: ca.SX) -> ca.SX:
-        """``L(t, x̂)`` as a CasADi matrix of the plant states of x̂ and the time t."""
-        w = self.weights_sx(x)
-        L = _blend_sx(w, self.L)
-        if self.startup is None:
-            return L
-        sigma = self.startup_weight(t)
-        return sigma * L + (1 - sigma) * _blend_sx(w, self.L_start)
-
-    def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
-        """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships."""
-        xs = np.atleast_2d(xs)
-        if self.mode == "common":
-            return np.ones((xs.shape[0], 1))
-        if self.mode == "pdc":
-            return self.fm.membership(xs) if h is None else h
-        idx = [self.fm.system.state_index(v) for v in self.variables]
-        return corner_weights(xs[:, idx], self.corners)
-
-    def blended(self, xs: np.ndarray, h: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """``K1(x̂), K2(x̂), L(x̂)`` at the rows of ``xs`` → (S, m, N), (S, m, N), (S, N, p)."""
-        w = self.weights(xs, h)
-        return {k: np.einsum("sg,g...->s...", w, getattr(self, k)) for k in ("K1", "K2", "L")}
-
-    def control(self, xhat: np.ndarray, xr: np.ndarray) -> np.ndarray:
-        """Controller (14): ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r`` for rows of x̂ (S, N), x̄_r (S, N)."""
-        xhat, xr = np.atleast_2d(xhat), np.atleast_2d(xr)
-        n = self.fm.system.n_states
-        g = self.blended(xhat[:, :n])
-        return np.einsum("smn,sn->sm", g["K1"], xhat - xr) + np.einsum("smn,sn->sm", g["K2"], xr)
-
+    # -- the symbolic builders: the one definition of each gain ------------------------
     def weights_sx(self, x: ca.SX) -> ca.SX:
         """``ω(x̂)`` as a CasADi column (premises and scheduling variables clamped to their box)."""
         if self.mode == "common":
@@ -156,10 +115,79 @@ class GainSchedule:
             out.append(w)
         return ca.vertcat(*out)
 
+    def gains_sx(self, w: ca.SX, t: ca.SX | None = None) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``K₁ = Σω_g K_{1,g}``, ``K₂``, and ``L(t) = σ(t)Σω_g L_g + (1 − σ(t))Σω_g L_start,g``.
+
+        ``t = None`` gives the running observer gain.
+        """
+        L = _blend_sx(w, self.L)
+        if self.startup is not None and t is not None:
+            sigma = self.startup_weight(t)
+            L = sigma * L + (1 - sigma) * _blend_sx(w, self.L_start)
+        return _blend_sx(w, self.K1), _blend_sx(w, self.K2), L
+
     def control_sx(self, xhat: ca.SX, xr: ca.SX) -> ca.SX:
-        """Controller (14) as a CasADi expression of x̂ (N) and x̄_r (N)."""
-        w = self.weights_sx(xhat[: self.fm.system.n_states])
-        return ca.mtimes(_blend_sx(w, self.K1), xhat - xr) + ca.mtimes(_blend_sx(w, self.K2), xr)
+        """Controller (14): ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r`` as a CasADi expression."""
+        K1, K2, _ = self.gains_sx(self.weights_sx(xhat[: self.fm.system.n_states]))
+        return ca.mtimes(K1, xhat - xr) + ca.mtimes(K2, xr)
+
+    def observer_gain_sx(self, x: ca.SX, t: ca.SX) -> ca.SX:
+        """``L(t, x̂)`` of (10) as a CasADi matrix of the plant states of x̂ and the time t."""
+        return self.gains_sx(self.weights_sx(x), t)[2]
+
+    # -- numeric evaluation over batches, through CasADi functions of the builders -----
+    @functools.cached_property
+    def _functions(self) -> dict[str, ca.Function]:
+        n, N, G = self.fm.system.n_states, self.L.shape[1], self.L.shape[0]
+        x, xh, xr = ca.SX.sym("x", n), ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
+        w, t = ca.SX.sym("w", G), ca.SX.sym("t")
+        K1, K2, L = self.gains_sx(w, t if self.startup is not None else None)
+        return {
+            "weights": ca.Function("weights", [x], [self.weights_sx(x)]),
+            "gains": ca.Function("gains", [w, t], [ca.vec(K1), ca.vec(K2), ca.vec(L)]),
+            "running": ca.Function("running", [w], [ca.vec(self.gains_sx(w)[2])]),
+            "control": ca.Function("control", [xh, xr], [self.control_sx(xh, xr)]),
+        }
+
+    def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
+        """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships."""
+        xs = np.atleast_2d(xs)
+        if self.mode == "pdc" and h is not None:
+            return np.atleast_2d(h)
+        return _rows(self._functions["weights"], xs)[0]
+
+    def blended(self, xs: np.ndarray, h: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Running ``K1(x̂), K2(x̂), L(x̂)`` at the rows of ``xs`` → (S, m, N), (S, m, N), (S, N, p)."""
+        w = self.weights(xs, h)
+        K1, K2, _ = _rows(self._functions["gains"], w, np.ones((w.shape[0], 1)))
+        (L,) = _rows(self._functions["running"], w)
+        return {"K1": _unvec(K1, self.K1.shape[1:]), "K2": _unvec(K2, self.K2.shape[1:]),
+                "L": _unvec(L, self.L.shape[1:])}  # fmt: skip
+
+    def observer_gain(
+        self, xs: np.ndarray, t: float | np.ndarray, h: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``L(t, x̂)`` of (10) at the plant-state rows of ``xs`` → (S, N, p); t scalar or (S,)."""
+        w = self.weights(xs, h)
+        ts = np.broadcast_to(np.asarray(t, dtype=float), (w.shape[0],))[:, None]
+        return _unvec(_rows(self._functions["gains"], w, ts)[2], self.L.shape[1:])
+
+    def control(self, xhat: np.ndarray, xr: np.ndarray) -> np.ndarray:
+        """Controller (14) for rows of x̂ (S, N), x̄_r (S, N) → (S, m)."""
+        return _rows(self._functions["control"], np.atleast_2d(xhat), np.atleast_2d(xr))[0]
+
+
+def _rows(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
+    """``fn`` at every row of the (S, ·) arrays ``args`` → one (S, ·) array per output."""
+    S = args[0].shape[0]
+    out = fn(*[np.asarray(a, dtype=float).T for a in args])
+    out = out if isinstance(out, tuple) else (out,)
+    return [np.asarray(o, dtype=float).reshape(-1, S, order="F").T for o in out]
+
+
+def _unvec(rows: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Rows of column-major ``vec(M)`` → (S, *shape)."""
+    return rows.reshape(rows.shape[0], shape[1], shape[0]).transpose(0, 2, 1)
 
 
 def _blend_sx(w: ca.SX, mats: np.ndarray) -> ca.SX:

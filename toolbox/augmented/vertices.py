@@ -15,6 +15,7 @@ import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from toolbox.augmented.faults import FaultModelSpec, augment
@@ -139,8 +140,32 @@ class AugmentedRules:
         return self.n + self.n_fa + self.n_fs
 
 
+def augmented_sx(fm: FuzzyModel, faults: FaultModelSpec, i: int, x: ca.SX):
+    """``Ā_i, B̄_i, C̄_i, H̄_i, Ō_i`` of (8) for rule i, CasADi matrices of the plant state x.
+
+    ``H̄_i = diag(H_i, 0, 0)`` and ``Ō_i = diag(O_i, 0, 0)``.
+    """
+    sysm = fm.system
+    n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
+    n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
+    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
+    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
+
+    def rule(key: str, shape: tuple[int, int]) -> ca.SX:
+        mats = fm.matrices.get(key)
+        return mats[i].to_sx(x) if mats else ca.SX.zeros(*shape)
+
+    A, B, C = augment(rule("A", (n, n)), rule("B", (n, m)), rule("G", (n, n_fa)),
+                      rule("C", (p, n)), rule("S", (p, n_fs)), Aa, As)  # fmt: skip
+    N = A.shape[0]
+    H, O = ca.SX.zeros(N, N), ca.SX.zeros(N, N)  # noqa: E741 - the paper's name
+    H[:n, :n] = rule("H", (n, n))
+    O[:n, :n] = rule("O", (n, n))
+    return A, B, C, H, O
+
+
 def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> AugmentedRules:
-    """Evaluate every rule's augmented matrices (8) at the rows of ``xs``.
+    """Every rule's augmented matrices (8) at the rows of ``xs``, from :func:`augmented_sx`.
 
     Parameters
     ----------
@@ -153,38 +178,21 @@ def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> A
     """
     xs = np.atleast_2d(np.asarray(xs, dtype=float))
     sysm = fm.system
-    n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
-    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
-    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
-    n = sysm.n_states
+    x = ca.SX.sym("x", sysm.n_states)
     P = xs.shape[0]
-
-    def rule(key: str, i: int, shape: tuple[int, int]) -> np.ndarray:
-        mats = fm.matrices.get(key)
-        return mats[i](xs) if mats else np.zeros((P, *shape))
-
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("A", "B", "C", "H", "O")}
-    p = sysm.n_outputs
     for i in range(fm.n_rules):
-        Ab, Bb, Cb = augment(
-            rule("A", i, (n, n)),
-            rule("B", i, (n, sysm.n_inputs)),
-            rule("G", i, (n, n_fa)),
-            rule("C", i, (p, n)),
-            rule("S", i, (p, n_fs)),
-            Aa,
-            As,
-        )
-        N = Ab.shape[-1]
-        for key in ("H", "O"):
-            full = np.zeros((P, N, N))
-            full[:, :n, :n] = rule(key, i, (n, n))
-            out[key].append(full)
-        out["A"].append(Ab)
-        out["B"].append(Bb)
-        out["C"].append(Cb)
+        mats = augmented_sx(fm, faults, i, x)
+        fn = ca.Function("augmented", [x], [ca.vec(M) for M in mats])
+        vals = fn(xs.T)
+        for key, M, v in zip(out, mats, vals, strict=True):
+            rows = np.asarray(v, dtype=float).reshape(-1, P, order="F").T
+            out[key].append(rows.reshape(P, M.shape[1], M.shape[0]).transpose(0, 2, 1))
     arrays = {k: np.stack(v) for k, v in out.items()}
-    return AugmentedRules(n=n, n_fa=Aa.shape[0], n_fs=As.shape[0], **arrays)
+    n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
+    na = faults.actuator_matrix(n_fa).shape[0] if n_fa else 0
+    ns = faults.sensor_matrix(n_fs).shape[0] if n_fs else 0
+    return AugmentedRules(n=sysm.n_states, n_fa=na, n_fs=ns, **arrays)
 
 
 def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarray) -> np.ndarray:
