@@ -110,3 +110,46 @@ def observer_drift(fm, faults, schedule, Xh, u, y, t=0.0):
     yhat = np.einsum("pij,pj->pi", C, Xh)
     return (np.einsum("pij,pj->pi", A, Xh) + np.einsum("pij,pj->pi", B, u)
             + np.einsum("pij,pj->pi", L, y - yhat))  # fmt: skip
+
+
+def closed_loop_blocks(Ai, Bi, Ci, Aj, Bj, Cj, Lj, K1, K2, Ar, Br, D1, D2, Hi=None, Oi=None):
+    """The matrices Ã_ij, D̃_j, H̃_i, Õ_i of (19).
+
+    Every argument may carry leading batch dimensions (broadcast together).
+
+    Returns
+    -------
+    A_tilde : ndarray (3N, 3N)
+        ``[[Ā_r, 0, 0], [B̄_i(K₂−K₁), Ā_i+B̄_iK₁, −B̄_iK₁],
+        [(B̄_i−B̄_j)(K₂−K₁), Ā_i−Ā_j−L_j(C̄_i−C̄_j)+(B̄_i−B̄_j)K₁, Ā_j−L_jC̄_j−(B̄_i−B̄_j)K₁]]``
+    D_tilde : ndarray (3N, n_v + n_r)
+        ``[[0, B̄_r], [D₁, 0], [D₁ − L_jD₂, 0]]``
+    H_tilde, O_tilde : ndarray (3N, 3N)
+        ``H̄_i`` (``Ō_i``) in the x̄ and e rows of the x̄ column; zeros if not given.
+    """
+    Ai, Bi, Aj, Bj, Lj, K1, K2 = (np.asarray(m, dtype=float) for m in (Ai, Bi, Aj, Bj, Lj, K1, K2))
+    Ci, Cj = np.asarray(Ci, dtype=float), np.asarray(Cj, dtype=float)
+    N = Ai.shape[-1]
+    batch = np.broadcast_shapes(*(m.shape[:-2] for m in (Ai, Bi, Ci, Aj, Bj, Cj, Lj, K1, K2)))
+    dB = Bi - Bj
+    A = np.zeros((*batch, 3 * N, 3 * N))
+    A[..., :N, :N] = Ar
+    A[..., N : 2 * N, :N] = Bi @ (K2 - K1)
+    A[..., N : 2 * N, N : 2 * N] = Ai + Bi @ K1
+    A[..., N : 2 * N, 2 * N :] = -Bi @ K1
+    A[..., 2 * N :, :N] = dB @ (K2 - K1)
+    A[..., 2 * N :, N : 2 * N] = Ai - Aj - Lj @ (Ci - Cj) + dB @ K1
+    A[..., 2 * N :, 2 * N :] = Aj - Lj @ Cj - dB @ K1
+    nv, nr = D1.shape[1], Br.shape[1]
+    D = np.zeros((*batch, 3 * N, nv + nr))
+    D[..., :N, nv:] = Br
+    D[..., N : 2 * N, :nv] = D1
+    D[..., 2 * N :, :nv] = D1 - Lj @ D2
+    out = [A, D]
+    for M in (Hi, Oi):
+        T = np.zeros((*batch, 3 * N, 3 * N))
+        if M is not None:
+            T[..., N : 2 * N, N : 2 * N] = M
+            T[..., 2 * N :, N : 2 * N] = M
+        out.append(T)
+    return tuple(out)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from oracle import closed_loop_blocks
 
-from toolbox.augmented.closed_loop import closed_loop_blocks, disturbance_matrices
+from toolbox.augmented.closed_loop import disturbance_matrices
 from toolbox.augmented.reference import extended_reference
 from toolbox.errors import ToolboxError
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -15,17 +16,26 @@ __all__ = ["ProgressBars", "simulate_and_write"]
 
 
 class ProgressBars:
-    """``progress(label, done, total)`` drawn as one tqdm bar per label, on stderr."""
+    """``progress(label, done, total)`` drawn as one tqdm bar per label, on stderr.
 
-    def __init__(self, **tqdm_options) -> None:
-        self.options = {"unit": "step", "leave": True, "mininterval": 0.5, **tqdm_options}
+    On a terminal the bars redraw in place; in a log (not a terminal) each bar
+    is drawn about every 10% only, so the log stays short.
+    """
+
+    def __init__(self, stream=None, **tqdm_options) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.options = {"leave": True, "file": self.stream, **tqdm_options}
         self._bars: dict[str, tqdm] = {}
 
     def __call__(self, label: str, done: int, total: int) -> None:
         """Report ``done`` of ``total`` steps of the task ``label``."""
         bar = self._bars.get(label)
         if bar is None:
-            bar = self._bars[label] = tqdm(total=total, desc=f"[simulate] {label}", **self.options)
+            pace = {"mininterval": 0.5} if self.tty else {"mininterval": 0, "miniters": max(1, total // 10)}
+            bar = self._bars[label] = tqdm(total=total, desc=f"[simulate] {label}",
+                                           unit="job" if label == "jobs" else "step",
+                                           **pace, **self.options)  # fmt: skip
         bar.update(done - bar.n)
         if done >= total:
             bar.close()

@@ -149,6 +149,10 @@ class GainSchedule:
             "control": ca.Function("control", [xh, xr], [self.control_sx(xh, xr)]),
         }
 
+    def control_function(self) -> ca.Function:
+        """``(x̂, x̄_r) → u`` of (14) as a CasADi function (for compiling over batches)."""
+        return self._functions["control"]
+
     def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
         """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships."""
         xs = np.atleast_2d(xs)

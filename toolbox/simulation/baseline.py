@@ -144,7 +144,7 @@ class OutputFeedbackLoop(CompiledFields):
     def __post_init__(self) -> None:
         self.n = self.plant.n
         self.measured = measured_indices(self.plant.system)
-        self.compiled = self._init_fields(self.compiled)
+        self.compiled = self._init_fields(self.compiled, self.design.schedule)
 
     def fields_function(self):
         """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
@@ -180,7 +180,7 @@ class OutputFeedbackLoop(CompiledFields):
 
     def control(self, t: float, X: np.ndarray, Xr: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """``u = K(x̃)(x̃ − x_r)``."""
-        return self.design.schedule.control(self.measured_state(t, X, noise), Xr)
+        return self._control(self.measured_state(t, X, noise), Xr)
 
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of ``[x; x_r]``."""

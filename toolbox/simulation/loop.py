@@ -138,13 +138,16 @@ class CompiledFields:
     two calls at the same state array.
     """
 
-    def _init_fields(self, compiled: bool | None) -> bool:
-        self._batch, self._cache = None, None
+    def _init_fields(self, compiled: bool | None, schedule: GainSchedule) -> bool:
+        self._batch, self._cache, self._control = None, None, schedule.control
         if compiled is not False:
             from toolbox.simulation.compiled import compile_batch
 
             try:
                 self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
+                # the recorded control: (14) from the same builder, compiled over the paths
+                batch = compile_batch(schedule.control_function(), (True, True), "spfs_control")
+                self._control = lambda Xh, Xr: batch(Xh, Xr)[0]
             except ToolboxError:
                 if compiled:
                     raise
@@ -209,7 +212,7 @@ class ObserverBasedLoop(CompiledFields):
         self.n, self.p = self.plant.n, self.plant.p
         self.N = self.reference.A.shape[0]
         self._observer = observer_function(self.fm, self.faults, self.schedule)
-        self.compiled = self._init_fields(self.compiled)
+        self.compiled = self._init_fields(self.compiled, self.schedule)
 
     def fields_function(self) -> ca.Function:
         """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of the stacked loop, one CasADi function.
@@ -245,8 +248,8 @@ class ObserverBasedLoop(CompiledFields):
         return self.plant.output(t, X, noise)
 
     def control(self, Xh: np.ndarray, Xr: np.ndarray) -> np.ndarray:
-        """Controller (14)."""
-        return self.schedule.control(Xh, Xr)
+        """Controller (14) for rows of x̂ and x̄_r."""
+        return self._control(Xh, Xr)
 
     def observer_drift(
         self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray, t: float = 0.0
