@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -105,3 +106,30 @@ def test_a_runaway_solve_is_explained(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "last objective" in err or "infeasible" in err, err
     assert not (tmp_path / "d.json").exists()
+
+
+def test_spfs_run_redesigns_when_the_design_file_changes(tmp_path, capsys):
+    """A design.json is reused only for the design parameters it was made with: an edited
+    [design] key redesigns and says which; edited [simulation] settings are used (and
+    recorded) without a redesign. The old rule reused any design of the same model hash."""
+    shutil.copy(SHIP / "model.py", tmp_path / "model.py")
+    toml = (SHIP / "design.toml").read_text().replace("runs = 50", "runs = 2")
+    config = tmp_path / "design.toml"
+    config.write_text(toml)
+    out = tmp_path / "out"
+    args = ["run", f"{tmp_path / 'model.py'}:make_system", "--config", str(config), "--out",
+            str(out), "--horizon", "2"]  # fmt: skip
+    assert main(args) == 0
+    capsys.readouterr()
+    config.write_text(toml.replace("step1_decay = 0.02", "step1_decay = 0.03"))
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "not reusing" in err and "step1_decay (0.02 → 0.03)" in err
+    assert Design.read(out / "design.json")["parameters"]["step1_decay"] == 0.03
+    config.write_text(toml.replace("step1_decay = 0.02", "step1_decay = 0.03")
+                      .replace("runs = 2", "runs = 3"))  # fmt: skip
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "reusing" in err and "not reusing" not in err
+    assert Design.read(out / "design.json")["simulation"]["runs"] == 3
+    assert json.loads((out / "metrics.json").read_text())["runs"] == 3

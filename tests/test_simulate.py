@@ -95,3 +95,28 @@ def test_bad_arguments_are_rejected():
         _linear(2, dt=-1.0)
     with pytest.raises(ToolboxError, match="rows"):
         simulate_sde(lambda t, X, xi: X, None, None, np.zeros((3, 1)), 0.1, 10, n_paths=2)
+
+
+def test_a_seed_sequence_object_gives_the_same_paths_every_time_and_is_not_advanced():
+    """A SeedSequence names its first n children: passing it twice gives the same paths and
+    leaves it as it was (spawning from the caller's object drew new children each time)."""
+    ss = np.random.SeedSequence(42)
+    a, b = _linear(3, seed=ss), _linear(3, seed=ss)
+    assert np.array_equal(a.x, b.x, equal_nan=True)
+    assert ss.n_children_spawned == 0
+    assert np.array_equal(a.x, _linear(3, seed=42).x, equal_nan=True)
+
+
+def test_a_jump_term_without_an_intensity_is_an_error():
+    with pytest.raises(ToolboxError, match="jump_intensity is 0"):
+        simulate_sde(lambda t, X, xi: -X, None, lambda t, X: 0.1 * X, np.ones(2), 0.1, 5)
+
+
+@pytest.mark.parametrize("bad", [lambda X: X[:, 0], lambda X: X[:, :1]])
+def test_a_callback_of_the_wrong_shape_is_named_not_broadcast(bad):
+    """(P,) and (P, 1) for a 2-state system: both refused on the first step, naming the
+    callback (a (P, 1) drift used to be broadcast silently to every state)."""
+    with pytest.raises(ToolboxError, match=r"drift\(t, X\) returned shape"):
+        simulate_sde(lambda t, X, xi: bad(X), None, None, np.ones(2), 0.1, 5, n_paths=3)
+    with pytest.raises(ToolboxError, match=r"diffusion\(t, X\) returned shape"):
+        simulate_sde(lambda t, X, xi: -X, lambda t, X: bad(X), None, np.ones(2), 0.1, 5, n_paths=3)

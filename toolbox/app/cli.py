@@ -259,15 +259,20 @@ def _run_workflow(ref: str, config_path, args) -> int:
     print(model_summary(stage))
     print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
     design_path = out / "design.json"
-    d = None if args.redesign else reusable_design(design_path, stage.fuzzy, _log)
+    d = None if args.redesign else reusable_design(design_path, stage.fuzzy, cfg.parameters,
+                                                   _log)  # fmt: skip
     if d is not None:
-        _log(f"[run] 2/4 design: reusing {design_path} (same model hash; --redesign to redo)")
+        _log(f"[run] 2/4 design: reusing {design_path} (same model, fuzzy model and design "
+             "parameters; --redesign to redo)")  # fmt: skip
+        if (d.simulation or {}) != (cfg.simulation or {}):
+            _log(f"[run]   simulation settings from {Path(config_path).name}, recorded in it")
+            d.simulation = cfg.simulation
+            d.save(design_path)
     else:
         _log(f"[run] 2/4 design: two-step SOS design from {Path(config_path).name} ...")
         d = _design_and_write(stage.fuzzy, source, cfg.parameters, cfg.simulation, design_path)
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
-    sim = d.simulation or cfg.simulation
-    d.simulation = sim
+    sim = d.simulation or {}
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
     seed = args.seed if args.seed is not None else sim.get("seed", 2024)
     scenario = scenario_for(d, args.horizon)

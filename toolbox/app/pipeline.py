@@ -36,8 +36,10 @@ class ProgressBars:
             bar = self._bars[label] = tqdm(total=total, desc=f"[simulate] {label}",
                                            unit="job" if label == "jobs" else "step",
                                            **pace, **self.options)  # fmt: skip
-        bar.update(done - bar.n)
-        if done >= total:
+        if done < total:
+            bar.update(done - bar.n)
+        else:  # close() draws the final state once
+            bar.n = done
             bar.close()
 
 

@@ -8,12 +8,14 @@ is the same call with the AGV and the design file shipped with the package
 from __future__ import annotations
 
 import importlib
+import json
 from collections.abc import Callable
 from pathlib import Path
 
 from toolbox.errors import SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.scenario import Scenario
+from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 
 __all__ = ["AGV_DESIGN_FILE", "reusable_design", "scenario_for"]
@@ -73,12 +75,30 @@ def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
     return scenario
 
 
-def reusable_design(path: Path, fuzzy: FuzzyModel, log: Callable[[str], None]) -> Design | None:
-    """A valid design.json at ``path`` made for this fuzzy model (same model hash), or None."""
+def reusable_design(
+    path: Path, fuzzy: FuzzyModel, parameters: DesignParameters, log: Callable[[str], None]
+) -> Design | None:
+    """The design.json at ``path`` if it is the design these inputs would make, else None.
+
+    It must be valid, made for this plant (model hash) and fuzzy model (mode,
+    reduction), with the same design parameters; otherwise the reason is logged.
+    """
     if not path.exists():
         return None
     try:
-        return Design.load(path, fuzzy)
+        d = Design.load(path, fuzzy)
     except SchemaError as exc:
         log(f"[run] not reusing {path}: {exc}")
         return None
+    changed = _changed(d.parameters, parameters)
+    if changed:
+        log(f"[run] not reusing {path}: the design file changed {', '.join(changed)}")
+        return None
+    return d
+
+
+def _changed(old: DesignParameters, new: DesignParameters) -> list[str]:
+    """``key: old → new`` for every design parameter that differs (compared as JSON)."""
+    a, b = (json.loads(json.dumps(p.to_dict())) for p in (old, new))
+    return [f"{k} ({a.get(k)!r} → {b.get(k)!r})" for k in sorted(set(a) | set(b))
+            if a.get(k) != b.get(k)]  # fmt: skip

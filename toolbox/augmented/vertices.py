@@ -165,7 +165,7 @@ def augmented_sx(fm: FuzzyModel, faults: FaultModelSpec, i: int, x: ca.SX):
 
 
 def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> AugmentedRules:
-    """Every rule's augmented matrices (8) at the rows of ``xs``, from :func:`augmented_sx`.
+    """Every rule's augmented matrices (8) at the rows of ``xs``, through :func:`augment`.
 
     Parameters
     ----------
@@ -178,21 +178,30 @@ def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> A
     """
     xs = np.atleast_2d(np.asarray(xs, dtype=float))
     sysm = fm.system
-    x = ca.SX.sym("x", sysm.n_states)
-    P = xs.shape[0]
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("A", "B", "C", "H", "O")}
-    for i in range(fm.n_rules):
-        mats = augmented_sx(fm, faults, i, x)
-        fn = ca.Function("augmented", [x], [ca.vec(M) for M in mats])
-        vals = fn(xs.T)
-        for key, M, v in zip(out, mats, vals, strict=True):
-            rows = np.asarray(v, dtype=float).reshape(-1, P, order="F").T
-            out[key].append(rows.reshape(P, M.shape[1], M.shape[0]).transpose(0, 2, 1))
-    arrays = {k: np.stack(v) for k, v in out.items()}
+    n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
     n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
-    na = faults.actuator_matrix(n_fa).shape[0] if n_fa else 0
-    ns = faults.sensor_matrix(n_fs).shape[0] if n_fs else 0
-    return AugmentedRules(n=sysm.n_states, n_fa=na, n_fs=ns, **arrays)
+    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
+    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
+    P = xs.shape[0]
+
+    def rule(key: str, i: int, shape: tuple[int, int]) -> np.ndarray:
+        mats = fm.matrices.get(key)
+        return mats[i](xs) if mats else np.zeros((P, *shape))
+
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("A", "B", "C", "H", "O")}
+    for i in range(fm.n_rules):  # rule by rule: (P, ·, ·) blocks stay in cache
+        Ab, Bb, Cb = augment(rule("A", i, (n, n)), rule("B", i, (n, m)), rule("G", i, (n, n_fa)),
+                             rule("C", i, (p, n)), rule("S", i, (p, n_fs)), Aa, As)  # fmt: skip
+        N = Ab.shape[-1]
+        for key in ("H", "O"):
+            full = np.zeros((P, N, N))
+            full[:, :n, :n] = rule(key, i, (n, n))
+            out[key].append(full)
+        out["A"].append(Ab)
+        out["B"].append(Bb)
+        out["C"].append(Cb)
+    A, B, C, H, O = (np.stack(out[k]) for k in ("A", "B", "C", "H", "O"))  # noqa: E741
+    return AugmentedRules(A=A, B=B, C=C, H=H, O=O, n=n, n_fa=Aa.shape[0], n_fs=As.shape[0])
 
 
 def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarray) -> np.ndarray:

@@ -80,7 +80,8 @@ def path_generators(seed, n_paths: int, n_sources: int):
     """``gens[p][s]``: generator of noise source s on path p (see the module docstring).
 
     ``seed`` is an int or a SeedSequence (its first ``n_paths`` children are the
-    paths), or a sequence of ``n_paths`` SeedSequences used as the paths' own:
+    paths, whatever it spawned before: it is copied, never advanced), or a sequence
+    of ``n_paths`` SeedSequences used as the paths' own:
     so a campaign can hand runs j..k of ``SeedSequence(s).spawn(runs)`` to a
     worker and get the same numbers as in one process.
     """
@@ -89,18 +90,19 @@ def path_generators(seed, n_paths: int, n_sources: int):
             raise ToolboxError(
                 f"simulate_sde: a seed sequence needs {n_paths} SeedSequences, one per path"
             )
-        # fresh copies: spawn() counts its children, so a reused SeedSequence would differ
-        children = [
-            np.random.SeedSequence(c.entropy, spawn_key=c.spawn_key, pool_size=c.pool_size)
-            for c in seed
-        ]
+        children = [_fresh(c) for c in seed]
     else:
-        root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        children = root.spawn(n_paths)
+        seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        children = _fresh(seq).spawn(n_paths)
     return [
         [np.random.Generator(np.random.PCG64(ss)) for ss in child.spawn(n_sources)]
         for child in children
     ]
+
+
+def _fresh(seq: np.random.SeedSequence) -> np.random.SeedSequence:
+    """A copy that has spawned nothing: spawn() counts children, so reusing ``seq`` would differ."""
+    return np.random.SeedSequence(seq.entropy, spawn_key=seq.spawn_key, pool_size=seq.pool_size)
 
 
 class _Noise:
@@ -185,6 +187,11 @@ def simulate_sde(
         raise ToolboxError("simulate_sde: n_steps, n_paths and record_every must be ≥ 1")
     if jump_intensity < 0 or not math.isfinite(jump_intensity):
         raise ToolboxError(f"simulate_sde: jump intensity must be ≥ 0, got {jump_intensity}")
+    if jump is not None and jump_intensity == 0:
+        raise ToolboxError(
+            "simulate_sde: a jump term is given but jump_intensity is 0, so no jump would ever "
+            "happen; give the Poisson intensity λ, or jump=None"
+        )
     x0 = np.asarray(x0, dtype=float)
     X0 = np.tile(x0, (n_paths, 1)) if x0.ndim == 1 else x0
     if X0.shape[0] != n_paths:
@@ -217,6 +224,16 @@ def _record_signals(sig: dict, t: float, X, xi, idx, j: int, n_paths: int, n_rec
     sig["out"][idx, j] = vals
 
 
+def _shaped(name: str, value, shape: tuple[int, int], k: int) -> np.ndarray:
+    """A callback's value, its shape checked on the first step: (P, n), never broadcast."""
+    if k == 0 and np.shape(value) != shape:
+        raise ToolboxError(
+            f"simulate_sde: {name}(t, X) returned shape {np.shape(value)} for X of shape "
+            f"{shape}; it must return one row per path and one column per state, (P, n)"
+        )
+    return value
+
+
 def _run_batch(drift, diffusion, jump, X, dt, n_steps, lam, gens, extra, box, every, out, idx,
                events, progress, sig):  # fmt: skip
     P = X.shape[0]
@@ -236,11 +253,11 @@ def _run_batch(drift, diffusion, jump, X, dt, n_steps, lam, gens, extra, box, ev
         if k % every == 0:
             _record_signals(sig, t, X, xi, idx, k // every, out.shape[0], out.shape[1])
         with np.errstate(all="ignore"):  # stopped paths are NaN; blow-ups are reported below
-            step = drift(t, X, xi) * dt
+            step = _shaped("drift", drift(t, X, xi), X.shape, k) * dt
             if diffusion is not None:
-                step = step + diffusion(t, X) * dW
+                step = step + _shaped("diffusion", diffusion(t, X), X.shape, k) * dW
             if jump is not None and lam > 0:
-                step = step + jump(t, X) * dN
+                step = step + _shaped("jump", jump(t, X), X.shape, k) * dN
             Xn = X + step
         bad_finite = alive & ~np.all(np.isfinite(Xn), axis=1)
         bad_box = np.zeros(P, dtype=bool)
