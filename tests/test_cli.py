@@ -171,3 +171,48 @@ def test_codegen_command_and_its_input_errors(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "agv_ftc.c", "agv_ftc.h", "agv_ftc_kernels.c", "agv_ftc_kernels.h",
     ]  # fmt: skip
+
+
+def test_version_and_help_texts(capsys):
+    from toolbox import __version__
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0 and capsys.readouterr().out.strip() == f"spfs {__version__}"
+    with pytest.raises(SystemExit):
+        main(["model", "--help"])
+    assert "operating-point rules" in capsys.readouterr().out
+
+
+def test_a_design_json_that_is_not_utf8_is_a_clean_error(tmp_path, capsys):
+    bad = tmp_path / "design.json"
+    bad.write_bytes(b'{"schema": "spfs.design", "x": "\xff\xfe"}')
+    for cmd in (["simulate", str(bad)], ["codegen", str(bad)], ["report", str(bad)]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert "not UTF-8" in err and "Traceback" not in err, err
+
+
+def test_report_checks_the_model_hash(tmp_path, capsys):
+    """spfs report loads the plant the design names and refuses another model."""
+    doc = json.loads(AGV_DESIGN.read_text())
+    doc["model"]["hash"] = "0" * 64
+    (tmp_path / "design.json").write_text(json.dumps(doc))
+    assert main(["report", str(tmp_path / "design.json")]) == 2
+    assert "model hash" in capsys.readouterr().err
+
+
+def test_runs_are_checked_before_any_worker_starts(tmp_path, capsys):
+    assert main(["simulate", str(AGV_DESIGN), "--runs", "0", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--runs must be ≥ 1" in err and "local processes" not in err
+
+
+def test_codegen_without_gcc_writes_nothing(tmp_path, capsys, monkeypatch):
+    """Without gcc the check cannot run: the command says so before writing any file (it
+    used to leave four unchecked files)."""
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    out = tmp_path / "c"
+    assert main(["codegen", str(AGV_DESIGN), "--out", str(out)]) == 2
+    assert "gcc" in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())

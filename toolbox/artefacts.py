@@ -83,6 +83,12 @@ def load_artefact(
         raise SchemaError(f"{path}: no such file") from exc
     except json.JSONDecodeError as exc:
         raise SchemaError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    except UnicodeDecodeError as exc:
+        raise SchemaError(
+            f"{path}: not UTF-8 text (byte {exc.start}); is it the file the toolbox wrote?"
+        ) from exc
+    except IsADirectoryError as exc:
+        raise SchemaError(f"{path}: is a directory, not a JSON file") from exc
     if not isinstance(data, dict):
         raise SchemaError(f"{path}: expected a JSON object at the top level")
     if data.get("schema") != schema:

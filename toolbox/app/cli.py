@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from toolbox.errors import USER_ERRORS, ToolboxError
+from toolbox.version import __version__
 
 __all__ = ["main"]
 
@@ -301,10 +302,14 @@ def build_parser() -> argparse.ArgumentParser:
             "fuzzy systems: model → gains → simulation → C."
         ),
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     m = sub.add_parser("model", help="derive and check the polynomial fuzzy model of a plant")
     m.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
-    m.add_argument("--mode", choices=("sector", "operating-points"), default="sector")
+    m.add_argument(
+        "--mode", choices=("sector", "operating-points"), default="sector",
+        help="exact sector nonlinearity (default) or the paper's operating-point rules",
+    )  # fmt: skip
     m.add_argument(
         "--reduction",
         choices=("box", "simplex"),
