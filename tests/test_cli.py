@@ -216,3 +216,29 @@ def test_codegen_without_gcc_writes_nothing(tmp_path, capsys, monkeypatch):
     assert main(["codegen", str(AGV_DESIGN), "--out", str(out)]) == 2
     assert "gcc" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_json_artefacts_get_the_mode_of_any_other_file(tmp_path):
+    """atomic writes through mkstemp gave 0600 while the figures got 0644 (the umask's)."""
+    from toolbox.artefacts import atomic_write_json
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    written = atomic_write_json(tmp_path / "a.json", {"a": 1})
+    assert (written.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)
+
+
+def test_report_says_what_certifies_rho(tmp_path, capsys):
+    """The Step II row says the solver status, the dense vertex LMI check that certifies ρ and
+    the clique Gram verdict, with their numbers (the ρ row used to say 'certified' beside an
+    'inaccurate' status on another line)."""
+    out = tmp_path / "report.md"
+    assert main(["report", str(AGV_DESIGN), "--out", str(out), "--metrics", str(AGV_DESIGN)]) == 2
+    capsys.readouterr()
+    assert main(["report", str(AGV_DESIGN), "--out", str(out)]) == 0
+    text = out.read_text()
+    s2 = json.loads(AGV_DESIGN.read_text())["certificates"]["step2"]
+    row = next(line for line in text.splitlines() if line.startswith("| Step II"))
+    assert s2["solver_status"] in row and f"{s2['vertex_lmis']['count']} vertex LMIs" in row
+    gram = s2["certificate"]
+    assert ("hold" in row) if gram["holds"] else (f"of {gram['constraints']} miss" in row)

@@ -50,6 +50,12 @@ def test_metrics_match_their_definitions(short_campaign):
     assert m["baseline"] is None and m["runs"] == 4 and m["seed"] == 9
     assert m["attenuation"]["rho"] == doc.rho
     assert m["attenuation"]["empirical"] > 0 and "Δ" in m["attenuation"]["definition"]
+    # the maximum over [0, t_f] is the initial 1 m offset; over the window it is the loop's own
+    lat = np.abs(lateral_offset(p.x, p.xr))
+    assert m["proposed"]["max_lateral_offset_m"]["mean"] == pytest.approx(1.0, abs=0.01)
+    late = np.max(lat[:, mask], axis=1).mean()
+    assert m["proposed"]["max_lateral_offset_window_m"]["mean"] == pytest.approx(late, rel=1e-12)
+    assert late < 0.9
 
 
 def test_noise_free_companion_has_no_noise(short_campaign):

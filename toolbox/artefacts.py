@@ -41,6 +41,12 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_json(path: str | os.PathLike, data: Mapping[str, Any]) -> Path:
     """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
     text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
@@ -54,6 +60,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     text = text.rstrip("\n")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would differ from the figures' mode
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text + "\n")
             fh.flush()

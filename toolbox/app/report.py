@@ -29,6 +29,22 @@ def _observer(params: DesignParameters, gains: dict) -> str:
     return text
 
 
+def _certified_by(s2: dict) -> str:
+    """What the Step II certificate rests on, in words: the dense vertex LMIs and the Grams."""
+    v, g = s2.get("vertex_lmis", {}), s2.get("certificate", {})
+    verdict = "hold" if v.get("holds") else "FAIL"
+    lmis = (f"{v.get('count')} vertex LMIs checked densely, worst eigenvalue "
+            f"{v.get('worst_eigenvalue', float('nan')):.3g}: {verdict}")  # fmt: skip
+    if not g:
+        return lmis
+    grams = "hold" if g.get("holds") else (
+        f"{len(g.get('failures', []))} of {g.get('constraints')} miss the residual tolerance "
+        f"(max residual {g.get('max_residual', float('nan')):.2g}, min Gram eigenvalue "
+        f"{g.get('min_lambda', float('nan')):.2g})"
+    )  # fmt: skip
+    return f"certified by {lmis}; clique Gram certificates: {grams}"
+
+
 def _treatment(params: dict, ver: dict) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
@@ -98,15 +114,16 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         "| item | value |",
         "|---|---|",
         f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}"
-        + (f" (smallest found {doc['rho_min']:.4g}) |" if doc["rho_mode"] == "minimised" else " |"),
+        + (f" (smallest found {doc['rho_min']:.4g})" if doc["rho_mode"] == "minimised" else "")
+        + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
+        "(Step II row) |",
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver)} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
         f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",
-        f"| Step II | {s2['status']}, worst vertex eigenvalue "
-        f"{doc['certificates']['step2_worst_vertex_eigenvalue']:.3g}, "
-        f"{s2['solve_seconds']:.1f} s, vertex LMIs hold: {s2['vertex_lmis']['holds']} |",
+        f"| Step II | solver {s2.get('solver_status', s2['status'])} ({s2['status']}), "
+        f"{s2['solve_seconds']:.1f} s; {_certified_by(s2)} |",
         f"| sampled check of (30) | max eigenvalue {ver['max_eigenvalue']:.3g} at "
         f"{ver['samples']} points (tolerance {ver['tolerance']:.2g}): "
         f"{'holds' if ver['holds'] else 'FAILS'} |",

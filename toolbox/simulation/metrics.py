@@ -78,6 +78,7 @@ def _tracking(run: LoopRun, mask: np.ndarray, names) -> dict:
         lat = lateral_offset(run.x, run.xr)
         return {
             "max_lateral_offset_m": _summary(np.max(np.abs(lat), axis=1)),
+            "max_lateral_offset_window_m": _summary(np.max(np.abs(lat[:, mask]), axis=1)),
             "mean_lateral_offset_m": _summary(np.mean(lat[:, mask], axis=1)),
             "rms_position_error_m": _summary(_rms(pos, mask)),
             "control_rms": _summary(_rms(run.u, mask)),
