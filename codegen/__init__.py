@@ -81,7 +81,7 @@ TOLERANCE = 1e-12
 
 
 def generate(
-    design: Design, out: str | Path, dt: float = 1e-3, check: bool = True, samples: int = 2000,
+    design: Design, out: str | Path, dt: float, check: bool = True, samples: int = 2000,
     log: Callable[[str], None] | None = None,
 ) -> Deployment:
     """Emit the C deployment of a design into ``out``, compiled and checked against Python first.
@@ -96,7 +96,8 @@ def generate(
     out : path
         Output directory.
     dt : float
-        Sample time of the deployed loop (s); the Python simulator's Δt.
+        Sample time of the deployed loop (s): the Python simulator's Δt of the
+        scenario the design is meant for (no default: it is the plant's, not ours).
     check : bool
         Compile with gcc and compare with Python (needs gcc on PATH).
     samples : int

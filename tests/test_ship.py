@@ -75,7 +75,7 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     assert len(write_figures(c, tmp_path / "fig")) == 5
     if shutil.which("gcc") is None:
         pytest.skip("gcc is not installed")
-    generate(d, tmp_path / "c", check=False)
+    generate(d, tmp_path / "c", dt=1e-3, check=False)
     name = c_name(system)
     k = build_kernels(d, 1e-3, prefix=f"{name}_k_")
     lib = CController(build_shared(tmp_path / "c", name, tmp_path / "b"), name, k.sizes)
@@ -133,3 +133,14 @@ def test_spfs_run_redesigns_when_the_design_file_changes(tmp_path, capsys):
     assert "reusing" in err and "not reusing" not in err
     assert Design.read(out / "design.json")["simulation"]["runs"] == 3
     assert json.loads((out / "metrics.json").read_text())["runs"] == 3
+
+
+def test_codegen_takes_the_sample_time_of_the_design_scenario(ship_design, tmp_path):
+    """The ship's scenario steps at 0.01 s: spfs codegen without --dt discretises there (it
+    used 1 ms whatever the design); --dt still overrides."""
+    path, _ = ship_design
+    assert main(["codegen", str(path), "--out", str(tmp_path / "a"), "--no-check"]) == 0
+    assert "#define SHIP_FTC_DT 0.01 " in (tmp_path / "a" / "ship_ftc.h").read_text()
+    assert main(["codegen", str(path), "--out", str(tmp_path / "b"), "--no-check",
+                 "--dt", "0.002"]) == 0  # fmt: skip
+    assert "#define SHIP_FTC_DT 0.002 " in (tmp_path / "b" / "ship_ftc.h").read_text()

@@ -12,7 +12,7 @@ The pipeline in Python, stage by stage (the paper's order)::
     d = toolbox.design(fm, toolbox.DesignParameters())  # Theorem 3, verified
     res = toolbox.simulate(d, double_lane_change(), runs=10, seed=0)
     res.metrics(); res.plot()                         # nothing written unless asked
-    import codegen; codegen.generate(d, "out/", check=True)   # C, checked against Python
+    import codegen; codegen.generate(d, "out/", dt=1e-3)     # C, checked against Python
 
 Subpackages: :mod:`toolbox.model`, :mod:`toolbox.fuzzy`, :mod:`toolbox.augmented`,
 :mod:`toolbox.synthesis`, :mod:`toolbox.simulation` (the stages), :mod:`toolbox.sos`

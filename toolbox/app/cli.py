@@ -189,8 +189,20 @@ def _metrics_summary(m: dict) -> str:
 
 
 def _cmd_codegen(args) -> int:
-    print(_codegen(_load_design(args.design), args.out, args.dt, check=not args.no_check))
+    d = _load_design(args.design)
+    dt = args.dt if args.dt is not None else _scenario_step(d)
+    print(_codegen(d, args.out, dt, check=not args.no_check))
     return 0
+
+
+def _scenario_step(design) -> float:
+    """The simulation step of the design's scenario: the deployment runs the same Euler step."""
+    from toolbox.app.workflow import scenario_for
+
+    try:
+        return scenario_for(design).dt
+    except ToolboxError as exc:
+        raise ToolboxError(f"codegen: {exc}; or give the sample time with --dt") from exc
 
 
 def _codegen(design, out, dt: float, check: bool = True) -> str:
@@ -360,7 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("design", help="design.json written by `spfs design`")
     g.add_argument("--out", default="generated", help="output directory (default: generated/)")
-    g.add_argument("--dt", type=float, default=1e-3, help="sample time in s (default 0.001)")
+    g.add_argument("--dt", type=float,
+                   help="sample time in s (default: the step of the design's scenario)")  # fmt: skip
     g.add_argument("--no-check", action="store_true", help="do not compile and compare with Python")
     g.set_defaults(func=_cmd_codegen)
 
