@@ -66,8 +66,11 @@ def test_kalman_observer_needs_its_noise_model(tmp_path):
         DesignParameters(observer="luenberger")
     with pytest.raises(SynthesisError, match="unknown kalman_noise"):
         DesignParameters(observer="kalman", kalman_noise={**NOISE, "q_x": 1.0})
-    with pytest.raises(SynthesisError, match="finite and ≥ 0"):
+    with pytest.raises(SynthesisError, match="finite and ≥ 0") as bad:
         DesignParameters(observer="kalman", kalman_noise={**NOISE, "q_s": -1.0})
+    assert "q_s = -1.0" in str(bad.value) and "KalmanNoise(" not in str(bad.value)  # the key
+    with pytest.raises(SynthesisError, match=r"measurement\[0\] = nan"):
+        DesignParameters(observer="kalman", kalman_noise={**NOISE, "measurement": [float("nan")] * 3})
     f = tmp_path / "design.toml"
     f.write_text('[observer]\nkind = "kalman"\nprocess = [0.0, 1e-3]\nmeasurement = [1e-3]\n')
     p = load_config(f).parameters

@@ -62,11 +62,17 @@ class KalmanNoise:
     startup_window: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        values = [*self.process, *self.measurement, self.q_a, self.q_s]
+        named = [(f"process[{k}]", v) for k, v in enumerate(self.process)]
+        named += [(f"measurement[{k}]", v) for k, v in enumerate(self.measurement)]
+        named += [("q_a", self.q_a), ("q_s", self.q_s)]
         if self.startup_q_s is not None:
-            values.append(self.startup_q_s)
-        if not all(np.isfinite(v) and v >= 0 for v in values):
-            raise SynthesisError(f"Kalman noise intensities must be finite and ≥ 0, got {self}")
+            named.append(("startup_q_s", self.startup_q_s))
+        bad = [f"{key} = {v!r}" for key, v in named if not (np.isfinite(v) and v >= 0)]
+        if bad:
+            raise SynthesisError(
+                f"kalman_noise: intensities must be finite and ≥ 0, got {', '.join(bad)} "
+                "([observer] in design.toml)"
+            )
         if (self.startup_q_s is None) != (self.startup_window is None):
             raise SynthesisError(
                 "Kalman start-up gains need both startup_q_s and startup_window = [t0, t1] (s); "
