@@ -145,3 +145,9 @@ def test_c_example_builds_and_replays_a_logged_run(deployment, tmp_path):
     want = np.array([c.step(s, y[j], r[j])[1] for j in range(steps)])
     assert got.shape == want.shape
     assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
+    # a malformed or cut-short last line is an error, not a silent end (it used to exit 0)
+    for tail in ("1.0 2.0 oops", "1.0 2.0"):
+        log.write_text("\n".join([*lines, tail]) + "\n")
+        bad = subprocess.run([str(build / "agv_ftc_replay"), str(log)], capture_output=True,
+                             text=True, check=False)  # fmt: skip
+        assert bad.returncode == 2 and f"sample {steps + 1}: malformed" in bad.stderr, bad.stderr

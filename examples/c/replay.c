@@ -9,11 +9,13 @@
 
 #include "agv_ftc.h"
 
+/* 1: n values read; 0: the file ended before the first one; -1: malformed or cut short */
 static int read_values(FILE *f, double *v, int n)
 {
-    int i;
+    int i, got;
     for (i = 0; i < n; ++i) {
-        if (fscanf(f, "%lf", &v[i]) != 1) return 0;
+        got = fscanf(f, "%lf", &v[i]);
+        if (got != 1) return (i == 0 && got == EOF) ? 0 : -1;
     }
     return 1;
 }
@@ -23,7 +25,7 @@ int main(int argc, char **argv)
     agv_ftc_state s; /* the caller owns the state: no allocation anywhere */
     double x0[AGV_FTC_NX], y[AGV_FTC_NY], r[AGV_FTC_NR], u[AGV_FTC_NU];
     FILE *f;
-    int k, status;
+    int k, status, more;
     if (argc != 2) {
         fprintf(stderr, "usage: %s LOG\n", argv[0]);
         return 2;
@@ -33,12 +35,16 @@ int main(int argc, char **argv)
         fprintf(stderr, "cannot open %s\n", argv[1]);
         return 2;
     }
-    if (!read_values(f, x0, AGV_FTC_NX) || agv_ftc_init(&s, x0, x0) != AGV_FTC_OK) {
+    if (read_values(f, x0, AGV_FTC_NX) != 1 || agv_ftc_init(&s, x0, x0) != AGV_FTC_OK) {
         fprintf(stderr, "bad initial state in %s\n", argv[1]);
         fclose(f);
         return 2;
     }
-    while (read_values(f, y, AGV_FTC_NY) && read_values(f, r, AGV_FTC_NR)) {
+    while ((more = read_values(f, y, AGV_FTC_NY)) == 1) {
+        if (read_values(f, r, AGV_FTC_NR) != 1) {
+            more = -1;
+            break;
+        }
         status = agv_ftc_step(&s, y, r, u);
         if (status != AGV_FTC_OK) {
             fprintf(stderr, "sample %lu: agv_ftc_step returned %d\n", s.steps, status);
@@ -49,5 +55,10 @@ int main(int argc, char **argv)
         printf("\n");
     }
     fclose(f);
+    if (more < 0) {
+        fprintf(stderr, "sample %lu: malformed or incomplete line in %s (need %d numbers)\n",
+                s.steps + 1, argv[1], AGV_FTC_NY + AGV_FTC_NR);
+        return 2;
+    }
     return 0;
 }
