@@ -242,3 +242,24 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     assert s2["solver_status"] in row and f"{s2['vertex_lmis']['count']} vertex LMIs" in row
     gram = s2["certificate"]
     assert ("hold" in row) if gram["holds"] else (f"of {gram['constraints']} miss" in row)
+
+
+@pytest.mark.parametrize("command", [["run", "agv", "--config", str(AGV_DESIGN.parent / "design.toml")],
+                                     ["agv"], ["simulate", str(AGV_DESIGN)],
+                                     ["codegen", str(AGV_DESIGN)]])  # fmt: skip
+def test_a_bad_output_location_is_refused_before_any_work(command, tmp_path, capsys):
+    """--out naming a file, or a place under a file, is an error at once (it used to surface
+    after minutes of design or Monte Carlo as a raw OSError or FileExistsError)."""
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    for out, message in ((a_file, "is a file"), (a_file / "sub", "cannot be written")):
+        assert main([*command, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "[" not in err.split("spfs: error:")[0], err
+
+
+def test_a_bad_output_file_is_refused_before_the_design(tmp_path, capsys):
+    assert main(["design", "agv", "--out", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert main(["model", "agv", "--out", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +137,36 @@ def test_design_a_user_model_from_its_design_file(tmp_path, capsys):
     assert doc["model"]["source"] == f"{f.resolve()}:make_system"
     assert doc["gains"]["mode"] == "pdc" and doc["verification"]["holds"]
     assert np.isfinite(doc["rho"])
-    assert main(["codegen", str(out), "--out", str(tmp_path / "c"), "--no-check"]) == 0
+    assert main(["codegen", str(out), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"]) == 0
     assert (tmp_path / "c" / "user_pendulum_ftc.h").exists()
     capsys.readouterr()
+
+
+def test_design_json_records_its_model_file_relative_with_its_hash(tmp_path, capsys):
+    """design.json names the model file relative to itself, with its SHA-256: the pair can
+    move, and a changed model file is refused before it runs (it used to be executed by
+    absolute path, whatever it held)."""
+    import shutil
+
+    work = tmp_path / "project"
+    work.mkdir()
+    f = work / "model.py"
+    f.write_text(PENDULUM)
+    toml = _toml(work, "[model]\nmode = 'sector'\nreduction = 'box'\n"
+                 "[weights]\nQ_T = [2.0, 1.0]\n[design]\nrho = 'min'\ngains = 'pdc'\n"
+                 "observer_disk = [20.0, 20.0]\n[design.scheduling_bounds]\n")  # fmt: skip
+    out = work / "results" / "design.json"
+    assert main(["design", f"{f}:make_system", "--config", str(toml), "--out", str(out)]) == 0
+    raw = json.loads(out.read_text())["model"]
+    assert raw["source"] == "../model.py:make_system"
+    assert raw["source_sha256"] == hashlib.sha256(f.read_bytes()).hexdigest()
+    moved = tmp_path / "moved"
+    shutil.move(work, moved)  # the project moves: the design still finds its model
+    design = moved / "results" / "design.json"
+    assert main(["codegen", str(design), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"]) == 0
+    marker = tmp_path / "executed"
+    (moved / "model.py").write_text(PENDULUM + f"\nopen({str(marker)!r}, 'w').close()\n")
+    capsys.readouterr()
+    assert main(["codegen", str(design), "--out", str(tmp_path / "c2"), "--no-check", "--dt", "0.002"]) == 2
+    assert "content hash differs" in capsys.readouterr().err
+    assert not marker.exists(), "the changed model file was run"

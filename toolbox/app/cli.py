@@ -24,7 +24,36 @@ def _design_source(doc: dict) -> str:
     return doc["model"].get("source", doc["model"]["name"])
 
 
+def _output_dir(path, flag: str = "--out") -> Path:
+    """An output directory that exists and can be written, checked before any work starts."""
+    import tempfile
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ToolboxError(f"{flag} {p} is a file, not a directory: give a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=p, prefix=".spfs-write-test-"):
+            pass
+    except OSError as exc:
+        raise ToolboxError(
+            f"{flag} {p} cannot be written ({exc.strerror or exc}): choose another place"
+        ) from exc
+    return p
+
+
+def _output_file(path, flag: str = "--out") -> Path:
+    """An output file whose directory can be written, checked before any work starts."""
+    p = Path(path)
+    if p.is_dir():
+        raise ToolboxError(f"{flag} {p} is a directory: give a file name (e.g. {p / 'design.json'})")
+    _output_dir(p.parent, flag)
+    return p
+
+
 def _cmd_model(args) -> int:
+    if args.out:
+        _output_file(args.out)
     from toolbox.app.model_report import build_model_stage, model_summary, write_model_json
 
     system = _load_system(args.system)
@@ -42,6 +71,7 @@ def _cmd_design(args) -> int:
     from toolbox.app.config import load_config
     from toolbox.synthesis.parameters import MINIMISE, DesignParameters
 
+    _output_file(args.out)
     system = _load_system(args.system)
     if args.config:
         cfg = load_config(args.config)
@@ -93,20 +123,32 @@ def _fuzzy(system, mode: str, reduction: str):
 
 def _design_and_write(fm, source, params, simulation, out):
     """Run the design on a fuzzy model and write design.json; returns the Design."""
+    from toolbox.model.loading import model_file_sha256
     from toolbox.synthesis.design import design
 
     d = design(fm, params, log=_log)
-    d.source, d.simulation = source, simulation
+    d.source, d.simulation, d.source_sha256 = source, simulation, model_file_sha256(source)
     d.save(out)
     return d
 
 
 def _load_design(path):
     """A design.json with the plant it names (its hash checked): the file is read once."""
+    from toolbox.errors import SchemaError
+    from toolbox.model.loading import model_file_sha256
     from toolbox.synthesis.record import Design
 
     doc = Design.read(path)
-    return Design.from_dict(doc, _load_system(_design_source(doc)), where=str(path))
+    source = _design_source(doc)
+    recorded, now = doc["model"].get("source_sha256"), model_file_sha256(source)
+    if now is not None and recorded != now:  # never run a model file the design was not made from
+        raise SchemaError(
+            f"{path}: the model file {source.rsplit(':', 1)[0]} "
+            + ("is not the one the design was made from (its content hash differs)"
+               if recorded else "has no recorded content hash in this design")
+            + "; redesign with `spfs design` or `spfs run --redesign`"
+        )  # fmt: skip
+    return Design.from_dict(doc, _load_system(source), where=str(path))
 
 
 def _absolute_ref(ref: str) -> str:
@@ -118,6 +160,7 @@ def _cmd_simulate(args) -> int:
     from toolbox.app.pipeline import ProgressBars, simulate_and_write
     from toolbox.app.workflow import scenario_for
 
+    _output_dir(args.out)
     d = _load_design(args.design)
     sim = d.simulation or {}
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
@@ -189,6 +232,7 @@ def _metrics_summary(m: dict) -> str:
 
 
 def _cmd_codegen(args) -> int:
+    _output_dir(args.out)
     d = _load_design(args.design)
     dt = args.dt if args.dt is not None else _scenario_step(d)
     print(_codegen(d, args.out, dt, check=not args.no_check))
@@ -221,6 +265,7 @@ def _cmd_report(args) -> int:
     from toolbox.errors import SchemaError
 
     design_path = Path(args.design)
+    out = _output_file(args.out) if args.out else design_path.parent / "report.md"
     design = _load_design(design_path)
     metrics_path = Path(args.metrics) if args.metrics else design_path.parent / "metrics.json"
     metrics, figures = None, []
@@ -234,7 +279,6 @@ def _cmd_report(args) -> int:
         figures = sorted((metrics_path.parent / "figures").glob("*.png"))
     elif args.metrics:
         raise ToolboxError(f"metrics file {metrics_path} does not exist")
-    out = Path(args.out) if args.out else design_path.parent / "report.md"
     text = design_report(design, metrics, figures, base=out.parent)
     atomic_write_text(out, text)
     print(text)
@@ -262,7 +306,7 @@ def _run_workflow(ref: str, config_path, args) -> int:
     from toolbox.app.pipeline import ProgressBars, simulate_and_write
     from toolbox.app.workflow import reusable_design, scenario_for
 
-    out = Path(args.out)
+    out = _output_dir(args.out)
     system = _load_system(ref)
     cfg = load_config(config_path)
     source = ref if ".py:" not in ref else _absolute_ref(ref)
@@ -277,9 +321,14 @@ def _run_workflow(ref: str, config_path, args) -> int:
     if d is not None:
         _log(f"[run] 2/4 design: reusing {design_path} (same model, fuzzy model and design "
              "parameters; --redesign to redo)")  # fmt: skip
-        if (d.simulation or {}) != (cfg.simulation or {}):
-            _log(f"[run]   simulation settings from {Path(config_path).name}, recorded in it")
-            d.simulation = cfg.simulation
+        from toolbox.model.loading import model_file_sha256
+
+        sha = model_file_sha256(source)
+        if (d.simulation or {}) != (cfg.simulation or {}) or (d.source, d.source_sha256) != (
+            source, sha
+        ):  # same design: record this run's simulation settings and model file
+            _log(f"[run]   simulation settings and model file of this run recorded in {design_path}")
+            d.simulation, d.source, d.source_sha256 = cfg.simulation, source, sha
             d.save(design_path)
     else:
         _log(f"[run] 2/4 design: two-step SOS design from {Path(config_path).name} ...")

@@ -18,7 +18,12 @@ from types import ModuleType
 from toolbox.errors import ModelError
 from toolbox.model.system import StochasticSystem
 
-__all__ = ["BUILTIN_MODELS", "load_module", "load_system"]
+__all__ = [
+    "BUILTIN_MODELS",
+    "load_module",
+    "load_system",
+    "model_file_sha256",
+]
 
 #: Built-in models, by name.
 BUILTIN_MODELS = {"agv": "toolbox.models.agv:agv"}
@@ -85,3 +90,20 @@ def load_system(ref: str) -> StochasticSystem:
             "(build one with toolbox.model.system.StochasticSystem)"
         )
     return system
+
+
+def model_file_sha256(ref: str) -> str | None:
+    """SHA-256 of the model file a reference names, or None for a built-in model.
+
+    Raises
+    ------
+    ModelError
+        When the file does not exist.
+    """
+    target, _ = _split(ref)
+    if not target.endswith(".py"):
+        return None
+    path = Path(target)
+    if not path.is_file():
+        raise ModelError(f"model file {path} does not exist")
+    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -10,6 +10,7 @@ line deals in paths.
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,8 +68,11 @@ class Design:
     L_start, startup
         Start-up observer gains and their blend window, or None.
     source : str or None
-        The model reference (``"agv"`` or ``"path/model.py:function"``) the plant
-        is loaded from in another process.
+        The model reference (``"agv"`` or ``"path/model.py:function"``, absolute in
+        memory, relative to the design.json in the file) the plant is loaded from
+        in another process.
+    source_sha256 : str or None
+        SHA-256 of that model file, checked before the file is run again.
     simulation : dict or None
         The design file's ``[simulation]`` table (scenario, runs, seed, settings).
     """
@@ -86,6 +90,7 @@ class Design:
     startup: tuple[float, float] | None = None
     source: str | None = None
     simulation: dict | None = None
+    source_sha256: str | None = None
 
     # -- what the design guarantees ----------------------------------------------
     @property
@@ -147,8 +152,12 @@ class Design:
         return self._controller
 
     # -- the design.json schema --------------------------------------------------
-    def to_dict(self) -> dict[str, Any]:
-        """The ``design.json`` document (schema in ``docs/design-json.md``)."""
+    def to_dict(self, relative_to: str | Path | None = None) -> dict[str, Any]:
+        """The ``design.json`` document (schema in ``docs/design-json.md``).
+
+        ``relative_to``: the directory the document is written to; a model file
+        source is then recorded relative to it, so the pair can move together.
+        """
         fm, sysm, p = self.fuzzy, self.system, self.parameters
         doc = {
             "schema": DESIGN_SCHEMA,
@@ -191,14 +200,16 @@ class Design:
             "verification": self.check.to_dict(),
             "timings_seconds": {k: round(v, 3) for k, v in self.timings.items()},
         }
-        doc["model"]["source"] = self.source if self.source is not None else sysm.name
+        doc["model"]["source"] = _relative(self.source, relative_to) or sysm.name
+        if self.source_sha256 is not None:
+            doc["model"]["source_sha256"] = self.source_sha256
         if self.simulation:
             doc["simulation"] = self.simulation
         return doc
 
     def save(self, path: str | Path) -> Path:
         """Write ``design.json`` atomically; returns its path."""
-        return atomic_write_json(path, self.to_dict())
+        return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent))
 
     @classmethod
     def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
@@ -221,8 +232,16 @@ class Design:
 
     @staticmethod
     def read(path: str | Path) -> dict[str, Any]:
-        """The raw ``design.json`` document, schema and version checked (no model needed)."""
-        return load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
+        """The raw ``design.json`` document, schema and version checked (no model needed).
+
+        A model file source comes back absolute (it is stored relative to the file).
+        """
+        doc = load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
+        source = doc["model"].get("source", "")
+        if ".py:" in source and not Path(source.rsplit(":", 1)[0]).is_absolute():
+            target, func = source.rsplit(":", 1)
+            doc["model"]["source"] = f"{(Path(path).parent / target).resolve()}:{func}"
+        return doc
 
     @classmethod
     def from_dict(
@@ -253,8 +272,16 @@ class Design:
             params, doc["model"]["hash"], fm, doc["scheduling"], doc.get("diagnostics", {}), step1,
             step2, check, dict(doc.get("timings_seconds", {})), gains.get("L_start"),
             None if window is None else (float(window[0]), float(window[1])),
-            doc["model"].get("source"), doc.get("simulation"),
+            doc["model"].get("source"), doc.get("simulation"), doc["model"].get("source_sha256"),
         )  # fmt: skip
+
+
+def _relative(source: str | None, base: str | Path | None) -> str | None:
+    """A ``path/model.py:function`` reference relative to ``base`` (other references as given)."""
+    if source is None or base is None or ".py:" not in source:
+        return source
+    target, func = source.rsplit(":", 1)
+    return f"{Path(os.path.relpath(Path(target).resolve(), Path(base).resolve())).as_posix()}:{func}"
 
 
 def _gains(data: dict, where: str) -> dict[str, np.ndarray]:
