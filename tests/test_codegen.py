@@ -151,3 +151,41 @@ def test_c_example_builds_and_replays_a_logged_run(deployment, tmp_path):
         bad = subprocess.run([str(build / "agv_ftc_replay"), str(log)], capture_output=True,
                              text=True, check=False)  # fmt: skip
         assert bad.returncode == 2 and f"sample {steps + 1}: malformed" in bad.stderr, bad.stderr
+
+
+def test_kernels_run_under_fp_traps_and_ubsan_on_the_region_and_its_boundary(deployment, tmp_path):
+    """Every kernel at 2000 points of the region and scheduling box (a tenth on the boundary),
+    at every combination of lower bound, upper bound and zero of the bounded states (θ = 0
+    among them), with FE_DIVBYZERO/FE_INVALID/FE_OVERFLOW trapping and UBSan's
+    float-divide-by-zero: no division by zero anywhere (sin θ/θ computed both branches)."""
+    import itertools
+
+    from codegen.check import check_points
+
+    _, fm, params, _, _ = deployment
+    sysm = fm.system
+    box = {**sysm.region.bounds, **params.scheduling_bounds}
+    names = sorted(box)
+    corners = []
+    for values in itertools.product(*[(box[v][0], box[v][1], 0.0) for v in names]):
+        x = np.array(sysm.nominal, dtype=float)
+        for v, val in zip(names, values, strict=True):
+            lo, hi = box[v]
+            x[sysm.state_index(v)] = val if lo <= val <= hi else lo
+        corners.append(x)
+    pts = np.vstack([check_points(fm, params.scheduling_bounds, 2000, np.random.default_rng(3)),
+                     np.array(corners)])  # fmt: skip
+    assert np.any(pts[:, sysm.state_index("theta")] == 0.0)
+    exe = tmp_path / "traps"
+    flags = ["-std=c99", "-O0", "-g", "-fsanitize=undefined,float-divide-by-zero",
+             "-fno-sanitize-recover=all"]  # fmt: skip
+    res = subprocess.run(["gcc", *flags, "-I", str(GENERATED), str(ROOT / "tests" / "c" / "fp_traps.c"),
+                          str(GENERATED / "agv_ftc.c"), str(GENERATED / "agv_ftc_kernels.c"), "-lm",
+                          "-o", str(exe)], capture_output=True, text=True, check=False)  # fmt: skip
+    if res.returncode != 0 and "sanitize" in res.stderr:
+        pytest.skip(f"this gcc has no UBSan: {res.stderr[:200]}")
+    assert res.returncode == 0, res.stderr
+    text = "\n".join(" ".join(f"{v:.17g}" for v in p) for p in pts) + "\n"
+    run = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=False)
+    assert run.returncode == 0, (run.returncode, run.stderr[-2000:])
+    assert run.stdout.strip() == f"ok {len(pts)}" and "runtime error" not in run.stderr

@@ -122,13 +122,16 @@ class AtomTable:
         """Atom ``φ(x_j)/x_j`` for a single-variable atom φ with φ(0) = 0.
 
         Near ``x_j = 0`` it is evaluated by its Taylor series, so the expression
-        is finite everywhere (the singularity is removable).
+        is finite everywhere (the singularity is removable). Generated code
+        computes both branches of ``if_else``, so the quotient's divisor is
+        guarded too: no division by zero anywhere, even where the series is used.
         """
         phi = self.atoms[base]
         xj = self.x[j]
         coeffs = taylor_coefficients(phi.expr, xj, _TAYLOR_ORDER + 1)
         series = sum(coeffs[k + 1] * xj**k for k in range(_TAYLOR_ORDER))
-        expr = ca.if_else(ca.fabs(xj) < _TAYLOR_RADIUS, series, phi.expr / xj)
+        near = ca.fabs(xj) < _TAYLOR_RADIUS
+        expr = ca.if_else(near, series, phi.expr / ca.if_else(near, 1.0, xj))
         return self.add(
             Atom(
                 key=f"({phi.key})/{self.names[j]}",
