@@ -263,3 +263,28 @@ def test_a_bad_output_file_is_refused_before_the_design(tmp_path, capsys):
     assert "is a directory" in capsys.readouterr().err
     assert main(["model", "agv", "--out", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_a_monte_carlo_at_once_with_one_line(tmp_path):
+    """SIGINT to the process group (a terminal's Ctrl-C) during `spfs simulate`: exit 130
+    within 5 s, one line and no traceback, no metrics.json or figures (it took ~30 s and
+    printed a KeyboardInterrupt traceback)."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "toolbox", "simulate", str(AGV_DESIGN), "--runs", "8", "--out",
+         str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    time.sleep(8.0)  # baseline design done, Monte Carlo jobs running
+    t0 = time.perf_counter()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    stopped = time.perf_counter() - t0
+    assert proc.returncode == 130, err[-2000:]
+    assert stopped < 5.0, stopped
+    assert err.count("spfs: interrupted") == 1 and "Traceback" not in err, err[-2000:]
+    assert not (out / "metrics.json").exists() and not (out / "figures").exists()

@@ -165,10 +165,10 @@ def _cmd_simulate(args) -> int:
     sim = d.simulation or {}
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
     seed = args.seed if args.seed is not None else sim.get("seed", 2024)
-    with _executor(args.workers, args.scheduler) as executor:
+    with _executor(args.workers, args.scheduler) as executor, ProgressBars() as bars:
         result = simulate_and_write(
             d, args.design, scenario_for(d, args.horizon), runs, seed, args.out, log=_log,
-            progress=ProgressBars(), baseline=not args.no_baseline, executor=executor,
+            progress=bars, baseline=not args.no_baseline, executor=executor,
         )  # fmt: skip
     print(_metrics_summary(result.metrics()))
     return 0
@@ -203,9 +203,17 @@ def _executor(workers: int | None, scheduler: str | None):
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        _log(f"[simulate] runs on {workers} local processes")
+    pool = ProcessPoolExecutor(max_workers=workers)
+    _log(f"[simulate] runs on {workers} local processes")
+    try:
         yield pool
+    except BaseException:  # Ctrl-C or an error: stop the workers now, not after their jobs
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
 
 
 def _metrics_summary(m: dict) -> str:
@@ -339,10 +347,9 @@ def _run_workflow(ref: str, config_path, args) -> int:
     seed = args.seed if args.seed is not None else sim.get("seed", 2024)
     scenario = scenario_for(d, args.horizon)
     _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed and baseline ...")
-    with _executor(None, None) as executor:
+    with _executor(None, None) as executor, ProgressBars() as bars:
         result = simulate_and_write(
-            d, design_path, scenario, runs, seed, out, log=_log, progress=ProgressBars(),
-            executor=executor,
+            d, design_path, scenario, runs, seed, out, log=_log, progress=bars, executor=executor,
         )  # fmt: skip
     print(_metrics_summary(result.metrics()))
     _log("[run] 4/4 C code: observer, reference model and controller ...")
@@ -457,3 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"spfs: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("spfs: interrupted; artefacts are written whole or not at all, so nothing is "
+              "partial", file=sys.stderr)  # fmt: skip
+        return 130

@@ -28,6 +28,14 @@ class ProgressBars:
         self.options = {"leave": True, "file": self.stream, **tqdm_options}
         self._bars: dict[str, tqdm] = {}
 
+    def __enter__(self) -> ProgressBars:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        """Close the bars still open (an interrupt): the last message then comes after them."""
+        for bar in self._bars.values():
+            bar.close()
+
     def __call__(self, label: str, done: int, total: int) -> None:
         """Report ``done`` of ``total`` steps of the task ``label``."""
         bar = self._bars.get(label)
