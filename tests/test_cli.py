@@ -288,3 +288,39 @@ def test_ctrl_c_stops_a_monte_carlo_at_once_with_one_line(tmp_path):
     assert stopped < 5.0, stopped
     assert err.count("spfs: interrupted") == 1 and "Traceback" not in err, err[-2000:]
     assert not (out / "metrics.json").exists() and not (out / "figures").exists()
+
+
+def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):
+    """kill -9 in the middle of a staged write: the previous metrics.json and figures stay
+    whole; the next write removes the dead stage."""
+    import os
+    import signal
+    import time
+
+    from toolbox.artefacts import staged_set
+
+    out, marker = tmp_path / "out", tmp_path / "writing"
+    with staged_set(out) as stage:
+        (stage / "figures").mkdir()
+        (stage / "figures" / "a.png").write_bytes(b"old figure")
+        (stage / "metrics.json").write_text("old metrics")
+    script = (
+        "import time\nfrom pathlib import Path\nfrom toolbox.artefacts import staged_set\n"
+        f"with staged_set({str(out)!r}) as s:\n"
+        "    (s / 'figures').mkdir()\n    (s / 'figures' / 'a.png').write_bytes(b'new')\n"
+        f"    Path({str(marker)!r}).touch()\n    time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    for _ in range(200):
+        if marker.exists():
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert (out / "figures" / "a.png").read_bytes() == b"old figure"
+    assert (out / "metrics.json").read_text() == "old metrics"
+    assert list(out.glob(".spfs-stage-*"))  # the dead stage, hidden
+    with staged_set(out) as stage:
+        (stage / "metrics.json").write_text("new metrics")
+    assert not list(out.glob(".spfs-stage-*"))
+    assert (out / "metrics.json").read_text() == "new metrics"

@@ -63,3 +63,41 @@ def test_noise_free_companion_has_no_noise(short_campaign):
     clean = c.proposed_clean
     assert clean.x.shape[0] == 1 and np.all(np.isfinite(clean.x))
     assert not np.allclose(c.proposed.x[0], clean.x[0])  # the noisy runs differ from it
+
+
+def test_metrics_and_figures_are_one_set(short_campaign, tmp_path, monkeypatch, capsys):
+    """save() lists every figure with its hash; a failure while writing a new set leaves the
+    previous one intact, and no staging directory (metrics.json used to be written first,
+    the figures in place)."""
+    import hashlib
+    import json
+
+    from toolbox.app.cli import main
+    from toolbox.simulation import monte_carlo
+    from toolbox.simulation.monte_carlo import MonteCarloResult
+
+    _, c, _ = short_campaign
+    res = MonteCarloResult(c, None, (1.0, 3.0), 1.0)
+    out = tmp_path / "out"
+    written = res.save(out)
+    listed = json.loads((out / "metrics.json").read_text())["figures"]
+    assert sorted(listed) == sorted(p.name for p in written["figures"])
+    for p in written["figures"]:
+        assert hashlib.sha256(p.read_bytes()).hexdigest() == listed[p.name]
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def broken(campaign, folder):
+        folder.mkdir(parents=True)
+        (folder / "half.png").write_bytes(b"x")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(monte_carlo, "write_figures", broken)
+    with pytest.raises(OSError, match="disk full"):
+        MonteCarloResult(c, None, (1.0, 3.0), 1.0).save(out)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert not list(out.glob(".spfs-stage-*"))
+    # a figure replaced behind metrics.json's back is refused by the report
+    (out / "design.json").write_text(AGV_DESIGN.read_text())
+    written["figures"][0].write_bytes(b"not the figure")
+    assert main(["report", str(out / "design.json")]) == 2
+    assert "not the figure metrics.json was written with" in capsys.readouterr().err

@@ -8,9 +8,11 @@ crash never leaves half a file. No pickle anywhere.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,7 +20,7 @@ from typing import Any
 
 from toolbox.errors import SchemaError
 
-__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact"]
+__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact", "staged_set"]
 
 
 def jsonable(obj: Any) -> Any:
@@ -109,3 +111,29 @@ def load_artefact(
     if missing:
         raise SchemaError(f"{path}: missing required key(s) {missing}")
     return data
+
+
+@contextlib.contextmanager
+def staged_set(out: str | os.PathLike):
+    """Write a set of artefacts into a staging directory, then move them into ``out`` together.
+
+    Yields the staging directory (inside ``out``, hidden). When the block
+    completes, each of its entries replaces the one of the same name in ``out``
+    (directories whole); when it raises, ``out`` keeps its previous set and the
+    stage is removed. Stages left by a killed process are removed next time.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".spfs-stage-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    stage = Path(tempfile.mkdtemp(prefix=".spfs-stage-", dir=out))
+    try:
+        yield stage
+        for entry in sorted(stage.iterdir()):  # directories (figures/) before the index file
+            target = out / entry.name
+            if entry.is_dir() and target.is_dir():
+                old = stage / f".old-{entry.name}"
+                os.replace(target, old)
+            os.replace(entry, target)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

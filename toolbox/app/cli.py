@@ -284,7 +284,7 @@ def _cmd_report(args) -> int:
             raise SchemaError(f"{metrics_path}: not valid JSON ({exc})") from exc
         if metrics.get("schema") != "spfs.metrics":
             raise SchemaError(f"{metrics_path}: expected schema 'spfs.metrics'")
-        figures = sorted((metrics_path.parent / "figures").glob("*.png"))
+        figures = _figures_of(metrics, metrics_path.parent / "figures")
     elif args.metrics:
         raise ToolboxError(f"metrics file {metrics_path} does not exist")
     text = design_report(design, metrics, figures, base=out.parent)
@@ -292,6 +292,23 @@ def _cmd_report(args) -> int:
     print(text)
     print(f"wrote {out}")
     return 0
+
+
+def _figures_of(metrics: dict, folder: Path) -> list[Path]:
+    """The figures a metrics.json lists, each checked against its recorded SHA-256."""
+    import hashlib
+
+    from toolbox.errors import SchemaError
+
+    listed = metrics.get("figures")
+    if listed is None:  # written before figures were listed
+        return sorted(folder.glob("*.png"))
+    for name, digest in listed.items():
+        path = folder / name
+        if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            raise SchemaError(f"{path} is missing or is not the figure metrics.json was written "
+                              "with; rerun `spfs simulate`")  # fmt: skip
+    return [folder / name for name in listed]
 
 
 def _cmd_run(args) -> int:

@@ -10,6 +10,7 @@ the PNG figures.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import time
 from collections.abc import Callable
@@ -19,11 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
+from toolbox.artefacts import load_artefact, staged_set
 from toolbox.errors import ToolboxError
 from toolbox.simulation.baseline import BaselineDesign, design_baseline
 from toolbox.simulation.campaign import CampaignResult, run_campaign
 from toolbox.simulation.figures import write_figures
-from toolbox.simulation.metrics import campaign_metrics, write_metrics_json
+from toolbox.simulation.metrics import (
+    METRICS_SCHEMA,
+    METRICS_SCHEMA_VERSION,
+    campaign_metrics,
+    write_metrics_json,
+)
 from toolbox.simulation.scenario import Scenario
 from toolbox.synthesis.record import Design
 
@@ -84,11 +91,23 @@ class MonteCarloResult:
         return write_figures(self.campaign, out)
 
     def save(self, out: str | Path) -> dict[str, object]:
-        """Write ``metrics.json`` and ``figures/*.png`` into ``out``; returns their paths."""
+        """Write ``metrics.json`` and ``figures/*.png`` into ``out`` as one set; returns their paths.
+
+        The set is written to a staging directory, checked (metrics.json read back
+        against its schema, every figure non-empty and listed with its SHA-256 in
+        metrics.json) and only then moved into place: an error or an interrupt
+        leaves the previous set as it was.
+        """
         out = Path(out)
-        figures = self.plot(out / "figures")
-        return {"metrics": write_metrics_json(self.metrics(), out / "metrics.json"),
-                "figures": figures}  # fmt: skip
+        with staged_set(out) as stage:
+            figures = self.plot(stage / "figures")
+            digests = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in figures}
+            if not figures or any(p.stat().st_size == 0 for p in figures):
+                raise ToolboxError(f"the figures of {out} came out empty; nothing was replaced")
+            write_metrics_json({**self.metrics(), "figures": digests}, stage / "metrics.json")
+            load_artefact(stage / "metrics.json", METRICS_SCHEMA, METRICS_SCHEMA_VERSION)
+        return {"metrics": out / "metrics.json",
+                "figures": [out / "figures" / name for name in digests]}  # fmt: skip
 
 
 def simulate(
