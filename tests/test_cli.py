@@ -324,3 +324,40 @@ def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):
         (stage / "metrics.json").write_text("new metrics")
     assert not list(out.glob(".spfs-stage-*"))
     assert (out / "metrics.json").read_text() == "new metrics"
+
+
+def test_a_full_disk_leaves_the_previous_design_and_no_temporary(tmp_path, monkeypatch, capsys):
+    """ENOSPC while design.json is written: the old file stays whole, no .tmp is left, and the
+    command says why in one line."""
+    import errno
+    import os
+
+    from toolbox import artefacts
+
+    out = tmp_path / "design.json"
+    out.write_text("previous")
+    real_fsync = os.fsync
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(artefacts.os, "fsync", full)
+    with pytest.raises(OSError):
+        artefacts.atomic_write_json(out, {"a": 1})
+    assert out.read_text() == "previous" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "design.json"]  # fmt: skip
+    monkeypatch.setattr(artefacts.os, "fsync", real_fsync)
+    monkeypatch.setattr("toolbox.app.cli._cmd_model", lambda args: full(0))
+    assert main(["model", "agv"]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "Traceback" not in err
+
+
+def test_a_truncated_or_corrupted_design_json_is_a_clean_error(tmp_path, capsys):
+    text = AGV_DESIGN.read_text()
+    for name, body in (("truncated", text[: len(text) // 2]), ("corrupted", text.replace('"K1"', '"K9"'))):
+        p = tmp_path / f"{name}.json"
+        p.write_text(body)
+        assert main(["simulate", str(p), "--out", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert ("not valid JSON" in err or "gains are malformed" in err) and "Traceback" not in err

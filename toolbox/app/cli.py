@@ -481,6 +481,11 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"spfs: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a vanished directory: the system's reason, no traceback
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"spfs: error: {exc.strerror or exc}{where}; the previous artefacts are as they were",
+              file=sys.stderr)  # fmt: skip
+        return 2
     except KeyboardInterrupt:
         print("spfs: interrupted; artefacts are written whole or not at all, so nothing is "
               "partial", file=sys.stderr)  # fmt: skip
