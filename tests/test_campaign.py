@@ -183,3 +183,21 @@ def test_agv_design_needs_its_startup_gains(agv_short):
     without = run_campaign(running_only, sc, runs=2, seed=3, record_every=20)
     assert {e.path for e in without.proposed.events} == {0, 1}
     assert all(e.kind == "left region" and e.time < 0.1 for e in without.proposed.events)
+
+
+def test_agv_figures_show_errors_and_keep_the_proposed_loop_visible(agv_short):
+    """Fig. 2-4 plot tracking errors (not two absolute traces on top of each other), with the
+    proposed line above the baseline; Fig. 6 gives each loop its own panels."""
+    from toolbox.simulation.figures import write_figures
+
+    doc, _fm, sc, base = agv_short
+    c = run_campaign(doc, sc, runs=1, seed=0, baseline=base, record_every=20)
+    figs = {f.get_label(): f for f in write_figures(c)}
+    fig2 = figs["fig2_X_Vx.png"]
+    ax = fig2.axes[0]
+    assert ax.get_ylabel().startswith("X − X_r")
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert lines["proposed"].get_zorder() > lines["baseline"].get_zorder()
+    np.testing.assert_allclose(lines["proposed"].get_ydata(), c.proposed.x[0, :, 0] - c.proposed.xr[0, :, 0])
+    assert len(figs["fig6_control.png"].axes) == 4
+    assert "est." in figs["fig8_estimation_Y_Vy.png"].axes[1].get_ylabel()

@@ -70,21 +70,24 @@ def _path_figure(c: CampaignResult, out: Path | None):
 
 
 def _state_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[int, int]):
+    """Tracking errors x − x_r of two states: proposed on top, the baseline behind it."""
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     p, b = c.proposed, c.baseline
     for ax, j in zip(axes, rows, strict=True):
         name, unit, _ = _STATES[j]
-        ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
-        ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
         if b is not None:
-            ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.9, label="baseline")
-        ax.set_ylabel(f"{name} ({unit})")
+            ax.plot(c.t, b.x[0, :, j] - b.xr[0, :, j], color=_COLORS["baseline"], lw=0.7,
+                    alpha=0.6, label="baseline", zorder=1)  # fmt: skip
+        ax.plot(c.t, p.x[0, :, j] - p.xr[0, :, j], color=_COLORS["proposed"], lw=1.0,
+                label="proposed", zorder=3)  # fmt: skip
+        ax.axhline(0.0, color=_COLORS["reference"], lw=0.6, zorder=2)
+        ax.set_ylabel(f"{name} − {name}_r ({unit})")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best")
     axes[-1].set_xlabel("t (s)")
     names = " and ".join(_STATES[j][0] for j in rows)
-    axes[0].set_title(f"Fig. {number}: {names} (run 0)")
+    axes[0].set_title(f"Fig. {number}: tracking errors of {names} (run 0)")
     return _save(fig, out, f"fig{number}_{_STATES[rows[0]][2]}_{_STATES[rows[1]][2]}.png")
 
 
@@ -111,19 +114,22 @@ def _fault_figure(c: CampaignResult, out: Path | None, k1: int):
 
 
 def _control_figure(c: CampaignResult, out: Path | None):
+    """Each input in its own row, each loop in its own column: the baseline's chatter cannot
+    hide the proposed input."""
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    loops = [("proposed", c.proposed)] + ([("baseline", c.baseline)] if c.baseline else [])
+    fig, axes = plt.subplots(2, len(loops), figsize=(5 * len(loops) + 1, 5.5), sharex=True,
+                             squeeze=False)  # fmt: skip
     labels = (("δ_f", "rad"), ("δ_b", "-"))
-    for j, ax in enumerate(axes):
-        ax.plot(c.t, c.proposed.u[0, :, j], color=_COLORS["proposed"], lw=0.8, label="proposed")
-        if c.baseline is not None:
-            ax.plot(c.t, c.baseline.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.8,
-                    label="baseline")  # fmt: skip
-        ax.set_ylabel(f"{labels[j][0]} ({labels[j][1]})")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best")
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title("Fig. 6: control inputs, steering δ_f and brake/acceleration δ_b (run 0)")
+    for col, (name, run) in enumerate(loops):
+        for j in range(2):
+            ax = axes[j, col]
+            ax.plot(c.t, run.u[0, :, j], color=_COLORS[name], lw=0.8)
+            ax.set_ylabel(f"{labels[j][0]} ({labels[j][1]})")
+            ax.grid(alpha=0.3)
+        axes[0, col].set_title(f"{name} (RMS {np.sqrt(np.mean(run.u[0] ** 2)):.3g})")
+        axes[-1, col].set_xlabel("t (s)")
+    fig.suptitle("Fig. 6: control inputs, steering δ_f and brake/acceleration δ_b (run 0)")
     return _save(fig, out, "fig6_control.png")
 
 
@@ -135,7 +141,7 @@ def _error_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[
         name, unit, _ = _STATES[j]
         ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
         ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel(f"{name} − {name}̂ ({unit})")
+        ax.set_ylabel(f"{name} − est. {name} ({unit})")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t (s)")
     names = " and ".join(_STATES[j][0] for j in rows)
@@ -189,9 +195,11 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         for j, ax in enumerate(axes[:, 0]):
             if draw == "states":
                 ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
-                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=0.9, label="proposed")
                 if b is not None:
-                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.9, label="baseline")
+                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.8, alpha=0.6,
+                            label="baseline", zorder=1)  # fmt: skip
+                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=1.0, label="proposed",
+                        zorder=3)  # fmt: skip
                 ax.set_ylabel(names[j])
             else:
                 ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
@@ -206,11 +214,11 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
     paths.append(_fault_figure(c, out, k1))
     fig, ax = plt.subplots(figsize=(9, 3.5))
     for j in range(p.u.shape[-1]):
-        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.8, label=f"proposed u{j + 1}")
         if b is not None:
-            ax.plot(
-                c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, label=f"baseline u{j + 1}"
-            )
+            ax.plot(c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
+                    label=f"baseline u{j + 1}", zorder=1)  # fmt: skip
+        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.9, label=f"proposed u{j + 1}",
+                zorder=3)  # fmt: skip
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u")
     ax.set_title("control input (run 0)")
