@@ -9,7 +9,6 @@ and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
 from __future__ import annotations
 
 import math
-import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from codegen.check import check_kernels
 from codegen.emit import emit_c
 from codegen.harness import CController, build_shared
 from codegen.kernels import Kernels, build_kernels, flop_count
+from toolbox.artefacts import staged_set
 from toolbox.errors import ToolboxError
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 from toolbox.synthesis.record import Design
@@ -86,9 +86,10 @@ def generate(
 ) -> Deployment:
     """Emit the C deployment of a design into ``out``, compiled and checked against Python first.
 
-    The files are generated into a staging directory beside ``out``, compiled
+    The files are generated into a staging directory in ``out``, compiled
     warning-free and compared with the Python reference kernel by kernel; only
-    then are they moved into ``out``. A failed check leaves ``out`` as it was.
+    then are the four moved into place together. A failed check leaves ``out``
+    as it was.
 
     Parameters
     ----------
@@ -123,23 +124,17 @@ def generate(
     if check:
         find_gcc()  # before any work: say so now, not after the kernels are built
     kernels = build_kernels(design, dt, prefix=f"{name}_k_")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{out.name}-") as stage:
-        staged = emit_c(kernels, Path(stage) / "src", name, design.model_hash)
-        errors = None
+    errors = None
+    with staged_set(out) as stage, tempfile.TemporaryDirectory() as build:
+        staged = emit_c(kernels, stage, name, design.model_hash)
         if check:
             log(f"[codegen] compiling with {' '.join(C_FLAGS)}, checking {samples} points ...")
-            c = CController(build_shared(Path(stage) / "src", name, Path(stage) / "build"), name,
-                            kernels.sizes)  # fmt: skip
+            c = CController(build_shared(stage, name, build), name, kernels.sizes)
             errors = check_kernels(c, kernels, design, samples, 0)
             if max(errors.values()) > TOLERANCE:
                 raise ToolboxError(
                     f"the generated C differs from the Python reference by more than {TOLERANCE:g} "
                     f"({errors}); {out} is left as it was"
                 )
-        out.mkdir(parents=True, exist_ok=True)
-        paths = []
-        for src in staged:
-            os.replace(src, out / src.name)
-            paths.append(out / src.name)
+    paths = [out / p.name for p in staged]
     return Deployment(paths, errors, samples if check else 0)

@@ -361,3 +361,43 @@ def test_a_truncated_or_corrupted_design_json_is_a_clean_error(tmp_path, capsys)
         assert main(["simulate", str(p), "--out", str(tmp_path / name)]) == 2
         err = capsys.readouterr().err
         assert ("not valid JSON" in err or "gains are malformed" in err) and "Traceback" not in err
+
+
+def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypatch):
+    """EROFS at the final rename, and kill -9 in the middle of a write: design.json stays the
+    previous one, whole (a read-only place is simulated: root writes through chmod)."""
+    import errno
+    import os
+    import signal
+    import time
+
+    from toolbox import artefacts
+
+    target = tmp_path / "design.json"
+    target.write_text('{"previous": true}')
+
+    def read_only(src, dst):
+        raise OSError(errno.EROFS, "Read-only file system", str(dst))
+
+    monkeypatch.setattr(artefacts.os, "replace", read_only)
+    with pytest.raises(OSError, match="Read-only"):
+        artefacts.atomic_write_json(target, {"new": True})
+    monkeypatch.undo()
+    assert json.loads(target.read_text()) == {"previous": True}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["design.json"]
+    marker = tmp_path / "writing"
+    script = (
+        "import os, time\nfrom pathlib import Path\nfrom toolbox import artefacts\n"
+        "def slow(fd):\n"
+        f"    Path({str(marker)!r}).touch()\n    time.sleep(60)\n"
+        "artefacts.os.fsync = slow\n"
+        f"artefacts.atomic_write_json({str(target)!r}, {{'new': True}})\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    for _ in range(200):
+        if marker.exists():
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert json.loads(target.read_text()) == {"previous": True}

@@ -180,8 +180,13 @@ class _Job:
 
 def _run_job(job: _Job, seeds: list, offset: int):
     """Worker: rebuild model, scenario and baseline, then simulate these runs."""
-    from toolbox.model.loading import load_module, load_system
+    from toolbox.model.loading import load_module, load_system, model_file_sha256
 
+    recorded = job.doc["model"].get("source_sha256")
+    if recorded is not None and model_file_sha256(job.system_source) != recorded:
+        raise ToolboxError(  # never run a model file the design was not made from
+            f"the model file of {job.system_source} changed while the campaign ran; rerun it"
+        )
     design = Design.from_dict(job.doc, load_system(job.system_source))
     target, func = job.scenario_factory.rsplit(":", 1)
     module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
