@@ -265,21 +265,26 @@ def test_a_bad_output_file_is_refused_before_the_design(tmp_path, capsys):
     assert "is a directory" in capsys.readouterr().err
 
 
-def test_ctrl_c_stops_a_monte_carlo_at_once_with_one_line(tmp_path):
-    """SIGINT to the process group (a terminal's Ctrl-C) during `spfs simulate`: exit 130
-    within 5 s, one line and no traceback, no metrics.json or figures (it took ~30 s and
-    printed a KeyboardInterrupt traceback)."""
+@pytest.mark.parametrize(
+    ("args", "wait"),
+    [(["simulate", str(AGV_DESIGN), "--runs", "8"], 8.0),  # Monte Carlo jobs running
+     (["design", "agv", "--min-rho"], 15.0)],  # inside Step II's Clarabel solve
+)  # fmt: skip
+def test_ctrl_c_stops_at_once_with_one_line(args, wait, tmp_path):
+    """SIGINT to the process group (a terminal's Ctrl-C) during a Monte Carlo or a solve:
+    exit 130 within 5 s, one line and no traceback, no partial artefact (a Monte Carlo took
+    ~30 s and printed a traceback; a design waited 90 s for the solver)."""
     import os
     import signal
     import time
 
     out = tmp_path / "out"
+    target = out / "design.json" if args[0] == "design" else out
     proc = subprocess.Popen(
-        [sys.executable, "-m", "toolbox", "simulate", str(AGV_DESIGN), "--runs", "8", "--out",
-         str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True,
+        [sys.executable, "-m", "toolbox", *args, "--out", str(target)], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
-    time.sleep(8.0)  # baseline design done, Monte Carlo jobs running
+    time.sleep(wait)
     t0 = time.perf_counter()
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -288,6 +293,7 @@ def test_ctrl_c_stops_a_monte_carlo_at_once_with_one_line(tmp_path):
     assert stopped < 5.0, stopped
     assert err.count("spfs: interrupted") == 1 and "Traceback" not in err, err[-2000:]
     assert not (out / "metrics.json").exists() and not (out / "figures").exists()
+    assert not (out / "design.json").exists()
 
 
 def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):

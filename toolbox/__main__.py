@@ -4,4 +4,5 @@ import sys
 
 from toolbox.app.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # not when a spawned solver process imports this module
+    sys.exit(main())

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SOSError
+from .interrupt import interruptible
 from .result import SOSResult, gram_blocks_from_t
 from .svec import svec_pairs
 
@@ -138,41 +139,47 @@ def full_form(data: Assembled) -> ConicForm:
     )
 
 
-def _clarabel_cones(data: Assembled, n_zero: int):
-    import clarabel
-
-    cones = [clarabel.ZeroConeT(int(n_zero))] if n_zero else []
-    for _off, m in data.blocks:
-        cones.append(clarabel.NonnegativeConeT(1) if m == 1 else clarabel.PSDTriangleConeT(int(m)))
-    return cones
+#: Problems with at least this many rows are solved in a child process Ctrl-C can stop.
+SEPARATE_PROCESS_ROWS = 20_000
 
 
 def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
     import clarabel
 
-    opts = clarabel.DefaultSettings()
-    opts.verbose = bool(verbose)
-    for key, val in settings.items():
-        if not hasattr(opts, key):
-            raise SOSError(f"unknown Clarabel setting '{key}'")
-        setattr(opts, key, val)
+    opts = {"verbose": bool(verbose), **settings}
+    unknown = [k for k in opts if not hasattr(clarabel.DefaultSettings(), k)]
+    if unknown:
+        raise SOSError(f"unknown Clarabel setting '{unknown[0]}'")
     form = full_form(data)
-    cones = _clarabel_cones(data, form.n_zero)
+    cones = [("zero", int(form.n_zero))] if form.n_zero else []
+    cones += [("nonneg", 1) if m == 1 else ("psd", int(m)) for _off, m in data.blocks]
     n_y = form.R.shape[1]
     t0 = time.perf_counter()
-    sol = clarabel.DefaultSolver(
-        sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts
-    ).solve()
+    raw, sol_x, sol_z, iterations = interruptible(
+        _clarabel_run, sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts,
+        separate=form.A.shape[0] >= SEPARATE_PROCESS_ROWS,
+    )  # fmt: skip
     seconds = time.perf_counter() - t0
-    raw = str(sol.status).split(".")[-1]
     status = _CLARABEL_STATUS.get(raw, "failed")
-    x = form.R @ np.asarray(sol.x, dtype=float) + form.r0
+    x = form.R @ sol_x + form.r0
     cert = None
     if status == "infeasible":
-        cert = _check_farkas(
-            form.A, form.b, np.asarray(sol.z, dtype=float), form.n_zero, data.blocks
-        )
-    return _result(prog, data, "clarabel", status, raw, x, seconds, int(sol.iterations), cert)
+        cert = _check_farkas(form.A, form.b, sol_z, form.n_zero, data.blocks)
+    return _result(prog, data, "clarabel", status, raw, x, seconds, iterations, cert)
+
+
+def _clarabel_run(P, q, A, b, cones: list, opts: dict) -> tuple[str, np.ndarray, np.ndarray, int]:
+    """One Clarabel solve from plain data → (status name, x, z, iterations), plain data back."""
+    import clarabel
+
+    kinds = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT,
+             "psd": clarabel.PSDTriangleConeT}  # fmt: skip
+    settings = clarabel.DefaultSettings()
+    for key, val in opts.items():
+        setattr(settings, key, val)
+    sol = clarabel.DefaultSolver(P, q, A, b, [kinds[k](n) for k, n in cones], settings).solve()
+    return (str(sol.status).split(".")[-1], np.asarray(sol.x, dtype=float),
+            np.asarray(sol.z, dtype=float), int(sol.iterations))  # fmt: skip
 
 
 def _scs_order(data: Assembled, n_zero: int) -> tuple[np.ndarray, dict]:
