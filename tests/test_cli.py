@@ -407,3 +407,14 @@ def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypat
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert json.loads(target.read_text()) == {"previous": True}
+    assert list(tmp_path.glob(".design.json.*.tmp"))  # the dead writer's temporary
+    artefacts.atomic_write_json(target, {"new": True}, check=lambda p: json.loads(p.read_text()))
+    assert json.loads(target.read_text()) == {"new": True}
+    assert not list(tmp_path.glob(".design.json.*.tmp"))  # removed by the next write
+
+    def refuse(p):
+        raise ValueError("bad document")
+
+    with pytest.raises(ValueError, match="bad document"):
+        artefacts.atomic_write_json(target, {"newer": True}, check=refuse)
+    assert json.loads(target.read_text()) == {"new": True}

@@ -14,7 +14,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -49,16 +49,29 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_json(path: str | os.PathLike, data: Mapping[str, Any]) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
+def atomic_write_json(
+    path: str | os.PathLike, data: Mapping[str, Any], check: Callable[[Path], Any] | None = None
+) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically; returns the path.
+
+    ``check`` is called on the written temporary file before it replaces ``path``
+    (e.g. reading it back against its schema); if it raises, ``path`` is left as it was.
+    """
     text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
-    return atomic_write_text(path, text)
+    return atomic_write_text(path, text, check)
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (plus a final newline) to ``path`` atomically; returns the path."""
+def atomic_write_text(
+    path: str | os.PathLike, text: str, check: Callable[[Path], Any] | None = None
+) -> Path:
+    """Write ``text`` (plus a final newline) to ``path`` atomically; returns the path.
+
+    Temporaries left beside ``path`` by a killed writer are removed first.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".{path.name}.*.tmp"):
+        stale.unlink(missing_ok=True)
     text = text.rstrip("\n")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -67,6 +80,8 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
             fh.write(text + "\n")
             fh.flush()
             os.fsync(fh.fileno())
+        if check is not None:
+            check(Path(tmp))
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -208,8 +208,8 @@ class Design:
         return doc
 
     def save(self, path: str | Path) -> Path:
-        """Write ``design.json`` atomically; returns its path."""
-        return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent))
+        """Write ``design.json`` atomically, read back against its schema first; returns its path."""
+        return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent), check=_readable)
 
     @classmethod
     def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
@@ -274,6 +274,11 @@ class Design:
             None if window is None else (float(window[0]), float(window[1])),
             doc["model"].get("source"), doc.get("simulation"), doc["model"].get("source_sha256"),
         )  # fmt: skip
+
+
+def _readable(path: Path) -> None:
+    """The written document loads as a design.json (schema, keys, gain shapes)."""
+    _gains(Design.read(path), str(path))
 
 
 def _relative(source: str | None, base: str | Path | None) -> str | None:
