@@ -296,12 +296,24 @@ def test_ctrl_c_stops_at_once_with_one_line(args, wait, tmp_path):
     assert not (out / "design.json").exists()
 
 
-def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):
-    """kill -9 in the middle of a staged write: the previous metrics.json and figures stay
-    whole; the next write removes the dead stage."""
+def _kill_9_when(script: str, marker: Path) -> None:
+    """Run ``script`` in a child and SIGKILL it once it has created ``marker`` (mid-write)."""
     import os
     import signal
     import time
+
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    for _ in range(200):
+        if marker.exists():
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):
+    """kill -9 in the middle of a staged write: the previous metrics.json and figures stay
+    whole; the next write removes the dead stage."""
 
     from toolbox.artefacts import staged_set
 
@@ -316,13 +328,7 @@ def test_kill_9_while_writing_a_set_leaves_the_previous_set(tmp_path):
         "    (s / 'figures').mkdir()\n    (s / 'figures' / 'a.png').write_bytes(b'new')\n"
         f"    Path({str(marker)!r}).touch()\n    time.sleep(60)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script])
-    for _ in range(200):
-        if marker.exists():
-            break
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_9_when(script, marker)
     assert (out / "figures" / "a.png").read_bytes() == b"old figure"
     assert (out / "metrics.json").read_text() == "old metrics"
     assert list(out.glob(".spfs-stage-*"))  # the dead stage, hidden
@@ -373,9 +379,6 @@ def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypat
     """EROFS at the final rename, and kill -9 in the middle of a write: design.json stays the
     previous one, whole (a read-only place is simulated: root writes through chmod)."""
     import errno
-    import os
-    import signal
-    import time
 
     from toolbox import artefacts
 
@@ -399,13 +402,7 @@ def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypat
         "artefacts.os.fsync = slow\n"
         f"artefacts.atomic_write_json({str(target)!r}, {{'new': True}})\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script])
-    for _ in range(200):
-        if marker.exists():
-            break
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_9_when(script, marker)
     assert json.loads(target.read_text()) == {"previous": True}
     assert list(tmp_path.glob(".design.json.*.tmp"))  # the dead writer's temporary
     artefacts.atomic_write_json(target, {"new": True}, check=lambda p: json.loads(p.read_text()))
