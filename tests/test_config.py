@@ -170,3 +170,13 @@ def test_design_json_records_its_model_file_relative_with_its_hash(tmp_path, cap
     assert main(["codegen", str(design), "--out", str(tmp_path / "c2"), "--no-check", "--dt", "0.002"]) == 2
     assert "content hash differs" in capsys.readouterr().err
     assert not marker.exists(), "the changed model file was run"
+
+
+@pytest.mark.parametrize(
+    "text", ["[design]\nobserver_disk = true\n", "[faults]\nalpha = ['a', 'b']\nbeta = [1, 2]\n",
+             "[design.scheduling_bounds]\nVy = 2.0\n"],
+)  # fmt: skip
+def test_values_of_the_wrong_form_are_config_errors(text, tmp_path):
+    """Found by the property test: these raised TypeError/ValueError, not ConfigError."""
+    with pytest.raises(ConfigError):
+        load_config(_toml(tmp_path, text))

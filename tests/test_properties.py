@@ -51,7 +51,7 @@ def design_files(draw) -> str:
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=design_files())
 def test_any_design_file_loads_or_is_a_config_error(text, tmp_path):
     """Whatever a design file holds, the parser returns a configuration or raises ConfigError
@@ -66,7 +66,7 @@ def test_any_design_file_loads_or_is_a_config_error(text, tmp_path):
         assert cfg.parameters is not None
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=50, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=st.text(max_size=200))
 def test_a_design_file_that_is_not_toml_is_a_config_error(text, tmp_path):
     path = tmp_path / "design.toml"
@@ -118,7 +118,7 @@ def test_c_equals_python_at_any_point_of_the_region(c_and_python):
     ctl = d.controller()
     N = ctl.n_aug
 
-    @settings(max_examples=300, deadline=None)
+    @settings(max_examples=300, deadline=None, derandomize=True)
     @given(x=region_points(d), e=st.lists(st.floats(-1, 1), min_size=N, max_size=N),
            t=st.floats(0.0, 10.0))  # fmt: skip
     def check(x, e, t):

@@ -144,6 +144,13 @@ def _rho(path: Path, value) -> float | str:
 
 
 def _parameters(path: Path, data: dict) -> DesignParameters:
+    try:
+        return _parameters_of(path, data)
+    except (TypeError, ValueError) as exc:  # a value of a type the schema's check let through
+        raise _fail(path, "[faults]/[design]", f"a value has the wrong form ({exc})") from exc
+
+
+def _parameters_of(path: Path, data: dict) -> DesignParameters:
     base = DesignParameters()
     f, d = data.get("faults", {}), data.get("design", {})
     opts: dict[str, Any] = {}
@@ -178,6 +185,15 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
     if obs:
         opts["kalman_noise"] = obs
     renames = {"gains": "gain_scheduling"}
+    try:
+        _design_options(path, d, opts, renames)
+        return replace(base, **opts)
+    except (SynthesisError, TypeError, ValueError) as exc:
+        raise _fail(path, "[design]/[faults]/[weights]/[observer]", str(exc)) from exc
+
+
+def _design_options(path: Path, d: dict, opts: dict, renames: dict) -> None:
+    """The [design] table into DesignParameters keywords (``opts``, updated)."""
     for key, value in d.items():
         if key == "basis_degree":
             if value != 0:
@@ -189,6 +205,9 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
         if key == "rho":
             opts["rho"] = _rho(path, value)
         elif key == "observer_disk":
+            if value is True:
+                raise _fail(path, "[design] observer_disk",
+                            "must be [q, r] (poles in the disk |s + q| < r) or false, got true")  # fmt: skip
             opts[key] = None if value is False else tuple(value)
         elif key == "observer_polish":
             opts[key] = None if value is False else value
@@ -198,10 +217,6 @@ def _parameters(path: Path, data: dict) -> DesignParameters:
             opts[key] = {k: tuple(v) for k, v in value.items()}
         else:
             opts[renames.get(key, key)] = value
-    try:
-        return replace(base, **opts)
-    except (SynthesisError, TypeError, ValueError) as exc:
-        raise _fail(path, "[design]/[faults]/[weights]/[observer]", str(exc)) from exc
 
 
 def load_config(path: str | Path) -> DesignConfig:
@@ -219,6 +234,8 @@ def load_config(path: str | Path) -> DesignConfig:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path.name}: not valid TOML ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
     version = data.get("schema_version", CONFIG_SCHEMA_VERSION)
     if version != CONFIG_SCHEMA_VERSION:
         raise _fail(path, "schema_version", f"{version!r} is not supported (this toolbox reads 1)")
