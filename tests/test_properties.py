@@ -38,6 +38,11 @@ def _toml_value(v) -> str:
     return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
 
 
+#: Same examples on every run (CI must not depend on luck); tmp_path is reused, rewritten each time.
+FILE_SETTINGS = {"deadline": None, "derandomize": True,
+                 "suppress_health_check": [HealthCheck.function_scoped_fixture]}  # fmt: skip
+
+
 @st.composite
 def design_files(draw) -> str:
     """A design.toml: known sections and keys (sometimes an unknown one), values of any type."""
@@ -51,7 +56,7 @@ def design_files(draw) -> str:
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=300, **FILE_SETTINGS)
 @given(text=design_files())
 def test_any_design_file_loads_or_is_a_config_error(text, tmp_path):
     """Whatever a design file holds, the parser returns a configuration or raises ConfigError
@@ -66,7 +71,7 @@ def test_any_design_file_loads_or_is_a_config_error(text, tmp_path):
         assert cfg.parameters is not None
 
 
-@settings(max_examples=50, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=50, **FILE_SETTINGS)
 @given(text=st.text(max_size=200))
 def test_a_design_file_that_is_not_toml_is_a_config_error(text, tmp_path):
     path = tmp_path / "design.toml"
