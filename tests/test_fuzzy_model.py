@@ -170,3 +170,10 @@ def test_term_not_vanishing_at_origin():
 def test_bad_options(agv_system, kw, match):
     with pytest.raises(FuzzyModelError, match=match):
         polynomial_fuzzy_model(agv_system, **kw)
+
+
+def test_repr_is_one_line_with_mode_rules_and_premises(agv_system):
+    """A new user's first look at the model (it used to dump every internal array)."""
+    text = repr(polynomial_fuzzy_model(agv_system, reduction="simplex"))
+    assert text.startswith("FuzzyModel('agv', sector, simplex: 18 rules, premises ")
+    assert "\n" not in text and len(text) < 200

@@ -99,6 +99,12 @@ class FuzzyModel:
         """Number of rules l."""
         return len(self.rules)
 
+    def __repr__(self) -> str:
+        premises = "; ".join(", ".join(g.labels) for g in self.groups) or "none"
+        reduction = f", {self.reduction}" if self.mode == "sector" else ""
+        return (f"FuzzyModel({self.system.name!r}, {self.mode}{reduction}: {self.n_rules} rules, "
+                f"premises {premises})")  # fmt: skip
+
     # -- memberships --------------------------------------------------------------
     def clamped_state(self, x: ca.SX) -> ca.SX:
         """The state with each bounded premise state clamped to the region."""

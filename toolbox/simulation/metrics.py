@@ -141,7 +141,9 @@ def campaign_metrics(
     c : CampaignResult
         The campaign, with the design it ran (for ρ and the weights of (15)).
     window : (float, float)
-        Time window of the RMS figures.
+        Time window of the RMS and mean figures (maxima are over the whole run, and
+        ``max_lateral_offset_window_m`` over the window). :func:`toolbox.simulate`
+        passes ``(min(10, T/2), T)`` for a horizon T.
     """
     params = c.design.parameters
     t = c.t
