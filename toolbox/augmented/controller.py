@@ -50,7 +50,3 @@ class ObserverController:
     def n_aug(self) -> int:
         """N, the size of the augmented state x̄ = [x, F_a, F_s] of (8)."""
         return int(self.schedule.L.shape[1])
-
-    def control(self, xhat: np.ndarray, xr: np.ndarray) -> np.ndarray:
-        """Controller (14) for rows of x̂ (S, N) and x̄_r (S, N) → (S, m)."""
-        return self.schedule.control(xhat, xr)

@@ -116,19 +116,17 @@ class Design:
     # -- what the loop runs ------------------------------------------------------
     def schedule(self, K1: np.ndarray | None = None) -> GainSchedule:
         """The gain schedule of (10), (14); ``K1`` replaces the controller gains (baseline)."""
-        L = self.step2.L
-        if K1 is not None:  # state feedback only: no K₂, no observer
-            n, p = self.system.n_states, self.system.n_outputs
+        scheduling = (tuple(self.scheduling["variables"]),
+                      np.asarray(self.scheduling["corners"], dtype=float))  # fmt: skip
+        if K1 is None:
             return GainSchedule(
-                self.parameters.gain_scheduling, K1, np.zeros_like(K1), np.zeros((K1.shape[0], n, p)),
-                self.fuzzy, tuple(self.scheduling["variables"]),
-                np.asarray(self.scheduling["corners"], dtype=float),
+                self.parameters.gain_scheduling, self.step1.K1, self.step2.K2, self.step2.L,
+                self.fuzzy, *scheduling, self.L_start, self.startup,
             )  # fmt: skip
-        return GainSchedule(
-            self.parameters.gain_scheduling, self.step1.K1, self.step2.K2, L, self.fuzzy,
-            tuple(self.scheduling["variables"]), np.asarray(self.scheduling["corners"], dtype=float),
-            self.L_start, self.startup,
-        )  # fmt: skip
+        # state feedback only: no K₂, no observer
+        zero_L = np.zeros((K1.shape[0], self.system.n_states, self.system.n_outputs))
+        return GainSchedule(self.parameters.gain_scheduling, K1, np.zeros_like(K1), zero_L,
+                            self.fuzzy, *scheduling)  # fmt: skip
 
     def matrices(self) -> dict[str, np.ndarray]:
         """Weights and reference matrices of :meth:`DesignParameters.matrices` at this plant's sizes."""
