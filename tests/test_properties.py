@@ -130,7 +130,7 @@ def test_c_equals_python_at_any_point_of_the_region(c_and_python):
         xh = np.concatenate([x, np.zeros(N - x.size)]) + 0.1 * np.asarray(e)
         xh[: x.size] = x
         xr = xh + 0.5 * np.asarray(e)
-        u = ctl.control(xh[None], xr[None])[0]
+        u = ctl.schedule.control(xh[None], xr[None])[0]
         y = x[: k.sizes["ny"]]
         status, h = c.membership(x)
         assert status == 0
