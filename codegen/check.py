@@ -51,7 +51,7 @@ def check_kernels(
     fm, params = design.fuzzy, design.parameters
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n, N = k.sizes["nx"], k.sizes["n_aug"]
-    xs = check_points(fm, params.scheduling_bounds, samples, rng)
+    xs = check_points(fm, design.scheduling_box, samples, rng)
     Xh = np.hstack([xs, 0.2 * rng.standard_normal((samples, N - n))])
     Xr = Xh + rng.standard_normal(Xh.shape)
     U = rng.standard_normal((samples, k.sizes["nu"]))

@@ -10,19 +10,19 @@ from toolbox.augmented.reference import extended_reference
 from toolbox.augmented.vertices import augmented_rules, corner_states
 from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.models.agv import agv_design_parameters
 from toolbox.models.agv_lane_change import double_lane_change
 from toolbox.simulation.baseline import OutputFeedbackLoop, design_baseline, measured_indices
 from toolbox.simulation.loop import StochasticPlant
 from toolbox.simulation.metrics import lateral_offset
 from toolbox.simulation.scenario import reference_input
 from toolbox.simulation.sde import simulate_sde
-from toolbox.synthesis.parameters import DesignParameters
 
 
 @pytest.fixture(scope="module")
 def agv_baseline(agv_system):
     fm = polynomial_fuzzy_model(agv_system, mode="operating-points")
-    params = DesignParameters(gain_scheduling="scheduled")
+    params = agv_design_parameters(gain_scheduling="scheduled")
     return fm, params, design_baseline(fm, params, log=lambda *_: None)
 
 

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests_paths import AGV_DESIGN
+from tests_paths import AGV_HINF_TOML as HINF_TOML
 
 from toolbox.app.cli import main
 from toolbox.app.model_report import MODEL_SCHEMA, load_model_json
 from toolbox.artefacts import atomic_write_json, load_artefact
 from toolbox.errors import SchemaError
-
-AGV_DESIGN = Path(__file__).parents[1] / "examples" / "agv" / "design.json"
 
 
 def test_model_command_writes_valid_json(tmp_path, capsys):
@@ -99,7 +99,7 @@ def test_design_command_rejects_bad_input_cleanly(capsys):
 
 
 def test_agv_design_from_scratch(tmp_path, capsys):
-    """The default AGV synthesis (the paper's 4-rule model, gains scheduled on Vy, Vθ,
+    """The paper's route (design_hinf.toml: the paper's 4-rule model, gains scheduled on Vy, Vθ,
     c = 3, observer disk (50, 50)): Step I, Step II with minimised ρ, certificates, the
     sampled check at 10⁴ points, and every vertex observer pole inside the disk."""
     from toolbox.augmented.vertices import augmented_rules, corner_states
@@ -109,7 +109,7 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     from toolbox.synthesis.record import Design
 
     out = tmp_path / "design.json"
-    assert main(["design", "agv", "--min-rho", "--out", str(out)]) == 0
+    assert main(["design", "agv", "--config", str(HINF_TOML), "--out", str(out)]) == 0
     data = Design.read(out)
     assert data["verification"]["holds"] and data["verification"]["samples"] >= 10_000
     assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
@@ -181,7 +181,29 @@ def test_version_and_help_texts(capsys):
     assert stop.value.code == 0 and capsys.readouterr().out.strip() == f"spfs {__version__}"
     with pytest.raises(SystemExit):
         main(["model", "--help"])
-    assert "operating-point rules" in capsys.readouterr().out
+    text = " ".join(capsys.readouterr().out.split())
+    assert "operating points (default sector)" in text and "(default simplex)" in text
+
+
+def test_every_subcommand_states_the_same_defaults(capsys):
+    """`spfs model` built box models, `spfs design` operating-point ones and `spfs agv` simplex
+    ones; the --gains help named 'scheduled' while the code used another. One source now."""
+    from toolbox.app.config import DesignConfig
+    from toolbox.fuzzy.fuzzy_model import DEFAULT_MODE, DEFAULT_REDUCTION, polynomial_fuzzy_model
+    from toolbox.synthesis.parameters import DesignParameters
+
+    cfg = DesignConfig(path=Path("design.toml"))
+    assert (cfg.mode, cfg.reduction) == (DEFAULT_MODE, DEFAULT_REDUCTION)
+    assert cfg.parameters == DesignParameters()
+    kw = polynomial_fuzzy_model.__kwdefaults__
+    assert (kw["mode"], kw["reduction"]) == (DEFAULT_MODE, DEFAULT_REDUCTION)
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    d = DesignParameters()
+    for phrase in (f"or {DEFAULT_MODE})", f"or {DEFAULT_REDUCTION})", f"or {d.gain_scheduling})",
+                   f"or {d.verification_samples})", f"or {d.margin:g})", "or minimised)"):  # fmt: skip
+        assert phrase in text, phrase
 
 
 def test_a_design_json_that_is_not_utf8_is_a_clean_error(tmp_path, capsys):
@@ -268,7 +290,7 @@ def test_a_bad_output_file_is_refused_before_the_design(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "wait"),
     [(["simulate", str(AGV_DESIGN), "--runs", "8"], 8.0),  # Monte Carlo jobs running
-     (["design", "agv", "--min-rho"], 15.0)],  # inside Step II's Clarabel solve
+     (["design", "agv", "--config", str(HINF_TOML)], 15.0)],  # inside Step II's solve
 )  # fmt: skip
 def test_ctrl_c_stops_at_once_with_one_line(args, wait, tmp_path):
     """SIGINT to the process group (a terminal's Ctrl-C) during a Monte Carlo or a solve:

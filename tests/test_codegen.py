@@ -162,9 +162,9 @@ def test_kernels_run_under_fp_traps_and_ubsan_on_the_region_and_its_boundary(dep
 
     from codegen.check import check_points
 
-    _, fm, params, _, _ = deployment
+    doc, fm, _, _, _ = deployment
     sysm = fm.system
-    box = {**sysm.region.bounds, **params.scheduling_bounds}
+    box = {**sysm.region.bounds, **doc.scheduling_box}
     names = sorted(box)
     corners = []
     for values in itertools.product(*[(box[v][0], box[v][1], 0.0) for v in names]):
@@ -173,7 +173,7 @@ def test_kernels_run_under_fp_traps_and_ubsan_on_the_region_and_its_boundary(dep
             lo, hi = box[v]
             x[sysm.state_index(v)] = val if lo <= val <= hi else lo
         corners.append(x)
-    pts = np.vstack([check_points(fm, params.scheduling_bounds, 2000, np.random.default_rng(3)),
+    pts = np.vstack([check_points(fm, doc.scheduling_box, 2000, np.random.default_rng(3)),
                      np.array(corners)])  # fmt: skip
     assert np.any(pts[:, sysm.state_index("theta")] == 0.0)
     exe = tmp_path / "traps"

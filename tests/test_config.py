@@ -13,7 +13,7 @@ from toolbox.app.cli import main
 from toolbox.app.config import load_config
 from toolbox.errors import ConfigError, ModelError
 from toolbox.model.loading import load_system
-from toolbox.synthesis.parameters import DesignParameters
+from toolbox.models.agv import agv_design_parameters
 from toolbox.synthesis.record import Design
 
 ROOT = Path(__file__).parents[1]
@@ -55,7 +55,7 @@ def test_agv_design_files():
     default design file differs from it in exactly the documented deviations."""
     hinf = load_config(AGV_TOML.parent / "design_hinf.toml")
     assert (hinf.mode, hinf.reduction) == ("operating-points", "simplex")
-    defaults = DesignParameters(gain_scheduling="scheduled", rho="minimise")
+    defaults = agv_design_parameters(gain_scheduling="scheduled", rho="minimise")
     assert hinf.parameters.to_dict() == defaults.to_dict()
     cfg = load_config(AGV_TOML)
     assert (cfg.mode, cfg.reduction) == ("sector", "simplex")

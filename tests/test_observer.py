@@ -13,7 +13,7 @@ from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.observer import observer_function
 from toolbox.augmented.vertices import augmented_rules, scheduling_corners, scheduling_variables
 from toolbox.errors import SchemaError
-from toolbox.synthesis.parameters import DesignParameters
+from toolbox.models.agv import agv_design_parameters
 from toolbox.synthesis.verification import sample_points
 
 
@@ -24,7 +24,7 @@ from toolbox.synthesis.verification import sample_points
 )  # fmt: skip
 def test_casadi_observer_matches_the_numpy_reference(model, mode, startup, request):
     fm = request.getfixturevalue(model)
-    params = DesignParameters(gain_scheduling=mode)
+    params = agv_design_parameters(gain_scheduling=mode)
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     n_gain = corners.shape[0] if mode == "scheduled" else fm.n_rules

@@ -108,7 +108,7 @@ def _bounded(lo: float, hi: float):
 @st.composite
 def region_points(draw, d):
     sysm = d.system
-    box = {**sysm.region.bounds, **d.parameters.scheduling_bounds}
+    box = {**sysm.region.bounds, **d.scheduling_box}
     x = np.array(sysm.nominal, dtype=float)
     for name in sysm.state_names:
         x[sysm.state_index(name)] = draw(_bounded(*box[name]) if name in box

@@ -12,6 +12,7 @@ from conftest import small_pendulum
 from toolbox.augmented.vertices import scheduling_corners, scheduling_variables
 from toolbox.errors import InfeasibleDesignError, SchemaError, SOSError, SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.models.agv import agv_design_parameters
 from toolbox.sos import AffinePoly, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.synthesis.conditions import (
@@ -194,7 +195,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     if model_name == "small":
         params = DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat)
     else:
-        params = DesignParameters(**treat)
+        params = agv_design_parameters(**treat)
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, params.scheduling_bounds)
     faults = params.leaky_faults

@@ -4,12 +4,12 @@ stochastic polynomial fuzzy systems, designed by SOS programming and deployed as
 The pipeline in Python, stage by stage (the paper's order)::
 
     import toolbox
-    from toolbox.models import agv
+    from toolbox.models import agv, agv_design_parameters
     from toolbox.models.agv_lane_change import double_lane_change
 
     plant = agv()                                     # plant (1), CasADi symbolics
-    fm = toolbox.fuzzy_model(plant)                   # fuzzy model (2)-(3)
-    d = toolbox.design(fm, toolbox.DesignParameters())  # Theorem 3, verified
+    fm = toolbox.fuzzy_model(plant)                   # fuzzy model (2)-(3), exact
+    d = toolbox.design(fm, agv_design_parameters())   # Theorem 3, verified
     res = toolbox.simulate(d, double_lane_change(), runs=10, seed=0)
     res.metrics(); res.plot()                         # nothing written unless asked
     import codegen; codegen.generate(d, "out/", dt=1e-3)     # C, checked against Python

@@ -16,7 +16,7 @@ import numpy as np
 
 import codegen
 import toolbox
-from toolbox.models import agv
+from toolbox.models import agv, agv_design_parameters
 from toolbox.models.agv_lane_change import double_lane_change
 
 
@@ -54,13 +54,12 @@ def tour(plant_name: str, out: str | None = None, runs: int = 4, horizon: float 
     if plant_name == "agv":
         plant = agv()  # (36)
         fm = toolbox.fuzzy_model(plant, mode="operating-points")  # the paper's 4 rules
-        params = toolbox.DesignParameters(gain_scheduling="scheduled", rho="minimise")
+        params = agv_design_parameters(gain_scheduling="scheduled")  # (41), the Vy, Vθ box
         scenario = double_lane_change(horizon=horizon)
     else:
         plant = pendulum()
         fm = toolbox.fuzzy_model(plant)  # exact sector model
-        params = toolbox.DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise",
-                                          observer_disk=(20.0, 20.0))  # fmt: skip
+        params = toolbox.DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0))
         scenario = pendulum_step(horizon)
     d = toolbox.design(fm, params)  # Theorem 3, certificates and the sampled check verified
     res = toolbox.simulate(d, scenario, runs=runs, seed=0)

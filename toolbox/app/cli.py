@@ -20,6 +20,13 @@ def _load_system(ref: str):
     return load_system(ref)
 
 
+def _builtin_design_file(system: str) -> Path | None:
+    """A built-in model's own design file (the AGV's), used when no --config is given."""
+    from toolbox.app.workflow import AGV_DESIGN_FILE
+
+    return AGV_DESIGN_FILE if system == "agv" else None
+
+
 def _design_source(doc: dict) -> str:
     return doc["model"].get("source", doc["model"]["name"])
 
@@ -68,19 +75,20 @@ def _cmd_model(args) -> int:
 def _cmd_design(args) -> int:
     from dataclasses import replace
 
-    from toolbox.app.config import load_config
-    from toolbox.synthesis.parameters import MINIMISE, DesignParameters
+    from toolbox.app.config import DesignConfig, load_config
+    from toolbox.synthesis.parameters import MINIMISE
 
     _output_file(args.out)
     system = _load_system(args.system)
-    if args.config:
-        cfg = load_config(args.config)
+    config = args.config or _builtin_design_file(args.system)
+    if config:
+        cfg = load_config(config)
         params, mode, reduction, simulation = (
             cfg.parameters, cfg.mode, cfg.reduction, cfg.simulation,
         )  # fmt: skip
-    else:
-        params = DesignParameters(gain_scheduling="scheduled")
-        mode, reduction, simulation = "operating-points", "simplex", None
+    else:  # the defaults of an empty design file
+        cfg = DesignConfig(path=Path("design.toml"))
+        params, mode, reduction, simulation = cfg.parameters, cfg.mode, cfg.reduction, None
     options: dict = {}
     if args.min_rho:
         options["rho"] = MINIMISE
@@ -380,6 +388,10 @@ def _log(msg: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``spfs``."""
+    from toolbox.fuzzy.fuzzy_model import DEFAULT_MODE, DEFAULT_REDUCTION
+    from toolbox.synthesis.parameters import DesignParameters
+
+    defaults = DesignParameters()  # the one source of the defaults the help states
     p = argparse.ArgumentParser(
         prog="spfs",
         description=(
@@ -392,35 +404,39 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("model", help="derive and check the polynomial fuzzy model of a plant")
     m.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
     m.add_argument(
-        "--mode", choices=("sector", "operating-points"), default="sector",
-        help="exact sector nonlinearity (default) or the paper's operating-point rules",
+        "--mode", choices=("sector", "operating-points"), default=DEFAULT_MODE,
+        help=f"exact sector model, or the paper's operating points (default {DEFAULT_MODE})",
     )  # fmt: skip
     m.add_argument(
-        "--reduction",
-        choices=("box", "simplex"),
-        default="box",
-        help="sector mode: 2^p rules (box, default) or one simplex per group of atoms",
-    )
+        "--reduction", choices=("simplex", "box"), default=DEFAULT_REDUCTION,
+        help="sector mode: one simplex per group of atoms, or 2^p rules (box) "
+        f"(default {DEFAULT_REDUCTION})",
+    )  # fmt: skip
     m.add_argument("--out", help="write model.json here")
     m.set_defaults(func=_cmd_model)
     d = sub.add_parser("design", help="two-step SOS design of the observer-based controller")
     d.add_argument("system", help="built-in model (agv) or path/to/model.py:function")
-    d.add_argument("--config", help="design file (design.toml, docs/design-toml.md)")
+    d.add_argument("--config", help="design file (design.toml, docs/design-toml.md; default: "
+                   "the built-in model's own, else every default)")  # fmt: skip
     group = d.add_mutually_exclusive_group()
-    group.add_argument("--rho", type=float, help="prescribed ρ (default: the config's, or 1.2)")
+    group.add_argument("--rho", type=float, help="prescribed ρ (default: the config's, or minimised)")
     group.add_argument("--min-rho", action="store_true", help="minimise ρ instead")
     d.add_argument("--out", default="results/design.json", help="design.json path")
     d.add_argument("--mode", choices=("sector", "operating-points"),
-                   help="fuzzy model (default: the config's, or operating-points)")  # fmt: skip
-    d.add_argument("--reduction", choices=("box", "simplex"))
+                   help=f"fuzzy model (default: the config's, or {DEFAULT_MODE})")  # fmt: skip
+    d.add_argument("--reduction", choices=("simplex", "box"),
+                   help=f"sector reduction (default: the config's, or {DEFAULT_REDUCTION})")  # fmt: skip
     d.add_argument("--gains", choices=("pdc", "common", "scheduled"),
-                   help="gain structure (default: the config's, or scheduled)")  # fmt: skip
+                   help=f"gains (default: the config's, or {defaults.gain_scheduling})")  # fmt: skip
     d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
-    d.add_argument("--samples", type=int, help="points of the sampled check (default 10000)")
-    d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default 1e-3)")
+    d.add_argument("--samples", type=int, help="points of the sampled check (default: the "
+                   f"config's, or {defaults.verification_samples})")  # fmt: skip
+    d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default: the "
+                   f"config's, or {defaults.margin:g})")  # fmt: skip
     d.add_argument(
         "--observer-disk", type=float, nargs=2, metavar=("Q", "R"),
-        help="vertex observer poles in the disk |s + Q| < R (default 50 50)",
+        help="vertex observer poles in the disk |s + Q| < R (default: the config's, or "
+        f"{' '.join(f'{v:g}' for v in defaults.observer_disk)})",
     )  # fmt: skip
     d.add_argument(
         "--no-observer-disk", action="store_true",

@@ -6,7 +6,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
 .. code-block:: toml
 
     schema_version = 1
-    [model]       mode = "operating-points" | "sector", reduction = "box" | "simplex"
+    [model]       mode = "sector" | "operating-points", reduction = "simplex" | "box"
     [faults]      alpha, beta (lists, k = len − 1), h, leak = x | [actuator, sensor],
                   treatment = "leak" | "matched"
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
@@ -33,6 +33,7 @@ from typing import Any
 
 from toolbox.augmented.faults import FaultModelSpec
 from toolbox.errors import ConfigError, SynthesisError
+from toolbox.fuzzy.fuzzy_model import DEFAULT_MODE, DEFAULT_REDUCTION
 from toolbox.synthesis.parameters import MINIMISE, DesignParameters
 
 __all__ = ["CONFIG_SCHEMA_VERSION", "DesignConfig", "load_config"]
@@ -103,8 +104,8 @@ class DesignConfig:
     """
 
     path: Path
-    mode: str = "operating-points"
-    reduction: str = "simplex"
+    mode: str = DEFAULT_MODE
+    reduction: str = DEFAULT_REDUCTION
     parameters: DesignParameters = field(default_factory=DesignParameters)
     simulation: dict[str, Any] = field(default_factory=dict)
 
@@ -250,8 +251,8 @@ def load_config(path: str | Path) -> DesignConfig:
             raise _fail(path, f"[simulation] {key}", f"must be ≥ 1, got {sim[key]}")
     return DesignConfig(
         path=path,
-        mode=model.get("mode", "operating-points"),
-        reduction=model.get("reduction", "simplex"),
+        mode=model.get("mode", DEFAULT_MODE),
+        reduction=model.get("reduction", DEFAULT_REDUCTION),
         parameters=_parameters(path, data),
         simulation=sim,
     )

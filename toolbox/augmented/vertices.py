@@ -27,6 +27,7 @@ __all__ = [
     "augmented_rules",
     "corner_states",
     "corner_weights",
+    "scheduling_box",
     "scheduling_corners",
     "scheduling_variables",
     "vertex_conditions",
@@ -75,6 +76,58 @@ def _monomial_text(e: np.ndarray, names: tuple[str, ...]) -> str:
     return "·".join(parts) or "1"
 
 
+def _missing_bounds_error(missing: list[str]) -> SynthesisError:
+    example = ", ".join(f"{v} = [lo, hi]" for v in missing)
+    return SynthesisError(
+        f"the rule matrices depend on {missing}, which the modelling region does not bound. "
+        f"Give the range each will take in the closed loop: in the design file, "
+        f"[design.scheduling_bounds] {example}; in Python, "
+        f"DesignParameters(scheduling_bounds={{{', '.join(repr(v) + ': (lo, hi)' for v in missing)}}}). "
+        "Or add the state to the model's region, which makes it a premise variable"
+    )
+
+
+def scheduling_box(
+    fm: FuzzyModel, bounds: Mapping[str, tuple[float, float]] | None = None
+) -> dict[str, tuple[float, float]]:
+    """The box of the scheduling variables: the given bounds, else the modelling region's.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+    bounds : mapping or None
+        ``DesignParameters.scheduling_bounds``. A scheduling variable it does
+        not name takes its bound from the region of the plant.
+
+    Returns
+    -------
+    dict
+        ``name → (lo, hi)`` for every variable of :func:`scheduling_variables`.
+
+    Raises
+    ------
+    SynthesisError
+        When a scheduling variable is bounded neither here nor by the region
+        (the message names it and the key to set), or a bound names a state on
+        which no rule matrix depends.
+    """
+    variables = scheduling_variables(fm)
+    given = dict(bounds or {})
+    extra = sorted(set(given) - set(variables))
+    if extra:
+        raise SynthesisError(
+            f"scheduling bounds given for {extra}, on which no rule matrix depends; "
+            f"the scheduling variables are {list(variables)}: remove the others"
+        )
+    region = fm.system.region
+    box = {v: tuple(given[v]) if v in given else region[v] for v in variables
+           if v in given or v in region}  # fmt: skip
+    missing = [v for v in variables if v not in box]
+    if missing:
+        raise _missing_bounds_error(missing)
+    return box
+
+
 def scheduling_corners(
     variables: tuple[str, ...], bounds: Mapping[str, tuple[float, float]]
 ) -> np.ndarray:
@@ -87,11 +140,7 @@ def scheduling_corners(
     """
     missing = [v for v in variables if v not in bounds]
     if missing:
-        raise SynthesisError(
-            f"the rule matrices depend on {missing}, which the modelling region does not "
-            "bound; give scheduling bounds for them (DesignParameters.scheduling_bounds), "
-            "e.g. the largest lateral speed and yaw rate the manoeuvre will see"
-        )
+        raise _missing_bounds_error(missing)
     extra = sorted(set(bounds) - set(variables))
     if extra:
         raise SynthesisError(

@@ -118,6 +118,12 @@ class AtomTable:
         """The state ``x_j`` itself, used when ``x_j`` is a premise variable."""
         return self.add(Atom(key=self.names[j], expr=self.x[j], depends=(j,), kind="state"))
 
+    def shifted_atom(self, base: int, value: float) -> int:
+        """Atom ``φ(x) − φ(0)`` of a function atom φ, which vanishes at x = 0."""
+        phi = self.atoms[base]
+        key = f"({phi.key})-{value!r}"
+        return self.add(Atom(key=key, expr=phi.expr - value, depends=phi.depends, kind="function"))
+
     def divided_atom(self, base: int, j: int) -> int:
         """Atom ``φ(x_j)/x_j`` for a single-variable atom φ with φ(0) = 0.
 

@@ -80,6 +80,44 @@ def _vanishes_at_zero(table: AtomTable, atom_idx: int, j: int) -> bool:
     return val == 0.0
 
 
+def _atom_at_zero(table: AtomTable, a: int) -> float:
+    with np.errstate(all="ignore"):
+        return float(_eval(table.atoms[a].expr, table, np.zeros(table.x.numel())).ravel()[0])
+
+
+def _shift_constants(row: Poly, table: AtomTable) -> Poly:
+    """Split each function term ``c·φ(x)`` with ``φ(0) ≠ 0`` into ``c·(φ(x) − φ(0)) + c·φ(0)``.
+
+    ``√(1 + p²) − 1`` or ``eᵖ − 1`` vanish at 0 only as sums: each term alone has
+    no factor x_j. Shifted, every term vanishes and the constants cancel. The
+    split is made only when it leaves the row's constant at round-off (relative
+    1e-12), which is then dropped: a row that does not vanish at 0 is left as it
+    was, for :func:`factor_rows` to report.
+    """
+    n = table.x.numel()
+    zero = ((0,) * n, ())
+    out: Poly = {}
+    const, scale = row.get(zero, 0.0), abs(row.get(zero, 0.0))
+    for key, coef in row.items():
+        mono, atoms = key
+        if key == zero:
+            continue
+        if not any(mono) and len(atoms) == 1 and atoms[0][1] == 1:
+            a = atoms[0][0]
+            atom = table.atoms[a]
+            value = _atom_at_zero(table, a) if atom.kind == "function" else 0.0
+            if value != 0.0 and np.isfinite(value):
+                shifted = ((0,) * n, ((table.shifted_atom(a, value), 1),))
+                out = poly_add(out, {shifted: coef})
+                const += coef * value
+                scale += abs(coef * value)
+                continue
+        out = poly_add(out, {key: coef})
+    if scale == 0.0 or abs(const) > 1e-12 * scale:
+        return row
+    return out
+
+
 def _candidates(key, coef, table: AtomTable) -> list[_Candidate]:
     mono, atoms = key
     out = []
@@ -99,6 +137,25 @@ def _candidates(key, coef, table: AtomTable) -> list[_Candidate]:
         rest = atoms[:pos] + atoms[pos + 1 :] + ((d, 1),)
         out.append(_Candidate(j, {(mono, tuple(sorted(rest))): coef}, div_key))
     return out
+
+
+def _no_factor_error(what, r, row: Poly, key, coef, table: AtomTable) -> FactorizationError:
+    """Why a term has no factor x_j: the row is not zero at the origin, or the term alone."""
+    at_zero = float(_eval(poly_to_sx(row, table), table, np.zeros(table.x.numel())).ravel()[0])
+    term = _term_sx(key, coef, table)
+    if at_zero != 0.0:
+        return FactorizationError(
+            f"{what}[{r}] = {at_zero:.6g} at x = 0 (from the term {term}): the origin is not an "
+            "equilibrium of the model, and (2) needs f(0) = 0. Write the plant in deviation "
+            "coordinates around an operating point (x*, u*) with f(x*, u*) = 0, or move a "
+            "constant into an input channel."
+        )
+    return FactorizationError(
+        f"{what}[{r}]: the term {term} has no factor x_j: it does not vanish at x = 0 on its "
+        "own, and it depends on several states, so no single state can be divided out. Rewrite "
+        "it as a sum of terms that each vanish at the origin, or give A(x) outright "
+        "(overrides={'A': ...})."
+    )
 
 
 def _free_degree(poly: Poly, premise: tuple[int, ...]) -> int:
@@ -155,15 +212,11 @@ def factor_rows(
     prefer = dict(prefer or {})
     pending: list[tuple[int, object, float, list[_Candidate]]] = []
     for r, row in enumerate(rows):
+        row = _shift_constants(row, table)
         for key, coef in row.items():
             cands = _candidates(key, coef, table)
             if not cands:
-                term = _term_sx(key, coef, table)
-                raise FactorizationError(
-                    f"{what}[{r}]: the term {term} does not vanish at x = 0, so it cannot be "
-                    f"written as A(x)x. Shift the state so that the origin is an equilibrium "
-                    f"(x → x − x_eq), or move the term into an input/fault channel."
-                )
+                raise _no_factor_error(what, r, row, key, coef, table)
             term_expr = _term_sx(key, coef, table)
             jac = _eval(ca.jacobian(term_expr, table.x), table, x0).ravel()
             jn = float(np.linalg.norm(jac))

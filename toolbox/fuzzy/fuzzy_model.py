@@ -39,7 +39,14 @@ from toolbox.fuzzy.premises import (
 from toolbox.model.system import StochasticSystem
 from toolbox.sos.polymatrix import PolyMatrix
 
-__all__ = ["MATRIX_NAMES", "FuzzyModel", "default_sample_box", "polynomial_fuzzy_model"]
+__all__ = [
+    "DEFAULT_MODE",
+    "DEFAULT_REDUCTION",
+    "MATRIX_NAMES",
+    "FuzzyModel",
+    "default_sample_box",
+    "polynomial_fuzzy_model",
+]
 
 #: The rule matrices of (2): drift A, input B, system fault G, diffusion H, jump O, output C, sensor fault S
 MATRIX_NAMES = ("A", "B", "G", "H", "O", "C", "S")
@@ -539,11 +546,15 @@ def _operating_point_factor(groups, table, n):
     return factor
 
 
+#: The fuzzy model every entry point builds unless told otherwise: exact, fewest rules.
+DEFAULT_MODE, DEFAULT_REDUCTION = "sector", "simplex"
+
+
 def polynomial_fuzzy_model(
     system: StochasticSystem,
     *,
-    mode: str = "sector",
-    reduction: str = "box",
+    mode: str = DEFAULT_MODE,
+    reduction: str = DEFAULT_REDUCTION,
     premise_states: Sequence[str] | None = None,
     operating_points: Mapping[str, Sequence[float]] | None = None,
     plateau: float = 0.0,
@@ -558,10 +569,11 @@ def polynomial_fuzzy_model(
     system : StochasticSystem
         Plant (1).
     mode : {"sector", "operating-points"}
-        Exact sector nonlinearity, or the paper's operating-point rules.
-    reduction : {"box", "simplex"}
-        Sector mode only: 2^p rules, or one enclosing simplex per group of
-        atoms that depend on the same states (fewer rules, more extreme vertices).
+        Exact sector nonlinearity (default), or the paper's operating-point rules.
+    reduction : {"simplex", "box"}
+        Sector mode only: one enclosing simplex per group of atoms that depend
+        on the same states (default: fewer rules, more extreme vertices), or
+        the classical 2^p rules.
     premise_states : sequence of str, optional
         States whose polynomial occurrences in the matrices are moved into the
         premises (bounded by the region). Default: every state of the region.

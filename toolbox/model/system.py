@@ -117,6 +117,26 @@ def nonfinite_constants(expr: ca.SX) -> list[float]:
     return bad
 
 
+_NONSMOOTH = {
+    getattr(ca, f"OP_{op}"): text
+    for op, text in (("FABS", "fabs"), ("SIGN", "sign"), ("FMIN", "fmin"), ("FMAX", "fmax"),
+                     ("FLOOR", "floor"), ("CEIL", "ceil"), ("FMOD", "fmod"),
+                     ("REMAINDER", "remainder"), ("COPYSIGN", "copysign"),
+                     ("IF_ELSE_ZERO", "if_else"), ("LT", "<"), ("LE", "<="), ("EQ", "=="),
+                     ("NE", "!="), ("NOT", "logical not"), ("AND", "logical and"),
+                     ("OR", "logical or"))
+    if hasattr(ca, f"OP_{op}")
+}  # fmt: skip
+
+
+def nonsmooth_operations(expr: ca.SX) -> list[str]:
+    """The non-smooth operations (``fabs``, ``sign``, ``fmin``, ``floor``, ``if_else``, ...) in ``expr``."""
+    fn = ca.Function("scan", list(ca.symvar(expr)), [expr])
+    found = {_NONSMOOTH[fn.instruction_id(k)] for k in range(fn.n_instructions())
+             if fn.instruction_id(k) in _NONSMOOTH}  # fmt: skip
+    return sorted(found)
+
+
 def _symbol_vector(sym: object, what: str, allow_empty: bool) -> ca.SX:
     vec = as_column(sym, what) if sym is not None else ca.SX(0, 1)
     if vec.numel() == 0 and not allow_empty:
@@ -235,6 +255,14 @@ class StochasticSystem:
                 raise ModelError(
                     f"{what}[{k}] uses undeclared or disallowed symbol(s) {stray}; "
                     f"allowed here: {sorted(allowed_names)}"
+                )
+            rough = nonsmooth_operations(vec[k])
+            if rough:
+                raise ModelError(
+                    f"{what}[{k}] uses {', '.join(rough)}, which is not smooth: the sector model "
+                    "needs smooth terms (a Jacobian and rigorous interval bounds everywhere in "
+                    "the region). Replace it with a smooth form, e.g. |x| ≈ sqrt(x² + ε²), "
+                    "sign(x) ≈ tanh(x/ε), min(a, b) ≈ (a + b − sqrt((a − b)² + ε²))/2"
                 )
             bad = nonfinite_constants(vec[k])
             if bad:

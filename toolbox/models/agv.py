@@ -8,7 +8,7 @@ import casadi as ca
 
 from toolbox.model.system import StochasticSystem
 
-__all__ = ["AGV_PARAMETERS", "agv"]
+__all__ = ["AGV_PARAMETERS", "AGV_SCHEDULING_BOUNDS", "agv", "agv_design_parameters"]
 
 #: Physical parameters of (36): mass, yaw inertia, cornering stiffnesses, axle distances, λ.
 AGV_PARAMETERS: dict[str, float] = {
@@ -20,6 +20,10 @@ AGV_PARAMETERS: dict[str, float] = {
     "lr": 1.2,  # m
     "lambda": 0.1,  # 1/s, Poisson intensity
 }
+
+#: The box of the AGV's non-premise states Vy (m/s) and Vθ (rad/s) that its design files use:
+#: the largest lateral speed and yaw rate a lane change at 10–20 m/s sees.
+AGV_SCHEDULING_BOUNDS: dict[str, tuple[float, float]] = {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
 
 
 def agv(
@@ -92,3 +96,26 @@ def agv(
         region={"Vx": vx_range, "theta": theta_range},
         nominal={"Vx": nominal_speed},
     )
+
+
+def agv_design_parameters(**overrides):
+    """The AGV's design parameters: the paper's weights (41) and its scheduling box.
+
+    What the AGV's design files (``examples/agv/design*.toml``) set beyond the
+    defaults, which hold for any plant: ``Q_T = diag(2I₃, I₃)`` and the box of
+    Vy and Vθ, :data:`AGV_SCHEDULING_BOUNDS`, on which the rule matrices of the
+    sector model depend although the region does not bound them.
+
+    Parameters
+    ----------
+    **overrides
+        Other :class:`toolbox.synthesis.parameters.DesignParameters` fields.
+
+    Returns
+    -------
+    DesignParameters
+    """
+    from toolbox.synthesis.parameters import DesignParameters
+
+    base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS)}
+    return DesignParameters(**{**base, **overrides})

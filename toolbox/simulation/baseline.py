@@ -32,6 +32,7 @@ from toolbox.augmented.vertices import (
     AugmentedRules,
     augmented_rules,
     corner_states,
+    scheduling_box,
     scheduling_corners,
     scheduling_variables,
 )
@@ -78,7 +79,7 @@ def design_baseline(
     sysm = fm.system
     n = sysm.n_states
     variables = scheduling_variables(fm)
-    corners = scheduling_corners(variables, params.scheduling_bounds)
+    corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))
     points = corner_states(fm, variables, corners)
     rules = _plant_rules(augmented_rules(fm, params.leaky_faults, points))
     mats = params.matrices(n, n, sysm.n_inputs, 0, 0)

@@ -24,11 +24,17 @@ from toolbox.augmented.vertices import (
     AugmentedRules,
     augmented_rules,
     corner_states,
+    scheduling_box,
     scheduling_corners,
     scheduling_variables,
     vertex_conditions,
 )
-from toolbox.errors import InfeasibleDesignError, SynthesisError, UnverifiedDesignError
+from toolbox.errors import (
+    InfeasibleDesignError,
+    SolverFailureError,
+    SynthesisError,
+    UnverifiedDesignError,
+)
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
@@ -120,6 +126,7 @@ class _Setup:
     """What the prechecks find and every later stage uses."""
 
     variables: tuple[str, ...]
+    box: dict  # scheduling box: the design's bounds, else the region's
     corners: np.ndarray
     points: np.ndarray
     rules: AugmentedRules
@@ -203,7 +210,8 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
             f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
         )
     variables = scheduling_variables(fm)
-    corners = scheduling_corners(variables, params.scheduling_bounds)
+    box = scheduling_box(fm, params.scheduling_bounds)
+    corners = scheduling_corners(variables, box)
     points = corner_states(fm, variables, corners)
     vertex_checks = [c for x in points for c in structural_checks(fm, faults, point=x)]
     checks = summarize(vertex_checks)
@@ -232,11 +240,11 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
     L_poi = lipschitz_constants(sysm)["o"].upper
     kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
     log(
-        f"[design] scheduling {list(variables)} on {params.scheduling_bounds}: "
+        f"[design] scheduling {list(variables)} on {box}: "
         f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
     )
     weights = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
-    return _Setup(variables, corners, points, rules, compensation, kappa, weights, diag)
+    return _Setup(variables, box, corners, points, rules, compensation, kappa, weights, diag)
 
 
 def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
@@ -303,7 +311,8 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
                             setup.corners)  # fmt: skip
     phases = [s2.L] if L_start is None else [L_start, s2.L]
-    checks = [_check(fm, faults, params, s1.K1, s2.K2, L, lyap, setup.weights, s2.rho, schedule)
+    checks = [_check(fm, faults, params, setup.box, s1.K1, s2.K2, L, lyap, setup.weights, s2.rho,
+                     schedule)
               for L in phases]  # fmt: skip
     check = next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
     if L_start is not None:
@@ -312,11 +321,11 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
             "sampled_max_eigenvalue": {"startup": checks[0].max_eigenvalue,
                                        "running": checks[1].max_eigenvalue},
             "observer_poles": observer_pole_report(fm, faults, replace(schedule, L=L_start),
-                                                   params.scheduling_bounds, params.observer_disk,
+                                                   setup.box, params.observer_disk,
                                                    seed=params.seed),
         }  # fmt: skip
     diag["observer_poles"] = observer_pole_report(
-        fm, faults, schedule, params.scheduling_bounds, params.observer_disk, seed=params.seed
+        fm, faults, schedule, setup.box, params.observer_disk, seed=params.seed
     )
     _log_observer_poles(diag["observer_poles"], np.abs(s2.L).max(), log)
     log(
@@ -353,11 +362,11 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> 
     return r
 
 
-def _check(fm, faults, params, K1, K2, L, lyap, weights, rho, schedule) -> SampledCheck:
+def _check(fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule) -> SampledCheck:
     """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
     cover every start-up blend)."""
     return sampled_check(
-        fm, faults, {"K1": K1, "K2": K2, "L": L}, lyap, weights, rho, params.scheduling_bounds,
+        fm, faults, {"K1": K1, "K2": K2, "L": L}, lyap, weights, rho, box,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
 
@@ -434,14 +443,20 @@ def _step2_search(
     best: Step2Result | None = None
     target = params.prescribed_rho
     direct = fixed_L is not None and target is not None
+    failures: list[str] = []
     for c in params.scales:
         log(f"[design] Step II (33)-(35) at c = {c:g}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
-        r = solve_step2(
-            rules, s1, weights, c, target if direct else None, params.gain_scheduling,
-            params.margin, params.backend_step2, observer_disk=params.observer_disk,
-            feedforward=params.feedforward, fixed_L=fixed_L,
-        )  # fmt: skip
+        try:
+            r = solve_step2(
+                rules, s1, weights, c, target if direct else None, params.gain_scheduling,
+                params.margin, params.backend_step2, observer_disk=params.observer_disk,
+                feedforward=params.feedforward, fixed_L=fixed_L,
+            )  # fmt: skip
+        except SolverFailureError as exc:  # one scale's numerical trouble: try the next
+            log(f"[design]   solver failure at c = {c:g}: {exc}")
+            failures.append(f"c = {c:g}: {exc}")
+            continue
         cert = r.summary.get("certificate")
         if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):
             r = _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, r)
@@ -463,6 +478,10 @@ def _step2_search(
             best = r
             if target is not None and r.rho <= target:
                 break
+    if best is None and len(failures) == len(params.scales):
+        raise SolverFailureError(
+            "Step II: the solver failed at every scale tried; " + "; ".join(failures)
+        )
     if best is None:
         hints = ["other scales (--scales)", "a larger margin"]
         if params.observer == "kalman":

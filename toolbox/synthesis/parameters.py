@@ -1,9 +1,12 @@
-"""Every number the two-step design needs, in one place, with the paper's values as defaults.
+"""Every number the two-step design needs, in one place.
 
-The paper states (39)–(41) and ρ = 1.2; it leaves out the smoothing step h,
-the Lyapunov degree s, the basis degrees, the scheduling box of the
-non-premise states and the Step-I decay rate. Their values here are this
-toolbox's choices; ``docs/synthesis.md`` gives the reasons.
+Defaults hold for any plant: the weights are scalars sized to the plant,
+ρ is minimised, the scheduling box comes from the modelling region. The
+paper's (39)–(41) give the fault models, the reference model and the scalar
+weights; its AGV-specific values (Q_T = diag(2I₃, I₃), ρ = 1.2, the box of
+Vy and Vθ) live in the AGV's design files. The paper leaves out the smoothing
+step h, the Lyapunov degree s, the basis degrees and the Step-I decay rate;
+their values here are this toolbox's choices (``docs/synthesis.md``).
 """
 
 from __future__ import annotations
@@ -30,7 +33,10 @@ def _diag(value, n: int, name: str) -> np.ndarray:
         return np.diag(arr)
     if arr.shape == (n, n):
         return arr
-    raise SynthesisError(f"{name} must be a scalar, a length-{n} diagonal or an {n}×{n} matrix")
+    raise SynthesisError(
+        f"{name} has shape {arr.shape}, but it weighs {n} entries here: give a scalar (×I), "
+        f"a length-{n} diagonal or an {n}×{n} matrix"
+    )
 
 
 @dataclass(frozen=True)
@@ -62,14 +68,21 @@ class DesignParameters:
         A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
         Paper (40): −2, 2, −1.
     Q_T, Q_E, R : float or array
-        Weights of (15); paper (41): diag(2I₃, I₃), 2I₁₂, 0.01I₂.
+        Weights of (15): a scalar (×I at the plant's size), a diagonal or a
+        matrix. Defaults 1, 2, 0.01 (the paper's (41) for the AGV is
+        Q_T = diag(2I₃, I₃), Q_E = 2I₁₂, R = 0.01I₂).
     rho : float or "minimise"
-        Prescribed attenuation level (paper 1.2), or ``"minimise"`` (:data:`MINIMISE`)
-        for the smallest ρ Step II certifies.
+        Prescribed attenuation level, or ``"minimise"`` (:data:`MINIMISE`, the
+        default) for the smallest ρ Step II certifies. (The paper prescribes
+        1.2 for the AGV, which no design reaches: docs/synthesis.md.)
     lyapunov_degree : int
         s of the HPLF (25); only s = 2 (constant P̄) is implemented.
-    scheduling_bounds : dict
-        Box of the non-premise states the rule matrices depend on.
+    scheduling_bounds : dict or None
+        Box of the non-premise states the rule matrices depend on (the
+        scheduling variables, :func:`toolbox.augmented.vertices.scheduling_box`).
+        A variable not named here takes its bound from the modelling region;
+        one bounded by neither is an error that names it. Default None: all
+        from the region.
     gain_scheduling : {"pdc", "common", "scheduled"}
         One gain per rule (the paper's PDC), one gain for all rules, or one gain
         per scheduling corner interpolated multilinearly, i.e. gains that are
@@ -125,14 +138,12 @@ class DesignParameters:
     reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
     reference_B: float | list = 2.0  # noqa: N815
     virtual_A: float | list = -1.0  # noqa: N815
-    Q_T: float | list = field(default_factory=lambda: [2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    Q_T: float | list = 1.0
     Q_E: float | list = 2.0
     R: float | list = 0.01
-    rho: float | str = 1.2
+    rho: float | str = MINIMISE
     lyapunov_degree: int = 2
-    scheduling_bounds: dict = field(
-        default_factory=lambda: {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
-    )
+    scheduling_bounds: dict | None = None
     gain_scheduling: str = "pdc"
     step1_decay: float = 0.1
     step1_performance: bool = True
@@ -282,7 +293,7 @@ class DesignParameters:
             d["faults"] = FaultModelSpec(
                 alpha=tuple(f["alpha"]), beta=tuple(f["beta"]), h=float(f["h"])
             )
-        if "scheduling_bounds" in d:
+        if d.get("scheduling_bounds") is not None:
             d["scheduling_bounds"] = {k: tuple(v) for k, v in d["scheduling_bounds"].items()}
         if isinstance(d.get("fault_leak"), list):
             d["fault_leak"] = tuple(d["fault_leak"])
@@ -299,7 +310,8 @@ class DesignParameters:
             "beta": list(self.faults.beta),
             "h": self.faults.h,
         }
-        d["scheduling_bounds"] = {k: list(v) for k, v in self.scheduling_bounds.items()}
+        if self.scheduling_bounds is not None:
+            d["scheduling_bounds"] = {k: list(v) for k, v in self.scheduling_bounds.items()}
         d["scales"] = list(self.scales)
         if isinstance(self.fault_leak, tuple | list):
             d["fault_leak"] = list(self.fault_leak)

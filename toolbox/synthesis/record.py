@@ -109,6 +109,16 @@ class Design:
         return self.step2.summary.get("rho_min", self.step2.rho)
 
     @property
+    def scheduling_box(self) -> dict[str, tuple[float, float]]:
+        """The box of the scheduling variables the design holds on (``name → (lo, hi)``)."""
+        names = self.scheduling["variables"]
+        if not names:
+            return {}
+        corners = np.asarray(self.scheduling["corners"], dtype=float).reshape(-1, len(names))
+        return {v: (float(corners[:, k].min()), float(corners[:, k].max()))
+                for k, v in enumerate(names)}  # fmt: skip
+
+    @property
     def gains(self) -> dict[str, np.ndarray]:
         """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)``."""
         return {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}

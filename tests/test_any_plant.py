@@ -1,0 +1,138 @@
+"""A user's plant, first try: smooth functions of every kind, constants that cancel only in
+the sum, non-smooth functions refused, and defaults that come from the plant, not the AGV."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from toolbox.augmented.vertices import scheduling_box
+from toolbox.errors import FactorizationError, ModelError, SynthesisError
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.parameters import MINIMISE, DesignParameters
+
+
+def _plant(term, region=(-1.0, 1.0)) -> StochasticSystem:
+    """ṗ = q, q̇ = −term(p) − q/2 + u + f_a, y = p + f_s."""
+    p, q = ca.SX.sym("p"), ca.SX.sym("q")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    return StochasticSystem(
+        name="probe", states=ca.vertcat(p, q), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(q, -term(p) - 0.5 * q + u + fa), diffusion=ca.vertcat(0, 0.02 * q),
+        jump=ca.vertcat(0, 0.05 * q), output=p + fs, jump_intensity=0.1, region={"p": region},
+    )  # fmt: skip
+
+
+SMOOTH = {
+    "sin": ca.sin,
+    "tanh": ca.tanh,
+    "atan": ca.atan,
+    "expm1": ca.expm1,
+    "log1p(p²)": lambda p: ca.log1p(p * p),
+    "sqrt(1 + p²) − 1": lambda p: ca.sqrt(1 + p * p) - 1,
+    "sqrt(p + 2) − sqrt(2)": lambda p: ca.sqrt(p + 2) - ca.sqrt(2),
+    "(1 + p²)^1.5 − 1": lambda p: (1 + p * p) ** 1.5 - 1,
+    "exp(p) − 1": lambda p: ca.exp(p) - 1,
+    "cosh(p) − 1": lambda p: ca.cosh(p) - 1,
+    "p/(1 + p²)": lambda p: p / (1 + p * p),
+    "erf": ca.erf,
+}
+
+
+@pytest.mark.parametrize("name", list(SMOOTH))
+def test_every_smooth_function_gives_an_exact_sector_model(name):
+    """Each function, including those whose constant cancels only in the sum (√(1+p²) − 1 was
+    refused with 'Shift the state'), gives an exact 2-rule model on the region."""
+    fm = polynomial_fuzzy_model(_plant(SMOOTH[name]))
+    assert fm.n_rules == 2
+    assert fm.exactness()["drift"]["max_relative_error"] < 1e-12
+
+
+@pytest.mark.parametrize(
+    ("name", "term"),
+    [("fabs", lambda p: p * ca.fabs(p)), ("sign", ca.sign), ("fmin", lambda p: ca.fmin(p, 0.5)),
+     ("fmax", lambda p: ca.fmax(p, -0.5)), ("floor", ca.floor),
+     ("if_else", lambda p: ca.if_else(p > 0, p, 0.5 * p))],
+)  # fmt: skip
+def test_a_non_smooth_function_is_refused_by_name(name, term):
+    """fabs and fmin were accepted silently (a design was called verified); sign and floor gave
+    an IndexError deep in the factorisation."""
+    with pytest.raises(ModelError, match=rf"drift\[1\] uses .*{name}.*not smooth"):
+        _plant(term)
+
+
+def test_a_model_whose_origin_is_not_an_equilibrium_says_so():
+    """f(0) ≠ 0 is named as such, with the value, instead of 'shift the state' for one term."""
+    with pytest.raises(FactorizationError, match=r"f\(x\)\[1\] = -0.5 at x = 0.*not an equilibrium"):
+        polynomial_fuzzy_model(_plant(lambda p: ca.cos(p) - 0.5))
+
+
+def test_defaults_hold_for_any_plant():
+    """No AGV value in the defaults: ρ minimised, scalar weights, the box from the region."""
+    d = DesignParameters()
+    assert d.rho == MINIMISE and d.scheduling_bounds is None
+    for key in ("Q_T", "Q_E", "R"):
+        assert np.ndim(getattr(d, key)) == 0, key
+    mats = d.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
+    assert mats["Q_T"].shape == (2, 2)
+
+
+def test_the_scheduling_box_comes_from_the_region_or_an_error_names_the_key():
+    """With no premise variable, q̇ = −p − p·p·q leaves rule matrices polynomial in p and q:
+    p takes its bound from the region, q must be given, and the error says which key."""
+    p, q = ca.SX.sym("p"), ca.SX.sym("q")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    plant = StochasticSystem(
+        name="t", states=ca.vertcat(p, q), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(q, -p - p * p * q + u + fa), diffusion=ca.vertcat(0, 0.02 * q),
+        jump=ca.vertcat(0, 0.05 * q), output=p + fs, jump_intensity=0.1, region={"p": (-1.0, 1.0)},
+    )  # fmt: skip
+    fm = polynomial_fuzzy_model(plant, premise_states=[])
+    with pytest.raises(SynthesisError, match=r"depend on \['q'\].*\[design.scheduling_bounds\] q = "):
+        scheduling_box(fm, None)
+    assert scheduling_box(fm, {"q": (-2.0, 2.0)}) == {"p": (-1.0, 1.0), "q": (-2.0, 2.0)}
+    assert scheduling_box(fm, {"p": (-0.5, 0.5), "q": (-2, 2)})["p"] == (-0.5, 0.5)
+    with pytest.raises(SynthesisError, match=r"given for \['r'\], on which no rule matrix depends"):
+        scheduling_box(fm, {"q": (-2.0, 2.0), "r": (-1, 1)})
+
+
+def test_an_unbounded_scheduling_variable_names_the_design_file_key(agv_simplex):
+    with pytest.raises(SynthesisError, match=r"\[design.scheduling_bounds\] Vy = \[lo, hi\]"):
+        scheduling_box(agv_simplex, None)
+
+
+def test_a_weight_of_the_wrong_size_says_what_it_weighs():
+    with pytest.raises(SynthesisError, match=r"Q_T has shape \(6,\), but it weighs 2 entries"):
+        DesignParameters(Q_T=[2.0, 2.0, 2.0, 1.0, 1.0, 1.0]).matrices(2, 4, 1, 1, 1)
+
+
+def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
+    """`--scales 1 10 30` stopped at the first scale's NumericalError; now the next is tried,
+    and only a failure at every scale is raised (naming each)."""
+    from conftest import small_pendulum
+
+    import toolbox.synthesis.design as design_module
+    from toolbox.errors import SolverFailureError
+
+    real, calls = design_module.solve_step2, []
+
+    def flaky(rules, s1, weights, c, *args, **kwargs):
+        calls.append(c)
+        if c == 1.0:
+            raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
+        return real(rules, s1, weights, c, *args, **kwargs)
+
+    monkeypatch.setattr(design_module, "solve_step2", flaky)
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(Q_T=[2.0, 1.0], scales=(1.0, 3.0), verification_samples=2000,
+                              observer_disk=(20.0, 20.0))  # fmt: skip
+    log: list[str] = []
+    d = design_module.design(fm, params, log=log.append)
+    assert calls[:2] == [1.0, 3.0] and d.step2.c == 3.0 and d.check.holds
+    assert any("solver failure at c = 1" in line for line in log)
+    with pytest.raises(SolverFailureError, match=r"every scale tried; c = 1: .*; c = 3: "):
+        monkeypatch.setattr(design_module, "solve_step2",
+                            lambda *a, **k: flaky(a[0], a[1], a[2], 1.0))  # fmt: skip
+        design_module.design(fm, params, log=lambda *_: None)
