@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from toolbox.augmented.vertices import scheduling_box
-from toolbox.errors import FactorizationError, ModelError, SynthesisError
+from toolbox.errors import FactorizationError, ModelError, SynthesisError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.parameters import MINIMISE, DesignParameters
@@ -136,3 +136,29 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
         monkeypatch.setattr(design_module, "solve_step2",
                             lambda *a, **k: flaky(a[0], a[1], a[2], 1.0))  # fmt: skip
         design_module.design(fm, params, log=lambda *_: None)
+
+
+def test_metrics_report_every_tracked_state_over_the_design_files_window(tmp_path):
+    """Metrics of a user plant tracked only its first state over a fixed window; now every
+    state the reference moves (or the scenario's `tracked`), over `[simulation] window`."""
+    from toolbox.app.config import load_config
+    from toolbox.errors import ConfigError
+    from toolbox.simulation.scenario import Scenario
+
+    def scenario(**kw):
+        return Scenario(name="s", horizon=2.0, dt=0.01,
+                        desired=lambda t: (np.array([np.sin(t), 0.0, 1.0]), np.zeros(3)),
+                        f_a=lambda t: np.zeros(1), f_s=lambda t: np.zeros(1), v_std=np.zeros(3),
+                        n_std=np.zeros(1), x0=np.zeros(3), xhat0=np.zeros(3), **kw)  # fmt: skip
+
+    assert scenario().tracked_states(["a", "b", "c"]) == ["a"]
+    assert scenario(tracked=("a", "c")).tracked_states(["a", "b", "c"]) == ["a", "c"]
+    with pytest.raises(ToolboxError, match=r"tracked states \['d'\] are not states"):
+        scenario(tracked=("d",)).tracked_states(["a", "b", "c"])
+    f = tmp_path / "design.toml"
+    f.write_text("[simulation]\nwindow = [5, 20.0]\n")
+    assert load_config(f).simulation["window"] == [5.0, 20.0]
+    for bad in ("[20, 5]", "[1]", "['a', 2]"):
+        f.write_text(f"[simulation]\nwindow = {bad}\n")
+        with pytest.raises(ConfigError, match=r"\[simulation\] window: must be \[t0, t1\]"):
+            load_config(f)

@@ -62,7 +62,8 @@ def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     c = run_campaign(d, sc, runs=4, seed=3, baseline=base, record_every=10)
     assert not c.proposed.events and not c.baseline.events
     m = campaign_metrics(c, window=(10.0, 80.0))
-    assert m["proposed"]["tracked_state"] == "psi"
+    assert m["proposed"]["tracked_states"] == ["psi"]
+    assert m["proposed"]["per_state"]["psi"]["rms"] == m["proposed"]["rms_tracking_error"]
     assert np.isfinite(m["proposed"]["rms_tracking_error"]["mean"])
     # both faults are estimated: the rudder bias without steady-state error (the exact fault
     # model integrates; the former leak left it far below), the gyro drift to a fraction of it

@@ -82,6 +82,7 @@ def make_scenario(
         n_std=np.array([0.005, 0.0005]),
         x0=np.array([math.radians(5.0), 0.0]),
         xhat0=np.zeros(2),
+        tracked=("psi",),  # the heading is the tracked output; r follows from it
         description={
             "course_change_deg": course_change_deg,
             "change_start_s": change_start,

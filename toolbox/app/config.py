@@ -17,6 +17,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
     [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
                   startup_q_s, startup_window = [t0, t1] (start-up gains)
     [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
+                  window = [t0, t1] (s, the metrics' RMS window),
                   [simulation.settings] keyword arguments of the scenario function
 
 An unknown section or key, or a value of the wrong type, raises
@@ -77,7 +78,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "startup_q_s": _NUMBER,
         "startup_window": (list,),
     },
-    "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,)},
+    "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,),
+                   "window": (list,)},
 }
 _CHOICES = {
     ("model", "mode"): ("operating-points", "sector"),
@@ -249,6 +251,13 @@ def load_config(path: str | Path) -> DesignConfig:
     for key in ("runs",):
         if key in sim and sim[key] < 1:
             raise _fail(path, f"[simulation] {key}", f"must be ≥ 1, got {sim[key]}")
+    if "window" in sim:
+        w = sim["window"]
+        if not (len(w) == 2 and all(isinstance(v, _NUMBER) and not isinstance(v, bool) for v in w)
+                and 0 <= w[0] < w[1]):  # fmt: skip
+            raise _fail(path, "[simulation] window",
+                        f"must be [t0, t1] with 0 ≤ t0 < t1 (s), got {w!r}")  # fmt: skip
+        sim["window"] = [float(v) for v in w]
     return DesignConfig(
         path=path,
         mode=model.get("mode", DEFAULT_MODE),

@@ -64,8 +64,9 @@ def simulate_and_write(
     executor=None,
 ) -> MonteCarloResult:
     """:func:`toolbox.simulation.monte_carlo.simulate`, then ``metrics.json`` and figures in ``out``."""
+    window = (design.simulation or {}).get("window")
     result = simulate(design, scenario, runs, seed, baseline=baseline, executor=executor,
-                      progress=progress, log=log)  # fmt: skip
+                      progress=progress, log=log, window=window and tuple(window))  # fmt: skip
     result.metrics()["design"]["path"] = Path(design_path).name
     written = result.save(out)
     log(f"[simulate] wrote {written['metrics']} and {len(written['figures'])} figures in "

@@ -2,8 +2,10 @@
 
 Every figure is a mean over the runs that reached the horizon, with the 95%
 confidence half-width of the mean (Student t, runs − 1 degrees of freedom)
-beside it. RMS figures are taken over the evaluation window (t ∈ [10, 50] s
-for the AGV); maxima over the whole horizon. ``docs/metrics-json.md`` documents
+beside it. RMS figures are taken over the evaluation window (``[simulation]
+window`` of the design file; default ``(min(10, T/2), T)`` for a horizon T); maxima
+over the whole horizon. A plant other than a planar vehicle reports every tracked
+state (:meth:`toolbox.simulation.scenario.Scenario.tracked_states`). ``docs/metrics-json.md`` documents
 every field.
 """
 
@@ -72,7 +74,7 @@ def is_planar_vehicle(names) -> bool:
     return list(names[:3]) == ["X", "Y", "theta"]
 
 
-def _tracking(run: LoopRun, mask: np.ndarray, names) -> dict:
+def _tracking(run: LoopRun, mask: np.ndarray, names, tracked: list[str]) -> dict:
     if is_planar_vehicle(names):
         pos = run.x[..., :2] - run.xr[..., :2]
         lat = lateral_offset(run.x, run.xr)
@@ -83,12 +85,18 @@ def _tracking(run: LoopRun, mask: np.ndarray, names) -> dict:
             "rms_position_error_m": _summary(_rms(pos, mask)),
             "control_rms": _summary(_rms(run.u, mask)),
         }
-    err = run.x[..., 0] - run.xr[..., 0]  # any other plant: its first state
+    cols = [names.index(v) for v in tracked]  # any other plant: every tracked state
+    err = run.x[..., cols] - run.xr[..., cols]
     return {
-        "tracked_state": names[0],
-        "max_tracking_error": _summary(np.max(np.abs(err), axis=1)),
-        "mean_tracking_error": _summary(np.mean(err[:, mask], axis=1)),
+        "tracked_states": list(tracked),
+        "max_tracking_error": _summary(np.max(np.linalg.norm(err, axis=-1), axis=1)),
         "rms_tracking_error": _summary(_rms(err, mask)),
+        "per_state": {
+            v: {"rms": _summary(_rms(err[..., k], mask)),
+                "max": _summary(np.max(np.abs(err[..., k]), axis=1)),
+                "mean": _summary(np.mean(err[:, mask, k], axis=1))}
+            for k, v in enumerate(tracked)
+        },
         "control_rms": _summary(_rms(run.u, mask)),
     }
 
@@ -164,7 +172,8 @@ def campaign_metrics(
     )
     w = params.matrices(n, N, p.u.shape[-1], k1 * n_fa, k1 * n_fs)
     names = list(c.design.system.state_names)
-    proposed = _tracking(p, mask, names)
+    tracked = c.scenario.tracked_states(names)
+    proposed = _tracking(p, mask, names, tracked)
     proposed["fa_rmse"] = _summary(_rms(p.xhat[..., n] - c.f_a[None, :, 0], mask))
     proposed["fs_rmse"] = _summary(_rms(p.xhat[..., n + k1 * n_fa] - c.f_s[None, :, 0], mask))
     proposed["state_estimation_rmse"] = {
@@ -187,7 +196,7 @@ def campaign_metrics(
         },
         "window_s": list(window),
         "proposed": proposed,
-        "baseline": None if c.baseline is None else _tracking(c.baseline, mask, names),
+        "baseline": None if c.baseline is None else _tracking(c.baseline, mask, names, tracked),
         "attenuation": {
             "rho": float(c.design.rho),
             "empirical": float(np.mean(num[ok]) / np.mean(noise[ok])) if ok.any() else None,

@@ -82,6 +82,9 @@ class Scenario:
         scenario from ``settings`` (needed to run a campaign in other processes).
     settings : dict
         Keyword arguments of ``factory``.
+    tracked : tuple of str or None
+        States whose tracking errors the metrics report. Default: every state
+        the desired trajectory moves (all states when it moves none).
     """
 
     name: str
@@ -97,6 +100,7 @@ class Scenario:
     description: dict = field(default_factory=dict)
     factory: str = ""
     settings: dict = field(default_factory=dict)
+    tracked: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0 and self.horizon > self.dt):
@@ -108,6 +112,21 @@ class Scenario:
         self.n_std = np.asarray(self.n_std, dtype=float)
         self.x0 = np.asarray(self.x0, dtype=float)
         self.xhat0 = np.asarray(self.xhat0, dtype=float)
+
+    def tracked_states(self, names: list[str]) -> list[str]:
+        """The states whose tracking the metrics report (:attr:`tracked`, or the moving ones)."""
+        if self.tracked is not None:
+            unknown = [v for v in self.tracked if v not in names]
+            if unknown:
+                raise ToolboxError(
+                    f"scenario '{self.name}': tracked states {unknown} are not states of the "
+                    f"plant; its states are {names}"
+                )
+            return list(self.tracked)
+        xd = np.stack([np.asarray(self.desired(t)[0], dtype=float)
+                       for t in np.linspace(0.0, self.horizon, 51)])  # fmt: skip
+        moving = [name for j, name in enumerate(names) if np.ptp(xd[:, j]) > 0]
+        return moving or list(names)
 
     @property
     def n_steps(self) -> int:
