@@ -60,7 +60,7 @@ def check_kernels(
     T = _check_times(k.schedule, samples, rng)
     refs = {
         "membership": fm.membership(xs),
-        "control": k.schedule.control(Xh, Xr),
+        "control": k.schedule.control(Xh, Xr, R),
         "observer_step": Xh
         + k.dt * np.asarray(observer_function(fm, params.leaky_faults, k.schedule)(
             Xh.T, U.T, Y.T, T[None, :])).T,
@@ -70,7 +70,7 @@ def check_kernels(
     for j in range(samples):
         for key, (status, got) in (
             ("membership", c.membership(xs[j])),
-            ("control", c.control(Xh[j], Xr[j])),
+            ("control", c.control(Xh[j], Xr[j], R[j])),
             ("observer_step", c.observer_step(Xh[j], U[j], Y[j], T[j])),
             ("reference_step", c.reference_step(Xr[j], R[j])),
         ):

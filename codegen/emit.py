@@ -41,7 +41,7 @@ def _header(name: str, k: Kernels, design_hash: str) -> str:
  *
  * One call of {name}_step is one sample of period {up}_DT, the discretisation
  * of the Python simulator (explicit Euler):
- *   u        = K1(xhat) (xhat - xr)                      controller (14)
+ *   u        = K1(xhat) (xhat - xr) + K2 xr + K3 r       controller (14), feedforward
  *   xhat    += DT * observer(xhat, u, y, t)              fuzzy observer (10)
  *   xr      += DT * (Ar xr + Br r)                       reference model (12)
  * with t = steps * DT, the time since init (the observer uses it only to blend
@@ -81,7 +81,8 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
 
 /* The kernels, stateless. */
 int {name}_membership(const double x[{up}_NX], double h[{up}_RULES]);
-int {name}_control(const double xhat[{up}_N], const double xr[{up}_N], double u[{up}_NU]);
+int {name}_control(const double xhat[{up}_N], const double xr[{up}_N], const double r[{up}_NR],
+                   double u[{up}_NU]);
 int {name}_observer_step(const double xhat[{up}_N], const double u[{up}_NU],
                          const double y[{up}_NY], double t, double xhat_next[{up}_N]);
 int {name}_reference_step(const double xr[{up}_N], const double r[{up}_NR],
@@ -182,9 +183,9 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
         ),
         fn(
             f"int {name}_control(const double xhat[{up}_N], const double xr[{up}_N], "
-            f"double u[{up}_NU])",
-            [("xhat", f"{up}_N"), ("xr", f"{up}_N")],
-            _call(name, "control", ["xhat", "xr"], ["u_tmp"]),
+            f"const double r[{up}_NR],\n                   double u[{up}_NU])",
+            [("xhat", f"{up}_N"), ("xr", f"{up}_N"), ("r", f"{up}_NR")],
+            _call(name, "control", ["xhat", "xr", "r"], ["u_tmp"]),
             [("u", f"{up}_NU")],
         ),
         fn(

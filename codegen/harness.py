@@ -84,10 +84,12 @@ class CController:
         h = np.zeros(self.sizes["rules"])
         return self._f("membership")(_ptr(self._in(x)), _ptr(h)), h
 
-    def control(self, xhat, xr):
-        """``u = K₁(x̂)(x̂ − x̄_r)``."""
+    def control(self, xhat, xr, r):
+        """``u = K₁(x̂)(x̂ − x̄_r) + K₂x̄_r + K₃r``."""
         u = np.zeros(self.sizes["nu"])
-        return self._f("control")(_ptr(self._in(xhat)), _ptr(self._in(xr)), _ptr(u)), u
+        st = self._f("control")(_ptr(self._in(xhat)), _ptr(self._in(xr)), _ptr(self._in(r)),
+                                _ptr(u))  # fmt: skip
+        return st, u
 
     def observer_step(self, xhat, u, y, t: float = 0.0):
         """``x̂ + Δt·f_obs(x̂, u, y, t)``."""

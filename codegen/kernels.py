@@ -3,7 +3,7 @@
 One step of the deployment is the Python simulator's Euler step
 (:func:`toolbox.simulation.sde.simulate_sde`), in the same order:
 
-1. ``u_k = K₁(x̂_k)(x̂_k − x̄_{r,k})``                        controller (14)
+1. ``u_k = K₁(x̂_k)(x̂_k − x̄_{r,k}) + K₂x̄_{r,k} + K₃r_k``     controller (14), feedforward
 2. ``x̂_{k+1} = x̂_k + Δt·f_obs(x̂_k, u_k, y_k, t_k)``         observer (10), t_k = kΔt
 3. ``x̄_{r,k+1} = x̄_{r,k} + Δt·(Ā_r x̄_{r,k} + B̄_r r_k)``      reference model (12)
 
@@ -72,14 +72,15 @@ def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
     u, y, r = ca.SX.sym("u", m), ca.SX.sym("y", p), ca.SX.sym("r", nr)
     t = ca.SX.sym("t")
     rhs = observer_function(fm, ctl.faults, schedule)
-    control = schedule.control_sx(xh, xr)
+    control = schedule.control_sx(xh, xr, r)
     obs_next = xh + dt * rhs(xh, u, y, t)
     ref_next = xr + dt * (ca.mtimes(ca.DM(ref.A), xr) + ca.mtimes(ca.DM(ref.B), r))
     u_k = control
     step_out = [u_k, ca.substitute(obs_next, u, u_k), ref_next]
     functions = {
         "membership": ca.Function(f"{prefix}membership", [x], [fm.membership_sx(x)], ["x"], ["h"]),
-        "control": ca.Function(f"{prefix}control", [xh, xr], [control], ["xhat", "xr"], ["u"]),
+        "control": ca.Function(f"{prefix}control", [xh, xr, r], [control], ["xhat", "xr", "r"],
+                               ["u"]),
         "observer_step": ca.Function(
             f"{prefix}observer_step", [xh, u, y, t], [obs_next], ["xhat", "u", "y", "t"],
             ["xhat_next"],

@@ -72,14 +72,16 @@ int agv_ftc_membership(const double x[AGV_FTC_NX], double h[AGV_FTC_RULES])
     return AGV_FTC_OK;
 }
 
-int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], double u[AGV_FTC_NU])
+int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], const double r[AGV_FTC_NR],
+                   double u[AGV_FTC_NU])
 {
     double u_tmp[AGV_FTC_NU];
-    if (!xhat || !xr || !u) return AGV_FTC_E_NULL;
+    if (!xhat || !xr || !r || !u) return AGV_FTC_E_NULL;
     if (!all_finite(xhat, AGV_FTC_N)) return AGV_FTC_E_NONFINITE;
     if (!all_finite(xr, AGV_FTC_N)) return AGV_FTC_E_NONFINITE;
+    if (!all_finite(r, AGV_FTC_NR)) return AGV_FTC_E_NONFINITE;
     {
-        const double *arg[agv_ftc_k_control_SZ_ARG > 0 ? agv_ftc_k_control_SZ_ARG : 1] = {xhat, xr};
+        const double *arg[agv_ftc_k_control_SZ_ARG > 0 ? agv_ftc_k_control_SZ_ARG : 1] = {xhat, xr, r};
         double *res[agv_ftc_k_control_SZ_RES > 0 ? agv_ftc_k_control_SZ_RES : 1] = {u_tmp};
         casadi_int iw[agv_ftc_k_control_SZ_IW > 0 ? agv_ftc_k_control_SZ_IW : 1];
         double w[agv_ftc_k_control_SZ_W > 0 ? agv_ftc_k_control_SZ_W : 1];

@@ -5,7 +5,7 @@
  *
  * One call of agv_ftc_step is one sample of period AGV_FTC_DT, the discretisation
  * of the Python simulator (explicit Euler):
- *   u        = K1(xhat) (xhat - xr)                      controller (14)
+ *   u        = K1(xhat) (xhat - xr) + K2 xr + K3 r       controller (14), feedforward
  *   xhat    += DT * observer(xhat, u, y, t)              fuzzy observer (10)
  *   xr      += DT * (Ar xr + Br r)                       reference model (12)
  * with t = steps * DT, the time since init (the observer uses it only to blend
@@ -45,7 +45,8 @@ int agv_ftc_step(agv_ftc_state *s, const double y[AGV_FTC_NY], const double r[AG
 
 /* The kernels, stateless. */
 int agv_ftc_membership(const double x[AGV_FTC_NX], double h[AGV_FTC_RULES]);
-int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], double u[AGV_FTC_NU]);
+int agv_ftc_control(const double xhat[AGV_FTC_N], const double xr[AGV_FTC_N], const double r[AGV_FTC_NR],
+                   double u[AGV_FTC_NU]);
 int agv_ftc_observer_step(const double xhat[AGV_FTC_N], const double u[AGV_FTC_NU],
                          const double y[AGV_FTC_NY], double t, double xhat_next[AGV_FTC_N]);
 int agv_ftc_reference_step(const double xr[AGV_FTC_N], const double r[AGV_FTC_NR],

@@ -307,7 +307,7 @@ CASADI_SYMBOL_EXPORT int agv_ftc_k_membership_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* agv_ftc_k_control:(xhat[12],xr[12])->(u[2]) */
+/* agv_ftc_k_control:(xhat[12],xr[12],r[6])->(u[2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=-2.1711335490739768e-06;
@@ -391,7 +391,7 @@ CASADI_SYMBOL_EXPORT void agv_ftc_k_control_incref(void) {
 CASADI_SYMBOL_EXPORT void agv_ftc_k_control_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int agv_ftc_k_control_n_in(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int agv_ftc_k_control_n_in(void) { return 3;}
 
 CASADI_SYMBOL_EXPORT casadi_int agv_ftc_k_control_n_out(void) { return 1;}
 
@@ -405,6 +405,7 @@ CASADI_SYMBOL_EXPORT const char* agv_ftc_k_control_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xhat";
     case 1: return "xr";
+    case 2: return "r";
     default: return 0;
   }
 }
@@ -420,6 +421,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* agv_ftc_k_control_sparsity_in(casadi_int 
   switch (i) {
     case 0: return casadi_s2;
     case 1: return casadi_s2;
+    case 2: return casadi_s0;
     default: return 0;
   }
 }
@@ -432,7 +434,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* agv_ftc_k_control_sparsity_out(casadi_int
 }
 
 CASADI_SYMBOL_EXPORT int agv_ftc_k_control_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 2;
+  if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -440,7 +442,7 @@ CASADI_SYMBOL_EXPORT int agv_ftc_k_control_work(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int agv_ftc_k_control_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

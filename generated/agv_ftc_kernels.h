@@ -49,7 +49,7 @@ const casadi_int* agv_ftc_k_control_sparsity_in(casadi_int i);
 const casadi_int* agv_ftc_k_control_sparsity_out(casadi_int i);
 int agv_ftc_k_control_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int agv_ftc_k_control_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define agv_ftc_k_control_SZ_ARG 2
+#define agv_ftc_k_control_SZ_ARG 3
 #define agv_ftc_k_control_SZ_RES 1
 #define agv_ftc_k_control_SZ_IW 0
 #define agv_ftc_k_control_SZ_W 0

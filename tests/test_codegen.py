@@ -68,7 +68,8 @@ def test_non_finite_input_is_an_error_and_leaves_the_state_unchanged(deployment)
         assert (list(s.xhat), list(s.xr), s.steps) == before
     assert c.new_state(np.array([np.nan, 0, 0, 15, 0, 0]), np.zeros(6))[0] == -2
     assert c.membership(np.array([0, 0, np.inf, 15, 0, 0]))[0] == -2
-    assert c.control(np.full(12, np.nan), np.zeros(12))[0] == -2
+    assert c.control(np.full(12, np.nan), np.zeros(12), np.zeros(6))[0] == -2
+    assert c.control(np.zeros(12), np.zeros(12), np.full(6, np.nan))[0] == -2
     assert c.observer_step(np.zeros(12), np.array([np.nan, 0]), np.zeros(3))[0] == -2
     assert c.observer_step(np.zeros(12), np.zeros(2), np.zeros(3), np.inf)[0] == -2
     assert c.reference_step(np.zeros(12), np.full(6, -np.inf))[0] == -2

@@ -130,12 +130,13 @@ def test_c_equals_python_at_any_point_of_the_region(c_and_python):
         xh = np.concatenate([x, np.zeros(N - x.size)]) + 0.1 * np.asarray(e)
         xh[: x.size] = x
         xr = xh + 0.5 * np.asarray(e)
-        u = ctl.schedule.control(xh[None], xr[None])[0]
+        r = 3.0 * np.asarray(e[: k.sizes["nr"]])
+        u = ctl.schedule.control(xh[None], xr[None], r[None])[0]
         y = x[: k.sizes["ny"]]
         status, h = c.membership(x)
         assert status == 0
         np.testing.assert_allclose(h, d.fuzzy.membership(x[None])[0], rtol=1e-12, atol=1e-12)
-        status, uc = c.control(xh, xr)
+        status, uc = c.control(xh, xr, r)
         assert status == 0
         np.testing.assert_allclose(uc, u, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(u).max()))
         status, nxt = c.observer_step(xh, u, y, t)

@@ -30,7 +30,7 @@ int main(void)
         for (i = 0; i < AGV_FTC_NY; ++i) y[i] = x[i];
         for (i = 0; i < AGV_FTC_NR; ++i) r[i] = i < AGV_FTC_NX ? x[i] : 0.0;
         status |= agv_ftc_membership(x, h);
-        status |= agv_ftc_control(xhat, xr, u);
+        status |= agv_ftc_control(xhat, xr, r, u);
         status |= agv_ftc_observer_step(xhat, u, y, 0.0, next);
         status |= agv_ftc_init(&s, x, x);
         status |= agv_ftc_step(&s, y, r, u);

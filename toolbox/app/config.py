@@ -12,7 +12,8 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
     [weights]     Q_T, Q_E, R
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
-                  feedforward, step1_decay, lyapunov_degree, basis_degree, observer_polish,
+                  feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
+                  lyapunov_degree, basis_degree, observer_polish,
                   verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
     [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
                   startup_q_s, startup_window = [t0, t1] (start-up gains)
@@ -60,7 +61,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "scales": (list,),
         "margin": _NUMBER,
         "observer_disk": (list, bool),
-        "feedforward": (bool,),
+        "feedforward": (bool, str),
         "step1_decay": _NUMBER,
         "lyapunov_degree": (int,),
         "basis_degree": (int,),
@@ -87,6 +88,7 @@ _CHOICES = {
     ("design", "gains"): ("scheduled", "pdc", "common"),
     ("faults", "treatment"): ("leak", "matched"),
     ("observer", "kind"): ("hinf", "kalman"),
+    ("design", "feedforward"): (True, False, "inversion", "none", "free"),
 }
 
 

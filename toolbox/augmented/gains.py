@@ -5,7 +5,8 @@ weights ``ω_g(x̂)``. For ``"pdc"`` they are the memberships h_j(x̂); for
 ``"scheduled"`` the multilinear corner weights of the scheduling box, which
 are polynomials in the scheduling states; for ``"common"`` a single 1.
 So ``K₁(x̂) = Σ_g ω_g(x̂) K_{g,1}`` and the controller (14) is
-``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂) x̄_r``. Both numpy (batched) and CasADi forms
+``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂) x̄_r + K₃(x̂) r``; the feedforward ``K₃`` of the
+reference input r is not in (14) (:mod:`toolbox.synthesis.feedforward`). Both numpy (batched) and CasADi forms
 are given; the CasADi form is what the code generator emits.
 
 An optional start-up observer gain ``L_start`` (Kalman observers,
@@ -63,6 +64,8 @@ class GainSchedule:
         Start-up observer gains, blended into ``L`` over ``startup``.
     startup : (float, float) or None
         The blend window ``[t₀, t₁]`` (s): ``L_start`` before t₀, ``L`` after t₁.
+    K3 : ndarray (G, m, n) or None
+        Feedforward of the reference input r (None: no such term).
     """
 
     mode: str
@@ -74,6 +77,7 @@ class GainSchedule:
     corners: np.ndarray | None = None
     L_start: np.ndarray | None = None
     startup: tuple[float, float] | None = None
+    K3: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if (self.L_start is None) != (self.startup is None):
@@ -126,10 +130,24 @@ class GainSchedule:
             L = sigma * L + (1 - sigma) * _blend_sx(w, self.L_start)
         return _blend_sx(w, self.K1), _blend_sx(w, self.K2), L
 
-    def control_sx(self, xhat: ca.SX, xr: ca.SX) -> ca.SX:
-        """Controller (14): ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r`` as a CasADi expression."""
-        K1, K2, _ = self.gains_sx(self.weights_sx(xhat[: self.fm.system.n_states]))
-        return ca.mtimes(K1, xhat - xr) + ca.mtimes(K2, xr)
+    @property
+    def n_reference_input(self) -> int:
+        """Size of the reference input r of (11)."""
+        return self.fm.system.n_states
+
+    def control_sx(self, xhat: ca.SX, xr: ca.SX, r: ca.SX | None = None) -> ca.SX:
+        """Controller (14) with feedforward: ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r + K₃(x̂)r``.
+
+        ``r`` may be None only for a schedule without K₃.
+        """
+        w = self.weights_sx(xhat[: self.fm.system.n_states])
+        K1, K2, _ = self.gains_sx(w)
+        u = ca.mtimes(K1, xhat - xr) + ca.mtimes(K2, xr)
+        if self.K3 is not None:
+            if r is None:
+                raise SchemaError("gains: this schedule has a feedforward K3 of r; give r")
+            u = u + ca.mtimes(_blend_sx(w, self.K3), r)
+        return u
 
     def observer_gain_sx(self, x: ca.SX, t: ca.SX) -> ca.SX:
         """``L(t, x̂)`` of (10) as a CasADi matrix of the plant states of x̂ and the time t."""
@@ -140,17 +158,18 @@ class GainSchedule:
     def _functions(self) -> dict[str, ca.Function]:
         n, N, G = self.fm.system.n_states, self.L.shape[1], self.L.shape[0]
         x, xh, xr = ca.SX.sym("x", n), ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
+        r = ca.SX.sym("r", self.n_reference_input)
         w, t = ca.SX.sym("w", G), ca.SX.sym("t")
         K1, K2, L = self.gains_sx(w, t if self.startup is not None else None)
         return {
             "weights": ca.Function("weights", [x], [self.weights_sx(x)]),
             "gains": ca.Function("gains", [w, t], [ca.vec(K1), ca.vec(K2), ca.vec(L)]),
             "running": ca.Function("running", [w], [ca.vec(self.gains_sx(w)[2])]),
-            "control": ca.Function("control", [xh, xr], [self.control_sx(xh, xr)]),
+            "control": ca.Function("control", [xh, xr, r], [self.control_sx(xh, xr, r)]),
         }
 
     def control_function(self) -> ca.Function:
-        """``(x̂, x̄_r) → u`` of (14) as a CasADi function (for compiling over batches)."""
+        """``(x̂, x̄_r, r) → u`` of (14) as a CasADi function (for compiling over batches)."""
         return self._functions["control"]
 
     def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
@@ -176,9 +195,15 @@ class GainSchedule:
         ts = np.broadcast_to(np.asarray(t, dtype=float), (w.shape[0],))[:, None]
         return _unvec(_rows(self._functions["gains"], w, ts)[2], self.L.shape[1:])
 
-    def control(self, xhat: np.ndarray, xr: np.ndarray) -> np.ndarray:
-        """Controller (14) for rows of x̂ (S, N), x̄_r (S, N) → (S, m)."""
-        return _rows(self._functions["control"], np.atleast_2d(xhat), np.atleast_2d(xr))[0]
+    def control(self, xhat: np.ndarray, xr: np.ndarray, r: np.ndarray | None = None) -> np.ndarray:
+        """Controller (14) for rows of x̂ (S, N), x̄_r (S, N) and r (S, n) → (S, m).
+
+        ``r`` None is 0 (no reference input, e.g. a design without feedforward).
+        """
+        xhat, xr = np.atleast_2d(xhat), np.atleast_2d(xr)
+        r = np.zeros((xhat.shape[0], self.n_reference_input)) if r is None else r
+        r = np.broadcast_to(np.atleast_2d(r), (xhat.shape[0], self.n_reference_input))
+        return _rows(self._functions["control"], xhat, xr, r)[0]
 
 
 def _rows(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:

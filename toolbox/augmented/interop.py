@@ -76,16 +76,16 @@ def controller_iosys(ctl: ObserverController, name: str = "controller") -> contr
     nr = ctl.reference.B.shape[1]
     xh, xr = ca.SX.sym("xhat", N), ca.SX.sym("xr", N)
     y, r, t = ca.SX.sym("y", p), ca.SX.sym("r", nr), ca.SX.sym("t")
-    u = ctl.schedule.control_sx(xh, xr)
+    u = ctl.schedule.control_sx(xh, xr, r)
     obs = observer_function(ctl.fuzzy, ctl.faults, ctl.schedule)(xh, u, y, t)
     dyn = ca.vertcat(obs, ctl.reference.derivative_sx(xr, r))
     z, v = ca.vertcat(xh, xr), ca.vertcat(y, r)
     f_fn = ca.Function("controller_dynamics", [t, z, v], [dyn])
-    u_fn = ca.Function("controller_output", [z], [u])
+    u_fn = ca.Function("controller_output", [z, v], [u])
     names = list(sysm.state_names) + [f"xbar[{k}]" for k in range(sysm.n_states, N)]
     return control.nlsys(
         lambda tt, zs, vs, params: _call(f_fn, tt, zs, vs),
-        lambda tt, zs, vs, params: _call(u_fn, zs),
+        lambda tt, zs, vs, params: _call(u_fn, zs, vs),
         name=name,
         states=[f"{s}_hat" for s in names] + [f"{s}_r" for s in names],
         inputs=[f"y[{k}]" for k in range(p)] + [f"r[{k}]" for k in range(nr)],

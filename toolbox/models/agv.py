@@ -102,9 +102,10 @@ def agv_design_parameters(**overrides):
     """The AGV's design parameters: the paper's weights (41) and its scheduling box.
 
     What the AGV's design files (``examples/agv/design*.toml``) set beyond the
-    defaults, which hold for any plant: ``Q_T = diag(2I₃, I₃)`` and the box of
+    defaults, which hold for any plant: ``Q_T = diag(2I₃, I₃)``, the box of
     Vy and Vθ, :data:`AGV_SCHEDULING_BOUNDS`, on which the rule matrices of the
-    sector model depend although the region does not bound them.
+    sector model depend although the region does not bound them, and the
+    paper's controller (14) without feedforward (the committed AGV designs).
 
     Parameters
     ----------
@@ -117,5 +118,6 @@ def agv_design_parameters(**overrides):
     """
     from toolbox.synthesis.parameters import DesignParameters
 
-    base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS)}
+    base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
+            "feedforward": False}
     return DesignParameters(**{**base, **overrides})

@@ -181,7 +181,7 @@ class OutputFeedbackLoop(CompiledFields):
 
     def control(self, t: float, X: np.ndarray, Xr: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """``u = K(x̃)(x̃ − x_r)``."""
-        return self._control(self.measured_state(t, X, noise), Xr)
+        return self._control(self.measured_state(t, X, noise), Xr, np.asarray(self.r(t), float))
 
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
         """Drift of ``[x; x_r]``."""

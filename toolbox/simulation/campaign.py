@@ -142,7 +142,7 @@ def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batc
     res = _simulate(
         proposed, z0, scenario, seeds, noisy, record_every, batch_size, _box(fm, z0.size),
         _progress(progress, "proposed" + suffix),
-        lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:]),
+        lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:], t),
     )  # fmt: skip
     X, Xh, Xr = proposed.split(res.x)
     runs_p = LoopRun(X, Xr[..., :n], res.signals, Xh, _shift(res.events, offset))

@@ -146,8 +146,9 @@ class CompiledFields:
             try:
                 self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
                 # the recorded control: (14) from the same builder, compiled over the paths
-                batch = compile_batch(schedule.control_function(), (True, True), "spfs_control")
-                self._control = lambda Xh, Xr: batch(Xh, Xr)[0]
+                batch = compile_batch(schedule.control_function(), (True, True, False),
+                                      "spfs_control")  # fmt: skip
+                self._control = lambda Xh, Xr, r: batch(Xh, Xr, r)[0]
             except ToolboxError:
                 if compiled:
                     raise
@@ -224,7 +225,7 @@ class ObserverBasedLoop(CompiledFields):
         args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
         z, r, fa, fs, v, nn, t = args
         x, xh, xr = z[:n], z[n : n + N], z[n + N :]
-        u = self.schedule.control_sx(xh, xr)
+        u = self.schedule.control_sx(xh, xr, r)
         dx, y, h, o = self.plant.fields_sx(x, lambda _y: u, fa, fs, v, nn)
         zero = ca.SX.zeros(2 * N, 1)
         drift = ca.vertcat(dx, self._observer(xh, u, y, t), self.reference.derivative_sx(xr, r))
@@ -247,9 +248,9 @@ class ObserverBasedLoop(CompiledFields):
         """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
         return self.plant.output(t, X, noise)
 
-    def control(self, Xh: np.ndarray, Xr: np.ndarray) -> np.ndarray:
-        """Controller (14) for rows of x̂ and x̄_r."""
-        return self._control(Xh, Xr)
+    def control(self, Xh: np.ndarray, Xr: np.ndarray, t: float) -> np.ndarray:
+        """Controller (14) for rows of x̂ and x̄_r at time t (the feedforward needs r(t))."""
+        return self._control(Xh, Xr, np.asarray(self.r(t), dtype=float))
 
     def observer_drift(
         self, Xh: np.ndarray, u: np.ndarray, y: np.ndarray, t: float = 0.0
@@ -266,7 +267,7 @@ class ObserverBasedLoop(CompiledFields):
         if self._batch is not None:
             return self._compiled_drift(t, Z, xi)
         X, Xh, Xr = self.split(Z)
-        u = self.control(Xh, Xr)
+        u = self.control(Xh, Xr, t)
         dx = self.plant.drift(t, X, u, xi["v"])
         y = self.output(t, X, xi["n"])
         dxh = self.observer_drift(Xh, u, y, t)

@@ -164,8 +164,11 @@ def _lyapunov(P1, c, Y, P3) -> np.ndarray:
     return P
 
 
-def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
+def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None):
     """``Ã``, ``D̃``, ``H̃``, ``Õ`` of the loop (8)+(10)+(12)+(14) with common memberships.
+
+    ``K3`` (m, n_r) is the feedforward of the reference input r
+    (``u = K₁(x̂ − x̄_r) + K₂x̄_r + K₃r``, :mod:`toolbox.synthesis.feedforward`); None is 0.
 
     The x̄ rows are those of (19); the error rows are ``(Ā_i − L_j C̄_i) e``: with
     the plant and observer scheduled at the same point, the terms of (19) in
@@ -178,7 +181,8 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
     """
     N, t = w.N, w.n_tracked
     e = 2 * t
-    batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in (Ai, Bi, Ci, K1, K2, L)))
+    mats = (Ai, Bi, Ci, K1, K2, L) + (() if K3 is None else (K3,))
+    batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in mats))
     Bt = Bi[..., :t, :]
     A = np.zeros((*batch, e + N, e + N))
     A[..., :t, :t] = w.Ar
@@ -190,6 +194,8 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights):
     D = np.zeros((*batch, e + N, w.n_disturbance))
     D[..., :t, nv:] = w.Br
     D[..., t:e, :nv] = w.D1[:t]
+    if K3 is not None:
+        D[..., t:e, nv:] += Bt @ K3
     D[..., e:, :nv] = w.D1 - L @ w.D2
     H = np.zeros((*np.shape(Hi)[:-2], e + N, e + N))
     O = np.zeros_like(H)  # noqa: E741 - the paper's name
@@ -209,7 +215,8 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     gains : dict
         ``K1, K2`` (controller (14)) and ``L`` (observer (10)) of rule j, or
         their blend; ``N4 = P̄₃ L`` may be given instead of ``L`` (Step II's
-        linearising change of variables).
+        linearising change of variables); optionally ``K3``, the feedforward
+        of the reference input r (``u = K₁(x̂ − x̄_r) + K₂x̄_r + K₃r``).
     lyap : dict
         ``P1, P3`` (symmetric), ``c`` (scale) and ``Y = P̄₂⁻¹``.
     w : Weights
@@ -242,7 +249,7 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
         L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
             plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-            gains["K1"], gains["K2"], L_eff, w,
+            gains["K1"], gains["K2"], L_eff, w, gains.get("K3"),
         )  # fmt: skip
         PA = P @ A
         PD = P @ D
@@ -252,7 +259,7 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     else:
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
             plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-            gains["K1"], gains["K2"], gains["L"], w,
+            gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"),
         )  # fmt: skip
         PA, PD = P @ A, P @ D
     lam = w.jump_intensity
@@ -261,7 +268,10 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     M = _input_map(gains, w.n_tracked)
     m, nd = w.R.shape[0], w.n_disturbance
     size = e + N + m + nd
-    batch = np.broadcast_shapes(theta.shape[:-2], M.shape[:-2], PD.shape[:-2], np.shape(rho))
+    K3 = gains.get("K3")
+    k3_batch = () if K3 is None else np.shape(K3)[:-2]
+    batch = np.broadcast_shapes(theta.shape[:-2], M.shape[:-2], PD.shape[:-2], np.shape(rho),
+                                k3_batch)  # fmt: skip
     G = np.zeros((*batch, size, size))
     a, b = e + N, e + N + m
     G[..., :a, :a] = theta
@@ -271,6 +281,10 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     G[..., :a, b:] = 0.5 * PD
     G[..., b:, :a] = 0.5 * _t(PD)
     G[..., b:, b:] = -np.asarray(rho, dtype=float)[..., None, None] * np.eye(nd)
+    if K3 is not None:  # u = M x̃ + K₃ r: the Schur block of uᵀRu sees r too
+        nv = w.D1.shape[1]
+        G[..., a:b, b + nv :] = K3
+        G[..., b + nv :, a:b] = _t(K3)
     return G
 
 
@@ -298,7 +312,7 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
     P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
     A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
         plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-        gains["K1"], gains["K2"], gains["L"], w,
+        gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"),
     )  # fmt: skip
     drift = A @ xt + D @ vt
     diffusion = H @ xt
@@ -310,6 +324,8 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
         + w.jump_intensity * (0.5 * (xt + jump) @ P @ (xt + jump) - V)
     )
     u = _input_map(gains, w.n_tracked) @ xt
+    if gains.get("K3") is not None:
+        u = u + gains["K3"] @ vt[w.D1.shape[1] :]
     return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt
 
 

@@ -290,7 +290,7 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     polished = solve_step2(
         setup.rules, s1, setup.weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
         params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
-        feedforward=params.feedforward,
+        feedforward=params.feedforward_mode,
     )  # fmt: skip
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
@@ -309,10 +309,10 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
     lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
-                            setup.corners)  # fmt: skip
+                            setup.corners, K3=s2.K3)  # fmt: skip
     phases = [s2.L] if L_start is None else [L_start, s2.L]
     checks = [_check(fm, faults, params, setup.box, s1.K1, s2.K2, L, lyap, setup.weights, s2.rho,
-                     schedule)
+                     schedule, s2.K3)
               for L in phases]  # fmt: skip
     check = next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
     if L_start is not None:
@@ -356,17 +356,19 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> 
     )
     r = solve_step2(
         rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
-        feedforward=params.feedforward, fixed_L=fixed_L,
+        feedforward=params.feedforward_mode, fixed_L=fixed_L,
     )  # fmt: skip
     r.summary["rho_min_uncertified"] = first.rho
     return r
 
 
-def _check(fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule) -> SampledCheck:
+def _check(fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=None
+           ) -> SampledCheck:
     """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
     cover every start-up blend)."""
     return sampled_check(
-        fm, faults, {"K1": K1, "K2": K2, "L": L}, lyap, weights, rho, box,
+        fm, faults, {"K1": K1, "K2": K2, "L": L, **({} if K3 is None else {"K3": K3})}, lyap,
+        weights, rho, box,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
     )  # fmt: skip
 
@@ -451,7 +453,7 @@ def _step2_search(
             r = solve_step2(
                 rules, s1, weights, c, target if direct else None, params.gain_scheduling,
                 params.margin, params.backend_step2, observer_disk=params.observer_disk,
-                feedforward=params.feedforward, fixed_L=fixed_L,
+                feedforward=params.feedforward_mode, fixed_L=fixed_L,
             )  # fmt: skip
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
             log(f"[design]   solver failure at c = {c:g}: {exc}")

@@ -117,10 +117,15 @@ class DesignParameters:
         ``process`` (n intensities), ``measurement`` (p), ``q_a``, ``q_s`` and
         optionally ``startup_q_s``, ``startup_window`` (start-up gains;
         :class:`toolbox.synthesis.kalman.KalmanNoise`); needed for ``"kalman"``.
-    feedforward : bool
-        Let Step II choose the feedforward gain K_{j,2} of (14). Default False:
-        ``K₂ = 0`` and ``u = K₁(x̂)(x̂ − x̄_r)``; a free K₂ acts on x̄_r itself, which
-        ramps (see :func:`toolbox.synthesis.step2.solve_step2`).
+    feedforward : {"inversion", "none", "free"} or bool
+        The feedforward of the controller ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r + K₃(x̂)r``.
+        ``"inversion"`` (default): K₂, K₃ from the model, the input that holds the
+        plant on the reference (:mod:`toolbox.synthesis.feedforward`), certified
+        by Step II; it removes the static error that ``"none"`` leaves on stiff or
+        unstable plants. ``"none"`` (or False): K₂ = K₃ = 0, the paper's
+        ``u = K₁(x̂)(x̂ − x̄_r)``. ``"free"`` (or True): K₂ a decision of Step II, K₃ = 0;
+        a free K₂ acts on x̄_r itself, which ramps (see
+        :func:`toolbox.synthesis.step2.solve_step2`).
     scales : tuple of float
         Values of the free scale c on the Step-I block tried in Step II
         (default c = 3, the best of {1, 3, 10} in every AGV run).
@@ -151,7 +156,7 @@ class DesignParameters:
     margin: float = 1e-3
     observer_polish: float | None = 0.1
     observer_disk: tuple | None = (50.0, 50.0)
-    feedforward: bool = False
+    feedforward: bool | str = "inversion"
     observer: str = "hinf"
     kalman_noise: dict | None = None
     scales: tuple = (3.0,)
@@ -182,6 +187,11 @@ class DesignParameters:
                     "measurement: [p intensities], q_a, q_s}"
                 )
             self.noise  # noqa: B018 - validates the values
+        if self.feedforward not in (True, False, "none", "free", "inversion"):
+            raise SynthesisError(
+                "feedforward must be 'inversion', 'none' or 'free' (or a bool: True is 'free'), "
+                f"got {self.feedforward!r}"
+            )
         if self.fault_treatment not in ("leak", "matched"):
             raise SynthesisError(
                 f"fault_treatment must be 'leak' or 'matched', got {self.fault_treatment!r}"
@@ -212,6 +222,13 @@ class DesignParameters:
                 )
         if not self.scales or any(not (math.isfinite(c) and c > 0) for c in self.scales):
             raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
+
+    @property
+    def feedforward_mode(self) -> str:
+        """:attr:`feedforward` as one of ``"none"``, ``"free"``, ``"inversion"``."""
+        if isinstance(self.feedforward, bool):
+            return "free" if self.feedforward else "none"
+        return self.feedforward
 
     @property
     def prescribed_rho(self) -> float | None:

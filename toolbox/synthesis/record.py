@@ -39,7 +39,8 @@ _REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", 
 _GAINS_DESCRIPTION = (
     "one coefficient matrix per gain index g, interpolated by weights ω_g(x̂): memberships h_g "
     "(pdc), multilinear corner weights of the scheduling box (scheduled: polynomial in the "
-    "scheduling states) or 1 (common); u = K1(x̂)(x̂ − x̄_r) + K2(x̂) x̄_r, observer gain L(x̂) "
+    "scheduling states) or 1 (common); u = K1(x̂)(x̂ − x̄_r) + K2(x̂) x̄_r (+ K3(x̂) r when "
+    "K3 is given: the model-inversion feedforward), observer gain L(x̂) "
     "(toolbox.augmented.gains)"
 )
 
@@ -120,8 +121,11 @@ class Design:
 
     @property
     def gains(self) -> dict[str, np.ndarray]:
-        """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)``."""
-        return {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}
+        """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)`` and ``K3 (l_g, m, n)`` if any."""
+        out = {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}
+        if self.step2.K3 is not None:
+            out["K3"] = self.step2.K3
+        return out
 
     # -- what the loop runs ------------------------------------------------------
     def schedule(self, K1: np.ndarray | None = None) -> GainSchedule:
@@ -131,7 +135,7 @@ class Design:
         if K1 is None:
             return GainSchedule(
                 self.parameters.gain_scheduling, self.step1.K1, self.step2.K2, self.step2.L,
-                self.fuzzy, *scheduling, self.L_start, self.startup,
+                self.fuzzy, *scheduling, self.L_start, self.startup, self.step2.K3,
             )  # fmt: skip
         # state feedback only: no K₂, no observer
         zero_L = np.zeros((K1.shape[0], self.system.n_states, self.system.n_outputs))
@@ -192,6 +196,7 @@ class Design:
                 "L": self.step2.L.tolist(),
                 "L_start": None if self.L_start is None else self.L_start.tolist(),
                 "startup": None if self.startup is None else list(self.startup),
+                **({} if self.step2.K3 is None else {"K3": self.step2.K3.tolist()}),
             },
             "lyapunov": {
                 "P2": self.step1.P2.tolist(),
@@ -270,7 +275,7 @@ class Design:
                             cert["step1"])  # fmt: skip
         step2 = Step2Result(
             True, float(doc["rho"]), float(doc["lyapunov"]["c"]), lyap["P1"], lyap["P3"], K2,
-            None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"],
+            None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"], gains.get("K3"),
         )  # fmt: skip
         v = doc["verification"]
         check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],
@@ -307,6 +312,10 @@ def _gains(data: dict, where: str) -> dict[str, np.ndarray]:
         raise SchemaError(f"{where}: K1 and K2 must both have shape (rules, m, N)")
     if gains["L"].ndim != 3 or gains["L"].shape[:2] != (gains["K1"].shape[0], gains["K1"].shape[2]):
         raise SchemaError(f"{where}: L must have shape (rules, N, p) matching K1")
+    if data["gains"].get("K3") is not None:
+        gains["K3"] = np.asarray(data["gains"]["K3"], dtype=float)
+        if gains["K3"].ndim != 3 or gains["K3"].shape[:2] != gains["K1"].shape[:2]:
+            raise SchemaError(f"{where}: K3 must have shape (rules, m, n) matching K1")
     start, window = data["gains"].get("L_start"), data["gains"].get("startup")
     if (start is None) != (window is None):
         raise SchemaError(

@@ -21,6 +21,7 @@ from toolbox.sos import AffinePoly, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
+from toolbox.synthesis.feedforward import inversion_gains
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
@@ -39,6 +40,8 @@ class Step2Result:
     c : float
     P1, P3 : ndarray (N, N)
     K2 : ndarray (l_g, m, N)
+    K3 : ndarray (l_g, m, n_r) or None
+        The feedforward of r (model inversion), None when there is none.
     N4, L : ndarray (l_g, N, p)
         ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
     worst_vertex_eigenvalue : float
@@ -55,6 +58,7 @@ class Step2Result:
     L: np.ndarray | None
     worst_vertex_eigenvalue: float
     summary: dict
+    K3: np.ndarray | None = None
 
 
 def solve_step2(
@@ -69,7 +73,7 @@ def solve_step2(
     chordal: bool = True,
     p3_floor: float = 0.0,
     observer_disk: tuple[float, float] | None = None,
-    feedforward: bool = False,
+    feedforward: bool | str = False,
     fixed_L: np.ndarray | None = None,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
@@ -84,7 +88,10 @@ def solve_step2(
     they only serve the blended H∞ inequality and cost 2.6× the solve time on
     the AGV (measured: 401 s against 152 s, and ρ_min 3339 against 3091).
 
-    ``feedforward=False`` (the default) fixes ``K_{j,2} = 0``, so the controller
+    ``feedforward="inversion"`` fixes K₂ and K₃ (the feedforward of r) by model
+    inversion (:func:`toolbox.synthesis.feedforward.inversion_gains`): Γ carries
+    them as data, so ρ is certified for the controller that tracks.
+    ``feedforward=False`` (or ``"none"``, the default) fixes ``K_{j,2} = 0``, so the controller
     (14) is ``u = K₁(x̂)(x̂ − x̄_r)``. A free K₂ multiplies x̄_r itself, and with a
     reference that ramps (the AGV's X_r reaches 750 m) any K₂ column on a
     position injects an input that grows with distance. Measured on the AGV:
@@ -120,11 +127,13 @@ def solve_step2(
     P1 = prog.new_symmetric(t, "P1")
     P3 = prog.new_symmetric(N, "P3")
     n_gain = step1.K1.shape[0]
+    mode = {True: "free", False: "none"}.get(feedforward, feedforward)
     K2 = (
         [prog.new_poly(degree=0, shape=(m, t), name=f"K2_{j}") for j in range(n_gain)]
-        if feedforward
+        if mode == "free"
         else None
     )
+    inverse = inversion_gains(rules, weights, gain_scheduling) if mode == "inversion" else None
     N4 = (
         [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
         if fixed_L is None
@@ -134,7 +143,7 @@ def solve_step2(
     prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
     vertex_exprs = []
-    cliques = gamma_cliques(weights, m)
+    cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion")
     _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
     for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in conditions):
@@ -151,9 +160,10 @@ def solve_step2(
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             return sum(
-                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L)
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L,
+                       None if inverse is None else (inverse[0][g], inverse[1][g]))
                 for i, v, g in terms
-            )
+            )  # fmt: skip
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
         label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
@@ -206,7 +216,9 @@ def solve_step2(
             "observer disk"
         )
     P3v = res.value(P3)
-    if K2 is None:
+    if inverse is not None:
+        K2v = inverse[0]
+    elif K2 is None:
         K2v = np.zeros((n_gain, m, N))
     else:
         K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
@@ -240,6 +252,7 @@ def solve_step2(
         L=np.linalg.solve(P3v, N4v) if fixed_L is None else L_run,
         worst_vertex_eigenvalue=worst,
         summary=summary,
+        K3=None if inverse is None else inverse[1],
     )
 
 
@@ -253,12 +266,14 @@ def _phases(fixed_L) -> np.ndarray:
     return L
 
 
-def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
+def gamma_cliques(w: Weights, m: int, feedforward_r: bool = False) -> list[np.ndarray]:
     """Maximal cliques of Γ's pattern on the reference subspace, running-intersection order.
 
     Blocks ``[x_r, x̄, e, u, v̄, r]``: r meets only x_r; x_r meets x̄ and u; e
     meets x̄, u and v̄ (the error dynamics do not see x̄_r or r). Cliques:
-    ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``.
+    ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``. With a
+    feedforward of r (``feedforward_r``), r meets x̄ and u too: the first two
+    cliques merge into ``{x_r, x̄, u, r}``.
     """
     t = w.n_tracked
     nr = t if w.n_reference is None else w.n_reference
@@ -269,6 +284,8 @@ def gamma_cliques(w: Weights, m: int) -> list[np.ndarray]:
         start[k] = np.arange(off, off + n)
         off += n
     groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))
+    if feedforward_r:
+        groups = (("xr", "x", "u", "r"), ("x", "e", "u"), ("x", "e", "v"))
     return [np.concatenate([start[k] for k in g]) for g in groups]
 
 
@@ -280,7 +297,7 @@ def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
     return np.concatenate([top, bottom], axis=-2)
 
 
-def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None):
+def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None, inverse=None):
     plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
     if fixed_L is None:
         observer = {"N4": vals[f"N4_{g}"]}
@@ -288,7 +305,10 @@ def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None):
         observer = {"L": fixed_L[g]}
     batch = vals["P3"].shape[:-2]
     K2 = vals.get(f"K2_{g}")
-    if K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
+    extra = {}
+    if inverse is not None:  # model inversion: K₂, K₃ fixed data
+        K2, extra["K3"] = inverse
+    elif K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
         K2 = np.zeros((*batch, K1.shape[-2], K1.shape[-1]))
-    gains = {"K1": K1, "K2": K2, **observer}
+    gains = {"K1": K1, "K2": K2, **observer, **extra}
     return on_reference_subspace(dissipation_matrix(plant, gains, lyap, weights, rho), weights)

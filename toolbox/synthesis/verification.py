@@ -133,7 +133,8 @@ def sampled_check(
             hg = gain_weights(xs, h)
         else:
             hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
-        blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L")}
+        blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L", "K3")
+                   if k in gains}  # fmt: skip
         if matched:
             residual = max(
                 residual,
