@@ -153,7 +153,7 @@ def test_term_not_vanishing_at_origin():
         jump_intensity=0.0,
         region={"x1": (-1, 1)},
     )
-    with pytest.raises(FactorizationError, match=r"cos\(x1\).*does not vanish at x = 0"):
+    with pytest.raises(FactorizationError, match=r"= 1 at x = 0 \(from the term cos\(x1\)\).*equilibrium"):
         polynomial_fuzzy_model(s)
 
 

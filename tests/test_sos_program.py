@@ -306,3 +306,20 @@ def test_sign_symmetry_splits_blocks():
     con = prog.add_sos(x**4 + y**4 + x**2 * y**2 + 1)
     assert len(con.blocks) > 1 and sum(con.block_sizes) == len(con.basis)
     assert prog.solve().certified
+
+
+def test_the_solver_child_starts_with_ctrl_c_ignored():
+    """A Ctrl-C while the spawned solver child still imported its modules killed it with its own
+    traceback (seen in CI under load). The child now starts with SIGINT ignored: raising SIGINT
+    as its very first act must leave it alive (exit code 0; it was 1, KeyboardInterrupt)."""
+    import multiprocessing
+    import signal
+
+    from toolbox.sos.interrupt import _start_ignoring_interrupts
+
+    proc = multiprocessing.get_context("spawn").Process(target=signal.raise_signal,
+                                                        args=(signal.SIGINT,))  # fmt: skip
+    _start_ignoring_interrupts(proc)
+    proc.join(timeout=60)
+    assert proc.exitcode == 0
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the parent's restored

@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -35,6 +36,23 @@ def _child(conn, fn: Callable, args: tuple) -> None:
         conn.close()
 
 
+def _start_ignoring_interrupts(proc) -> None:
+    """Start the child with SIGINT ignored from its first instruction.
+
+    An ignored signal stays ignored across exec, and Python then leaves it so:
+    a Ctrl-C while the child still imports its modules would otherwise print a
+    traceback from the child. Only the main thread may change signal handlers.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        proc.start()
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        proc.start()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> Any:
     """``fn(*args)`` in a child process (``separate``); Ctrl-C ends the child at once.
 
@@ -52,7 +70,7 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> 
     ctx = multiprocessing.get_context("spawn")
     receive, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
-    proc.start()
+    _start_ignoring_interrupts(proc)
     send.close()
     try:
         kind, value = receive.recv()
