@@ -162,3 +162,24 @@ def test_metrics_report_every_tracked_state_over_the_design_files_window(tmp_pat
         f.write_text(f"[simulation]\nwindow = {bad}\n")
         with pytest.raises(ConfigError, match=r"\[simulation\] window: must be \[t0, t1\]"):
             load_config(f)
+
+
+@pytest.mark.parametrize(
+    ("setting", "cause"),
+    [({"rho": 0.01}, r'\[design\] rho = "min"'), ({"step1_decay": 50.0}, r"\[design\] step1_decay = 0")],
+)  # fmt: skip
+def test_step1_infeasibility_names_the_setting_that_restores_it(setting, cause):
+    """Step I's message always blamed the structure, the decay rate or the box; the probes now
+    relax one setting at a time and name the ones that restore feasibility."""
+    from conftest import small_pendulum
+
+    from toolbox.errors import InfeasibleDesignError
+    from toolbox.synthesis.design import design
+
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0), **setting)
+    log: list[str] = []
+    with pytest.raises(InfeasibleDesignError, match=rf"It becomes feasible with .*{cause}") as exc:
+        design(fm, params, log=log.append)
+    assert exc.value.step == "I"
+    assert sum("probe" in line for line in log) >= 3

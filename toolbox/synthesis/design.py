@@ -39,6 +39,7 @@ from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import Weights, performance_weight
+from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
@@ -251,11 +252,33 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
     """Step I (31)-(32): P̄₂ and K₁ (on the tracked block under matched compensation)."""
     log("[design] Step I (31)-(32) ...")
     rules = setup.rules
-    s1 = solve_step1(
-        tracked_rules(rules) if params.matched else rules, setup.kappa, params.gain_scheduling,
-        params.margin, params.backend_step1,
-        performance=_step1_performance(setup.weights, params) if params.step1_performance else None,
-    )  # fmt: skip
+    base = {
+        "kappa": setup.kappa, "margin": params.margin,
+        "performance": _step1_performance(setup.weights, params) if params.step1_performance
+        else None,
+    }  # fmt: skip
+
+    def solve(**override):
+        opts = {**base, **override}
+        return solve_step1(
+            tracked_rules(rules) if params.matched else rules, opts["kappa"],
+            params.gain_scheduling, opts["margin"], params.backend_step1,
+            performance=opts["performance"],
+        )  # fmt: skip
+
+    try:
+        s1 = solve()
+    except (InfeasibleDesignError, SolverFailureError) as exc:
+        log(f"[design] Step I failed ({type(exc).__name__}); probing which setting is the cause:")
+        probes = step1_probes(solve, {**base, "decay": params.step1_decay,
+                                      "rho": params.prescribed_rho}, log)  # fmt: skip
+        if isinstance(exc, SolverFailureError) and not any(p.feasible for p in probes):
+            raise SolverFailureError(f"{exc}{probe_summary(probes)}") from exc
+        raise InfeasibleDesignError(
+            "Step I has no solution: no common P̄₂ and gains make every vertex model of the "
+            "augmented system decay at the requested rate with these weights."
+            + probe_summary(probes), step="I",
+        ) from exc
     if setup.compensation is not None:
         s1.K1 = compensated_gains(s1.K1, setup.compensation, rules.n_aug)
     log(

@@ -1,0 +1,98 @@
+"""Why a step failed: cheap probes that each relax one setting and solve again.
+
+When Step I (31)-(32) has no solution, the cause is usually one setting, not
+the plant: a prescribed ρ whose disturbance term ``D̄D̄ᵀ/4ρ`` is too large, an
+input weight R too large for the units of the input, a decay rate the plant
+cannot reach, a margin ε at the scale of the plant's matrices. Each probe
+relaxes exactly one of them and solves Step I again; the message then names
+the settings whose relaxation restores feasibility, with the value to try.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
+
+__all__ = ["Probe", "probe_summary", "step1_probes"]
+
+
+@dataclass(frozen=True)
+class Probe:
+    """One relaxed setting and what it did.
+
+    Attributes
+    ----------
+    setting : str
+        The design-file key (``"[design] rho"``, ``"[weights] R"``, ...).
+    change : str
+        The relaxed value, in words (``"minimised"``, ``"0.0001"``, ...).
+    feasible : bool
+        Whether Step I then has a solution.
+    """
+
+    setting: str
+    change: str
+    feasible: bool
+
+
+def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
+    """Run Step I again with one setting relaxed at a time.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(**overrides)`` runs Step I with the overrides of ``settings``
+        (keys ``kappa``, ``margin``, ``performance``) and raises
+        :class:`~toolbox.errors.InfeasibleDesignError` when it fails.
+    settings : dict
+        The failed solve's ``kappa`` (with the decay rate ``decay``), ``margin``,
+        ``performance`` (or None) and the prescribed ``rho`` (or None).
+
+    Returns
+    -------
+    list of Probe
+    """
+    perf, decay, rho = settings["performance"], settings["decay"], settings["rho"]
+    trials: list[tuple[str, str, dict]] = []
+    if perf is not None and rho is not None and np.any(perf["DD"]):
+        trials.append(("[design] rho", f'"min" (or above {rho:g})',
+                       {"performance": {**perf, "DD": np.zeros_like(perf["DD"])}}))  # fmt: skip
+    if perf is not None:
+        R = np.asarray(perf["R"])
+        trials.append(("[weights] R", f"{_scalar(R) / 100:g} (R/100)",
+                       {"performance": {**perf, "R": R / 100.0}}))  # fmt: skip
+        trials.append(("[weights] Q_T", "Q_T/100",
+                       {"performance": {**perf, "Q_half": perf["Q_half"] / 10.0}}))  # fmt: skip
+    if decay > 0:
+        trials.append(("[design] step1_decay", "0", {"kappa": settings["kappa"] - decay}))
+    trials.append(("[design] margin", f"{settings['margin'] / 100:g} (margin/100)",
+                   {"margin": settings["margin"] / 100.0}))  # fmt: skip
+    out = []
+    for setting, change, override in trials:
+        try:
+            solve(**override)
+            ok = True
+        except (InfeasibleDesignError, SolverFailureError, UnverifiedDesignError):
+            ok = False
+        log(f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}")
+        out.append(Probe(setting, change, ok))
+    return out
+
+
+def _scalar(R: np.ndarray) -> float:
+    return float(np.max(np.diag(np.atleast_2d(R))))
+
+
+def probe_summary(probes: list[Probe]) -> str:
+    """One sentence: which relaxed settings restore feasibility (or that none does)."""
+    good = [p for p in probes if p.feasible]
+    if not good:
+        tried = ", ".join(p.setting for p in probes)
+        return (f" Relaxing one setting at a time ({tried}) does not restore it: check the "
+                "structural diagnostics above (uncontrollable modes, fault modes that need a "
+                "leak) or shrink the region or scheduling box.")  # fmt: skip
+    return " It becomes feasible with " + "; or ".join(f"{p.setting} = {p.change}" for p in good) + "."
