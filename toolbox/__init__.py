@@ -41,6 +41,7 @@ from toolbox.errors import (
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model as fuzzy_model
 from toolbox.model.loading import load_system
+from toolbox.model.operating_point import OperatingPoint, deviation_model, find_operating_point
 from toolbox.model.system import Region, StochasticSystem
 from toolbox.simulation.monte_carlo import MonteCarloResult, simulate
 from toolbox.simulation.scenario import Scenario
@@ -61,6 +62,7 @@ __all__ = [
     "ModelError",
     "MonteCarloResult",
     "NonAffineError",
+    "OperatingPoint",
     "Region",
     "RegionError",
     "SOSError",
@@ -75,6 +77,8 @@ __all__ = [
     "__version__",
     "controller_iosys",
     "design",
+    "deviation_model",
+    "find_operating_point",
     "fuzzy_model",
     "load_system",
     "plant_iosys",

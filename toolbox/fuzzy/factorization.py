@@ -92,7 +92,11 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
     no factor x_j. Shifted, every term vanishes and the constants cancel. The
     split is made only when it leaves the row's constant at round-off (relative
     1e-12), which is then dropped: a row that does not vanish at 0 is left as it
-    was, for :func:`factor_rows` to report.
+    was, for :func:`factor_rows` to report. A polynomial row whose constant is
+    round-off of its other coefficients (a plant shifted to its operating point,
+    :func:`toolbox.model.operating_point.deviation_model`) loses that constant;
+    :meth:`toolbox.fuzzy.fuzzy_model.FuzzyModel.exactness` measures the model
+    against the plant either way.
     """
     n = table.x.numel()
     zero = ((0,) * n, ())
@@ -113,7 +117,12 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
                 scale += abs(coef * value)
                 continue
         out = poly_add(out, {key: coef})
-    if scale == 0.0 or abs(const) > 1e-12 * scale:
+    if scale == 0.0:  # no function term to shift: only a round-off constant may be dropped
+        size = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
+        if const != 0.0 and abs(const) <= 1e-12 * max(size, abs(const)) and size > 0:
+            return {k: c for k, c in row.items() if k != zero}
+        return row
+    if abs(const) > 1e-12 * scale:
         return row
     return out
 

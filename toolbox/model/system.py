@@ -178,6 +178,10 @@ class StochasticSystem:
         Nominal operating point (values of all states); unnamed states default to 0.
     name : str
         A short identifier of the model.
+    operating_point : OperatingPoint, optional
+        Set by :func:`toolbox.model.operating_point.deviation_model`: the states,
+        inputs and outputs are deviations from this equilibrium of a plant
+        written in physical coordinates.
 
     Notes
     -----
@@ -200,8 +204,10 @@ class StochasticSystem:
         region: Mapping[str, tuple[float, float]] | Region,
         nominal: Mapping[str, float] | Sequence[float] | None = None,
         name: str = "system",
+        operating_point=None,
     ) -> None:
         self.name = str(name)
+        self.operating_point = operating_point
         self.x = _symbol_vector(states, "states", allow_empty=False)
         self.u = _symbol_vector(inputs, "inputs", allow_empty=False)
         self.fa = _symbol_vector(actuator_fault, "actuator_fault", allow_empty=True)
@@ -406,6 +412,8 @@ class StochasticSystem:
             repr(sorted(self.region.to_dict().items())),
             repr(self.nominal.tolist()),
         ]
+        if self.operating_point is not None:
+            parts.append(repr(self.operating_point.to_dict()))
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
     def __repr__(self) -> str:

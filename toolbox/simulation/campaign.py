@@ -113,7 +113,7 @@ def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, p
               control) -> SimulationResult:  # fmt: skip
     lam = loop.plant.system.jump_intensity if noisy else 0.0
     return simulate_sde(
-        loop.drift, loop.diffusion if noisy else None, loop.jump if noisy else None, z0,
+        loop.drift, loop.diffusion if noisy else None, loop.jump if noisy and lam > 0 else None, z0,
         scenario.dt, scenario.n_steps, lam, n_paths=len(seeds), seed=list(seeds),
         batch_size=batch_size, extra_sources=loop.sources, box=box, record_every=record_every,
         progress=progress, signals=control,

@@ -187,6 +187,8 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
     p, b = c.proposed, c.baseline
     n = len(names)
     paths = []
+    op = c.design.system.operating_point  # deviation coordinates: plot the physical values
+    x0 = np.zeros(n) if op is None else np.asarray(op.x, dtype=float)
     for title, fname, draw in (
         ("states against the reference (run 0)", "fig_states.png", "states"),
         ("estimation errors (run 0)", "fig_estimation.png", "errors"),
@@ -194,12 +196,13 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
         for j, ax in enumerate(axes[:, 0]):
             if draw == "states":
-                ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2, label="reference")
+                ax.plot(c.t, x0[j] + p.xr[0, :, j], color=_COLORS["reference"], lw=1.2,
+                        label="reference")  # fmt: skip
                 if b is not None:
-                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.8, alpha=0.6,
-                            label="baseline", zorder=1)  # fmt: skip
-                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=1.0, label="proposed",
-                        zorder=3)  # fmt: skip
+                    ax.plot(c.t, x0[j] + b.x[0, :, j], color=_COLORS["baseline"], lw=0.8,
+                            alpha=0.6, label="baseline", zorder=1)  # fmt: skip
+                ax.plot(c.t, x0[j] + p.x[0, :, j], color=_COLORS["proposed"], lw=1.0,
+                        label="proposed", zorder=3)  # fmt: skip
                 ax.set_ylabel(names[j])
             else:
                 ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
@@ -213,11 +216,12 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         paths.append(_save(fig, out, fname))
     paths.append(_fault_figure(c, out, k1))
     fig, ax = plt.subplots(figsize=(9, 3.5))
+    u0 = np.zeros(p.u.shape[-1]) if op is None else np.asarray(op.u, dtype=float)
     for j in range(p.u.shape[-1]):
         if b is not None:
-            ax.plot(c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
+            ax.plot(c.t, u0[j] + b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
                     label=f"baseline u{j + 1}", zorder=1)  # fmt: skip
-        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.9, label=f"proposed u{j + 1}",
+        ax.plot(c.t, u0[j] + p.u[0, :, j], color=_COLORS["proposed"], lw=0.9, label=f"proposed u{j + 1}",
                 zorder=3)  # fmt: skip
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u")

@@ -1,0 +1,79 @@
+"""Deviation coordinates: a plant written in physical units, shifted to its operating point."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import toolbox
+from toolbox.errors import ModelError
+from toolbox.model.system import StochasticSystem
+
+
+def tank(noise_offset: float = 1.0) -> StochasticSystem:
+    """A tank: ḣ = q − ½√h, q̇ = −2q + u; level h measured; equilibrium where ½√h = q = u/2."""
+    h, q = ca.SX.sym("h"), ca.SX.sym("q")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    return StochasticSystem(
+        name="tank", states=ca.vertcat(h, q), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(q - 0.5 * ca.sqrt(h), -2.0 * q + u + fa),
+        diffusion=ca.vertcat(0, 0.01 * (q - noise_offset)), jump=ca.vertcat(0, 0), output=h + fs,
+        jump_intensity=0.0, region={"h": (1.0, 7.0)}, nominal={"h": 4.0},
+    )  # fmt: skip
+
+
+def test_the_operating_point_for_an_output_set_point_is_found_and_checked():
+    op = toolbox.find_operating_point(tank(), y={0: 4.0}, guess={"q": 1.0})
+    np.testing.assert_allclose(op.x, [4.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(op.u, [2.0], atol=1e-12)
+    np.testing.assert_allclose(op.y, [4.0], atol=1e-12)
+    with pytest.raises(ModelError, match="unknowns and 2 equations"):
+        toolbox.find_operating_point(tank())  # h, q, u free: f = 0 alone does not fix them
+    with pytest.raises(ModelError, match="no equilibrium found"):
+        toolbox.find_operating_point(tank(), x={"h": 4.0, "q": 0.3}, u={"u": 2.0})
+
+
+def test_the_deviation_model_is_exact_and_remembers_its_operating_point():
+    """√h around h* = 4 becomes √(4 + δh) − 2: its constant cancels only in the sum, exactly."""
+    plant = tank()
+    op = toolbox.find_operating_point(plant, y={0: 4.0}, guess={"q": 1.0})
+    dev = toolbox.deviation_model(plant, op)
+    np.testing.assert_array_equal(dev.operating_point.x, op.x)
+    assert dev.region["h"] == (-3.0, 3.0)
+    assert dev.hash() != plant.hash()
+    fm = toolbox.fuzzy_model(dev)
+    assert fm.exactness()["drift"]["max_relative_error"] < 1e-12
+    # the shifted drift at δx is the physical drift at x* + δx, with u* added
+    dx = np.array([0.7, -0.2])
+    phys = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
+    shifted = ca.Function("f", [dev.x, dev.u], [dev.f + ca.mtimes(dev.g, dev.u)])
+    np.testing.assert_allclose(np.asarray(shifted(dx, 0.3)).ravel(),
+                               np.asarray(phys(op.x + dx, op.u + 0.3)).ravel(), atol=1e-14)  # fmt: skip
+
+
+def test_noise_that_does_not_vanish_at_the_operating_point_is_refused():
+    """h(x*) ≠ 0 would be additive noise after the shift: (2) cannot represent it."""
+    plant = tank(noise_offset=0.0)
+    with pytest.raises(ModelError, match=r"diffusion h\(x\*\) = .* does not vanish"):
+        toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
+                                                                    guess={"q": 1.0}))  # fmt: skip
+
+
+def test_a_design_on_the_deviation_model_tracks_a_set_point_change():
+    """The tank around h* = 4: verified design, and a set-point step of +1 held to a few %."""
+    from toolbox.simulation.scenario import Scenario
+
+    plant = tank()
+    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
+                                                                      guess={"q": 1.0}))  # fmt: skip
+    d = toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
+        observer_disk=(20.0, 20.0), verification_samples=4000), log=lambda *_: None)  # fmt: skip
+    assert d.check.holds
+    target = np.array([1.0, 0.5 * (np.sqrt(5.0) - 2.0)])  # δh = 1: q* = ½√5
+    sc = Scenario(name="step", horizon=20.0, dt=5e-3, desired=lambda t: (target, np.zeros(2)),
+                  f_a=lambda t: np.zeros(1), f_s=lambda t: np.zeros(1), v_std=np.zeros(2),
+                  n_std=np.array([1e-3]), x0=np.zeros(2), xhat0=np.zeros(2))  # fmt: skip
+    res = toolbox.simulate(d, sc, runs=2, seed=0, baseline=False)
+    final = res.campaign.proposed.x[:, -200:, 0].mean()
+    assert abs(final - 1.0) < 0.05, final

@@ -1,0 +1,244 @@
+"""Operating points and deviation coordinates of a plant (1) written in physical coordinates.
+
+The fuzzy model (2) needs ``f(0) = 0``: the origin must be an equilibrium. A plant
+written in physical units has its equilibrium elsewhere, at ``(x*, u*)`` with
+``f(x*) + g(x*)u* = 0``. :func:`find_operating_point` solves for it (given some
+of x*, u*, or the output y* to hold), :func:`deviation_model` shifts the plant
+symbolically to ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``, and cancels
+the constant exactly. The shifted system remembers its operating point
+(:attr:`toolbox.model.system.StochasticSystem.operating_point`), so results can
+be mapped back to physical units (:meth:`OperatingPoint.physical_input`, the
+figures, the generated C).
+
+Noise and jumps must vanish at the operating point: ``h(x*) = 0`` and ``o(x*) = 0``.
+Otherwise the shifted plant has additive noise, which (2) cannot represent and
+whose energy is not finite, so ρ of (15) would bound nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import least_squares
+
+from toolbox.errors import ModelError
+from toolbox.model.system import StochasticSystem
+
+__all__ = ["OperatingPoint", "deviation_model", "find_operating_point"]
+
+_TOL = 1e-9  # equilibrium residual, relative to the size of the terms that cancel
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """An equilibrium ``(x*, u*)`` of a plant and its output ``y* = c(x*)``.
+
+    Attributes
+    ----------
+    x, u, y : ndarray
+        State, input and fault-free output at the equilibrium.
+    state_names, input_names : tuple of str
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+
+    def physical_state(self, dx: np.ndarray) -> np.ndarray:
+        """``x = x* + δx`` (rows of δx)."""
+        return np.asarray(dx) + self.x
+
+    def physical_input(self, du: np.ndarray) -> np.ndarray:
+        """``u = u* + δu`` (rows of δu)."""
+        return np.asarray(du) + self.u
+
+    def deviation_output(self, y: np.ndarray) -> np.ndarray:
+        """``δy = y − y*`` (rows of y)."""
+        return np.asarray(y) - self.y
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"x": dict(zip(self.state_names, self.x.tolist(), strict=True)),
+                "u": dict(zip(self.input_names, self.u.tolist(), strict=True)),
+                "y": self.y.tolist()}  # fmt: skip
+
+
+def _values(system: StochasticSystem, given: Mapping[str, float] | None, names, what: str):
+    given = dict(given or {})
+    unknown = sorted(set(given) - set(names))
+    if unknown:
+        raise ModelError(f"operating point: {what} names {unknown} are not {what}s; "
+                         f"the {what}s are {list(names)}")  # fmt: skip
+    return {names.index(k): float(v) for k, v in given.items()}
+
+
+def _drift_at(system: StochasticSystem):
+    """``(x, u) → f(x) + g(x)u`` as a CasADi function (faults zero)."""
+    expr = system.f + ca.mtimes(system.g, system.u)
+    return ca.Function("drift", [system.x, system.u], [expr])
+
+
+def find_operating_point(
+    system: StochasticSystem,
+    x: Mapping[str, float] | None = None,
+    u: Mapping[str, float] | None = None,
+    y: Mapping[int, float] | None = None,
+    guess: Mapping[str, float] | None = None,
+) -> OperatingPoint:
+    """An equilibrium ``f(x*) + g(x*)u* = 0`` with the given parts of x*, u* and y* held.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant in physical coordinates.
+    x, u : mapping, optional
+        Known states and inputs by name; the others are unknowns.
+    y : mapping, optional
+        Outputs to hold, ``{output index: value}`` (e.g. the set point of a
+        regulated output): each adds the equation ``c_k(x*) = value``.
+    guess : mapping, optional
+        Starting values of unknown states and inputs (default: the nominal
+        state, zero inputs).
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    ModelError
+        When no equilibrium is found to round-off (the residual is given), or
+        the equations do not determine the unknowns.
+    """
+    n, m = system.n_states, system.n_inputs
+    fx = _values(system, x, system.state_names, "state")
+    fu = _values(system, u, system.input_names, "input")
+    y = {int(k): float(v) for k, v in (y or {}).items()}
+    bad = [k for k in y if not 0 <= k < system.n_outputs]
+    if bad:
+        raise ModelError(f"operating point: output indices {bad} out of range 0..{system.n_outputs - 1}")
+    free = [("x", j) for j in range(n) if j not in fx] + [("u", j) for j in range(m) if j not in fu]
+    n_eq = n + len(y)
+    if len(free) > n_eq:
+        raise ModelError(
+            f"operating point: {len(free)} unknowns and {n_eq} equations (f = 0 and the held "
+            "outputs): give more of x*, u* or y* (e.g. the inputs, or a set point per input)"
+        )
+    drift = _drift_at(system)
+    out = ca.Function("c", [system.x], [system.c])
+    start = dict(guess or {})
+
+    def unpack(z):
+        xs, us = np.array(system.nominal, dtype=float), np.zeros(m)
+        for j, v in fx.items():
+            xs[j] = v
+        for j, v in fu.items():
+            us[j] = v
+        for (kind, j), v in zip(free, z, strict=True):
+            (xs if kind == "x" else us)[j] = v
+        return xs, us
+
+    def residual(z):
+        xs, us = unpack(z)
+        r = np.asarray(drift(xs, us), dtype=float).ravel()
+        c = np.asarray(out(xs), dtype=float).ravel()
+        return np.concatenate([r, [c[k] - v for k, v in y.items()]])
+
+    names = list(system.state_names) + list(system.input_names)
+    z0 = []
+    for kind, j in free:
+        key = names[j] if kind == "x" else system.input_names[j]
+        z0.append(float(start.get(key, system.nominal[j] if kind == "x" else 0.0)))
+    z = np.asarray(z0, dtype=float)
+    if free:
+        z = least_squares(residual, z, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000).x
+    xs, us = unpack(z)
+    _check_equilibrium(system, xs, us, np.abs(residual(z)).max() if n_eq else 0.0)
+    return OperatingPoint(xs, us, np.asarray(out(xs), dtype=float).ravel(),
+                          tuple(system.state_names), tuple(system.input_names))  # fmt: skip
+
+
+def _scale(system: StochasticSystem, xs: np.ndarray, us: np.ndarray) -> float:
+    """Size of the terms that must cancel at the equilibrium: |f| and |g u| entry by entry."""
+    f = np.abs(np.asarray(ca.Function("f", [system.x], [system.f])(xs), dtype=float)).ravel()
+    gu = np.abs(np.asarray(ca.Function("g", [system.x], [system.g])(xs), dtype=float)) @ np.abs(us)
+    return max(1.0, float(np.max(f + gu.ravel(), initial=0.0)))
+
+
+def _check_equilibrium(system: StochasticSystem, xs, us, residual: float) -> None:
+    scale = _scale(system, xs, us)
+    if residual > _TOL * scale:
+        raise ModelError(
+            f"operating point: no equilibrium found; the largest residual of f(x*) + g(x*)u* "
+            f"(and of the held outputs) is {residual:.3g} at x* = {np.round(xs, 6).tolist()}, "
+            f"u* = {np.round(us, 6).tolist()}. Give other known values or a better guess"
+        )
+    for term, label in ((system.h, "diffusion h"), (system.o, "jump o")):
+        val = np.asarray(ca.Function("t", [system.x], [term])(xs), dtype=float).ravel()
+        if np.abs(val).max(initial=0.0) > _TOL * max(1.0, float(np.abs(xs).max(initial=0.0))):
+            raise ModelError(
+                f"operating point: {label}(x*) = {val.tolist()} does not vanish at x*: shifted "
+                "to the operating point, the plant would have additive noise, which (2) cannot "
+                "represent and whose energy is not finite. Write the noise as a function of the "
+                "deviation x − x*, or choose an operating point where it vanishes"
+            )
+
+
+def deviation_model(system: StochasticSystem, point: OperatingPoint) -> StochasticSystem:
+    """The plant in deviation coordinates ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``.
+
+    The symbols keep their names (they now mean deviations); the region and the
+    nominal point are shifted by x*; the constant ``f(x*) + g(x*)u*`` is checked
+    to round-off and removed exactly. The result records ``point`` as its
+    :attr:`~toolbox.model.system.StochasticSystem.operating_point`.
+
+    Raises
+    ------
+    ModelError
+        When ``point`` is not an equilibrium of ``system``, or h, o do not vanish there.
+    """
+    xs, us = np.asarray(point.x, dtype=float), np.asarray(point.u, dtype=float)
+    if xs.size != system.n_states or us.size != system.n_inputs:
+        raise ModelError(f"operating point has {xs.size} states and {us.size} inputs; the plant "
+                         f"has {system.n_states} and {system.n_inputs}")  # fmt: skip
+    residual = float(np.abs(np.asarray(_drift_at(system)(xs, us), dtype=float)).max(initial=0.0))
+    _check_equilibrium(system, xs, us, residual)
+    dx = ca.vertcat(*[ca.SX.sym(nm) for nm in system.state_names])
+    du = ca.vertcat(*[ca.SX.sym(nm) for nm in system.input_names])
+    fa = ca.vertcat(*[ca.SX.sym(nm) for nm in system.actuator_fault_names])
+    fs = ca.vertcat(*[ca.SX.sym(nm) for nm in system.sensor_fault_names])
+    x_phys, u_phys = ca.DM(xs) + dx, ca.DM(us) + du
+
+    def at(expr, *pairs):
+        return ca.substitute([expr], [p[0] for p in pairs], [p[1] for p in pairs])[0]
+
+    f0 = np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()  # round-off only, removed
+    drift = (at(system.f, (system.x, x_phys)) + ca.mtimes(at(system.g, (system.x, x_phys)), u_phys)
+             - ca.DM(f0))  # fmt: skip
+    if system.n_actuator_faults:
+        drift = drift + ca.mtimes(at(system.d_a, (system.x, x_phys)), fa)
+    y0 = np.asarray(ca.Function("c", [system.x], [system.c])(xs), dtype=float).ravel()
+    output = at(system.c, (system.x, x_phys)) - ca.DM(y0)
+    if system.n_sensor_faults:
+        output = output + ca.mtimes(at(system.d_s, (system.x, x_phys)), fs)
+    region = {k: (lo - xs[system.state_index(k)], hi - xs[system.state_index(k)])
+              for k, (lo, hi) in system.region.bounds.items()}  # fmt: skip
+    nominal = np.asarray(system.nominal, dtype=float) - xs
+    for k, (lo, hi) in region.items():
+        j = system.state_index(k)
+        nominal[j] = min(max(nominal[j], lo), hi)
+    return StochasticSystem(
+        name=f"{system.name}@op", states=dx, inputs=du,
+        actuator_fault=fa if system.n_actuator_faults else None,
+        sensor_fault=fs if system.n_sensor_faults else None,
+        drift=drift, diffusion=at(system.h, (system.x, x_phys)),
+        jump=at(system.o, (system.x, x_phys)), output=output,
+        jump_intensity=system.jump_intensity, region=region, nominal=nominal.tolist(),
+        operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
+                                       tuple(system.input_names)),
+    )  # fmt: skip
