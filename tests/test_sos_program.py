@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from toolbox.errors import InfeasibleConstraintError
+from toolbox.errors import InfeasibleConstraintError, SOSError
 from toolbox.sos import AffinePoly, SOSProgram, half_newton_basis
 
 SOLVER_TOL = 1e-7
@@ -323,3 +323,43 @@ def test_the_solver_child_starts_with_ctrl_c_ignored():
     proc.join(timeout=60)
     assert proc.exitcode == 0
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the parent's restored
+
+
+def _lmi_program():
+    """min t  s.t.  P ⪯ 4I,  [[tI, I], [I, P]] ⪰ 0  (so t ≥ λmax(P⁻¹) ≥ 1/4)."""
+    prog = SOSProgram(["_"])
+    P, t = prog.new_symmetric(2, "P"), prog.new_scalar("t")
+    eye = AffinePoly.identity(2, 1)
+    prog.add_psd(4 * eye - P, name="P ⪯ 4I", margin=1e-6)
+    prog.add_psd(AffinePoly.block([[t * eye, eye], [eye, P]]), name="t ⪰ P⁻¹", margin=1e-6)
+    prog.minimize(t)
+    return prog, t
+
+
+def test_the_dsdp_backend_solves_an_lmi_program_to_the_same_optimum_with_a_checked_certificate():
+    results = {}
+    for backend in ("clarabel", "dsdp"):
+        prog, t = _lmi_program()
+        res = prog.solve(backend=backend)
+        assert res.status == "optimal" and res.certified, (backend, res.solver_status)
+        results[backend] = res.value(t)
+    assert results["dsdp"] == pytest.approx(0.25, rel=1e-4)
+    assert results["dsdp"] == pytest.approx(results["clarabel"], rel=1e-5)
+
+
+def test_the_dsdp_backend_reports_infeasibility_and_refuses_what_it_cannot_take():
+    prog = SOSProgram(["_"])
+    P = prog.new_symmetric(2, "P")
+    eye = AffinePoly.identity(2, 1)
+    prog.add_psd(P - 2 * eye, name="P ⪰ 2I")
+    prog.add_psd(eye - P, name="P ⪯ I")
+    assert prog.solve(backend="dsdp").status == "infeasible"
+    x = SOSProgram(["x"])
+    c = x.new_scalar("c")
+    x.add_sos(x.x[0] ** 2 + c, name="x² + c SOS")
+    x.minimize(c)
+    with pytest.raises(SOSError, match=r"not a constant PSD constraint.*LMI programs only"):
+        x.solve(backend="dsdp")
+    prog, _ = _lmi_program()
+    with pytest.raises(SOSError, match="unknown dsdp setting 'tol'"):
+        prog.solve(backend="dsdp", tol=1e-3)

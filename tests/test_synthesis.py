@@ -460,3 +460,18 @@ def test_observer_disk_places_every_vertex_observer_pole(small_model, small_para
         for g in range(d.gains["L"].shape[0]):
             eig = np.linalg.eigvals(rules.A[i, 0] - d.gains["L"][g] @ rules.C[i, 0])
             assert np.all(np.abs(eig + q) < r), eig
+
+
+def test_step2_with_dsdp_matches_clarabels_chordal_form(small_model, small_params):
+    """The same Step II through both backends: DSDP on the whole vertex LMIs (the default) and
+    Clarabel on the chordal split. Each certified; DSDP's ρ no higher (the split stacks one
+    margin per clique) and within 1% (on the AGV's paper route: 5790 against 6086)."""
+    rho = {}
+    for backend in ("dsdp", "clarabel"):
+        d = design(small_model, replace(small_params, backend_step2=backend, scales=(3.0,),
+                                        verification_samples=2000), log=lambda *_: None)  # fmt: skip
+        assert d.step2.summary["vertex_lmis"]["holds"] and d.check.holds, backend
+        assert d.step2.summary["certificate"]["holds_on_gram_constraints"], backend
+        rho[backend] = d.rho
+    assert rho["dsdp"] <= rho["clarabel"] * (1 + 1e-6)
+    assert rho["dsdp"] >= 0.99 * rho["clarabel"], rho

@@ -10,6 +10,8 @@ block. Equation rows are scaled to unit max-norm, since coefficients of very
 different magnitude are normal in control problems.
 
 Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly,
+``"dsdp"`` solves a program of constant PSD constraints as plain LMIs with DSDP
+(:mod:`toolbox.sos.lmi`, no Gram variables; the fastest route for Steps I and II),
 ``"scs"`` to SCS (first order: for many large LMIs, where an interior-point
 KKT system with one dense block per PSD cone does not fit in memory);
 ``"cvxpy-clarabel"`` and ``"cvxpy-scs"`` rebuild the same problem in cvxpy.
@@ -323,4 +325,18 @@ def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **sett
         return _solve_cvxpy(prog, data, "CLARABEL", verbose, settings)
     if backend == "cvxpy-scs":
         return _solve_cvxpy(prog, data, "SCS", verbose, settings)
-    raise SOSError(f"unknown backend '{backend}'; use clarabel, scs, cvxpy-clarabel or cvxpy-scs")
+    if backend == "dsdp":
+        return _solve_dsdp(prog, data, verbose, settings)
+    raise SOSError(
+        f"unknown backend '{backend}'; use clarabel, dsdp, scs, cvxpy-clarabel or cvxpy-scs"
+    )
+
+
+def _solve_dsdp(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
+    from .lmi import dsdp_point
+
+    unknown = sorted(set(settings) - {"gap_tol", "max_iter"})
+    if unknown:
+        raise SOSError(f"unknown dsdp setting '{unknown[0]}'; known: gap_tol, max_iter")
+    status, raw, x, seconds = dsdp_point(prog, data, verbose, **settings)
+    return _result(prog, data, "dsdp", status, raw, x, seconds)

@@ -134,7 +134,10 @@ class DesignParameters:
     seed : int
         Seed of the sampled check.
     backend_step1, backend_step2 : str
-        SOS backends.
+        SOS backends (:func:`toolbox.sos.backends.solve_program`). Step II's default is
+        ``"dsdp"``: its vertex LMIs whole, with DSDP (:mod:`toolbox.sos.lmi`);
+        measured 7 s against 102 s for Clarabel's chordal form on the AGV's
+        paper route, at a lower certified ρ (docs/benchmarks.md).
     """
 
     faults: FaultModelSpec = field(default_factory=FaultModelSpec)
@@ -163,7 +166,7 @@ class DesignParameters:
     verification_samples: int = 10_000
     seed: int = 0
     backend_step1: str = "clarabel"
-    backend_step2: str = "clarabel"
+    backend_step2: str = "dsdp"
 
     def __post_init__(self) -> None:
         if self.lyapunov_degree != 2:

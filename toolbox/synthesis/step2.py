@@ -110,7 +110,10 @@ def solve_step2(
 
     With ``chordal`` every vertex LMI is split over the cliques of Γ's block
     pattern (:func:`gamma_cliques`), which is exact and much cheaper for
-    Clarabel than one large cone.
+    Clarabel than one large cone. The ``"dsdp"`` backend takes each vertex LMI
+    whole (no split, no Gram copies: :mod:`toolbox.sos.lmi`), which is faster
+    still and avoids the split's stacked margins (paper's route: ρ 5790 against
+    6086, 7 s against 102 s).
 
     Raises
     ------
@@ -119,6 +122,7 @@ def solve_step2(
         the result, not raised: the caller searches over c).
     """
     t0 = time.perf_counter()
+    chordal = chordal and backend != "dsdp"  # DSDP takes each LMI whole
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     Y = np.linalg.inv(step1.P2)

@@ -1,0 +1,103 @@
+"""Whole-design wall time of the two AGV routes, Step II with DSDP against Clarabel's chordal form.
+
+Run (from the repository root)::
+
+    python benchmarks/design_bench.py --repeats 3 --clarabel-repeats 1 \\
+        --out benchmarks/results/design.json
+
+Side by side in one run, each design in a fresh process (what ``spfs design``
+costs a user, imports included), medians over the repeats:
+
+* the paper's route, ``examples/agv/design_hinf.toml`` (4 rules, scheduled gains,
+  observer disk, ρ minimised);
+* the default design, ``examples/agv/design.toml`` (exact 18-rule sector model,
+  Kalman gains with start-up gains, ρ = 2·10⁶ prescribed);
+
+each with ``backend_step2 = "dsdp"`` (the default: vertex LMIs whole, DSDP) and
+``"clarabel"`` (the former default: chordal split, Clarabel). Reported per run:
+wall time, the design's own Step II time, peak resident memory (the largest of
+the process and of the solver's child process, where a large solve runs),
+ρ, whether the design verified. Targets (speed issue): paper route < 30 s,
+default < 60 s, same ρ to solver accuracy, every certificate verified.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+ROUTES = {"paper": ROOT / "examples/agv/design_hinf.toml", "default": ROOT / "examples/agv/design.toml"}
+
+_CHILD = """
+import json, resource, sys, time
+from dataclasses import replace
+t0 = time.perf_counter()
+from toolbox.app.config import load_config
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.models import agv
+from toolbox.synthesis.design import design
+cfg = load_config(sys.argv[1])
+fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
+d = design(fm, replace(cfg.parameters, backend_step2=sys.argv[2]), log=lambda *_: None)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step2"],
+                  "rho": d.rho, "verified": bool(d.check.holds),
+                  "vertex_lmis_hold": bool(d.step2.summary["vertex_lmis"]["holds"]),
+                  "peak_rss_mb": max(resource.getrusage(w).ru_maxrss for w in
+                                     (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024}))
+"""
+
+
+def _run(route: str, backend: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(ROUTES[route]), backend],
+                         capture_output=True, text=True, check=True, cwd=ROOT)  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=3, help="runs per route with dsdp")
+    ap.add_argument("--clarabel-repeats", type=int, default=1, help="runs per route with clarabel")
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    rows = []
+    for route in ROUTES:
+        for backend, reps in (("dsdp", args.repeats), ("clarabel", args.clarabel_repeats)):
+            runs = []
+            for k in range(reps):
+                t = time.perf_counter()
+                runs.append(_run(route, backend))
+                last = runs[-1]
+                print(f"{route:8s} {backend:9s} run {k + 1}/{reps}: {last['wall_s']:.1f} s "
+                      f"(outer {time.perf_counter() - t:.1f} s), ρ {last['rho']:.6g}",
+                      flush=True)  # fmt: skip
+            rows.append({"route": route, "backend": backend, "runs": runs,
+                         "median_wall_s": statistics.median(r["wall_s"] for r in runs),
+                         "median_step2_s": statistics.median(r["step2_s"] for r in runs),
+                         "peak_rss_mb": max(r["peak_rss_mb"] for r in runs),
+                         "rho": runs[0]["rho"],
+                         "verified": all(r["verified"] and r["vertex_lmis_hold"] for r in runs)})  # fmt: skip
+    print(f"\n{'route':8s} {'backend':9s} {'wall (median)':>14s} {'Step II':>9s} {'peak RSS':>9s} "
+          f"{'ρ':>12s} verified")  # fmt: skip
+    for r in rows:
+        print(f"{r['route']:8s} {r['backend']:9s} {r['median_wall_s']:12.1f} s {r['median_step2_s']:7.1f} s "
+              f"{r['peak_rss_mb']:6.0f} MB {r['rho']:12.6g} {r['verified']}")  # fmt: skip
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        machine = {"python": platform.python_version(), "cpu": platform.processor(),
+                   "cores": os.cpu_count()}  # fmt: skip
+        repeats = {"dsdp": args.repeats, "clarabel": args.clarabel_repeats}
+        doc = {"machine": machine, "repeats": repeats, "rows": rows}
+        args.out.write_text(json.dumps(doc, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

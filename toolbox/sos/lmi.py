@@ -1,0 +1,178 @@
+"""The LMI bridge: a program of constant PSD constraints as plain LMIs, solved by DSDP.
+
+A program whose constraints are all constant matrices (degree 0 in the
+indeterminates: Steps I and II of the design are such programs) needs no Gram
+variables: each constraint ``M(d) ⪰ ε·I`` is an LMI in the decisions d, one
+dense block per constraint. Interior-point solvers that work on the Schur
+complement of the decisions (DSDP, a dual-scaling method; it ships in the
+cvxopt wheel) then solve it in a fraction of the time a primal-dual solver
+needs for the Gram form, whose KKT system holds every block's dense scaling
+(measured on the AGV's Step II: 7 s against 102 s with Clarabel's chordal
+form, docs/benchmarks.md).
+
+The answer is handed back as the Gram form's point ``x = [d; t]``, with each
+Gram block read off ``M(d) − ε·I``, so :meth:`toolbox.sos.result.SOSResult.verify`
+checks it exactly as it checks any other backend's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import SOSError
+from .interrupt import interruptible
+from .svec import svec_pairs
+
+__all__ = ["LMI", "dsdp_point", "lmi_form"]
+
+_SQRT2 = math.sqrt(2.0)
+#: DSDP bounds every decision by ``|d_i| ≤ β``; a solution this close to the box is refused.
+_BOX, _BOX_WARN = 1e9, 0.5
+#: DSDP solves with at least this many matrix entries run in a child process Ctrl-C can stop.
+SEPARATE_PROCESS_ENTRIES = 20_000
+
+
+@dataclass(frozen=True)
+class LMI:
+    """``F0 + Σ_i d_i F_i ⪰ margin·I`` with ``F`` of shape (r·r, n_dec), column i = vec(F_i)."""
+
+    F0: np.ndarray
+    F: sp.csc_matrix
+    margin: float
+    keep: np.ndarray  # rows of the constraint's matrix kept (the others are identically zero)
+
+    @property
+    def size(self) -> int:
+        """Dimension r of the block."""
+        return self.F0.shape[0]
+
+    def value(self, d: np.ndarray) -> np.ndarray:
+        """The matrix at the decisions ``d``."""
+        return self.F0 + (self.F @ d).reshape(self.size, self.size)
+
+
+def _columns(mat, ncols: int) -> sp.csr_matrix:
+    mat = sp.csr_matrix(mat)
+    if mat.shape[1] < ncols:
+        mat = sp.csr_matrix((mat.data, mat.indices, mat.indptr), shape=(mat.shape[0], ncols))
+    return mat
+
+
+def _lmi(con, n_dec: int, zero: tuple) -> LMI:
+    """One constant PSD constraint as an LMI on its symmetric part."""
+    M = con.expr
+    r = M.shape[0]
+    mat = _columns(M.terms.get(zero, sp.csr_matrix((r * r, 1))), n_dec + 1)
+    perm = np.arange(r * r).reshape(r, r).T.ravel()
+    S = ((mat + mat[perm]) * 0.5).tocsr()  # yᵀMy sees sym(M) only
+    keep = np.flatnonzero(np.diff(S.indptr)[np.arange(r) * (r + 1)] > 0)
+    if keep.size < r:  # a zero diagonal: its row must vanish identically, else M ⪰ 0 is an equation
+        rows = np.setdiff1d(np.arange(r), keep)
+        idx = (rows[:, None] * r + np.arange(r)[None, :]).ravel()
+        if S[idx].nnz:
+            raise SOSError(f"constraint '{con.name}': a zero diagonal entry with a non-zero row "
+                           "forces an equation, which the dsdp backend does not take")  # fmt: skip
+        S = S[(keep[:, None] * r + keep[None, :]).ravel()]
+    k = keep.size
+    return LMI(S[:, 0].toarray().reshape(k, k), S[:, 1:].tocsc(), float(con.margin), keep)
+
+
+def lmi_form(prog) -> tuple[list[LMI], np.ndarray]:
+    """The LMIs of a program of constant PSD constraints, and its cost vector (minimised).
+
+    Raises
+    ------
+    SOSError
+        When a constraint depends on the indeterminates or is an equality.
+    """
+    zero = (0,) * prog.n
+    lmis = []
+    for con in prog.constraints:
+        if con.kind != "sos" or con.expr.degree > 0:
+            raise SOSError(f"constraint '{con.name}' is not a constant PSD constraint: the dsdp "
+                           "backend takes LMI programs only (use clarabel)")  # fmt: skip
+        lmis.append(_lmi(con, prog.n_dec, zero))
+    c = np.zeros(prog.n_dec)
+    obj = None if prog.objective is None else prog.objective.terms.get(zero)
+    if obj is not None:
+        row = obj.toarray().ravel()
+        c[: row.size - 1] = row[1:]
+    return lmis, (-c if prog.sense == "max" else c)
+
+
+def _dsdp_run(c: np.ndarray, blocks: list, n_dec: int, opts: dict):
+    """One DSDP solve from plain arrays → (status, d, r, seconds); picklable both ways."""
+    from cvxopt import dsdp, matrix, spmatrix
+
+    Gs = [spmatrix(v, i.tolist(), j.tolist(), (h.shape[0] ** 2, n_dec)) for v, i, j, h in blocks]
+    hs = [matrix(np.asfortranarray(h)) for *_g, h in blocks]
+    t0 = time.perf_counter()
+    raw, x, r, _zl, _zs = dsdp.sdp(matrix(c.reshape(-1, 1)), Gs=Gs, hs=hs, gamma=1e8, beta=_BOX,
+                                   options=opts)  # fmt: skip
+    d = np.array(x).ravel() if x is not None else np.full(n_dec, np.nan)
+    return str(raw), d, float(r), time.perf_counter() - t0
+
+
+def _status(raw: str, d: np.ndarray, r: float) -> str:
+    if not np.all(np.isfinite(d)):
+        return "failed"
+    if raw == "DSDP_INFEASIBLE" or r > 1e-8:  # the penalty r stays positive: infeasible
+        return "infeasible"
+    if raw == "DSDP_UNBOUNDED":
+        return "unbounded"
+    if np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX:
+        # pressed against DSDP's box: an infimum not attained (e.g. min ρ with free observer
+        # gains); the point may still be a valid certificate, which verify() decides
+        return "inaccurate"
+    return {"DSDP_PDFEASIBLE": "optimal", "DSDP_UNKNOWN": "inaccurate"}.get(raw, "failed")
+
+
+def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_iter: int = 200):
+    """Solve the LMI form of ``prog`` with DSDP → (status, raw status, x = [d; t], seconds, iterations).
+
+    ``data`` is the program's assembled Gram form (:func:`toolbox.sos.backends.assemble`);
+    t is each Gram block read off ``M(d) − ε·I`` on the kept rows of its basis.
+    DSDP solves ``min cᵀd + γr`` s.t. ``M_k(d) ⪰ ε_k I − rI``, ``|d_i| ≤ β``: a
+    positive r means infeasible, a point near the box is refused.
+    """
+    lmis, c = lmi_form(prog)
+    blocks, entries = [], 0
+    for L in lmis:
+        k = L.size
+        coo = L.F.tocoo()
+        col, row = np.divmod(coo.row, k)
+        low = row >= col  # DSDP reads the lower triangle of each column-major vec
+        blocks.append((-coo.data[low], coo.row[low], coo.col[low], L.F0 - L.margin * np.eye(k)))
+        entries += k * k
+    opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
+            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
+    raw, d, r, seconds = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
+                                       separate=entries >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
+    status = _status(raw, d, r)
+    if np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX:
+        raw = f"{raw}, a decision at DSDP's box |d| ≤ {_BOX:g}"
+    x = np.concatenate([d, _gram_values(prog, lmis, d)]) if np.all(np.isfinite(d)) else None
+    if x is None:
+        x = np.full(data.n_x, np.nan)
+    return status, f"{raw} (r = {r:.1e})", x, seconds
+
+
+def _gram_values(prog, lmis: list[LMI], d: np.ndarray) -> np.ndarray:
+    """Scaled-svec Gram blocks ``M(d) − ε·I`` over each constraint's Gram basis."""
+    parts = []
+    for con, L in zip(prog.constraints, lmis, strict=True):
+        M = np.zeros((con.expr.shape[0],) * 2)
+        M[np.ix_(L.keep, L.keep)] = L.value(d)
+        rows = np.array([i for i, _m in con.basis], dtype=np.int64)
+        for blk in con.blocks:
+            pairs = svec_pairs(blk.size)
+            a, b = rows[blk[pairs[:, 0]]], rows[blk[pairs[:, 1]]]
+            diag = pairs[:, 0] == pairs[:, 1]
+            vals = M[a, b] - con.margin * diag
+            parts.append(np.where(diag, vals, _SQRT2 * vals))
+    return np.concatenate(parts) if parts else np.zeros(0)
