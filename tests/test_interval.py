@@ -8,7 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.model.interval import enclose, interval_function
+from toolbox.errors import ModelError
+from toolbox.model.interval import Interval, enclose, interval_function
 
 
 def _fn(expr, x):
@@ -57,3 +58,34 @@ def test_enclosure_contains_samples(seed):
     # subdivision keeps the enclosure close to the sampled range
     width = vals.max(axis=0) - vals.min(axis=0)
     assert np.all((iv.hi - iv.lo) <= width * 1.6 + 1e-9)
+
+
+@pytest.mark.parametrize(
+    ("name", "fn", "box"),
+    [("expm1", ca.expm1, (-2.0, 1.5)), ("log1p", ca.log1p, (-0.5, 3.0)),
+     ("atanh", ca.atanh, (-0.9, 0.7)), ("acosh", ca.acosh, (1.0, 4.0)),
+     ("erfinv", ca.erfinv, (-0.9, 0.95)),
+     ("atan2", lambda v: ca.atan2(v, 2.0 + v * v), (-1.0, 1.0)),
+     ("hypot", lambda v: ca.hypot(v, 1.0 - v), (-1.0, 2.0))],
+)  # fmt: skip
+def test_the_smooth_functions_a_user_may_write_have_rigorous_enclosures(name, fn, box):
+    """expm1 gave `NotImplementedError: ... operation 94`; every function here now encloses its
+    range on random sub-boxes (checked against dense samples)."""
+    from toolbox.model.interval import interval_function
+
+    v = ca.SX.sym("v")
+    f = ca.Function("f", [v], [fn(v)])
+    rng = np.random.default_rng(7)
+    a = rng.uniform(*box, 50)
+    b = np.minimum(a + rng.uniform(0, 0.5, 50), box[1])
+    enc = interval_function(f, a[:, None], b[:, None])
+    for k in range(50):
+        vals = np.asarray(f(np.linspace(a[k], b[k], 200)[None, :])).ravel()
+        assert enc.lo[k, 0] <= vals.min() and vals.max() <= enc.hi[k, 0], (name, a[k], b[k])
+
+
+def test_an_operation_without_an_interval_rule_is_a_model_error_naming_it():
+    from toolbox.model.interval import _unary
+
+    with pytest.raises(ModelError, match="no rule for the CasADi operation 'mtimes'"):
+        _unary(ca.OP_MTIMES, Interval(np.zeros(1), np.ones(1)))

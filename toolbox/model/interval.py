@@ -15,6 +15,8 @@ import math
 import casadi as ca
 import numpy as np
 
+from toolbox.errors import ModelError
+
 __all__ = ["Interval", "enclose", "grid_cells", "interval_function"]
 
 _TWO_PI = 2.0 * math.pi
@@ -120,6 +122,24 @@ def _compare(op: int, a: Interval, b: Interval) -> Interval:
     return Interval(lo, hi)
 
 
+#: Increasing functions on a domain: (numpy function, lower end, upper end).
+_DOMAIN_MONOTONE = {
+    ca.OP_LOG1P: (np.log1p, -1.0, np.inf),
+    ca.OP_ATANH: (np.arctanh, -1.0, 1.0),
+    ca.OP_ACOSH: (np.arccosh, 1.0, np.inf),
+}
+if hasattr(ca, "OP_ERFINV"):
+    _v = ca.SX.sym("v")
+    _ERFINV = ca.Function("erfinv", [_v], [ca.erfinv(_v)])
+
+    def _erfinv(a: np.ndarray) -> np.ndarray:
+        """CasADi's own erfinv (it differs from scipy's by ~1e-10: the model runs CasADi's)."""
+        a = np.asarray(a, dtype=float)
+        return np.asarray(_ERFINV(a.ravel()[None, :]), dtype=float).reshape(a.shape)
+
+    _DOMAIN_MONOTONE[ca.OP_ERFINV] = (_erfinv, -1.0, 1.0)
+
+
 def _unary(op: int, a: Interval) -> Interval:
     if op == ca.OP_NEG:
         return Interval(-a.hi, -a.lo)
@@ -141,15 +161,21 @@ def _unary(op: int, a: Interval) -> Interval:
     if op == ca.OP_SQRT:
         out = _monotone(np.sqrt, Interval(np.maximum(a.lo, 0.0), a.hi))
         return Interval(np.where(a.lo < 0, np.nan, out.lo), out.hi)
-    if op in (ca.OP_ATAN, ca.OP_TANH, ca.OP_SINH, ca.OP_ASINH, ca.OP_ERF):
+    if op in (ca.OP_ATAN, ca.OP_TANH, ca.OP_SINH, ca.OP_ASINH, ca.OP_ERF, ca.OP_EXPM1):
         fn = {
             ca.OP_ATAN: np.arctan,
             ca.OP_TANH: np.tanh,
             ca.OP_SINH: np.sinh,
             ca.OP_ASINH: np.arcsinh,
             ca.OP_ERF: np.vectorize(math.erf),
+            ca.OP_EXPM1: np.expm1,
         }[op]
         return _monotone(fn, a)
+    if op in _DOMAIN_MONOTONE:  # increasing on a domain [lo, hi]; nan outside it
+        fn, dlo, dhi = _DOMAIN_MONOTONE[op]
+        bad = (a.lo < dlo) | (a.hi > dhi)
+        out = _monotone(fn, Interval(np.clip(a.lo, dlo, dhi), np.clip(a.hi, dlo, dhi)))
+        return Interval(np.where(bad, np.nan, out.lo), np.where(bad, np.nan, out.hi))
     if op == ca.OP_COSH:
         m = _int_power(a, 2)  # cosh is even and increasing in |x|
         return Interval(np.cosh(np.sqrt(m.lo)), np.cosh(np.sqrt(m.hi)))
@@ -181,7 +207,17 @@ def _unary(op: int, a: Interval) -> Interval:
         return Interval(
             np.where(a.lo == 0 & (a.hi == 0), 1.0, 0.0), np.where((a.lo > 0) | (a.hi < 0), 0.0, 1.0)
         )
-    raise NotImplementedError(f"interval arithmetic has no rule for CasADi operation {op}")
+    raise _no_rule(op)
+
+
+def _no_rule(op: int) -> ModelError:
+    name = next((k[3:].lower() for k in dir(ca) if k.startswith("OP_") and getattr(ca, k) == op),
+                str(op))  # fmt: skip
+    return ModelError(
+        f"interval arithmetic has no rule for the CasADi operation '{name}', so the bounds of a "
+        "term that uses it cannot be certified; rewrite the term with elementary functions "
+        "(exp, log, sqrt, sin, cos, tan, atan, tanh, sinh, cosh, erf, powers)"
+    )
 
 
 def _binary(op: int, a: Interval, b: Interval) -> Interval:
@@ -210,7 +246,21 @@ def _binary(op: int, a: Interval, b: Interval) -> Interval:
         return Interval(lo, hi)
     if op in (ca.OP_AND, ca.OP_OR):
         return Interval(np.zeros_like(a.lo), np.ones_like(a.lo))
-    raise NotImplementedError(f"interval arithmetic has no rule for CasADi operation {op}")
+    if op == ca.OP_HYPOT:
+        return _unary(ca.OP_SQRT, _binary(ca.OP_ADD, _int_power(a, 2), _int_power(b, 2)))
+    if op == ca.OP_ATAN2:
+        return _atan2(a, b)
+    raise _no_rule(op)
+
+
+def _atan2(y: Interval, x: Interval) -> Interval:
+    """``atan2(y, x)``: exact from the four corners where x > 0 (no branch cut), else [−π, π]."""
+    right = x.lo > 0
+    with np.errstate(invalid="ignore"):
+        corners = np.stack([np.arctan2(yy, xx) for yy in (y.lo, y.hi) for xx in (x.lo, x.hi)])
+    lo = np.where(right, corners.min(axis=0), -math.pi)
+    hi = np.where(right, corners.max(axis=0), math.pi)
+    return Interval(lo, hi)
 
 
 def interval_function(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> Interval:
@@ -253,6 +303,8 @@ def interval_function(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> Interv
         ca.OP_IF_ELSE_ZERO,
         ca.OP_AND,
         ca.OP_OR,
+        ca.OP_HYPOT,
+        ca.OP_ATAN2,
     }
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
