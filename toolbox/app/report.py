@@ -45,6 +45,16 @@ def _certified_by(s2: dict) -> str:
     return f"certified by {lmis}; clique Gram certificates: {grams}"
 
 
+def _bound_row(lb: dict | None) -> str:
+    """The frozen-point lower bound of ρ and the ratio, or that it was not computed."""
+    if not lb:
+        return "| lower bound of ρ | not computed (a design made before the bound existed) |"
+    pt = ", ".join(f"{v:.3g}" for v in lb["point"])
+    return (f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g}; "
+            f"worst at x = ({pt}), ω = {lb['frequency_rad_s']:.3g} rad/s, ṽ channel "
+            f"{lb['channel']} |")  # fmt: skip
+
+
 def _treatment(params: dict, ver: dict) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
@@ -117,6 +127,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         + (f" (smallest found {doc['rho_min']:.4g})" if doc["rho_mode"] == "minimised" else "")
         + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
         "(Step II row) |",
+        _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver)} |",

@@ -41,6 +41,7 @@ from toolbox.synthesis.compensation import compensated_gains, matched_input_map,
 from toolbox.synthesis.conditions import Weights, performance_weight
 from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
+from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.step1 import Step1Result, solve_step1
@@ -191,6 +192,9 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t = time.perf_counter()
     check = _verify(fm, setup, s1, s2, params, L_start, startup, log)
     times["verification"] = time.perf_counter() - t
+    t = time.perf_counter()
+    setup.diagnostics["lower_bound"] = _lower_bound(fm, setup, s1, s2, params, log)
+    times["lower_bound"] = time.perf_counter() - t
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(setup.variables), "corners": setup.corners.tolist()}
     return Design(params, fm.system.hash(), fm, scheduling, setup.diagnostics, s1, s2, check,
@@ -361,6 +365,17 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
             f"({check.worst_memberships} memberships): max eigenvalue {check.max_eigenvalue:.3e}"
         )
     return check
+
+
+def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters, log) -> dict:
+    """The frozen-point lower bound of ρ for the running gains (:mod:`toolbox.synthesis.lower_bound`)."""
+    schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
+                            setup.corners, K3=s2.K3)  # fmt: skip
+    lb = lower_bound(fm, params.leaky_faults, schedule, setup.weights, setup.box, seed=params.seed)
+    out = {**lb.to_dict(), "ratio": s2.rho / lb.value if lb.value > 0 else None}
+    log(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
+        f"{lb.value:.4g}; ρ / bound = {out['ratio']:.3g}")  # fmt: skip
+    return out
 
 
 def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> Step2Result:

@@ -186,6 +186,7 @@ def solve_summary(res, prog, build_seconds: float) -> dict:
         "build_seconds": round(build_seconds, 3),
         "solve_seconds": round(res.solve_seconds, 3),
         "certificate": ver.summary() if ver else None,
+        "infeasibility_certificate": getattr(res, "infeasibility", None),
     }
 
 

@@ -1,0 +1,84 @@
+"""The frozen-point lower bound of ρ: the H∞ norm it rests on, and a bound that can fail."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import small_pendulum
+
+import toolbox.synthesis.step2 as step2_module
+from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.synthesis.design import _prechecks, design
+from toolbox.synthesis.lower_bound import hinf_norm
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.step2 import solve_step2
+
+
+def test_hinf_norm_of_a_resonance_and_of_random_systems_against_a_sweep():
+    z, w0 = 0.1, 3.0
+    A = np.array([[0.0, 1.0], [-(w0**2), -2 * z * w0]])
+    g, w = hinf_norm(A, np.array([[0.0], [w0**2]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    assert g == pytest.approx(1 / (2 * z * np.sqrt(1 - z * z)), rel=1e-5)
+    assert w == pytest.approx(w0 * np.sqrt(1 - 2 * z * z), rel=1e-3)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        n = 6
+        A = rng.standard_normal((n, n))
+        A -= (np.linalg.eigvals(A).real.max() + 0.3) * np.eye(n)
+        B, C, D = rng.standard_normal((n, 3)), rng.standard_normal((2, n)), 0.1 * rng.standard_normal((2, 3))
+        sweep = max(np.linalg.svd(C @ np.linalg.solve(1j * f * np.eye(n) - A, B) + D, compute_uv=False)[0]
+                    for f in np.linspace(0.0, 40.0, 8001))  # fmt: skip
+        g, _ = hinf_norm(A, B, C, D)
+        assert sweep <= g <= sweep * (1 + 1e-3)
+    assert hinf_norm(np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2)))[0] == float("inf")
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0), verification_samples=2000)
+    return fm, params, design(fm, params, log=lambda *_: None)
+
+
+def test_every_design_records_its_bound_and_rho_dominates_it(pendulum):
+    _fm, _params, d = pendulum
+    lb = d.diagnostics["lower_bound"]
+    assert 0 < lb["value"] <= d.rho and lb["ratio"] == pytest.approx(d.rho / lb["value"])
+    assert lb["evaluated"] >= 9 and len(lb["point"]) == 2
+
+
+def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
+    """Step II again with this design's gains fixed: at ρ = 0.9 × bound it must be infeasible
+    (Clarabel's Farkas certificate checked), at the design's own ρ feasible."""
+    fm, params, d = pendulum
+    setup = _prechecks(fm, params, lambda *_: None)
+    bound = d.diagnostics["lower_bound"]["value"]
+    common = dict(gain_scheduling=params.gain_scheduling, margin=params.margin,
+                  feedforward=params.feedforward_mode, fixed_L=d.step2.L)  # fmt: skip
+    below = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, 0.9 * bound,
+                        backend="clarabel", **common)  # fmt: skip
+    assert not below.feasible and below.summary["status"] == "infeasible"
+    assert below.summary["infeasibility_certificate"]["holds"]
+    at = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, 1.01 * d.rho, backend="dsdp",
+                     **common)  # fmt: skip
+    assert at.feasible
+
+
+def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
+    """A Γ with the disturbance matrix D̃ scaled by 0.2 (a wrong D̃) certifies a ρ below the
+    true loop's bound, which no valid certificate can: the bound exposes it."""
+    fm, params, d = pendulum
+    real = step2_module.dissipation_matrix
+
+    def broken(plant, gains, lyap, w, rho):
+        return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho)
+
+    monkeypatch.setattr(step2_module, "dissipation_matrix", broken)
+    setup = _prechecks(fm, params, lambda *_: None)
+    wrong = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, None,
+                        params.gain_scheduling, params.margin, "dsdp",
+                        feedforward=params.feedforward_mode, fixed_L=d.step2.L)  # fmt: skip
+    assert wrong.feasible
+    assert wrong.rho < d.diagnostics["lower_bound"]["value"], (wrong.rho, d.diagnostics["lower_bound"])

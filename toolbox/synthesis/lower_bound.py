@@ -1,0 +1,207 @@
+"""A lower bound on ρ that any certificate of the designed loop must dominate.
+
+Freeze the closed loop (19) at a point of the region × scheduling box: the
+memberships, the gain weights and the scheduling states are fixed there. The
+Wiener and Poisson terms multiply the state and p is the raw counter, so the
+mean ``E x̃`` obeys the linear system ``(Ã + λÕ, D̃)``, and ``E|z|² ≥ |E z|²``.
+A certificate of (20) holds at every frozen point, so the squared H∞ norm of
+that mean system, from ṽ to ``z = [Q̃^{1/2} x̃; R^{1/2} u]``, bounds ρ from
+below. :func:`lower_bound` maximises it over a grid and random points, then
+refines the best points locally (Nelder–Mead). The ratio ρ / bound says how much
+of ρ the certificate's structure costs (docs/synthesis.md).
+
+Only the running gains are used: a start-up blend is not a frozen loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from toolbox.augmented.vertices import augmented_rules
+from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map
+
+__all__ = ["LowerBound", "frozen_hinf_norm", "hinf_norm", "lower_bound"]
+
+
+@dataclass(frozen=True)
+class LowerBound:
+    """The frozen-point lower bound of ρ.
+
+    Attributes
+    ----------
+    value : float
+        ``max_x ‖G_x‖²∞`` found: no certificate of this loop can have a smaller ρ.
+    point : list of float
+        The plant state where it was found.
+    frequency : float
+        The peak frequency (rad/s).
+    channel : int
+        The component of ṽ = [v̄; r] that carries most of the worst-case input.
+    evaluated : int
+        Frozen points evaluated.
+    """
+
+    value: float
+    point: list[float]
+    frequency: float
+    channel: int
+    evaluated: int
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"value": self.value, "point": self.point, "frequency_rad_s": self.frequency,
+                "channel": self.channel, "evaluated": self.evaluated}  # fmt: skip
+
+
+def _imaginary_eigs(H: np.ndarray, tol: float) -> np.ndarray:
+    ev = np.linalg.eigvals(H)
+    return np.sort(np.abs(ev.imag[np.abs(ev.real) <= tol * max(1.0, np.abs(ev).max())]))
+
+
+def hinf_norm(A, B, C, D, rtol: float = 1e-6) -> tuple[float, float]:
+    """H∞ norm of a stable ``(A, B, C, D)`` and its peak frequency, by Hamiltonian bisection.
+
+    γ > ‖G‖∞ iff the Hamiltonian of γ has no eigenvalue on the imaginary axis
+    (Boyd–Balakrishnan–Kabamba; Bruinsma–Steinbuch). Returns ``(inf, nan)`` for an
+    unstable A.
+    """
+    if np.linalg.eigvals(A).real.max() >= 0:
+        return float("inf"), float("nan")
+    n = A.shape[0]
+
+    def sigma(w: float) -> float:
+        G = C @ np.linalg.solve(1j * w * np.eye(n) - A, B) + D
+        return float(np.linalg.svd(G, compute_uv=False)[0])
+
+    # a first lower bound from DC and the poles' frequencies
+    freqs = np.concatenate([[0.0], np.abs(np.linalg.eigvals(A).imag)])
+    sig = [sigma(w) for w in freqs]
+    lo, lo_w = max(sig), float(freqs[int(np.argmax(sig))])
+    hi = max(2.0 * lo, 1e-12)
+    while _crossing(A, B, C, D, hi).size:  # γ below the norm: raise it
+        lo, hi = hi, 2.0 * hi
+    while hi - lo > rtol * hi:
+        g = 0.5 * (lo + hi)
+        w = _crossing(A, B, C, D, g)
+        if not w.size:
+            hi = g
+            continue
+        # σ_max ≥ γ between consecutive crossings: their midpoints raise the lower bound
+        mids = 0.5 * (w[:-1] + w[1:]) if w.size > 1 else w
+        s = [sigma(x) for x in np.concatenate([w, mids])]
+        k = int(np.argmax(s))
+        lo, lo_w = max(g, s[k]), float(np.concatenate([w, mids])[k])
+        hi = max(hi, lo)
+    return hi, lo_w
+
+
+def _crossing(A, B, C, D, g: float) -> np.ndarray:
+    """Frequencies where σ_max(G(jω)) = γ (imaginary eigenvalues of the Hamiltonian)."""
+    m = B.shape[1]
+    R = g * g * np.eye(m) - D.T @ D
+    Ri = np.linalg.inv(R)
+    Ah = A + B @ Ri @ D.T @ C
+    S = np.eye(C.shape[0]) + D @ Ri @ D.T
+    H = np.block([[Ah, B @ Ri @ B.T], [-C.T @ S @ C, -Ah.T]])
+    return _imaginary_eigs(H, 1e-8)
+
+
+def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float, int]:
+    """``‖G‖²∞`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point; peak ω; channel."""
+    A, D, _H, O = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],  # noqa: E741
+                               gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"))  # fmt: skip
+    A = A + w.jump_intensity * O
+    keep = _reference_subspace(w, A.shape[0])
+    A, D = A[np.ix_(keep, keep)], D[keep]
+    Q = w.Q[np.ix_(keep, keep)]
+    lam, vec = np.linalg.eigh(Q)
+    Qh = (vec * np.sqrt(np.clip(lam, 0.0, None))).T
+    Rh = np.linalg.cholesky(w.R).T
+    M = _input_map(gains, w.n_tracked)[:, keep]
+    Du = np.zeros((w.R.shape[0], D.shape[1]))
+    if gains.get("K3") is not None:
+        Du[:, w.D1.shape[1] :] = gains["K3"]
+    C = np.vstack([Qh, Rh @ M])
+    Dz = np.vstack([np.zeros((Qh.shape[0], D.shape[1])), Rh @ Du])
+    g, freq = hinf_norm(A, D, C, Dz)
+    if not np.isfinite(g):
+        return float("inf"), float("nan"), -1
+    n = A.shape[0]
+    G = C @ np.linalg.solve(1j * freq * np.eye(n) - A, D) + Dz
+    channel = int(np.argmax(np.abs(np.linalg.svd(G)[2][0])))
+    return g * g, freq, channel
+
+
+def _reference_subspace(w: Weights, size: int) -> np.ndarray:
+    """Drop the identically-zero virtual reference states (as :func:`on_reference_subspace`)."""
+    if w.n_reference is None:
+        return np.arange(size)
+    return np.setdiff1d(np.arange(size), np.arange(w.n_reference, w.n_tracked))
+
+
+def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3,
+                samples: int = 100, refine: int = 2, seed: int = 0) -> LowerBound:  # fmt: skip
+    """Maximise the frozen-point squared H∞ norm over the region × scheduling box.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+    faults : FaultModelSpec
+        The smoothed fault models of the design (with its leak).
+    schedule : GainSchedule
+        The running gains (no start-up blend).
+    weights : Weights
+    box : dict
+        The scheduling box (:func:`toolbox.augmented.vertices.scheduling_box`).
+    grid, samples, refine : int
+        Points per axis of the grid, random points, and local refinements from the best.
+    """
+    sysm = fm.system
+    bounds = {**sysm.region.bounds, **box}
+    names = list(bounds)
+    lo = np.array([bounds[k][0] for k in names])
+    hi = np.array([bounds[k][1] for k in names])
+    idx = [sysm.state_index(k) for k in names]
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+
+    def state(u: np.ndarray) -> np.ndarray:
+        x = np.array(sysm.nominal, dtype=float)
+        x[idx] = lo + np.clip(u, 0.0, 1.0) * (hi - lo)
+        return x
+
+    def values(U: np.ndarray) -> list[tuple[float, float, int]]:
+        X = np.stack([state(u) for u in U])
+        h = fm.membership(X)
+        rules = augmented_rules(fm, faults, X)
+        plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
+        g = schedule.blended(X)
+        K3 = None
+        if schedule.K3 is not None:
+            K3 = np.einsum("sg,g...->s...", schedule.weights(X), schedule.K3)
+        out = []
+        for s in range(X.shape[0]):
+            gains = {"K1": g["K1"][s], "K2": g["K2"][s], "L": g["L"][s]}
+            if K3 is not None:
+                gains["K3"] = K3[s]
+            out.append(frozen_hinf_norm({k: v[s] for k, v in plant.items()}, gains, weights))
+        return out
+
+    axis = np.linspace(0.0, 1.0, grid)
+    U = np.array(list(itertools.product(*[axis] * len(names))) if names else [[]], dtype=float)
+    U = np.vstack([U, rng.uniform(0.0, 1.0, (samples, len(names)))]) if names else U
+    scored = sorted(zip(values(U), U, strict=True), key=lambda s: -s[0][0])
+    best, count = scored[0], len(U)
+    for _v, u0 in scored[:refine] if names else []:
+        res = minimize(lambda u: -values(u[None])[0][0], u0, method="Nelder-Mead",
+                       options={"xatol": 1e-3, "fatol": 1e-6 * abs(_v[0]), "maxfev": 100})  # fmt: skip
+        count += res.nfev
+        u = np.clip(res.x, 0.0, 1.0)
+        cand = (values(u[None])[0], u)
+        if cand[0][0] > best[0][0]:
+            best = cand
+    (g2, freq, channel), u = best
+    return LowerBound(float(g2), state(u).tolist(), float(freq), int(channel), count)
