@@ -153,7 +153,8 @@ def problems():
         (
             "Motzkin polynomial (not SOS)",
             {"expect": "infeasible"},
-            _with_peers({"engine": _engine(_motzkin_engine)}, "motzkin"),
+            _with_peers({"engine": _engine(_motzkin_engine),
+                         "engine (dsdp)": _engine(_motzkin_engine, "dsdp")}, "motzkin"),
         )
     ]
     out.append(
@@ -163,6 +164,7 @@ def problems():
             _with_peers(
                 {
                     "engine": _engine(lambda: pb.build_dense_bound(coef)),
+                    "engine (dsdp)": _engine(lambda: pb.build_dense_bound(coef), "dsdp"),
                     "cvxpy plain": _plain(plain.dense_bound_cvxpy, coef),
                 },
                 "dense",
@@ -176,6 +178,7 @@ def problems():
             _with_peers(
                 {
                     "engine": _engine(lambda: pb.build_matrix_sos_feasibility(M)),
+                    "engine (dsdp)": _engine(lambda: pb.build_matrix_sos_feasibility(M), "dsdp"),
                     "cvxpy plain": _plain(plain.matrix_sos_cvxpy, M),
                 },
                 "matrix",
@@ -191,6 +194,7 @@ def problems():
                 _with_peers(
                     {
                         "engine": _engine(lambda v=v, B=B: pb.build_step1(v, B)),
+                        "engine (dsdp)": _engine(lambda v=v, B=B: pb.build_step1(v, B), "dsdp"),
                         "engine via cvxpy": _engine(
                             lambda v=v, B=B: pb.build_step1(v, B), "cvxpy-clarabel"
                         ),

@@ -347,19 +347,29 @@ def test_the_dsdp_backend_solves_an_lmi_program_to_the_same_optimum_with_a_check
     assert results["dsdp"] == pytest.approx(results["clarabel"], rel=1e-5)
 
 
-def test_the_dsdp_backend_reports_infeasibility_and_refuses_what_it_cannot_take():
+def test_the_dsdp_backend_reports_infeasibility_and_refuses_unknown_settings():
     prog = SOSProgram(["_"])
     P = prog.new_symmetric(2, "P")
     eye = AffinePoly.identity(2, 1)
     prog.add_psd(P - 2 * eye, name="P ⪰ 2I")
     prog.add_psd(eye - P, name="P ⪯ I")
     assert prog.solve(backend="dsdp").status == "infeasible"
-    x = SOSProgram(["x"])
-    c = x.new_scalar("c")
-    x.add_sos(x.x[0] ** 2 + c, name="x² + c SOS")
-    x.minimize(c)
-    with pytest.raises(SOSError, match=r"not a constant PSD constraint.*LMI programs only"):
-        x.solve(backend="dsdp")
     prog, _ = _lmi_program()
     with pytest.raises(SOSError, match="unknown dsdp setting 'tol'"):
         prog.solve(backend="dsdp", tol=1e-3)
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "dsdp"])
+def test_a_polynomial_bound_through_the_dual_form_is_certified(backend):
+    """max γ s.t. x⁴ − 3x² + x + 5 − γ SOS; dsdp takes a general SOS program through its
+    moment LMI and hands back the Gram matrix, which verify() checks like any other."""
+    prog = SOSProgram(["x"])
+    x = prog.x[0]
+    g = prog.new_scalar("g")
+    prog.add_sos(x**4 - 3 * x**2 + x + 5 - g, name="p − γ", margin=1e-9)
+    prog.maximize(g)
+    res = prog.solve(backend=backend)
+    xs = np.linspace(-3, 3, 200001)
+    true_min = float(np.min(xs**4 - 3 * xs**2 + xs + 5))
+    assert res.status == "optimal" and res.certified, res.solver_status
+    assert res.value(g) == pytest.approx(true_min, abs=1e-5)  # univariate: SOS is exact

@@ -475,3 +475,16 @@ def test_step2_with_dsdp_matches_clarabels_chordal_form(small_model, small_param
         rho[backend] = d.rho
     assert rho["dsdp"] <= rho["clarabel"] * (1 + 1e-6)
     assert rho["dsdp"] >= 0.99 * rho["clarabel"], rho
+
+
+def test_a_dsdp_failure_in_step2_is_checked_by_clarabel(small_model, small_params, monkeypatch):
+    """DSDP has no infeasibility certificate and can stall (the ship at step1_decay 0.03 ended
+    at its box with a positive penalty): Step II then solves again with Clarabel, and says so."""
+    import toolbox.sos.lmi as lmi
+
+    monkeypatch.setattr(lmi, "_status", lambda raw, d, r: "failed")
+    log: list[str] = []
+    d = design(small_model, replace(small_params, scales=(3.0,), verification_samples=2000),
+               log=log.append)  # fmt: skip
+    assert d.check.holds and d.step2.summary["fallback_from"].startswith("dsdp: ")
+    assert any("Clarabel after dsdp" in line for line in log)

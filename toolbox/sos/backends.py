@@ -12,6 +12,7 @@ different magnitude are normal in control problems.
 Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly,
 ``"dsdp"`` solves a program of constant PSD constraints as plain LMIs with DSDP
 (:mod:`toolbox.sos.lmi`, no Gram variables; the fastest route for Steps I and II),
+and any other program through its dual (moment) LMI,
 ``"scs"`` to SCS (first order: for many large LMIs, where an interior-point
 KKT system with one dense block per PSD cone does not fit in memory);
 ``"cvxpy-clarabel"`` and ``"cvxpy-scs"`` rebuild the same problem in cvxpy.
@@ -333,10 +334,12 @@ def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **sett
 
 
 def _solve_dsdp(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
-    from .lmi import dsdp_point
+    from .lmi import dsdp_dual_point, dsdp_point
 
     unknown = sorted(set(settings) - {"gap_tol", "max_iter"})
     if unknown:
         raise SOSError(f"unknown dsdp setting '{unknown[0]}'; known: gap_tol, max_iter")
-    status, raw, x, seconds = dsdp_point(prog, data, verbose, **settings)
+    lmi_only = all(c.kind == "sos" and c.expr.degree == 0 for c in prog.constraints)
+    solve = dsdp_point if lmi_only else dsdp_dual_point  # LMIs whole, else the moment form
+    status, raw, x, seconds = solve(prog, data, verbose, **settings)
     return _result(prog, data, "dsdp", status, raw, x, seconds)

@@ -176,3 +176,87 @@ def _gram_values(prog, lmis: list[LMI], d: np.ndarray) -> np.ndarray:
             vals = M[a, b] - con.margin * diag
             parts.append(np.where(diag, vals, _SQRT2 * vals))
     return np.concatenate(parts) if parts else np.zeros(0)
+
+
+# -- the dual (moment) form of a general SOS program ---------------------------------------
+#: The dual form is built with a dense null-space basis of the free decisions' equations.
+DUAL_MAX_EQUATIONS = 6000
+
+
+def _smat_columns(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (row, col) pair of each scaled-svec entry of an m×m block, and its smat factor."""
+    pairs = svec_pairs(m)
+    return pairs, np.where(pairs[:, 0] == pairs[:, 1], 1.0, 1.0 / _SQRT2)
+
+
+def _svec(Z: np.ndarray) -> np.ndarray:
+    """Scaled svec of a symmetric matrix (off-diagonals × √2), in :func:`svec_pairs` order."""
+    pairs = svec_pairs(Z.shape[0])
+    return Z[pairs[:, 0], pairs[:, 1]] * np.where(pairs[:, 0] == pairs[:, 1], 1.0, _SQRT2)
+
+
+def dsdp_dual_point(prog, data, verbose: bool = False, gap_tol: float = 1e-7, max_iter: int = 200):
+    """Solve a general SOS program's Gram form through its dual (moment) LMI with DSDP.
+
+    The Gram form is ``min qᵀx  s.t.  A x = b,  x = [d; t]``, d free, t in PSD blocks.
+    Its dual is ``max bᵀy  s.t.  A_dᵀy = q_d,  smat(q_t − A_tᵀy) ⪰ 0``: one LMI
+    per Gram block in y, with ``y = y₀ + N z`` over the null space of ``A_dᵀ``.
+    DSDP's multipliers of those LMIs are the Gram matrices themselves; d follows
+    from ``A_d d = b − A_t t`` (exact at a KKT point). → (status, raw, x, seconds).
+    """
+    A = data.A_eq.tocsc()
+    n_eq, n_dec = A.shape[0], data.n_dec
+    if n_eq > DUAL_MAX_EQUATIONS:
+        raise SOSError(f"the dsdp backend's dual form needs a dense null space of {n_eq} "
+                       f"equations (limit {DUAL_MAX_EQUATIONS}); use clarabel")  # fmt: skip
+    Ad, At = A[:, :n_dec].toarray(), A[:, n_dec:]
+    qd, qt = data.q[:n_dec], data.q[n_dec:]
+    if n_dec:
+        y0 = np.linalg.lstsq(Ad.T, qd, rcond=None)[0]
+        _u, sv, vt = np.linalg.svd(Ad.T, full_matrices=True)
+        rank = int(np.sum(sv > 1e-12 * max(sv.max(initial=0.0), 1.0)))
+        N = vt[rank:].T
+    else:
+        y0, N = np.zeros(n_eq), np.eye(n_eq)
+    AtN = (At.T @ N) if N.size else np.zeros((At.shape[1], 0))
+    s0 = qt - At.T @ y0
+    blocks, t_off = [], 0
+    for off, m in data.blocks:
+        k = m * (m + 1) // 2
+        lo = off - n_dec
+        pairs, scale = _smat_columns(m)
+        hi_, lo_ = pairs.max(axis=1), pairs.min(axis=1)
+        rows = lo_ * m + hi_  # the lower-triangle entry in column-major vec: DSDP reads that
+        coo = sp.coo_matrix(-(AtN[lo : lo + k] * scale[:, None]))  # mat(Gz) = smat(A_tᵀNz)
+        h = np.zeros((m, m))
+        h[pairs[:, 0], pairs[:, 1]] = s0[lo : lo + k] * scale
+        h[pairs[:, 1], pairs[:, 0]] = h[pairs[:, 0], pairs[:, 1]]
+        blocks.append((-coo.data, rows[coo.row], coo.col, h))
+        t_off += k
+    c = -(N.T @ data.b_eq)
+    opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
+            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
+    raw, _z, r, seconds, Z = interruptible(_dsdp_dual_run, c, blocks, N.shape[1], opts,
+                                          separate=n_eq >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
+    # only a primal-dual feasible end is an answer here; verify() then checks the Gram point
+    status = {"DSDP_PDFEASIBLE": "optimal", "DSDP_UNKNOWN": "inaccurate"}.get(raw, "failed")
+    if Z is None or r > 1e-8:
+        return "failed", f"{raw} (dual form, r = {r:.1e})", np.full(data.n_x, np.nan), seconds
+    t = np.concatenate([_svec(Zk) for Zk in Z]) if Z else np.zeros(0)
+    d = np.linalg.lstsq(Ad, data.b_eq - At @ t, rcond=None)[0] if n_dec else np.zeros(0)
+    return status, f"{raw} (dual form, r = {r:.1e})", np.concatenate([d, t]), seconds
+
+
+def _dsdp_dual_run(c: np.ndarray, blocks: list, n: int, opts: dict):
+    """One DSDP solve that also returns the LMI multipliers → (status, z, r, seconds, [Z_k])."""
+    from cvxopt import dsdp, matrix, spmatrix
+
+    Gs = [spmatrix(v, i.tolist(), j.tolist(), (h.shape[0] ** 2, n)) for v, i, j, h in blocks]
+    hs = [matrix(np.asfortranarray(h)) for *_g, h in blocks]
+    t0 = time.perf_counter()
+    raw, z, r, _zl, zs = dsdp.sdp(matrix(c.reshape(-1, 1)), Gs=Gs, hs=hs, gamma=1e8, beta=_BOX,
+                                  options=opts)  # fmt: skip
+    # DSDP fills the lower triangle of each multiplier only
+    Z = None if zs is None else [np.tril(M) + np.tril(M, -1).T for M in (np.array(M) for M in zs)]
+    zv = np.array(z).ravel() if z is not None else np.full(n, np.nan)
+    return str(raw), zv, float(r), time.perf_counter() - t0, Z

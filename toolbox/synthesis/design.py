@@ -511,8 +511,10 @@ def _step2_search(
             )
         else:
             state = "infeasible"
+        fallback = r.summary.get("fallback_from")
         log(
-            f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})"
+            f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']}"
+            + (f"; Clarabel after {fallback}" if fallback else "") + ")"
         )
         if r.feasible and (best is None or r.rho < best.rho):
             best = r

@@ -208,6 +208,13 @@ def solve_step2(
         prog.minimize(kappa)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
+    if backend == "dsdp" and res.status not in ("optimal", "inaccurate"):
+        # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
+        # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
+        again = solve_step2(rules, step1, weights, c, rho, gain_scheduling, margin, "clarabel",
+                            True, p3_floor, observer_disk, feedforward, fixed_L)  # fmt: skip
+        again.summary["fallback_from"] = f"dsdp: {res.solver_status}"
+        return again
     summary = solve_summary(res, prog, build)
     summary["c"] = c
     if res.status == "infeasible":
