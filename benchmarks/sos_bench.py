@@ -194,7 +194,6 @@ def problems():
                 _with_peers(
                     {
                         "engine": _engine(lambda v=v, B=B: pb.build_step1(v, B)),
-                        "engine (dsdp)": _engine(lambda v=v, B=B: pb.build_step1(v, B), "dsdp"),
                         "engine via cvxpy": _engine(
                             lambda v=v, B=B: pb.build_step1(v, B), "cvxpy-clarabel"
                         ),

@@ -179,8 +179,11 @@ def _gram_values(prog, lmis: list[LMI], d: np.ndarray) -> np.ndarray:
 
 
 # -- the dual (moment) form of a general SOS program ---------------------------------------
-#: The dual form is built with a dense null-space basis of the free decisions' equations.
-DUAL_MAX_EQUATIONS = 6000
+#: The dual form is built with a dense null-space basis of the free decisions' equations, and
+#: DSDP's Schur complement is dense in y: a form for programs with few coefficient equations
+#: (findbound, 625: 1.9 s). A 12×12 matrix SOS with 4 rules (2,100 equations) took 62 s
+#: against Clarabel's 0.9 s.
+DUAL_MAX_EQUATIONS = 2000
 
 
 def _smat_columns(m: int) -> tuple[np.ndarray, np.ndarray]:
