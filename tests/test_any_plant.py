@@ -183,3 +183,9 @@ def test_step1_infeasibility_names_the_setting_that_restores_it(setting, cause):
         design(fm, params, log=log.append)
     assert exc.value.step == "I"
     assert sum("probe" in line for line in log) >= 3
+
+
+def test_a_term_without_a_finite_slope_at_the_nominal_point_is_named():
+    """`ca.sqrt(p)` with p = 0 nominal gave an IndexError deep in the factorisation."""
+    with pytest.raises(FactorizationError, match=r"sqrt\(p\)\) has no finite slope at the nominal"):
+        polynomial_fuzzy_model(_plant(ca.sqrt, region=(0.0, 1.0)))

@@ -227,7 +227,15 @@ def factor_rows(
             if not cands:
                 raise _no_factor_error(what, r, row, key, coef, table)
             term_expr = _term_sx(key, coef, table)
-            jac = _eval(ca.jacobian(term_expr, table.x), table, x0).ravel()
+            with np.errstate(all="ignore"):
+                jac = _eval(ca.jacobian(term_expr, table.x), table, x0).ravel()
+            if not np.all(np.isfinite(jac)):
+                raise FactorizationError(
+                    f"{what}[{r}]: the term {term_expr} has no finite slope at the nominal point "
+                    f"{dict(zip(table.names, np.round(x0, 6).tolist(), strict=True))} (e.g. √x at "
+                    "x = 0): A(x)x needs a bounded A there. Move the nominal point (and the "
+                    "region) away from the singularity, or write the term in a smooth form"
+                )
             jn = float(np.linalg.norm(jac))
             for c in cands:
                 val = float(_eval(poly_to_sx(c.poly, table), table, x0).ravel()[0])
