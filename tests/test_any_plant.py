@@ -189,3 +189,10 @@ def test_a_term_without_a_finite_slope_at_the_nominal_point_is_named():
     """`ca.sqrt(p)` with p = 0 nominal gave an IndexError deep in the factorisation."""
     with pytest.raises(FactorizationError, match=r"sqrt\(p\)\) has no finite slope at the nominal"):
         polynomial_fuzzy_model(_plant(ca.sqrt, region=(0.0, 1.0)))
+
+
+def test_units_naming_unknown_symbols_are_refused():
+    p = ca.SX.sym("p")
+    with pytest.raises(ModelError, match=r"units name unknown symbols \['speed'\]"):
+        StochasticSystem(states=p, inputs=ca.SX.sym("u"), drift=-p, diffusion=0, jump=0,
+                         output=p, jump_intensity=0.0, region={}, units={"speed": "m/s"})  # fmt: skip

@@ -20,6 +20,7 @@ def tank(noise_offset: float = 1.0) -> StochasticSystem:
         drift=ca.vertcat(q - 0.5 * ca.sqrt(h), -2.0 * q + u + fa),
         diffusion=ca.vertcat(0, 0.01 * (q - noise_offset)), jump=ca.vertcat(0, 0), output=h + fs,
         jump_intensity=0.0, region={"h": (1.0, 7.0)}, nominal={"h": 4.0},
+        units={"h": "m", "q": "m³/s", "u": "m³/s"},
     )  # fmt: skip
 
 
@@ -77,3 +78,13 @@ def test_a_design_on_the_deviation_model_tracks_a_set_point_change():
     res = toolbox.simulate(d, sc, runs=2, seed=0, baseline=False)
     final = res.campaign.proposed.x[:, -200:, 0].mean()
     assert abs(final - 1.0) < 0.05, final
+    # figures in physical units, labelled with the plant's names and units
+    import matplotlib.pyplot as plt
+
+    figs = {f.get_label(): f for f in res.plot()}
+    states = figs["fig_states.png"].axes
+    assert [ax.get_ylabel() for ax in states] == ["h (m)", "q (m³/s)"]
+    h_line = next(ln for ln in states[0].get_lines() if ln.get_label() == "proposed")
+    assert h_line.get_ydata()[-1] == pytest.approx(5.0, abs=0.1)  # h* + δh, not δh
+    assert figs["fig_control.png"].axes[0].get_ylabel() == "u (m³/s)"
+    plt.close("all")

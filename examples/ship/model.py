@@ -45,6 +45,7 @@ def make_system() -> StochasticSystem:
         output=ca.vertcat(psi, r + fs),
         jump_intensity=PARAMETERS["lambda"],
         region={"r": (-0.3, 0.3)},
+        units={"psi": "rad", "r": "rad/s", "delta": "rad", "f_a": "rad", "f_s": "rad/s"},
     )
 
 

@@ -240,5 +240,5 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         jump=at(system.o, (system.x, x_phys)), output=output,
         jump_intensity=system.jump_intensity, region=region, nominal=nominal.tolist(),
         operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
-                                       tuple(system.input_names)),
+                                       tuple(system.input_names)), units=system.units,
     )  # fmt: skip

@@ -178,6 +178,9 @@ class StochasticSystem:
         Nominal operating point (values of all states); unnamed states default to 0.
     name : str
         A short identifier of the model.
+    units : mapping, optional
+        ``{symbol name: unit}`` for states, inputs and faults, used to label
+        figures (not part of the model hash).
     operating_point : OperatingPoint, optional
         Set by :func:`toolbox.model.operating_point.deviation_model`: the states,
         inputs and outputs are deviations from this equilibrium of a plant
@@ -205,6 +208,7 @@ class StochasticSystem:
         nominal: Mapping[str, float] | Sequence[float] | None = None,
         name: str = "system",
         operating_point=None,
+        units: Mapping[str, str] | None = None,
     ) -> None:
         self.name = str(name)
         self.operating_point = operating_point
@@ -245,6 +249,10 @@ class StochasticSystem:
                 f"region names unknown states {unknown}; states are {self.state_names}"
             )
         self.nominal = self._nominal(nominal)
+        self.units = dict(units or {})
+        unknown = sorted(set(self.units) - set(all_names))
+        if unknown:
+            raise ModelError(f"units name unknown symbols {unknown}; the symbols are {all_names}")
 
     # -- construction helpers -------------------------------------------------
     def _term(self, expr: object, what: str, length: int | None, allowed: list[ca.SX]) -> ca.SX:

@@ -181,6 +181,12 @@ def _band_figure(
     return _save(fig, out, "mc_lateral_band.png" if lateral else "mc_tracking_band.png")
 
 
+def _label(c: CampaignResult, text: str, symbol: str | None = None) -> str:
+    """``text (unit)`` with the unit the plant declares for ``symbol`` (default: ``text``)."""
+    unit = c.design.system.units.get(symbol or text)
+    return f"{text} ({unit})" if unit else text
+
+
 def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: int):
     """States, faults, inputs, estimation errors and a band, for a plant other than the AGV."""
     plt = _plt()
@@ -203,11 +209,11 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
                             alpha=0.6, label="baseline", zorder=1)  # fmt: skip
                 ax.plot(c.t, x0[j] + p.x[0, :, j], color=_COLORS["proposed"], lw=1.0,
                         label="proposed", zorder=3)  # fmt: skip
-                ax.set_ylabel(names[j])
+                ax.set_ylabel(_label(c, names[j]))
             else:
                 ax.plot(c.t, p.x[0, :, j] - p.xhat[0, :, j], color=_COLORS["estimate"], lw=0.8)
                 ax.axhline(0.0, color="k", lw=0.5)
-                ax.set_ylabel(f"{names[j]} − estimate")
+                ax.set_ylabel(_label(c, f"{names[j]} − estimate", names[j]))
             ax.grid(alpha=0.3)
         if draw == "states":
             axes[0, 0].legend(loc="best")
@@ -220,11 +226,11 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
     for j in range(p.u.shape[-1]):
         if b is not None:
             ax.plot(c.t, u0[j] + b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
-                    label=f"baseline u{j + 1}", zorder=1)  # fmt: skip
-        ax.plot(c.t, u0[j] + p.u[0, :, j], color=_COLORS["proposed"], lw=0.9, label=f"proposed u{j + 1}",
-                zorder=3)  # fmt: skip
+                    label=f"baseline {c.design.system.input_names[j]}", zorder=1)  # fmt: skip
+        ax.plot(c.t, u0[j] + p.u[0, :, j], color=_COLORS["proposed"], lw=0.9,
+                label=f"proposed {c.design.system.input_names[j]}", zorder=3)  # fmt: skip
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("u")
+    ax.set_ylabel(", ".join(_label(c, v) for v in c.design.system.input_names))
     ax.set_title("control input (run 0)")
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
