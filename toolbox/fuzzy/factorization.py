@@ -106,10 +106,12 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
         mono, atoms = key
         if key == zero:
             continue
-        if not any(mono) and len(atoms) == 1 and atoms[0][1] == 1:
-            a = atoms[0][0]
-            atom = table.atoms[a]
-            value = _atom_at_zero(table, a) if atom.kind == "function" else 0.0
+        if not any(mono) and len(atoms) == 1 and table.atoms[atoms[0][0]].kind in ("function",
+                                                                                  "inverse"):
+            a, power = atoms[0]
+            if power != 1:  # φᵏ as one function atom, so that it can be shifted whole
+                a = table.function_atom(table.atoms[a].expr ** power)
+            value = _atom_at_zero(table, a)
             if value != 0.0 and np.isfinite(value):
                 shifted = ((0,) * n, ((table.shifted_atom(a, value), 1),))
                 out = poly_add(out, {shifted: coef})
@@ -152,6 +154,13 @@ def _no_factor_error(what, r, row: Poly, key, coef, table: AtomTable) -> Factori
     """Why a term has no factor x_j: the row is not zero at the origin, or the term alone."""
     at_zero = float(_eval(poly_to_sx(row, table), table, np.zeros(table.x.numel())).ravel()[0])
     term = _term_sx(key, coef, table)
+    if not any(key[0]) and not key[1] and at_zero == 0.0:  # a constant that nothing shifted cancels
+        return FactorizationError(
+            f"{what}[{r}]: the constant {coef:g} cancels at x = 0 only against terms that could "
+            "not be shifted to vanish there (a function of several states, or a power of one). "
+            "Write those terms as functions that vanish at the origin, or give A(x) outright "
+            "(overrides={'A': ...})."
+        )
     if at_zero != 0.0:
         return FactorizationError(
             f"{what}[{r}] = {at_zero:.6g} at x = 0 (from the term {term}): the origin is not an "

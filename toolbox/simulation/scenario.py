@@ -17,7 +17,13 @@ import numpy as np
 from toolbox.augmented.gains import smooth_step
 from toolbox.errors import ToolboxError
 
-__all__ = ["Scenario", "reference_input", "smooth_step"]
+__all__ = [
+    "Scenario",
+    "reference_input",
+    "set_point_scenario",
+    "smooth_step",
+    "smooth_step_derivatives",
+]
 
 
 def reference_input(
@@ -132,3 +138,62 @@ class Scenario:
     def n_steps(self) -> int:
         """Number of simulation steps."""
         return round(self.horizon / self.dt)
+
+
+def smooth_step_derivatives(t: float, t0: float, t1: float) -> tuple[float, float, float]:
+    """The quintic :func:`smooth_step` on ``[t0, t1]`` and its first two time derivatives."""
+    u = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+    T = t1 - t0
+    return (u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2 / T,
+            60 * u * (1 - u) * (1 - 2 * u) / T**2)  # fmt: skip
+
+
+def set_point_scenario(
+    *,
+    name: str,
+    levels,
+    ramp: tuple[float, float],
+    horizon: float,
+    dt: float,
+    v_std,
+    n_std,
+    fault_step: tuple[float, float] = (0.0, 0.0),
+    fault_sine: tuple[float, float] = (0.0, 1.0),
+    chain: tuple[int, int] | None = None,
+    tracked: tuple[str, ...] | None = None,
+    factory: str = "",
+    settings: dict | None = None,
+) -> Scenario:
+    """A set-point change with an actuator-fault step and a sinusoidal sensor fault.
+
+    The desired state moves from 0 to ``levels`` along a quintic smooth step over
+    ``ramp``. ``chain = (i, j)`` makes state j the derivative of state i
+    (position and velocity), so the pair stays consistent:
+    ``x_d[j] = ẋ_d[i]``. The actuator fault is a step of ``fault_step = (size,
+    time)`` with a 2-s quintic joint, the sensor fault ``a·sin(2πt/period)`` for
+    ``fault_sine = (a, period)``. The plant and the observer start at 0.
+    """
+    levels = np.asarray(levels, dtype=float)
+    n = levels.size
+    t0, t1 = ramp
+
+    def desired(t: float):
+        s, ds, dds = smooth_step_derivatives(t, t0, t1)
+        x, dx = levels * s, levels * ds
+        if chain is not None:
+            i, j = chain
+            x[j], dx[j] = levels[i] * ds, levels[i] * dds
+        return x, dx
+
+    size, at = fault_step
+    amp, period = fault_sine
+    return Scenario(
+        name=name, horizon=horizon, dt=dt, desired=desired,
+        f_a=lambda t: np.array([size * float(smooth_step(t, at, at + 2.0))]),
+        f_s=lambda t: np.array([amp * np.sin(2 * np.pi * t / period)]),
+        v_std=np.asarray(v_std, dtype=float), n_std=np.asarray(n_std, dtype=float),
+        x0=np.zeros(n), xhat0=np.zeros(n), tracked=tracked,
+        description={"levels": levels.tolist(), "ramp_s": list(ramp), "fault_step": list(fault_step),
+                     "fault_sine": list(fault_sine), "horizon_s": horizon, "dt_s": dt},
+        factory=factory, settings=dict(settings or {}),
+    )  # fmt: skip

@@ -1,0 +1,45 @@
+"""The zoo: six textbook plants, each a model file and a design file, run end to end.
+
+Five design files hold only `[simulation]`; the levitation's also sets the observer disk
+(docs/zoo.md says why). Short horizons here; the table in docs/zoo.md is from full runs.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from toolbox.app.cli import main
+
+ZOO = Path(__file__).resolve().parents[1] / "examples" / "zoo"
+PLANTS = ("pendulum", "vanderpol", "duffing", "tank", "reactor", "levitation")
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
+    """Model → verified design → Monte Carlo → figures → C equal to Python to 1e-12."""
+    out = tmp_path / plant
+    args = ["run", f"{ZOO / plant}.py:make_system", "--config", str(ZOO / f"{plant}.toml"),
+            "--out", str(out), "--horizon", "3"]  # fmt: skip
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    design = json.loads((out / "design.json").read_text())
+    assert design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
+    assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["completed_runs"]["proposed"] == metrics["runs"]
+    errors = [float(v) for v in re.findall(r"(?:membership|control|observer_step|reference_step) "
+                                           r"([0-9.e+-]+)", text)]  # fmt: skip
+    assert len(errors) == 4 and max(errors) <= 1e-12, text[-600:]
+
+
+def test_zoo_design_files_hold_only_their_scenario_except_the_documented_one():
+    import tomllib
+
+    for plant in PLANTS:
+        doc = tomllib.loads((ZOO / f"{plant}.toml").read_text())
+        extra = set(doc) - {"schema_version", "simulation"}
+        assert extra == ({"design"} if plant == "levitation" else set()), (plant, extra)
