@@ -159,6 +159,8 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     )
     assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
     assert "| fault treatment | matched, leak [1.0, 0.95], compensation residual" in text
+    lb = doc["diagnostics"]["lower_bound"]
+    assert f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g};" in text
     assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2
 
 
