@@ -105,19 +105,6 @@ def lmi_form(prog) -> tuple[list[LMI], np.ndarray]:
     return lmis, (-c if prog.sense == "max" else c)
 
 
-def _dsdp_run(c: np.ndarray, blocks: list, n_dec: int, opts: dict):
-    """One DSDP solve from plain arrays → (status, d, r, seconds); picklable both ways."""
-    from cvxopt import dsdp, matrix, spmatrix
-
-    Gs = [spmatrix(v, i.tolist(), j.tolist(), (h.shape[0] ** 2, n_dec)) for v, i, j, h in blocks]
-    hs = [matrix(np.asfortranarray(h)) for *_g, h in blocks]
-    t0 = time.perf_counter()
-    raw, x, r, _zl, _zs = dsdp.sdp(matrix(c.reshape(-1, 1)), Gs=Gs, hs=hs, gamma=1e8, beta=_BOX,
-                                   options=opts)  # fmt: skip
-    d = np.array(x).ravel() if x is not None else np.full(n_dec, np.nan)
-    return str(raw), d, float(r), time.perf_counter() - t0
-
-
 def _status(raw: str, d: np.ndarray, r: float) -> str:
     if not np.all(np.isfinite(d)):
         return "failed"
@@ -151,8 +138,8 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         entries += k * k
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
-    raw, d, r, seconds = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
-                                       separate=entries >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
+    raw, d, r, seconds, _Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
+                                           separate=entries >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
     status = _status(raw, d, r)
     if np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX:
         raw = f"{raw}, a decision at DSDP's box |d| ≤ {_BOX:g}"
@@ -239,7 +226,7 @@ def dsdp_dual_point(prog, data, verbose: bool = False, gap_tol: float = 1e-7, ma
     c = -(N.T @ data.b_eq)
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
-    raw, _z, r, seconds, Z = interruptible(_dsdp_dual_run, c, blocks, N.shape[1], opts,
+    raw, _z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, N.shape[1], opts,
                                           separate=n_eq >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
     # only a primal-dual feasible end is an answer here; verify() then checks the Gram point
     status = {"DSDP_PDFEASIBLE": "optimal", "DSDP_UNKNOWN": "inaccurate"}.get(raw, "failed")
@@ -250,8 +237,12 @@ def dsdp_dual_point(prog, data, verbose: bool = False, gap_tol: float = 1e-7, ma
     return status, f"{raw} (dual form, r = {r:.1e})", np.concatenate([d, t]), seconds
 
 
-def _dsdp_dual_run(c: np.ndarray, blocks: list, n: int, opts: dict):
-    """One DSDP solve that also returns the LMI multipliers → (status, z, r, seconds, [Z_k])."""
+def _dsdp_run(c: np.ndarray, blocks: list, n: int, opts: dict):
+    """One DSDP solve from plain arrays → (status, z, r, seconds, [Z_k]); picklable both ways.
+
+    ``min cᵀz`` s.t. ``mat(G_k z) ⪯ h_k``; ``blocks`` holds (values, rows, cols, h_k) of the
+    lower triangle of each G_k. Z_k are the multipliers of the LMIs (symmetrised).
+    """
     from cvxopt import dsdp, matrix, spmatrix
 
     Gs = [spmatrix(v, i.tolist(), j.tolist(), (h.shape[0] ** 2, n)) for v, i, j, h in blocks]
