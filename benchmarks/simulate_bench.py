@@ -8,16 +8,20 @@ Side by side in one run, the committed design ``examples/agv/design.json`` on
 the double lane change (Δt = 1 ms, all noise sources on), medians over the
 repeats:
 
-* vectorised + compiled (the default): 1000 paths × 5000 steps through
-  :func:`toolbox.simulation.sde.simulate_sde` with the stacked vector fields as one
-  C function over all paths (:mod:`toolbox.simulation.compiled`);
+* the C time loop (the default of campaigns): 1000 paths × 5000 steps, the
+  whole Euler–Maruyama loop with numpy's own generators in compiled code
+  (:mod:`toolbox.simulation.time_loop`), on all cores and on one thread;
+* vectorised + compiled (the numpy route, the reference): the same paths
+  through :func:`toolbox.simulation.sde.simulate_sde` with the stacked vector
+  fields as one C function over all paths (:mod:`toolbox.simulation.compiled`);
+  its last run and the C route's last run share a seed and are compared;
 * vectorised CasADi/numpy (``compiled=False``): the same paths, the vector
   fields as CasADi and numpy calls on (P × n) arrays, 500 steps;
 * per-path Python loop: one path at a time through the CasADi/numpy vector
   fields, 20 paths × 500 steps.
 
 Rates are path·steps per second; the ratios are taken against the per-path
-loop. Targets (issue 5): 1000 × 5000 in under 10 s; goal ≥ 5·10⁶ path·steps/s.
+loop. Targets: 1000 × 5000 in under 10 s (issue 5); ≥ 5·10⁶ path·steps/s (issue 18).
 
 Also measured, for the same 1000 × 5000: the two parts no time loop can avoid,
 the compiled vector fields alone (5000 calls over 1000 paths) and the noise
@@ -58,21 +62,29 @@ def _setup(compiled: bool):
     return loop, z0, sc, fm.system.jump_intensity
 
 
-def _rate(setup, paths: int, steps: int, runs: int = 1) -> tuple[float, float]:
-    """(seconds, path·steps/s) of ``runs`` separate simulations of ``paths`` paths."""
+def _rate(setup, paths: int, steps: int, runs: int = 1, workers: int | None = None):
+    """(seconds, path·steps/s, last result) of ``runs`` separate simulations of ``paths`` paths.
+
+    ``workers`` set: the whole time loop in C on that many threads; else the numpy route.
+    """
     from toolbox.simulation.sde import simulate_sde
+    from toolbox.simulation.time_loop import TimeLoopRun
 
     loop, z0, sc, lam = setup
     t0 = time.perf_counter()
     for k in range(runs):
-        res = simulate_sde(
-            loop.drift, loop.diffusion, loop.jump, z0, sc.dt, steps, lam, n_paths=paths,
-            seed=k, extra_sources=loop.sources, record_every=50,
-        )  # fmt: skip
+        if workers is None:
+            res = simulate_sde(
+                loop.drift, loop.diffusion, loop.jump, z0, sc.dt, steps, lam, n_paths=paths,
+                seed=k, extra_sources=loop.sources, record_every=50,
+            )  # fmt: skip
+        else:
+            run = TimeLoopRun(z0, sc.dt, steps, lam, True, True, None, 50, loop.shared)
+            res = loop.time_loop().simulate(run, k, paths, workers=workers)
         if res.events:
             raise RuntimeError(f"benchmark run stopped early: {res.events[0].describe()}")
     seconds = time.perf_counter() - t0
-    return seconds, paths * steps * runs / seconds
+    return seconds, paths * steps * runs / seconds, res
 
 
 def _floor(setup, paths: int, steps: int) -> dict[str, float]:
@@ -108,29 +120,41 @@ def main(argv=None) -> int:
     fast, plain = _setup(True), _setup(False)
     if not fast[0].compiled:
         print("gcc is not available: the compiled route falls back to CasADi", file=sys.stderr)
+    fast[0].time_loop()  # compiled once, outside the timings (cached on disk afterwards)
+    cores = os.cpu_count() or 1
     routes = {
-        "vectorised_compiled": (fast, args.paths, args.steps, 1),
-        "vectorised_casadi": (plain, args.paths, 500, 1),
-        "per_path_python_loop": (plain, 1, 500, 20),
+        "c_time_loop": (fast, args.paths, args.steps, 1, cores),
+        "c_time_loop_one_thread": (fast, args.paths, args.steps, 1, 1),
+        "vectorised_compiled": (fast, args.paths, args.steps, 1, None),
+        "vectorised_casadi": (plain, args.paths, 500, 1, None),
+        "per_path_python_loop": (plain, 1, 500, 20, None),
     }
     samples: dict[str, list[tuple[float, float]]] = {k: [] for k in routes}
+    last: dict[str, object] = {}
     floors: list[dict[str, float]] = []
     for _ in range(args.repeats):  # interleaved: every route sees the same machine state
-        for key, (setup, paths, steps, runs) in routes.items():
-            samples[key].append(_rate(setup, paths, steps, runs))
+        for key, (setup, paths, steps, runs, workers) in routes.items():
+            seconds, rate, last[key] = _rate(setup, paths, steps, runs, workers)
+            samples[key].append((seconds, rate))
         floors.append(_floor(fast, args.paths, args.steps))
     loop_rate = statistics.median(r for _, r in samples["per_path_python_loop"])
     rows = {}
-    for key, (_, paths, steps, runs) in routes.items():
+    for key, (_, paths, steps, runs, workers) in routes.items():
         rate = statistics.median(r for _, r in samples[key])
         rows[key] = {
             "paths": paths * runs,
             "steps": steps,
+            "threads": workers or 1,
             "median_seconds": statistics.median(s for s, _ in samples[key]),
             "path_steps_per_second": rate,
             "ratio_to_per_path_loop": rate / loop_rate,
         }
-    full = rows["vectorised_compiled"]
+    c_run, np_run = last["c_time_loop"], last["vectorised_compiled"]
+    identity = {  # the same seed on both routes: states and recorded inputs
+        "states_bit_identical": bool(np.array_equal(c_run.x, np_run.x)),
+        "max_abs_difference": float(np.max(np.abs(c_run.x - np_run.x))),
+    }
+    full = rows["c_time_loop"]
     floor = {k: statistics.median(f[k] for f in floors) for k in floors[0]}
     floor["sum_s"] = floor["vector_fields_s"] + floor["noise_draws_s"]
     floor["rate_bound_path_steps_per_second"] = args.paths * args.steps / floor["sum_s"]
@@ -140,6 +164,7 @@ def main(argv=None) -> int:
         "repeats": args.repeats,
         "compiled": bool(fast[0].compiled),
         "routes": rows,
+        "c_against_numpy_route": identity,
         "floor": floor,
         "target": {
             "run": f"{args.paths} paths × {args.steps} steps",
@@ -149,11 +174,13 @@ def main(argv=None) -> int:
             "goal_met": full["path_steps_per_second"] >= 5e6,
         },
     }
-    print("| route | paths × steps | median time | path·steps/s | ratio to per-path loop |")
-    print("|---|---|---|---|---|")
+    print("| route | threads | paths × steps | median time | path·steps/s | ratio to per-path loop |")
+    print("|---|---|---|---|---|---|")
     for key, r in rows.items():
-        print(f"| {key} | {r['paths']} × {r['steps']} | {r['median_seconds']:.2f} s | "
+        print(f"| {key} | {r['threads']} | {r['paths']} × {r['steps']} | {r['median_seconds']:.2f} s | "
               f"{r['path_steps_per_second']:.3g} | {r['ratio_to_per_path_loop']:.0f}× |")  # fmt: skip
+    print(f"C against the numpy route, same seed: bit identical {identity['states_bit_identical']}, "
+          f"max |difference| {identity['max_abs_difference']:.3g}")  # fmt: skip
     print(f"floor at {args.paths} × {args.steps}: vector fields alone {floor['vector_fields_s']:.2f} s, "
           f"noise draws alone {floor['noise_draws_s']:.2f} s; sum {floor['sum_s']:.2f} s, a bound "
           f"of {floor['rate_bound_path_steps_per_second']:.3g} path·steps/s")  # fmt: skip

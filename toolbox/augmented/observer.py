@@ -2,7 +2,10 @@
 
 ``dx̂ = Σ_i h_i(x̂)[Ā_i(x̂)x̂ + B̄_i(x̂)u] + L(t, x̂)(y − Σ_i h_i(x̂)C̄_i(x̂)x̂)``
 
-with the augmented matrices (8) built symbolically (:func:`augmented_sx`),
+evaluated as ``Ā(x̂)x̂ + B̄(x̂)u + L(y − C̄(x̂)x̂)`` with the blended matrices
+``Ā = Σ_i h_i Ā_i`` (:meth:`toolbox.fuzzy.fuzzy_model.FuzzyModel.blend_sx`: each
+entry blended over the premise groups it depends on), the augmented
+matrices (8) built symbolically (:func:`augmented_sx`),
 the memberships of the premise states of x̂ clamped to the modelling region
 (:meth:`toolbox.fuzzy.fuzzy_model.FuzzyModel.membership_sx`) and the observer gain
 ``L(x̂) = Σ_g ω_g(x̂)L_g`` (:meth:`toolbox.augmented.gains.GainSchedule.observer_gain_sx`;
@@ -21,7 +24,6 @@ from toolbox.augmented.vertices import augmented_sx
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 
 __all__ = ["observer_function"]
-
 
 def observer_function(
     fm: FuzzyModel, faults: FaultModelSpec, schedule: GainSchedule
@@ -44,13 +46,10 @@ def observer_function(
     y = ca.SX.sym("y", sysm.n_outputs)
     t = ca.SX.sym("t")
     xs = xh[:n]
-    h = fm.membership_sx(xs)
-    drift = ca.SX.zeros(N, 1)
-    yhat = ca.SX.zeros(sysm.n_outputs, 1)
-    for i in range(fm.n_rules):
-        A, B, C, _, _ = augmented_sx(fm, faults, i, xs)
-        drift += h[i] * (ca.mtimes(A, xh) + ca.mtimes(B, u))
-        yhat += h[i] * ca.mtimes(C, xh)
+    rules = [augmented_sx(fm, faults, i, xs)[:3] for i in range(fm.n_rules)]
+    A, B, C = (fm.blend_sx(xs, [r[k] for r in rules]) for k in range(3))
+    drift = ca.mtimes(A, xh) + ca.mtimes(B, u)
+    yhat = ca.mtimes(C, xh)
     L = schedule.observer_gain_sx(xs, t)
     return ca.Function(
         "observer", [xh, u, y, t], [drift + ca.mtimes(L, y - yhat)], ["xhat", "u", "y", "t"],

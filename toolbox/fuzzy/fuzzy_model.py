@@ -20,6 +20,7 @@ Modes
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -51,6 +52,7 @@ __all__ = [
 #: The rule matrices of (2): drift A, input B, system fault G, diffusion H, jump O, output C, sensor fault S
 MATRIX_NAMES = ("A", "B", "G", "H", "O", "C", "S")
 
+_SAME_DEPTH = 50  # how deep two rules' entries are compared as expressions
 _FACTORED = {"A": ("f", "f(x)"), "H": ("h", "h(x)"), "O": ("o", "o(x)"), "C": ("c", "c(x)")}
 _DIRECT = {"B": "g", "G": "d_a", "S": "d_s"}
 
@@ -125,8 +127,12 @@ class FuzzyModel:
                 parts.append(x[j])
         return ca.vertcat(*parts)
 
-    def membership_sx(self, x: ca.SX) -> ca.SX:
-        """Memberships ``h_i(x)`` of (3) as an SX column (premises clamped to the region)."""
+    def group_weights_sx(self, x: ca.SX) -> list[ca.SX]:
+        """The weights of each premise group's vertices at x (premises clamped to the region).
+
+        A rule's membership (3) is the product of its vertices' weights; each
+        group's weights sum to 1.
+        """
         xc = self.clamped_state(x)
         atoms = ca.substitute([a.expr for a in self.table.atoms], [self.system.x], [xc])
         group_weights = []
@@ -136,13 +142,63 @@ class FuzzyModel:
             else:
                 vals = [self._coord_value(c, atoms) for c in g.coordinates]
                 group_weights.append(g.weights_sx(vals))
-        hs = []
+        return group_weights
+
+    def membership_sx(self, x: ca.SX) -> ca.SX:
+        """Memberships ``h_i(x)`` of (3) as an SX column (premises clamped to the region)."""
+        return ca.vertcat(*self._products(self.group_weights_sx(x), range(len(self.groups))))
+
+    def _products(self, weights: list[ca.SX], groups) -> list[ca.SX]:
+        """``Π_{g ∈ groups} w_g[v_g]`` for each rule's vertex v."""
+        out = []
         for rule in self.rules:
             h = ca.SX(1)
-            for g, v in enumerate(rule.vertex):
-                h = h * group_weights[g][v]
-            hs.append(h)
-        return ca.vertcat(*hs)
+            for g in groups:
+                h = h * weights[g][rule.vertex[g]]
+            out.append(h)
+        return out
+
+    def blend_sx(self, x: ca.SX, matrices: list[ca.SX]) -> ca.SX:
+        """``Σ_i h_i(x) M_i``: rule matrices blended by the memberships (3), entry by entry.
+
+        An entry that depends on the vertices of only some premise groups is
+        blended with the product of those groups' weights alone, because each
+        group's weights sum to 1 over a full product of vertices: the same value
+        as the plain sum over rules, at a fraction of the operations (an entry
+        that all rules share costs none).
+
+        Parameters
+        ----------
+        x : casadi.SX
+            The plant state.
+        matrices : list of casadi.SX
+            One matrix per rule, in rule order, all of one shape.
+        """
+        if len(matrices) != self.n_rules:
+            raise FuzzyModelError(f"blend_sx: {len(matrices)} matrices for {self.n_rules} rules")
+        weights = self.group_weights_sx(x)
+        full = len({r.vertex for r in self.rules}) == math.prod(len(w) for w in weights)
+        out = ca.SX.zeros(*matrices[0].shape)
+        for r, c in np.ndindex(*matrices[0].shape):
+            entries = [M[r, c] for M in matrices]
+            groups = self._entry_groups(entries) if full else range(len(weights))
+            seen: dict[tuple, ca.SX] = {}
+            for rule, h, e in zip(self.rules, self._products(weights, groups), entries, strict=True):
+                seen.setdefault(tuple(rule.vertex[g] for g in groups), h * e)
+            out[r, c] = entries[0] if not groups else ca.sum1(ca.vertcat(*seen.values()))
+        return out
+
+    def _entry_groups(self, entries: list[ca.SX]) -> tuple[int, ...]:
+        """The premise groups whose vertex changes the entry (rules differing in that group only)."""
+        depends = []
+        for g in range(len(self.groups)):
+            first: dict[tuple, ca.SX] = {}
+            for rule, e in zip(self.rules, entries, strict=True):
+                key = rule.vertex[:g] + rule.vertex[g + 1 :]
+                if not ca.is_equal(first.setdefault(key, e), e, _SAME_DEPTH):
+                    depends.append(g)
+                    break
+        return tuple(depends)
 
     @staticmethod
     def _coord_value(coord: Coordinate, atoms: list[ca.SX]) -> ca.SX:

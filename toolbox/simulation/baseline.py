@@ -39,6 +39,7 @@ from toolbox.augmented.vertices import (
 from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
+from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
@@ -136,6 +137,8 @@ class OutputFeedbackLoop(CompiledFields):
     raw sample y of the step (noise and sensor fault included).
     """
 
+    LIBRARY = "spfs_baseline"
+
     plant: StochasticPlant
     design: BaselineDesign
     reference: ReferenceModel
@@ -148,7 +151,7 @@ class OutputFeedbackLoop(CompiledFields):
         self.compiled = self._init_fields(self.compiled, self.design.schedule)
 
     def fields_function(self):
-        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
+        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o, u)`` of ``[x; x_r]`` (see :class:`CompiledFields`)."""
         import casadi as ca
 
         n, nr = self.n, self.reference.A.shape[0]
@@ -161,12 +164,12 @@ class OutputFeedbackLoop(CompiledFields):
             rows = [y[measured.index(i)] if i in measured else x[i] for i in range(n)]
             return self.design.schedule.control_sx(ca.vertcat(*rows), xr)
 
-        dx, _, h, o = self.plant.fields_sx(x, control, fa, fs, v, nn)
+        dx, y, h, o = self.plant.fields_sx(x, control, fa, fs, v, nn)
         zero = ca.SX.zeros(nr, 1)
         drift = ca.vertcat(dx, self.reference.derivative_sx(xr, r))
-        return ca.Function(
-            "baseline_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
-        )
+        outs = [drift, ca.vertcat(h, zero), ca.vertcat(o, zero), control(y)]
+        return ca.Function("baseline_fields", list(args), outs, list(FIELD_INPUTS), FIELD_OUTPUTS,
+                           {"cse": True})  # fmt: skip
 
     @property
     def sources(self) -> dict[str, int]:

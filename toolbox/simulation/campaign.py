@@ -27,9 +27,10 @@ from toolbox.simulation.baseline import BaselineDesign, OutputFeedbackLoop
 from toolbox.simulation.loop import ObserverBasedLoop, StochasticPlant
 from toolbox.simulation.scenario import Scenario, reference_input
 from toolbox.simulation.sde import SimulationResult, simulate_sde
+from toolbox.simulation.time_loop import TimeLoopRun
 from toolbox.synthesis.record import Design
 
-__all__ = ["CampaignResult", "LoopRun", "closed_loops", "run_campaign"]
+__all__ = ["ROUTES", "CampaignResult", "LoopRun", "closed_loops", "run_campaign", "time_loop_route"]
 
 
 @dataclass
@@ -109,9 +110,41 @@ def closed_loops(
     return proposed, base, ctl.n_aug
 
 
+ROUTES = ("auto", "c", "numpy")
+
+
+def _check_route(route: str) -> None:
+    if route not in ROUTES:
+        raise ToolboxError(f"route must be one of {', '.join(ROUTES)}; got {route!r}")
+
+
+def time_loop_route(route: str, loop) -> str:
+    """``"c"`` or ``"numpy"``: the route a campaign takes for a loop (``"auto"``: C where it builds).
+
+    Raises
+    ------
+    ToolboxError
+        For an unknown route, or ``"c"`` where the time loop cannot be compiled.
+    """
+    _check_route(route)
+    if route == "numpy" or (route == "auto" and not loop.compiled):
+        return "numpy"
+    try:
+        loop.time_loop()
+    except ToolboxError:
+        if route == "c":
+            raise
+        return "numpy"
+    return "c"
+
+
 def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, progress,
-              control) -> SimulationResult:  # fmt: skip
+              control, route: str = "auto") -> SimulationResult:  # fmt: skip
     lam = loop.plant.system.jump_intensity if noisy else 0.0
+    if time_loop_route(route, loop) == "c":  # the whole time loop in C, the same numbers
+        run = TimeLoopRun(z0, scenario.dt, scenario.n_steps, lam, noisy, noisy and lam > 0, box,
+                          record_every, loop.shared)  # fmt: skip
+        return loop.time_loop().simulate(run, list(seeds), len(seeds), progress=progress)
     return simulate_sde(
         loop.drift, loop.diffusion if noisy else None, loop.jump if noisy and lam > 0 else None, z0,
         scenario.dt, scenario.n_steps, lam, n_paths=len(seeds), seed=list(seeds),
@@ -131,7 +164,7 @@ def _box(fm: FuzzyModel, width: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batch_size,
-                    progress, offset: int = 0):  # fmt: skip
+                    progress, offset: int = 0, route: str = "auto"):  # fmt: skip
     """Both loops on the runs of ``seeds`` (SeedSequences); event paths shifted by ``offset``."""
     fm = design.fuzzy
     n = fm.system.n_states
@@ -142,7 +175,7 @@ def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batc
     res = _simulate(
         proposed, z0, scenario, seeds, noisy, record_every, batch_size, _box(fm, z0.size),
         _progress(progress, "proposed" + suffix),
-        lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:], t),
+        lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:], t), route,
     )  # fmt: skip
     X, Xh, Xr = proposed.split(res.x)
     runs_p = LoopRun(X, Xr[..., :n], res.signals, Xh, _shift(res.events, offset))
@@ -152,7 +185,7 @@ def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batc
         resb = _simulate(
             base, zb, scenario, seeds, noisy, record_every, batch_size, _box(fm, zb.size),
             _progress(progress, "baseline" + suffix),
-            lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]),
+            lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]), route,
         )  # fmt: skip
         runs_b = LoopRun(resb.x[..., :n], resb.x[..., n:], resb.signals, None,
                          _shift(resb.events, offset))  # fmt: skip
@@ -176,6 +209,7 @@ class _Job:
     baseline_gains: np.ndarray | None
     record_every: int
     batch_size: int | None
+    route: str = "auto"
 
 
 def _run_job(job: _Job, seeds: list, offset: int):
@@ -195,7 +229,7 @@ def _run_job(job: _Job, seeds: list, offset: int):
     if job.baseline_gains is not None:
         baseline = BaselineDesign(design.schedule(K1=job.baseline_gains), None)
     return _simulate_loops(design, scenario, baseline, True, seeds, job.record_every,
-                           job.batch_size, None, offset)  # fmt: skip
+                           job.batch_size, None, offset, job.route)  # fmt: skip
 
 
 def _merge(parts):
@@ -225,6 +259,7 @@ def run_campaign(
     progress: Callable[[str, int, int], None] | None = None,
     executor: Executor | None = None,
     runs_per_job: int = 10,
+    route: str = "auto",
 ) -> CampaignResult:
     """Simulate ``runs`` noisy runs of the proposed loop (and the baseline) plus noise-free ones.
 
@@ -247,6 +282,12 @@ def run_campaign(
         Each job gets its runs' own SeedSequence children, so the result is
         identical to the in-process one. The design must record its model
         source and the scenario its factory.
+    route : {"auto", "c", "numpy"}
+        ``"c"``: the whole time loop in compiled code on all cores
+        (:mod:`toolbox.simulation.time_loop`); ``"numpy"``: the reference,
+        :func:`toolbox.simulation.sde.simulate_sde` stepping all paths from
+        Python. Both give the same numbers bit for bit; ``"auto"`` takes C
+        where gcc and numpy's C random library are there.
 
     Raises
     ------
@@ -255,16 +296,17 @@ def run_campaign(
     """
     if runs < 1:
         raise ToolboxError(f"runs must be ≥ 1, got {runs}")
+    _check_route(route)
     sysm = design.system
     children = np.random.SeedSequence(seed).spawn(runs)
     if executor is None:
         noisy = _simulate_loops(design, scenario, baseline, True, children, record_every,
-                                batch_size, progress)  # fmt: skip
+                                batch_size, progress, route=route)  # fmt: skip
     else:
         noisy = _run_on(executor, design, scenario, baseline, children, record_every, batch_size,
-                        runs_per_job, progress)  # fmt: skip
+                        runs_per_job, progress, route)  # fmt: skip
     clean = _simulate_loops(design, scenario, baseline, False, children[:1], record_every,
-                            batch_size, progress)  # fmt: skip
+                            batch_size, progress, route=route)  # fmt: skip
     t = noisy[0]
     v, nn = _noise_energy(scenario, runs, seed, sysm)
     return CampaignResult(
@@ -285,7 +327,7 @@ def run_campaign(
 
 
 def _run_on(executor, design, scenario, baseline, children, record_every, batch_size, per_job,
-            progress):  # fmt: skip
+            progress, route):  # fmt: skip
     if not scenario.factory:
         raise ToolboxError(
             f"scenario '{scenario.name}' has no factory, so other processes cannot rebuild it; "
@@ -299,7 +341,7 @@ def _run_on(executor, design, scenario, baseline, children, record_every, batch_
     job = _Job(
         design.to_dict(), design.source, scenario.factory,
         dict(scenario.settings), None if baseline is None else np.asarray(baseline.schedule.K1),
-        record_every, batch_size,
+        record_every, batch_size, route,
     )  # fmt: skip
     starts = range(0, len(children), per_job)
     futures = [executor.submit(_run_job, job, children[a : a + per_job], a) for a in starts]

@@ -32,6 +32,7 @@ from toolbox.augmented.observer import observer_function
 from toolbox.augmented.reference import ReferenceModel
 from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS, CompiledTimeLoop
 
 __all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant"]
 
@@ -133,18 +134,20 @@ class CompiledFields:
     """Mixin: a stacked loop's drift, Wiener and Poisson terms through one compiled function.
 
     The loop provides ``plant``, ``r`` and ``fields_function()`` with inputs
-    ``(z, r, f_a, f_s, v, n, t)`` and outputs ``(drift, h, o)``. ``drift``
-    computes all three at once and keeps h and o for the simulator's next
-    two calls at the same state array.
+    ``(z, r, f_a, f_s, v, n, t)`` and outputs ``(drift, h, o, u)``. ``drift``
+    computes them at once and keeps h and o for the simulator's next two
+    calls at the same state array. :meth:`time_loop` compiles the whole time
+    loop around the same function (:mod:`toolbox.simulation.time_loop`).
     """
 
     def _init_fields(self, compiled: bool | None, schedule: GainSchedule) -> bool:
         self._batch, self._cache, self._control = None, None, schedule.control
+        self._time_loop = None
         if compiled is not False:
             from toolbox.simulation.compiled import compile_batch
 
             try:
-                self._batch = compile_batch(self.fields_function(), _PER_PATH, "spfs_loop")
+                self._batch = compile_batch(self.fields_function(), _PER_PATH, self.LIBRARY)
                 # the recorded control: (14) from the same builder, compiled over the paths
                 batch = compile_batch(schedule.control_function(), (True, True, False),
                                       "spfs_control")  # fmt: skip
@@ -154,9 +157,26 @@ class CompiledFields:
                     raise
         return self._batch is not None
 
+    def shared(self, t: float) -> tuple:
+        """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``."""
+        return self.r(t), self.plant.f_a(t), self.plant.f_s(t)
+
+    def time_loop(self):
+        """The whole time loop of this loop in C (:class:`toolbox.simulation.time_loop.CompiledTimeLoop`).
+
+        Compiled on first use, then kept.
+
+        Raises
+        ------
+        ToolboxError
+            Without gcc or numpy's C random library.
+        """
+        if self._time_loop is None:
+            self._time_loop = CompiledTimeLoop(self.fields_function(), f"{self.LIBRARY}_time_loop")
+        return self._time_loop
+
     def _compiled_drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
-        shared = (self.r(t), self.plant.f_a(t), self.plant.f_s(t))
-        F, H, O = self._batch(Z, *shared, xi["v"], xi["n"], np.array([t]))  # noqa: E741
+        F, H, O, _ = self._batch(Z, *self.shared(t), xi["v"], xi["n"], np.array([t]))  # noqa: E741
         self._cache = (Z, H, O)
         return F
 
@@ -197,6 +217,8 @@ class ObserverBasedLoop(CompiledFields):
         evaluate the same expressions (they agree to round-off; tests).
     """
 
+    LIBRARY = "spfs_loop"
+
     fm: FuzzyModel
     faults: FaultModelSpec
     schedule: GainSchedule
@@ -216,10 +238,11 @@ class ObserverBasedLoop(CompiledFields):
         self.compiled = self._init_fields(self.compiled, self.schedule)
 
     def fields_function(self) -> ca.Function:
-        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o)`` of the stacked loop, one CasADi function.
+        """``(z, r, f_a, f_s, v, n, t) → (drift, h, o, u)`` of the stacked loop, one CasADi function.
 
-        The same expressions as :meth:`drift`, :meth:`diffusion` and
-        :meth:`jump`, for one path, with the noise draws v, n of the step.
+        The same expressions as :meth:`drift`, :meth:`diffusion`, :meth:`jump`
+        and :meth:`control`, for one path, with the noise draws v, n of the step
+        (common subexpressions merged: the same values, fewer operations).
         """
         n, N = self.n, self.N
         args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
@@ -229,9 +252,9 @@ class ObserverBasedLoop(CompiledFields):
         dx, y, h, o = self.plant.fields_sx(x, lambda _y: u, fa, fs, v, nn)
         zero = ca.SX.zeros(2 * N, 1)
         drift = ca.vertcat(dx, self._observer(xh, u, y, t), self.reference.derivative_sx(xr, r))
-        return ca.Function(
-            "loop_fields", list(args), [drift, ca.vertcat(h, zero), ca.vertcat(o, zero)]
-        )
+        outs = [drift, ca.vertcat(h, zero), ca.vertcat(o, zero), u]
+        return ca.Function("loop_fields", list(args), outs, list(FIELD_INPUTS), FIELD_OUTPUTS,
+                           {"cse": True})  # fmt: skip
 
     # -- pieces -------------------------------------------------------------------------
     @property

@@ -121,6 +121,7 @@ def simulate(
     log: Callable[[str], None] = _quiet,
     batch_size: int | None = None,
     window: tuple[float, float] | None = None,
+    route: str = "auto",
 ) -> MonteCarloResult:
     """Monte Carlo simulation of the designed closed loop (and the baseline) on a scenario.
 
@@ -142,6 +143,9 @@ def simulate(
         Receives one line per stage.
     window : (float, float), optional
         RMS window; default ``(min(10, T/2), T)`` for the horizon T.
+    route : {"auto", "c", "numpy"}
+        The whole time loop in C (``"auto"`` where it compiles) or the numpy
+        reference; the same numbers either way (:func:`toolbox.simulation.campaign.run_campaign`).
 
     Returns
     -------
@@ -163,7 +167,7 @@ def simulate(
     per_job = max(1, -(-runs // (2 * (os.cpu_count() or 1))))  # about two jobs per core
     c = run_campaign(
         design, scenario, runs, seed, baseline=base, batch_size=batch_size, progress=progress,
-        executor=executor, runs_per_job=per_job,
+        executor=executor, runs_per_job=per_job, route=route,
     )  # fmt: skip
     for name, run in (("proposed", c.proposed), ("baseline", c.baseline)):
         if run is not None and run.events:

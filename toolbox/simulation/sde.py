@@ -76,28 +76,35 @@ class SimulationResult:
         return np.array([p not in bad for p in range(self.x.shape[0])])
 
 
-def path_generators(seed, n_paths: int, n_sources: int):
+def path_generators(seed, n_paths: int, n_sources: int, paths: range | None = None):
     """``gens[p][s]``: generator of noise source s on path p (see the module docstring).
 
     ``seed`` is an int or a SeedSequence (its first ``n_paths`` children are the
     paths, whatever it spawned before: it is copied, never advanced), or a sequence
     of ``n_paths`` SeedSequences used as the paths' own:
     so a campaign can hand runs j..k of ``SeedSequence(s).spawn(runs)`` to a
-    worker and get the same numbers as in one process.
+    worker and get the same numbers as in one process. ``paths`` gives only
+    those paths' generators (the same as theirs in the full list).
     """
+    paths = range(n_paths) if paths is None else paths
     if isinstance(seed, list | tuple):
         if len(seed) != n_paths or not all(isinstance(c, np.random.SeedSequence) for c in seed):
             raise ToolboxError(
                 f"simulate_sde: a seed sequence needs {n_paths} SeedSequences, one per path"
             )
-        children = [_fresh(c) for c in seed]
+        children = [_fresh(seed[p]) for p in paths]
     else:
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        children = _fresh(seq).spawn(n_paths)
+        children = [_child(seq, p) for p in paths]
     return [
         [np.random.Generator(np.random.PCG64(ss)) for ss in child.spawn(n_sources)]
         for child in children
     ]
+
+
+def _child(seq: np.random.SeedSequence, k: int) -> np.random.SeedSequence:
+    """Child k of ``seq``, as the k-th of ``_fresh(seq).spawn(k + 1)``."""
+    return np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, k), pool_size=seq.pool_size)
 
 
 def _fresh(seq: np.random.SeedSequence) -> np.random.SeedSequence:
