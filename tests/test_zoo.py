@@ -29,11 +29,21 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     design = json.loads((out / "design.json").read_text())
     assert design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
+    validity = design["diagnostics"]["validity"]  # deviation coordinates: the origin is inside
+    assert validity["level"] > 0 and validity["semi_axes"], validity
+    assert validity["disturbance_energy"] == pytest.approx(validity["level"] / design["rho"])
+    assert metrics_left_region_reported(out)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["completed_runs"]["proposed"] == metrics["runs"]
     errors = [float(v) for v in re.findall(r"(?:membership|control|observer_step|reference_step) "
                                            r"([0-9.e+-]+)", text)]  # fmt: skip
     assert len(errors) == 4 and max(errors) <= 1e-12, text[-600:]
+
+
+def metrics_left_region_reported(out: Path) -> bool:
+    """metrics.json says how many runs left the region (none here) and when."""
+    exits = json.loads((out / "metrics.json").read_text())["left_region"]["proposed"]
+    return exits["left_region"] == {"runs": 0, "first_time_s": None}
 
 
 def test_zoo_design_files_hold_only_their_scenario_except_the_documented_one():

@@ -55,6 +55,17 @@ def _bound_row(lb: dict | None) -> str:
             f"{lb['channel']} |")  # fmt: skip
 
 
+def _validity_row(v: dict | None) -> str:
+    """The level set of V in which the certificate holds (:mod:`toolbox.synthesis.validity`)."""
+    if not v:
+        return "| set of validity | not computed (a design made before it existed) |"
+    if v["level"] <= 0:
+        return f"| set of validity | none: {v['binding']} |"
+    axes = ", ".join(f"{k} within ±{a:.3g}" for k, a in v["semi_axes"].items())
+    return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}); "
+            f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0 |")
+
+
 def _treatment(params: dict, ver: dict) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
@@ -63,13 +74,26 @@ def _treatment(params: dict, ver: dict) -> str:
     return text
 
 
+def _exits_text(exits: dict | None) -> str:
+    """`` Left the region: proposed 2 runs (first at 3.1 s) …`` or nothing."""
+    if not exits:
+        return ""
+    parts = []
+    for loop, kinds in exits.items():
+        for kind, e in (kinds or {}).items():
+            if e["runs"]:
+                parts.append(f"{loop} {e['runs']} run(s) {kind.replace('_', ' ')} (first at "
+                             f"{e['first_time_s']:.3g} s)")  # fmt: skip
+    return (" Stopped: " + "; ".join(parts) + ".") if parts else " No run left the region."
+
+
 def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     lines = [
         "## Closed loop",
         "",
         f"{m['runs']} Monte Carlo runs, seed {m['seed']}; completed: proposed "
         f"{m['completed_runs']['proposed']}, baseline {m['completed_runs']['baseline']}. "
-        f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.",
+        f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.{_exits_text(m.get('left_region'))}",
         "",
         "| figure | proposed | baseline |",
         "|---|---|---|",
@@ -128,6 +152,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
         "(Step II row) |",
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
+        _validity_row(doc.get("diagnostics", {}).get("validity")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver)} |",

@@ -194,6 +194,10 @@ def campaign_metrics(
             if c.baseline is None
             else int(c.runs - len({e.path for e in c.baseline.events})),
         },
+        "left_region": {
+            "proposed": _exits(p.events),
+            "baseline": None if c.baseline is None else _exits(c.baseline.events),
+        },
         "window_s": list(window),
         "proposed": proposed,
         "baseline": None if c.baseline is None else _tracking(c.baseline, mask, names, tracked),
@@ -226,3 +230,14 @@ def _jsonable(d: dict) -> dict:
 def write_metrics_json(metrics: dict, path: str | Path) -> Path:
     """Write ``metrics.json`` atomically."""
     return atomic_write_json(path, metrics)
+
+
+def _exits(events) -> dict:
+    """How many runs the simulator stopped outside the region or non-finite, and when."""
+    out = {}
+    for kind in ("left region", "non-finite"):
+        times = [e.time for e in events if e.kind == kind]
+        key = kind.replace(" ", "_").replace("-", "_")
+        out[key] = {"runs": len({e.path for e in events if e.kind == kind}),
+                    "first_time_s": min(times) if times else None}  # fmt: skip
+    return out

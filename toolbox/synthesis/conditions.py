@@ -297,9 +297,20 @@ def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
     """
     if w.n_reference is None:
         return G
-    drop = np.arange(w.n_reference, w.n_tracked)
-    keep = np.setdiff1d(np.arange(G.shape[-1]), drop)
+    keep = reference_subspace(w, G.shape[-1])
     return G[..., keep[:, None], keep[None, :]]
+
+
+def reference_subspace(w: Weights, size: int) -> np.ndarray:
+    """The entries of x̃ (or of Γ's rows) that are not virtual reference states of (12)."""
+    if w.n_reference is None:
+        return np.arange(size)
+    return np.setdiff1d(np.arange(size), np.arange(w.n_reference, w.n_tracked))
+
+
+def lyapunov_matrix(P1, c, Y, P3) -> np.ndarray:
+    """``P̄ = diag(P̄₁, c·Y, P̄₃)`` of (27) with ``Y = P̄₂⁻¹``, ``V = ½x̃ᵀP̄x̃``."""
+    return _lyapunov(P1, c, Y, P3)
 
 
 def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:

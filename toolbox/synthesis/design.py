@@ -38,7 +38,12 @@ from toolbox.errors import (
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
-from toolbox.synthesis.conditions import Weights, performance_weight
+from toolbox.synthesis.conditions import (
+    Weights,
+    lyapunov_matrix,
+    performance_weight,
+    reference_subspace,
+)
 from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
@@ -46,6 +51,7 @@ from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 from toolbox.synthesis.step2 import Step2Result, solve_step2
+from toolbox.synthesis.validity import region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
 __all__ = ["design", "fault_mode_diagnostics"]
@@ -195,6 +201,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t = time.perf_counter()
     setup.diagnostics["lower_bound"] = _lower_bound(fm, setup, s1, s2, params, log)
     times["lower_bound"] = time.perf_counter() - t
+    setup.diagnostics["validity"] = _validity(fm, setup, s1, s2, log)
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(setup.variables), "corners": setup.corners.tolist()}
     return Design(params, fm.system.hash(), fm, scheduling, setup.diagnostics, s1, s2, check,
@@ -376,6 +383,19 @@ def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters, log) -> di
     log(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
         f"{lb.value:.4g}; ρ / bound = {out['ratio']:.3g}")  # fmt: skip
     return out
+
+
+def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
+    """The largest level set of V in the region × scheduling box (:mod:`toolbox.synthesis.validity`)."""
+    P = lyapunov_matrix(s2.P1, s2.c, np.linalg.inv(s1.P2), s2.P3)
+    w = setup.weights
+    v = region_validity(P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0]))
+    if v.level > 0:
+        log(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
+            f"up to {v.disturbance_energy:.3g} from x̃₀ = 0")  # fmt: skip
+    else:
+        log(f"[design] no level set of V lies in the region × scheduling box: {v.binding}")
+    return v.to_dict()
 
 
 def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> Step2Result:

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from toolbox.augmented.vertices import augmented_rules
-from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map
+from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map, reference_subspace
 
 __all__ = ["LowerBound", "frozen_hinf_norm", "hinf_norm", "lower_bound"]
 
@@ -115,7 +115,7 @@ def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float
     A, D, _H, O = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],  # noqa: E741
                                gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"))  # fmt: skip
     A = A + w.jump_intensity * O
-    keep = _reference_subspace(w, A.shape[0])
+    keep = reference_subspace(w, A.shape[0])
     A, D = A[np.ix_(keep, keep)], D[keep]
     Q = w.Q[np.ix_(keep, keep)]
     lam, vec = np.linalg.eigh(Q)
@@ -134,13 +134,6 @@ def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float
     G = C @ np.linalg.solve(1j * freq * np.eye(n) - A, D) + Dz
     channel = int(np.argmax(np.abs(np.linalg.svd(G)[2][0])))
     return g * g, freq, channel
-
-
-def _reference_subspace(w: Weights, size: int) -> np.ndarray:
-    """Drop the identically-zero virtual reference states (as :func:`on_reference_subspace`)."""
-    if w.n_reference is None:
-        return np.arange(size)
-    return np.setdiff1d(np.arange(size), np.arange(w.n_reference, w.n_tracked))
 
 
 def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3,
