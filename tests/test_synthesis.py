@@ -488,3 +488,29 @@ def test_a_dsdp_failure_in_step2_is_checked_by_clarabel(small_model, small_param
                log=log.append)  # fmt: skip
     assert d.check.holds and d.step2.summary["fallback_from"].startswith("dsdp: ")
     assert any("Clarabel after dsdp" in line for line in log)
+
+
+def test_a_free_scale_certifies_at_most_the_best_listed_one():
+    """c as a decision variable of Step II (Γ affine in c): one solve, ρ no worse than a list's."""
+    fm = polynomial_fuzzy_model(small_pendulum())
+    base = dict(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", verification_samples=1000,
+                observer_disk=(20.0, 20.0))  # fmt: skip
+    free = design(fm, DesignParameters(scales=("free",), **base), log=lambda *_: None)
+    listed = design(fm, DesignParameters(scales=(1.0, 3.0, 10.0), **base), log=lambda *_: None)
+    assert free.check.holds and free.step2.summary["vertex_lmis"]["holds"]
+    assert free.step2.summary["c_decision"] and free.step2.c > 0
+    assert free.rho <= listed.rho * (1 + 1e-6)
+    assert free.step2.c not in (1.0, 3.0, 10.0)
+
+
+def test_a_free_scale_with_a_free_k2_is_refused():
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise",
+                              scales=("free",), feedforward="free", verification_samples=1000)  # fmt: skip
+    with pytest.raises(SynthesisError, match="bilinear"):
+        design(fm, params, log=lambda *_: None)
+
+
+def test_scales_must_be_numbers_or_free():
+    with pytest.raises(SynthesisError, match="positive numbers or 'free'"):
+        DesignParameters(scales=("fixed",))

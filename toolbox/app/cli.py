@@ -14,6 +14,16 @@ from toolbox.version import __version__
 __all__ = ["main"]
 
 
+def _scale(text: str) -> float | str:
+    """``--scales`` entries: a positive number, or ``free``."""
+    if text == "free":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a scale is a positive number or 'free', got {text!r}") from None
+
+
 def _load_system(ref: str):
     from toolbox.model.loading import load_system
 
@@ -428,7 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"sector reduction (default: the config's, or {DEFAULT_REDUCTION})")  # fmt: skip
     d.add_argument("--gains", choices=("pdc", "common", "scheduled"),
                    help=f"gains (default: the config's, or {defaults.gain_scheduling})")  # fmt: skip
-    d.add_argument("--scales", type=float, nargs="+", help="values of the scale c to try")
+    d.add_argument("--scales", type=_scale, nargs="+",
+                   help="values of the scale c to try, or 'free': c a decision variable (the default)")
     d.add_argument("--samples", type=int, help="points of the sampled check (default: the "
                    f"config's, or {defaults.verification_samples})")  # fmt: skip
     d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default: the "

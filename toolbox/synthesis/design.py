@@ -50,7 +50,7 @@ from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.step1 import Step1Result, solve_step1
-from toolbox.synthesis.step2 import Step2Result, solve_step2
+from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
 from toolbox.synthesis.validity import region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
@@ -505,7 +505,7 @@ def _step2_search(
     direct = fixed_L is not None and target is not None
     failures: list[str] = []
     for c in params.scales:
-        log(f"[design] Step II (33)-(35) at c = {c:g}"
+        log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
         try:
             r = solve_step2(
@@ -514,8 +514,8 @@ def _step2_search(
                 feedforward=params.feedforward_mode, fixed_L=fixed_L,
             )  # fmt: skip
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
-            log(f"[design]   solver failure at c = {c:g}: {exc}")
-            failures.append(f"c = {c:g}: {exc}")
+            log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
+            failures.append(f"c = {scale_text(c)}: {exc}")
             continue
         cert = r.summary.get("certificate")
         if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):

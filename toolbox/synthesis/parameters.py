@@ -19,7 +19,16 @@ import numpy as np
 from toolbox.augmented.faults import FaultModelSpec
 from toolbox.errors import SynthesisError
 
-__all__ = ["MINIMISE", "DesignParameters"]
+__all__ = ["FREE_SCALE", "MINIMISE", "DesignParameters"]
+
+#: ``scales = ("free",)``: the scale c of (27) is a decision variable of Step II.
+FREE_SCALE = "free"
+
+
+def _valid_scale(c) -> bool:
+    if isinstance(c, str):
+        return c == FREE_SCALE
+    return isinstance(c, int | float) and math.isfinite(c) and c > 0
 
 #: ``DesignParameters(rho=MINIMISE)``: Step II minimises ρ instead of checking a given one.
 MINIMISE = "minimise"
@@ -126,9 +135,10 @@ class DesignParameters:
         ``u = K₁(x̂)(x̂ − x̄_r)``. ``"free"`` (or True): K₂ a decision of Step II, K₃ = 0;
         a free K₂ acts on x̄_r itself, which ramps (see
         :func:`toolbox.synthesis.step2.solve_step2`).
-    scales : tuple of float
-        Values of the free scale c on the Step-I block tried in Step II
-        (default c = 3, the best of {1, 3, 10} in every AGV run).
+    scales : tuple of float or "free"
+        The scale c on the Step-I block of P̄ (27) in Step II: ``("free",)``
+        (default) makes c a decision variable, solved once with ρ (Γ is affine
+        in c); numbers are tried in turn and the smallest certified ρ wins.
     verification_samples : int
         Points of the sampled check (≥ 10⁴ for a design to be written as valid).
     seed : int
@@ -162,7 +172,7 @@ class DesignParameters:
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
     kalman_noise: dict | None = None
-    scales: tuple = (3.0,)
+    scales: tuple = (FREE_SCALE,)
     verification_samples: int = 10_000
     seed: int = 0
     backend_step1: str = "clarabel"
@@ -223,8 +233,11 @@ class DesignParameters:
                     f"observer_disk must be (q, r) with q, r > 0 (the disk |s + q| < r), got "
                     f"{self.observer_disk}"
                 )
-        if not self.scales or any(not (math.isfinite(c) and c > 0) for c in self.scales):
-            raise SynthesisError(f"scales must be positive numbers, got {self.scales}")
+        if not self.scales or not all(_valid_scale(c) for c in self.scales):
+            raise SynthesisError(
+                f"scales must be positive numbers or {FREE_SCALE!r} (c a decision variable of "
+                f"Step II), got {self.scales}"
+            )
 
     @property
     def feedforward_mode(self) -> str:

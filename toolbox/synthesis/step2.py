@@ -22,6 +22,7 @@ from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
 from toolbox.synthesis.feedforward import inversion_gains
+from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
@@ -65,7 +66,7 @@ def solve_step2(
     rules: AugmentedRules,
     step1: Step1Result,
     weights: Weights,
-    c: float,
+    c: float | str,
     rho: float | None,
     gain_scheduling: str = "pdc",
     margin: float = 1e-6,
@@ -79,6 +80,12 @@ def solve_step2(
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
     so that ``‖L_g‖ ≤ κ/p3_floor``).
+
+    ``c = "free"`` makes the scale a decision variable (``c ≥ margin``): with
+    P̄₂ and K₁ from Step I and K₂ fixed (zero or by inversion), Γ is affine in
+    ``c`` because P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) (27) enters (29) linearly, so one
+    solve finds the best c instead of a search over a list. With a free K₂ the
+    product c·K₂ is bilinear, and ``"free"`` is refused.
 
     ``observer_disk = (q, r)`` also places the poles of every vertex observer,
     ``Ā_i − L_g C̄_i`` for the single-term conditions (rule i with its own gain
@@ -138,14 +145,22 @@ def solve_step2(
         else None
     )
     inverse = inversion_gains(rules, weights, gain_scheduling) if mode == "inversion" else None
+    if c == FREE_SCALE and mode == "free":
+        raise SynthesisError(
+            "Step II: the scale c cannot be a decision variable with a free K₂ (c·K₂ is "
+            "bilinear); give scales as numbers, or feedforward = 'inversion' or 'none'"
+        )
     N4 = (
         [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
         if fixed_L is None
         else None
     )
     rho_var = prog.new_scalar("rho") if rho is None else None
+    c_var = prog.new_scalar("c") if c == FREE_SCALE else None
     prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
+    if c_var is not None:  # Γ is affine in c: P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) with P̄₂ from Step I
+        prog.add_psd(c_var, name="c ≥ ε", margin=margin)
     vertex_exprs = []
     cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion")
     _n, conditions = vertex_conditions(n_rules, V, gain_scheduling)
@@ -159,9 +174,12 @@ def solve_step2(
                 names[f"K2_{g}"] = K2[g]
         if rho_var is not None:
             names["rho"] = rho_var
+        if c_var is not None:
+            names["c"] = c_var
 
         def fn(vals, terms=terms, phase_L=phase_L):
-            lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": c, "Y": Y}
+            scale = vals["c"][:, 0, 0] if "c" in vals else c
+            lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             return sum(
                 _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L,
@@ -216,17 +234,21 @@ def solve_step2(
         again.summary["fallback_from"] = f"dsdp: {res.solver_status}"
         return again
     summary = solve_summary(res, prog, build)
-    summary["c"] = c
     if res.status == "infeasible":
+        summary["c"] = c
         return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
                            float("nan"), summary)  # fmt: skip
     if res.status not in ("optimal", "inaccurate"):
         raise SolverFailureError(
-            f"Step II (c = {c:g}): the solver stopped with '{res.solver_status}'"
+            f"Step II (c = {scale_text(c)}): the solver stopped with '{res.solver_status}'"
             f"{failure_hint(res)}; try another scale (--scales), a larger margin or a looser "
             "observer disk"
         )
     P3v = res.value(P3)
+    c_value = float(np.squeeze(res.value(c_var))) if c_var is not None else float(c)
+    summary["c"] = c_value
+    if c_var is not None:
+        summary["c_decision"] = True
     if inverse is not None:
         K2v = inverse[0]
     elif K2 is None:
@@ -237,7 +259,7 @@ def solve_step2(
     L_run = None if fixed_L is None else phases[-1]
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
-    lyap_min = min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3))
+    lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3)), c_value)
     # An LMI's certificate is the matrix itself at the returned decisions; with the
     # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
     # round-off, so the decisive check is on −Γ(d) directly.
@@ -255,7 +277,7 @@ def solve_step2(
             worst < 0 and lyap_min > 0 and summary["certificate"]["holds_on_gram_constraints"]
         ),
         rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
-        c=c,
+        c=c_value,
         P1=res.value(P1),
         P3=P3v,
         K2=K2v,
@@ -265,6 +287,11 @@ def solve_step2(
         summary=summary,
         K3=None if inverse is None else inverse[1],
     )
+
+
+def scale_text(c: float | str) -> str:
+    """``3`` or ``free`` for logs and messages."""
+    return c if isinstance(c, str) else f"{c:g}"
 
 
 def _phases(fixed_L) -> np.ndarray:
