@@ -16,7 +16,7 @@ from pathlib import Path
 
 from codegen.check import check_kernels
 from codegen.emit import emit_c
-from codegen.harness import CController, build_shared
+from codegen.harness import CController, CInTheLoop, build_shared
 from codegen.kernels import Kernels, build_kernels, flop_count
 from toolbox.artefacts import staged_set
 from toolbox.errors import ToolboxError
@@ -30,6 +30,7 @@ __all__ = [
     "Deployment",
     "Kernels",
     "build_kernels",
+    "c_in_the_loop",
     "emit_c",
     "flop_count",
     "generate",
@@ -138,3 +139,28 @@ def generate(
                 )
     paths = [out / p.name for p in staged]
     return Deployment(paths, errors, samples if check else 0)
+
+
+def c_in_the_loop(design, dt: float, build: str | Path):
+    """Emit, check and build the C deployment of a design; ``loop → CInTheLoop``.
+
+    Parameters
+    ----------
+    design : Design
+    dt : float
+        Sample time of the deployment and of the simulation.
+    build : path
+        A directory for the generated files and the library.
+
+    Raises
+    ------
+    ToolboxError
+        Without gcc, or when the generated C differs from Python (:func:`codegen.generate`).
+    """
+    build = Path(build)
+    name = c_name(design.system)
+    generate(design, build / "src", dt=dt)
+    lib = build_shared(build / "src", name, build / "lib")
+    sizes = build_kernels(design, dt, prefix=f"{name}_k_").sizes
+    c = CController(lib, name, sizes)
+    return lambda loop: CInTheLoop(loop, c, dt)

@@ -16,7 +16,7 @@ import numpy as np
 from toolbox.errors import ToolboxError
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 
-__all__ = ["CController", "build_shared"]
+__all__ = ["CController", "CInTheLoop", "build_shared"]
 
 
 def build_shared(src: str | Path, name: str, build: str | Path) -> Path:
@@ -119,3 +119,65 @@ class CController:
         u = np.zeros(self.sizes["nu"])
         st = self._f("step")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)), _ptr(u))
         return st, u
+
+
+class CInTheLoop:
+    """The proposed loop with the generated C as observer, controller and reference model.
+
+    The true plant stays the Python one (``loop.plant``); at each step every
+    path's observer and reference states go through the C ``step`` (one sample
+    of Δt), whose Euler increments become the drift of those rows. So a
+    simulation with :func:`toolbox.simulation.sde.simulate_sde` at the same Δt
+    runs the deployed code in closed loop.
+
+    Parameters
+    ----------
+    loop : ObserverBasedLoop
+        Supplies the plant, its output and r(t).
+    c : CController
+    dt : float
+        The deployment's sample time (the simulator's step).
+    """
+
+    def __init__(self, loop, c: CController, dt: float):
+        self.loop, self.c, self.dt = loop, c, dt
+        self.sources = loop.sources
+
+    def _state(self, t: float, xh: np.ndarray, xr: np.ndarray):
+        n = self.c.sizes["nx"]
+        _st, s = self.c.new_state(np.zeros(n), np.zeros(n))
+        s.steps = round(t / self.dt)  # the C observer's clock: t = steps·Δt
+        ctypes.memmove(s.xhat, np.ascontiguousarray(xh).ctypes.data, xh.nbytes)
+        ctypes.memmove(s.xr, np.ascontiguousarray(xr).ctypes.data, xr.nbytes)
+        return s
+
+    def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
+        """Drift of ``[x; x̂; x̄_r]`` with the C sample in place of (10), (12) and (14)."""
+        X, Xh, Xr = self.loop.split(Z)
+        y = self.loop.output(t, X, xi["n"])
+        r = np.asarray(self.loop.r(t), dtype=float)
+        U = np.zeros((Z.shape[0], self.c.sizes["nu"]))
+        dXh, dXr = np.zeros_like(Xh), np.zeros_like(Xr)
+        for p in range(Z.shape[0]):
+            s = self._state(t, Xh[p], Xr[p])
+            st, U[p] = self.c.step(s, y[p], r)
+            if st != 0:
+                raise ToolboxError(f"the generated C step returned {st} at t = {t:g} (path {p})")
+            dXh[p] = (np.array(s.xhat) - Xh[p]) / self.dt
+            dXr[p] = (np.array(s.xr) - Xr[p]) / self.dt
+        return np.hstack([self.loop.plant.drift(t, X, U, xi["v"]), dXh, dXr])
+
+    def control(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """``u`` of the C controller (14) at the rows of Z."""
+        _X, Xh, Xr = self.loop.split(Z)
+        r = np.asarray(self.loop.r(t), dtype=float)
+        return np.stack([self.c.control(Xh[p], Xr[p], r)[1] for p in range(Z.shape[0])])
+
+    def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """The plant's Wiener term (the C code has none)."""
+        return self.loop.plant.stacked("h", Z)
+
+    def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
+        """The plant's Poisson term."""
+        return self.loop.plant.stacked("o", Z)
+

@@ -33,11 +33,24 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     assert validity["level"] > 0 and validity["semi_axes"], validity
     assert validity["disturbance_energy"] == pytest.approx(validity["level"] / design["rho"])
     assert metrics_left_region_reported(out)
+    assert worst_case_within_rho(plant, out)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["completed_runs"]["proposed"] == metrics["runs"]
     errors = [float(v) for v in re.findall(r"(?:membership|control|observer_step|reference_step) "
                                            r"([0-9.e+-]+)", text)]  # fmt: skip
     assert len(errors) == 4 and max(errors) <= 1e-12, text[-600:]
+
+
+def worst_case_within_rho(plant: str, out: Path) -> bool:
+    """The frozen loop's worst sinusoid, injected into the real loop at the scenario's Δt."""
+    from toolbox.app.workflow import scenario_for
+    from toolbox.model.loading import load_system
+    from toolbox.simulation.worst_case import worst_case_test
+    from toolbox.synthesis.record import Design
+
+    doc = Design.load(out / "design.json", load_system(f"{ZOO / plant}.py:make_system"))
+    res = worst_case_test(doc, horizon=2.0, dt=scenario_for(doc).dt, paths=2)
+    return res.holds and res.ratio <= doc.rho
 
 
 def metrics_left_region_reported(out: Path) -> bool:

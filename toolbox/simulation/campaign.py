@@ -30,7 +30,9 @@ from toolbox.simulation.sde import SimulationResult, simulate_sde
 from toolbox.simulation.time_loop import TimeLoopRun
 from toolbox.synthesis.record import Design
 
-__all__ = ["ROUTES", "CampaignResult", "LoopRun", "closed_loops", "run_campaign", "time_loop_route"]
+__all__ = [
+    "ROUTES", "CampaignResult", "LoopRun", "closed_loops", "region_box", "run_campaign", "time_loop_route",
+]
 
 
 @dataclass
@@ -154,8 +156,14 @@ def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, p
 
 
 def _box(fm: FuzzyModel, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Stop a run whose plant state leaves the modelling region (other rows unbounded)."""
-    sysm = fm.system
+    return region_box(fm.system, width)
+
+
+def region_box(sysm, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The simulator's box that stops a run whose plant state leaves the modelling region.
+
+    The plant rows come first in a stacked state of ``width`` rows; the others are unbounded.
+    """
     lo, hi = np.full(width, -np.inf), np.full(width, np.inf)
     for name, (a, b) in sysm.region.bounds.items():
         j = sysm.state_index(name)

@@ -54,7 +54,7 @@ from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
 from toolbox.synthesis.validity import region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
-__all__ = ["design", "fault_mode_diagnostics"]
+__all__ = ["design", "design_weights", "fault_mode_diagnostics"]
 
 
 def fault_mode_diagnostics(
@@ -101,7 +101,11 @@ def fault_mode_diagnostics(
     return out
 
 
-def _weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
+def design_weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
+    """The performance data of (15) and the reference model (12) of a design, in x̃ coordinates.
+
+    ``N``, ``n_fa``, ``n_fs``: sizes of x̄ and of the fault chains (:class:`AugmentedRules`).
+    """
     sysm = fm.system
     n = sysm.n_states
     mats = params.matrices(n, N, sysm.n_inputs, n_fa, n_fs)
@@ -255,7 +259,7 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
         f"[design] scheduling {list(variables)} on {box}: "
         f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
     )
-    weights = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    weights = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     return _Setup(variables, box, corners, points, rules, compensation, kappa, weights, diag)
 
 

@@ -24,7 +24,10 @@ from scipy.optimize import minimize
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map, reference_subspace
 
-__all__ = ["LowerBound", "frozen_hinf_norm", "hinf_norm", "lower_bound"]
+__all__ = [
+    "LowerBound", "frozen_hinf_norm", "frozen_loops", "frozen_system", "hinf_norm", "lower_bound",
+    "worst_input",
+]
 
 
 @dataclass(frozen=True)
@@ -110,8 +113,8 @@ def _crossing(A, B, C, D, g: float) -> np.ndarray:
     return _imaginary_eigs(H, 1e-8)
 
 
-def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float, int]:
-    """``‖G‖²∞`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point; peak ω; channel."""
+def frozen_system(plant: dict, gains: dict, w: Weights):
+    """``(A, D, C, Dz)`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point."""
     A, D, _H, O = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],  # noqa: E741
                                gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"))  # fmt: skip
     A = A + w.jump_intensity * O
@@ -127,13 +130,55 @@ def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float
         Du[:, w.D1.shape[1] :] = gains["K3"]
     C = np.vstack([Qh, Rh @ M])
     Dz = np.vstack([np.zeros((Qh.shape[0], D.shape[1])), Rh @ Du])
-    g, freq = hinf_norm(A, D, C, Dz)
+    return A, D, C, Dz
+
+
+def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float, int]:
+    """``‖G‖²∞`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point; peak ω; channel."""
+    g2, freq, a = worst_input(plant, gains, w)
+    return g2, freq, (-1 if a is None else int(np.argmax(np.abs(a))))
+
+
+def worst_input(plant: dict, gains: dict, w: Weights, channels: np.ndarray | None = None):
+    """The worst sinusoidal ṽ of the frozen mean loop: ``(‖G‖²∞, ω, a)``.
+
+    ``ṽ(t) = Re(a e^{jωt})`` with ``a`` the unit right singular vector of G(jω)
+    at the peak attains the norm in steady state. ``channels`` restricts ṽ to
+    those components of ``[v̄; r]`` (the others held at zero); ``a`` then has
+    zeros there. ``a`` is None for an unstable frozen loop (norm ∞).
+    """
+    A, D, C, Dz = frozen_system(plant, gains, w)
+    cols = np.arange(D.shape[1]) if channels is None else np.asarray(channels)
+    g, freq = hinf_norm(A, D[:, cols], C, Dz[:, cols])
     if not np.isfinite(g):
-        return float("inf"), float("nan"), -1
+        return float("inf"), float("nan"), None
     n = A.shape[0]
-    G = C @ np.linalg.solve(1j * freq * np.eye(n) - A, D) + Dz
-    channel = int(np.argmax(np.abs(np.linalg.svd(G)[2][0])))
-    return g * g, freq, channel
+    G = C @ np.linalg.solve(1j * freq * np.eye(n) - A, D[:, cols]) + Dz[:, cols]
+    a = np.zeros(D.shape[1], dtype=complex)
+    a[cols] = np.linalg.svd(G)[2][0].conj()
+    return g * g, freq, a
+
+
+def frozen_loops(fm, faults, schedule, X: np.ndarray) -> list[tuple[dict, dict]]:
+    """The loop frozen at each row of X: blended plant matrices (8) and running gains (14).
+
+    Returns one ``(plant, gains)`` pair per row, as :func:`frozen_hinf_norm` takes them.
+    """
+    X = np.atleast_2d(X)
+    h = fm.membership(X)
+    rules = augmented_rules(fm, faults, X)
+    plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
+    g = schedule.blended(X)
+    K3 = None
+    if schedule.K3 is not None:
+        K3 = np.einsum("sg,g...->s...", schedule.weights(X), schedule.K3)
+    out = []
+    for s in range(X.shape[0]):
+        gains = {"K1": g["K1"][s], "K2": g["K2"][s], "L": g["L"][s]}
+        if K3 is not None:
+            gains["K3"] = K3[s]
+        out.append(({k: v[s] for k, v in plant.items()}, gains))
+    return out
 
 
 def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3,
@@ -168,20 +213,7 @@ def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3
 
     def values(U: np.ndarray) -> list[tuple[float, float, int]]:
         X = np.stack([state(u) for u in U])
-        h = fm.membership(X)
-        rules = augmented_rules(fm, faults, X)
-        plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
-        g = schedule.blended(X)
-        K3 = None
-        if schedule.K3 is not None:
-            K3 = np.einsum("sg,g...->s...", schedule.weights(X), schedule.K3)
-        out = []
-        for s in range(X.shape[0]):
-            gains = {"K1": g["K1"][s], "K2": g["K2"][s], "L": g["L"][s]}
-            if K3 is not None:
-                gains["K3"] = K3[s]
-            out.append(frozen_hinf_norm({k: v[s] for k, v in plant.items()}, gains, weights))
-        return out
+        return [frozen_hinf_norm(pl, g, weights) for pl, g in frozen_loops(fm, faults, schedule, X)]
 
     axis = np.linspace(0.0, 1.0, grid)
     U = np.array(list(itertools.product(*[axis] * len(names))) if names else [[]], dtype=float)

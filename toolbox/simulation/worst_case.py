@@ -1,0 +1,220 @@
+"""A worst-case test of the loop that runs: the peak sinusoid of the frozen loop, injected.
+
+The certificate promises ``E∫|z|² ≤ ρ∫|ṽ|² + V(x̃₀)`` (15) for the closed loop
+(8)+(10)+(12)+(14). The campaign's empirical attenuation averages broadband
+noise, which no certificate is tight for. Here ṽ is the worst sinusoid of
+the loop frozen at the equilibrium x = 0 (:func:`toolbox.synthesis.lower_bound.worst_input`:
+the peak frequency and the singular direction of its H∞ norm), injected into
+the nonlinear closed loop that is simulated and emitted as C (the observer
+and controller scheduled on x̂, the true plant, Wiener and Poisson terms on),
+from x̃₀ = 0 so V(x̃₀) = 0. Its energy stays inside the certificate's set of
+validity (:mod:`toolbox.synthesis.validity`). The measured
+``E∫|z|² / ∫|ṽ|²``, z with the certificate's weights, must not exceed ρ; and
+near x = 0 it should approach the frozen norm.
+
+Injected channels: the process disturbance v, the measurement disturbance n
+and the reference input r. The fault-increment channels δ̄_a, δ̄_s of ṽ are held
+at zero (the true faults are zero), so the worst input is sought over the
+other channels only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolbox.augmented.vertices import augmented_rules
+from toolbox.errors import ToolboxError
+from toolbox.simulation.campaign import region_box
+from toolbox.simulation.loop import ObserverBasedLoop
+from toolbox.simulation.sde import simulate_sde
+from toolbox.synthesis.design import design_weights
+from toolbox.synthesis.lower_bound import frozen_loops, frozen_system, worst_input
+from toolbox.synthesis.record import Design
+
+__all__ = ["WorstCaseTest", "worst_case_test"]
+
+
+@dataclass(frozen=True)
+class WorstCaseTest:
+    """The measured gain of the real loop under the frozen loop's worst input.
+
+    Attributes
+    ----------
+    ratio : float
+        ``E∫|z|² / ∫|ṽ|²`` measured (mean over the paths).
+    rho : float
+        The certified ρ; the test passes when ``ratio ≤ rho``.
+    frozen_norm : float
+        ``‖G‖²∞`` of the loop frozen at x = 0 over the injected channels.
+    frequency : float
+        The injected frequency (rad/s).
+    energy : float
+        ``∫|ṽ|²`` of the injected input.
+    half_width : float
+        95% half-width of the mean ``E∫|z|²``, divided by the energy.
+    stopped : int
+        Paths the simulator stopped (left the region or became non-finite).
+    """
+
+    ratio: float
+    rho: float
+    frozen_norm: float
+    frequency: float
+    energy: float
+    half_width: float
+    stopped: int
+
+    @property
+    def holds(self) -> bool:
+        """Measured ratio within the certified ρ, every path completed."""
+        return self.stopped == 0 and self.ratio <= self.rho
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"ratio": self.ratio, "rho": self.rho, "frozen_norm": self.frozen_norm,
+                "frequency_rad_s": self.frequency, "energy": self.energy,
+                "half_width": self.half_width, "stopped": self.stopped, "holds": self.holds}  # fmt: skip
+
+
+def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
+                    seed: int = 0, energy: float | None = None, compiled: bool | None = None,
+                    controller: Callable | None = None) -> WorstCaseTest:  # fmt: skip
+    """Inject the frozen loop's worst sinusoid into the nonlinear closed loop and measure its gain.
+
+    Parameters
+    ----------
+    design : Design
+    horizon, dt : float
+        Simulated time and step (s): the step of the plant's own scenario
+        (no default; a step the loop's fastest mode cannot take is refused).
+    paths : int
+        Monte Carlo paths over the Wiener and Poisson terms.
+    seed : int
+    energy : float, optional
+        ``∫|ṽ|²``; default half of what the set of validity admits from x̃₀ = 0
+        (``γ*/(2ρ)``, ``diagnostics.validity`` of the design).
+    compiled : bool, optional
+        Passed to :class:`toolbox.simulation.loop.ObserverBasedLoop`.
+    controller : callable, optional
+        ``controller(loop)`` → an object with ``drift, diffusion, jump`` and
+        ``control(t, Z)`` that replaces the Python observer, controller and
+        reference model, e.g. the generated C: ``codegen.c_in_the_loop(design, dt, build)``.
+
+    Raises
+    ------
+    ToolboxError
+        When the design states no set of validity (the injection would leave
+        where the certificate holds), or the frozen loop is unstable.
+    """
+    ctl = design.controller()
+    fm, sysm, params = ctl.fuzzy, design.system, design.parameters
+    n, p = sysm.n_states, sysm.n_outputs
+    x0 = np.zeros(n)
+    rules = augmented_rules(fm, params.leaky_faults, x0[None])
+    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    N = rules.n_aug
+    n_r = w.Br.shape[1]
+    channels = np.r_[np.arange(n), np.arange(N, N + p), np.arange(N + p, N + p + n_r)]
+    plant, gains = frozen_loops(fm, params.leaky_faults, ctl.schedule, x0[None])[0]
+    norm, freq, a = worst_input(plant, gains, w, channels)
+    if a is None:
+        raise ToolboxError("worst_case_test: the loop frozen at x = 0 is unstable")
+    _check_step(plant, gains, w, dt)
+    energy = _energy(design) if energy is None else float(energy)
+    steps = round(horizon / dt)
+    t = np.arange(steps) * dt
+    shape = np.real(a[:, None] * np.exp(1j * freq * t)[None, :])  # ṽ(t_k), one column per step
+    shape *= np.sqrt(energy / (np.sum(shape**2) * dt))
+    signal = _Signal(shape, dt, n, N, p, n_r)
+    loop = ObserverBasedLoop(  # the true faults are held at zero
+        fm, ctl.faults, ctl.schedule, ctl.reference, signal.r,
+        lambda _t: np.zeros(sysm.n_actuator_faults), lambda _t: np.zeros(sysm.n_sensor_faults),
+        1.0, 1.0, compiled,
+    )  # fmt: skip
+    z0 = np.zeros(n + 2 * loop.N)
+    if controller is None:
+        target, control = loop, lambda tt, Z, xi: loop.control(*loop.split(Z)[1:], tt)
+    else:
+        target = controller(loop)
+        control = lambda tt, Z, xi: target.control(tt, Z)  # noqa: E731
+    res = simulate_sde(
+        signal.drift(target), target.diffusion, target.jump, z0, dt, steps, sysm.jump_intensity,
+        n_paths=paths, seed=seed, extra_sources=loop.sources, record_every=1, signals=control,
+        box=region_box(sysm, z0.size),
+    )  # fmt: skip
+    mats = params.matrices(n, N, sysm.n_inputs, rules.n_fa, rules.n_fs)
+    z2 = _z_energy(loop, res, mats, n, dt)  # per path
+    ok = np.isfinite(z2)
+    mean = float(np.mean(z2[ok])) if ok.any() else float("nan")
+    hw = float(1.96 * np.std(z2[ok], ddof=1) / np.sqrt(ok.sum())) if ok.sum() > 1 else 0.0
+    return WorstCaseTest(mean / energy, float(design.rho), float(norm), float(freq), energy,
+                         hw / energy, int((~ok).sum()))  # fmt: skip
+
+
+def _check_step(plant: dict, gains: dict, w, dt: float) -> None:
+    """Euler–Maruyama must be stable on the frozen loop: |1 + λΔt| < 1 for its modes λ."""
+    lam = np.linalg.eigvals(frozen_system(plant, gains, w)[0])
+    worst = float(np.max(np.abs(1 + lam * dt)))
+    if worst >= 1.0:
+        fastest = lam[np.argmax(np.abs(1 + lam * dt))]
+        limit = 2 * abs(fastest.real) / abs(fastest) ** 2
+        raise ToolboxError(
+            f"worst_case_test: Δt = {dt:g} s is too long for the loop's fastest mode "
+            f"λ = {fastest:.4g} (|1 + λΔt| = {worst:.3g} ≥ 1, the Euler step diverges); "
+            f"use Δt < {limit:.3g} s, the plant's scenario step"
+        )
+
+
+def _energy(design: Design) -> float:
+    v = design.diagnostics.get("validity")
+    if not v or v["level"] <= 0:
+        why = v["binding"] if v else "the design records none"
+        raise ToolboxError(
+            f"worst_case_test: no set of validity ({why}); give energy= explicitly to test "
+            "outside what the certificate covers"
+        )
+    return 0.5 * float(v["disturbance_energy"])
+
+
+@dataclass
+class _Signal:
+    """ṽ(t_k) = [v; δ̄_a; δ̄_s; n; r], held over each step, split into the loop's inputs."""
+
+    values: np.ndarray  # (channels, steps)
+    dt: float
+    n: int
+    N: int
+    p: int
+    n_r: int
+
+    def at(self, t: float) -> np.ndarray:
+        k = min(round(t / self.dt), self.values.shape[1] - 1)
+        return self.values[:, k]
+
+    def r(self, t: float) -> np.ndarray:
+        return self.at(t)[self.N + self.p : self.N + self.p + self.n_r]
+
+    def drift(self, loop):
+        def fields(t: float, Z: np.ndarray, _xi: dict) -> np.ndarray:
+            vt = self.at(t)
+            rows = Z.shape[0]
+            xi = {"v": np.tile(vt[: self.n], (rows, 1)),
+                  "n": np.tile(vt[self.N : self.N + self.p], (rows, 1))}  # fmt: skip
+            return loop.drift(t, Z, xi)
+
+        return fields
+
+
+def _z_energy(loop, res, mats: dict, n: int, dt: float) -> np.ndarray:
+    """``∫|z|²`` per path: ``(x − x_r)ᵀQ_T(x − x_r) + eᵀQ_E e + uᵀRu`` (15), left Riemann sum."""
+    X, Xh, Xr = loop.split(res.x[:, :-1])
+    xbar = np.zeros_like(Xh)
+    xbar[..., :n] = X  # the true faults are zero: so are the fault chain states
+    track, e, u = X - Xr[..., :n], xbar - Xh, res.signals[:, :-1]
+    z2 = (np.einsum("pti,ij,ptj->pt", track, mats["Q_T"], track)
+          + np.einsum("pti,ij,ptj->pt", e, mats["Q_E"], e)
+          + np.einsum("pti,ij,ptj->pt", u, mats["R"], u))  # fmt: skip
+    return np.sum(z2, axis=1) * dt
