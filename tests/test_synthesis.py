@@ -514,3 +514,18 @@ def test_a_free_scale_with_a_free_k2_is_refused():
 def test_scales_must_be_numbers_or_free():
     with pytest.raises(SynthesisError, match="positive numbers or 'free'"):
         DesignParameters(scales=("fixed",))
+
+
+def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
+    """On the zoo's spring DSDP stops at DSDP_UNKNOWN far above the optimum; Clarabel's ρ is kept."""
+    from pathlib import Path
+
+    from toolbox.model.loading import load_system
+
+    zoo = Path(__file__).resolve().parents[1] / "examples" / "zoo"
+    fm = polynomial_fuzzy_model(load_system(f"{zoo / 'duffing'}.py:make_system"))
+    d = design(fm, DesignParameters(), log=lambda *_: None)
+    ref = design(fm, DesignParameters(backend_step2="clarabel"), log=lambda *_: None)
+    assert d.step2.summary["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
+    assert d.check.holds and d.rho <= ref.rho * (1 + 1e-6)
+    assert d.rho < 0.7 * float(d.step2.summary["fallback_from"].rsplit("ρ ", 1)[1])

@@ -39,12 +39,34 @@ def _row(name: str, out: Path) -> str:
             f"{p['fs_rmse']['mean']:.3g} / {fs_rms:.3g} |")  # fmt: skip
 
 
+def _trust(name: str, out: Path) -> str:
+    """c, the set of validity and the worst-case test (10 s, 8 paths, the scenario's Δt)."""
+    from toolbox.app.workflow import scenario_for
+    from toolbox.model.loading import load_system
+    from toolbox.simulation.worst_case import worst_case_test
+    from toolbox.synthesis.record import Design
+
+    here = Path(__file__).resolve().parent
+    doc = Design.load(out / "design.json", load_system(f"{here / name}.py:make_system"))
+    v = doc.diagnostics["validity"]
+    wc = worst_case_test(doc, horizon=10.0, dt=scenario_for(doc).dt, paths=8)
+    return (f"| {name} | {doc.step2.c:.3g} | V ≤ {v['level']:.3g} ({v['binding']}) | "
+            f"{v['disturbance_energy']:.3g} | {wc.ratio:.4g} | {wc.frozen_norm:.4g} | "
+            f"{wc.ratio / doc.rho:.3g} | {'yes' if wc.holds else 'NO'} |")  # fmt: skip
+
+
 def main(root: str) -> None:
     print("| plant | rules | exactness | design | ρ | lower bound | ρ / bound | tracking RMS | "
           "baseline | ratio | f_a RMSE / RMS | f_s RMSE / RMS |")  # fmt: skip
     print("|---" * 12 + "|")
     for name in PLANTS:
         print(_row(name, Path(root) / name))
+    print()
+    print("| plant | c | set of validity | energy admitted | worst-case ratio | frozen norm at 0 | "
+          "ratio / ρ | ≤ ρ |")  # fmt: skip
+    print("|---" * 8 + "|")
+    for name in PLANTS:
+        print(_trust(name, Path(root) / name))
 
 
 if __name__ == "__main__":
