@@ -77,43 +77,6 @@ def solve_step2(
     feedforward: bool | str = False,
     fixed_L: np.ndarray | None = None,
 ) -> Step2Result:
-    """Step II (:func:`_solve_step2`, which documents the arguments), with DSDP's unfinished
-    minimisations checked by Clarabel.
-
-    A min-ρ solve that DSDP ends short of its gap tolerance (``DSDP_UNKNOWN``) can
-    stop well above the optimum (measured on the zoo's spring: 8.1·10⁴ against
-    Clarabel's 4.4·10⁴). Clarabel then solves the same problem, and the smaller
-    certified ρ is kept.
-    """
-    args = (gain_scheduling, margin)
-    kw = dict(p3_floor=p3_floor, observer_disk=observer_disk, feedforward=feedforward,
-              fixed_L=fixed_L)  # fmt: skip
-    first = _solve_step2(rules, step1, weights, c, rho, *args, backend, chordal, **kw)
-    if backend != "dsdp" or rho is not None or first.summary.get("status") != "inaccurate":
-        return first
-    again = _solve_step2(rules, step1, weights, c, rho, *args, "clarabel", True, **kw)
-    if again.feasible and (not first.feasible or again.rho < first.rho):
-        again.summary["fallback_from"] = (f"dsdp: {first.summary.get('solver_status')}, "
-                                          f"ρ {first.rho:.6g}")  # fmt: skip
-        return again
-    return first
-
-
-def _solve_step2(
-    rules: AugmentedRules,
-    step1: Step1Result,
-    weights: Weights,
-    c: float | str,
-    rho: float | None,
-    gain_scheduling: str = "pdc",
-    margin: float = 1e-6,
-    backend: str = "clarabel",
-    chordal: bool = True,
-    p3_floor: float = 0.0,
-    observer_disk: tuple[float, float] | None = None,
-    feedforward: bool | str = False,
-    fixed_L: np.ndarray | None = None,
-) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
     so that ``‖L_g‖ ≤ κ/p3_floor``).
@@ -158,6 +121,11 @@ def _solve_step2(
     whole (no split, no Gram copies: :mod:`toolbox.sos.lmi`), which is faster
     still and avoids the split's stacked margins (paper's route: ρ 5790 against
     6086, 7 s against 102 s).
+
+    A min-ρ solve that DSDP ends short of its gap tolerance (``DSDP_UNKNOWN``) can
+    stop well above the optimum (measured on the zoo's spring: 8.1·10⁴ against
+    Clarabel's 4.4·10⁴). Clarabel then solves the same problem, and the smaller
+    certified ρ is kept.
 
     Raises
     ------
@@ -309,7 +277,7 @@ def _solve_step2(
     summary["certificate"]["holds_on_gram_constraints"] = all(
         c.holds for c in res.verify().checks if c.kind == "sos"
     )
-    return Step2Result(
+    out = Step2Result(
         feasible=bool(
             worst < 0 and lyap_min > 0 and summary["certificate"]["holds_on_gram_constraints"]
         ),
@@ -324,6 +292,13 @@ def _solve_step2(
         summary=summary,
         K3=None if inverse is None else inverse[1],
     )
+    if backend == "dsdp" and rho is None and res.status == "inaccurate":
+        again = solve_step2(rules, step1, weights, c, rho, gain_scheduling, margin, "clarabel",
+                            True, p3_floor, observer_disk, feedforward, fixed_L)  # fmt: skip
+        if again.feasible and (not out.feasible or again.rho < out.rho):
+            again.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
+            return again
+    return out
 
 
 def scale_text(c: float | str) -> str:
