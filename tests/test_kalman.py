@@ -108,10 +108,10 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     # an independent check of a blend that Step II never saw
     lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
     blend = 0.3 * start + 0.7 * running
-    from toolbox.synthesis.design import _weights
+    from toolbox.synthesis.design import design_weights
 
     rules = augmented_rules(fm, params.leaky_faults, np.asarray(fm.system.nominal)[None])
-    w = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     check = sampled_check(fm, params.leaky_faults, {"K1": d.step1.K1, "K2": d.step2.K2,
                                                     "L": blend}, lyap, w, d.rho, {},
                           samples=2000)  # fmt: skip

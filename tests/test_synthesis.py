@@ -188,7 +188,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     from toolbox.augmented.gains import GainSchedule
     from toolbox.augmented.vertices import augmented_rules, corner_states, vertex_conditions
     from toolbox.synthesis.compensation import compensated_gains, matched_input_map
-    from toolbox.synthesis.design import _weights
+    from toolbox.synthesis.design import design_weights
 
     fm = small_model if model_name == "small" else agv_simplex
     treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
@@ -202,7 +202,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     rules = augmented_rules(fm, faults, corner_states(fm, variables, corners))
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
-    w = _weights(fm, params, N, rules.n_fa, rules.n_fs)
+    w = design_weights(fm, params, N, rules.n_fa, rules.n_fs)
     n_gain, conditions = vertex_conditions(n_rules, V, mode)
     rng = np.random.default_rng(7)
     gains = {
@@ -238,9 +238,9 @@ def test_vertex_conditions_imply_the_blended_inequality(
 
 def test_wrong_gains_fail_the_sampled_check(small_design, small_model):
     d = small_design
-    from toolbox.synthesis.design import _weights
+    from toolbox.synthesis.design import design_weights
 
-    w = _weights(small_model, d.parameters, 8, 3, 3)
+    w = design_weights(small_model, d.parameters, 8, 3, 3)
     lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
     bad = dict(d.gains, L=-d.gains["L"])  # an observer that amplifies the output error
     check = sampled_check(small_model, d.parameters.leaky_faults, bad, lyap, w, d.rho, {}, 500)
@@ -425,12 +425,12 @@ def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
 def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
     """At a fixed ρ Step II is a feasibility problem: feasible above ρ_min, not below."""
     from toolbox.augmented.vertices import augmented_rules, corner_states
-    from toolbox.synthesis.design import _weights
+    from toolbox.synthesis.design import design_weights
     from toolbox.synthesis.step2 import solve_step2
 
     d, fm = small_design, small_model
     rules = augmented_rules(fm, d.parameters.leaky_faults, corner_states(fm, (), np.zeros((1, 0))))
-    w = _weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
+    w = design_weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
     above = solve_step2(rules, d.step1, w, d.step2.c, 1.5 * d.rho_min, "pdc", 1e-4)
     below = solve_step2(rules, d.step1, w, d.step2.c, 0.5 * d.rho_min, "pdc", 1e-4)
     assert above.feasible and above.rho == 1.5 * d.rho_min
