@@ -173,3 +173,11 @@ def test_bad_route_and_bad_shared_inputs_are_clear_errors(agv_case):
                       lambda t: (np.zeros(2), np.zeros(1), np.zeros(1)))  # fmt: skip
     with pytest.raises(ToolboxError, match=r"shared input r\(0\) has 2 entries"):
         fast.time_loop().simulate(run, 0, 1)
+
+
+def test_bad_counts_are_clear_errors(agv_case):
+    _doc, sc, fast, _plain, _b, z0, _zb = agv_case
+    for steps, every, dt in ((0, 1, sc.dt), (10, 0, sc.dt), (10, 1, 0.0)):
+        run = TimeLoopRun(z0, dt, steps, 0.0, False, False, None, every, fast.shared)
+        with pytest.raises(ToolboxError, match="time loop: dt must be positive"):
+            fast.time_loop().simulate(run, 0, 1)

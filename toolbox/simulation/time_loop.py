@@ -319,6 +319,11 @@ class CompiledTimeLoop:
         SimulationResult
             States ``(P, T, nz)``, events and the recorded ``u`` as signals.
         """
+        if not (math.isfinite(run.dt) and run.dt > 0) or min(run.n_steps, run.record_every, n_paths) < 1:
+            raise ToolboxError(
+                f"time loop: dt must be positive and n_steps, record_every, n_paths ≥ 1; got dt = "
+                f"{run.dt}, n_steps = {run.n_steps}, record_every = {run.record_every}, n_paths = {n_paths}"
+            )
         state = np.array(np.broadcast_to(run.x0, (n_paths, self.nz)), dtype=float, order="C")
         every, steps = run.record_every, run.n_steps
         n_rec = steps // every + 1
