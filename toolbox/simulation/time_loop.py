@@ -56,6 +56,7 @@ _DRIVER = """#define _POSIX_C_SOURCE 199309L  /* nanosleep */
 
 /* numpy's samplers (libnpyrandom); distributions.h itself needs Python.h */
 double random_standard_normal(bitgen_t *bitgen_state);
+void random_standard_normal_fill(bitgen_t *bitgen_state, intptr_t cnt, double *out);
 int64_t random_poisson(bitgen_t *bitgen_state, double lam);
 
 #define NZ {nz}
@@ -64,6 +65,7 @@ int64_t random_poisson(bitgen_t *bitgen_state, double lam);
 #define NU {nu}
 #define NB {nb}
 #define NSH {nsh}
+#define CHUNK {chunk}
 
 int {name}_run(int P, int chunk, int n_steps, int every, double dt, double sqrt_dt,
                double lam_dt, int diffusion, int jump, double *state, bitgen_t *const *gens,
@@ -88,12 +90,6 @@ int {name}_shared(int K, double *table) {{
     return 0;
 }}
 
-static void draw_sources(bitgen_t *gv, bitgen_t *gn, double *v, double *nn) {{
-    int i;
-    for (i = 0; i < NV; ++i) v[i] = random_standard_normal(gv);
-    for (i = 0; i < NN; ++i) nn[i] = random_standard_normal(gn);
-}}
-
 /* steps k0 <= k < k1 of P paths from their states; a stopped path (stop[3p] >= 0) is skipped */
 static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double dt,
                           double sqrt_dt, double lam_dt, int diffusion, int jump, double *state,
@@ -105,11 +101,10 @@ static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double 
     casadi_int iw[{fn}_SZ_IW > 0 ? {fn}_SZ_IW : 1];
     casadi_real w[{fn}_SZ_W > 0 ? {fn}_SZ_W : 1];
     double za[NZ], zb[NZ], F[NZ], H[NZ], O[NZ], U[NU > 0 ? NU : 1];
-    double v[NV > 0 ? NV : 1], nn[NN > 0 ? NN : 1], dW, dN, sum;
+    double bw[CHUNK], bp[CHUNK], bv[CHUNK * NV + 1], bn[CHUNK * NN + 1], dW, dN, sum;
     long n_rec = n_steps / every + 1, q;
     int p, k, i, m, bad;
     res[0] = F; res[1] = H; res[2] = O; res[3] = U;
-    arg[1] = v; arg[2] = nn;
     for (p = 0; p < P; ++p) {{
         bitgen_t *gw = gens[4 * p], *gp = gens[4 * p + 1];
         bitgen_t *gv = gens[4 * p + 2], *gn = gens[4 * p + 3];
@@ -119,12 +114,18 @@ static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double 
         memcpy(z, state + (long)p * NZ, sizeof za);
         m = k0 % every;  /* k = q·every + m, without a division per step */
         q = k0 / every;
+        /* the chunk's draws, source by source: each source has its own generator, so this is
+           the numpy route's sequence for each */
+        random_standard_normal_fill(gw, k1 - k0, bw);
+        for (k = 0; k < k1 - k0; ++k) bp[k] = (double)random_poisson(gp, lam_dt);
+        random_standard_normal_fill(gv, (intptr_t)(k1 - k0) * NV, bv);
+        random_standard_normal_fill(gn, (intptr_t)(k1 - k0) * NN, bn);
         for (k = k0; k < k1; ++k) {{
             const double *sh = shared + (long)k * NSH;
-            dW = sqrt_dt * random_standard_normal(gw);  /* the order of the numpy route */
-            dN = (double)random_poisson(gp, lam_dt);
-            draw_sources(gv, gn, v, nn);
-            arg[0] = z; arg[3] = sh;
+            dW = sqrt_dt * bw[k - k0];
+            dN = bp[k - k0];
+            arg[0] = z; arg[1] = bv + (long)(k - k0) * NV; arg[2] = bn + (long)(k - k0) * NN;
+            arg[3] = sh;
             if ({fn}(arg, res, iw, w, 0)) return -1;
             if (m == 0) memcpy(urec + q * NU, U, sizeof(double) * NU);
             sum = 0.0;
@@ -163,8 +164,9 @@ static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double 
         memcpy(state + (long)p * NZ, z, sizeof za);
         if (k1 == n_steps && n_steps % every == 0) {{  /* the last input: the next step's draws */
             const double *sh = shared + (long)n_steps * NSH;
-            draw_sources(gv, gn, v, nn);
-            arg[0] = z; arg[3] = sh;
+            random_standard_normal_fill(gv, NV, bv);
+            random_standard_normal_fill(gn, NN, bn);
+            arg[0] = z; arg[1] = bv; arg[2] = bn; arg[3] = sh;
             if ({fn}(arg, res, iw, w, 0)) return -1;
             memcpy(urec + (long)(n_steps / every) * NU, U, sizeof(double) * NU);
         }}
@@ -279,7 +281,7 @@ class CompiledTimeLoop:
         files = casadi_sources([step, shared], name)
         files[f"{name}_driver.c"] = _DRIVER.format(
             name=name, fn=step.name(), sh=shared.name(), nz=self.nz, nv=self.sizes["v"],
-            nn=self.sizes["n"], nu=self.nu, nb=self.n_base, nsh=self.n_shared,
+            nn=self.sizes["n"], nu=self.nu, nb=self.n_base, nsh=self.n_shared, chunk=_CHUNK,
         )  # fmt: skip
         lib = ctypes.CDLL(str(compile_library(files, name, (*NATIVE_FLAGS, *npyrandom_flags()))))
         P = ctypes.c_void_p
