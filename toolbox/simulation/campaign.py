@@ -22,7 +22,6 @@ import numpy as np
 
 from toolbox.augmented.reference import extended_reference
 from toolbox.errors import ToolboxError
-from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.baseline import BaselineDesign, OutputFeedbackLoop
 from toolbox.simulation.loop import ObserverBasedLoop, StochasticPlant
 from toolbox.simulation.scenario import Scenario, reference_input
@@ -155,10 +154,6 @@ def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, p
     )  # fmt: skip
 
 
-def _box(fm: FuzzyModel, width: int) -> tuple[np.ndarray, np.ndarray]:
-    return region_box(fm.system, width)
-
-
 def region_box(sysm, width: int) -> tuple[np.ndarray, np.ndarray]:
     """The simulator's box that stops a run whose plant state leaves the modelling region.
 
@@ -181,7 +176,7 @@ def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batc
     z0 = np.concatenate([scenario.x0, scenario.xhat0, np.zeros(N - n), xd0, np.zeros(N - n)])
     suffix = "" if noisy else " (noise-free)"
     res = _simulate(
-        proposed, z0, scenario, seeds, noisy, record_every, batch_size, _box(fm, z0.size),
+        proposed, z0, scenario, seeds, noisy, record_every, batch_size, region_box(fm.system, z0.size),
         _progress(progress, "proposed" + suffix),
         lambda t, Z, xi, lp=proposed: lp.control(*lp.split(Z)[1:], t), route,
     )  # fmt: skip
@@ -191,7 +186,7 @@ def _simulate_loops(design, scenario, baseline, noisy, seeds, record_every, batc
     if base is not None:
         zb = np.concatenate([scenario.x0, xd0])
         resb = _simulate(
-            base, zb, scenario, seeds, noisy, record_every, batch_size, _box(fm, zb.size),
+            base, zb, scenario, seeds, noisy, record_every, batch_size, region_box(fm.system, zb.size),
             _progress(progress, "baseline" + suffix),
             lambda t, Z, xi, lp=base: lp.control(t, Z[:, :n], Z[:, n:], xi["n"]), route,
         )  # fmt: skip
