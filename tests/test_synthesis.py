@@ -85,6 +85,58 @@ def test_dissipation_matrix_is_the_ito_levy_generator():
         assert z @ W @ z == pytest.approx(direct, rel=1e-10, abs=1e-9)
 
 
+def _observer_model(rng, plant):
+    """The observer's model at its own point x̂: the plant's matrices, perturbed."""
+    return {k: plant[k] + 0.5 * rng.standard_normal(plant[k].shape) for k in "ABC"}
+
+
+def test_mismatch_loop_is_the_rule_pair_form_of_19():
+    """Plant at x (rule i), observer and controller at x̂ (rule j): the error rows of the
+    conditions' loop equal the oracle's (19), mismatch terms included."""
+    from oracle import closed_loop_blocks
+
+    from toolbox.synthesis.conditions import _closed_loop
+
+    rng = np.random.default_rng(11)
+    plant, gains, _lyap, w = _random_case(rng)
+    obs = _observer_model(rng, plant)
+    A, D, H, O = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],  # noqa: E741
+                              gains["K1"], gains["K2"], gains["L"], w, None, obs)  # fmt: skip
+    ref = closed_loop_blocks(plant["A"], plant["B"], plant["C"], obs["A"], obs["B"], obs["C"],
+                             gains["L"], gains["K1"], gains["K2"], w.Ar, w.Br, w.D1, w.D2,
+                             plant["H"], plant["O"])  # fmt: skip
+    for mine, theirs in zip((A, D, H, O), ref, strict=True):
+        np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-12)
+    # and the mismatch is not silently zero
+    shared = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
+                          gains["K1"], gains["K2"], gains["L"], w)[0]  # fmt: skip
+    assert np.abs(A - shared).max() > 0.1
+
+
+def test_mismatch_gamma_is_the_generator_and_splits_into_plant_and_observer_parts():
+    rng = np.random.default_rng(12)
+    plant, gains, lyap, w = _random_case(rng)
+    obs, obs0 = _observer_model(rng, plant), _observer_model(rng, plant)
+    plant0 = {**plant, **_observer_model(rng, plant)}
+    rho = 1.3
+    G = dissipation_matrix(plant, gains, lyap, w, rho, obs)
+    W = _reduced_form(G, w)
+    for _ in range(10):
+        xt, vt = rng.standard_normal(3 * w.N), rng.standard_normal(w.n_disturbance)
+        z = np.concatenate([xt, vt])
+        direct = generator_value(plant, gains, lyap, w, rho, xt, vt, obs)
+        assert z @ W @ z == pytest.approx(direct, rel=1e-10, abs=1e-9)
+    # N₄ = P̄₃L is exact with the mismatch terms too
+    with_n4 = {"K1": gains["K1"], "K2": gains["K2"], "N4": lyap["P3"] @ gains["L"]}
+    np.testing.assert_allclose(dissipation_matrix(plant, with_n4, lyap, w, rho, obs), G,
+                               atol=1e-9)  # fmt: skip
+    # Γ(p, o) = Γ(p, o₀) + Γ(p₀, o) − Γ(p₀, o₀): the split relaxation of Step II rests on it
+    split = (dissipation_matrix(plant, gains, lyap, w, rho, obs0)
+             + dissipation_matrix(plant0, gains, lyap, w, rho, obs)
+             - dissipation_matrix(plant0, gains, lyap, w, rho, obs0))  # fmt: skip
+    np.testing.assert_allclose(split, G, atol=1e-8 * np.abs(G).max())
+
+
 def test_observer_change_of_variables_is_exact():
     rng = np.random.default_rng(2)
     plant, gains, lyap, w = _random_case(rng)
@@ -168,25 +220,36 @@ def test_reduced_synthesis_is_certified_and_verified(small_design):
 
 
 @pytest.mark.parametrize(
-    ("model_name", "mode", "treatment"),
+    ("model_name", "mode", "treatment", "memberships"),
     [
-        ("small", "pdc", "leak"),
-        ("small", "pdc", "matched"),
-        ("agv", "pdc", "leak"),
-        ("agv", "scheduled", "leak"),
-        ("agv", "scheduled", "matched"),
-        ("agv", "common", "leak"),
+        ("small", "pdc", "leak", "shared"),
+        ("small", "pdc", "matched", "shared"),
+        ("agv", "pdc", "leak", "shared"),
+        ("agv", "scheduled", "leak", "shared"),
+        ("agv", "scheduled", "matched", "shared"),
+        ("agv", "common", "leak", "shared"),
+        ("small", "pdc", "leak", "independent"),
+        ("small", "pdc", "matched", "independent"),
+        ("agv", "scheduled", "matched", "independent"),
+        ("agv", "common", "leak", "independent"),
     ],
 )
 def test_vertex_conditions_imply_the_blended_inequality(
-    model_name, mode, treatment, small_model, agv_simplex
+    model_name, mode, treatment, memberships, small_model, agv_simplex
 ):
     """Random gains and Lyapunov matrices; shift Γ by the worst vertex value s, so that the
     imposed conditions (each vertex sum of k terms ⪯ k·sI) hold with equality at worst. The
     blended Γ at random points and memberships must then stay ⪯ sI: this exercises the
-    relaxations of every gain structure and the corner enumeration."""
+    relaxations of every gain structure and the corner enumeration. With independent
+    memberships the plant's x and the observer's x̂ are drawn apart, and the conditions are
+    those of every (plant vertex, observer-side sum) pair."""
     from toolbox.augmented.gains import GainSchedule
-    from toolbox.augmented.vertices import augmented_rules, corner_states, vertex_conditions
+    from toolbox.augmented.vertices import (
+        augmented_rules,
+        corner_states,
+        mismatch_conditions,
+        vertex_conditions,
+    )
     from toolbox.synthesis.compensation import compensated_gains, matched_input_map
     from toolbox.synthesis.design import design_weights
 
@@ -203,7 +266,11 @@ def test_vertex_conditions_imply_the_blended_inequality(
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     w = design_weights(fm, params, N, rules.n_fa, rules.n_fs)
-    n_gain, conditions = vertex_conditions(n_rules, V, mode)
+    if memberships == "shared":
+        n_gain, shared = vertex_conditions(n_rules, V, mode)
+        conditions = [[(i, v, i, v, g) for i, v, g in t] for t in shared]
+    else:
+        n_gain, conditions = mismatch_conditions(n_rules, V, mode)
     rng = np.random.default_rng(7)
     gains = {
         "K1": 0.3 * rng.standard_normal((n_gain, m, N)),
@@ -219,9 +286,10 @@ def test_vertex_conditions_imply_the_blended_inequality(
     lyap = {"P1": spd[0][:t, :t], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2][:t, :t])}
     rho = 2.0
 
-    def gam(i, v, g):
+    def gam(i, v, j, w_, g):
         plant = {k: getattr(rules, k)[i, v] for k in "ABCHO"}
-        return dissipation_matrix(plant, {k: gains[k][g] for k in gains}, lyap, w, rho)
+        observer = {k: getattr(rules, k)[j, w_] for k in "ABC"}
+        return dissipation_matrix(plant, {k: gains[k][g] for k in gains}, lyap, w, rho, observer)
 
     s = max(
         np.linalg.eigvalsh(sum(gam(*t) for t in terms)).max() / len(terms) for terms in conditions
@@ -229,7 +297,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     sched = GainSchedule(mode, gains["K1"], gains["K2"], gains["L"], fm, variables, corners)
     check = sampled_check(
         fm, faults, gains, lyap, w, rho, params.scheduling_bounds, 4000, seed=3,
-        gain_weights=sched.weights,
+        gain_weights=sched.weights, memberships=memberships,
     )  # fmt: skip
     assert check.max_eigenvalue <= s + 1e-9 * abs(s)
     # and the bound is not vacuous: some sample comes within 50 % of it

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from toolbox.errors import SynthesisError
+
 __all__ = [
     "Weights",
     "dissipation_matrix",
@@ -164,24 +166,35 @@ def _lyapunov(P1, c, Y, P3) -> np.ndarray:
     return P
 
 
-def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None):
-    """``Ã``, ``D̃``, ``H̃``, ``Õ`` of the loop (8)+(10)+(12)+(14) with common memberships.
+def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None, observer=None):
+    """``Ã``, ``D̃``, ``H̃``, ``Õ`` of the loop (8)+(10)+(12)+(14), i.e. (19).
 
     ``K3`` (m, n_r) is the feedforward of the reference input r
     (``u = K₁(x̂ − x̄_r) + K₂x̄_r + K₃r``, :mod:`toolbox.synthesis.feedforward`); None is 0.
 
-    The x̄ rows are those of (19); the error rows are ``(Ā_i − L_j C̄_i) e``: with
-    the plant and observer scheduled at the same point, the terms of (19) in
-    ``Ā_i − Ā_j`` and ``B̄_i − B̄_j`` cancel in the blended loop (docs/synthesis.md).
+    ``observer`` holds ``A, B, C``: the observer's model at its own scheduling
+    point x̂ (rule j of (19)), while ``Ai, Bi, Ci`` are the plant's at x (rule i).
+    The error rows are then those of (19),
+    ``ė = (Ā_i − Ā_j − L(C̄_i − C̄_j))x̄ + (Ā_j − LC̄_j)e + (B̄_i − B̄_j)u + (D₁ − LD₂)v̄``,
+    with the mismatch terms in ``Ā_i − Ā_j``, ``C̄_i − C̄_j`` and ``B̄_i − B̄_j``.
+    None gives the observer the plant's point: the mismatch terms vanish.
+    With ``J`` and ``Jc`` (the mean Jacobians of f and c between x̂ and x,
+    :mod:`toolbox.synthesis.mismatch`) in ``observer``, the drift and output
+    parts of the mismatch, ``f(x) − f(x̂) = J e_x``, replace the rule-pair
+    differences of the plant-state block: :func:`_observer_error_model`.
 
     Under matched compensation (``N_t = n < N``) the x̄ block holds the plant
     states only: the fault columns of K₁ are ``−Π T_a``, so ``B̄_i K₁`` cancels
     ``G_i T_a`` in the x rows and the fault states leave x̃ (the caller checks
     ``G_i = B_i Π``, :func:`toolbox.synthesis.compensation.matched_residual`).
+    The error rows must then not see the fault states either:
+    :func:`_dropped_mismatch` checks it.
     """
     N, t = w.N, w.n_tracked
     e = 2 * t
     mats = (Ai, Bi, Ci, K1, K2, L) + (() if K3 is None else (K3,))
+    if observer is not None:
+        mats += (observer["A"], observer["B"], observer["C"])
     batch = np.broadcast_shapes(*(np.shape(m)[:-2] for m in mats))
     Bt = Bi[..., :t, :]
     A = np.zeros((*batch, e + N, e + N))
@@ -189,7 +202,8 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None):
     A[..., t:e, :t] = Bt @ (K2[..., :t] - K1[..., :t])
     A[..., t:e, t:e] = Ai[..., :t, :t] + Bt @ K1[..., :t]
     A[..., t:e, e:] = -(Bt @ K1)
-    A[..., e:, e:] = Ai - L @ Ci
+    Aj, Cj = (Ai, Ci) if observer is None else _observer_error_model(observer)
+    A[..., e:, e:] = Aj - L @ Cj
     nv = w.D1.shape[1]
     D = np.zeros((*batch, e + N, w.n_disturbance))
     D[..., :t, nv:] = w.Br
@@ -197,6 +211,14 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None):
     if K3 is not None:
         D[..., t:e, nv:] += Bt @ K3
     D[..., e:, :nv] = w.D1 - L @ w.D2
+    if observer is not None:
+        dB = Bi - observer["B"]
+        M = _input_map({"K1": K1, "K2": K2}, t)  # u = M x̃ (+ K₃ r)
+        A[..., e:, :] += dB @ M
+        dA, dC = _mismatch(Ai, Ci, observer)
+        A[..., e:, t:e] += dA[..., :t] - L @ dC[..., :t]
+        if K3 is not None:
+            D[..., e:, nv:] += dB @ K3
     H = np.zeros((*np.shape(Hi)[:-2], e + N, e + N))
     O = np.zeros_like(H)  # noqa: E741 - the paper's name
     for T, M in ((H, Hi), (O, Oi)):
@@ -205,7 +227,70 @@ def _closed_loop(Ai, Bi, Ci, Hi, Oi, K1, K2, L, w: Weights, K3=None):
     return A, D, H, O
 
 
-def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) -> np.ndarray:
+def _observer_error_model(observer: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``Ā_j`` and ``C̄_j`` of the error rows: the plant-state blocks replaced by ``J``, ``Jc``.
+
+    Exact for the loop that runs: ``Ā(x)x̄ − Ā(x̂)x̂`` has the drift part
+    ``f(x) − f(x̂) = J(x − x̂)`` on the plant states and ``Ā_j e`` plus a
+    rule-pair difference on the fault columns.
+    """
+    Aj, Cj = observer["A"], observer["C"]
+    if "J" not in observer:
+        return Aj, Cj
+    J, Jc = observer["J"], observer["Jc"]
+    n = J.shape[-1]
+    Aj = np.array(np.broadcast_to(Aj, (*np.broadcast_shapes(Aj.shape[:-2], J.shape[:-2]),
+                                       *Aj.shape[-2:])))  # fmt: skip
+    Cj = np.array(np.broadcast_to(Cj, (*np.broadcast_shapes(Cj.shape[:-2], Jc.shape[:-2]),
+                                       *Cj.shape[-2:])))  # fmt: skip
+    Aj[..., :n, :n] = J
+    Cj[..., :, :n] = Jc
+    return Aj, Cj
+
+
+def _mismatch(Ai, Ci, observer: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``Ā_i − Ā_j`` and ``C̄_i − C̄_j`` on x̄; with ``J`` given, without the plant-state blocks
+    (their mismatch is ``J e_x``, in the error block)."""
+    dA, dC = Ai - observer["A"], Ci - observer["C"]
+    if "J" in observer:
+        n = observer["J"].shape[-1]
+        dA, dC = np.array(dA), np.array(dC)
+        dA[..., :n, :n] = 0.0
+        dC[..., :, :n] = 0.0
+    return dA, dC
+
+
+def _dropped_mismatch(plant: dict, observer: dict, K1, L, w: Weights) -> None:
+    """Refuse mismatch terms on the fault states that matched compensation drops from x̃.
+
+    With ``N_t = n < N`` the error rows of (19) see the fault states through
+    ``(Ā_i − Ā_j)_F − L(C̄_i − C̄_j)_F + (B̄_i − B̄_j)(K₁)_F``; the actuator part
+    cancels when ``G = BΠ`` at both points, the sensor part when ``S`` does not
+    depend on the premise. ``L`` may be None (it is a decision, ``N₄ = P̄₃L``):
+    then ``C̄_i − C̄_j`` must vanish on the fault states by itself.
+    """
+    t = w.n_tracked
+    if t == w.N:
+        return
+    dA, dC = _mismatch(plant["A"], plant["C"], observer)
+    dA = dA[..., t:] + (plant["B"] - observer["B"]) @ K1[..., t:]
+    dC = dC[..., t:]
+    parts = (dA, dC) if L is None else (dA - L @ dC,)
+    scale = max(1.0, float(np.abs(plant["A"]).max()))
+    worst = max(float(np.abs(p).max()) if p.size else 0.0 for p in parts)
+    if worst > 1e-9 * scale:
+        raise SynthesisError(
+            "matched compensation with plant and observer at different points: the fault "
+            f"states reach the estimation error through the mismatch (size {worst:.3g}); "
+            "G(x) = B(x)Π and S must hold at every point. Use treatment = 'leaky' for these "
+            "faults, or memberships = 'shared'"
+        )
+
+
+def dissipation_matrix(
+    plant: dict, gains: dict, lyap: dict, w: Weights, rho, observer: dict | None = None,
+    uncertainty: dict | None = None,
+) -> np.ndarray:
     """``Γ_ij`` of (30)/(34): ``Γ_ij ⪯ 0`` gives ``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` for rule pair (i, j).
 
     Parameters
@@ -222,6 +307,19 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
     w : Weights
     rho : float or ndarray
         Attenuation level ρ.
+    observer : dict, optional
+        ``A, B, C``: the observer's model at its own point x̂ (rule j), for the
+        loop that runs, where the plant is at x and the observer and the
+        controller at x̂ (the mismatch terms of (19)). None: the plant's point.
+        With ``J``, ``Jc`` the drift and output mismatch is ``J e_x``
+        (:func:`_observer_error_model`).
+    uncertainty : dict, optional
+        ``channels``, a list of ``(kind, i, j, r)`` (:attr:`toolbox.synthesis.mismatch.JacobianBox.channels`),
+        and ``tau`` (..., k): entry (i, j) of ``J`` (kind ``"f"``) or of ``Jc``
+        (``"c"``) is ``J₀ + δr`` with ``|δ| ≤ 1``, i.e. an input ``w = δ r e_j``
+        to error row i (through ``−L`` for an output entry). The S-procedure
+        ``τ(r²e_j² − w²) ≥ 0`` appends one row and column per channel:
+        ``[[Γ + Σ τ r² E_jᵀE_j, ½P̄E_w], [·, −diag τ]]``, ``⪯ 0`` for every δ.
 
     Returns
     -------
@@ -249,17 +347,24 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
         L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
             plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-            gains["K1"], gains["K2"], L_eff, w, gains.get("K3"),
+            gains["K1"], gains["K2"], L_eff, w, gains.get("K3"), observer,
         )  # fmt: skip
         PA = P @ A
         PD = P @ D
-        # P̄₃ L_j C̄_i and P̄₃ L_j D₂ enter through N_{j,4} = P̄₃ L_j
-        PA[..., e:, e:] -= gains["N4"] @ plant["C"]
+        # P̄₃ L_j C̄_j, P̄₃ L_j (C̄_i − C̄_j) and P̄₃ L_j D₂ enter through N_{j,4} = P̄₃ L_j
+        Cj = plant["C"] if observer is None else _observer_error_model(observer)[1]
+        PA[..., e:, e:] -= gains["N4"] @ Cj
+        if observer is not None:
+            _dropped_mismatch(plant, observer, gains["K1"], None, w)
+            dC = _mismatch(plant["A"], plant["C"], observer)[1]
+            PA[..., e:, w.n_tracked : e] -= gains["N4"] @ dC[..., : w.n_tracked]
         PD[..., e:, : w.D1.shape[1]] -= gains["N4"] @ w.D2
     else:
+        if observer is not None:
+            _dropped_mismatch(plant, observer, gains["K1"], gains["L"], w)
         A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
             plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-            gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"),
+            gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"), observer,
         )  # fmt: skip
         PA, PD = P @ A, P @ D
     lam = w.jump_intensity
@@ -285,7 +390,35 @@ def dissipation_matrix(plant: dict, gains: dict, lyap: dict, w: Weights, rho) ->
         nv = w.D1.shape[1]
         G[..., a:b, b + nv :] = K3
         G[..., b + nv :, a:b] = _t(K3)
+    if uncertainty is not None:
+        G = _with_uncertainty(G, P, gains, lyap, w, uncertainty)
     return G
+
+
+def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.ndarray:
+    """Γ with the S-procedure rows of the Jacobian-box channels (see :func:`dissipation_matrix`)."""
+    channels = uncertainty["channels"]
+    k = len(channels)
+    tau = np.asarray(uncertainty["tau"], dtype=float)
+    e, a = 2 * w.n_tracked, 2 * w.n_tracked + w.N
+    PL = gains["N4"] if "N4" in gains else np.asarray(lyap["P3"]) @ gains["L"]  # P̄₃L
+    batch = np.broadcast_shapes(G.shape[:-2], tau.shape[:-1], P.shape[:-2], PL.shape[:-2])
+    PE = np.zeros((*batch, a, k))
+    ER = np.zeros((k, a))
+    for col, (kind, i, j, r) in enumerate(channels):
+        ER[col, e + j] = r
+        if kind == "f":  # w enters error row i
+            PE[..., :, col] = P[..., :, e + i]
+        else:  # an output entry: w enters y, and −L w the error rows
+            PE[..., e:, col] = -PL[..., :, i]
+    size = G.shape[-1]
+    out = np.zeros((*batch, size + k, size + k))
+    out[..., :size, :size] = G
+    out[..., :a, :a] += ER.T @ (tau[..., :, None] * ER)
+    out[..., :a, size:] = 0.5 * PE
+    out[..., size:, :a] = 0.5 * _t(PE)
+    out[..., size:, size:] = -tau[..., None, :] * np.eye(k)
+    return out
 
 
 def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
@@ -313,17 +446,18 @@ def lyapunov_matrix(P1, c, Y, P3) -> np.ndarray:
     return _lyapunov(P1, c, Y, P3)
 
 
-def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt) -> np.ndarray:
+def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) -> np.ndarray:
     """``LV + zᵀz − ρ ṽᵀṽ`` evaluated directly from the closed-loop vector fields (20)-(21).
 
     Independent of :func:`dissipation_matrix` (used to test it): drift, diffusion
     and jump of (19) are applied to ``x̃`` and ``ṽ``, and the Itô–Lévy formula
-    for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term.
+    for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term. ``observer`` as in
+    :func:`dissipation_matrix`.
     """
     P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
     A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
         plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
-        gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"),
+        gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"), observer,
     )  # fmt: skip
     drift = A @ xt + D @ vt
     diffusion = H @ xt

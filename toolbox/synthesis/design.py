@@ -47,6 +47,7 @@ from toolbox.synthesis.conditions import (
 from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
+from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.step1 import Step1Result, solve_step1
@@ -146,6 +147,7 @@ class _Setup:
     kappa: float
     weights: Weights
     diagnostics: dict
+    mismatch: JacobianBox | None  # None: plant and observer share memberships
 
 
 def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) -> Design:
@@ -192,7 +194,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     times["step1"] = time.perf_counter() - t
     t = time.perf_counter()
     fixed_L = _observer_gains(fm, setup, params, log)
-    s2 = _step2_search(setup.rules, s1, setup.weights, params, log, fixed_L)
+    s2 = _step2_search(setup.rules, s1, setup.weights, params, log, fixed_L, setup.mismatch)
     if fixed_L is None:
         s2 = _polish(setup, s1, s2, params, log)
     times["step2"] = time.perf_counter() - t
@@ -226,7 +228,7 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
             f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
         )
     variables = scheduling_variables(fm)
-    box = scheduling_box(fm, params.scheduling_bounds)
+    box, extra = _split_bounds(fm, params, variables)
     corners = scheduling_corners(variables, box)
     points = corner_states(fm, variables, corners)
     vertex_checks = [c for x in points for c in structural_checks(fm, faults, point=x)]
@@ -260,7 +262,37 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
         f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
     )
     weights = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
-    return _Setup(variables, box, corners, points, rules, compensation, kappa, weights, diag)
+    box = {**box, **extra}
+    mismatch = _mismatch_box(fm, params, box, diag, log)
+    return _Setup(variables, box, corners, points, rules, compensation, kappa, weights, diag,
+                  mismatch)  # fmt: skip
+
+
+def _split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[dict, dict]:
+    """The scheduling box, and the given bounds of states only the mismatch needs (the
+    Jacobian of f or c depends on them, no rule matrix does)."""
+    given = dict(params.scheduling_bounds or {})
+    needed = set(jacobian_states(fm)) if params.memberships == "independent" else set()
+    extra = {k: tuple(float(b) for b in v) for k, v in given.items()
+             if k not in variables and k in needed}  # fmt: skip
+    box = scheduling_box(fm, {k: v for k, v in given.items() if k not in extra})
+    return box, extra
+
+
+def _mismatch_box(fm, params: DesignParameters, box: dict, diag: dict, log):
+    """The Jacobian box of the plant–observer mismatch (:mod:`toolbox.synthesis.mismatch`)."""
+    if params.memberships != "independent":
+        diag["memberships"] = {"mode": "shared", "covers_running_loop": False}
+        log("[design] memberships shared by plant and observer: the certificate does not cover "
+            "the loop that runs, which schedules the observer on x̂")  # fmt: skip
+        return None
+    jb = jacobian_box(fm, box)
+    diag["memberships"] = {"mode": "independent", "covers_running_loop": True, **jb.to_dict()}
+    widths = ", ".join(f"∂{k}{i}/∂{fm.system.state_names[j]} ± {r:.3g}"
+                       for k, i, j, r in jb.channels[:6])  # fmt: skip
+    log(f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model, "
+        f"{len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else ""))
+    return jb
 
 
 def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
@@ -278,7 +310,7 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
         return solve_step1(
             tracked_rules(rules) if params.matched else rules, opts["kappa"],
             params.gain_scheduling, opts["margin"], params.backend_step1,
-            performance=opts["performance"],
+            performance=opts["performance"], memberships=params.memberships,
         )  # fmt: skip
 
     try:
@@ -328,7 +360,7 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     polished = solve_step2(
         setup.rules, s1, setup.weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
         params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
-        feedforward=params.feedforward_mode,
+        feedforward=params.feedforward_mode, mismatch=setup.mismatch,
     )  # fmt: skip
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
@@ -402,7 +434,8 @@ def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     return v.to_dict()
 
 
-def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> Step2Result:
+def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mismatch=None
+                         ) -> Step2Result:  # fmt: skip
     """Fixed observer gains whose min-ρ point is not certified: solve again at a ρ above it.
 
     At the min-ρ optimum the vertex inequalities are active, and with ρ ~ 10⁶
@@ -418,7 +451,7 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first) -> 
     )
     r = solve_step2(
         rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
-        feedforward=params.feedforward_mode, fixed_L=fixed_L,
+        feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
     )  # fmt: skip
     r.summary["rho_min_uncertified"] = first.rho
     return r
@@ -432,6 +465,7 @@ def _check(fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=
         fm, faults, {"K1": K1, "K2": K2, "L": L, **({} if K3 is None else {"K3": K3})}, lyap,
         weights, rho, box,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
+        memberships=params.memberships,
     )  # fmt: skip
 
 
@@ -489,7 +523,7 @@ def _step1_performance(w: Weights, params: DesignParameters) -> dict:
 
 
 def _step2_search(
-    rules, s1, weights, params: DesignParameters, log, fixed_L=None
+    rules, s1, weights, params: DesignParameters, log, fixed_L=None, mismatch=None
 ) -> Step2Result:
     """Step II with ρ minimised at each scale c; the smallest certified ρ wins.
 
@@ -515,7 +549,7 @@ def _step2_search(
             r = solve_step2(
                 rules, s1, weights, c, target if direct else None, params.gain_scheduling,
                 params.margin, params.backend_step2, observer_disk=params.observer_disk,
-                feedforward=params.feedforward_mode, fixed_L=fixed_L,
+                feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
             )  # fmt: skip
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
             log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
@@ -523,7 +557,7 @@ def _step2_search(
             continue
         cert = r.summary.get("certificate")
         if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):
-            r = _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, r)
+            r = _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, r, mismatch)
             cert = r.summary.get("certificate")
         if r.feasible:
             state = f"ρ = {r.rho:.4g} certified" if direct else f"ρ_min = {r.rho:.4g}"

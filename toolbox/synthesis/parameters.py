@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from toolbox.augmented.faults import FaultModelSpec
+from toolbox.augmented.vertices import MEMBERSHIPS
 from toolbox.errors import SynthesisError
 
 __all__ = ["FREE_SCALE", "MINIMISE", "DesignParameters"]
@@ -143,6 +144,13 @@ class DesignParameters:
         Points of the sampled check (≥ 10⁴ for a design to be written as valid).
     seed : int
         Seed of the sampled check.
+    memberships : {"independent", "shared"}
+        ``"independent"`` (default): the certificate covers the loop that runs,
+        with the plant scheduled on x and the observer and the controller on
+        x̂ (the mismatch terms of (19); :func:`toolbox.augmented.vertices.mismatch_conditions`).
+        ``"shared"``: plant and observer at the same point, which covers the
+        running loop only when every premise and scheduling variable is known
+        exactly; the design and ``spfs report`` then say that it does not.
     backend_step1, backend_step2 : str
         SOS backends (:func:`toolbox.sos.backends.solve_program`). Step II's default is
         ``"dsdp"``: its vertex LMIs whole, with DSDP (:mod:`toolbox.sos.lmi`);
@@ -177,8 +185,14 @@ class DesignParameters:
     seed: int = 0
     backend_step1: str = "clarabel"
     backend_step2: str = "dsdp"
+    memberships: str = "independent"
 
     def __post_init__(self) -> None:
+        if self.memberships not in MEMBERSHIPS:
+            raise SynthesisError(
+                f"memberships must be one of {list(MEMBERSHIPS)}, got {self.memberships!r}: "
+                "'independent' certifies the loop that runs (plant at x, observer at x̂)"
+            )
         if self.lyapunov_degree != 2:
             raise SynthesisError(
                 f"lyapunov_degree = {self.lyapunov_degree}: only s = 2 (a constant Lyapunov "

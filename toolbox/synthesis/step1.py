@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolbox.augmented.vertices import AugmentedRules, vertex_conditions
+from toolbox.augmented.vertices import AugmentedRules, plant_gain_conditions
 from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
 from toolbox.sos import AffinePoly, SOSProgram
 from toolbox.sos.affine import affine_from_function
@@ -73,6 +73,7 @@ def solve_step1(
     margin: float = 1e-6,
     backend: str = "clarabel",
     performance: dict | None = None,
+    memberships: str = "independent",
 ) -> Step1Result:
     """Solve Step I, (32), on all vertices.
 
@@ -92,6 +93,10 @@ def solve_step1(
         ``Q_half`` (N × r), ``R`` and ``DD`` (N × N): impose the whole x̄ block
         of (30) (:func:`toolbox.synthesis.conditions.step1_performance_matrix`) instead
         of Υ alone.
+    memberships : {"independent", "shared"}
+        Whether the gains are scheduled on x̂ (every plant vertex meets every
+        gain) or share the plant's memberships
+        (:func:`toolbox.augmented.vertices.plant_gain_conditions`).
 
     Raises
     ------
@@ -101,7 +106,7 @@ def solve_step1(
     n_rules, V, N, m = rules.B.shape
     prog = SOSProgram(["_"])
     P2 = prog.new_symmetric(N, "P2")
-    n_gain, conditions = vertex_conditions(n_rules, V, gain_scheduling)
+    n_gain, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
     N1 = [prog.new_poly(degree=0, shape=(m, N), name=f"N{j}") for j in range(n_gain)]
     bound = prog.new_scalar("t")
     eye = AffinePoly.identity(N, 1)

@@ -8,6 +8,13 @@ dissipation matrix of (30) for the blended loop, and takes its largest
 eigenvalue. Half of the samples use the model's memberships at the point; the
 other half use memberships drawn uniformly from the simplex, because the
 relaxation of (32)/(35) must hold for every convex combination.
+
+With ``memberships="independent"`` (the loop that runs) the plant's point x
+and the observer's point x̂ are drawn independently: the plant's matrices are
+blended at x, the observer's model and the gains at x̂, and Γ carries the
+mismatch terms of (19) with the drift and output mismatch ``f(x) − f(x̂)``
+as the mean Jacobian along the segment (:func:`toolbox.synthesis.mismatch.mean_jacobians`),
+the exact value for that pair of points rather than the box the design used.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, default_sample_box
 from toolbox.synthesis.compensation import matched_residual
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
+from toolbox.synthesis.mismatch import mean_jacobians
 
 __all__ = ["SampledCheck", "observer_pole_report", "sample_points", "sampled_check"]
 
@@ -100,6 +108,7 @@ def sampled_check(
     seed: int = 0,
     chunk: int = 1000,
     gain_weights=None,
+    memberships: str = "independent",
 ) -> SampledCheck:
     """Largest eigenvalue of the blended Γ of (30) over random points and memberships.
 
@@ -114,6 +123,9 @@ def sampled_check(
         ``(xs, h) → (S, G)`` interpolation weights of the gains, e.g.
         :meth:`toolbox.augmented.gains.GainSchedule.weights`; default: the memberships when
         there is one gain per rule, else a single gain.
+    memberships : {"independent", "shared"}
+        Draw the observer's point x̂ independently of the plant's x (the loop
+        that runs), or use x̂ = x.
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n_rules = fm.n_rules
@@ -124,15 +136,21 @@ def sampled_check(
     while done < samples:
         n = min(chunk, samples - done)
         xs = sample_points(fm, scheduling_bounds, n, rng)
-        h = fm.membership(xs)
-        half = n // 2
-        h[half:] = rng.dirichlet(np.ones(n_rules), n - half)
-        rules = augmented_rules(fm, faults, xs)
-        plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
-        if gain_weights is not None:
-            hg = gain_weights(xs, h)
+        h = _memberships(fm, xs, rng)
+        plant = _blend(fm, faults, xs, h, "ABCHO")
+        if memberships == "independent":
+            xh = sample_points(fm, scheduling_bounds, n, rng)
+            hh = _memberships(fm, xh, rng)
+            observer = _blend(fm, faults, xh, hh, "ABC")
+            # f(x) − f(x̂) = J̄ e_x: the mean Jacobians along the segment, not the box
+            observer["J"], observer["Jc"] = mean_jacobians(fm, xs, xh)
         else:
-            hg = h if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
+            xh, hh, observer = xs, h, None
+        half = n // 2
+        if gain_weights is not None:
+            hg = gain_weights(xh, hh)
+        else:
+            hg = hh if gains["K1"].shape[0] == n_rules else np.ones((n, 1))
         blended = {k: np.einsum("sl,l...->s...", hg, gains[k]) for k in ("K1", "K2", "L", "K3")
                    if k in gains}  # fmt: skip
         if matched:
@@ -140,7 +158,8 @@ def sampled_check(
                 residual,
                 matched_residual(plant["A"], plant["B"], blended["K1"], weights.n_tracked),
             )
-        G = on_reference_subspace(dissipation_matrix(plant, blended, lyap, weights, rho), weights)
+        G = dissipation_matrix(plant, blended, lyap, weights, rho, observer)
+        G = on_reference_subspace(G, weights)
         eig = np.linalg.eigvalsh(G)[:, -1]
         k = int(np.argmax(eig))
         scale = max(scale, float(np.abs(G).max()))
@@ -155,6 +174,20 @@ def sampled_check(
         worst_memberships=worst_kind,
         compensation_residual=residual,
     )
+
+
+def _memberships(fm: FuzzyModel, xs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The model's memberships at the first half of ``xs``, random simplex points after."""
+    h = fm.membership(xs)
+    half = xs.shape[0] // 2
+    h[half:] = rng.dirichlet(np.ones(fm.n_rules), xs.shape[0] - half)
+    return h
+
+
+def _blend(fm, faults, xs, h, keys: str) -> dict[str, np.ndarray]:
+    """The augmented matrices (8) at the rows of ``xs``, blended with memberships ``h``."""
+    rules = augmented_rules(fm, faults, xs)
+    return {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in keys}
 
 
 def observer_pole_report(
