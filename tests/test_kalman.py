@@ -8,7 +8,7 @@ import scipy.linalg as sla
 from conftest import small_pendulum
 
 from toolbox.app.config import load_config
-from toolbox.augmented.vertices import augmented_rules, vertex_conditions
+from toolbox.augmented.vertices import augmented_rules, plant_gain_conditions
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.synthesis.design import design
@@ -103,7 +103,7 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     assert d.step2.feasible and d.check.holds and d.startup == (1.0, 2.0)
     both = d.diagnostics["startup"]["sampled_max_eigenvalue"]
     assert both["startup"] < 0 and both["running"] < 0
-    per_phase = len(vertex_conditions(fm.n_rules, 1, "pdc")[1])
+    per_phase = len(plant_gain_conditions(fm.n_rules, 1, "pdc", d.parameters.memberships)[1])
     assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
     # an independent check of a blend that Step II never saw
     lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}

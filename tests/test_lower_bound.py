@@ -72,8 +72,8 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
     fm, params, d = pendulum
     real = step2_module.dissipation_matrix
 
-    def broken(plant, gains, lyap, w, rho):
-        return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho)
+    def broken(plant, gains, lyap, w, rho, *rest):
+        return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho, *rest)
 
     monkeypatch.setattr(step2_module, "dissipation_matrix", broken)
     setup = _prechecks(fm, params, lambda *_: None)

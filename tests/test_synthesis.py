@@ -220,36 +220,26 @@ def test_reduced_synthesis_is_certified_and_verified(small_design):
 
 
 @pytest.mark.parametrize(
-    ("model_name", "mode", "treatment", "memberships"),
+    ("model_name", "mode", "treatment"),
     [
-        ("small", "pdc", "leak", "shared"),
-        ("small", "pdc", "matched", "shared"),
-        ("agv", "pdc", "leak", "shared"),
-        ("agv", "scheduled", "leak", "shared"),
-        ("agv", "scheduled", "matched", "shared"),
-        ("agv", "common", "leak", "shared"),
-        ("small", "pdc", "leak", "independent"),
-        ("small", "pdc", "matched", "independent"),
-        ("agv", "scheduled", "matched", "independent"),
-        ("agv", "common", "leak", "independent"),
+        ("small", "pdc", "leak"),
+        ("small", "pdc", "matched"),
+        ("agv", "pdc", "leak"),
+        ("agv", "scheduled", "leak"),
+        ("agv", "scheduled", "matched"),
+        ("agv", "common", "leak"),
     ],
 )
 def test_vertex_conditions_imply_the_blended_inequality(
-    model_name, mode, treatment, memberships, small_model, agv_simplex
+    model_name, mode, treatment, small_model, agv_simplex
 ):
     """Random gains and Lyapunov matrices; shift Γ by the worst vertex value s, so that the
     imposed conditions (each vertex sum of k terms ⪯ k·sI) hold with equality at worst. The
     blended Γ at random points and memberships must then stay ⪯ sI: this exercises the
-    relaxations of every gain structure and the corner enumeration. With independent
-    memberships the plant's x and the observer's x̂ are drawn apart, and the conditions are
-    those of every (plant vertex, observer-side sum) pair."""
+    relaxations of every gain structure and the corner enumeration. (Shared memberships: the
+    conditions of the loop that runs are checked in tests/test_mismatch.py.)"""
     from toolbox.augmented.gains import GainSchedule
-    from toolbox.augmented.vertices import (
-        augmented_rules,
-        corner_states,
-        mismatch_conditions,
-        vertex_conditions,
-    )
+    from toolbox.augmented.vertices import augmented_rules, corner_states, vertex_conditions
     from toolbox.synthesis.compensation import compensated_gains, matched_input_map
     from toolbox.synthesis.design import design_weights
 
@@ -266,11 +256,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     w = design_weights(fm, params, N, rules.n_fa, rules.n_fs)
-    if memberships == "shared":
-        n_gain, shared = vertex_conditions(n_rules, V, mode)
-        conditions = [[(i, v, i, v, g) for i, v, g in t] for t in shared]
-    else:
-        n_gain, conditions = mismatch_conditions(n_rules, V, mode)
+    n_gain, conditions = vertex_conditions(n_rules, V, mode)
     rng = np.random.default_rng(7)
     gains = {
         "K1": 0.3 * rng.standard_normal((n_gain, m, N)),
@@ -286,10 +272,9 @@ def test_vertex_conditions_imply_the_blended_inequality(
     lyap = {"P1": spd[0][:t, :t], "P3": spd[1], "c": 3.0, "Y": np.linalg.inv(spd[2][:t, :t])}
     rho = 2.0
 
-    def gam(i, v, j, w_, g):
+    def gam(i, v, g):
         plant = {k: getattr(rules, k)[i, v] for k in "ABCHO"}
-        observer = {k: getattr(rules, k)[j, w_] for k in "ABC"}
-        return dissipation_matrix(plant, {k: gains[k][g] for k in gains}, lyap, w, rho, observer)
+        return dissipation_matrix(plant, {k: gains[k][g] for k in gains}, lyap, w, rho)
 
     s = max(
         np.linalg.eigvalsh(sum(gam(*t) for t in terms)).max() / len(terms) for terms in conditions
@@ -297,7 +282,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     sched = GainSchedule(mode, gains["K1"], gains["K2"], gains["L"], fm, variables, corners)
     check = sampled_check(
         fm, faults, gains, lyap, w, rho, params.scheduling_bounds, 4000, seed=3,
-        gain_weights=sched.weights, memberships=memberships,
+        gain_weights=sched.weights, memberships="shared",
     )  # fmt: skip
     assert check.max_eigenvalue <= s + 1e-9 * abs(s)
     # and the bound is not vacuous: some sample comes within 50 % of it
@@ -505,13 +490,24 @@ def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
     assert not below.feasible
 
 
-def test_observer_gain_polish_bounds_the_observer_gain(small_design):
-    """Min-ρ alone leaves L unbounded (measured: max |L| 1.4e4 on this plant, 1.7e6 on the
-    AGV); the polish at 1.1·ρ_min must give moderate gains, keeping the guarantee."""
-    d = small_design
+def test_observer_gain_polish_bounds_the_observer_gain(small_model, small_params):
+    """Min-ρ alone leaves L unbounded (measured on this plant with shared memberships: max |L|
+    9.7; 1.7e6 on the AGV); the polish at 1.1·ρ_min must give moderate gains, keeping the
+    guarantee."""
+    d = design(small_model, replace(small_params, memberships="shared"), log=lambda *_: None)
     assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9)
     assert np.abs(d.gains["L"]).max() < 100.0
     assert d.check.holds
+
+
+def test_observer_gain_polish_for_the_loop_that_runs(small_design, small_model, small_params):
+    """With the observer at x̂ the min-ρ gains are larger (measured: max |L| 577, polished 143,
+    against 9.7 and 1.8 with shared memberships); the polish still cuts them, keeping ρ."""
+    unpolished = design(small_model, replace(small_params, observer_polish=None),
+                        log=lambda *_: None)  # fmt: skip
+    d = small_design
+    assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9) and d.check.holds
+    assert np.abs(d.gains["L"]).max() < 0.5 * np.abs(unpolished.gains["L"]).max()
 
 
 def test_observer_disk_places_every_vertex_observer_pole(small_model, small_params):

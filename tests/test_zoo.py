@@ -1,7 +1,9 @@
 """The zoo: six textbook plants, each a model file and a design file, run end to end.
 
 Five design files hold only `[simulation]`; the levitation's also sets the observer disk
-(docs/zoo.md says why). Short horizons here; the table in docs/zoo.md is from full runs.
+and certifies plant and observer at one point (docs/zoo.md says why). Every other plant's
+certificate covers the loop that runs, plant at x and observer at x̂. Short horizons here;
+the table in docs/zoo.md is from full runs.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     design = json.loads((out / "design.json").read_text())
     assert design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
+    covers = design["diagnostics"]["memberships"]["covers_running_loop"]
+    assert covers == (plant != "levitation")
     validity = design["diagnostics"]["validity"]  # deviation coordinates: the origin is inside
     assert validity["level"] > 0 and validity["semi_axes"], validity
     assert validity["disturbance_energy"] == pytest.approx(validity["level"] / design["rho"])

@@ -50,7 +50,10 @@ def _trust(name: str, out: Path) -> str:
     doc = Design.load(out / "design.json", load_system(f"{here / name}.py:make_system"))
     v = doc.diagnostics["validity"]
     wc = worst_case_test(doc, horizon=10.0, dt=scenario_for(doc).dt, paths=8)
-    return (f"| {name} | {doc.step2.c:.3g} | V ≤ {v['level']:.3g} ({v['binding']}) | "
+    mm = doc.diagnostics.get("memberships", {})
+    loop = ("plant at x, observer at x̂ (" + f"{len(mm['channels'])} channels)"
+            if mm.get("covers_running_loop") else "one point (shared)")  # fmt: skip
+    return (f"| {name} | {loop} | {doc.step2.c:.3g} | V ≤ {v['level']:.3g} ({v['binding']}) | "
             f"{v['disturbance_energy']:.3g} | {wc.ratio:.4g} | {wc.frozen_norm:.4g} | "
             f"{wc.ratio / doc.rho:.3g} | {'yes' if wc.holds else 'NO'} |")  # fmt: skip
 
@@ -62,9 +65,9 @@ def main(root: str) -> None:
     for name in PLANTS:
         print(_row(name, Path(root) / name))
     print()
-    print("| plant | c | set of validity | energy admitted | worst-case ratio | frozen norm at 0 | "
-          "ratio / ρ | ≤ ρ |")  # fmt: skip
-    print("|---" * 8 + "|")
+    print("| plant | loop certified | c | set of validity | energy admitted | worst-case ratio | "
+          "frozen norm at 0 | ratio / ρ | ≤ ρ |")  # fmt: skip
+    print("|---" * 9 + "|")
     for name in PLANTS:
         print(_trust(name, Path(root) / name))
 

@@ -1,6 +1,8 @@
 """Van der Pol oscillator (polynomial, unstable origin): ẍ = μ(1 − x²)ẋ − x + u, μ = 1.
 
 The cubic term x²ẋ makes x a premise variable on |x| ≤ 2. A set point x = 1.
+The region also bounds the velocity, |ẋ| ≤ 3: the Jacobian of x²ẋ depends on ẋ,
+and the certificate of the loop that runs needs it bounded (toolbox.synthesis.mismatch).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ def make_system() -> StochasticSystem:
         name="van-der-pol", states=ca.vertcat(x, v), inputs=u, actuator_fault=fa,
         sensor_fault=fs, drift=ca.vertcat(v, MU * (1 - x**2) * v - x + u + fa),
         diffusion=ca.vertcat(0, 0.02 * v), jump=ca.vertcat(0, 0.05 * v), output=ca.vertcat(x, v + fs),
-        jump_intensity=0.1, region={"x": (-2.0, 2.0)},
+        jump_intensity=0.1, region={"x": (-2.0, 2.0), "v": (-3.0, 3.0)},
     )  # fmt: skip
 
 

@@ -14,7 +14,8 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
                   feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
                   lyapunov_degree, basis_degree, observer_polish,
-                  verification_samples, seed, [design.scheduling_bounds] name = [lo, hi]
+                  verification_samples, seed, memberships = "independent" | "shared",
+                  [design.scheduling_bounds] name = [lo, hi]
     [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
                   startup_q_s, startup_window = [t0, t1] (start-up gains)
     [simulation]  runs, seed, scenario = "path.py:function" | built-in name,
@@ -69,6 +70,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "verification_samples": (int,),
         "seed": (int,),
         "scheduling_bounds": (dict,),
+        "memberships": (str,),
     },
     "observer": {
         "kind": (str,),
@@ -89,6 +91,7 @@ _CHOICES = {
     ("faults", "treatment"): ("leak", "matched"),
     ("observer", "kind"): ("hinf", "kalman"),
     ("design", "feedforward"): (True, False, "inversion", "none", "free"),
+    ("design", "memberships"): ("independent", "shared"),
 }
 
 
@@ -137,7 +140,8 @@ def _check_types(path: Path, data: dict) -> None:
                 raise _fail(path, where, f"must be {names}, got {value!r}")
             choices = _CHOICES.get((section, key))
             if choices and value not in choices:
-                raise _fail(path, where, f"must be one of {', '.join(choices)}, got {value!r}")
+                shown = ", ".join(repr(c) if not isinstance(c, str) else c for c in choices)
+                raise _fail(path, where, f"must be one of {shown}, got {value!r}")
 
 
 def _rho(path: Path, value) -> float | str:

@@ -66,6 +66,19 @@ def _validity_row(v: dict | None) -> str:
             f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0 |")
 
 
+def _memberships_row(m: dict | None) -> str:
+    """Whether the certificate covers the loop that runs (:mod:`toolbox.synthesis.mismatch`)."""
+    if not m:
+        return ("| loop certified | plant and observer at one point (a design made before the "
+                "mismatch was certified): **not** the loop that runs |")  # fmt: skip
+    if not m.get("covers_running_loop"):
+        return ("| loop certified | plant and observer at one point (memberships = 'shared'): "
+                "**not** the loop that runs, which schedules the observer on x̂ |")  # fmt: skip
+    return (f"| loop certified | the loop that runs: plant at x, observer and controller at x̂; "
+            f"f(x) − f(x̂) in the Jacobian box of the {m['source']} model, "
+            f"{len(m['channels'])} uncertain entries |")  # fmt: skip
+
+
 def _treatment(params: dict, ver: dict) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
@@ -152,6 +165,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
         "(Step II row) |",
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
+        _memberships_row(doc.get("diagnostics", {}).get("memberships")),
         _validity_row(doc.get("diagnostics", {}).get("validity")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",

@@ -28,7 +28,6 @@ __all__ = [
     "augmented_rules",
     "corner_states",
     "corner_weights",
-    "mismatch_conditions",
     "plant_gain_conditions",
     "scheduling_box",
     "scheduling_corners",
@@ -324,30 +323,6 @@ def vertex_conditions(n_rules: int, n_corners: int, gain_scheduling: str):
     raise SynthesisError(
         f"gain_scheduling must be 'common', 'pdc' or 'scheduled', got {gain_scheduling!r}"
     )
-
-
-def mismatch_conditions(n_rules: int, n_corners: int, gain_scheduling: str):
-    """The vertex conditions of (19) with the plant at x and the observer and gains at x̂.
-
-    The plant's memberships and scheduling point (rule i, corner v, at x) are
-    independent of the observer's and the controller's (rule j, corner w and
-    gain g, at x̂), so the blended Γ is ``Σ h_i(x)c_v(x) Σ ĥ_j ĉ_w ω̂_g Γ(i,v; j,w; g)``.
-    For every plant vertex (i, v) the observer-side sums are relaxed as in
-    :func:`vertex_conditions`, whose products ``ĥ_j ω̂_g`` are of one point x̂.
-
-    Returns
-    -------
-    n_gain : int
-    conditions : list of list of (int, int, int, int, int)
-        Terms ``(i, v, j, w, g)`` summed into one LMI.
-    """
-    n_gain, observer_side = vertex_conditions(n_rules, n_corners, gain_scheduling)
-    return n_gain, [
-        [(i, v, j, w, g) for j, w, g in terms]
-        for i in range(n_rules)
-        for v in range(n_corners)
-        for terms in observer_side
-    ]
 
 
 def plant_gain_conditions(n_rules: int, n_corners: int, gain_scheduling: str, memberships: str):

@@ -104,8 +104,11 @@ def agv_design_parameters(**overrides):
     What the AGV's design files (``examples/agv/design*.toml``) set beyond the
     defaults, which hold for any plant: ``Q_T = diag(2I₃, I₃)``, the box of
     Vy and Vθ, :data:`AGV_SCHEDULING_BOUNDS`, on which the rule matrices of the
-    sector model depend although the region does not bound them, and the
-    paper's controller (14) without feedforward (the committed AGV designs).
+    sector model depend although the region does not bound them, the
+    paper's controller (14) without feedforward, and plant and observer at one
+    point (``memberships = "shared"``): with the observer at x̂ no certified
+    point exists (docs/synthesis.md), so the AGV's certificate does not cover
+    the loop that runs (the committed AGV designs).
 
     Parameters
     ----------
@@ -119,5 +122,5 @@ def agv_design_parameters(**overrides):
     from toolbox.synthesis.parameters import DesignParameters
 
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
-            "feedforward": False}
+            "feedforward": False, "memberships": "shared"}
     return DesignParameters(**{**base, **overrides})

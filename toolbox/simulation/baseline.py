@@ -91,9 +91,9 @@ def design_baseline(
         "DD": np.zeros((n, n)),
     }
     log("[baseline] deterministic SOS tracking design (32) on the plant states ...")
-    s1 = solve_step1(
+    s1 = solve_step1(  # the comparison design as it was: memberships shared, not certified
         rules, params.step1_decay, params.gain_scheduling, params.margin, params.backend_step1,
-        performance=performance,
+        performance=performance, memberships="shared",
     )  # fmt: skip
     log(
         f"[baseline] {s1.summary['status']}, worst vertex eigenvalue "

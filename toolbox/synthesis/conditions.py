@@ -396,25 +396,46 @@ def dissipation_matrix(
 
 
 def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.ndarray:
-    """Γ with the S-procedure rows of the Jacobian-box channels (see :func:`dissipation_matrix`)."""
+    """Γ with the S-procedure rows of the mismatch channels (see :func:`dissipation_matrix`).
+
+    Kinds (:mod:`toolbox.synthesis.mismatch`): ``"f"``, ``"c"``: ``w = δ r e_j``;
+    ``"B"``: ``w = δ r u_k`` with the observer's input; ``"G"``, ``"S"``:
+    ``w = δ r x̂_j``. ``"f"``, ``"B"``, ``"G"`` enter error row i, ``"c"`` and
+    ``"S"`` output i, so the error rows through −L.
+    """
     channels = uncertainty["channels"]
     k = len(channels)
     tau = np.asarray(uncertainty["tau"], dtype=float)
-    e, a = 2 * w.n_tracked, 2 * w.n_tracked + w.N
+    t = w.n_tracked
+    e, a = 2 * t, 2 * t + w.N
     PL = gains["N4"] if "N4" in gains else np.asarray(lyap["P3"]) @ gains["L"]  # P̄₃L
-    batch = np.broadcast_shapes(G.shape[:-2], tau.shape[:-1], P.shape[:-2], PL.shape[:-2])
-    PE = np.zeros((*batch, a, k))
-    ER = np.zeros((k, a))
-    for col, (kind, i, j, r) in enumerate(channels):
-        ER[col, e + j] = r
-        if kind == "f":  # w enters error row i
-            PE[..., :, col] = P[..., :, e + i]
-        else:  # an output entry: w enters y, and −L w the error rows
-            PE[..., e:, col] = -PL[..., :, i]
+    u_obs = _input_map(gains, t)  # u = M x̃; matched: its feedback part, without −Π f̂_a
+    if t < w.N:
+        u_obs = np.array(u_obs)
+        u_obs[..., e + t :] = 0.0
+    K3 = gains.get("K3")
     size = G.shape[-1]
+    batch = np.broadcast_shapes(G.shape[:-2], tau.shape[:-1], P.shape[:-2], PL.shape[:-2],
+                                u_obs.shape[:-2])  # fmt: skip
+    PE = np.zeros((*batch, a, k))
+    ER = np.zeros((*batch, k, size))  # the channel inputs on [x̃; u; ṽ]
+    for col, (kind, i, j, r) in enumerate(channels):
+        if kind in ("f", "c"):
+            ER[..., col, e + j] = r
+        elif kind == "B":
+            ER[..., col, :a] = r * u_obs[..., j, :]
+            if K3 is not None:
+                ER[..., col, size - w.Br.shape[1] :] = r * K3[..., j, :]
+        else:  # "G", "S": the estimate x̂_j = x̄_j − e_j of a fault state
+            ER[..., col, t + j] = r
+            ER[..., col, e + j] = -r
+        if kind in ("f", "B", "G"):
+            PE[..., :, col] = P[..., :, e + i]
+        else:
+            PE[..., e:, col] = -PL[..., :, i]
     out = np.zeros((*batch, size + k, size + k))
     out[..., :size, :size] = G
-    out[..., :a, :a] += ER.T @ (tau[..., :, None] * ER)
+    out[..., :size, :size] += _t(ER) @ (tau[..., :, None] * ER)
     out[..., :a, size:] = 0.5 * PE
     out[..., size:, :a] = 0.5 * _t(PE)
     out[..., size:, size:] = -tau[..., None, :] * np.eye(k)

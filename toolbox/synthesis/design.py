@@ -591,6 +591,10 @@ def _step2_search(
         where = f"at ρ = {target:g}" if direct else "for any ρ"
         if direct:
             hints.insert(0, "a larger ρ, or ρ minimised (--min-rho)")
+        if mismatch is not None:
+            hints.append("a smaller region or scheduling box (the mismatch between plant and "
+                         "observer grows with it: the Jacobian box above), or memberships = "
+                         "'shared', whose certificate does not cover the loop that runs")  # fmt: skip
         raise InfeasibleDesignError(
             f"Step II has no certified solution at any scale c in {list(params.scales)}, "
             f"{where} (the log above gives each solve's certificate). Try {', '.join(hints)}.",

@@ -16,8 +16,11 @@ are. Each entry whose interval has width is one scalar uncertainty
 ``w = δ r e_j`` with ``|δ| ≤ 1`` entering error row i, imposed in Γ by the
 S-procedure with a multiplier τ ≥ 0 (:func:`toolbox.synthesis.conditions.dissipation_matrix`).
 
-The input, fault and sensor-fault matrices stay as rule matrices: their
-mismatch ``(B̄_i − B̄_j)u`` is carried by the rule pair (i, j) itself.
+The input, fault and sensor-fault matrices enter the observer multiplied by u
+and by the fault estimates, not by e: their mismatch ``(B̄(x) − B̄(x̂))u`` is an
+input ``w = δ r u_k`` to error row i, with r the full range of the entry over
+the vertices (x and x̂ are independent), imposed the same way
+(:func:`input_channels`). The nominal error dynamics are the plant vertex's.
 """
 
 from __future__ import annotations
@@ -31,10 +34,12 @@ from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.model.interval import grid_cells, interval_function
 
-__all__ = ["JacobianBox", "jacobian_box", "jacobian_states", "mean_jacobians"]
+__all__ = ["JacobianBox", "input_channels", "jacobian_box", "jacobian_states", "mean_jacobians"]
 
 _CELLS = {0: 1, 1: 512, 2: 64, 3: 16, 4: 8, 5: 5}
-_NODES = 8  # Gauss–Legendre nodes of the mean value integral (exact to degree 15)
+_NODES, _PANELS = 8, 8  # composite Gauss–Legendre of the mean value integral
+_KINK_SHRINK = 1e-9  # relative: cells of a piecewise membership kept off its kinks
+_KINK_PAD = 1e-6  # relative widening that covers the strips the open cells leave out
 
 
 @dataclass(frozen=True)
@@ -64,9 +69,11 @@ class JacobianBox:
     @property
     def channels(self) -> list[tuple[str, int, int, float]]:
         """The scalar uncertainties ``(kind, row, column, radius)``, kind ``"f"`` or ``"c"``."""
-        out = [("f", i, j, float(self.R[i, j])) for i, j in zip(*np.nonzero(self.R), strict=True)]
-        out += [("c", i, j, float(self.Rc[i, j])) for i, j in zip(*np.nonzero(self.Rc), strict=True)]
-        return out
+        out = [("f", int(i), int(j), float(self.R[i, j])) for i, j in zip(*np.nonzero(self.R),
+                                                                           strict=True)]
+        out += [("c", int(i), int(j), float(self.Rc[i, j])) for i, j in zip(*np.nonzero(self.Rc),
+                                                                             strict=True)]
+        return out  # fmt: skip
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the radii, the channels and the box)."""
@@ -135,6 +142,8 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
         lo[k], hi[k] = bounds[sysm.state_names[k]]
     fn = ca.Function("jacobians", [x], [ca.densify(jac)])
     clo, chi = grid_cells(lo, hi, deps, _CELLS.get(len(deps), 4))
+    if source == "fuzzy":
+        clo, chi = _open_cells(clo, chi)
     with np.errstate(all="ignore"):
         iv = interval_function(fn, clo, chi)
     jlo, jhi = iv.lo.min(axis=0).ravel(), iv.hi.max(axis=0).ravel()
@@ -146,6 +155,8 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
     p = c.shape[0]
     centre, radius = 0.5 * (jlo + jhi), 0.5 * (jhi - jlo)
     radius[radius <= 1e-12 * np.maximum(1.0, np.abs(centre))] = 0.0
+    if source == "fuzzy":  # cover the Jacobian on the strips the open cells leave out
+        radius[radius > 0] += _KINK_PAD * np.maximum(1.0, np.abs(centre) + radius)[radius > 0]
     split = n * n
 
     def unvec(v, rows):
@@ -158,12 +169,67 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
     )  # fmt: skip
 
 
+def input_channels(rules, n: int, matched: bool) -> list[tuple[str, int, int, float]]:
+    """Channels of the input and fault matrices that vary over the vertices.
+
+    ``("B", i, k, r)``: ``(B̄(x) − B̄(x̂))_{ik}`` times the observer's input
+    ``u_k`` (under matched compensation its feedback part ``u + Π f̂_a``: the
+    compensation enters through ``G = BΠ``); ``("G", i, j, r)``: a fault column
+    of ``Ā`` times the estimate x̂_j of fault state j; ``("S", i, j, r)``: a
+    sensor-fault column of ``C̄``, through −L. r is the entry's full range over
+    the vertices, the largest difference between two points.
+
+    Raises
+    ------
+    SynthesisError
+        Under matched compensation, when the sensor-fault matrix varies: the
+        fault states are then not exogenous to the error dynamics.
+    """
+    out = []
+    B_range = np.ptp(rules.B[:, :, :n, :], axis=(0, 1))
+    out += [("B", int(i), int(k), float(B_range[i, k])) for i, k in zip(*np.nonzero(B_range > 0),
+                                                                          strict=True)]
+    G_range = np.ptp(rules.A[:, :, :n, n:], axis=(0, 1))
+    S_range = np.ptp(rules.C[:, :, :, n:], axis=(0, 1))
+    if matched:
+        if np.any(S_range > 0):
+            raise SynthesisError(
+                "matched compensation with plant and observer at different points needs a "
+                "sensor-fault matrix S that does not depend on the state; use treatment = 'leaky' "
+                "or memberships = 'shared'"
+            )
+        return out  # G = BΠ: its mismatch is the B channel's, on u + Πf̂_a
+    out += [("G", int(i), int(n + j), float(G_range[i, j]))
+            for i, j in zip(*np.nonzero(G_range > 0), strict=True)]
+    out += [("S", int(i), int(n + j), float(S_range[i, j]))
+            for i, j in zip(*np.nonzero(S_range > 0), strict=True)]
+    return out  # fmt: skip
+
+
+def _open_cells(clo: np.ndarray, chi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cells shrunk by a relative 1e-9 of their width: off the cell boundaries.
+
+    The memberships of an operating-points model are piecewise linear, with
+    kinks at the cell boundaries of the region (its operating points). There
+    the derivative of CasADi's ``fmin``/``fmax`` is ``(a ≤ b)/((a ≤ b) + (b ≤ a))``,
+    which interval arithmetic cannot bound; off the kinks each branch is
+    smooth. The mean value integral does not see a set of measure zero, and
+    the branch Jacobians are continuous up to the kinks, so the hull over the
+    open cells, widened by :data:`_KINK_PAD`, encloses the mean Jacobian.
+    """
+    gap = _KINK_SHRINK * (chi - clo)
+    return clo + gap, chi - gap
+
+
 def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``J̄`` of f and of c along the segments from ``xhs`` to ``xs`` (rows), by quadrature.
 
-    Gauss–Legendre with 8 nodes: exact for polynomial fields up to degree 16,
-    and ``f(x) − f(x̂) = J̄ (x − x̂)`` to round-off for smooth ones on short
-    segments. Returns arrays (S, n, n) and (S, p, n).
+    Composite Gauss–Legendre, 8 panels of 8 nodes: exact for polynomial
+    fields up to degree 16, and ``f(x) − f(x̂) = J̄ (x − x̂)`` to about 1e-10
+    for the smooth fields of the zoo across the whole region. The weights are
+    positive and sum to one, so J̄ is a convex combination of Jacobians at
+    points of the box: inside the box whatever the quadrature error.
+    Returns arrays (S, n, n) and (S, p, n).
     """
     f, c, _source = _fields_sx(fm)
     x = fm.system.x
@@ -171,7 +237,9 @@ def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray) -> tuple[np.
     fn = ca.Function("jacobians", [x], [ca.densify(ca.vertcat(ca.vec(ca.jacobian(f, x)),
                                                                ca.vec(ca.jacobian(c, x))))])  # fmt: skip
     nodes, weights = np.polynomial.legendre.leggauss(_NODES)
-    s, wq = 0.5 * (nodes + 1.0), 0.5 * weights
+    left = np.arange(_PANELS)[:, None] / _PANELS
+    s = (left + 0.5 * (nodes + 1.0) / _PANELS).ravel()
+    wq = np.tile(0.5 * weights / _PANELS, _PANELS)
     xs, xhs = np.atleast_2d(xs), np.atleast_2d(xhs)
     total = np.zeros((xs.shape[0], n * n + p * n))
     for sk, wk in zip(s, wq, strict=True):

@@ -335,6 +335,7 @@ class DesignParameters:
         d = dict(data)
         if "rho" in d and d["rho"] is None:  # design.json before the explicit spec
             d["rho"] = MINIMISE
+        d.setdefault("memberships", "shared")  # design.json from before the loop that runs
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

@@ -15,21 +15,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolbox.augmented.vertices import AugmentedRules, mismatch_conditions, vertex_conditions
+from toolbox.augmented.vertices import AugmentedRules, plant_gain_conditions, vertex_conditions
 from toolbox.errors import SolverFailureError, SynthesisError
 from toolbox.sos import AffinePoly, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
 from toolbox.synthesis.feedforward import inversion_gains
-from toolbox.synthesis.mismatch import JacobianBox
+from toolbox.synthesis.mismatch import JacobianBox, input_channels
 from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
-__all__ = ["PAIR_LIMIT", "Step2Result", "gamma_cliques", "solve_step2"]
-
-PAIR_LIMIT = 400
-"""Above this many (plant vertex × observer-side) LMIs, Step II splits Γ with slacks."""
+__all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
 
 
 @dataclass
@@ -134,19 +131,15 @@ def solve_step2(
 
     ``mismatch`` (the Jacobian box of :mod:`toolbox.synthesis.mismatch`)
     certifies the loop that runs: the plant at x, the observer and the
-    controller at x̂. The error rows of (19) then carry ``f(x) − f(x̂) = J e_x``
-    with J in the box, through the S-procedure channels of
-    :func:`toolbox.synthesis.conditions.dissipation_matrix` (one multiplier per
-    channel and LMI), and the rule-pair differences of the input and fault
-    matrices. Every plant vertex meets every gain; where the observer's own
-    input or fault matrices vary over the vertices, every plant vertex meets
-    every observer-side sum of :func:`toolbox.augmented.vertices.vertex_conditions`,
-    and above :data:`PAIR_LIMIT` such LMIs each gain g gets a slack ``X_g``:
-    ``Γ(p, o, g) = Γ_P(p, g) + Γ_O(o, g)`` (Γ is affine in the plant and the
-    observer data separately) is imposed as ``Γ_P(p, g) + X_g ⪯ 0`` for every
-    plant vertex p and ``Σ (Γ_O(o, g) − X_g) ⪯ 0`` for every observer-side
-    sum, which implies every pair (docs/synthesis.md). None gives plant and
-    observer one point (the shared memberships of the printed (19)).
+    controller at x̂. The error rows of (19) are then the plant vertex's, with
+    the drift and output mismatch ``f(x) − f(x̂) = J e_x`` (J in the box) and
+    the input and fault-matrix mismatch as scalar channels
+    (:func:`toolbox.synthesis.mismatch.input_channels`), each imposed by the
+    S-procedure with one multiplier per channel shared by the LMIs of a gain
+    phase (:func:`toolbox.synthesis.conditions.dissipation_matrix`). The gains
+    are scheduled on x̂, so every plant vertex meets every gain
+    (:func:`toolbox.augmented.vertices.plant_gain_conditions`). None gives
+    plant and observer one point (the shared memberships of the printed (19)).
 
     Raises
     ------
@@ -192,55 +185,43 @@ def solve_step2(
         prog.add_psd(c_var, name="c ≥ ε", margin=margin)
     vertex_exprs = []
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
-    plan = _condition_plan(rules, n_gain, gain_scheduling, mismatch, len(phases))
-    reaches_reference = plan["input_mismatch"]
-    channels = [] if mismatch is None else mismatch.channels
+    memberships = "shared" if mismatch is None else "independent"
+    _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
+    channels = [] if mismatch is None else (
+        mismatch.channels + input_channels(rules, mismatch.J0.shape[0], t < N))  # fmt: skip
     cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion",
-                            error_sees_reference=reaches_reference,
-                            n_channels=len(channels))  # fmt: skip
-    support = _slack_support(weights, m, reaches_reference, mode == "inversion")
-    X = ({(k, g): prog.new_symmetric(support.size, f"X_{k}_{g}")
-          for k in range(len(phases)) for g in range(n_gain)}
-         if plan["relaxation"] == "split" else {})  # fmt: skip
-    observer_models = _observer_models(rules, mismatch)
-    for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in plan["conditions"]):
+                            n_channels=len(channels),
+                            input_channel=any(ch[0] == "B" for ch in channels))  # fmt: skip
+    tau = [prog.new_poly(degree=0, shape=(len(channels), 1), name=f"tau_{k}")
+           for k in range(len(phases))] if channels else []  # fmt: skip
+    for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in conditions):
         names = {"P1": P1, "P3": P3}
-        for *_pair, g, _sign, _slack in terms:
+        for _i, _v, g in terms:
             if N4 is not None:
                 names[f"N4_{g}"] = N4[g]
             if K2 is not None:
                 names[f"K2_{g}"] = K2[g]
-            if _slack:
-                names[f"X_{g}"] = X[k, g]
-        # the box channels go with every LMI whose terms all carry J (not the split's
-        # observer side, where J cancels)
-        uncertain = bool(channels) and all(t[5] > 0 and t[6] >= 0 for t in terms)
-        if uncertain:
-            names["tau"] = prog.new_poly(degree=0, shape=(len(channels), 1),
-                                         name=f"tau_{len(vertex_exprs)}")  # fmt: skip
+        if channels:
+            names["tau"] = tau[k]
         if rho_var is not None:
             names["rho"] = rho_var
         if c_var is not None:
             names["c"] = c_var
 
-        def fn(vals, terms=terms, phase_L=phase_L, uncertain=uncertain):
+        def fn(vals, terms=terms, phase_L=phase_L):
             scale = vals["c"][:, 0, 0] if "c" in vals else c
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
-            box = {"channels": channels, "tau": vals["tau"][..., 0]} if uncertain else None
-            out = 0.0
-            for i, v, j, w, g, sign, slack in terms:
-                G = sign * _gamma(rules, (i, v), observer_models and observer_models[j, w],
-                                  step1.K1[g], vals, g, lyap, weights, r, phase_L,
-                                  None if inverse is None else (inverse[0][g], inverse[1][g]),
-                                  box)
-                if slack:
-                    G = G + slack * _embed(vals[f"X_{g}"], support, G.shape[-1])
-                out = out + G
-            return out  # fmt: skip
+            box = {"channels": channels, "tau": vals["tau"][..., 0]} if channels else None
+            return sum(
+                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L,
+                       None if inverse is None else (inverse[0][g], inverse[1][g]),
+                       mismatch, box)
+                for i, v, g in terms
+            )  # fmt: skip
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
-        label = "Γ " + " + ".join(_term_text(t) for t in terms)
+        label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
         if len(phases) > 1:
             label += f" phase {k}"
         if chordal:
@@ -285,10 +266,8 @@ def solve_step2(
         again.summary["fallback_from"] = f"dsdp: {res.solver_status}"
         return again
     summary = solve_summary(res, prog, build)
-    summary["memberships"] = {
-        "mode": "shared" if mismatch is None else "independent",
-        "relaxation": plan["relaxation"], "lmis": len(vertex_exprs), "channels": len(channels),
-    }  # fmt: skip
+    summary["memberships"] = {"mode": memberships, "lmis": len(vertex_exprs),
+                              "channels": [list(ch) for ch in channels]}  # fmt: skip
     if res.status == "infeasible":
         summary["c"] = c
         return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
@@ -366,8 +345,8 @@ def _phases(fixed_L) -> np.ndarray:
 
 
 def gamma_cliques(
-    w: Weights, m: int, feedforward_r: bool = False, error_sees_reference: bool = False,
-    n_channels: int = 0,
+    w: Weights, m: int, feedforward_r: bool = False, n_channels: int = 0,
+    input_channel: bool = False,
 ) -> list[np.ndarray]:
     """Maximal cliques of Γ's pattern on the reference subspace, running-intersection order.
 
@@ -375,16 +354,16 @@ def gamma_cliques(
     meets x̄, u and v̄ (the error dynamics do not see x̄_r or r). Cliques:
     ``{x_r, r}``, ``{x_r, x̄, u}``, ``{x̄, e, u}``, ``{x̄, e, v̄}``. With a
     feedforward of r (``feedforward_r``), r meets x̄ and u too: the first two
-    cliques merge into ``{x_r, x̄, u, r}``. When the plant's and the observer's
-    B̄ differ (``error_sees_reference``), ``(B̄_i − B̄_j)u`` brings x_r (and r)
-    into the error rows: e joins the clique of x_r. The ``n_channels`` rows of
-    the Jacobian-box channels meet e only: they join ``{x̄, e, v̄}``.
+    cliques merge into ``{x_r, x̄, u, r}``. The ``n_channels`` rows of the
+    mismatch channels (:mod:`toolbox.synthesis.mismatch`) meet the error rows:
+    they join ``{x̄, e, v̄}``. An input channel (``input_channel``) takes u,
+    which sees x_r, x̄, e (and r with a feedforward): e joins the clique of x_r.
     """
     start = _gamma_blocks(w, m, n_channels)
     groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))
     if feedforward_r:
         groups = (("xr", "x", "u", "r"), ("x", "e", "u"), ("x", "e", "v"))
-    if error_sees_reference:
+    if input_channel:
         groups = ((("xr", "x", "e", "u", "r"),) if feedforward_r
                   else (("xr", "r"), ("xr", "x", "e", "u"))) + (("x", "e", "v"),)  # fmt: skip
     groups = (*groups[:-1], (*groups[-1], "w"))
@@ -404,81 +383,6 @@ def _gamma_blocks(w: Weights, m: int, n_channels: int = 0) -> dict[str, np.ndarr
     return start
 
 
-def _slack_support(w: Weights, m: int, reaches_reference: bool, feedforward_r: bool) -> np.ndarray:
-    """Rows and columns of Γ where the observer's data enter: x̄ and e (x_r, r with B̄ mismatch)."""
-    blocks = _gamma_blocks(w, m)
-    keys = ["x", "e"] + (["xr"] if reaches_reference else [])
-    keys += ["r"] if reaches_reference and feedforward_r else []
-    return np.sort(np.concatenate([blocks[k] for k in keys]))
-
-
-def _embed(X: np.ndarray, support: np.ndarray, size: int) -> np.ndarray:
-    """A (batched) slack on ``support`` as a ``size × size`` matrix."""
-    out = np.zeros((*X.shape[:-2], size, size))
-    out[..., support[:, None], support[None, :]] = X
-    return out
-
-
-def _condition_plan(rules: AugmentedRules, n_gain: int, gain_scheduling: str,
-                    mismatch: JacobianBox | None, n_phases: int) -> dict:  # fmt: skip
-    """The LMIs of Step II as sums of terms ``(i, v, j, w, g, sign, slack)``.
-
-    ``(i, v)`` is the plant vertex, ``(j, w)`` the observer's, g the gain; a
-    term adds ``sign·Γ(i, v; j, w; g) + slack·X_g``.
-    """
-    n_rules, V = rules.B.shape[:2]
-    if mismatch is None:
-        _n, terms = vertex_conditions(n_rules, V, gain_scheduling)
-        return {"conditions": [[(i, v, i, v, g, 1, 0) for i, v, g in t] for t in terms],
-                "relaxation": "shared", "input_mismatch": False}  # fmt: skip
-    varies = _observer_data_vary(rules, mismatch.J0.shape[0])
-    input_mismatch = varies["B"]
-    if not any(varies.values()):  # the observer's vertex only enters through its gain
-        conditions = [[(i, v, 0, 0, g, 1, 0)] for i in range(n_rules) for v in range(V)
-                      for g in range(n_gain)]  # fmt: skip
-        return {"conditions": conditions, "relaxation": "jacobian", "input_mismatch": False}
-    _n, pairs = mismatch_conditions(n_rules, V, gain_scheduling)
-    if len(pairs) * n_phases <= PAIR_LIMIT:
-        return {"conditions": [[(*t, 1, 0) for t in c] for c in pairs], "relaxation": "pairs",
-                "input_mismatch": input_mismatch}  # fmt: skip
-    plant = [[(i, v, 0, 0, g, 1, 1)] for i in range(n_rules) for v in range(V)
-             for g in range(n_gain)]  # fmt: skip
-    _n, observer_side = vertex_conditions(n_rules, V, gain_scheduling)
-    observer = [[u for j, w, g in t for u in ((0, 0, j, w, g, 1, -1), (0, 0, 0, 0, g, -1, 0))]
-                for t in observer_side]  # fmt: skip
-    return {"conditions": plant + observer, "relaxation": "split",
-            "input_mismatch": input_mismatch}  # fmt: skip
-
-
-def _observer_data_vary(rules: AugmentedRules, n: int) -> dict[str, bool]:
-    """Whether B̄ and the fault parts of Ā and C̄ (all but the plant-state blocks) vary."""
-    A, C = np.array(rules.A), np.array(rules.C)
-    A[..., :n, :n] = 0.0
-    C[..., :, :n] = 0.0
-    out = {}
-    for key, M in (("A", A), ("B", rules.B), ("C", C)):
-        scale = max(1.0, float(np.abs(M).max()))
-        out[key] = float(np.ptp(M, axis=(0, 1)).max()) > 1e-12 * scale
-    return out
-
-
-def _observer_models(rules: AugmentedRules, mismatch: JacobianBox | None) -> dict | None:
-    """The observer's model at each vertex (j, w), with the Jacobian box's centre."""
-    if mismatch is None:
-        return None
-    n_rules, V = rules.B.shape[:2]
-    return {(j, w): {"A": rules.A[j, w], "B": rules.B[j, w], "C": rules.C[j, w],
-                     "J": mismatch.J0, "Jc": mismatch.Jc0}
-            for j in range(n_rules) for w in range(V)}  # fmt: skip
-
-
-def _term_text(term) -> str:
-    i, v, j, w, g, sign, slack = term
-    text = f"[rule {i}, corner {v}, gain {g}]" if (i, v) == (j, w) else (
-        f"[plant {i}/{v}, observer {j}/{w}, gain {g}]")  # fmt: skip
-    return ("−" if sign < 0 else "") + text + {1: " + X", -1: " − X", 0: ""}[slack]
-
-
 def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
     """D-region LMI of the disk ``|s + q| < r`` for ``Ā − L C̄`` with ``P̄₃L = N₄``."""
     PM = P3 @ A - N4 @ C
@@ -487,11 +391,15 @@ def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
     return np.concatenate([top, bottom], axis=-2)
 
 
-def _gamma(rules, plant_vertex, observer_model, K1, vals, g, lyap, weights, rho, fixed_L=None,
-           inverse=None, uncertainty=None):  # fmt: skip
-    """Γ of (30) at one plant vertex, with the observer's model at x̂ (None: the plant's)."""
-    i, v = plant_vertex
+def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None, inverse=None,
+           mismatch=None, uncertainty=None):  # fmt: skip
+    """Γ of (30) at plant vertex (i, v) with gain g; with ``mismatch``, the error rows of the
+    loop that runs (the box's centre, and its channels in ``uncertainty``)."""
     plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
+    observer_model = None
+    if mismatch is not None:  # nominal: the plant vertex, with f(x) − f(x̂) = J₀e_x
+        observer_model = {"A": plant["A"], "B": plant["B"], "C": plant["C"],
+                          "J": mismatch.J0, "Jc": mismatch.Jc0}  # fmt: skip
     if fixed_L is None:
         observer = {"N4": vals[f"N4_{g}"]}
     else:  # P̄₃ L C̄ is affine in P̄₃ when L is fixed
@@ -504,5 +412,5 @@ def _gamma(rules, plant_vertex, observer_model, K1, vals, g, lyap, weights, rho,
     elif K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
         K2 = np.zeros((*batch, K1.shape[-2], K1.shape[-1]))
     gains = {"K1": K1, "K2": K2, **observer, **extra}
-    G = dissipation_matrix(plant, gains, lyap, weights, rho, observer_model or None, uncertainty)
+    G = dissipation_matrix(plant, gains, lyap, weights, rho, observer_model, uncertainty)
     return on_reference_subspace(G, weights)
