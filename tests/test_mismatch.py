@@ -179,3 +179,16 @@ def test_the_independent_certificate_costs_what_the_box_costs(spring_designs):
 def test_memberships_must_be_named():
     with pytest.raises(SynthesisError, match="memberships must be one of"):
         replace(DesignParameters(), memberships="same")
+
+
+def test_the_report_says_which_loop_is_certified(spring_designs, tmp_path):
+    from toolbox.app.report import design_report
+    from toolbox.synthesis.record import Design
+
+    fm, independent, shared = spring_designs
+    texts = {}
+    for name, d in (("independent", independent), ("shared", shared)):
+        path = d.save(tmp_path / f"{name}.json")
+        texts[name] = design_report(Design.load(path, fm.system))
+    assert "| loop certified | the loop that runs: plant at x" in texts["independent"]
+    assert "**not** the loop that runs" in texts["shared"]
