@@ -229,18 +229,12 @@ def solve_step2(
         else:
             prog.add_psd(-G, name=label, margin=margin)
         vertex_exprs.append(-G)
-    if observer_disk is not None and N4 is not None:  # the vertex observers, at x̂
-        for j, w, g in (t[0] for t in vertex_conditions(n_rules, V, gain_scheduling)[1]
-                        if len(t) == 1):  # fmt: skip
-            disk_names = {"P3": P3, f"N4_{g}": N4[g]}
-
-            def disk_fn(vals, j=j, w=w, g=g):
-                return _disk(rules.A[j, w], rules.C[j, w], vals["P3"], vals[f"N4_{g}"],
-                             *observer_disk)  # fmt: skip
-
-            Dm = affine_from_function(disk_fn, disk_names, prog.n_dec, prog.n)
-            prog.add_psd(-Dm, name=f"disk [rule {j}, corner {w}, gain {g}]", margin=margin)
-            vertex_exprs.append(-Dm)
+        if mismatch is None and len(terms) == 1:  # shared: the vertex observer of this LMI
+            vertex_exprs += _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin)
+    if mismatch is not None:  # the vertex observers at x̂, once each (not per plant vertex)
+        for terms in vertex_conditions(n_rules, V, gain_scheduling)[1]:
+            if len(terms) == 1:
+                vertex_exprs += _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin)
     if rho_var is not None:
         prog.minimize(rho_var)
     elif N4 is None:
@@ -381,6 +375,20 @@ def _gamma_blocks(w: Weights, m: int, n_channels: int = 0) -> dict[str, np.ndarr
         start[k] = np.arange(off, off + n)
         off += n
     return start
+
+
+def _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin) -> list:
+    """The D-region LMI of the vertex observer of a single-term condition, if a disk is set."""
+    if observer_disk is None or N4 is None:
+        return []
+    ((j, w, g),) = terms
+
+    def disk_fn(vals):
+        return _disk(rules.A[j, w], rules.C[j, w], vals["P3"], vals[f"N4_{g}"], *observer_disk)
+
+    Dm = affine_from_function(disk_fn, {"P3": P3, f"N4_{g}": N4[g]}, prog.n_dec, prog.n)
+    prog.add_psd(-Dm, name=f"disk [rule {j}, corner {w}, gain {g}]", margin=margin)
+    return [-Dm]
 
 
 def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
