@@ -114,7 +114,10 @@ def test_python_control_loop_is_the_simulated_loop(pendulum_design):
                                 lambda t, fa=fa: np.array([fa]), lambda t, fs=fs: np.array([fs]),
                                 compiled=False)  # fmt: skip
         z = np.concatenate([x, xh, xr])
-        want = sim.drift(0.0, z[None], {"v": np.zeros((1, n)), "n": np.zeros((1, 1))})[0]
+        assert sim.sources == {"v": 0, "n": 0}  # noise off: nothing is drawn
+        with pytest.raises(toolbox.ToolboxError, match="noise source v has 2 columns"):
+            sim.drift(0.0, z[None], {"v": np.zeros((1, n)), "n": np.zeros((1, 0))})
+        want = sim.drift(0.0, z[None], {"v": np.zeros((1, 0)), "n": np.zeros((1, 0))})[0]
         want[:n] += d.system.jump_intensity * d.system.evaluate("o", x[None])[0, :, 0]
         got = loop.dynamics(0.0, z, np.concatenate([[fa, fs], r]))
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

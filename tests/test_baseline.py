@@ -87,7 +87,8 @@ def test_compiled_baseline_fields_equal_the_numpy_route(agv_baseline):
     rng = np.random.default_rng(2)
     xd0 = sc.desired(0.0)[0]
     Z = np.concatenate([xd0, xd0]) + 0.1 * rng.standard_normal((5, 12))
-    xi = {"v": rng.standard_normal((5, 6)), "n": rng.standard_normal((5, 3))}
+    assert loops[0].sources == {"v": 3, "n": 2}  # the noise-free v₁..₃ and n₃ are not drawn
+    xi = {"v": rng.standard_normal((5, 3)), "n": rng.standard_normal((5, 2))}
     fast, plain = (lp.drift(0.7, Z, xi) for lp in loops)
     np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=1e-10)
     for name in ("diffusion", "jump"):

@@ -70,8 +70,10 @@ def test_both_loops_see_the_noise_the_replay_reports(pendulum_case):
         n_paths=2, seed=4, extra_sources=proposed.sources, record_every=1,
         signals=lambda t, X, xi: np.hstack([xi["v"], xi["n"]]),
     )  # fmt: skip
-    v = draws.signals[:, :-1, :2] * sc.v_std
-    n = draws.signals[:, :-1, 2:] * sc.n_std
+    # only the components with noise are drawn: v₂ and n₁ here (v₁ is noise-free)
+    assert proposed.sources == {"v": 1, "n": 1}
+    v = draws.signals[:, :-1, :1] * sc.v_std[1]
+    n = draws.signals[:, :-1, 1:] * sc.n_std
     assert np.allclose(c.v, np.sum(v**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
     assert np.allclose(c.n, np.sum(n**2, axis=(1, 2)) * sc.dt, rtol=1e-12)
     ev, en = _noise_energy(sc, 2, 4, doc.system)

@@ -80,7 +80,8 @@ def test_compiled_vector_fields_equal_the_casadi_route(loop_parts):
     assert fast.compiled and not plain.compiled
     rng = np.random.default_rng(3)
     Z = rng.standard_normal((7, 2 + 8 + 8))
-    xi = {"v": rng.standard_normal((7, 2)), "n": rng.standard_normal((7, 1))}
+    assert fast.sources == plain.sources == {"v": 1, "n": 1}  # v₁ is noise-free: not drawn
+    xi = {"v": rng.standard_normal((7, 1)), "n": rng.standard_normal((7, 1))}
     for a, b in (
         (fast.drift(0.3, Z, xi), plain.drift(0.3, Z, xi)),
         (fast.diffusion(0.3, Z), plain.diffusion(0.3, Z)),

@@ -37,8 +37,8 @@ def agv_case():
     return doc, sc, fast, plain, baseline, z0, zb
 
 
-def _numpy(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, control=None):
-    lam = loop.plant.system.jump_intensity if noisy else 0.0
+def _numpy(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, control=None, lam=None):
+    lam = (loop.plant.system.jump_intensity if noisy else 0.0) if lam is None else lam
     return simulate_sde(
         loop.drift, loop.diffusion if noisy else None, loop.jump if noisy else None, z0, sc.dt,
         steps, lam, n_paths=paths, seed=seed, extra_sources=loop.sources, box=box,
@@ -46,8 +46,8 @@ def _numpy(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, co
     )  # fmt: skip
 
 
-def _c(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, **kw):
-    lam = loop.plant.system.jump_intensity if noisy else 0.0
+def _c(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, lam=None, **kw):
+    lam = (loop.plant.system.jump_intensity if noisy else 0.0) if lam is None else lam
     run = TimeLoopRun(z0, sc.dt, steps, lam, noisy, noisy, box, every, loop.shared)
     return loop.time_loop().simulate(run, seed, paths, **kw)
 
@@ -153,6 +153,17 @@ def test_blended_rule_matrices_equal_the_sum_over_rules(agv_case):
         assert np.max(np.abs(a - b)) <= 1e-13 * max(1.0, np.abs(b).max())
     assert f.n_instructions() > 0 and ca.Function("g", [x], [fm.blend_sx(x, mats)]).n_instructions() < \
         ca.Function("h", [x], [plain]).n_instructions()  # fmt: skip
+
+
+@pytest.mark.parametrize("lam_dt", [0.3, 4.0, 15.0])
+def test_poisson_draws_equal_numpys_for_every_jump_rate(agv_case, lam_dt):
+    """Many jumps per step: the C sampler (exp(−λΔt) once, below 10) and numpy's agree."""
+    _doc, sc, fast, _plain, _b, z0, _zb = agv_case
+    lam = lam_dt / sc.dt
+    a = _c(fast, z0, sc, 40, 1, lam=lam)
+    b = _numpy(fast, z0, sc, 40, 1, lam=lam)
+    assert np.array_equal(a.x, b.x, equal_nan=True)
+    assert [e.describe() for e in a.events] == [e.describe() for e in b.events]
 
 
 def test_campaign_routes_give_the_same_runs(agv_case):

@@ -41,6 +41,8 @@ def smooth_step(t, t0: float, t1: float):
     """
     if isinstance(t, ca.SX):
         s = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
+    elif isinstance(t, float | int):  # one time (a scenario's signal, per step): plain floats
+        s = min(max((float(t) - t0) / (t1 - t0), 0.0), 1.0)
     else:
         s = np.clip((np.asarray(t, dtype=float) - t0) / (t1 - t0), 0.0, 1.0)
     return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)

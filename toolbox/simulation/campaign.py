@@ -364,14 +364,16 @@ def _noise_energy(scenario, runs, seed, sysm):
     Sources 2 and 3 of each run are v and n (after Wiener and Poisson, see
     :func:`toolbox.simulation.sde.path_generators`).
     """
+    from toolbox.simulation.loop import noise_channels
     from toolbox.simulation.sde import path_generators
 
-    n, p = sysm.n_states, sysm.n_outputs
+    (_, v_scale), (_, n_scale) = (noise_channels(scenario.v_std, sysm.n_states),
+                                  noise_channels(scenario.n_std, sysm.n_outputs))  # fmt: skip
     steps = scenario.n_steps
     ev, en = np.zeros(runs), np.zeros(runs)
     for j, g in enumerate(path_generators(seed, runs, 4)):
-        v = _draw(g[2], steps, n) * scenario.v_std
-        nn = _draw(g[3], steps, p) * scenario.n_std
+        v = _draw(g[2], steps, v_scale.size) * v_scale
+        nn = _draw(g[3], steps, n_scale.size) * n_scale
         ev[j] = np.sum(v**2) * scenario.dt
         en[j] = np.sum(nn**2) * scenario.dt
     return ev, en

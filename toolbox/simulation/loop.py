@@ -15,7 +15,10 @@ the memberships:
 
 Noise convention (the paper states variances only): the process noise v and
 the measurement noise n are drawn once per step, ``N(0, σ²)``, and held over
-the step; the observer sees the measurement of the current step.
+the step; the observer sees the measurement of the current step. A component
+whose standard deviation is zero draws nothing (:func:`noise_channels`): a
+noise-free channel costs no random numbers, and the other channels' draws do
+not depend on it being declared.
 """
 
 from __future__ import annotations
@@ -34,13 +37,52 @@ from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS, CompiledTimeLoop
 
-__all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant"]
+__all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant", "noise_channels"]
 
 _PER_PATH = (True, False, False, False, True, True, False)  # z, r, f_a, f_s, v, n, t
 
 
-def _column(std, k: int) -> ca.DM:
-    return ca.DM(np.broadcast_to(np.asarray(std, dtype=float), (k,)).copy())
+def noise_channels(std, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The components of a k-dimensional noise source that are drawn, and their standard deviations.
+
+    Parameters
+    ----------
+    std : float or array_like
+        Standard deviation, a scalar for every component or one per component.
+    k : int
+        Dimension of the source (states for v, outputs for n).
+
+    Returns
+    -------
+    index : ndarray of int
+        The components with a non-zero standard deviation, in order: the simulator
+        draws one standard normal number per step for each, and none for the others.
+    scale : ndarray
+        Their standard deviations.
+    """
+    full = np.broadcast_to(np.asarray(std, dtype=float), (k,))
+    index = np.flatnonzero(full)
+    return index, full[index].copy()
+
+
+def _drawn(name: str, draws: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """The draws of a noise source, checked against the components that are drawn."""
+    draws = np.asarray(draws, dtype=float)
+    if draws.shape[-1:] != index.shape:
+        raise ToolboxError(
+            f"noise source {name} has {draws.shape[-1] if draws.ndim else 0} columns, but only the "
+            f"{index.size} components with a non-zero standard deviation ({index.tolist()}) are "
+            "drawn: pass one column per drawn component (the loop's `sources`)"
+        )
+    return draws
+
+
+def _embedded(index: np.ndarray, scale: np.ndarray, k: int, draws: ca.SX) -> ca.SX:
+    """The k-vector with ``scale·draws`` at ``index`` and zeros elsewhere."""
+    out = ca.SX.zeros(k)
+    for j, i in enumerate(index):
+        out[int(i)] = float(scale[j]) * draws[j]
+    return out
 
 
 def _batched(fn: ca.Function, shape: tuple[int, int]):
@@ -67,6 +109,8 @@ class StochasticPlant:
         self.system, self.f_a, self.f_s = system, f_a, f_s
         self.v_std, self.n_std = v_std, n_std
         self.n, self.p = system.n_states, system.n_outputs
+        self._v = noise_channels(v_std, self.n)
+        self._n = noise_channels(n_std, self.p)
         terms = system.terms()
         self._terms = {
             k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape)
@@ -75,16 +119,25 @@ class StochasticPlant:
 
     @property
     def sources(self) -> dict[str, int]:
-        """Extra noise sources of the simulator: process noise v and measurement noise n."""
-        return {"v": self.n, "n": self.p}
+        """Extra noise sources of the simulator: process noise v and measurement noise n.
+
+        Their dimensions count the components with non-zero standard deviation only
+        (:func:`noise_channels`).
+        """
+        return {"v": self._v[0].size, "n": self._n[0].size}
 
     def drift(self, t: float, X: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``f(x) + g(x)u + d_a(x)f_a(t) + v`` of (1), v given as standard normal draws."""
+        """``f(x) + g(x)u + d_a(x)f_a(t) + v`` of (1), v given as standard normal draws.
+
+        ``v`` has one column per drawn component (:attr:`sources`).
+        """
         fa = np.atleast_1d(self.f_a(t))
         dx = self._terms["f"](X)[..., 0] + np.einsum("pij,pj->pi", self._terms["g"](X), u)
         if fa.size:
             dx = dx + np.einsum("pij,j->pi", self._terms["d_a"](X), fa)
-        return dx + self.v_std * v
+        index, scale = self._v
+        dx[:, index] += scale * _drawn("v", v, index)
+        return dx
 
     def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
@@ -92,7 +145,10 @@ class StochasticPlant:
         fs = np.atleast_1d(self.f_s(t))
         if fs.size:
             y = y + np.einsum("pij,j->pi", self._terms["d_s"](X), fs)
-        return y if noise is None else y + self.n_std * noise
+        if noise is not None:
+            index, scale = self._n
+            y[:, index] += scale * _drawn("n", noise, index)
+        return y
 
     def stacked(self, key: str, Z: np.ndarray) -> np.ndarray:
         """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state."""
@@ -111,9 +167,9 @@ class StochasticPlant:
         keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
         terms = sysm.terms()
         f, g, da, c, ds, h, o = ca.Function("terms", [sysm.x], [terms[k] for k in keys])(x)
-        y = c + ca.mtimes(ds, fs) + _column(self.n_std, self.p) * n
+        y = c + ca.mtimes(ds, fs) + _embedded(*self._n, self.p, n)
         u = control(y)
-        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _column(self.v_std, self.n) * v
+        dx = f + ca.mtimes(g, u) + ca.mtimes(da, fa) + _embedded(*self._v, self.n, v)
         return dx, y, h, o
 
     def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
@@ -124,8 +180,8 @@ class StochasticPlant:
             ca.SX.sym("r", n_reference),
             ca.SX.sym("f_a", sysm.n_actuator_faults),
             ca.SX.sym("f_s", sysm.n_sensor_faults),
-            ca.SX.sym("v", self.n),
-            ca.SX.sym("n", self.p),
+            ca.SX.sym("v", self._v[0].size),
+            ca.SX.sym("n", self._n[0].size),
             ca.SX.sym("t"),
         )
 

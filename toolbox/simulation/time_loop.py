@@ -18,6 +18,7 @@ same seed gives bitwise the same paths, events and recorded inputs (tests).
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import os
 from collections.abc import Callable
@@ -75,6 +76,18 @@ void {name}_publish(long *flag, long value);
 
 int {name}_shared(int K, double *table);
 
+/* numpy's random_poisson for 0 < lam < 10 (the multiplication method) with enlam = exp(-lam)
+   computed once instead of per draw: the same bits give the same draws */
+static double poisson_small(bitgen_t *g, double enlam) {{
+    double prod = 1.0;
+    long x = 0;
+    for (;;) {{
+        prod *= g->next_double(g->state);
+        if (prod > enlam) ++x;
+        else return (double)x;
+    }}
+}}
+
 /* each row [r, f_a, f_s, t, ...]: the values that depend on these alone, once per step */
 int {name}_shared(int K, double *table) {{
     const casadi_real *arg[{sh}_SZ_ARG > 0 ? {sh}_SZ_ARG : 1];
@@ -104,6 +117,7 @@ static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double 
     double bw[CHUNK], bp[CHUNK], bv[CHUNK * NV + 1], bn[CHUNK * NN + 1], dW, dN, sum;
     long n_rec = n_steps / every + 1, q;
     int p, k, i, m, bad;
+    const double enlam = exp(-lam_dt);
     res[0] = F; res[1] = H; res[2] = O; res[3] = U;
     for (p = 0; p < P; ++p) {{
         bitgen_t *gw = gens[4 * p], *gp = gens[4 * p + 1];
@@ -117,7 +131,11 @@ static int chunk_of_paths(int P, int k0, int k1, int n_steps, int every, double 
         /* the chunk's draws, source by source: each source has its own generator, so this is
            the numpy route's sequence for each */
         random_standard_normal_fill(gw, k1 - k0, bw);
-        for (k = 0; k < k1 - k0; ++k) bp[k] = (double)random_poisson(gp, lam_dt);
+        if (lam_dt > 0.0 && lam_dt < 10.0) {{
+            for (k = 0; k < k1 - k0; ++k) bp[k] = poisson_small(gp, enlam);
+        }} else {{
+            for (k = 0; k < k1 - k0; ++k) bp[k] = (double)random_poisson(gp, lam_dt);
+        }}
         random_standard_normal_fill(gv, (intptr_t)(k1 - k0) * NV, bv);
         random_standard_normal_fill(gn, (intptr_t)(k1 - k0) * NN, bn);
         for (k = k0; k < k1; ++k) {{
@@ -365,19 +383,28 @@ class CompiledTimeLoop:
                 self._fill_table(run, table, 0, min(_CHUNK, steps) + 1)
                 self._publish(sync.ctypes.data, min(_CHUNK, steps) + 1)
                 futures = []
-                for b, block in enumerate(blocks):  # a block starts once its generators exist
+                chunks = iter(range(_CHUNK, steps, _CHUNK))
+                # alternately a block's generators (it starts once they exist) and the next
+                # chunk of the table, so that the running blocks always have rows to go on with
+                for b, block in enumerate(blocks):
                     gens.append(_block_generators(seed, n_paths, block, handles))
                     futures.append(pool.submit(one, b, block))
-                for k0 in range(_CHUNK, steps, _CHUNK):  # the rest of the table as paths run
-                    k1 = min(k0 + _CHUNK, steps)
-                    self._fill_table(run, table, k0 + 1, k1 + 1)
-                    self._publish(sync.ctypes.data, k1 + 1)
+                    self._next_chunk(run, table, sync, next(chunks, None), steps)
+                for k0 in chunks:  # the rest of the table as paths run
+                    self._next_chunk(run, table, sync, k0, steps)
             finally:
                 self._publish(sync[1:].ctypes.data, 0 if sync[0] == steps + 1 else 1)
             _wait(futures, done, steps, progress)
         del gens
         events = _events(stop, stop_state, run.dt)
         return SimulationResult(np.arange(n_rec) * run.dt * every, out, events, sig)
+
+    def _next_chunk(self, run: TimeLoopRun, table: np.ndarray, sync: np.ndarray, k0, steps: int) -> None:
+        """Rows k0 + 1 … k0 + CHUNK of the table, then published to the running blocks."""
+        if k0 is not None:
+            k1 = min(k0 + _CHUNK, steps)
+            self._fill_table(run, table, k0 + 1, k1 + 1)
+            self._publish(sync.ctypes.data, k1 + 1)
 
     def _check_shared(self, run: TimeLoopRun) -> None:
         """The sizes of ``r, f_a, f_s`` at t = 0 against the fields' inputs."""
@@ -398,12 +425,12 @@ class CompiledTimeLoop:
         b = min(b, table.shape[0])
         sizes = [self.sizes[key] for key in ("r", "f_a", "f_s")]
         offsets = np.cumsum([0, *sizes])
-        for k in range(a, b):
-            t = k * run.dt
-            row = table[k]
-            for value, lo, hi in zip(run.shared(t), offsets[:-1], offsets[1:], strict=True):
-                row[lo:hi] = value  # raises on a wrong size, checked below with a clear message
-            row[offsets[-1]] = t
+        times = [k * run.dt for k in range(a, b)]
+        values = [run.shared(t) for t in times]
+        for j, (lo, hi) in enumerate(itertools.pairwise(offsets)):
+            # raises on a wrong size, checked before with a clear message
+            table[a:b, lo:hi] = np.reshape([v[j] for v in values], (b - a, hi - lo))
+        table[a:b, offsets[-1]] = times
         if b > a and self._shared(b - a, table[a:].ctypes.data) != 0:
             raise ToolboxError("the compiled time loop reported an evaluation error")
 
