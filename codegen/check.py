@@ -76,4 +76,36 @@ def check_kernels(
         ):
             err = _rel(got, refs[key][j]) if status == 0 else float("inf")
             worst[key] = max(worst[key], err)
+    if k.physical is not None:
+        worst["step_physical"] = _check_physical(c, k, design, Xh, Xr, Y, R, rng)
+    return worst
+
+
+def _check_physical(c: CController, k: Kernels, design: Design, Xh, Xr, Y, R, rng) -> float:
+    """``step_physical`` against the Python loop fed ``y − y*`` and ``r + B_r⁻¹A_r x*``.
+
+    The Python side: ``u = u* + control(x̂, x̄_r, δr)``, ``x̂ + Δt·f_obs(x̂, u − u*, y − y*, t)``,
+    ``x̄_r + Δt·derivative(x̄_r, δr)``, with t = steps·Δt as the C state counts it.
+    """
+    off = k.physical
+    y_phys, r_phys = Y + off["y"], R - off["r"]
+    dy, dr = y_phys - off["y"], r_phys + off["r"]
+    start = k.schedule.startup
+    t_max = 0.0 if start is None else 2.0 * start[1] - start[0]  # as _check_times: over and around it
+    steps = rng.integers(0, int(t_max / k.dt) + 1, len(Y))
+    T = steps * k.dt
+    du = k.schedule.control(Xh, Xr, dr)
+    f_obs = observer_function(design.fuzzy, design.parameters.leaky_faults, k.schedule)
+    want_xh = Xh + k.dt * np.asarray(f_obs(Xh.T, du.T, dy.T, T[None, :])).T
+    want_xr = Xr + k.dt * k.reference.derivative(Xr, dr)
+    worst = 0.0
+    for j in range(len(Y)):
+        _st, state = c.new_state(np.zeros(k.sizes["nx"]), np.zeros(k.sizes["nx"]))
+        state.xhat[:], state.xr[:], state.steps = Xh[j].tolist(), Xr[j].tolist(), int(steps[j])
+        status, u = c.step_physical(state, y_phys[j], r_phys[j])
+        if status != 0:
+            return float("inf")
+        got = (u, np.array(state.xhat), np.array(state.xr))
+        for a, b in zip(got, (off["u"] + du[j], want_xh[j], want_xr[j]), strict=True):
+            worst = max(worst, _rel(a, b))
     return worst

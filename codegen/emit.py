@@ -87,8 +87,80 @@ int {name}_observer_step(const double xhat[{up}_N], const double u[{up}_NU],
                          const double y[{up}_NY], double t, double xhat_next[{up}_N]);
 int {name}_reference_step(const double xr[{up}_N], const double r[{up}_NR],
                           double xr_next[{up}_N]);
-
+{_physical_header(name) if k.physical is not None else ""}
 #endif /* {up}_H */
+"""
+
+
+def _physical_header(name: str) -> str:
+    up = name.upper()
+    return f"""
+/* Physical units. The design is in deviation coordinates dx = x - x*, du = u - u*,
+ * dy = y - y* (its operating point); these take and give physical values:
+ * y in, u out, and r of the physical reference model dxr/dt = Ar xr + Br r. The
+ * state struct stays in deviation coordinates. */
+extern const double {name}_x_star[{up}_NX], {name}_u_star[{up}_NU], {name}_y_star[{up}_NY];
+int {name}_init_physical({name}_state *s, const double x0[{up}_NX], const double xr0[{up}_NX]);
+int {name}_step_physical({name}_state *s, const double y[{up}_NY], const double r[{up}_NR],
+                         double u[{up}_NU]);
+int {name}_estimate_physical(const {name}_state *s, double x[{up}_NX]);
+"""
+
+
+def _literals(values) -> str:
+    """A C initialiser that round-trips every double (repr is the shortest exact form)."""
+    return "{" + ", ".join(repr(float(v)) for v in values) + "}"
+
+
+def _physical_source(name: str, physical: dict) -> str:
+    """The physical API: offsets, then the deviation API in between (see the header)."""
+    up = name.upper()
+    return f"""
+const double {name}_x_star[{up}_NX] = {_literals(physical["x"])};
+const double {name}_u_star[{up}_NU] = {_literals(physical["u"])};
+const double {name}_y_star[{up}_NY] = {_literals(physical["y"])};
+static const double {name}_r_star[{up}_NR] = {_literals(physical["r"])}; /* Br^-1 Ar x* */
+
+int {name}_init_physical({name}_state *s, const double x0[{up}_NX], const double xr0[{up}_NX])
+{{
+    double dx[{up}_NX], dxr[{up}_NX];
+    int i;
+    if (!s || !x0 || !xr0) return {up}_E_NULL;
+    for (i = 0; i < {up}_NX; ++i) {{
+        dx[i] = x0[i] - {name}_x_star[i];
+        dxr[i] = xr0[i] - {name}_x_star[i];
+    }}
+    return {name}_init(s, dx, dxr);
+}}
+
+int {name}_step_physical({name}_state *s, const double y[{up}_NY], const double r[{up}_NR],
+                         double u[{up}_NU])
+{{
+    double dy[{up}_NY], dr[{up}_NR], du[{up}_NU], u_tmp[{up}_NU];
+    {name}_state before;
+    int i, st;
+    if (!s || !y || !r || !u) return {up}_E_NULL;
+    for (i = 0; i < {up}_NY; ++i) dy[i] = y[i] - {name}_y_star[i];
+    for (i = 0; i < {up}_NR; ++i) dr[i] = r[i] + {name}_r_star[i];
+    before = *s;
+    st = {name}_step(s, dy, dr, du);
+    if (st != {up}_OK) return st;
+    for (i = 0; i < {up}_NU; ++i) u_tmp[i] = {name}_u_star[i] + du[i];
+    if (!all_finite(u_tmp, {up}_NU)) {{
+        *s = before;
+        return {up}_E_NONFINITE;
+    }}
+    copy(u, u_tmp, {up}_NU);
+    return {up}_OK;
+}}
+
+int {name}_estimate_physical(const {name}_state *s, double x[{up}_NX])
+{{
+    int i;
+    if (!s || !x) return {up}_E_NULL;
+    for (i = 0; i < {up}_NX; ++i) x[i] = s->xhat[i] + {name}_x_star[i];
+    return {up}_OK;
+}}
 """
 
 
@@ -104,7 +176,7 @@ def _call(name: str, kernel: str, args: list[str], res: list[str]) -> str:
 """
 
 
-def _source(name: str) -> str:
+def _source(name: str, physical: dict | None = None) -> str:
     up = name.upper()
 
     def fn(signature: str, checks: list[tuple[str, str]], body: str, outs: list[tuple[str, str]]):
@@ -203,6 +275,8 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
             [("xr_next", f"{up}_N")],
         ),
     ]
+    if physical is not None:
+        parts.append(_physical_source(name, physical))
     return "\n".join(parts)
 
 
@@ -225,7 +299,7 @@ def emit_c(k: Kernels, out: str | Path, name: str, design_hash: str) -> list[Pat
         cg.generate(tmp + os.sep)
         files = {
             f"{name}.h": _header(name, k, design_hash),
-            f"{name}.c": _source(name),
+            f"{name}.c": _source(name, k.physical),
         }
         for suffix in (".c", ".h"):
             files[f"{name}_kernels{suffix}"] = Path(tmp, f"{name}_kernels{suffix}").read_text()

@@ -120,6 +120,24 @@ class CController:
         st = self._f("step")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)), _ptr(u))
         return st, u
 
+    def new_state_physical(self, x0, xr0):
+        """A state struct after ``init_physical`` (physical x(0), x_r(0)); ``(status, state)``."""
+        s = self.State()
+        st = self._f("init_physical")(ctypes.byref(s), _ptr(self._in(x0)), _ptr(self._in(xr0)))
+        return st, s
+
+    def step_physical(self, state, y, r):
+        """One sample in physical units (deviation designs); ``(status, u)``."""
+        u = np.zeros(self.sizes["nu"])
+        st = self._f("step_physical")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)),
+                                      _ptr(u))  # fmt: skip
+        return st, u
+
+    def estimate_physical(self, state):
+        """``x* + x̂`` on the plant rows; ``(status, x)``."""
+        x = np.zeros(self.sizes["nx"])
+        return self._f("estimate_physical")(ctypes.byref(state), _ptr(x)), x
+
 
 class CInTheLoop:
     """The proposed loop with the generated C as observer, controller and reference model.

@@ -22,9 +22,10 @@ import numpy as np
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.observer import observer_function
 from toolbox.augmented.reference import ReferenceModel
+from toolbox.errors import ToolboxError
 from toolbox.synthesis.record import Design
 
-__all__ = ["Kernels", "build_kernels", "flop_count"]
+__all__ = ["Kernels", "build_kernels", "flop_count", "physical_offsets"]
 
 
 @dataclass
@@ -40,6 +41,9 @@ class Kernels:
     dt : float
     schedule : GainSchedule
     reference : ReferenceModel
+    physical : dict of str to ndarray or None
+        For a design in deviation coordinates, the offsets of the physical API
+        (:func:`physical_offsets`); None otherwise.
     """
 
     functions: dict[str, ca.Function]
@@ -47,6 +51,7 @@ class Kernels:
     dt: float
     schedule: GainSchedule
     reference: ReferenceModel
+    physical: dict[str, np.ndarray] | None = None
 
 
 def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
@@ -94,7 +99,41 @@ def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
         ),
     }  # fmt: skip
     sizes = {"nx": n, "n_aug": N, "nu": m, "ny": p, "nr": nr, "rules": fm.n_rules}
-    return Kernels(functions, sizes, float(dt), schedule, ref)
+    return Kernels(functions, sizes, float(dt), schedule, ref, physical_offsets(sysm, ref))
+
+
+def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray] | None:
+    """Offsets between physical signals and the deviation coordinates a design works in.
+
+    A plant shifted by :func:`toolbox.model.operating_point.deviation_model` is designed
+    for ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``. Its reference model (11) runs
+    on ``δx_r = x_r − x*``; the physical reference model ``ẋ_r = A_r x_r + B_r r`` with
+    the same A_r, B_r then needs ``δr = r + B_r⁻¹A_r x*``.
+
+    Returns
+    -------
+    dict or None
+        ``x, u, y, r``: x*, u*, y* and ``B_r⁻¹A_r x*``; None for a plant without an
+        operating point.
+
+    Raises
+    ------
+    ToolboxError
+        When B_r is singular, so that no physical reference input exists.
+    """
+    op = system.operating_point
+    if op is None:
+        return None
+    n = system.n_states
+    A_r, B_r = reference.A[:n, :n], reference.B[:n, :]
+    if B_r.shape[0] != B_r.shape[1] or np.linalg.matrix_rank(B_r) < n:
+        raise ToolboxError(
+            f"codegen: the physical API of a deviation design needs an invertible B_r; "
+            f"B_r has shape {B_r.shape} and rank {np.linalg.matrix_rank(B_r)}"
+        )
+    r = np.linalg.solve(B_r, A_r @ np.asarray(op.x, dtype=float))
+    return {"x": np.asarray(op.x, dtype=float), "u": np.asarray(op.u, dtype=float),
+            "y": np.asarray(op.y, dtype=float), "r": r}  # fmt: skip
 
 
 def flop_count(fn: ca.Function) -> dict[str, int]:

@@ -61,15 +61,59 @@ def test_noise_that_does_not_vanish_at_the_operating_point_is_refused():
                                                                     guess={"q": 1.0}))  # fmt: skip
 
 
-def test_a_design_on_the_deviation_model_tracks_a_set_point_change():
-    """The tank around h* = 4: verified design, and a set-point step of +1 held to a few %."""
-    from toolbox.simulation.scenario import Scenario
-
+@pytest.fixture(scope="module")
+def tank_design():
     plant = tank()
     dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
                                                                       guess={"q": 1.0}))  # fmt: skip
-    d = toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
+    return toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
         observer_disk=(20.0, 20.0), verification_samples=4000), log=lambda *_: None)  # fmt: skip
+
+
+def test_the_generated_c_takes_and_gives_physical_units(tank_design, tmp_path):
+    """A deviation design's C has a physical API (y − y*, u* + δu, the physical reference
+    input), checked against Python, and it holds the physical tank at h = 5."""
+    import shutil
+
+    import codegen
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    d, dt = tank_design, 5e-3
+    dep = codegen.generate(d, tmp_path / "src", dt=dt, samples=400)
+    assert dep.errors["step_physical"] <= codegen.TOLERANCE
+    name = codegen.c_name(d.system)
+    header = (tmp_path / "src" / f"{name}.h").read_text()
+    assert f"int {name}_step_physical(" in header and f"{name}_y_star[" in header
+    k = codegen.build_kernels(d, dt, prefix=f"{name}_k_")
+    c = codegen.CController(codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes)
+    # the physical plant, stepped by Euler, with the C controller in physical units
+    plant = tank()
+    f = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
+    x_d = np.array([5.0, 0.5 * np.sqrt(5.0)])  # h = 5 and its equilibrium flow
+    n = plant.n_states
+    r = np.linalg.solve(k.reference.B[:n, :], -k.reference.A[:n, :n] @ x_d)  # constant x_d
+    x = np.array([4.0, 1.0])
+    status, state = c.new_state_physical(x, x)
+    assert status == 0
+    for _ in range(round(20.0 / dt)):
+        status, u = c.step_physical(state, x[:1], r)
+        assert status == 0
+        x = x + dt * np.asarray(f(x, u)).ravel()
+    assert abs(x[0] - 5.0) < 0.05, x
+    status, xhat = c.estimate_physical(state)
+    assert status == 0 and abs(xhat[0] - x[0]) < 0.05
+    # a non-finite measurement leaves the state as it was
+    before = (list(state.xhat), list(state.xr), state.steps)
+    assert c.step_physical(state, np.array([np.nan]), r)[0] == -2
+    assert (list(state.xhat), list(state.xr), state.steps) == before
+
+
+def test_a_design_on_the_deviation_model_tracks_a_set_point_change(tank_design):
+    """The tank around h* = 4: verified design, and a set-point step of +1 held to a few %."""
+    from toolbox.simulation.scenario import Scenario
+
+    d = tank_design
     assert d.check.holds
     target = np.array([1.0, 0.5 * (np.sqrt(5.0) - 2.0)])  # δh = 1: q* = ½√5
     sc = Scenario(name="step", horizon=20.0, dt=5e-3, desired=lambda t: (target, np.zeros(2)),
