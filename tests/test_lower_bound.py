@@ -38,7 +38,9 @@ def test_hinf_norm_of_a_resonance_and_of_random_systems_against_a_sweep():
 @pytest.fixture(scope="module")
 def pendulum():
     fm = polynomial_fuzzy_model(small_pendulum())
-    params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0), verification_samples=2000)
+    # the plant's units: the tests below solve Step II again on the design's own data
+    params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0), verification_samples=2000,
+                              scaling="none")  # fmt: skip
     return fm, params, design(fm, params, log=lambda *_: None)
 
 

@@ -199,7 +199,7 @@ def small_params():
     return DesignParameters(
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", scales=(1.0, 3.0, 10.0),
         verification_samples=10_000, observer_disk=None, fault_treatment="leak",
-        fault_leak=0.95,
+        fault_leak=0.95, scaling="none",  # the plant's units: some tests re-solve Step II on them
     )  # fmt: skip
 
 
@@ -588,8 +588,9 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
 
     zoo = Path(__file__).resolve().parents[1] / "examples" / "zoo"
     fm = polynomial_fuzzy_model(load_system(f"{zoo / 'duffing'}.py:make_system"))
-    d = design(fm, DesignParameters(), log=lambda *_: None)
-    ref = design(fm, DesignParameters(backend_step2="clarabel"), log=lambda *_: None)
+    # in the plant's units, where DSDP stops short (normalised, it does not: docs/zoo.md)
+    d = design(fm, DesignParameters(scaling="none"), log=lambda *_: None)
+    ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none"), log=lambda *_: None)
     assert d.step2.summary["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
     assert d.check.holds and d.rho <= ref.rho * (1 + 1e-6)
     assert d.rho < 0.7 * float(d.step2.summary["fallback_from"].rsplit("ρ ", 1)[1])

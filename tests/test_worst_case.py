@@ -21,7 +21,10 @@ ZOO = Path(__file__).resolve().parents[1] / "examples" / "zoo"
 def tank(tmp_path_factory):
     out = tmp_path_factory.mktemp("tank") / "design.json"
     ref = f"{ZOO / 'tank'}.py:make_system"
-    assert main(["design", ref, "--config", str(ZOO / "tank.toml"), "--out", str(out)]) == 0
+    # in the plant's units, as measured when this test was written (the zoo's test covers the
+    # default scaling on every plant)
+    assert main(["design", ref, "--config", str(ZOO / "tank.toml"), "--scaling", "none",
+                 "--out", str(out)]) == 0  # fmt: skip
     return Design.load(out, load_system(ref))
 
 

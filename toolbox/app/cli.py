@@ -105,7 +105,8 @@ def _cmd_design(args) -> int:
     elif args.rho is not None:
         options["rho"] = args.rho
     for flag, key in (("gains", "gain_scheduling"), ("samples", "verification_samples"),
-                      ("margin", "margin"), ("memberships", "memberships")):  # fmt: skip
+                      ("margin", "margin"), ("memberships", "memberships"),
+                      ("scaling", "scaling")):  # fmt: skip
         if getattr(args, flag) is not None:
             options[key] = getattr(args, flag)
     if args.scales:
@@ -441,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--memberships", choices=("independent", "shared"),
                    help="certify the loop that runs, plant at x and observer at x̂ (default: "
                    f"the config's, or {defaults.memberships}), or give both one point")  # fmt: skip
+    d.add_argument("--scaling", choices=("auto", "none"),
+                   help="solve Steps I and II in coordinates normalised from the plant (default: "
+                   f"the config's, or {defaults.scaling}), or in the plant's own units")  # fmt: skip
     d.add_argument("--scales", type=_scale, nargs="+",
                    help="values of the scale c to try, or 'free': c a decision variable (the default)")
     d.add_argument("--samples", type=int, help="points of the sampled check (default: the "

@@ -15,6 +15,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
                   feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
                   lyapunov_degree, basis_degree, observer_polish,
                   verification_samples, seed, memberships = "independent" | "shared",
+                  scaling = "auto" | "none",
                   [design.scheduling_bounds] name = [lo, hi]
     [observer]    kind = "hinf" | "kalman", process, measurement (lists), q_a, q_s,
                   startup_q_s, startup_window = [t0, t1] (start-up gains)
@@ -71,6 +72,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "seed": (int,),
         "scheduling_bounds": (dict,),
         "memberships": (str,),
+        "scaling": (str,),
     },
     "observer": {
         "kind": (str,),
@@ -92,6 +94,7 @@ _CHOICES = {
     ("observer", "kind"): ("hinf", "kalman"),
     ("design", "feedforward"): (True, False, "inversion", "none", "free"),
     ("design", "memberships"): ("independent", "shared"),
+    ("design", "scaling"): ("auto", "none"),
 }
 
 

@@ -108,7 +108,8 @@ def agv_design_parameters(**overrides):
     paper's controller (14) without feedforward, and plant and observer at one
     point (``memberships = "shared"``): with the observer at x̂ no certified
     point exists (docs/synthesis.md), so the AGV's certificate does not cover
-    the loop that runs (the committed AGV designs).
+    the loop that runs (the committed AGV designs). The paper's weights are in the
+    AGV's own units, so ``scaling = "none"``.
 
     Parameters
     ----------
@@ -122,5 +123,5 @@ def agv_design_parameters(**overrides):
     from toolbox.synthesis.parameters import DesignParameters
 
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
-            "feedforward": False, "memberships": "shared"}
+            "feedforward": False, "memberships": "shared", "scaling": "none"}
     return DesignParameters(**{**base, **overrides})

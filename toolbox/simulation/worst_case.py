@@ -30,7 +30,7 @@ from toolbox.errors import ToolboxError
 from toolbox.simulation.campaign import region_box
 from toolbox.simulation.loop import ObserverBasedLoop
 from toolbox.simulation.sde import simulate_sde
-from toolbox.synthesis.design import design_weights
+from toolbox.synthesis.design import certificate_weights
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system, worst_input
 from toolbox.synthesis.record import Design
 
@@ -114,7 +114,7 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     n, p = sysm.n_states, sysm.n_outputs
     x0 = np.zeros(n)
     rules = augmented_rules(fm, params.leaky_faults, x0[None])
-    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    w = certificate_weights(fm, params, rules, design.diagnostics)
     N = rules.n_aug
     n_r = w.Br.shape[1]
     channels = np.r_[np.arange(n), np.arange(N, N + p), np.arange(N + p, N + p + n_r)]
@@ -127,7 +127,9 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     steps = round(horizon / dt)
     t = np.arange(steps) * dt
     shape = np.real(a[:, None] * np.exp(1j * freq * t)[None, :])  # ṽ(t_k), one column per step
-    shape *= np.sqrt(energy / (np.sum(shape**2) * dt))
+    shape *= np.sqrt(energy / (np.sum(shape**2) * dt))  # ∫|ṽ₁|² = energy
+    if w.scale is not None:  # per-unit disturbances (automatic scaling): ṽ = S ṽ₁
+        shape = shape * w.scale[:, None]
     signal = _Signal(shape, dt, n, N, p, n_r)
     loop = ObserverBasedLoop(  # the true faults are held at zero
         fm, ctl.faults, ctl.schedule, ctl.reference, signal.r,
@@ -145,7 +147,8 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
         n_paths=paths, seed=seed, extra_sources=loop.sources, record_every=1, signals=control,
         box=region_box(sysm, z0.size),
     )  # fmt: skip
-    mats = params.matrices(n, N, sysm.n_inputs, rules.n_fa, rules.n_fs)
+    t = w.n_tracked  # the certificate's own weights of (15): Q_T, Q_E on [x̄_r; x̄; e], R
+    mats = {"Q_T": w.Q[:n, :n], "Q_E": w.Q[2 * t :, 2 * t :], "R": w.R}
     z2 = _z_energy(loop, res, mats, n, dt)  # per path
     ok = np.isfinite(z2)
     mean = float(np.mean(z2[ok])) if ok.any() else float("nan")

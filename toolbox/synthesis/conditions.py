@@ -104,6 +104,10 @@ class Weights:
         Number of real reference states x_r; the remaining entries of x̄_r are
         the virtual states of (12), identically zero (Remark 8), and
         :func:`on_reference_subspace` removes them. None keeps them.
+    scale : ndarray (n_ṽ,) or None
+        ``ṽ = S ṽ₁``: the certificate bounds the energy of ``ṽ₁ = S⁻¹ṽ``, the disturbances
+        per unit of the plant's scales (automatic scaling, :mod:`toolbox.synthesis.scaling`).
+        None: S = I, ṽ in the plant's units.
     """
 
     Q: np.ndarray
@@ -114,6 +118,7 @@ class Weights:
     D2: np.ndarray
     jump_intensity: float
     n_reference: int | None = None
+    scale: np.ndarray | None = None
 
     @property
     def N(self) -> int:
@@ -392,7 +397,21 @@ def dissipation_matrix(
         G[..., b + nv :, a:b] = _t(K3)
     if uncertainty is not None:
         G = _with_uncertainty(G, P, gains, lyap, w, uncertainty)
-    return G
+    return _per_unit(G, rho, w, b)
+
+
+def _per_unit(G: np.ndarray, rho, w: Weights, b: int) -> np.ndarray:
+    """Γ in ṽ₁ = S⁻¹ṽ (:attr:`Weights.scale`): the congruence diag(I, S, I) on every term but
+    the −ρI of the ṽ block, which bounds ∫|ṽ₁|²."""
+    if w.scale is None:
+        return G
+    nd = w.n_disturbance
+    T = np.ones(G.shape[-1])
+    T[b : b + nd] = w.scale
+    E = np.zeros(G.shape[-1])
+    E[b : b + nd] = 1.0
+    R = np.asarray(rho, dtype=float)[..., None, None] * np.diag(E)
+    return (G + R) * T[:, None] * T[None, :] - R
 
 
 def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.ndarray:
@@ -480,7 +499,8 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
         plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
         gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"), observer,
     )  # fmt: skip
-    drift = A @ xt + D @ vt
+    v = vt if w.scale is None else w.scale * vt  # vt is ṽ₁ = S⁻¹ṽ
+    drift = A @ xt + D @ v
     diffusion = H @ xt
     jump = O @ xt
     V = 0.5 * xt @ P @ xt
@@ -491,7 +511,7 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     )
     u = _input_map(gains, w.n_tracked) @ xt
     if gains.get("K3") is not None:
-        u = u + gains["K3"] @ vt[w.D1.shape[1] :]
+        u = u + gains["K3"] @ v[w.D1.shape[1] :]
     return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt
 
 

@@ -50,12 +50,13 @@ from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
+from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
 from toolbox.synthesis.validity import region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
-__all__ = ["design", "design_weights", "fault_mode_diagnostics"]
+__all__ = ["certificate_weights", "design", "design_weights", "fault_mode_diagnostics"]
 
 
 def fault_mode_diagnostics(
@@ -134,6 +135,14 @@ def design_weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, 
     )
 
 
+def certificate_weights(fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict) -> Weights:
+    """The weights a design's certificate is for: :func:`design_weights`, per unit of the
+    plant's scales when the design was normalised (``diagnostics.scaling``)."""
+    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
+    record = diagnostics.get("scaling")
+    return w if record is None else Similarity.from_dict(record).per_unit(w)
+
+
 @dataclass
 class _Setup:
     """What the prechecks find and every later stage uses."""
@@ -189,14 +198,20 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
     setup = _prechecks(fm, params, log)
+    sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
-    s1 = _step1(setup, params, log)
+    s1 = _step1(work, wparams, log)
     times["step1"] = time.perf_counter() - t
     t = time.perf_counter()
     fixed_L = _observer_gains(fm, setup, params, log)
-    s2 = _step2_search(setup.rules, s1, setup.weights, params, log, fixed_L, setup.mismatch)
+    wL = fixed_L if sim is None else sim.observer_gains(fixed_L)
+    s2 = _step2_search(work.rules, s1, work.weights, wparams, log, wL, work.mismatch)
     if fixed_L is None:
-        s2 = _polish(setup, s1, s2, params, log)
+        s2 = _polish(work, s1, s2, wparams, log)
+    if sim is not None:  # the gains and the certificate in the plant's units
+        s1, s2 = sim.physical_step1(s1), sim.physical_step2(s2)
+        if fixed_L is not None and s2.feasible:  # fixed gains are data: the given ones exactly
+            s2.L = fixed_L[-1] if fixed_L.ndim == 4 else fixed_L
     times["step2"] = time.perf_counter() - t
     L_start, startup = None, None
     if fixed_L is not None and fixed_L.shape[0] > 1:
@@ -266,6 +281,31 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
     mismatch = _mismatch_box(fm, params, box, diag, log)
     return _Setup(variables, box, corners, points, rules, compensation, kappa, weights, diag,
                   mismatch)  # fmt: skip
+
+
+def _normalised(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):
+    """``(similarity, setup, parameters)`` of Steps I and II: normalised (``scaling = "auto"``,
+    :mod:`toolbox.synthesis.scaling`) or the plant's own (``"none"``, similarity None)."""
+    if params.scaling == "none":
+        return None, setup, params
+    sysm = fm.system
+    sim = plant_similarity(setup.rules, sysm.state_names, {**sysm.region.bounds, **setup.box},
+                           sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
+    setup.weights = sim.per_unit(setup.weights)  # the certificate's weights, in the plant's units
+    work = replace(
+        setup, rules=sim.rules(setup.rules), weights=sim.weights(setup.weights),
+        kappa=sim.rate(setup.kappa), mismatch=sim.mismatch(setup.mismatch),
+        compensation=sim.compensation(setup.compensation),
+    )  # fmt: skip
+    disk = params.observer_disk
+    wparams = replace(params, step1_decay=sim.rate(params.step1_decay),
+                      observer_disk=None if disk is None else tuple(sim.rate(v) for v in disk))  # fmt: skip
+    setup.diagnostics["scaling"] = sim.to_dict(sysm.state_names, sysm.input_names)
+    scales = ", ".join(f"{k} {v:.3g}" for k, v in setup.diagnostics["scaling"]["states"].items())
+    inputs = ", ".join(f"{k} {v:.3g}" for k, v in setup.diagnostics["scaling"]["inputs"].items())
+    log(f"[design] scaling: states {scales}; inputs {inputs}; outputs "
+        f"{', '.join(f'{v:.3g}' for v in sim.y)}; time unit {sim.tau:.3g}")  # fmt: skip
+    return sim, work, wparams
 
 
 def _split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[dict, dict]:
@@ -517,7 +557,7 @@ def _step1_performance(w: Weights, params: DesignParameters) -> dict:
     keep = lam > 1e-12 * max(lam.max(), 1.0)
     Q_half = vec[:, keep] * np.sqrt(lam[keep])
     rho = params.step1_rho if params.step1_rho is not None else params.prescribed_rho
-    D = w.D1[:t]
+    D = w.D1[:t] if w.scale is None else w.D1[:t] * w.scale[: w.D1.shape[1]]
     DD = np.zeros((t, t)) if rho is None else D @ D.T / (4.0 * rho)
     return {"Q_half": Q_half, "R": w.R, "DD": DD}
 

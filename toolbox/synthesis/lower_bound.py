@@ -128,6 +128,8 @@ def frozen_system(plant: dict, gains: dict, w: Weights):
     Du = np.zeros((w.R.shape[0], D.shape[1]))
     if gains.get("K3") is not None:
         Du[:, w.D1.shape[1] :] = gains["K3"]
+    if w.scale is not None:  # the inputs are ṽ₁ = S⁻¹ṽ, as the certificate's
+        D, Du = D * w.scale, Du * w.scale
     C = np.vstack([Qh, Rh @ M])
     Dz = np.vstack([np.zeros((Qh.shape[0], D.shape[1])), Rh @ Du])
     return A, D, C, Dz

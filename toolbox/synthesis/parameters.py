@@ -20,7 +20,7 @@ from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import MEMBERSHIPS
 from toolbox.errors import SynthesisError
 
-__all__ = ["FREE_SCALE", "MINIMISE", "DesignParameters"]
+__all__ = ["FREE_SCALE", "MINIMISE", "SCALINGS", "DesignParameters"]
 
 #: ``scales = ("free",)``: the scale c of (27) is a decision variable of Step II.
 FREE_SCALE = "free"
@@ -30,6 +30,9 @@ def _valid_scale(c) -> bool:
     if isinstance(c, str):
         return c == FREE_SCALE
     return isinstance(c, int | float) and math.isfinite(c) and c > 0
+
+#: ``DesignParameters(scaling=...)``: normalised coordinates for Steps I and II, or the plant's units.
+SCALINGS = ("auto", "none")
 
 #: ``DesignParameters(rho=MINIMISE)``: Step II minimises ρ instead of checking a given one.
 MINIMISE = "minimise"
@@ -151,6 +154,12 @@ class DesignParameters:
         ``"shared"``: plant and observer at the same point, which covers the
         running loop only when every premise and scheduling variable is known
         exactly; the design and ``spfs report`` then say that it does not.
+    scaling : {"auto", "none"}
+        ``"auto"`` (default): Steps I and II are solved in normalised coordinates
+        of state, input, output and time chosen from the plant, and the results
+        mapped back (:mod:`toolbox.synthesis.scaling`); ρ and the certificate are
+        the same, the solver sees numbers near 1 whatever the units. The margin ε
+        applies in those coordinates. ``"none"``: the plant's own units.
     backend_step1, backend_step2 : str
         SOS backends (:func:`toolbox.sos.backends.solve_program`). Step II's default is
         ``"dsdp"``: its vertex LMIs whole, with DSDP (:mod:`toolbox.sos.lmi`);
@@ -186,8 +195,14 @@ class DesignParameters:
     backend_step1: str = "clarabel"
     backend_step2: str = "dsdp"
     memberships: str = "independent"
+    scaling: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.scaling not in SCALINGS:
+            raise SynthesisError(
+                f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}: 'auto' solves "
+                "Steps I and II in coordinates normalised from the plant"
+            )
         if self.memberships not in MEMBERSHIPS:
             raise SynthesisError(
                 f"memberships must be one of {list(MEMBERSHIPS)}, got {self.memberships!r}: "
@@ -336,6 +351,7 @@ class DesignParameters:
         if "rho" in d and d["rho"] is None:  # design.json before the explicit spec
             d["rho"] = MINIMISE
         d.setdefault("memberships", "shared")  # design.json from before the loop that runs
+        d.setdefault("scaling", "none")  # design.json from before automatic scaling
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

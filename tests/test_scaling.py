@@ -1,0 +1,148 @@
+"""Automatic scaling: Steps I and II in normalised coordinates, the design the same in any units."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import toolbox
+from toolbox.augmented.vertices import augmented_rules
+from toolbox.errors import SynthesisError
+from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.conditions import dissipation_matrix
+from toolbox.synthesis.design import _normalised, _prechecks
+from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.scaling import plant_similarity
+
+M, K, K3, C = 300.0, 2.0e4, 2.0e6, 1.5e3  # a quarter-car suspension, SI: kg, N/m, N/m³, N·s/m
+
+
+def suspension(sx: float = 1.0, su: float = 1.0, st: float = 1.0) -> StochasticSystem:
+    """m ẍ = −kx − k₃x³ − cẋ + u + f_a with x in units of ``sx`` m, u and f_a of ``su`` N, time of
+    ``st`` s. The region bounds x only: the velocity's scale comes from the balancing."""
+    x, v = ca.SX.sym("x"), ca.SX.sym("v")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("f_a"), ca.SX.sym("f_s")
+    X, V = sx * x, sx * v / st
+    acc = (-K * X - K3 * X**3 - C * V + su * (u + fa)) / M
+    return StochasticSystem(
+        name="suspension", states=ca.vertcat(x, v), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(v, acc * st**2 / sx), diffusion=ca.vertcat(0, 0.02 * np.sqrt(st) * v),
+        jump=ca.vertcat(0, 0.0 * v), output=ca.vertcat(x + fs, v), jump_intensity=0.0,
+        region={"x": (-0.1 / sx, 0.1 / sx)},
+    )  # fmt: skip
+
+
+def parameters(st: float = 1.0, **kw) -> DesignParameters:
+    """The defaults with every rate and time converted to a time unit of ``st`` s."""
+    p = DesignParameters(**kw)
+    return replace(
+        p, step1_decay=p.step1_decay * st, observer_disk=tuple(q * st for q in p.observer_disk),
+        reference_A=p.reference_A * st, reference_B=p.reference_B * st,
+        virtual_A=p.virtual_A * st, faults=replace(p.faults, h=p.faults.h / st),
+    )  # fmt: skip
+
+
+UNITS = (0.01, 1000.0, 1e-3)  # centimetres, kilonewtons, milliseconds
+
+
+def _units(sx, su, st, N_fa, N_fs) -> np.ndarray:
+    """SI per unit of each augmented state [x, v, f_a chain, f_s chain]."""
+    return np.r_[sx, sx / st, np.full(N_fa, su), np.full(N_fs, sx)]
+
+
+def test_the_scales_follow_the_units():
+    """Writing the plant in cm, kN and ms multiplies every scale by its conversion factor, so the
+    normalised vertex models are the same numbers."""
+    sims, rules = [], []
+    for args in ((1.0, 1.0, 1.0), UNITS):
+        fm = toolbox.fuzzy_model(suspension(*args))
+        r = augmented_rules(fm, parameters(args[2]).leaky_faults, np.zeros((1, 2)))
+        sysm = fm.system
+        sims.append(plant_similarity(r, sysm.state_names, sysm.region.bounds, 1, 1))
+        rules.append(r)
+    si, other = sims
+    sx, su, st = UNITS
+    conv = _units(sx, su, st, rules[0].n_fa, rules[0].n_fs)
+    np.testing.assert_allclose(si.x, other.x * conv, rtol=1e-12)
+    np.testing.assert_allclose(si.u, other.u * su, rtol=1e-12)
+    np.testing.assert_allclose(si.y, other.y * np.r_[sx, sx / st], rtol=1e-12)
+    assert si.tau == pytest.approx(other.tau * st, rel=1e-12)
+    # the velocity, which nothing bounds: its position's scale times the largest natural frequency
+    assert si.x[1] == pytest.approx(0.1 * np.sqrt((K + K3 * 0.1**2) / M), rel=1e-9)
+    a, b = si.rules(rules[0]), other.rules(rules[1])
+    for key in ("A", "B", "C"):
+        np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-9, atol=1e-12)
+
+
+def test_the_same_plant_in_two_unit_systems_gives_the_same_design():
+    """SI against cm, kN and ms, each with the default parameters converted to its time unit:
+    the same ρ to solver accuracy and the same state-feedback gains. (L is not unique at the
+    minimum of ρ: the solver's point on that face depends on round-off, docs/synthesis.md.)"""
+    designs = [
+        toolbox.design(toolbox.fuzzy_model(suspension(*args)), parameters(args[2]), log=lambda *_: None)
+        for args in ((1.0, 1.0, 1.0), UNITS)
+    ]
+    a, b = designs
+    assert a.check.holds and b.check.holds
+    assert abs(a.rho - b.rho) <= 1e-4 * a.rho
+    sx, su, st = UNITS
+    conv = _units(sx, su, st, 3, 3)
+    np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
+
+
+def test_the_si_plant_designs_with_the_defaults():
+    """In its own units (``scaling = "none"``) this plant ends with the solver's NumericalError
+    in Step II (measured, docs/synthesis.md); with the default scaling it is a verified design
+    whose loop, simulated, tracks its set point."""
+    from toolbox.simulation.scenario import set_point_scenario
+
+    d = toolbox.design(toolbox.fuzzy_model(suspension()), DesignParameters(), log=lambda *_: None)
+    assert d.check.holds and d.diagnostics["scaling"]["states"]["x"] == 0.1
+    sc = set_point_scenario(name="bump", levels=[0.05, 0.0], chain=(0, 1), ramp=(0.5, 1.0),
+                            horizon=3.0, dt=1e-3, v_std=[0.0, 0.01], n_std=[1e-4, 1e-3])  # fmt: skip
+    res = toolbox.simulate(d, sc, runs=2, seed=0, baseline=False)
+    x = res.campaign.proposed.x[:, -500:, 0]
+    assert np.all(np.abs(x - 0.05) < 0.005), np.abs(x - 0.05).max()
+
+
+def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
+    """Γ of (30) from the normalised data, gains and certificate equals TᵀΓT of the plant's
+    units with T = diag(D_ξ, D_u⁻¹, I): the same dissipation inequality in other coordinates."""
+    fm = toolbox.fuzzy_model(suspension())
+    params = DesignParameters()
+    setup = _prechecks(fm, params, lambda *_: None)
+    sim, work, _ = _normalised(fm, setup, params, lambda *_: None)
+    rng = np.random.default_rng(3)
+    r, rn = setup.rules, work.rules
+    plant = {k: getattr(r, k)[0, 0] for k in "ABCHO"}
+    plant_n = {k: getattr(rn, k)[0, 0] for k in "ABCHO"}
+    n, N, m, p = r.n, r.n_aug, r.B.shape[-1], r.C.shape[-2]
+    d, du, dy, tau = sim.x, sim.u, sim.y, sim.tau
+    K1, K2, K3 = rng.normal(size=(m, N)), rng.normal(size=(m, N)), rng.normal(size=(m, n))
+    L = rng.normal(size=(N, p))
+    gains = {"K1": K1, "K2": K2, "K3": K3, "L": L}
+    gains_n = {"K1": K1 * d[None, :] / du[:, None], "K2": K2 * d[None, :] / du[:, None],
+               "K3": K3 / du[:, None], "L": tau * L / d[:, None] * dy[None, :]}  # fmt: skip
+
+    def spd(k):
+        X = rng.normal(size=(k, k))
+        return X @ X.T + k * np.eye(k)
+
+    t = setup.weights.n_tracked
+    P1, P3, P2 = spd(t), spd(N), spd(t)
+    lyap = {"P1": P1, "P3": P3, "c": 1.3, "Y": np.linalg.inv(P2)}
+    V = lambda P, k: P * d[:k, None] * d[None, :k] / tau  # noqa: E731 - V-form, P̃ = DPD/τ
+    Y_n = np.linalg.inv(tau * P2 / d[:t, None] / d[None, :t])  # X-form: P̃₂ = τD⁻¹P̄₂D⁻¹
+    lyap_n = {"P1": V(P1, t), "P3": V(P3, N), "c": 1.3, "Y": Y_n}
+    G = dissipation_matrix(plant, gains, lyap, setup.weights, 7.0)
+    Gn = dissipation_matrix(plant_n, gains_n, lyap_n, work.weights, 7.0)
+    T = np.r_[d[:t], d[:t], d, 1 / du, np.ones(G.shape[-1] - 2 * t - N - m)]
+    np.testing.assert_allclose(Gn, T[:, None] * G * T[None, :], rtol=1e-9, atol=1e-9 * np.abs(Gn).max())
+
+
+def test_a_bad_scaling_value_is_a_clear_error():
+    with pytest.raises(SynthesisError, match="scaling must be one of"):
+        DesignParameters(scaling="units")
