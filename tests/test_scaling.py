@@ -77,15 +77,17 @@ def test_the_scales_follow_the_units():
         np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-9, atol=1e-12)
 
 
-def test_the_same_plant_in_two_unit_systems_gives_the_same_design():
+@pytest.fixture(scope="module")
+def si_design():
+    return toolbox.design(toolbox.fuzzy_model(suspension()), parameters(), log=lambda *_: None)
+
+
+def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
     """SI against cm, kN and ms, each with the default parameters converted to its time unit:
     the same ρ to solver accuracy and the same state-feedback gains. (L is not unique at the
     minimum of ρ: the solver's point on that face depends on round-off, docs/synthesis.md.)"""
-    designs = [
-        toolbox.design(toolbox.fuzzy_model(suspension(*args)), parameters(args[2]), log=lambda *_: None)
-        for args in ((1.0, 1.0, 1.0), UNITS)
-    ]
-    a, b = designs
+    a = si_design
+    b = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS)), parameters(UNITS[2]), log=lambda *_: None)
     assert a.check.holds and b.check.holds
     assert abs(a.rho - b.rho) <= 1e-4 * a.rho
     sx, su, st = UNITS
@@ -93,13 +95,14 @@ def test_the_same_plant_in_two_unit_systems_gives_the_same_design():
     np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
 
 
-def test_the_si_plant_designs_with_the_defaults():
+def test_the_si_plant_designs_with_the_defaults(si_design):
     """In its own units (``scaling = "none"``) this plant ends with the solver's NumericalError
     in Step II (measured, docs/synthesis.md); with the default scaling it is a verified design
     whose loop, simulated, tracks its set point."""
     from toolbox.simulation.scenario import set_point_scenario
 
-    d = toolbox.design(toolbox.fuzzy_model(suspension()), DesignParameters(), log=lambda *_: None)
+    d = si_design  # parameters() at a time unit of 1 s are the defaults
+    assert parameters() == DesignParameters()
     assert d.check.holds and d.diagnostics["scaling"]["states"]["x"] == 0.1
     sc = set_point_scenario(name="bump", levels=[0.05, 0.0], chain=(0, 1), ramp=(0.5, 1.0),
                             horizon=3.0, dt=1e-3, v_std=[0.0, 0.01], n_std=[1e-4, 1e-3])  # fmt: skip
