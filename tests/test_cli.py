@@ -121,7 +121,7 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     corners = np.asarray(data["scheduling"]["corners"])
     rules = augmented_rules(
         fm,
-        DesignParameters().leaky_faults,
+        DesignParameters.from_dict(data["parameters"]).leaky_faults,
         corner_states(fm, data["scheduling"]["variables"], corners),
     )
     L = data["gains"]["L"]

@@ -78,7 +78,7 @@ def test_agv_design_files():
         ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of scheduled, pdc, common"),
         ("[design]\nscales = 3\n", r"\[design\] scales: must be list"),
         ("[design]\nobserver_disk = [50, -1]\n", "observer_disk must be"),
-        ("[faults]\nleak = 1.5\n", "fault_leak must be a number in"),
+        ("[faults]\nleak = 1.5\n", "fault_leak must be 'auto', a number in"),
         ("[faults]\nleak = [1.0, 0.9, 0.8]\n", r"\[faults\] leak: must be a number or \[actuator"),
         ("[faults]\ntreatment = 'cancel'\n", r"\[faults\] treatment: must be one of leak, matched"),
         ("[faults]\nalpha = [0.9, 0.1]\n", "alpha, beta: must have the same length"),

@@ -24,7 +24,7 @@ def fm():
 
 
 def test_kalman_gains_solve_the_filter_riccati_equation(fm):
-    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={})
+    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, fault_leak=(1.0, 0.95))
     noise = KalmanNoise((0.0, 1e-3), (1e-3,), 1e-3, 1e-2)
     L = kalman_gains(fm, params.leaky_faults, noise, "common", np.zeros((1, 0)), None)
     x0 = np.asarray(fm.system.nominal, dtype=float)[None]
@@ -53,7 +53,7 @@ def test_kalman_observer_design_is_certified_with_the_gains_fixed(fm):
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=NOISE
     )
     d = design(fm, params, log=lambda *_: None)
-    expected = kalman_gains(fm, params.leaky_faults, params.noise, "pdc", np.zeros((1, 0)), None)
+    expected = kalman_gains(fm, d.parameters.leaky_faults, params.noise, "pdc", np.zeros((1, 0)), None)
     np.testing.assert_array_equal(d.step2.L, expected)  # Step II did not change them
     assert d.step2.feasible and d.check.holds and np.isfinite(d.rho)
     assert d.diagnostics["observer_poles"]["max_real"] < 0
@@ -94,7 +94,7 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     )
     d = design(fm, params, log=lambda *_: None)
     start, running = (
-        kalman_gains(fm, params.leaky_faults, k, "pdc", np.zeros((1, 0)), None)
+        kalman_gains(fm, d.parameters.leaky_faults, k, "pdc", np.zeros((1, 0)), None)
         for k in params.noise.phases
     )
     np.testing.assert_array_equal(d.L_start, start)
@@ -110,9 +110,9 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     blend = 0.3 * start + 0.7 * running
     from toolbox.synthesis.design import design_weights
 
-    rules = augmented_rules(fm, params.leaky_faults, np.asarray(fm.system.nominal)[None])
-    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
-    check = sampled_check(fm, params.leaky_faults, {"K1": d.step1.K1, "K2": d.step2.K2,
+    rules = augmented_rules(fm, d.parameters.leaky_faults, np.asarray(fm.system.nominal)[None])
+    w = design_weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
+    check = sampled_check(fm, d.parameters.leaky_faults, {"K1": d.step1.K1, "K2": d.step2.K2,
                                                     "L": blend}, lyap, w, d.rho, {},
                           samples=2000)  # fmt: skip
     assert check.holds, check.max_eigenvalue

@@ -27,6 +27,7 @@ def loop_parts():
         observer_disk=(20.0, 20.0),
     )
     d = design(fm, params, log=lambda *_: None)
+    params = d.parameters  # the leak as design() resolved it
     sched = GainSchedule("pdc", d.step1.K1, d.step2.K2, d.step2.L, fm)
     mats = params.matrices(2, 8, 1, 3, 3)
     ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])

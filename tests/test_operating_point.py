@@ -20,7 +20,7 @@ def tank(noise_offset: float = 1.0) -> StochasticSystem:
         drift=ca.vertcat(q - 0.5 * ca.sqrt(h), -2.0 * q + u + fa),
         diffusion=ca.vertcat(0, 0.01 * (q - noise_offset)), jump=ca.vertcat(0, 0), output=h + fs,
         jump_intensity=0.0, region={"h": (1.0, 7.0)}, nominal={"h": 4.0},
-        units={"h": "m", "q": "m³/s", "u": "m³/s"},
+        units={"h": "m", "q": "m³/s", "u": "m³/s", "fa": "m³/s", "fs": "m"},
     )  # fmt: skip
 
 
@@ -131,4 +131,7 @@ def test_a_design_on_the_deviation_model_tracks_a_set_point_change(tank_design):
     h_line = next(ln for ln in states[0].get_lines() if ln.get_label() == "proposed")
     assert h_line.get_ydata()[-1] == pytest.approx(5.0, abs=0.1)  # h* + δh, not δh
     assert figs["fig_control.png"].axes[0].get_ylabel() == "u (m³/s)"
+    faults = figs["fig5_faults.png"].axes  # every fault signal in its own units
+    assert [ax.get_ylabel() for ax in faults] == ["fa (m³/s)", "fs (m)"]
+    assert "mc_tracking_band_h.png" in figs  # one band per tracked state
     plt.close("all")

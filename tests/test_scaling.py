@@ -13,7 +13,7 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import SynthesisError
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import _normalised, _prechecks
+from toolbox.synthesis.design import _normalised, _prechecks, resolve_fault_leak
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import plant_similarity
 
@@ -59,7 +59,7 @@ def test_the_scales_follow_the_units():
     sims, rules = [], []
     for args in ((1.0, 1.0, 1.0), UNITS):
         fm = toolbox.fuzzy_model(suspension(*args))
-        r = augmented_rules(fm, parameters(args[2]).leaky_faults, np.zeros((1, 2)))
+        r = augmented_rules(fm, parameters(args[2], fault_leak=1.0).leaky_faults, np.zeros((1, 2)))
         sysm = fm.system
         sims.append(plant_similarity(r, sysm.state_names, sysm.region.bounds, 1, 1))
         rules.append(r)
@@ -104,6 +104,8 @@ def test_the_si_plant_designs_with_the_defaults(si_design):
     d = si_design  # parameters() at a time unit of 1 s are the defaults
     assert parameters() == DesignParameters()
     assert d.check.holds and d.diagnostics["scaling"]["states"]["x"] == 0.1
+    # a constant force and a bias on the position sensor balance (kx = f_a): the sensor is leaked
+    assert d.diagnostics["fault_leak"]["used"] == [1.0, 0.95] == list(d.parameters.leaks)
     sc = set_point_scenario(name="bump", levels=[0.05, 0.0], chain=(0, 1), ramp=(0.5, 1.0),
                             horizon=3.0, dt=1e-3, v_std=[0.0, 0.01], n_std=[1e-4, 1e-3])  # fmt: skip
     res = toolbox.simulate(d, sc, runs=2, seed=0, baseline=False)
@@ -115,7 +117,7 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     """Γ of (30) from the normalised data, gains and certificate equals TᵀΓT of the plant's
     units with T = diag(D_ξ, D_u⁻¹, I): the same dissipation inequality in other coordinates."""
     fm = toolbox.fuzzy_model(suspension())
-    params = DesignParameters()
+    params = resolve_fault_leak(fm, DesignParameters(), lambda *_: None)[0]
     setup = _prechecks(fm, params, lambda *_: None)
     sim, work, _ = _normalised(fm, setup, params, lambda *_: None)
     rng = np.random.default_rng(3)

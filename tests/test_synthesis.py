@@ -439,7 +439,7 @@ def test_corner_weights_interpolate_multiaffine_matrices_exactly(agv_simplex):
     variables = scheduling_variables(fm)
     bounds = {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
     corners = scheduling_corners(variables, bounds)
-    faults = DesignParameters().leaky_faults
+    faults = DesignParameters(fault_leak=(1.0, 0.95)).leaky_faults
     at_corners = augmented_rules(fm, faults, corner_states(fm, variables, corners))
     rng = np.random.default_rng(11)
     p = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50)])

@@ -7,7 +7,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
 
     schema_version = 1
     [model]       mode = "sector" | "operating-points", reduction = "simplex" | "box"
-    [faults]      alpha, beta (lists, k = len − 1), h, leak = x | [actuator, sensor],
+    [faults]      alpha, beta (lists, k = len − 1), h, leak = "auto" | x | [actuator, sensor],
                   treatment = "leak" | "matched"
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
     [weights]     Q_T, Q_E, R
@@ -52,7 +52,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "alpha": (list,),
         "beta": (list,),
         "h": _NUMBER,
-        "leak": (int, float, list),
+        "leak": (int, float, list, str),
         "treatment": (str,),
     },
     "reference": {"A": _MATRIX, "B": _MATRIX, "virtual_A": _MATRIX},
@@ -182,8 +182,14 @@ def _parameters_of(path: Path, data: dict) -> DesignParameters:
                     path, "[faults] leak", f"must be a number or [actuator, sensor], got {leak!r}"
                 )
             opts["fault_leak"] = tuple(float(v) for v in leak)
-        else:
+        elif leak == "auto":
+            opts["fault_leak"] = leak
+        elif isinstance(leak, _NUMBER):
             opts["fault_leak"] = float(leak)
+        else:
+            raise _fail(
+                path, "[faults] leak", f"must be \"auto\", a number or [actuator, sensor], got {leak!r}"
+            )
     if "treatment" in f:
         opts["fault_treatment"] = f["treatment"]
     ref = data.get("reference", {})

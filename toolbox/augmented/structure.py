@@ -20,6 +20,7 @@ __all__ = [
     "ModeFailure",
     "RuleCheck",
     "blocking_failures",
+    "constant_fault_visibility",
     "pbh_failures",
     "structural_checks",
     "summarize",
@@ -174,6 +175,63 @@ def blocking_failures(checks: list[RuleCheck], matched: bool = False) -> list[st
         found = [f for c in checks for f in c.plain if f.test == "stabilisability"]
         found += [f for c in checks for f in c.augmented if f.test == "detectability"]
     return sorted({f.describe() for f in found})
+
+
+def constant_fault_visibility(rules, n_fa: int, n_fs: int, kinds=("actuator", "sensor")) -> float:
+    """How visible constant faults are: the part of their signature no steady state explains.
+
+    A constant fault f of one signal (every sample of its chain equal) adds
+    ``g = Σ_d Ā[x rows, its columns]`` to ẋ (actuator) or ``s = Σ_d C̄[:, its
+    columns]`` to y (sensor): a column ``F_j = [g; s] / ‖[g; s]‖`` at λ = 0. If
+    a steady state x and a combination of constant faults give ``[Ax; Cx] + Ff = 0``,
+    they look the same in y forever: the PBH test fails at λ = 0. The visibility
+    of the faults of ``kinds`` is
+
+        v = σ_min((I − Π) F)  ∈ [0, 1],    Π the projector on the range of [A; C],
+
+    the smallest over the vertex models: the least residual, over unit
+    combinations of constant faults, that no steady state can cancel. v = 0 is
+    an undetectable constant (one output and two faults, say); a small v one an
+    observer sees only through a large gain (the AGV's GPS bias, seen through the
+    0.05 of S on Y and θ: v = 0.03). Meaningful in normalised coordinates
+    (:mod:`toolbox.synthesis.scaling`), where it does not depend on the units.
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        Vertex models (8) with the exact fault models; fault chains laid out
+        sample by sample.
+    n_fa, n_fs : int
+        Actuator and sensor fault signals.
+    kinds : sequence of {"actuator", "sensor"}
+        Which faults are constant together.
+
+    Returns
+    -------
+    float
+        1.0 when ``kinds`` holds no fault signal.
+    """
+    n, N = rules.n, rules.n_aug
+    A = rules.A.reshape(-1, N, N)
+    C = rules.C.reshape(-1, rules.C.shape[-2], N)
+    groups = {"actuator": (n, rules.n_fa, n_fa), "sensor": (n + rules.n_fa, rules.n_fs, n_fs)}
+    worst = 1.0
+    for Ai, Ci in zip(A, C, strict=True):
+        M = np.vstack([Ai[:n, :n], Ci[:, :n]])
+        full = np.vstack([Ai[:n], Ci])
+        F = [full[:, np.arange(start + j, start + width, k)].sum(axis=1)
+             for kind in kinds for start, width, k in [groups[kind]] for j in range(k)]  # fmt: skip
+        if not F:
+            return 1.0
+        F = np.column_stack(F)
+        size = np.linalg.norm(F, axis=0)
+        if np.any(size == 0.0):
+            return 0.0
+        U, sv, _ = np.linalg.svd(M, full_matrices=False)
+        U = U[:, sv > 1e-12 * max(1.0, sv[0])]  # the range of [A; C]
+        R = F / size - U @ (U.T @ (F / size))
+        worst = min(worst, float(np.linalg.svd(R, compute_uv=False)[-1]))
+    return worst
 
 
 def summarize(checks: list[RuleCheck]) -> dict:

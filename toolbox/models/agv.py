@@ -123,5 +123,6 @@ def agv_design_parameters(**overrides):
     from toolbox.synthesis.parameters import DesignParameters
 
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
+            "fault_leak": (1.0, 0.95),
             "feedforward": False, "memberships": "shared", "scaling": "none"}
     return DesignParameters(**{**base, **overrides})

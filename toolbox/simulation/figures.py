@@ -92,24 +92,29 @@ def _state_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[
 
 
 def _fault_figure(c: CampaignResult, out: Path | None, k1: int):
+    """Every fault signal against its estimate, named and in the units the plant declares."""
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    sysm = c.design.system
     p = c.proposed
     n = p.x.shape[-1]
     n_fa = c.f_a.shape[1]
-    for ax, true, col, name in (
-        (axes[0], c.f_a[:, 0], n, "f_a"),
-        (axes[1], c.f_s[:, 0], n + k1 * n_fa, "f_s"),
-    ):
+    rows = [(c.f_a[:, j], n + j, name) for j, name in enumerate(sysm.actuator_fault_names)]
+    rows += [
+        (c.f_s[:, j], n + k1 * n_fa + j, name) for j, name in enumerate(sysm.sensor_fault_names)
+    ]
+    fig, axes = plt.subplots(
+        len(rows), 1, figsize=(9, 2.75 * len(rows)), sharex=True, squeeze=False
+    )
+    for ax, (true, col, name) in zip(axes[:, 0], rows, strict=True):
         ax.plot(c.t, true, color=_COLORS["reference"], lw=1.2, label=f"{name}")
         ax.plot(
             c.t, p.xhat[0, :, col], color=_COLORS["estimate"], lw=0.9, label=f"estimate of {name}"
         )
-        ax.set_ylabel(f"{name} (rad)" if name == "f_a" else f"{name} (-)")
+        ax.set_ylabel(_label(c, name))
         ax.legend(loc="best")
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title("Fig. 5: system and sensor faults with their estimates (run 0)")
+    axes[-1, 0].set_xlabel("t (s)")
+    axes[0, 0].set_title("Fig. 5: actuator and sensor faults with their estimates (run 0)")
     return _save(fig, out, "fig5_faults.png")
 
 
@@ -152,8 +157,9 @@ def _error_figure(c: CampaignResult, out: Path | None, number: int, rows: tuple[
 
 
 def _band_figure(
-    c: CampaignResult, out: Path | None, error=None, label: str = "lateral offset (m)"
-):
+    c: CampaignResult, out: Path | None, error=None, label: str = "lateral offset (m)",
+    state: str | None = None,
+):  # fmt: skip
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))
     loops = [("proposed", c.proposed)] + ([("baseline", c.baseline)] if c.baseline else [])
@@ -178,7 +184,8 @@ def _band_figure(
     )
     ax.legend(loc="best", ncol=2)
     ax.grid(alpha=0.3)
-    return _save(fig, out, "mc_lateral_band.png" if lateral else "mc_tracking_band.png")
+    safe = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in state or "")
+    return _save(fig, out, "mc_lateral_band.png" if lateral else f"mc_tracking_band_{safe}.png")
 
 
 def _label(c: CampaignResult, text: str, symbol: str | None = None) -> str:
@@ -235,9 +242,10 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out, "fig_control.png"))
-    paths.append(
-        _band_figure(c, out, lambda r: r.x[..., 0] - r.xr[..., 0], f"{names[0]} − reference")
-    )
+    for name in c.scenario.tracked_states(names):  # one band per tracked state
+        j = names.index(name)
+        paths.append(_band_figure(c, out, lambda r, j=j: r.x[..., j] - r.xr[..., j],
+                                  _label(c, f"{name} − reference", name), name))  # fmt: skip
     return paths
 
 

@@ -19,7 +19,12 @@ from toolbox.augmented.closed_loop import disturbance_matrices
 from toolbox.augmented.faults import FaultModelSpec, smoothed_fault_matrix
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
-from toolbox.augmented.structure import blocking_failures, structural_checks, summarize
+from toolbox.augmented.structure import (
+    blocking_failures,
+    constant_fault_visibility,
+    structural_checks,
+    summarize,
+)
 from toolbox.augmented.vertices import (
     AugmentedRules,
     augmented_rules,
@@ -48,7 +53,7 @@ from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
-from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.parameters import AUTO_LEAK, DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
@@ -56,7 +61,18 @@ from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
 from toolbox.synthesis.validity import region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
-__all__ = ["certificate_weights", "design", "design_weights", "fault_mode_diagnostics"]
+__all__ = [
+    "certificate_weights",
+    "design",
+    "design_weights",
+    "fault_mode_diagnostics",
+    "resolve_fault_leak",
+]
+
+#: ``fault_leak = "auto"``: the leak of a fault model whose constant fault is barely visible,
+#: and the visibility below which it is leaked (:func:`resolve_fault_leak`).
+DEFAULT_LEAK = 0.95
+VISIBLE = 0.1
 
 
 def fault_mode_diagnostics(
@@ -103,7 +119,78 @@ def fault_mode_diagnostics(
     return out
 
 
-def design_weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int) -> Weights:
+def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
+                       ) -> tuple[DesignParameters, dict]:  # fmt: skip
+    """The leak factors of ``fault_leak = "auto"``, from the plant (the fault models (6)-(7)).
+
+    An exact fault model (Σα = 1, Σβ = 1) gives the observer integral action, so a
+    constant fault is estimated without bias; it needs that constant to be visible
+    in y. Under matched compensation the candidates (actuator, sensor) exact =
+    (yes, yes), (yes, no), (no, yes) are tried in this order, and the first whose
+    exact faults are visible together
+    (:func:`toolbox.augmented.structure.constant_fault_visibility` ≥ :data:`VISIBLE`,
+    in the normalised coordinates of :mod:`toolbox.synthesis.scaling`) is kept;
+    the others are leaked by :data:`DEFAULT_LEAK`. A constant that a steady state
+    (nearly) explains is estimated only through huge observer gains and a huge ρ;
+    with one output, two constant faults are never both visible. Under
+    ``fault_treatment = "leak"`` the fault states stay in Step I's block, which
+    needs them to decay: both are leaked. A given number or
+    pair is returned unchanged.
+
+    Returns
+    -------
+    (DesignParameters, dict)
+        The parameters with the leak as numbers, and ``diagnostics.fault_leak``:
+        ``requested``, ``used``, the ``visibility`` of each kind and the reason
+        for each leak.
+    """
+    if params.fault_leak != AUTO_LEAK:
+        return params, {"requested": params.fault_leak, "used": list(params.leaks)}
+    sysm = fm.system
+    exact = replace(params, fault_leak=1.0)
+    box = _split_bounds(fm, exact, scheduling_variables(fm))[0]
+    rules = augmented_rules(fm, exact.leaky_faults, _vertex_points(fm, exact))
+    sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
+                           sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
+    normalised = sim.rules(rules)
+    kinds = ("actuator", "sensor")
+    seen = {}  # visibility of the faults kept exact, per candidate
+    candidates = (
+        [(True, True), (True, False), (False, True), (False, False)] if params.matched else []
+    )
+    for keep in candidates:
+        exact_kinds = tuple(k for k, e in zip(kinds, keep, strict=True) if e)
+        seen[" + ".join(exact_kinds) or "none"] = v = constant_fault_visibility(
+            normalised, sysm.n_actuator_faults, sysm.n_sensor_faults, exact_kinds
+        )
+        if v >= VISIBLE:
+            break
+    else:
+        keep = (False, False)
+    pair = tuple(1.0 if e else DEFAULT_LEAK for e in keep)
+    if not params.matched:
+        reason = "fault_treatment = 'leak': the fault states must decay in Step I"
+    else:
+        first = next(iter(seen.items()))
+        reason = (f"constant {first[0]} faults are nearly explained by a steady state "
+                  f"(visibility {first[1]:.3g} < {VISIBLE:g})")  # fmt: skip
+    leaked = {k: reason for k, e in zip(kinds, keep, strict=True) if not e}
+    text = ", ".join(f"{k} {lk:g}" for k, lk in zip(kinds, pair, strict=True))
+    tried = "; ".join(f"visibility of constant {k}: {v:.3g}" for k, v in seen.items())
+    log(f"[design] fault leak (auto): {text}" + (f" ({tried})" if tried else "")
+        + (f"; leaked: {reason}" if leaked else ""))  # fmt: skip
+    record = {
+        "requested": AUTO_LEAK,
+        "used": list(pair),
+        "visibility": seen,
+        "leaked_because": leaked,
+    }
+    return replace(params, fault_leak=pair), record
+
+
+def design_weights(
+    fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int
+) -> Weights:
     """The performance data of (15) and the reference model (12) of a design, in x̃ coordinates.
 
     ``N``, ``n_fa``, ``n_fs``: sizes of x̄ and of the fault chains (:class:`AugmentedRules`).
@@ -135,7 +222,9 @@ def design_weights(fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, 
     )
 
 
-def certificate_weights(fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict) -> Weights:
+def certificate_weights(
+    fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict
+) -> Weights:
     """The weights a design's certificate is for: :func:`design_weights`, per unit of the
     plant's scales when the design was normalised (``diagnostics.scaling``)."""
     w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
@@ -197,7 +286,9 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     times: dict[str, float] = {}
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
+    params, leak = resolve_fault_leak(fm, params, log)
     setup = _prechecks(fm, params, log)
+    setup.diagnostics["fault_leak"] = leak
     sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
     s1 = _step1(work, wparams, log)
@@ -308,6 +399,13 @@ def _normalised(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):
     return sim, work, wparams
 
 
+def _vertex_points(fm: FuzzyModel, params: DesignParameters) -> np.ndarray:
+    """The states at which the vertex models are evaluated: one per scheduling corner."""
+    variables = scheduling_variables(fm)
+    corners = scheduling_corners(variables, _split_bounds(fm, params, variables)[0])
+    return corner_states(fm, variables, corners)
+
+
 def _split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[dict, dict]:
     """The scheduling box, and the given bounds of states only the mismatch needs (the
     Jacobian of f or c depends on them, no rule matrix does)."""
@@ -330,8 +428,10 @@ def _mismatch_box(fm, params: DesignParameters, box: dict, diag: dict, log):
     diag["memberships"] = {"mode": "independent", "covers_running_loop": True, **jb.to_dict()}
     widths = ", ".join(f"∂{k}{i}/∂{fm.system.state_names[j]} ± {r:.3g}"
                        for k, i, j, r in jb.channels[:6])  # fmt: skip
-    log(f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model, "
-        f"{len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else ""))
+    log(
+        f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model, "
+        f"{len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else "")
+    )
     return jb
 
 
@@ -364,7 +464,8 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
         raise InfeasibleDesignError(
             "Step I has no solution: no common P̄₂ and gains make every vertex model of the "
             "augmented system decay at the requested rate with these weights."
-            + probe_summary(probes), step="I",
+            + probe_summary(probes),
+            step="I",
         ) from exc
     if setup.compensation is not None:
         s1.K1 = compensated_gains(s1.K1, setup.compensation, rules.n_aug)
@@ -465,7 +566,9 @@ def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     """The largest level set of V in the region × scheduling box (:mod:`toolbox.synthesis.validity`)."""
     P = lyapunov_matrix(s2.P1, s2.c, np.linalg.inv(s1.P2), s2.P3)
     w = setup.weights
-    v = region_validity(P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0]))
+    v = region_validity(
+        P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0])
+    )
     if v.level > 0:
         log(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
             f"up to {v.disturbance_energy:.3g} from x̃₀ = 0")  # fmt: skip
@@ -497,8 +600,9 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mis
     return r
 
 
-def _check(fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=None
-           ) -> SampledCheck:
+def _check(
+    fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=None
+) -> SampledCheck:
     """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
     cover every start-up blend)."""
     return sampled_check(
@@ -612,7 +716,8 @@ def _step2_search(
         fallback = r.summary.get("fallback_from")
         log(
             f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']}"
-            + (f"; Clarabel after {fallback}" if fallback else "") + ")"
+            + (f"; Clarabel after {fallback}" if fallback else "")
+            + ")"
         )
         if r.feasible and (best is None or r.rho < best.rho):
             best = r

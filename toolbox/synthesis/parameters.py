@@ -31,6 +31,17 @@ def _valid_scale(c) -> bool:
         return c == FREE_SCALE
     return isinstance(c, int | float) and math.isfinite(c) and c > 0
 
+#: ``DesignParameters(fault_leak=AUTO_LEAK)``: the leak chosen from the plant's detectability.
+AUTO_LEAK = "auto"
+
+
+def _valid_leak(leak) -> bool:
+    if isinstance(leak, str):
+        return leak == AUTO_LEAK
+    v = np.atleast_1d(np.asarray(leak, dtype=float)) if isinstance(leak, int | float | tuple | list) else None
+    return v is not None and v.size in (1, 2) and bool(np.all((v > 0) & (v <= 1)))
+
+
 #: ``DesignParameters(scaling=...)``: normalised coordinates for Steps I and II, or the plant's units.
 SCALINGS = ("auto", "none")
 
@@ -70,13 +81,16 @@ class DesignParameters:
         observer can then keep the exact fault model
         (:mod:`toolbox.synthesis.compensation`). On the AGV it gives a smaller ρ, a
         faster design and an unbiased f̂_a (docs/synthesis.md).
-    fault_leak : float or (float, float)
+    fault_leak : "auto", float or (float, float)
         α and β are multiplied by this factor (< 1), which moves the
         constant-fault mode to a slow stable pole; a pair gives the actuator
-        and the sensor factor. 1 means no leak. Default (1, 0.95): the exact
-        actuator model, and a leak on the sensor model, because a constant
-        bias on an output whose state nothing else sees (the AGV's X) is
-        undetectable.
+        and the sensor factor. 1 means no leak. Default ``"auto"``, resolved by
+        :func:`toolbox.synthesis.design.design` from the plant
+        (:func:`~toolbox.synthesis.design.resolve_fault_leak`): a fault model is
+        kept exact where a constant fault is detectable at every vertex model
+        (the PBH test of the augmented (Ā, C̄)), and leaked by 0.95 where it is
+        not (a constant bias on an output whose state nothing else sees, like
+        the AGV's X); under ``fault_treatment = "leak"`` both are 0.95.
     reference_A, reference_B, virtual_A : float or array
         A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
         Paper (40): −2, 2, −1.
@@ -169,7 +183,7 @@ class DesignParameters:
 
     faults: FaultModelSpec = field(default_factory=FaultModelSpec)
     fault_treatment: str = "matched"
-    fault_leak: float | tuple = (1.0, 0.95)
+    fault_leak: float | tuple | str = AUTO_LEAK
     reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
     reference_B: float | list = 2.0  # noqa: N815
     virtual_A: float | list = -1.0  # noqa: N815
@@ -238,11 +252,10 @@ class DesignParameters:
             raise SynthesisError(
                 f"fault_treatment must be 'leak' or 'matched', got {self.fault_treatment!r}"
             )
-        leaks = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
-        if leaks.size not in (1, 2) or not np.all((leaks > 0) & (leaks <= 1)):
+        if not _valid_leak(self.fault_leak):
             raise SynthesisError(
-                "fault_leak must be a number in (0, 1] or a pair (actuator, sensor) of them, "
-                f"got {self.fault_leak}"
+                f"fault_leak must be {AUTO_LEAK!r}, a number in (0, 1] or a pair (actuator, "
+                f"sensor) of them, got {self.fault_leak!r}"
             )
         if self.rho != MINIMISE and (
             isinstance(self.rho, str | bool) or self.rho is None
@@ -282,7 +295,13 @@ class DesignParameters:
 
     @property
     def leaks(self) -> tuple[float, float]:
-        """Leak factors ``(actuator, sensor)``."""
+        """Leak factors ``(actuator, sensor)``; ``"auto"`` must have been resolved by ``design()``."""
+        if isinstance(self.fault_leak, str):
+            raise SynthesisError(
+                "fault_leak = 'auto' is resolved from the plant by design() "
+                "(toolbox.synthesis.design.resolve_fault_leak): use the design's parameters, or "
+                "give the leak as a number"
+            )
         v = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
         return (float(v[0]), float(v[-1]))
 
