@@ -31,6 +31,8 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     design = json.loads((out / "design.json").read_text())
     assert design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
+    # every zoo plant sees its constant faults: both fault models stay exact (fault_leak "auto")
+    assert design["diagnostics"]["fault_leak"]["used"] == [1.0, 1.0] == design["parameters"]["fault_leak"]
     covers = design["diagnostics"]["memberships"]["covers_running_loop"]
     assert covers == (plant != "levitation")
     validity = design["diagnostics"]["validity"]  # deviation coordinates: the origin is inside

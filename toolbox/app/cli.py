@@ -142,10 +142,11 @@ def _fuzzy(system, mode: str, reduction: str):
 
 def _design_and_write(fm, source, params, simulation, out):
     """Run the design on a fuzzy model and write design.json; returns the Design."""
+    from toolbox.app.workflow import scenario_noise
     from toolbox.model.loading import model_file_sha256
     from toolbox.synthesis.design import design
 
-    d = design(fm, params, log=_log)
+    d = design(fm, scenario_noise(params, source, simulation, _log), log=_log)
     d.source, d.simulation, d.source_sha256 = source, simulation, model_file_sha256(source)
     d.save(out)
     return d
@@ -361,7 +362,7 @@ def _run_workflow(ref: str, config_path, args) -> int:
     print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
     design_path = out / "design.json"
     d = None if args.redesign else reusable_design(design_path, stage.fuzzy, cfg.parameters,
-                                                   _log)  # fmt: skip
+                                                   _log, source, cfg.simulation)  # fmt: skip
     if d is not None:
         _log(f"[run] 2/4 design: reusing {design_path} (same model, fuzzy model and design "
              "parameters; --redesign to redo)")  # fmt: skip

@@ -73,6 +73,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "scheduling_bounds": (dict,),
         "memberships": (str,),
         "scaling": (str,),
+        "noise_levels": (str, dict),
     },
     "observer": {
         "kind": (str,),

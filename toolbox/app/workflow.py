@@ -10,15 +10,18 @@ from __future__ import annotations
 import importlib
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from toolbox.errors import SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.scenario import Scenario
-from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.parameters import SCENARIO_NOISE, DesignParameters
 from toolbox.synthesis.record import Design
 
-__all__ = ["AGV_DESIGN_FILE", "reusable_design", "scenario_for"]
+__all__ = ["AGV_DESIGN_FILE", "reusable_design", "scenario_for", "scenario_noise"]
 
 #: The AGV design of the paper as a design file.
 AGV_DESIGN_FILE = Path(__file__).parents[1] / "models" / "agv_design.toml"
@@ -47,11 +50,35 @@ def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
     ToolboxError
         When no scenario can be found.
     """
-    sim = design.simulation or {}
+    return _scenario(design.source or design.system.name, design.simulation, horizon)
+
+
+def scenario_noise(params: DesignParameters, source: str, simulation: dict | None,
+                   log: Callable[[str], None]) -> DesignParameters:  # fmt: skip
+    """``noise_levels = "scenario"`` filled in with the scenario's ``v_std`` and ``n_std``.
+
+    The scenario is the one :func:`scenario_for` gives the design (the design file's
+    ``[simulation] scenario``, the AGV's lane change or the model file's
+    ``make_scenario``). Without one the parameters are returned as they are, and
+    ``design()`` weighs the noise per unit and says so.
+    """
+    if params.noise_levels != SCENARIO_NOISE:
+        return params
+    try:
+        sc = _scenario(source, simulation, None)
+    except ToolboxError as exc:
+        log(f"[design] noise weights: no scenario to take the noise levels from ({exc})")
+        return params
+    levels = {"process": np.asarray(sc.v_std, dtype=float).tolist(),
+              "measurement": np.asarray(sc.n_std, dtype=float).tolist()}  # fmt: skip
+    return replace(params, noise_levels=levels)
+
+
+def _scenario(source: str, simulation: dict | None, horizon: float | None) -> Scenario:
+    sim = simulation or {}
     settings = dict(sim.get("settings") or {})
     if horizon is not None:
         settings["horizon"] = horizon
-    source = design.source or design.system.name
     if sim.get("scenario"):
         ref = sim["scenario"]
     elif source == "agv":
@@ -76,8 +103,9 @@ def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
 
 
 def reusable_design(
-    path: Path, fuzzy: FuzzyModel, parameters: DesignParameters, log: Callable[[str], None]
-) -> Design | None:
+    path: Path, fuzzy: FuzzyModel, parameters: DesignParameters, log: Callable[[str], None],
+    source: str = "", simulation: dict | None = None,
+) -> Design | None:  # fmt: skip
     """The design.json at ``path`` if it is the design these inputs would make, else None.
 
     It must be valid, made for this plant (model hash) and fuzzy model (mode,
@@ -90,7 +118,11 @@ def reusable_design(
     except SchemaError as exc:
         log(f"[run] not reusing {path}: {exc}")
         return None
-    changed = _changed(d.parameters, parameters)
+    old = d.parameters
+    leak = (d.diagnostics.get("fault_leak") or {}).get("requested")
+    if leak is not None:  # compare what was asked for, not what design() resolved it to
+        old = replace(old, fault_leak=tuple(leak) if isinstance(leak, list) else leak)
+    changed = _changed(old, scenario_noise(parameters, source, simulation, lambda _m: None))
     if changed:
         log(f"[run] not reusing {path}: the design file changed {', '.join(changed)}")
         return None

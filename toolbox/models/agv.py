@@ -109,7 +109,8 @@ def agv_design_parameters(**overrides):
     point (``memberships = "shared"``): with the observer at x̂ no certified
     point exists (docs/synthesis.md), so the AGV's certificate does not cover
     the loop that runs (the committed AGV designs). The paper's weights are in the
-    AGV's own units, so ``scaling = "none"``.
+    AGV's own units, so ``scaling = "none"``, and its index weighs every channel of ṽ by 1
+    (``noise_levels = "unit"``).
 
     Parameters
     ----------
@@ -124,5 +125,6 @@ def agv_design_parameters(**overrides):
 
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
             "fault_leak": (1.0, 0.95),
-            "feedforward": False, "memberships": "shared", "scaling": "none"}
+            "feedforward": False, "memberships": "shared", "scaling": "none",
+            "noise_levels": "unit"}
     return DesignParameters(**{**base, **overrides})

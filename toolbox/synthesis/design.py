@@ -53,7 +53,7 @@ from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
-from toolbox.synthesis.parameters import AUTO_LEAK, DesignParameters
+from toolbox.synthesis.parameters import AUTO_LEAK, SCENARIO_NOISE, UNIT_NOISE, DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
@@ -188,6 +188,25 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
     return replace(params, fault_leak=pair), record
 
 
+def _noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dict]:
+    """``noise_levels``: the declared levels, or the unit weights (said) when none were given."""
+    levels = params.noise_levels
+    if levels == SCENARIO_NOISE:
+        log("[design] noise weights: no scenario's noise levels were given (spfs design and spfs "
+            "run fill them in from the design file's scenario): ṽ per unit")  # fmt: skip
+        return replace(params, noise_levels=UNIT_NOISE), {
+            "requested": SCENARIO_NOISE,
+            "used": UNIT_NOISE,
+        }
+    if levels == UNIT_NOISE:
+        return params, {"requested": UNIT_NOISE, "used": UNIT_NOISE}
+    off = [f"{k} {i}" for k, v in levels.items() for i, s in enumerate(v) if s == 0]
+    free = f"; no noise channel on {', '.join(off)}" if off else ""
+    log(f"[design] noise weights: per unit of the declared levels, process "
+        f"{list(levels['process'])}, measurement {list(levels['measurement'])}{free}")  # fmt: skip
+    return params, {"requested": levels, "used": levels, "noise_free": off}
+
+
 def design_weights(
     fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int
 ) -> Weights:
@@ -226,10 +245,36 @@ def certificate_weights(
     fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict
 ) -> Weights:
     """The weights a design's certificate is for: :func:`design_weights`, per unit of the
-    plant's scales when the design was normalised (``diagnostics.scaling``)."""
+    plant's scales when the design was normalised (``diagnostics.scaling``), with the noise
+    channels per unit of their declared levels (``noise_levels``)."""
     w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     record = diagnostics.get("scaling")
-    return w if record is None else Similarity.from_dict(record).per_unit(w)
+    w = w if record is None else Similarity.from_dict(record).per_unit(w)
+    return declared_noise(w, params.noise_levels, fm.system.n_states, fm.system.n_outputs)
+
+
+def declared_noise(w: Weights, levels, n: int, p: int) -> Weights:
+    """The weights of (15) with its noise channels per unit of their declared levels.
+
+    ṽ = [v; δ̄; n; r] (8), ṽ = Sṽ₁ (:attr:`Weights.scale`): the process noise v on
+    the n plant states and the measurement noise n on the p outputs get
+    ``S = σ`` from ``levels = {"process": σ_v, "measurement": σ_n}``, so ρ bounds
+    the energy of the noise per unit of its standard deviation; a level 0 removes
+    that channel from ṽ. The fault-rate and reference channels keep their scale.
+    ``levels`` ``"unit"`` or ``"scenario"`` (none given) leaves ``w`` unchanged.
+    """
+    if not isinstance(levels, dict):
+        return w
+    sv, sn = (np.asarray(levels[k], dtype=float) for k in ("process", "measurement"))
+    if sv.size != n or sn.size != p:
+        raise SynthesisError(
+            f"noise_levels: process has {sv.size} entries and measurement {sn.size}; the plant "
+            f"has {n} states and {p} outputs"
+        )
+    N = w.D1.shape[0]
+    scale = np.ones(N + w.D2.shape[1] + w.Br.shape[1]) if w.scale is None else w.scale.copy()
+    scale[:n], scale[N : N + p] = sv, sn
+    return replace(w, scale=scale)
 
 
 @dataclass
@@ -287,8 +332,10 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
     params, leak = resolve_fault_leak(fm, params, log)
+    params, noise = _noise_weights(params, log)
     setup = _prechecks(fm, params, log)
     setup.diagnostics["fault_leak"] = leak
+    setup.diagnostics["noise_weights"] = noise
     sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
     s1 = _step1(work, wparams, log)
@@ -377,12 +424,15 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
 def _normalised(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):
     """``(similarity, setup, parameters)`` of Steps I and II: normalised (``scaling = "auto"``,
     :mod:`toolbox.synthesis.scaling`) or the plant's own (``"none"``, similarity None)."""
+    n, p = fm.system.n_states, fm.system.n_outputs
     if params.scaling == "none":
+        setup.weights = declared_noise(setup.weights, params.noise_levels, n, p)
         return None, setup, params
     sysm = fm.system
     sim = plant_similarity(setup.rules, sysm.state_names, {**sysm.region.bounds, **setup.box},
                            sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
-    setup.weights = sim.per_unit(setup.weights)  # the certificate's weights, in the plant's units
+    # the certificate's weights, in the plant's units
+    setup.weights = declared_noise(sim.per_unit(setup.weights), params.noise_levels, n, p)
     work = replace(
         setup, rules=sim.rules(setup.rules), weights=sim.weights(setup.weights),
         kappa=sim.rate(setup.kappa), mismatch=sim.mismatch(setup.mismatch),

@@ -31,6 +31,7 @@ def _valid_scale(c) -> bool:
         return c == FREE_SCALE
     return isinstance(c, int | float) and math.isfinite(c) and c > 0
 
+
 #: ``DesignParameters(fault_leak=AUTO_LEAK)``: the leak chosen from the plant's detectability.
 AUTO_LEAK = "auto"
 
@@ -38,8 +39,36 @@ AUTO_LEAK = "auto"
 def _valid_leak(leak) -> bool:
     if isinstance(leak, str):
         return leak == AUTO_LEAK
-    v = np.atleast_1d(np.asarray(leak, dtype=float)) if isinstance(leak, int | float | tuple | list) else None
+    v = (
+        np.atleast_1d(np.asarray(leak, dtype=float))
+        if isinstance(leak, int | float | tuple | list)
+        else None
+    )
     return v is not None and v.size in (1, 2) and bool(np.all((v > 0) & (v <= 1)))
+
+
+#: ``DesignParameters(noise_levels=...)``: the weights of the noise channels of ṽ (15).
+SCENARIO_NOISE, UNIT_NOISE = "scenario", "unit"
+
+
+def _check_noise_levels(levels) -> None:
+    if levels in (SCENARIO_NOISE, UNIT_NOISE):
+        return
+    ok = isinstance(levels, dict) and set(levels) == {"process", "measurement"}
+    if ok:
+        for v in levels.values():
+            arr = np.asarray(v, dtype=float) if isinstance(v, list | tuple) else None
+            ok = (
+                ok
+                and arr is not None
+                and arr.ndim == 1
+                and bool(np.all(np.isfinite(arr) & (arr >= 0)))
+            )
+    if not ok:
+        raise SynthesisError(
+            f"noise_levels must be {SCENARIO_NOISE!r}, {UNIT_NOISE!r} or {{'process': [n standard "
+            f"deviations ≥ 0], 'measurement': [p of them]}}, got {levels!r}"
+        )
 
 
 #: ``DesignParameters(scaling=...)``: normalised coordinates for Steps I and II, or the plant's units.
@@ -174,6 +203,20 @@ class DesignParameters:
         mapped back (:mod:`toolbox.synthesis.scaling`); ρ and the certificate are
         the same, the solver sees numbers near 1 whatever the units. The margin ε
         applies in those coordinates. ``"none"``: the plant's own units.
+    noise_levels : "scenario", "unit" or dict
+        The weights of the noise channels of ṽ in (15): ṽ = Sṽ₁ and ρ bounds the
+        energy of ṽ₁. A dict ``{"process": [n], "measurement": [p]}`` gives the
+        standard deviations of the process noise v (on ẋ) and the measurement
+        noise n (on y): the noise is then counted per unit of its declared level,
+        and a noise-free channel (level 0) carries no weight, so the observer may
+        trust that output. ``"unit"`` (default): per unit of the plant's scales
+        (``scaling = "auto"``) or of its units (``"none"``), the paper's index.
+        ``"scenario"``: the design file's scenario's levels (its ``v_std`` and
+        ``n_std``), filled in by ``spfs design`` and ``spfs run``; ``design()``
+        without them uses ``"unit"`` and says so. The fault-rate and reference
+        channels stay per unit. Not the default: with the noise channels small,
+        min-ρ leaves the observer gains on a face of the optimum, and the zoo's
+        fault estimates got worse on three plants of six (docs/synthesis.md).
     backend_step1, backend_step2 : str
         SOS backends (:func:`toolbox.sos.backends.solve_program`). Step II's default is
         ``"dsdp"``: its vertex LMIs whole, with DSDP (:mod:`toolbox.sos.lmi`);
@@ -210,8 +253,10 @@ class DesignParameters:
     backend_step2: str = "dsdp"
     memberships: str = "independent"
     scaling: str = "auto"
+    noise_levels: str | dict = UNIT_NOISE
 
     def __post_init__(self) -> None:
+        _check_noise_levels(self.noise_levels)
         if self.scaling not in SCALINGS:
             raise SynthesisError(
                 f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}: 'auto' solves "
@@ -371,6 +416,7 @@ class DesignParameters:
             d["rho"] = MINIMISE
         d.setdefault("memberships", "shared")  # design.json from before the loop that runs
         d.setdefault("scaling", "none")  # design.json from before automatic scaling
+        d.setdefault("noise_levels", UNIT_NOISE)  # design.json from before declared noise levels
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(
