@@ -97,3 +97,23 @@ def test_the_scenario_gives_the_levels_and_without_one_design_says_it_uses_unit_
     d = toolbox.design(toolbox.fuzzy_model(cart()), asked, log=d_log.append)
     assert d.parameters.noise_levels == "unit" and d.diagnostics["noise_weights"]["requested"] == "scenario"
     assert any("ṽ per unit" in line for line in d_log)
+
+
+def test_the_h2_selection_lowers_the_guaranteed_estimation_cost_on_the_min_rho_face():
+    """At ρ = 1.1·ρ_min the observer gains of the smallest guaranteed H2 cost ρ·trace(C_z P̄₃⁻¹ C_zᵀ)
+    are chosen instead of the solver's point on the min-ρ face; the design stays verified."""
+    fm = toolbox.fuzzy_model(cart())
+    base = {"scaling": "none", "noise_levels": LEVELS}  # the plant's units: P̄₃ as solved
+    quiet = {"log": lambda *_: None}
+    plain = toolbox.design(fm, DesignParameters(**base), **quiet)  # "none", the default
+    chosen = toolbox.design(fm, DesignParameters(observer_objective="h2", **base), **quiet)
+    assert chosen.check.holds and chosen.step2.summary["vertex_lmis"]["holds"]
+    assert chosen.rho == pytest.approx(1.1 * plain.rho, rel=1e-9)
+    assert chosen.step2.summary["rho_min"] == pytest.approx(plain.rho, rel=1e-6)
+
+    def cost(d):  # Q_E = 2I on e
+        return d.rho * 2.0 * np.trace(np.linalg.inv(d.step2.P3))
+
+    assert cost(chosen) < 0.9 * cost(plain), (cost(chosen), cost(plain))
+    with pytest.raises(SynthesisError, match="observer_objective must be"):
+        DesignParameters(observer_objective="kalman")

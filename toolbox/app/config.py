@@ -13,7 +13,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
     [weights]     Q_T, Q_E, R
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
                   feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
-                  lyapunov_degree, basis_degree, observer_polish,
+                  lyapunov_degree, basis_degree, observer_polish, observer_objective,
                   verification_samples, seed, memberships = "independent" | "shared",
                   scaling = "auto" | "none",
                   [design.scheduling_bounds] name = [lo, hi]
@@ -68,6 +68,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "lyapunov_degree": (int,),
         "basis_degree": (int,),
         "observer_polish": (int, float, bool),
+        "observer_objective": (str,),
         "verification_samples": (int,),
         "seed": (int,),
         "scheduling_bounds": (dict,),

@@ -272,7 +272,7 @@ def declared_noise(w: Weights, levels, n: int, p: int) -> Weights:
             f"has {n} states and {p} outputs"
         )
     N = w.D1.shape[0]
-    scale = np.ones(N + w.D2.shape[1] + w.Br.shape[1]) if w.scale is None else w.scale.copy()
+    scale = np.ones(w.n_disturbance) if w.scale is None else w.scale.copy()
     scale[:n], scale[N : N + p] = sv, sn
     return replace(w, scale=scale)
 
@@ -536,22 +536,24 @@ def _observer_gains(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log
 
 def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParameters,
             log) -> Step2Result:  # fmt: skip
-    """Step II again at ρ slightly above the minimum, for the smallest observer gains.
-
-    Only without an observer disk: a disk bounds L already.
-    """
-    if params.observer_polish is None or params.observer_disk is not None:
+    """Step II again at ρ slightly above the minimum: the observer gains on the face of min-ρ
+    points. Without an observer disk the smallest gains; with one, which bounds L already, the
+    gains of the smallest H2 cost of the estimation error (``observer_objective = "h2"``)."""
+    h2 = params.observer_disk is not None
+    if params.observer_polish is None or (h2 and params.observer_objective == "none"):
         return s2
     rho_fix = params.prescribed_rho or (1 + params.observer_polish) * s2.rho
+    what = "the observer gains of the smallest H2 cost" if h2 else "smallest observer gains"
     log(
-        f"[design] Step II polish at ρ = {rho_fix:.4g}: smallest observer gains "
+        f"[design] Step II polish at ρ = {rho_fix:.4g}: {what} "
         f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
     )
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
     polished = solve_step2(
         setup.rules, s1, setup.weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
-        params.backend_step2, p3_floor=0.999 * p0, observer_disk=params.observer_disk,
-        feedforward=params.feedforward_mode, mismatch=setup.mismatch,
+        params.backend_step2, p3_floor=0.0 if h2 else 0.999 * p0,
+        observer_disk=params.observer_disk, feedforward=params.feedforward_mode,
+        mismatch=setup.mismatch, h2=h2,
     )  # fmt: skip
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "

@@ -162,8 +162,20 @@ class DesignParameters:
     observer_polish : float or None
         After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
         the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
-        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). Skipped
-        when ``observer_disk`` is set, which bounds the observer poles itself.
+        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). With
+        ``observer_disk`` set, which bounds the observer poles itself, the second
+        solve picks the observer gains by :attr:`observer_objective` instead.
+    observer_objective : {"h2", "none"}
+        With an observer disk: which observer gains on the face of min-ρ points.
+        Minimising ρ leaves L free wherever ρ is set by channels L does not act
+        on, and the solver's point on that face depends on round-off (two unit
+        systems gave L differing 2×). ``"h2"``: at ρ = (1 +
+        ``observer_polish``)·ρ_min, the gains with the smallest guaranteed H2
+        cost of the estimation error, ``ρ·trace(C_z P̄₃⁻¹ C_zᵀ)`` with ``C_zᵀC_z = Q_E``,
+        driven by the noise and fault-rate channels of ṽ at their weights
+        (:func:`toolbox.synthesis.step2.solve_step2`); ``"none"`` (default): the min-ρ
+        point. Not the default: on the zoo it helped two plants and hurt two, and L
+        is still not unique (DSDP and Clarabel give different L; docs/synthesis.md).
     observer : {"hinf", "kalman"}
         ``"hinf"`` (default, the paper's): the observer gains are decisions of
         Step II. ``"kalman"``: stationary Kalman gains of the augmented model
@@ -242,6 +254,7 @@ class DesignParameters:
     step1_rho: float | None = None
     margin: float = 1e-3
     observer_polish: float | None = 0.1
+    observer_objective: str = "none"
     observer_disk: tuple | None = (50.0, 50.0)
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
@@ -276,6 +289,10 @@ class DesignParameters:
             raise SynthesisError(
                 "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
                 f"{self.gain_scheduling!r}"
+            )
+        if self.observer_objective not in ("h2", "none"):
+            raise SynthesisError(
+                f"observer_objective must be 'h2' or 'none', got {self.observer_objective!r}"
             )
         if self.observer not in ("hinf", "kalman"):
             raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")

@@ -78,6 +78,7 @@ def solve_step2(
     feedforward: bool | str = False,
     fixed_L: np.ndarray | None = None,
     mismatch: JacobianBox | None = None,
+    h2: bool = False,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
     smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
@@ -129,6 +130,17 @@ def solve_step2(
     Clarabel's 4.4·10⁴). Clarabel then solves the same problem, and the smaller
     certified ρ is kept.
 
+    ``h2`` (at a fixed ρ, with free observer gains) picks the gains on the face of
+    min-ρ points by their guaranteed H2 cost instead of their size: minimise
+    ``trace W`` with ``[[W, C_z], [C_zᵀ, P̄₃]] ⪰ 0`` (``C_zᵀC_z = Q_E``, the
+    estimation-error block of Q̃) and, at every vertex condition, the principal
+    block of Γ on the estimation error e and the noise and fault-rate channels v̄
+    less its Q_E, ``⪯ 0``: ``[[He(P̄₃M) + (Itô, mismatch terms), P̄₃B̃], [·, −ρI]]``,
+    M and B̃ the error dynamics and its v̄ input at their weights. Γ ⪯ 0 implies it,
+    so the min-ρ point is feasible; it bounds the error covariance of white noise
+    v̄ = Sṽ₁ by ρP̄₃⁻¹, hence ``E|C_z e|² ≤ ρ·trace W``. A selection criterion, not part of the certificate,
+    which Γ carries alone.
+
     ``mismatch`` (the Jacobian box of :mod:`toolbox.synthesis.mismatch`)
     certifies the loop that runs: the plant at x, the observer and the
     controller at x̂. The error rows of (19) are then the plant vertex's, with
@@ -149,7 +161,7 @@ def solve_step2(
     """
     again_args = dict(gain_scheduling=gain_scheduling, margin=margin, backend="clarabel",
                       chordal=True, p3_floor=p3_floor, observer_disk=observer_disk,
-                      feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch)  # fmt: skip
+                      feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch, h2=h2)  # fmt: skip
     t0 = time.perf_counter()
     chordal = chordal and backend != "dsdp"  # DSDP takes each LMI whole
     n_rules, V, N, m = rules.B.shape
@@ -184,6 +196,7 @@ def solve_step2(
     if c_var is not None:  # Γ is affine in c: P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) with P̄₂ from Step I
         prog.add_psd(c_var, name="c ≥ ε", margin=margin)
     vertex_exprs = []
+    gammas = []  # the (fn, names) of each vertex condition, for the H2 selection
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
     memberships = "shared" if mismatch is None else "independent"
     _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
@@ -221,6 +234,8 @@ def solve_step2(
             )  # fmt: skip
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
+        if h2 and k == 0:
+            gammas.append((fn, dict(names)))
         label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
         if len(phases) > 1:
             label += f" phase {k}"
@@ -239,6 +254,8 @@ def solve_step2(
         prog.minimize(rho_var)
     elif N4 is None:
         pass  # fixed gains at a fixed ρ: a feasibility problem, solved to an interior point
+    elif h2:
+        vertex_exprs += _h2_selection(prog, weights, gammas, P3, m, margin)
     else:
         # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
         # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
@@ -339,7 +356,10 @@ def _phases(fixed_L) -> np.ndarray:
 
 
 def gamma_cliques(
-    w: Weights, m: int, feedforward_r: bool = False, n_channels: int = 0,
+    w: Weights,
+    m: int,
+    feedforward_r: bool = False,
+    n_channels: int = 0,
     input_channel: bool = False,
 ) -> list[np.ndarray]:
     """Maximal cliques of Γ's pattern on the reference subspace, running-intersection order.
@@ -389,6 +409,38 @@ def _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin) -> list
     Dm = affine_from_function(disk_fn, {"P3": P3, f"N4_{g}": N4[g]}, prog.n_dec, prog.n)
     prog.add_psd(-Dm, name=f"disk [rule {j}, corner {w}, gain {g}]", margin=margin)
     return [-Dm]
+
+
+def _h2_selection(prog, weights, gammas, P3, m: int, margin: float) -> list:
+    """The H2 selection of ``h2=True`` (:func:`solve_step2`): its LMIs, and ``min trace W``.
+
+    ``gammas`` are the ``(fn, names)`` of the vertex conditions: each gives Γ, whose
+    principal block on the estimation error and the noise and fault-rate channels,
+    less Q_E, is the H2 condition (so Γ ⪯ 0 implies it).
+    """
+    N = P3.shape[0]
+    size = weights.Q.shape[0]  # x̃ = [x̄_r; x̄; e]
+    nv = weights.D1.shape[1]  # v̄ = [v; δ̄; n]
+    virtual = 0 if weights.n_reference is None else weights.n_tracked - weights.n_reference
+    idx = np.r_[size - N : size, size + m : size + m + nv] - virtual  # on_reference_subspace
+    QE = np.zeros((idx.size, idx.size))
+    QE[:N, :N] = weights.Q[-N:, -N:]
+    lam, vec = np.linalg.eigh(QE[:N, :N])
+    Cz = (vec * np.sqrt(np.clip(lam, 0.0, None))).T  # C_zᵀC_z = Q_E
+    W = prog.new_symmetric(N, "W")
+    cost = AffinePoly.block([[W, AffinePoly.constant(Cz, 1)], [AffinePoly.constant(Cz.T, 1), P3]])
+    prog.add_psd(cost, name="[[W, C_z], [C_zᵀ, P3]] ⪰ 0")
+    out = []
+    for k, (fn, names) in enumerate(gammas):
+
+        def block(vals, fn=fn):
+            return fn(vals)[..., idx[:, None], idx[None, :]] - QE
+
+        H = affine_from_function(block, names, prog.n_dec, prog.n)
+        prog.add_psd(-H, name=f"H2 of condition {k}", margin=margin)
+        out.append(-H)
+    prog.minimize(sum((W[i, i] for i in range(1, N)), W[0, 0]))  # trace W
+    return out
 
 
 def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
