@@ -41,7 +41,8 @@ def pendulum():
     # the plant's units: the tests below solve Step II again on the design's own data
     params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(20.0, 20.0), verification_samples=2000,
                               scaling="none")  # fmt: skip
-    return fm, params, design(fm, params, log=lambda *_: None)
+    d = design(fm, params, log=lambda *_: None)
+    return fm, d.parameters, d  # the parameters as design() resolved them (the leak)
 
 
 def test_every_design_records_its_bound_and_rho_dominates_it(pendulum):
