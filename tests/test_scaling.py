@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -13,16 +11,18 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import SynthesisError
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import _normalised, _prechecks, resolve_fault_leak
+from toolbox.synthesis.design import _normalised, _prechecks, in_model_time, resolve_fault_leak
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import plant_similarity
 
 M, K, K3, C = 300.0, 2.0e4, 2.0e6, 1.5e3  # a quarter-car suspension, SI: kg, N/m, N/m³, N·s/m
 
 
-def suspension(sx: float = 1.0, su: float = 1.0, st: float = 1.0) -> StochasticSystem:
+def suspension(sx: float = 1.0, su: float = 1.0, st: float = 1.0, declared: bool = True
+               ) -> StochasticSystem:  # fmt: skip
     """m ẍ = −kx − k₃x³ − cẋ + u + f_a with x in units of ``sx`` m, u and f_a of ``su`` N, time of
-    ``st`` s. The region bounds x only: the velocity's scale comes from the balancing."""
+    ``st`` s (declared as the model's ``time_unit`` unless ``declared`` is False). The region
+    bounds x only: the velocity's scale comes from the balancing."""
     x, v = ca.SX.sym("x"), ca.SX.sym("v")
     u, fa, fs = ca.SX.sym("u"), ca.SX.sym("f_a"), ca.SX.sym("f_s")
     X, V = sx * x, sx * v / st
@@ -31,18 +31,13 @@ def suspension(sx: float = 1.0, su: float = 1.0, st: float = 1.0) -> StochasticS
         name="suspension", states=ca.vertcat(x, v), inputs=u, actuator_fault=fa, sensor_fault=fs,
         drift=ca.vertcat(v, acc * st**2 / sx), diffusion=ca.vertcat(0, 0.02 * np.sqrt(st) * v),
         jump=ca.vertcat(0, 0.0 * v), output=ca.vertcat(x + fs, v), jump_intensity=0.0,
-        region={"x": (-0.1 / sx, 0.1 / sx)},
+        region={"x": (-0.1 / sx, 0.1 / sx)}, time_unit=st if declared else "s",
     )  # fmt: skip
 
 
 def parameters(st: float = 1.0, **kw) -> DesignParameters:
-    """The defaults with every rate and time converted to a time unit of ``st`` s."""
-    p = DesignParameters(**kw)
-    return replace(
-        p, step1_decay=p.step1_decay * st, observer_disk=tuple(q * st for q in p.observer_disk),
-        reference_A=p.reference_A * st, reference_B=p.reference_B * st,
-        virtual_A=p.virtual_A * st, faults=replace(p.faults, h=p.faults.h / st),
-    )  # fmt: skip
+    """The defaults with every rate and time in a time unit of ``st`` s, as ``design()`` has them."""
+    return in_model_time(DesignParameters(**kw), st, log=lambda *_: None)[0]
 
 
 UNITS = (0.01, 1000.0, 1e-3)  # centimetres, kilonewtons, milliseconds
@@ -83,13 +78,21 @@ def si_design():
 
 
 def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
-    """SI against cm, kN and ms, each with the default parameters converted to its time unit:
-    the same ρ to solver accuracy and the same state-feedback gains. (L is not unique at the
-    minimum of ρ: the solver's point on that face depends on round-off, docs/synthesis.md.)"""
+    """SI against cm, kN and ms, the model declaring its time unit, both with the defaults: the
+    same ρ to solver accuracy and the same state-feedback gains. (L is not unique at the minimum
+    of ρ: the solver's point on that face depends on round-off, docs/synthesis.md.) The ms model
+    that does not declare its unit gets rates of 1/ms and another design."""
     a = si_design
-    b = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS)), parameters(UNITS[2]), log=lambda *_: None)
+    quiet = {"log": lambda *_: None}
+    b = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS)), DesignParameters(), **quiet)
     assert a.check.holds and b.check.holds
+    assert b.diagnostics["time_unit"]["seconds_per_unit"] == UNITS[2]
     assert abs(a.rho - b.rho) <= 1e-4 * a.rho
+    assert b.diagnostics["requested"] == DesignParameters().to_dict()  # as given, in seconds
+    assert b.parameters.observer_disk == pytest.approx((0.05, 0.05))  # 50 s⁻¹ in ms⁻¹
+    c = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS, declared=False)), DesignParameters(),
+                       **quiet)  # fmt: skip
+    assert abs(c.rho - a.rho) > 1e-2 * a.rho, (c.rho, a.rho)
     sx, su, st = UNITS
     conv = _units(sx, su, st, 3, 3)
     np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
@@ -151,3 +154,17 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
 def test_a_bad_scaling_value_is_a_clear_error():
     with pytest.raises(SynthesisError, match="scaling must be one of"):
         DesignParameters(scaling="units")
+
+
+def test_a_time_unit_is_named_or_in_seconds_and_a_bad_one_is_a_clear_error():
+    from toolbox.errors import ModelError
+
+    assert suspension(st=1e-3).seconds_per_unit == 1e-3 and suspension().time_unit == "s"
+    assert suspension().hash() != suspension(st=1e-3, declared=True).hash()
+    for bad in ("fortnight", 0.0, -1.0, True):
+        with pytest.raises(ModelError, match="time_unit must be one of"):
+            StochasticSystem(
+                name="bad", states=ca.SX.sym("x"), inputs=ca.SX.sym("u"), drift=-ca.SX.sym("x"),
+                diffusion=0, jump=0, output=ca.SX.sym("x"), jump_intensity=0.0,
+                region={"x": (-1, 1)}, time_unit=bad,
+            )  # fmt: skip

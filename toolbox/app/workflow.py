@@ -118,10 +118,8 @@ def reusable_design(
     except SchemaError as exc:
         log(f"[run] not reusing {path}: {exc}")
         return None
-    old = d.parameters
-    leak = (d.diagnostics.get("fault_leak") or {}).get("requested")
-    if leak is not None:  # compare what was asked for, not what design() resolved it to
-        old = replace(old, fault_leak=tuple(leak) if isinstance(leak, list) else leak)
+    asked = d.diagnostics.get("requested")  # what was asked for, before design() resolved it
+    old = d.parameters if asked is None else DesignParameters.from_dict(asked)
     changed = _changed(old, scenario_noise(parameters, source, simulation, lambda _m: None))
     if changed:
         log(f"[run] not reusing {path}: the design file changed {', '.join(changed)}")

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from toolbox.errors import ModelError
-from toolbox.model.system import StochasticSystem
+from toolbox.model.system import TIME_UNITS, StochasticSystem
 
 __all__ = ["OperatingPoint", "deviation_model", "find_operating_point"]
 
@@ -241,4 +241,5 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         jump_intensity=system.jump_intensity, region=region, nominal=nominal.tolist(),
         operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
                                        tuple(system.input_names)), units=system.units,
+        time_unit=system.time_unit if system.time_unit in TIME_UNITS else system.seconds_per_unit,
     )  # fmt: skip

@@ -149,6 +149,22 @@ def _symbol_vector(sym: object, what: str, allow_empty: bool) -> ca.SX:
     return vec
 
 
+#: Seconds per unit of the time units a model may declare.
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "min": 60.0, "h": 3600.0}
+
+
+def _time_unit(value) -> tuple[str, float]:
+    """``(label, seconds per unit)`` of ``StochasticSystem(time_unit=...)``."""
+    if isinstance(value, str) and value in TIME_UNITS:
+        return value, TIME_UNITS[value]
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0:
+        named = [k for k, v in TIME_UNITS.items() if v == float(value)]
+        return (named[0] if named else f"{float(value):g} s"), float(value)
+    raise ModelError(
+        f"time_unit must be one of {list(TIME_UNITS)} or a positive number of seconds, got {value!r}"
+    )
+
+
 def _names(vec: ca.SX) -> list[str]:
     return [vec[k].name() for k in range(vec.numel())]
 
@@ -181,6 +197,11 @@ class StochasticSystem:
     units : mapping, optional
         ``{symbol name: unit}`` for states, inputs and faults, used to label
         figures (not part of the model hash).
+    time_unit : str or float
+        The model's time unit: ``"s"`` (default), ``"ms"``, ``"us"``, ``"min"``, ``"h"``,
+        or seconds per unit. The rates and times of the design parameters
+        (decay, observer disk, reference model, smoothing step h) are in seconds,
+        and ``design()`` converts them to this unit (docs/synthesis.md).
     operating_point : OperatingPoint, optional
         Set by :func:`toolbox.model.operating_point.deviation_model`: the states,
         inputs and outputs are deviations from this equilibrium of a plant
@@ -209,6 +230,7 @@ class StochasticSystem:
         name: str = "system",
         operating_point=None,
         units: Mapping[str, str] | None = None,
+        time_unit: str | float = "s",
     ) -> None:
         self.name = str(name)
         self.operating_point = operating_point
@@ -249,6 +271,7 @@ class StochasticSystem:
                 f"region names unknown states {unknown}; states are {self.state_names}"
             )
         self.nominal = self._nominal(nominal)
+        self.time_unit, self.seconds_per_unit = _time_unit(time_unit)
         self.units = dict(units or {})
         unknown = sorted(set(self.units) - set(all_names))
         if unknown:
@@ -422,6 +445,8 @@ class StochasticSystem:
         ]
         if self.operating_point is not None:
             parts.append(repr(self.operating_point.to_dict()))
+        if self.seconds_per_unit != 1.0:  # a model in seconds keeps the hash it always had
+            parts.append(f"time_unit={self.seconds_per_unit!r}")
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
     def __repr__(self) -> str:

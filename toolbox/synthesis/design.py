@@ -66,6 +66,7 @@ __all__ = [
     "design",
     "design_weights",
     "fault_mode_diagnostics",
+    "in_model_time",
     "resolve_fault_leak",
 ]
 
@@ -186,6 +187,39 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
         "leaked_because": leaked,
     }
     return replace(params, fault_leak=pair), record
+
+
+def in_model_time(params: DesignParameters, seconds: float, label: str = "s", log=print
+                  ) -> tuple[DesignParameters, dict]:  # fmt: skip
+    """The design parameters' rates and times, given in seconds, in the model's time unit.
+
+    Rates (the Step-I decay σ, the observer disk (q, r), A_r, B_r and the virtual
+    A_v of (12)) are multiplied by the seconds per unit, times (the smoothing step
+    h of (6)-(7)) divided by it. A model in seconds is returned unchanged. The
+    ``kalman_noise`` intensities are taken in the model's unit as given.
+
+    Returns
+    -------
+    (DesignParameters, dict)
+        The parameters in model time, and ``diagnostics.time_unit``.
+    """
+    record = {"unit": label, "seconds_per_unit": seconds}
+    if seconds == 1.0:
+        return params, record
+
+    def rate(v):
+        return (np.asarray(v, dtype=float) * seconds).tolist() if v is not None else None
+
+    disk = params.observer_disk
+    out = replace(
+        params, step1_decay=params.step1_decay * seconds,
+        observer_disk=None if disk is None else tuple(q * seconds for q in disk),
+        reference_A=rate(params.reference_A), reference_B=rate(params.reference_B),
+        virtual_A=rate(params.virtual_A), faults=replace(params.faults, h=params.faults.h / seconds),
+    )  # fmt: skip
+    log(f"[design] time unit {label} ({seconds:g} s): decay {out.step1_decay:.4g}, disk "
+        f"{out.observer_disk}, smoothing step h {out.faults.h:.4g} in the model's unit")  # fmt: skip
+    return out, record
 
 
 def _noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dict]:
@@ -331,11 +365,13 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     times: dict[str, float] = {}
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
+    requested = params.to_dict()  # what was asked for: `spfs run` reuses a design by it
+    params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
     params, leak = resolve_fault_leak(fm, params, log)
     params, noise = _noise_weights(params, log)
     setup = _prechecks(fm, params, log)
-    setup.diagnostics["fault_leak"] = leak
-    setup.diagnostics["noise_weights"] = noise
+    setup.diagnostics.update(requested=requested, time_unit=clock, fault_leak=leak,
+                             noise_weights=noise)  # fmt: skip
     sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
     s1 = _step1(work, wparams, log)
