@@ -325,6 +325,32 @@ def test_the_solver_child_starts_with_ctrl_c_ignored():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the parent's restored
 
 
+def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(monkeypatch):
+    """The problem was pickled into ``start()``, which lasts until the child has read it (seconds
+    for a large one), with SIGINT ignored: a Ctrl-C in that time was lost and the design ran on
+    (the flaky Ctrl-C test of test_cli). It now goes through a pipe once the child exists, where
+    a Ctrl-C raises at once and ends the child."""
+    import multiprocessing.connection
+    import os
+    import signal
+    import time
+
+    from toolbox.sos.interrupt import interruptible
+
+    real, sent = multiprocessing.connection.Connection.send, []
+
+    def send(self, obj):
+        if not sent:  # the parent's hand-over of (fn, args)
+            sent.append(obj)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, obj)
+
+    monkeypatch.setattr(multiprocessing.connection.Connection, "send", send)
+    with pytest.raises(KeyboardInterrupt):
+        interruptible(time.sleep, 5.0)
+    assert sent and sent[0][0] is time.sleep
+
+
 def _lmi_program():
     """min t  s.t.  P ⪯ 4I,  [[tI, I], [I, P]] ⪰ 0  (so t ≥ λmax(P⁻¹) ≥ 1/4)."""
     prog = SOSProgram(["_"])

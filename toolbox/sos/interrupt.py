@@ -26,14 +26,16 @@ __all__ = ["IN_PROCESS_ENV", "interruptible"]
 IN_PROCESS_ENV = "SPFS_SOLVE_IN_PROCESS"
 
 
-def _child(conn, fn: Callable, args: tuple) -> None:
+def _child(inbox, outbox) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and ends us with SIGTERM
     try:
-        conn.send(("ok", fn(*args)))
+        fn, args = inbox.recv()
+        outbox.send(("ok", fn(*args)))
     except BaseException as exc:
-        conn.send(("error", exc))
+        outbox.send(("error", exc))
     finally:
-        conn.close()
+        inbox.close()
+        outbox.close()
 
 
 def _start_ignoring_interrupts(proc) -> None:
@@ -68,11 +70,17 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> 
     if not separate or os.environ.get(IN_PROCESS_ENV) == "1":
         return fn(*args)
     ctx = multiprocessing.get_context("spawn")
+    inbox, to_child = ctx.Pipe(duplex=False)
     receive, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
+    proc = ctx.Process(target=_child, args=(inbox, send), daemon=True)
+    # the problem goes through the pipe, not start(): start() then returns as soon as the
+    # child exists, and the time SIGINT is ignored does not grow with the problem (a Ctrl-C
+    # while a large problem was handed over was lost)
     _start_ignoring_interrupts(proc)
     send.close()
+    inbox.close()
     try:
+        to_child.send((fn, args))
         kind, value = receive.recv()
     except KeyboardInterrupt:
         proc.terminate()
@@ -85,6 +93,7 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> 
             f"memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see"
         ) from None
     finally:
+        to_child.close()
         receive.close()
     proc.join()
     if kind == "error":
