@@ -109,7 +109,11 @@ def reusable_design(
     """The design.json at ``path`` if it is the design these inputs would make, else None.
 
     It must be valid, made for this plant (model hash) and fuzzy model (mode,
-    reduction), with the same design parameters; otherwise the reason is logged.
+    reduction), with the same design parameters; otherwise the reason is logged. The
+    parameters are compared as they were asked for (``diagnostics.requested``), with
+    ``noise_levels = "scenario"`` filled in from the scenario of ``source`` and
+    ``simulation`` (the model reference and the design file's ``[simulation]``), as
+    the design was.
     """
     if not path.exists():
         return None
