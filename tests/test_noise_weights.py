@@ -105,7 +105,7 @@ def test_the_h2_selection_lowers_the_guaranteed_estimation_cost_on_the_min_rho_f
     fm = toolbox.fuzzy_model(cart())
     base = {"scaling": "none", "noise_levels": LEVELS}  # the plant's units: P̄₃ as solved
     quiet = {"log": lambda *_: None}
-    plain = toolbox.design(fm, DesignParameters(**base), **quiet)  # "none", the default
+    plain = toolbox.design(fm, DesignParameters(observer_objective="none", **base), **quiet)
     chosen = toolbox.design(fm, DesignParameters(observer_objective="h2", **base), **quiet)
     assert chosen.check.holds and chosen.step2.summary["vertex_lmis"]["holds"]
     assert chosen.rho == pytest.approx(1.1 * plain.rho, rel=1e-9)

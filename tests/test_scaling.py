@@ -79,9 +79,10 @@ def si_design():
 
 def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
     """SI against cm, kN and ms, the model declaring its time unit, both with the defaults: the
-    same ρ to solver accuracy and the same state-feedback gains. (L is not unique at the minimum
-    of ρ: the solver's point on that face depends on round-off, docs/synthesis.md.) The ms model
-    that does not declare its unit gets rates of 1/ms and another design."""
+    same ρ to solver accuracy, the same state-feedback gains and the same observer gains: the
+    least-norm point of Step II is unique (at the min-ρ point they differed by 1.1·max |L|;
+    measured now: 4.5·10⁻⁴, docs/synthesis.md). The ms model that does not declare its unit
+    gets rates of 1/ms and another design."""
     a = si_design
     quiet = {"log": lambda *_: None}
     b = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS)), DesignParameters(), **quiet)
@@ -96,6 +97,9 @@ def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
     sx, su, st = UNITS
     conv = _units(sx, su, st, 3, 3)
     np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
+    assert a.step2.summary["rho_min"] == pytest.approx(b.step2.summary["rho_min"], rel=1e-4)
+    L_b = b.step2.L * conv[None, :, None] / np.r_[sx, sx / st][None, None, :] / st  # in SI
+    assert np.abs(a.step2.L - L_b).max() <= 5e-3 * np.abs(a.step2.L).max()
 
 
 def test_the_si_plant_designs_with_the_defaults(si_design):
@@ -168,3 +172,15 @@ def test_a_time_unit_is_named_or_in_seconds_and_a_bad_one_is_a_clear_error():
                 diffusion=0, jump=0, output=ca.SX.sym("x"), jump_intensity=0.0,
                 region={"x": (-1, 1)}, time_unit=bad,
             )  # fmt: skip
+
+
+def test_the_least_norm_observer_gains_do_not_depend_on_the_solver(si_design):
+    """DSDP on the whole vertex LMIs and Clarabel on their chordal split, each at 1.1 times its own
+    ρ_min, reach the same observer gains (measured: 3.4·10⁻³ of max |L|; at the min-ρ point the
+    two solvers' L differed by more than max |L|)."""
+    a = si_design
+    b = toolbox.design(toolbox.fuzzy_model(suspension()), parameters(backend_step2="clarabel"),
+                       log=lambda *_: None)  # fmt: skip
+    assert b.check.holds and b.step2.summary["vertex_lmis"]["holds"]
+    assert b.rho == pytest.approx(1.1 * b.step2.summary["rho_min"], rel=1e-9)
+    assert np.abs(a.step2.L - b.step2.L).max() <= 2e-2 * np.abs(a.step2.L).max()

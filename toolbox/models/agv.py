@@ -110,7 +110,8 @@ def agv_design_parameters(**overrides):
     point exists (docs/synthesis.md), so the AGV's certificate does not cover
     the loop that runs (the committed AGV designs). The paper's weights are in the
     AGV's own units, so ``scaling = "none"``, and its index weighs every channel of ṽ by 1
-    (``noise_levels = "unit"``).
+    (``noise_levels = "unit"``). The paper's route takes the observer gains of the
+    min-ρ point (``observer_objective = "none"``).
 
     Parameters
     ----------
@@ -126,5 +127,5 @@ def agv_design_parameters(**overrides):
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
             "fault_leak": (1.0, 0.95),
             "feedforward": False, "memberships": "shared", "scaling": "none",
-            "noise_levels": "unit"}
+            "noise_levels": "unit", "observer_objective": "none"}
     return DesignParameters(**{**base, **overrides})

@@ -53,7 +53,13 @@ from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
-from toolbox.synthesis.parameters import AUTO_LEAK, SCENARIO_NOISE, UNIT_NOISE, DesignParameters
+from toolbox.synthesis.parameters import (
+    AUTO_LEAK,
+    FREE_SCALE,
+    SCENARIO_NOISE,
+    UNIT_NOISE,
+    DesignParameters,
+)
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
@@ -573,23 +579,30 @@ def _observer_gains(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log
 def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParameters,
             log) -> Step2Result:  # fmt: skip
     """Step II again at ρ slightly above the minimum: the observer gains on the face of min-ρ
-    points. Without an observer disk the smallest gains; with one, which bounds L already, the
-    gains of the smallest H2 cost of the estimation error (``observer_objective = "h2"``)."""
-    h2 = params.observer_disk is not None
-    if params.observer_polish is None or (h2 and params.observer_objective == "none"):
+    points, picked by ``observer_objective`` (:func:`toolbox.synthesis.step2.solve_step2`,
+    ``selection``). ``"none"`` keeps the min-ρ point with an observer disk; without one,
+    ``"none"`` and ``"least_norm"`` take the smallest gains."""
+    objective, disk = params.observer_objective, params.observer_disk is not None
+    if params.observer_polish is None or (objective == "none" and disk):
         return s2
+    # without a disk the least-norm point's L is unbounded (P̄₃ → εI): the smallest gains
+    selection = "size" if objective == "none" or (objective == "least_norm" and not disk) else objective
     rho_fix = params.prescribed_rho or (1 + params.observer_polish) * s2.rho
-    what = "the observer gains of the smallest H2 cost" if h2 else "smallest observer gains"
+    what = {"size": "the smallest observer gains",
+            "h2": "the observer gains of the smallest H2 cost",
+            "least_norm": "the least-norm point, whose observer gains are unique"}[selection]  # fmt: skip
     log(
         f"[design] Step II polish at ρ = {rho_fix:.4g}: {what} "
         f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
     )
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
+    # a scale found by the solver is on the face too: it stays free where it was
+    c = FREE_SCALE if selection == "least_norm" and s2.summary.get("c_decision") else s2.c
     polished = solve_step2(
-        setup.rules, s1, setup.weights, s2.c, rho_fix, params.gain_scheduling, params.margin,
-        params.backend_step2, p3_floor=0.0 if h2 else 0.999 * p0,
+        setup.rules, s1, setup.weights, c, rho_fix, params.gain_scheduling, params.margin,
+        params.backend_step2, p3_floor=0.999 * p0 if selection == "size" else 0.0,
         observer_disk=params.observer_disk, feedforward=params.feedforward_mode,
-        mismatch=setup.mismatch, h2=h2,
+        mismatch=setup.mismatch, selection=selection,
     )  # fmt: skip
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "

@@ -161,21 +161,24 @@ class DesignParameters:
         min-ρ then drives it to ~10⁶ on the AGV.
     observer_polish : float or None
         After ρ is minimised, solve Step II again at ρ = (1 + this)·ρ_min (or at
-        the prescribed ρ) for the smallest observer gains; None keeps the min-ρ
-        gains, whose observer gain is unbounded (AGV: max |L| 1.7·10⁶). With
-        ``observer_disk`` set, which bounds the observer poles itself, the second
-        solve picks the observer gains by :attr:`observer_objective` instead.
-    observer_objective : {"h2", "none"}
-        With an observer disk: which observer gains on the face of min-ρ points.
-        Minimising ρ leaves L free wherever ρ is set by channels L does not act
-        on, and the solver's point on that face depends on round-off (two unit
-        systems gave L differing 2×). ``"h2"``: at ρ = (1 +
-        ``observer_polish``)·ρ_min, the gains with the smallest guaranteed H2
-        cost of the estimation error, ``ρ·trace(C_z P̄₃⁻¹ C_zᵀ)`` with ``C_zᵀC_z = Q_E``,
-        driven by the noise and fault-rate channels of ṽ at their weights
-        (:func:`toolbox.synthesis.step2.solve_step2`); ``"none"`` (default): the min-ρ
-        point. Not the default: on the zoo it helped two plants and hurt two, and L
-        is still not unique (DSDP and Clarabel give different L; docs/synthesis.md).
+        the prescribed ρ) for the observer gains that :attr:`observer_objective`
+        picks; None keeps the min-ρ point.
+    observer_objective : {"least_norm", "h2", "none"}
+        Which observer gains on the face of min-ρ points. Minimising ρ leaves L
+        free wherever ρ is set by channels L does not act on, and the solver's
+        point on that face depends on round-off: the same plant in two unit
+        systems gave L differing by 1.1·max |L|. ``"least_norm"`` (default): at
+        ρ = (1 + ``observer_polish``)·ρ_min, the point of least
+        ``‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F``, strictly convex, so its gains are unique
+        (two unit systems: 9·10⁻⁶ of max |L|); on the zoo it also estimated
+        every fault better than the min-ρ point (docs/synthesis.md). ``"h2"``:
+        the gains with the smallest guaranteed H2 cost of the estimation error,
+        ``ρ·trace(C_z P̄₃⁻¹ C_zᵀ)`` with ``C_zᵀC_z = Q_E``, driven by the noise and
+        fault-rate channels of ṽ at their weights; not unique (DSDP and Clarabel
+        give different L). ``"none"``: the min-ρ point (the paper's route). Without an
+        observer disk, ``"least_norm"`` and ``"none"`` take the smallest gains
+        (``‖N_{g,4}‖``): there the min-ρ gain is unbounded (AGV: max |L| 1.7·10⁶), and so
+        is the least-norm point's (:func:`toolbox.synthesis.step2.solve_step2`).
     observer : {"hinf", "kalman"}
         ``"hinf"`` (default, the paper's): the observer gains are decisions of
         Step II. ``"kalman"``: stationary Kalman gains of the augmented model
@@ -254,7 +257,7 @@ class DesignParameters:
     step1_rho: float | None = None
     margin: float = 1e-3
     observer_polish: float | None = 0.1
-    observer_objective: str = "none"
+    observer_objective: str = "least_norm"
     observer_disk: tuple | None = (50.0, 50.0)
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
@@ -290,9 +293,10 @@ class DesignParameters:
                 "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
                 f"{self.gain_scheduling!r}"
             )
-        if self.observer_objective not in ("h2", "none"):
+        if self.observer_objective not in ("least_norm", "h2", "none"):
             raise SynthesisError(
-                f"observer_objective must be 'h2' or 'none', got {self.observer_objective!r}"
+                "observer_objective must be 'least_norm', 'h2' or 'none', got "
+                f"{self.observer_objective!r}"
             )
         if self.observer not in ("hinf", "kalman"):
             raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
@@ -434,6 +438,7 @@ class DesignParameters:
         d.setdefault("memberships", "shared")  # design.json from before the loop that runs
         d.setdefault("scaling", "none")  # design.json from before automatic scaling
         d.setdefault("noise_levels", UNIT_NOISE)  # design.json from before declared noise levels
+        d.setdefault("observer_objective", "none")  # design.json from before the least-norm point
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

@@ -78,11 +78,21 @@ def solve_step2(
     feedforward: bool | str = False,
     fixed_L: np.ndarray | None = None,
     mismatch: JacobianBox | None = None,
-    h2: bool = False,
+    selection: str = "size",
 ) -> Step2Result:
-    """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, find the
-    smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with ``P̄₃ ⪰ p3_floor·I``
-    so that ``‖L_g‖ ≤ κ/p3_floor``).
+    """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, pick the
+    observer gains by ``selection``:
+
+    - ``"size"``: the smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with
+      ``P̄₃ ⪰ p3_floor·I`` so that ``‖L_g‖ ≤ κ/p3_floor``);
+    - ``"h2"``: the smallest guaranteed H2 cost of the estimation error (below);
+    - ``"least_norm"``: the least-norm point ``min ‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F``. It is
+      strictly convex in (P̄₃, N₄), so the point, and with it every ``L_g = P̄₃⁻¹N_{g,4}``,
+      is unique: the min-ρ face is flat in the gains of the channels that do not set ρ,
+      and an interior-point solver stops anywhere on it (the same plant in two unit
+      systems gave L differing by 1.1·max |L|). Its point lies where the LMIs are
+      active, where Clarabel's clique Grams of the chordal split end a round-off below
+      zero; the point is kept when the vertex LMIs hold on −Γ(d) itself, the certificate.
 
     ``c = "free"`` makes the scale a decision variable (``c ≥ margin``): with
     P̄₂ and K₁ from Step I and K₂ fixed (zero or by inversion), Γ is affine in
@@ -130,7 +140,7 @@ def solve_step2(
     Clarabel's 4.4·10⁴). Clarabel then solves the same problem, and the smaller
     certified ρ is kept.
 
-    ``h2`` (at a fixed ρ, with free observer gains) picks the gains on the face of
+    ``selection="h2"`` (at a fixed ρ, with free observer gains) picks the gains on the face of
     min-ρ points by their guaranteed H2 cost instead of their size: minimise
     ``trace W`` with ``[[W, C_z], [C_zᵀ, P̄₃]] ⪰ 0`` (``C_zᵀC_z = Q_E``, the
     estimation-error block of Q̃) and, at every vertex condition, the principal
@@ -161,7 +171,8 @@ def solve_step2(
     """
     again_args = dict(gain_scheduling=gain_scheduling, margin=margin, backend="clarabel",
                       chordal=True, p3_floor=p3_floor, observer_disk=observer_disk,
-                      feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch, h2=h2)  # fmt: skip
+                      feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch,
+                      selection=selection)  # fmt: skip
     t0 = time.perf_counter()
     chordal = chordal and backend != "dsdp"  # DSDP takes each LMI whole
     n_rules, V, N, m = rules.B.shape
@@ -234,7 +245,7 @@ def solve_step2(
             )  # fmt: skip
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
-        if h2 and k == 0:
+        if selection == "h2" and k == 0:
             gammas.append((fn, dict(names)))
         label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
         if len(phases) > 1:
@@ -254,8 +265,10 @@ def solve_step2(
         prog.minimize(rho_var)
     elif N4 is None:
         pass  # fixed gains at a fixed ρ: a feasibility problem, solved to an interior point
-    elif h2:
+    elif selection == "h2":
         vertex_exprs += _h2_selection(prog, weights, gammas, P3, m, margin)
+    elif selection == "least_norm":
+        _least_norm(prog, P3, N4, rho)
     else:
         # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
         # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
@@ -317,10 +330,9 @@ def solve_step2(
     summary["certificate"]["holds_on_gram_constraints"] = all(
         c.holds for c in res.verify().checks if c.kind == "sos"
     )
+    grams = summary["certificate"]["holds_on_gram_constraints"] or selection == "least_norm"
     out = Step2Result(
-        feasible=bool(
-            worst < 0 and lyap_min > 0 and summary["certificate"]["holds_on_gram_constraints"]
-        ),
+        feasible=bool(worst < 0 and lyap_min > 0 and grams),
         rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
         c=c_value,
         P1=res.value(P1),
@@ -441,6 +453,24 @@ def _h2_selection(prog, weights, gammas, P3, m: int, margin: float) -> list:
         out.append(-H)
     prog.minimize(sum((W[i, i] for i in range(1, N)), W[0, 0]))  # trace W
     return out
+
+
+def _least_norm(prog, P3, N4, rho: float) -> None:
+    """``min (‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F) / ρ`` (``selection="least_norm"`` of
+    :func:`solve_step2`), one epigraph ``[[t_k, vₖᵀ], [vₖ, I]] ⪰ 0`` per column vₖ of P̄₃ and
+    of every N_{g,4}: small blocks (one block of all the gains exhausted the memory on the
+    AGV). P̄ grows about like ρ, so the division keeps the objective near one for every plant
+    (with ρ from the data, not from the min-ρ point, which is not unique)."""
+    cols = [P3[:, j] for j in range(P3.shape[1])]
+    cols += [X[:, j] for X in N4 for j in range(X.shape[1])]
+    total = None
+    for k, v in enumerate(cols):
+        t = prog.new_scalar(f"t_{k}")
+        v = v * (1 / np.sqrt(rho))
+        prog.add_psd(AffinePoly.block([[t, v.T], [v, AffinePoly.identity(v.shape[0], t.nvars)]]),
+                     name=f"|column {k}|² ≤ t_{k}")  # fmt: skip
+        total = t if total is None else total + t
+    prog.minimize(total)
 
 
 def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
