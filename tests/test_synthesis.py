@@ -589,10 +589,11 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
     zoo = Path(__file__).resolve().parents[1] / "examples" / "zoo"
     fm = polynomial_fuzzy_model(load_system(f"{zoo / 'duffing'}.py:make_system"))
     # in the plant's units, where DSDP stops short (normalised, it does not: docs/zoo.md); the
-    # min-ρ point itself (no least-norm polish after it)
-    base = {"scaling": "none", "observer_objective": "none"}
-    d = design(fm, DesignParameters(**base), log=lambda *_: None)
-    ref = design(fm, DesignParameters(backend_step2="clarabel", **base), log=lambda *_: None)
-    assert d.step2.summary["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
-    assert d.check.holds and d.rho <= ref.rho * (1 + 1e-6)
-    assert d.rho < 0.7 * float(d.step2.summary["fallback_from"].rsplit("ρ ", 1)[1])
+    # least-norm polish follows, and design.json keeps how its minimum was found
+    d = design(fm, DesignParameters(scaling="none"), log=lambda *_: None)
+    ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none"), log=lambda *_: None)
+    first = d.step2.summary["min_rho_solve"]
+    assert first["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
+    assert d.check.holds and d.rho_min <= ref.rho_min * (1 + 1e-6)
+    assert d.rho_min < 0.7 * float(first["fallback_from"].rsplit("ρ ", 1)[1])
+    assert d.to_dict()["certificates"]["step2"]["min_rho_solve"] == first

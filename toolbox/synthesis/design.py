@@ -609,6 +609,9 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
             "keeping the min-ρ gains")  # fmt: skip
         return s2
     polished.summary["rho_min"] = s2.rho
+    # design.json keeps how the minimum was found (e.g. DSDP's stall finished by Clarabel)
+    polished.summary["min_rho_solve"] = {k: s2.summary[k] for k in (
+        "solver_status", "fallback_from", "solve_seconds", "c") if k in s2.summary}  # fmt: skip
     log(f"[design]   max |L| = {np.abs(polished.L).max():.3g} "
         f"({polished.summary['solve_seconds']:.1f} s)")  # fmt: skip
     return polished
