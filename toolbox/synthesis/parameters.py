@@ -170,7 +170,7 @@ class DesignParameters:
         systems gave L differing by 1.1·max |L|. ``"least_norm"`` (default): at
         ρ = (1 + ``observer_polish``)·ρ_min, the point of least
         ``‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F``, strictly convex, so its gains are unique
-        (two unit systems: 9·10⁻⁶ of max |L|); on the zoo it also estimated
+        (two unit systems: 4.5·10⁻⁴ of max |L|); on the zoo it also estimated
         every fault better than the min-ρ point (docs/synthesis.md). ``"h2"``:
         the gains with the smallest guaranteed H2 cost of the estimation error,
         ``ρ·trace(C_z P̄₃⁻¹ C_zᵀ)`` with ``C_zᵀC_z = Q_E``, driven by the noise and
