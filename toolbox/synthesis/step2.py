@@ -137,8 +137,10 @@ def solve_step2(
 
     A min-ρ solve that DSDP ends short of its gap tolerance (``DSDP_UNKNOWN``) can
     stop well above the optimum (measured on the zoo's spring: 8.1·10⁴ against
-    Clarabel's 4.4·10⁴). Clarabel then solves the same problem, and the smaller
-    certified ρ is kept.
+    Clarabel's 4.4·10⁴), and where it stops depends on round-off (the test suspension
+    in SI and in cm, kN, ms: 1827.94 and 1829.01). Clarabel then solves the same
+    whole LMIs, not the clique split, whose stacked margins end above (1829.14 in both
+    units); it reached 1827.4145 in both, to 2·10⁻⁸. The smaller certified ρ is kept.
 
     ``selection="h2"`` (at a fixed ρ, with free observer gains) picks the gains on the face of
     min-ρ points by their guaranteed H2 cost instead of their size: minimise
@@ -345,7 +347,8 @@ def solve_step2(
         K3=None if inverse is None else inverse[1],
     )
     if backend == "dsdp" and rho is None and res.status == "inaccurate":
-        again = solve_step2(rules, step1, weights, c, rho, **again_args)
+        # the same whole LMIs: the clique split's stacked margins would end above DSDP's point
+        again = solve_step2(rules, step1, weights, c, rho, **{**again_args, "chordal": False})
         if again.feasible and (not out.feasible or again.rho < out.rho):
             again.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
             return again
