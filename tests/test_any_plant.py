@@ -6,11 +6,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import small_pendulum
 
 from toolbox.augmented.vertices import scheduling_box
 from toolbox.errors import FactorizationError, ModelError, SynthesisError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.design import model_time
 from toolbox.synthesis.parameters import MINIMISE, DesignParameters
 
 
@@ -75,8 +77,19 @@ def test_defaults_hold_for_any_plant():
     assert d.rho == MINIMISE and d.scheduling_bounds is None
     for key in ("Q_T", "Q_E", "R"):
         assert np.ndim(getattr(d, key)) == 0, key
-    mats = d.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
-    assert mats["Q_T"].shape == (2, 2)
+    # every rate and time comes from the plant's time scale τ, none in the AGV's seconds
+    assert d.time_scaled == ["step1_decay", "observer_disk", "reference_A", "reference_B",
+                             "virtual_A", "h"]  # fmt: skip
+    with pytest.raises(SynthesisError, match=r"reference_A = 'plant' is taken from the plant's time"):
+        d.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
+    fm = polynomial_fuzzy_model(small_pendulum())
+    resolved, clock = model_time(fm, d, log=lambda *_: None)
+    tau = clock["time_scale"]["tau"]
+    assert resolved.time_scaled == [] and resolved.step1_decay == pytest.approx(0.03 / tau)
+    assert resolved.observer_disk == pytest.approx((15.0 / tau, 15.0 / tau))
+    assert resolved.faults.h == pytest.approx(0.35 * tau)
+    mats = resolved.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
+    assert mats["Q_T"].shape == (2, 2) and mats["A_r"] == pytest.approx(-0.5 / tau * np.eye(2))
 
 
 def test_the_scheduling_box_comes_from_the_region_or_an_error_names_the_key():

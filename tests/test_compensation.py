@@ -140,7 +140,7 @@ def test_matched_input_map_finds_pi_and_rejects_an_unmatched_fault():
 
 
 def test_matched_treatment_allows_exact_fault_models():
-    spec = DesignParameters().faults
+    spec = DesignParameters(faults=FaultModelSpec(h=0.1)).faults
     with pytest.raises(SynthesisError, match="fault_treatment = 'matched'"):
         fault_mode_diagnostics(spec, (1.0, 1.0), "leak")
     info = fault_mode_diagnostics(spec, (1.0, 0.95), "matched")

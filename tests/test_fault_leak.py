@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from conftest import small_pendulum
-from test_scaling import UNITS, parameters, suspension
+from test_scaling import UNITS, suspension
 
 import toolbox
 from toolbox.app.config import load_config
@@ -17,7 +17,7 @@ from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.models import agv
 from toolbox.models.agv import agv_design_parameters
-from toolbox.synthesis.design import resolve_fault_leak
+from toolbox.synthesis.design import model_time, resolve_fault_leak
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import plant_similarity
 
@@ -52,7 +52,8 @@ def integrator() -> StochasticSystem:
 
 
 def _used(system, **kw) -> tuple[list, dict]:
-    params, record = resolve_fault_leak(polynomial_fuzzy_model(system), DesignParameters(**kw), QUIET)
+    fm = polynomial_fuzzy_model(system)
+    params, record = resolve_fault_leak(fm, model_time(fm, DesignParameters(**kw), QUIET)[0], QUIET)
     assert list(params.leaks) == record["used"]
     return record["used"], record
 
@@ -97,7 +98,8 @@ def test_the_visibility_does_not_depend_on_the_units():
     seen = []
     for args in ((1.0, 1.0, 1.0), UNITS):
         fm = toolbox.fuzzy_model(suspension(*args))
-        r = augmented_rules(fm, parameters(args[2], fault_leak=1.0).leaky_faults, np.zeros((1, 2)))
+        given = model_time(fm, DesignParameters(fault_leak=1.0), QUIET)[0]  # h from τ, in each unit
+        r = augmented_rules(fm, given.leaky_faults, np.zeros((1, 2)))
         sim = plant_similarity(r, fm.system.state_names, fm.system.region.bounds, 1, 1)
         seen.append([constant_fault_visibility(sim.rules(r), 1, 1, kinds)
                      for kinds in (("actuator", "sensor"), ("actuator",), ("sensor",))])  # fmt: skip

@@ -8,10 +8,11 @@ import scipy.linalg as sla
 from conftest import small_pendulum
 
 from toolbox.app.config import load_config
+from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import augmented_rules, plant_gain_conditions
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
-from toolbox.synthesis.design import design
+from toolbox.synthesis.design import design, model_time
 from toolbox.synthesis.kalman import KalmanNoise, kalman_gains
 from toolbox.synthesis.parameters import DesignParameters
 
@@ -24,7 +25,8 @@ def fm():
 
 
 def test_kalman_gains_solve_the_filter_riccati_equation(fm):
-    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, fault_leak=(1.0, 0.95))
+    params = model_time(fm, DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, fault_leak=(1.0, 0.95)),
+                        log=lambda *_: None)[0]  # fmt: skip
     noise = KalmanNoise((0.0, 1e-3), (1e-3,), 1e-3, 1e-2)
     L = kalman_gains(fm, params.leaky_faults, noise, "common", np.zeros((1, 0)), None)
     x0 = np.asarray(fm.system.nominal, dtype=float)[None]
@@ -89,8 +91,11 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     from toolbox.synthesis.verification import sampled_check
 
     noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
+    # q_a, q_s are fault-rate intensities for the smoothing step h = 0.1 s; with the default
+    # h = 0.35τ = 0.21 s these Kalman gains leave Step II without a certified point
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise,
+        faults=FaultModelSpec(h=0.1),
     )
     d = design(fm, params, log=lambda *_: None)
     start, running = (

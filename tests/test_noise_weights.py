@@ -13,7 +13,7 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.simulation.scenario import set_point_scenario
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import certificate_weights
+from toolbox.synthesis.design import certificate_weights, model_time
 from toolbox.synthesis.parameters import DesignParameters
 
 LEVELS = {"process": [0.0, 0.01], "measurement": [0.002, 0.0]}
@@ -32,8 +32,8 @@ def test_the_noise_channels_are_weighed_by_their_levels_and_a_noise_free_one_dro
     leaves that channel of ṽ₁ out of Γ: its row and column are zero but for −ρ on the diagonal."""
     fm, d, log = cart_design
     rules = augmented_rules(fm, d.parameters.leaky_faults, np.zeros((1, 2)))
-    unit = certificate_weights(fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), rules,
-                               d.diagnostics)  # fmt: skip
+    unit_params = model_time(fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), log=log.append)[0]
+    unit = certificate_weights(fm, unit_params, rules, d.diagnostics)
     w = certificate_weights(fm, d.parameters, rules, d.diagnostics)
     N = rules.n_aug
     np.testing.assert_array_equal(w.scale[:2], LEVELS["process"])

@@ -7,11 +7,18 @@ import numpy as np
 import pytest
 
 import toolbox
+from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import SynthesisError
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import _normalised, _prechecks, in_model_time, resolve_fault_leak
+from toolbox.synthesis.design import (
+    _normalised,
+    _prechecks,
+    in_model_time,
+    model_time,
+    resolve_fault_leak,
+)
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import plant_similarity
 
@@ -54,7 +61,8 @@ def test_the_scales_follow_the_units():
     sims, rules = [], []
     for args in ((1.0, 1.0, 1.0), UNITS):
         fm = toolbox.fuzzy_model(suspension(*args))
-        r = augmented_rules(fm, parameters(args[2], fault_leak=1.0).leaky_faults, np.zeros((1, 2)))
+        given = parameters(args[2], fault_leak=1.0, faults=FaultModelSpec(h=0.1))  # h in s
+        r = augmented_rules(fm, given.leaky_faults, np.zeros((1, 2)))
         sysm = fm.system
         sims.append(plant_similarity(r, sysm.state_names, sysm.region.bounds, 1, 1))
         rules.append(r)
@@ -81,25 +89,34 @@ def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
     """SI against cm, kN and ms, the model declaring its time unit, both with the defaults: the
     same ρ to solver accuracy, the same state-feedback gains and the same observer gains: the
     least-norm point of Step II is unique (at the min-ρ point they differed by 1.1·max |L|;
-    measured now: 4.5·10⁻⁴, docs/synthesis.md). The ms model that does not declare its unit
-    gets rates of 1/ms and another design."""
+    measured now: 4.5·10⁻⁴, docs/synthesis.md). The defaults' rates come from the plant's time
+    scale τ, so the ms model that does not declare its unit gets the same design too; with rates
+    given in seconds it gets rates of 1/ms and another design."""
     a = si_design
     quiet = {"log": lambda *_: None}
     b = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS)), DesignParameters(), **quiet)
     assert a.check.holds and b.check.holds
     assert b.diagnostics["time_unit"]["seconds_per_unit"] == UNITS[2]
     assert abs(a.rho - b.rho) <= 1e-4 * a.rho
-    assert b.diagnostics["requested"] == DesignParameters().to_dict()  # as given, in seconds
-    assert b.parameters.observer_disk == pytest.approx((0.05, 0.05))  # 50 s⁻¹ in ms⁻¹
-    c = toolbox.design(toolbox.fuzzy_model(suspension(*UNITS, declared=False)), DesignParameters(),
-                       **quiet)  # fmt: skip
-    assert abs(c.rho - a.rho) > 1e-2 * a.rho, (c.rho, a.rho)
+    assert b.diagnostics["requested"] == DesignParameters().to_dict()  # as given
+    tau_a, tau_b = (d.diagnostics["time_unit"]["time_scale"]["tau"] for d in (a, b))
+    assert tau_b == pytest.approx(tau_a / UNITS[2], rel=1e-9)  # the same τ, in ms
+    assert b.parameters.observer_disk == pytest.approx((15.0 / tau_b, 15.0 / tau_b), rel=1e-12)
+    assert b.parameters.faults.h == pytest.approx(0.35 * tau_b, rel=1e-12)
     sx, su, st = UNITS
     conv = _units(sx, su, st, 3, 3)
     np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
     assert a.step2.summary["rho_min"] == pytest.approx(b.step2.summary["rho_min"], rel=1e-4)
     L_b = b.step2.L * conv[None, :, None] / np.r_[sx, sx / st][None, None, :] / st  # in SI
     assert np.abs(a.step2.L - L_b).max() <= 5e-3 * np.abs(a.step2.L).max()
+    undeclared = toolbox.fuzzy_model(suspension(*UNITS, declared=False))
+    c = toolbox.design(undeclared, DesignParameters(), **quiet)
+    assert abs(c.rho - a.rho) <= 1e-4 * a.rho, (c.rho, a.rho)
+    seconds = {"step1_decay": 0.1, "observer_disk": (50.0, 50.0), "reference_A": -2.0,
+               "reference_B": 2.0, "virtual_A": -1.0}  # fmt: skip
+    d_si = toolbox.design(toolbox.fuzzy_model(suspension()), DesignParameters(**seconds), **quiet)
+    d_ms = toolbox.design(undeclared, DesignParameters(**seconds), **quiet)
+    assert abs(d_ms.rho - d_si.rho) > 1e-2 * d_si.rho, (d_ms.rho, d_si.rho)
 
 
 def test_the_si_plant_designs_with_the_defaults(si_design):
@@ -124,7 +141,8 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     """Γ of (30) from the normalised data, gains and certificate equals TᵀΓT of the plant's
     units with T = diag(D_ξ, D_u⁻¹, I): the same dissipation inequality in other coordinates."""
     fm = toolbox.fuzzy_model(suspension())
-    params = resolve_fault_leak(fm, DesignParameters(), lambda *_: None)[0]
+    params = resolve_fault_leak(fm, model_time(fm, DesignParameters(), lambda *_: None)[0],
+                                lambda *_: None)[0]  # fmt: skip
     setup = _prechecks(fm, params, lambda *_: None)
     sim, work, _ = _normalised(fm, setup, params, lambda *_: None)
     rng = np.random.default_rng(3)

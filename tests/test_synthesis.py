@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
+from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import scheduling_corners, scheduling_variables
 from toolbox.errors import InfeasibleDesignError, SchemaError, SOSError, SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
@@ -22,7 +23,7 @@ from toolbox.synthesis.conditions import (
     performance_weight,
     step1_matrix,
 )
-from toolbox.synthesis.design import design, fault_mode_diagnostics
+from toolbox.synthesis.design import design, fault_mode_diagnostics, model_time
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.verification import sampled_check
@@ -246,7 +247,8 @@ def test_vertex_conditions_imply_the_blended_inequality(
     fm = small_model if model_name == "small" else agv_simplex
     treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
     if model_name == "small":
-        params = DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat)
+        params = model_time(fm, DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat),
+                            log=lambda *_: None)[0]  # fmt: skip
     else:
         params = agv_design_parameters(**treat)
     variables = scheduling_variables(fm)
@@ -330,8 +332,8 @@ def test_prescribed_rho_above_the_minimum_is_feasible(small_design, small_model,
 
 def test_marginal_fault_modes_without_leak_are_explained():
     with pytest.raises(SynthesisError, match=r"singular.*fault_leak"):
-        fault_mode_diagnostics(DesignParameters().faults, leak=1.0)
-    info = fault_mode_diagnostics(DesignParameters().faults, leak=0.95)
+        fault_mode_diagnostics(FaultModelSpec(h=0.1), leak=1.0)
+    info = fault_mode_diagnostics(FaultModelSpec(h=0.1), leak=0.95)
     assert abs(info["actuator"]["slowest_mode"]) < 1e-9
     assert info["actuator"]["slowest_mode_with_leak"] < -0.1
 
@@ -439,7 +441,7 @@ def test_corner_weights_interpolate_multiaffine_matrices_exactly(agv_simplex):
     variables = scheduling_variables(fm)
     bounds = {"Vy": (-2.0, 2.0), "Vtheta": (-1.0, 1.0)}
     corners = scheduling_corners(variables, bounds)
-    faults = DesignParameters(fault_leak=(1.0, 0.95)).leaky_faults
+    faults = agv_design_parameters().leaky_faults
     at_corners = augmented_rules(fm, faults, corner_states(fm, variables, corners))
     rng = np.random.default_rng(11)
     p = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50)])
@@ -518,7 +520,7 @@ def test_observer_disk_places_every_vertex_observer_pole(small_model, small_para
     d = design(small_model, params, log=lambda *_: None)
     assert d.check.holds and d.step2.summary["vertex_lmis"]["holds"]
     rules = augmented_rules(
-        small_model, params.leaky_faults, corner_states(small_model, (), np.zeros((1, 0)))
+        small_model, d.parameters.leaky_faults, corner_states(small_model, (), np.zeros((1, 0)))
     )
     for i in range(small_model.n_rules):
         for g in range(d.gains["L"].shape[0]):
@@ -590,8 +592,13 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
     fm = polynomial_fuzzy_model(load_system(f"{zoo / 'duffing'}.py:make_system"))
     # in the plant's units, where DSDP stops short (normalised, it does not: docs/zoo.md); the
     # least-norm polish follows, and design.json keeps how its minimum was found
-    d = design(fm, DesignParameters(scaling="none"), log=lambda *_: None)
-    ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none"), log=lambda *_: None)
+    # at the rates and times it was measured with (in seconds); with the τ defaults (decay
+    # 0.29 s⁻¹, disk 146 s⁻¹) Clarabel's chordal form finds no certified point in these units
+    seconds = {"step1_decay": 0.1, "observer_disk": (50.0, 50.0), "reference_A": -2.0,
+               "reference_B": 2.0, "virtual_A": -1.0, "faults": FaultModelSpec(h=0.1)}  # fmt: skip
+    d = design(fm, DesignParameters(scaling="none", **seconds), log=lambda *_: None)
+    ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none", **seconds),
+                 log=lambda *_: None)  # fmt: skip
     first = d.step2.summary["min_rho_solve"]
     assert first["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
     assert d.check.holds and d.rho_min <= ref.rho_min * (1 + 1e-6)

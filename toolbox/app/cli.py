@@ -454,8 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
                    f"config's, or {defaults.margin:g})")  # fmt: skip
     d.add_argument(
         "--observer-disk", type=float, nargs=2, metavar=("Q", "R"),
-        help="vertex observer poles in the disk |s + Q| < R (default: the config's, or "
-        f"{' '.join(f'{v:g}' for v in defaults.observer_disk)})",
+        help="vertex observer poles in the disk |s + Q| < R, in 1/s (default: the config's, or "
+        "Q = R = 15/τ from the plant's time scale τ)",
     )  # fmt: skip
     d.add_argument(
         "--no-observer-disk", action="store_true",

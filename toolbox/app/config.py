@@ -172,7 +172,7 @@ def _parameters_of(path: Path, data: dict) -> DesignParameters:
         opts["faults"] = FaultModelSpec(
             alpha=tuple(float(a) for a in f.get("alpha", base.faults.alpha)),
             beta=tuple(float(b) for b in f.get("beta", base.faults.beta)),
-            h=float(f.get("h", base.faults.h)),
+            h=float(f["h"]) if "h" in f else base.faults.h,
         )
         if len(opts["faults"].alpha) != len(opts["faults"].beta):
             raise _fail(path, "[faults] alpha, beta", "must have the same length k + 1")

@@ -40,6 +40,7 @@ from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
+from toolbox.synthesis.design import model_time
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
@@ -78,6 +79,7 @@ def design_baseline(
     """
     params = params or DesignParameters()
     sysm = fm.system
+    params = model_time(fm, params, log=lambda *_: None)[0]  # rates and times as design() has them
     n = sysm.n_states
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))

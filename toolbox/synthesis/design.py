@@ -56,6 +56,7 @@ from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_state
 from toolbox.synthesis.parameters import (
     AUTO_LEAK,
     FREE_SCALE,
+    PLANT_TIME_DEFAULTS,
     SCENARIO_NOISE,
     UNIT_NOISE,
     DesignParameters,
@@ -73,7 +74,10 @@ __all__ = [
     "design_weights",
     "fault_mode_diagnostics",
     "in_model_time",
+    "model_time",
+    "plant_time_scale",
     "resolve_fault_leak",
+    "resolve_time_scale",
 ]
 
 #: ``fault_leak = "auto"``: the leak of a fault model whose constant fault is barely visible,
@@ -213,19 +217,88 @@ def in_model_time(params: DesignParameters, seconds: float, label: str = "s", lo
     if seconds == 1.0:
         return params, record
 
-    def rate(v):
-        return (np.asarray(v, dtype=float) * seconds).tolist() if v is not None else None
+    def rate(v):  # "plant" is resolved later, in the model's unit
+        if v is None or isinstance(v, str):
+            return v
+        return (np.asarray(v, dtype=float) * seconds).tolist()
 
-    disk = params.observer_disk
+    disk, h = params.observer_disk, params.faults.h
     out = replace(
-        params, step1_decay=params.step1_decay * seconds,
-        observer_disk=None if disk is None else tuple(q * seconds for q in disk),
+        params, step1_decay=rate(params.step1_decay),
+        observer_disk=disk if disk is None or isinstance(disk, str) else tuple(rate(list(disk))),
         reference_A=rate(params.reference_A), reference_B=rate(params.reference_B),
-        virtual_A=rate(params.virtual_A), faults=replace(params.faults, h=params.faults.h / seconds),
+        virtual_A=rate(params.virtual_A),
+        faults=replace(params.faults, h=h if isinstance(h, str) else h / seconds),
     )  # fmt: skip
-    log(f"[design] time unit {label} ({seconds:g} s): decay {out.step1_decay:.4g}, disk "
-        f"{out.observer_disk}, smoothing step h {out.faults.h:.4g} in the model's unit")  # fmt: skip
+    log(f"[design] time unit {label} ({seconds:g} s): decay {out.step1_decay}, disk "
+        f"{out.observer_disk}, smoothing step h {out.faults.h} in the model's unit")  # fmt: skip
     return out, record
+
+
+def model_time(fm: FuzzyModel, params: DesignParameters, log=print) -> tuple[DesignParameters, dict]:
+    """Every rate and time of the design as a number in the model's time unit.
+
+    Numbers, given in seconds, are converted (:func:`in_model_time`); those left at
+    ``"plant"`` (:data:`~toolbox.synthesis.parameters.PLANT_TIME`, the defaults) are
+    taken from the plant's time scale τ (:func:`resolve_time_scale`). :func:`design`
+    and the baseline start here; so does a condition built by hand from the defaults.
+
+    Returns
+    -------
+    (DesignParameters, dict)
+        The parameters, and ``diagnostics.time_unit`` with its ``time_scale``.
+    """
+    params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
+    params, clock["time_scale"] = resolve_time_scale(fm, params, log)
+    return params, clock
+
+
+def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
+    """τ, the plant's time scale in its own time unit: 1 / its fastest rate.
+
+    The time unit of the automatic scaling (:func:`toolbox.synthesis.scaling.plant_similarity`),
+    from the plant block of the vertex models; the fault models do not enter it.
+    """
+    sysm = fm.system
+    box = _split_bounds(fm, params, scheduling_variables(fm))[0]
+    probe = FaultModelSpec(params.faults.alpha, params.faults.beta, h=1.0)  # h does not enter τ
+    rules = augmented_rules(fm, probe, _vertex_points(fm, params))
+    sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
+                           sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
+    return float(sim.tau)
+
+
+def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print
+                       ) -> tuple[DesignParameters, dict]:  # fmt: skip
+    """The rates and times left at ``"plant"`` (:data:`~toolbox.synthesis.parameters.PLANT_TIME`),
+    from the plant's time scale τ (:func:`plant_time_scale`).
+
+    The Step-I decay σ, the observer disk (q, r), A_r, B_r of (11), A_v of (12) and the
+    smoothing step h of (6)-(7) are
+    :data:`~toolbox.synthesis.parameters.PLANT_TIME_DEFAULTS` per τ. The same plant on a
+    time scale 1000× slower or faster then gets the same design (docs/synthesis.md);
+    defaults in seconds made Step I infeasible on the slow one.
+
+    Returns
+    -------
+    (DesignParameters, dict)
+        The parameters with numbers in the model's time unit, and ``diagnostics.time_scale``:
+        τ and the values taken from it.
+    """
+    names = params.time_scaled
+    if not names:
+        return params, {"tau": None, "from_plant": {}}
+    tau = plant_time_scale(fm, params)
+    k = PLANT_TIME_DEFAULTS
+    values = {name: (k[name] * tau if name == "h" else k[name] / tau) for name in names}
+    changes = {n: v for n, v in values.items() if n not in ("observer_disk", "h")}
+    if "observer_disk" in values:
+        changes["observer_disk"] = (values["observer_disk"], values["observer_disk"])
+    if "h" in values:
+        changes["faults"] = replace(params.faults, h=values["h"])
+    shown = ", ".join(f"{n} {v:.4g}" for n, v in values.items())
+    log(f"[design] from the plant's time scale τ = {tau:.4g} ({fm.system.time_unit}): {shown}")
+    return replace(params, **changes), {"tau": tau, "from_plant": values}
 
 
 def _noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dict]:
@@ -372,7 +445,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
     requested = params.to_dict()  # what was asked for: `spfs run` reuses a design by it
-    params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
+    params, clock = model_time(fm, params, log)
     params, leak = resolve_fault_leak(fm, params, log)
     params, noise = _noise_weights(params, log)
     setup = _prechecks(fm, params, log)

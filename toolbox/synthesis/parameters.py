@@ -20,7 +20,7 @@ from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import MEMBERSHIPS
 from toolbox.errors import SynthesisError
 
-__all__ = ["FREE_SCALE", "MINIMISE", "SCALINGS", "DesignParameters"]
+__all__ = ["FREE_SCALE", "MINIMISE", "PLANT_TIME", "SCALINGS", "DesignParameters"]
 
 #: ``scales = ("free",)``: the scale c of (27) is a decision variable of Step II.
 FREE_SCALE = "free"
@@ -46,6 +46,17 @@ def _valid_leak(leak) -> bool:
     )
     return v is not None and v.size in (1, 2) and bool(np.all((v > 0) & (v <= 1)))
 
+
+#: The default of every rate and time of the design: from the plant's own time scale τ
+#: (:func:`toolbox.synthesis.design.resolve_time_scale`), not in seconds.
+PLANT_TIME = "plant"
+
+#: Those defaults per τ (rates ×1/τ, the smoothing step h ×τ). They are the values that
+#: served the zoo (docs/zoo.md) at its plants' geometric-mean τ of 0.28 s; in seconds
+#: (50 s⁻¹ for the disk, 0.1 s⁻¹ for the decay) a plant 1000× slower made Step I
+#: infeasible and one 1000× faster had ρ 3000× larger (docs/synthesis.md).
+PLANT_TIME_DEFAULTS = {"step1_decay": 0.03, "observer_disk": 15.0, "reference_A": -0.5,
+                       "reference_B": 0.5, "virtual_A": -0.25, "h": 0.35}  # fmt: skip
 
 #: ``DesignParameters(noise_levels=...)``: the weights of the noise channels of ṽ (15).
 SCENARIO_NOISE, UNIT_NOISE = "scenario", "unit"
@@ -99,7 +110,8 @@ class DesignParameters:
     Attributes
     ----------
     faults : FaultModelSpec
-        α, β of (39) (k = 2) and the smoothing step h (not in the paper: 0.1 s).
+        α, β of (39) (k = 2) and the smoothing step h (s; not in the paper). Default h
+        ``"plant"``: 0.35τ (the AGV's files set 0.1 s).
     fault_treatment : {"leak", "matched"}
         How the marginal fault modes (Σα = 1 makes A_a singular) are handled.
         ``"leak"``: the fault states stay in the tracking block of (19) and
@@ -120,9 +132,10 @@ class DesignParameters:
         (the PBH test of the augmented (Ā, C̄)), and leaked by 0.95 where it is
         not (a constant bias on an output whose state nothing else sees, like
         the AGV's X); under ``fault_treatment = "leak"`` both are 0.95.
-    reference_A, reference_B, virtual_A : float or array
-        A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12); scalars mean ×I.
-        Paper (40): −2, 2, −1.
+    reference_A, reference_B, virtual_A : float, array or "plant"
+        A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12), in s⁻¹; scalars mean ×I.
+        Paper (40): −2, 2, −1. Default ``"plant"`` (:data:`PLANT_TIME`): −0.5/τ, 0.5/τ,
+        −0.25/τ with τ the plant's time scale (:func:`toolbox.synthesis.design.resolve_time_scale`).
     Q_T, Q_E, R : float or array
         Weights of (15): a scalar (×I at the plant's size), a diagonal or a
         matrix. Defaults 1, 2, 0.01 (the paper's (41) for the AGV is
@@ -143,8 +156,9 @@ class DesignParameters:
         One gain per rule (the paper's PDC), one gain for all rules, or one gain
         per scheduling corner interpolated multilinearly, i.e. gains that are
         polynomials in the scheduling states of x̂ (K(x̂) of (13)).
-    step1_decay : float
-        Decay rate σ asked of Step I, added to the jump term κ.
+    step1_decay : float or "plant"
+        Decay rate σ asked of Step I (s⁻¹), added to the jump term κ. Default
+        ``"plant"``: 0.03/τ.
     step1_performance : bool
         Impose the whole x̄-diagonal block of (30) in Step I (Q, R and the
         disturbance term at c = 1), not only Υ of (32).
@@ -153,10 +167,11 @@ class DesignParameters:
         ρ is minimised).
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
-    observer_disk : (q, r) or None
-        Place the poles of every vertex observer in the disk |s + q| < r
-        (default (50, 50): every frozen vertex observer is then also stable
-        under explicit Euler with Δt ≤ 1/q = 0.02 s). It bounds the observer
+    observer_disk : (q, r), "plant" or None
+        Place the poles of every vertex observer in the disk |s + q| < r (s⁻¹;
+        every frozen vertex observer is then also stable under explicit Euler
+        with Δt ≤ 1/q). Default ``"plant"``: q = r = 15/τ, τ the plant's time
+        scale (the AGV's files set (50, 50)). It bounds the observer
         bandwidth; the gains stay certified for (30). None leaves L free:
         min-ρ then drives it to ~10⁶ on the AGV.
     observer_polish : float or None
@@ -239,12 +254,12 @@ class DesignParameters:
         paper route, at a lower certified ρ (docs/benchmarks.md).
     """
 
-    faults: FaultModelSpec = field(default_factory=FaultModelSpec)
+    faults: FaultModelSpec = field(default_factory=lambda: FaultModelSpec(h=PLANT_TIME))
     fault_treatment: str = "matched"
     fault_leak: float | tuple | str = AUTO_LEAK
-    reference_A: float | list = -2.0  # noqa: N815 - the paper's A_r
-    reference_B: float | list = 2.0  # noqa: N815
-    virtual_A: float | list = -1.0  # noqa: N815
+    reference_A: float | list | str = PLANT_TIME  # noqa: N815 - the paper's A_r
+    reference_B: float | list | str = PLANT_TIME  # noqa: N815
+    virtual_A: float | list | str = PLANT_TIME  # noqa: N815
     Q_T: float | list = 1.0
     Q_E: float | list = 2.0
     R: float | list = 0.01
@@ -252,13 +267,13 @@ class DesignParameters:
     lyapunov_degree: int = 2
     scheduling_bounds: dict | None = None
     gain_scheduling: str = "pdc"
-    step1_decay: float = 0.1
+    step1_decay: float | str = PLANT_TIME
     step1_performance: bool = True
     step1_rho: float | None = None
     margin: float = 1e-3
     observer_polish: float | None = 0.1
     observer_objective: str = "least_norm"
-    observer_disk: tuple | None = (50.0, 50.0)
+    observer_disk: tuple | str | None = PLANT_TIME
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
     kalman_noise: dict | None = None
@@ -332,9 +347,18 @@ class DesignParameters:
             )
         for name in ("step1_decay", "margin"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise SynthesisError(f"{name} must be finite and ≥ 0, got {v}")
-        if self.observer_disk is not None:
+            if name == "step1_decay" and v == PLANT_TIME:
+                continue
+            if isinstance(v, str | bool) or not (math.isfinite(v) and v >= 0):
+                raise SynthesisError(f"{name} must be finite and ≥ 0 (or {PLANT_TIME!r}), got {v!r}")
+        for name in ("reference_A", "reference_B", "virtual_A", "observer_disk"):
+            v = getattr(self, name)
+            if isinstance(v, str) and v != PLANT_TIME:
+                raise SynthesisError(f"{name} must be numbers or {PLANT_TIME!r}, got {v!r}")
+        h = self.faults.h
+        if h != PLANT_TIME and (isinstance(h, str | bool) or not (math.isfinite(h) and h > 0)):
+            raise SynthesisError(f"the smoothing step h must be > 0 s (or {PLANT_TIME!r}), got {h!r}")
+        if self.observer_disk is not None and self.observer_disk != PLANT_TIME:
             disk = tuple(self.observer_disk)
             if len(disk) != 2 or not all(math.isfinite(v) and v > 0 for v in disk):
                 raise SynthesisError(
@@ -401,20 +425,44 @@ class DesignParameters:
         return KalmanNoise(**lists, **extra)
 
     @property
+    def time_scaled(self) -> list[str]:
+        """The rates and times still to be taken from the plant's time scale (:data:`PLANT_TIME`)."""
+        names = [k for k in ("step1_decay", "observer_disk", "reference_A", "reference_B",
+                             "virtual_A") if isinstance(getattr(self, k), str)]  # fmt: skip
+        return names + (["h"] if isinstance(self.faults.h, str) else [])
+
+    @staticmethod
+    def _resolved(name: str, value) -> None:
+        if isinstance(value, str):
+            raise SynthesisError(
+                f"{name} = {value!r} is taken from the plant's time scale by design(); use the "
+                "design's parameters, toolbox.synthesis.design.model_time(fm, params), or a number"
+            )
+
+    @property
     def matched(self) -> bool:
         """Whether the actuator fault is compensated through the inputs (``"matched"``)."""
         return self.fault_treatment == "matched"
 
     def matrices(self, n: int, N: int, m: int, n_fa: int, n_fs: int) -> dict[str, np.ndarray]:
-        """Weights and reference matrices at the plant's sizes."""
+        """Weights and reference matrices at the plant's sizes.
+
+        Raises
+        ------
+        SynthesisError
+            On a weight of the wrong size, or a rate still at ``"plant"`` (resolve it with
+            :func:`toolbox.synthesis.design.model_time`).
+        """
+        weights = {"Q_T": _diag(self.Q_T, n, "Q_T"), "Q_E": _diag(self.Q_E, N, "Q_E"),
+                   "R": _diag(self.R, m, "R")}  # fmt: skip
+        for name in ("reference_A", "reference_B", "virtual_A"):
+            self._resolved(name, getattr(self, name))
         return {
             "A_r": _diag(self.reference_A, n, "reference_A"),
             "B_r": _diag(self.reference_B, n, "reference_B"),
             "A_v1": _diag(self.virtual_A, n_fa, "virtual_A"),
             "A_v2": _diag(self.virtual_A, n_fs, "virtual_A"),
-            "Q_T": _diag(self.Q_T, n, "Q_T"),
-            "Q_E": _diag(self.Q_E, N, "Q_E"),
-            "R": _diag(self.R, m, "R"),
+            **weights,
         }
 
     @classmethod
@@ -442,14 +490,15 @@ class DesignParameters:
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(
-                alpha=tuple(f["alpha"]), beta=tuple(f["beta"]), h=float(f["h"])
+                alpha=tuple(f["alpha"]), beta=tuple(f["beta"]),
+                h=f["h"] if f["h"] == PLANT_TIME else float(f["h"]),
             )
         if d.get("scheduling_bounds") is not None:
             d["scheduling_bounds"] = {k: tuple(v) for k, v in d["scheduling_bounds"].items()}
         if isinstance(d.get("fault_leak"), list):
             d["fault_leak"] = tuple(d["fault_leak"])
         for key in ("scales", "observer_disk"):
-            if d.get(key) is not None:
+            if d.get(key) is not None and d[key] != PLANT_TIME:
                 d[key] = tuple(d[key])
         return cls(**d)
 
