@@ -140,7 +140,7 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
     monkeypatch.setattr(design_module, "solve_step2", flaky)
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(Q_T=[2.0, 1.0], scales=(1.0, 3.0), verification_samples=2000,
-                              observer_disk=(20.0, 20.0))  # fmt: skip
+                              observer_disk=(20.0, 20.0), lyapunov_structure="diagonal")  # fmt: skip
     log: list[str] = []
     d = design_module.design(fm, params, log=log.append)
     assert calls[:2] == [1.0, 3.0] and d.step2.c == 3.0 and d.check.holds

@@ -266,6 +266,9 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     assert s2["solver_status"] in row and f"{s2['vertex_lmis']['count']} vertex LMIs" in row
     gram = s2["certificate"]
     assert ("hold" in row) if gram["holds"] else (f"of {gram['constraints']} miss" in row)
+    c = json.loads(AGV_DESIGN.read_text())["lyapunov"]["c"]
+    lyapunov = "| Lyapunov matrix of Step II | diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃)"
+    assert f"{lyapunov}, c = {c:.4g}" in text
 
 
 @pytest.mark.parametrize("command", [["run", "agv", "--config", str(AGV_DESIGN.parent / "design.toml")],

@@ -111,7 +111,7 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     per_phase = len(plant_gain_conditions(fm.n_rules, 1, "pdc", d.parameters.memberships)[1])
     assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
     # an independent check of a blend that Step II never saw
-    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    lyap = d.step2.lyapunov(d.step1.P2)
     blend = 0.3 * start + 0.7 * running
     from toolbox.synthesis.design import design_weights
 

@@ -59,7 +59,8 @@ def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
     setup = _prechecks(fm, params, lambda *_: None)
     bound = d.diagnostics["lower_bound"]["value"]
     common = dict(gain_scheduling=params.gain_scheduling, margin=params.margin,
-                  feedforward=params.feedforward_mode, fixed_L=d.step2.L)  # fmt: skip
+                  feedforward=params.feedforward_mode, fixed_L=d.step2.L,
+                  lyapunov_structure=params.lyapunov_structure)  # fmt: skip
     below = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, 0.9 * bound,
                         backend="clarabel", **common)  # fmt: skip
     assert not below.feasible and below.summary["status"] == "infeasible"
@@ -82,6 +83,7 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
     setup = _prechecks(fm, params, lambda *_: None)
     wrong = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, None,
                         params.gain_scheduling, params.margin, "dsdp",
-                        feedforward=params.feedforward_mode, fixed_L=d.step2.L)  # fmt: skip
+                        feedforward=params.feedforward_mode, fixed_L=d.step2.L,
+                        lyapunov_structure=params.lyapunov_structure)  # fmt: skip
     assert wrong.feasible
     assert wrong.rho < d.diagnostics["lower_bound"]["value"], (wrong.rho, d.diagnostics["lower_bound"])

@@ -156,7 +156,7 @@ def test_a_certificate_of_shared_memberships_fails_on_the_loop_that_runs(spring_
     fm, _independent, shared = spring_designs
     d = shared
     assert d.check.holds
-    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    lyap = d.step2.lyapunov(d.step1.P2)
     from toolbox.synthesis.design import design_weights
 
     w = design_weights(fm, d.parameters, d.step2.P3.shape[0], 3, 3)

@@ -45,7 +45,7 @@ def test_the_noise_channels_are_weighed_by_their_levels_and_a_noise_free_one_dro
     g = {"K1": d.step1.K1[0], "K2": d.step2.K2[0], "L": d.step2.L[0]}
     if d.step2.K3 is not None:
         g["K3"] = d.step2.K3[0]
-    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    lyap = d.step2.lyapunov(d.step1.P2)
     G = dissipation_matrix(plant, g, lyap, w, d.rho)
     b = G.shape[0] - w.scale.size  # ṽ₁ comes after the state block
     for k in (b + 0, b + N + 1):  # v on x and n on y₂: level 0

@@ -20,6 +20,7 @@ from toolbox.synthesis.conditions import (
     Weights,
     dissipation_matrix,
     generator_value,
+    lyapunov_matrix,
     performance_weight,
     step1_matrix,
 )
@@ -84,6 +85,56 @@ def test_dissipation_matrix_is_the_ito_levy_generator():
         z = np.concatenate([xt, vt])
         direct = generator_value(plant, gains, lyap, w, rho, xt, vt)
         assert z @ W @ z == pytest.approx(direct, rel=1e-10, abs=1e-9)
+
+
+def test_the_coupled_lyapunov_matrix_keeps_gamma_the_generator_and_affine_in_n4():
+    """lyapunov_structure = "coupled": P̄ = diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃). Γ is still the
+    Itô–Lévy generator, and Step II's N₄ = P̄₃L form still gives it: P̄ stays block diagonal
+    between the tracking states and e, so L enters only through the error rows."""
+    rng = np.random.default_rng(5)
+    plant, gains, lyap, w = _random_case(rng)
+    N = w.N
+    X = rng.standard_normal((2 * N, 2 * N))
+    top = X @ X.T + 2 * N * np.eye(2 * N)
+    coupled = {**lyap, "P1": top[:N, :N], "P12": top[:N, N:], "P22": top[N:, N:]}
+    P = lyapunov_matrix(coupled)
+    np.testing.assert_array_equal(P, np.block([[top, np.zeros((2 * N, N))],
+                                               [np.zeros((N, 2 * N)), lyap["P3"]]]))  # fmt: skip
+    assert np.abs(coupled["P12"]).min() > 0  # the coupling is there, not a diagonal P̄ again
+    rho = 2.3
+    G = dissipation_matrix(plant, gains, coupled, w, rho)
+    via_n4 = {**gains, "N4": lyap["P3"] @ gains["L"]}
+    del via_n4["L"]
+    np.testing.assert_allclose(dissipation_matrix(plant, via_n4, coupled, w, rho), G,
+                               rtol=1e-11, atol=1e-9)  # fmt: skip
+    W = _reduced_form(G, w)
+    for _ in range(20):
+        xt = rng.standard_normal(3 * N)
+        vt = rng.standard_normal(w.n_disturbance)
+        z = np.concatenate([xt, vt])
+        direct = generator_value(plant, gains, coupled, w, rho, xt, vt)
+        assert z @ W @ z == pytest.approx(direct, rel=1e-10, abs=1e-9)
+    diagonal = dissipation_matrix(plant, gains, lyap, w, rho)
+    assert np.abs(G - diagonal).max() > 1.0  # the structure reaches Γ
+
+
+def test_a_coupled_step2_certifies_at_most_the_diagonal_rho(small_model, small_params):
+    """The coupled P̄ contains the paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) (P̄₁₂ = 0, P̄₂₂ = cP̄₂⁻¹), so its
+    minimum of ρ is no larger; each design passes its own vertex LMIs and sampled check."""
+    base = replace(small_params, scales=("free",), verification_samples=2000)
+    diag = design(small_model, replace(base, lyapunov_structure="diagonal"), log=lambda *_: None)
+    coup = design(small_model, replace(base, lyapunov_structure="coupled"), log=lambda *_: None)
+    assert diag.check.holds and coup.check.holds
+    assert coup.step2.summary["vertex_lmis"]["holds"]
+    assert coup.step2.summary["lyapunov_structure"] == "coupled" and coup.step2.P12 is not None
+    assert coup.rho_min <= diag.rho_min * (1 + 1e-6), (coup.rho_min, diag.rho_min)
+    doc = coup.to_dict()
+    assert Design.from_dict(doc, small_model.system).step2.P12 == pytest.approx(coup.step2.P12)
+    from toolbox.app.report import _lyapunov_row
+
+    assert _lyapunov_row(doc).startswith("coupled") and _lyapunov_row(diag.to_dict()).startswith("diag")
+    with pytest.raises(SynthesisError, match="lyapunov_structure must be"):
+        DesignParameters(lyapunov_structure="full")
 
 
 def _observer_model(rng, plant):
@@ -296,7 +347,7 @@ def test_wrong_gains_fail_the_sampled_check(small_design, small_model):
     from toolbox.synthesis.design import design_weights
 
     w = design_weights(small_model, d.parameters, 8, 3, 3)
-    lyap = {"P1": d.step2.P1, "P3": d.step2.P3, "c": d.step2.c, "Y": np.linalg.inv(d.step1.P2)}
+    lyap = d.step2.lyapunov(d.step1.P2)
     bad = dict(d.gains, L=-d.gains["L"])  # an observer that amplifies the output error
     check = sampled_check(small_model, d.parameters.leaky_faults, bad, lyap, w, d.rho, {}, 500)
     assert not check.holds and check.max_eigenvalue > 0
@@ -560,7 +611,7 @@ def test_a_free_scale_certifies_at_most_the_best_listed_one():
     """c as a decision variable of Step II (Γ affine in c): one solve, ρ no worse than a list's."""
     fm = polynomial_fuzzy_model(small_pendulum())
     base = dict(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", verification_samples=1000,
-                observer_disk=(20.0, 20.0))  # fmt: skip
+                observer_disk=(20.0, 20.0), lyapunov_structure="diagonal")  # c is the diagonal P̄'s
     free = design(fm, DesignParameters(scales=("free",), **base), log=lambda *_: None)
     listed = design(fm, DesignParameters(scales=(1.0, 3.0, 10.0), **base), log=lambda *_: None)
     assert free.check.holds and free.step2.summary["vertex_lmis"]["holds"]
@@ -594,8 +645,10 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
     # least-norm polish follows, and design.json keeps how its minimum was found
     # at the rates and times it was measured with (in seconds); with the τ defaults (decay
     # 0.29 s⁻¹, disk 146 s⁻¹) Clarabel's chordal form finds no certified point in these units
+    # and with the paper's diagonal P̄ (coupled: 2.4·10⁵ against Clarabel's 1.9·10⁵)
     seconds = {"step1_decay": 0.1, "observer_disk": (50.0, 50.0), "reference_A": -2.0,
-               "reference_B": 2.0, "virtual_A": -1.0, "faults": FaultModelSpec(h=0.1)}  # fmt: skip
+               "reference_B": 2.0, "virtual_A": -1.0, "faults": FaultModelSpec(h=0.1),
+               "lyapunov_structure": "diagonal"}  # fmt: skip
     d = design(fm, DesignParameters(scaling="none", **seconds), log=lambda *_: None)
     ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none", **seconds),
                  log=lambda *_: None)  # fmt: skip

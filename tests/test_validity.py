@@ -24,7 +24,7 @@ def pendulum_design():
 
 
 def _P(d):
-    return lyapunov_matrix(d.step2.P1, d.step2.c, np.linalg.inv(d.step1.P2), d.step2.P3)
+    return lyapunov_matrix(d.step2.lyapunov(d.step1.P2))
 
 
 def test_the_level_set_touches_its_binding_bound_and_no_other(pendulum_design):

@@ -45,6 +45,13 @@ def _certified_by(s2: dict) -> str:
     return f"certified by {lmis}; clique Gram certificates: {grams}"
 
 
+def _lyapunov_row(doc: dict) -> str:
+    """Which P̄ the certificate uses (``parameters.lyapunov_structure``)."""
+    if "P22" in doc["lyapunov"]:
+        return "coupled: diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃), V couples the reference and the plant"
+    return f"diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃), c = {doc['lyapunov']['c']:.4g}"
+
+
 def _bound_row(lb: dict | None) -> str:
     """The frozen-point lower bound of ρ and the ratio, or that it was not computed."""
     if not lb:
@@ -167,6 +174,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
         _validity_row(doc.get("diagnostics", {}).get("validity")),
+        f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |",
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver)} |",

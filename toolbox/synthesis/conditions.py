@@ -157,16 +157,23 @@ def performance_weight(
     return Q
 
 
-def _lyapunov(P1, c, Y, P3) -> np.ndarray:
-    """``P̄ = diag(P̄₁, c·Y, P̄₃)`` of (27), batched."""
-    P1, P3 = np.asarray(P1), np.asarray(P3)
-    c = np.asarray(c, dtype=float)[..., None, None]
-    cY = c * Y
-    Nt, N = Y.shape[-1], P3.shape[-1]
-    batch = np.broadcast_shapes(P1.shape[:-2], P3.shape[:-2], cY.shape[:-2])
-    P = np.zeros((*batch, 2 * Nt + N, 2 * Nt + N))
+def _lyapunov(lyap: dict) -> np.ndarray:
+    """``P̄`` of (27), batched: ``diag(P̄₁, c·Y, P̄₃)``, or with ``P12`` and ``P22`` the coupled
+    ``diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃)``."""
+    P1, P3 = np.asarray(lyap["P1"]), np.asarray(lyap["P3"])
+    if lyap.get("P22") is not None:
+        P12, P22 = np.asarray(lyap["P12"]), np.asarray(lyap["P22"])
+    else:
+        P12 = None
+        P22 = np.asarray(lyap["c"], dtype=float)[..., None, None] * np.asarray(lyap["Y"])
+    Nt, N = P22.shape[-1], P3.shape[-1]
+    shapes = [P1.shape[:-2], P3.shape[:-2], P22.shape[:-2]] + ([] if P12 is None else [P12.shape[:-2]])
+    P = np.zeros((*np.broadcast_shapes(*shapes), 2 * Nt + N, 2 * Nt + N))
     P[..., :Nt, :Nt] = P1
-    P[..., Nt : 2 * Nt, Nt : 2 * Nt] = cY
+    P[..., Nt : 2 * Nt, Nt : 2 * Nt] = P22
+    if P12 is not None:
+        P[..., :Nt, Nt : 2 * Nt] = P12
+        P[..., Nt : 2 * Nt, :Nt] = _t(P12)
     P[..., 2 * Nt :, 2 * Nt :] = P3
     return P
 
@@ -308,7 +315,8 @@ def dissipation_matrix(
         linearising change of variables); optionally ``K3``, the feedforward
         of the reference input r (``u = K₁(x̂ − x̄_r) + K₂x̄_r + K₃r``).
     lyap : dict
-        ``P1, P3`` (symmetric), ``c`` (scale) and ``Y = P̄₂⁻¹``.
+        ``P1, P3`` (symmetric), ``c`` (scale) and ``Y = P̄₂⁻¹``; or with ``P12``, ``P22`` the
+        coupled tracking block (:func:`lyapunov_matrix`).
     w : Weights
     rho : float or ndarray
         Attenuation level ρ.
@@ -346,7 +354,7 @@ def dissipation_matrix(
     plant feels: the compensation ``−Π f̂_a`` itself tracks an exogenous fault
     and is not a cost.
     """
-    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    P = _lyapunov(lyap)
     N, e = w.N, 2 * w.n_tracked
     if "N4" in gains:
         L_eff = np.zeros(np.broadcast_shapes(np.shape(gains["N4"]), (N, w.D2.shape[0])))
@@ -481,9 +489,17 @@ def reference_subspace(w: Weights, size: int) -> np.ndarray:
     return np.setdiff1d(np.arange(size), np.arange(w.n_reference, w.n_tracked))
 
 
-def lyapunov_matrix(P1, c, Y, P3) -> np.ndarray:
-    """``P̄ = diag(P̄₁, c·Y, P̄₃)`` of (27) with ``Y = P̄₂⁻¹``, ``V = ½x̃ᵀP̄x̃``."""
-    return _lyapunov(P1, c, Y, P3)
+def lyapunov_matrix(lyap: dict) -> np.ndarray:
+    """``P̄`` of (27), ``V = ½x̃ᵀP̄x̃`` on ``x̃ = [x̄_r; x̄; e]``.
+
+    Parameters
+    ----------
+    lyap : dict
+        ``P1, P3, c, Y`` (``Y = P̄₂⁻¹``): the paper's ``diag(P̄₁, c·Y, P̄₃)``; with ``P12``
+        and ``P22`` (Step II's ``lyapunov_structure = "coupled"``) the tracking block is
+        ``[[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]]``, so V couples the reference and the plant states.
+    """
+    return _lyapunov(lyap)
 
 
 def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) -> np.ndarray:
@@ -494,7 +510,7 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term. ``observer`` as in
     :func:`dissipation_matrix`.
     """
-    P = _lyapunov(lyap["P1"], lyap["c"], lyap["Y"], lyap["P3"])
+    P = _lyapunov(lyap)
     A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
         plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],
         gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"), observer,

@@ -676,6 +676,7 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
         params.backend_step2, p3_floor=0.999 * p0 if selection == "size" else 0.0,
         observer_disk=params.observer_disk, feedforward=params.feedforward_mode,
         mismatch=setup.mismatch, selection=selection,
+        lyapunov_structure=params.lyapunov_structure,
     )  # fmt: skip
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
@@ -695,7 +696,7 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
     """The sampled check of (25)/(30) for every observer-gain phase, and the observer poles."""
     faults, diag = params.leaky_faults, setup.diagnostics
     log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
-    lyap = {"P1": s2.P1, "P3": s2.P3, "c": s2.c, "Y": np.linalg.inv(s1.P2)}
+    lyap = s2.lyapunov(s1.P2)
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
                             setup.corners, K3=s2.K3)  # fmt: skip
     phases = [s2.L] if L_start is None else [L_start, s2.L]
@@ -741,7 +742,7 @@ def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters, log) -> di
 
 def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     """The largest level set of V in the region × scheduling box (:mod:`toolbox.synthesis.validity`)."""
-    P = lyapunov_matrix(s2.P1, s2.c, np.linalg.inv(s1.P2), s2.P3)
+    P = lyapunov_matrix(s2.lyapunov(s1.P2))
     w = setup.weights
     v = region_validity(
         P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0])
@@ -772,6 +773,7 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mis
     r = solve_step2(
         rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
         feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
+        lyapunov_structure=params.lyapunov_structure,
     )  # fmt: skip
     r.summary["rho_min_uncertified"] = first.rho
     return r
@@ -863,7 +865,12 @@ def _step2_search(
     target = params.prescribed_rho
     direct = fixed_L is not None and target is not None
     failures: list[str] = []
-    for c in params.scales:
+    # the coupled P̄ has no scale c: its tracking block is a decision as a whole
+    scales = params.scales if params.lyapunov_structure == "diagonal" else params.scales[:1]
+    if len(scales) < len(params.scales):
+        log(f"[design] the coupled P̄ has no scale c: one Step II solve, not one per scale in "
+            f"{list(params.scales)} (lyapunov_structure = 'diagonal' searches them)")  # fmt: skip
+    for c in scales:
         log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
         try:
@@ -871,6 +878,7 @@ def _step2_search(
                 rules, s1, weights, c, target if direct else None, params.gain_scheduling,
                 params.margin, params.backend_step2, observer_disk=params.observer_disk,
                 feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
+                lyapunov_structure=params.lyapunov_structure,
             )  # fmt: skip
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
             log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
@@ -900,7 +908,7 @@ def _step2_search(
             best = r
             if target is not None and r.rho <= target:
                 break
-    if best is None and len(failures) == len(params.scales):
+    if best is None and len(failures) == len(scales):
         raise SolverFailureError(
             "Step II: the solver failed at every scale tried; " + "; ".join(failures)
         )

@@ -194,6 +194,15 @@ class DesignParameters:
         observer disk, ``"least_norm"`` and ``"none"`` take the smallest gains
         (``‖N_{g,4}‖``): there the min-ρ gain is unbounded (AGV: max |L| 1.7·10⁶), and so
         is the least-norm point's (:func:`toolbox.synthesis.step2.solve_step2`).
+    lyapunov_structure : {"diagonal", "coupled"}
+        The Lyapunov matrix of Step II. ``"diagonal"`` (the paper's (27), which the AGV's
+        files keep): ``P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃)``, with P̄₂ from Step I. ``"coupled"``
+        (default): the tracking
+        block ``[[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]]`` on ``[x̄_r; x̄]`` is a decision as a whole, so V
+        couples the reference and the plant states (it can be written in the tracking
+        error), and c is not needed. Γ stays affine in the decisions, since K₁ is fixed
+        and P̄ stays block diagonal between the tracking states and e
+        (docs/synthesis.md, the tight-certificate section).
     observer : {"hinf", "kalman"}
         ``"hinf"`` (default, the paper's): the observer gains are decisions of
         Step II. ``"kalman"``: stationary Kalman gains of the augmented model
@@ -273,6 +282,7 @@ class DesignParameters:
     margin: float = 1e-3
     observer_polish: float | None = 0.1
     observer_objective: str = "least_norm"
+    lyapunov_structure: str = "coupled"
     observer_disk: tuple | str | None = PLANT_TIME
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
@@ -313,6 +323,9 @@ class DesignParameters:
                 "observer_objective must be 'least_norm', 'h2' or 'none', got "
                 f"{self.observer_objective!r}"
             )
+        if self.lyapunov_structure not in ("diagonal", "coupled"):
+            raise SynthesisError("lyapunov_structure must be 'diagonal' (the paper's (27)) or "
+                                 f"'coupled', got {self.lyapunov_structure!r}")  # fmt: skip
         if self.observer not in ("hinf", "kalman"):
             raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
         if self.observer == "kalman":
@@ -487,6 +500,7 @@ class DesignParameters:
         d.setdefault("scaling", "none")  # design.json from before automatic scaling
         d.setdefault("noise_levels", UNIT_NOISE)  # design.json from before declared noise levels
         d.setdefault("observer_objective", "none")  # design.json from before the least-norm point
+        d.setdefault("lyapunov_structure", "diagonal")  # from before the coupled P̄
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

@@ -203,6 +203,8 @@ class Design:
                 "P1": self.step2.P1.tolist(),
                 "P3": self.step2.P3.tolist(),
                 "c": self.step2.c,
+                **({} if self.step2.P22 is None else {"P12": self.step2.P12.tolist(),
+                                                       "P22": self.step2.P22.tolist()}),
             },
             "certificates": {
                 "step1": self.step1.summary,
@@ -276,6 +278,8 @@ class Design:
         step2 = Step2Result(
             True, float(doc["rho"]), float(doc["lyapunov"]["c"]), lyap["P1"], lyap["P3"], K2,
             None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"], gains.get("K3"),
+            *(np.asarray(doc["lyapunov"][k], dtype=float) if k in doc["lyapunov"] else None
+              for k in ("P12", "P22")),
         )  # fmt: skip
         v = doc["verification"]
         check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],

@@ -176,6 +176,8 @@ class Similarity:
             s2,
             P1=lyap(s2.P1),
             P3=lyap(s2.P3),
+            P12=None if s2.P12 is None else lyap(s2.P12),
+            P22=None if s2.P22 is None else lyap(s2.P22),
             K2=None if s2.K2 is None else _congruent(s2.K2, self.u, 1 / d[: s2.K2.shape[-1]]),
             K3=None if s2.K3 is None else s2.K3 * self.u[:, None],
             L=_congruent(s2.L, d, 1 / self.y) / t,

@@ -44,6 +44,9 @@ class Step2Result:
     K2 : ndarray (l_g, m, N)
     K3 : ndarray (l_g, m, n_r) or None
         The feedforward of r (model inversion), None when there is none.
+    P12, P22 : ndarray (N_t, N_t) or None
+        The coupled tracking block of P̄ (``lyapunov_structure="coupled"``), which then
+        replaces c·P̄₂⁻¹; None for the paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27).
     N4, L : ndarray (l_g, N, p)
         ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
     worst_vertex_eigenvalue : float
@@ -61,6 +64,15 @@ class Step2Result:
     worst_vertex_eigenvalue: float
     summary: dict
     K3: np.ndarray | None = None
+    P12: np.ndarray | None = None
+    P22: np.ndarray | None = None
+
+    def lyapunov(self, P2: np.ndarray) -> dict:
+        """The blocks of P̄ (:func:`toolbox.synthesis.conditions.lyapunov_matrix`), P2 from Step I."""
+        lyap = {"P1": self.P1, "P3": self.P3, "c": self.c, "Y": np.linalg.inv(P2)}
+        if self.P22 is not None:
+            lyap.update(P12=self.P12, P22=self.P22)
+        return lyap
 
 
 def solve_step2(
@@ -79,6 +91,7 @@ def solve_step2(
     fixed_L: np.ndarray | None = None,
     mismatch: JacobianBox | None = None,
     selection: str = "size",
+    lyapunov_structure: str = "diagonal",
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, pick the
     observer gains by ``selection``:
@@ -93,6 +106,13 @@ def solve_step2(
       systems gave L differing by 1.1·max |L|). Its point lies where the LMIs are
       active, where Clarabel's clique Grams of the chordal split end a round-off below
       zero; the point is kept when the vertex LMIs hold on −Γ(d) itself, the certificate.
+
+    ``lyapunov_structure="coupled"`` decides the whole tracking block of
+    ``P̄ = diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃)`` (``P_t ⪰ εI``) instead of the paper's
+    ``diag(P̄₁, c·P̄₂⁻¹, P̄₃)`` of (27): V couples x̄_r and x̄, c is not used (recorded as 1),
+    and Γ stays affine because K₁ is fixed and P̄ is block diagonal between the tracking
+    states and e. Its Γ pattern is dense (x̄_r meets e and v̄), so the LMIs are whole
+    (measured on the AGV's paper route: ρ_min 663.7 against 3319).
 
     ``c = "free"`` makes the scale a decision variable (``c ≥ margin``): with
     P̄₂ and K₁ from Step I and K₂ fixed (zero or by inversion), Γ is affine in
@@ -174,9 +194,11 @@ def solve_step2(
     again_args = dict(gain_scheduling=gain_scheduling, margin=margin, backend="clarabel",
                       chordal=True, p3_floor=p3_floor, observer_disk=observer_disk,
                       feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch,
-                      selection=selection)  # fmt: skip
+                      selection=selection, lyapunov_structure=lyapunov_structure)  # fmt: skip
     t0 = time.perf_counter()
-    chordal = chordal and backend != "dsdp"  # DSDP takes each LMI whole
+    coupled = lyapunov_structure == "coupled"
+    # DSDP takes each LMI whole; the coupled P̄ fills Γ's pattern (x_r meets e and v̄)
+    chordal = chordal and backend != "dsdp" and not coupled
     n_rules, V, N, m = rules.B.shape
     p = rules.C.shape[2]
     Y = np.linalg.inv(step1.P2)
@@ -203,8 +225,13 @@ def solve_step2(
         else None
     )
     rho_var = prog.new_scalar("rho") if rho is None else None
-    c_var = prog.new_scalar("c") if c == FREE_SCALE else None
-    prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
+    c_var = prog.new_scalar("c") if c == FREE_SCALE and not coupled else None
+    P12 = prog.new_poly(degree=0, shape=(t, t), name="P12") if coupled else None
+    P22 = prog.new_symmetric(t, "P22") if coupled else None
+    if coupled:  # the tracking block of P̄ as a whole, in place of diag(P̄₁, c·P̄₂⁻¹)
+        prog.add_psd(AffinePoly.block([[P1, P12], [P12.T, P22]]), name="P_t ⪰ εI", margin=margin)
+    else:
+        prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
     prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
     if c_var is not None:  # Γ is affine in c: P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) with P̄₂ from Step I
         prog.add_psd(c_var, name="c ≥ ε", margin=margin)
@@ -233,10 +260,14 @@ def solve_step2(
             names["rho"] = rho_var
         if c_var is not None:
             names["c"] = c_var
+        if coupled:
+            names.update(P12=P12, P22=P22)
 
         def fn(vals, terms=terms, phase_L=phase_L):
-            scale = vals["c"][:, 0, 0] if "c" in vals else c
+            scale = vals["c"][:, 0, 0] if "c" in vals else (1.0 if coupled else c)
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
+            if coupled:
+                lyap.update(P12=vals["P12"], P22=vals["P22"])
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             box = {"channels": channels, "tau": vals["tau"][..., 0]} if channels else None
             return sum(
@@ -305,8 +336,12 @@ def solve_step2(
             "observer disk"
         )
     P3v = res.value(P3)
-    c_value = float(np.squeeze(res.value(c_var))) if c_var is not None else float(c)
+    if c_var is not None:
+        c_value = float(np.squeeze(res.value(c_var)))
+    else:
+        c_value = 1.0 if coupled else float(c)  # coupled: P̄₂₂ replaces c·P̄₂⁻¹
     summary["c"] = c_value
+    summary["lyapunov_structure"] = lyapunov_structure
     if c_var is not None:
         summary["c_decision"] = True
     if inverse is not None:
@@ -319,7 +354,8 @@ def solve_step2(
     L_run = None if fixed_L is None else phases[-1]
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
-    lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in (P1, P3)), c_value)
+    blocks = (AffinePoly.block([[P1, P12], [P12.T, P22]]), P3) if coupled else (P1, P3)
+    lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in blocks), c_value)
     # An LMI's certificate is the matrix itself at the returned decisions; with the
     # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
     # round-off, so the decisive check is on −Γ(d) directly.
@@ -345,6 +381,8 @@ def solve_step2(
         worst_vertex_eigenvalue=worst,
         summary=summary,
         K3=None if inverse is None else inverse[1],
+        P12=np.atleast_2d(res.value(P12)) if coupled else None,
+        P22=np.atleast_2d(res.value(P22)) if coupled else None,
     )
     if backend == "dsdp" and rho is None and res.status == "inaccurate":
         # the same whole LMIs: the clique split's stacked margins would end above DSDP's point
