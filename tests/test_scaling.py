@@ -202,3 +202,26 @@ def test_the_least_norm_observer_gains_do_not_depend_on_the_solver(si_design):
     assert b.check.holds and b.step2.summary["vertex_lmis"]["holds"]
     assert b.rho == pytest.approx(1.1 * b.step2.summary["rho_min"], rel=1e-9)
     assert np.abs(a.step2.L - b.step2.L).max() <= 2e-2 * np.abs(a.step2.L).max()
+
+
+def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_them_again(monkeypatch):
+    """simulate() hands the baseline the design's parameters, already in the model's time unit
+    (here ms): the baseline resolves only what is left at "plant", so its Step-I decay is the
+    design's (converting again from seconds would make it 1000× smaller)."""
+    import toolbox.simulation.baseline as baseline
+
+    fm = toolbox.fuzzy_model(suspension(*UNITS))
+    resolved = model_time(fm, DesignParameters(step1_decay=0.1), lambda *_: None)[0]  # 0.1 s⁻¹
+    assert resolved.step1_decay == pytest.approx(1e-4)  # per ms
+    seen = []
+
+    def capture(rules, decay, *args, **kwargs):
+        seen.append(decay)
+        raise RuntimeError("stop after the decay is known")
+
+    monkeypatch.setattr(baseline, "solve_step1", capture)
+    for params in (resolved, DesignParameters()):  # numbers as given, and "plant" from τ
+        with pytest.raises(RuntimeError, match="stop after"):
+            baseline.design_baseline(fm, params, log=lambda *_: None)
+    tau = model_time(fm, DesignParameters(), lambda *_: None)[1]["time_scale"]["tau"]
+    assert seen == pytest.approx([1e-4, 0.03 / tau], rel=1e-12)

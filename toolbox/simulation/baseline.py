@@ -40,7 +40,7 @@ from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
-from toolbox.synthesis.design import model_time
+from toolbox.synthesis.design import resolve_time_scale
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
@@ -72,6 +72,15 @@ def design_baseline(
     plant states (:func:`toolbox.synthesis.conditions.step1_performance_matrix`), with
     κ = σ (``params.step1_decay``): no stochastic compensation term.
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+    params : DesignParameters, optional
+        In the model's time unit, as a design has them (``Design.parameters``); rates and
+        times left at ``"plant"`` are taken from the plant's time scale, as ``design()`` does.
+        Numbers are not converted again from seconds.
+    log : callable
+
     Raises
     ------
     InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
@@ -79,7 +88,7 @@ def design_baseline(
     """
     params = params or DesignParameters()
     sysm = fm.system
-    params = model_time(fm, params, log=lambda *_: None)[0]  # rates and times as design() has them
+    params = resolve_time_scale(fm, params, log=lambda *_: None)[0]  # "plant" as design() takes it
     n = sysm.n_states
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))
