@@ -241,7 +241,8 @@ def model_time(fm: FuzzyModel, params: DesignParameters, log=print) -> tuple[Des
     Numbers, given in seconds, are converted (:func:`in_model_time`); those left at
     ``"plant"`` (:data:`~toolbox.synthesis.parameters.PLANT_TIME`, the defaults) are
     taken from the plant's time scale τ (:func:`resolve_time_scale`). :func:`design`
-    and the baseline start here; so does a condition built by hand from the defaults.
+    starts here, and so does a condition built by hand from the defaults (the baseline takes
+    a design's parameters, already in model time, and resolves only the ``"plant"`` ones).
 
     Returns
     -------
