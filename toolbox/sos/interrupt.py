@@ -6,7 +6,10 @@ large problem is solved instead in a fresh child process ("spawn": a child
 forked from a process whose solver threads already ran can deadlock); the
 parent waits on a pipe, where a KeyboardInterrupt lands at once, and then ends
 the child. Small problems, where starting a process (about 0.5 s) would cost
-more than the solve, stay in-process.
+more than the solve, stay in-process, in a worker thread: Clarabel releases
+the GIL while it solves, so the main thread keeps waiting where a Ctrl-C lands
+at once (a 7-s Step I below the process threshold delayed Ctrl-C by as much).
+The interrupted solve then finishes in the background and its answer is dropped.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from .errors import SOSError
 
 __all__ = ["IN_PROCESS_ENV", "interruptible"]
 
-#: Set to 1 to run every solver call in-process (a debugger, a platform without processes).
+#: Set to 1 to run every solver call in-process and in the calling thread (a debugger, a
+#: platform without processes).
 IN_PROCESS_ENV = "SPFS_SOLVE_IN_PROCESS"
 
 
@@ -55,8 +59,34 @@ def _start_ignoring_interrupts(proc) -> None:
         signal.signal(signal.SIGINT, previous)
 
 
+def _in_thread(fn: Callable[..., Any], args: tuple) -> Any:
+    """``fn(*args)`` in a daemon thread while the main thread waits (interruptibly)."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args)  # only the main thread receives KeyboardInterrupt
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["value"] = fn(*args)
+        except BaseException as exc:  # handed to the caller below
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, name="spfs-solve", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(_POLL_SECONDS)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+#: How often the waiting main thread wakes up (a Ctrl-C lands within this).
+_POLL_SECONDS = 0.05
+
+
 def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> Any:
-    """``fn(*args)`` in a child process (``separate``); Ctrl-C ends the child at once.
+    """``fn(*args)`` in a child process (``separate``) or a worker thread; Ctrl-C stops the
+    wait at once (and ends the child).
 
     ``fn`` must be a module-level function and its arguments and result picklable.
 
@@ -67,8 +97,10 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True) -> 
     SOSError
         When the child dies without an answer (killed, out of memory).
     """
-    if not separate or os.environ.get(IN_PROCESS_ENV) == "1":
+    if os.environ.get(IN_PROCESS_ENV) == "1":
         return fn(*args)
+    if not separate:
+        return _in_thread(fn, args)
     ctx = multiprocessing.get_context("spawn")
     inbox, to_child = ctx.Pipe(duplex=False)
     receive, send = ctx.Pipe(duplex=False)
