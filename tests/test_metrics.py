@@ -101,3 +101,26 @@ def test_metrics_and_figures_are_one_set(short_campaign, tmp_path, monkeypatch, 
     written["figures"][0].write_bytes(b"not the figure")
     assert main(["report", str(out / "design.json")]) == 2
     assert "not the figure metrics.json was written with" in capsys.readouterr().err
+
+
+def test_commands_outside_a_declared_input_range_are_counted_with_their_first_time():
+    import casadi as ca
+
+    from toolbox.model.system import StochasticSystem
+    from toolbox.simulation.campaign import LoopRun
+    from toolbox.simulation.metrics import _input_exits
+
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    plant = StochasticSystem(states=x, inputs=u, drift=-x + u, diffusion=0, jump=0, output=x,
+                             jump_intensity=0.0, region={}, input_bounds={"u": (-1.0, 2.0)})  # fmt: skip
+    t = np.arange(5) * 0.5
+    cmd = np.zeros((3, 5, 1))
+    cmd[1, 3, 0] = 2.5  # run 1 above at 1.5 s
+    cmd[2, 2, 0] = -1.2  # run 2 below at 1.0 s
+    cmd[2, 4, 0] = np.nan  # a stopped path is not an exit
+    run = LoopRun(x=np.zeros((3, 5, 1)), xr=np.zeros((3, 5, 1)), u=cmd, xhat=None, events=[])
+    assert _input_exits(run, t, plant) == {"u": {"range": [-1.0, 2.0], "runs": 2,
+                                                 "first_time_s": 1.0}}  # fmt: skip
+    plant_free = StochasticSystem(states=x, inputs=u, drift=-x + u, diffusion=0, jump=0,
+                                  output=x, jump_intensity=0.0, region={})  # fmt: skip
+    assert _input_exits(run, t, plant_free) == {}

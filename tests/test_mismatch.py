@@ -192,3 +192,86 @@ def test_the_report_says_which_loop_is_certified(spring_designs, tmp_path):
         texts[name] = design_report(Design.load(path, fm.system))
     assert "| loop certified | the loop that runs: plant at x" in texts["independent"]
     assert "**not** the loop that runs" in texts["shared"]
+
+
+def test_the_box_with_declared_inputs_encloses_the_mean_jacobian_of_f_plus_gu():
+    """F(x, u) − F(x̂, u) = J̄_u (x − x̂) for F = f + g u, and J̄_u lies in the box taken over
+    the region × the declared input range (the levitation: g = −(k/m)/x²)."""
+    fm = _zoo("levitation")
+    sysm = fm.system
+    box = jacobian_box(fm, {})
+    assert box.inputs == {"u": sysm.input_bounds["u"]} and box.input_columns == (0,)
+    plain = jacobian_box(replace_bounds(fm, {}), {})
+    assert box.R[1, 0] > 2 * plain.R[1, 0]  # the slope of g times the range, on top of f's
+    rng = np.random.default_rng(11)
+    lo, hi = sysm.region["x"]
+    xs = np.column_stack([rng.uniform(lo, hi, 300), rng.normal(0, 50, 300)])
+    xh = np.column_stack([rng.uniform(lo, hi, 300), rng.normal(0, 50, 300)])
+    us = rng.uniform(*sysm.input_bounds["u"], (300, 1))
+    J, _Jc = mean_jacobians(fm, xs, xh, {"u": us[:, 0]})
+
+    def F(x, u):
+        f = np.asarray(sysm.term_function("f")(x.T)).T
+        g = sysm.evaluate("g", x)[:, :, 0]
+        return f + g * u
+
+    np.testing.assert_allclose(np.einsum("sij,sj->si", J, xs - xh), F(xs, us) - F(xh, us),
+                               rtol=1e-9, atol=1e-7)  # fmt: skip
+    assert np.all(J >= box.J0 - box.R - 1e-9) and np.all(J <= box.J0 + box.R + 1e-9)
+
+
+def replace_bounds(fm, bounds):
+    """The same fuzzy model with other declared input ranges."""
+    import copy
+
+    from toolbox.model.system import Region
+
+    out = copy.copy(fm)
+    out.system = copy.copy(fm.system)
+    out.system.input_bounds = Region(bounds, what="input")
+    return out
+
+
+@pytest.fixture(scope="module")
+def levitation_design():
+    fm = _zoo("levitation")
+    return fm, design(fm, DesignParameters(), log=lambda *_: None)
+
+
+def test_declared_input_ranges_certify_the_levitation_at_x_hat(levitation_design):
+    """Its input matrix varies by 80% over the region: through the full range of g times |u|
+    Step II had no solution; with the coil's range the loop that runs is certified, and the
+    set of validity keeps the command in the range."""
+    _fm, d = levitation_design
+    assert d.check.holds
+    mm = d.diagnostics["memberships"]
+    assert mm["covers_running_loop"] and mm["inputs"] == {"u": [-1.962, 4.038]}
+    assert not [c for c in d.step2.summary["memberships"]["channels"] if c[0] == "B"]
+    v = d.diagnostics["validity"]
+    assert v["level"] > 0 and v["binding"].startswith("u: u within")
+    u = v["inputs"]["u"]
+    assert u["max_feedback_in_set"] + u["reference_reserve"] == pytest.approx(1.962)
+
+
+def test_the_sampled_check_fails_outside_the_certified_input_range(levitation_design):
+    """The check of the real loop is not the design's box: drawn over a range 3× wider, or with
+    the exact (g(x) − g(x̂))u for every command (no range), the same certificate fails."""
+    from toolbox.augmented.vertices import augmented_rules
+    from toolbox.synthesis.design import certificate_weights
+
+    fm, d = levitation_design
+    lyap = d.step2.lyapunov(d.step1.P2)
+    p = d.parameters
+    rules = augmented_rules(fm, p.leaky_faults, np.zeros((1, fm.system.n_states)))
+    w = certificate_weights(fm, p, rules, d.diagnostics)
+    gains = {k: d.gains[k] for k in ("K1", "K2", "L")}
+    if d.step2.K3 is not None:
+        gains["K3"] = d.step2.K3
+
+    def check(bounds):
+        return sampled_check(fm, p.leaky_faults, gains, lyap, w, d.rho, {}, 2000,
+                             input_bounds=bounds)  # fmt: skip
+
+    assert check({"u": (-1.962, 4.038)}).holds
+    assert not check({"u": (-5.9, 12.1)}).holds
+    assert not check(None).holds

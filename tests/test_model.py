@@ -142,3 +142,27 @@ def test_duplicate_names():
 def test_unknown_agv_parameter():
     with pytest.raises(ModelError, match="unknown AGV parameter"):
         agv(parameters={"mass": 1.0})
+
+
+@pytest.mark.parametrize(
+    "bounds,match",
+    [
+        ({"u": (2, -2)}, "input bound for 'u' is inverted"),
+        ({"u": (0, float("nan"))}, "input bound for 'u' is not finite"),
+        ({"w": (0, 1)}, r"input_bounds names unknown inputs \['w'\]"),
+    ],
+)
+def test_bad_input_bounds(bounds, match):
+    kw, _ = _simple(input_bounds=bounds)
+    with pytest.raises(RegionError, match=match):
+        StochasticSystem(**kw)
+
+
+def test_input_bounds_enter_the_hash_only_when_declared():
+    kw, _ = _simple()
+    plain = StochasticSystem(**kw)
+    assert StochasticSystem(**kw, input_bounds={}).hash() == plain.hash()
+    a = StochasticSystem(**kw, input_bounds={"u": (-1, 1)})
+    b = StochasticSystem(**kw, input_bounds={"u": (-1, 2)})
+    assert len({plain.hash(), a.hash(), b.hash()}) == 3
+    assert a.input_bounds["u"] == (-1.0, 1.0)

@@ -135,3 +135,24 @@ def test_a_design_on_the_deviation_model_tracks_a_set_point_change(tank_design):
     assert [ax.get_ylabel() for ax in faults] == ["fa (m³/s)", "fs (m)"]
     assert "mc_tracking_band_h.png" in figs  # one band per tracked state
     plt.close("all")
+
+
+def test_input_bounds_are_shifted_to_the_operating_point_and_must_contain_it():
+    plant = tank()
+    h, q = plant.x[0], plant.x[1]
+    u, fa, fs = plant.u, plant.fa, plant.fs
+
+    def bounded(lo, hi):
+        return StochasticSystem(
+            name="tank", states=ca.vertcat(h, q), inputs=u, actuator_fault=fa, sensor_fault=fs,
+            drift=ca.vertcat(q - 0.5 * ca.sqrt(h), -2.0 * q + u + fa),
+            diffusion=ca.vertcat(0, 0.01 * (q - 1.0)), jump=ca.vertcat(0, 0), output=h + fs,
+            jump_intensity=0.0, region={"h": (1.0, 7.0)}, nominal={"h": 4.0},
+            input_bounds={"u": (lo, hi)},
+        )  # fmt: skip
+
+    op = toolbox.find_operating_point(bounded(0.0, 5.0), y={0: 4.0}, guess={"q": 1.0})
+    dev = toolbox.deviation_model(bounded(0.0, 5.0), op)  # u* = 2
+    assert dev.input_bounds["u"] == pytest.approx((-2.0, 3.0))
+    with pytest.raises(ModelError, match=r"the input u = 2 ∉ \[2.5, 5\].*input_bounds"):
+        toolbox.deviation_model(bounded(2.5, 5.0), op)

@@ -85,3 +85,34 @@ def test_an_indefinite_lyapunov_matrix_is_refused(pendulum_design):
     P = -_P(d)
     with pytest.raises(ToolboxError, match="not positive definite"):
         region_validity(P, d.system, d.scheduling_box, d.step1.P2.shape[0], d.rho)
+
+
+def test_a_bounded_command_limits_the_level_set_with_room_for_the_feedforward(pendulum_design):
+    """|M x̃| ≤ b − a on Ω(γ*): γ* = (b − a)²/(2 MP̄⁻¹Mᵀ) when the command binds, a = b/2 with a
+    feedforward of r (its admitted |r_i| = a / max |K₃|), a = 0 without one."""
+    from toolbox.synthesis.validity import InputBound
+
+    d = pendulum_design
+    P, t = _P(d), d.step1.P2.shape[0]
+    free = region_validity(P, d.system, d.scheduling_box, t, d.rho)
+    M = np.zeros((1, P.shape[0]))
+    M[0, t] = 1.0  # the command follows the first plant state
+    Pinv = np.linalg.inv(P)
+    reach_free = np.sqrt(2 * free.level * M[0] @ Pinv @ M[0])
+    b = 0.25 * reach_free  # tight enough to bind
+    K3 = np.array([[0.0, 4.0]])
+    for k3, room in ((None, b), (K3, b / 2)):
+        v = region_validity(P, d.system, d.scheduling_box, t, d.rho,
+                            inputs=[InputBound("u", M, k3, -b, 3 * b)])  # fmt: skip
+        assert v.binding == f"u: u within [{-b:g}, {3 * b:g}]"
+        assert v.level == pytest.approx(room**2 / (2 * M[0] @ Pinv @ M[0]))
+        rec = v.inputs["u"]
+        assert rec["max_feedback_in_set"] == pytest.approx(room)
+        assert rec["reference_reserve"] == pytest.approx(b - room)
+    assert rec["reference_bound"] == [float("inf"), pytest.approx(b / 2 / 4.0)]
+    wide = region_validity(P, d.system, d.scheduling_box, t, d.rho,
+                           inputs=[InputBound("u", M, None, -10 * reach_free, 10 * reach_free)])
+    assert wide.level == pytest.approx(free.level) and wide.binding == free.binding
+    outside = region_validity(P, d.system, d.scheduling_box, t, d.rho,
+                              inputs=[InputBound("u", M, None, 0.1, 1.0)])  # fmt: skip
+    assert outside.level == 0 and "u = 0 is outside the range" in outside.binding

@@ -1,9 +1,9 @@
 """The zoo: six textbook plants, each a model file and a design file, run end to end.
 
-Five design files hold only `[simulation]`; the levitation's also sets the observer disk
-and certifies plant and observer at one point (docs/zoo.md says why). Every other plant's
-certificate covers the loop that runs, plant at x and observer at x̂. Short horizons here;
-the table in docs/zoo.md is from full runs.
+Every design file holds only `[simulation]`, and every certificate covers the loop that
+runs, plant at x and observer at x̂. The levitation's model declares its coil's range, which
+bounds its input-matrix mismatch. Short horizons here; the table in docs/zoo.md is from full
+runs.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from toolbox.app.cli import main
+from toolbox.model.loading import load_system
 
 ZOO = Path(__file__).resolve().parents[1] / "examples" / "zoo"
 PLANTS = ("pendulum", "vanderpol", "duffing", "tank", "reactor", "levitation")
@@ -33,8 +34,10 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
     # every zoo plant sees its constant faults: both fault models stay exact (fault_leak "auto")
     assert design["diagnostics"]["fault_leak"]["used"] == [1.0, 1.0] == design["parameters"]["fault_leak"]
-    covers = design["diagnostics"]["memberships"]["covers_running_loop"]
-    assert covers == (plant != "levitation")
+    memberships = design["diagnostics"]["memberships"]
+    assert memberships["covers_running_loop"]
+    declared = load_system(f"{ZOO / plant}.py:make_system").input_bounds.to_dict()
+    assert memberships["inputs"] == declared  # the levitation's coil range, no other plant's
     validity = design["diagnostics"]["validity"]  # deviation coordinates: the origin is inside
     assert validity["level"] > 0 and validity["semi_axes"], validity
     assert validity["disturbance_energy"] == pytest.approx(validity["level"] / design["rho"])
@@ -42,6 +45,7 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     assert worst_case_within_rho(plant, out)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["completed_runs"]["proposed"] == metrics["runs"]
+    assert set(metrics["left_input_range"]["proposed"]) == set(declared)
     errors = [float(v) for v in re.findall(r"(?:membership|control|observer_step|reference_step) "
                                            r"([0-9.e+-]+)", text)]  # fmt: skip
     assert len(errors) == 4 and max(errors) <= 1e-12, text[-600:]
@@ -50,7 +54,6 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
 def worst_case_within_rho(plant: str, out: Path) -> bool:
     """The frozen loop's worst sinusoid, injected into the real loop at the scenario's Δt."""
     from toolbox.app.workflow import scenario_for
-    from toolbox.model.loading import load_system
     from toolbox.simulation.worst_case import worst_case_test
     from toolbox.synthesis.record import Design
 
@@ -65,10 +68,10 @@ def metrics_left_region_reported(out: Path) -> bool:
     return exits["left_region"] == {"runs": 0, "first_time_s": None}
 
 
-def test_zoo_design_files_hold_only_their_scenario_except_the_documented_one():
+def test_zoo_design_files_hold_only_their_scenario():
     import tomllib
 
     for plant in PLANTS:
         doc = tomllib.loads((ZOO / f"{plant}.toml").read_text())
         extra = set(doc) - {"schema_version", "simulation"}
-        assert extra == ({"design"} if plant == "levitation" else set()), (plant, extra)
+        assert extra == set(), (plant, extra)

@@ -3,10 +3,10 @@
     ẋ = v,   v̇ = g − (k/m)·u/x²       (x the gap in mm, u the squared coil current in A²)
 
 A steel ball held at a 20 mm gap; written in physical units and shifted to the
-equilibrium of that gap. A gap change of +2 mm. The gap is in millimetres: in
-metres (state deviations of 10⁻³ against an input of order 1) Step I needs
-R = 10⁻⁴ and Step II stops with a NumericalError. Automatic scaling, which
-would make the units irrelevant, is not built yet (docs/zoo.md).
+equilibrium of that gap. A gap change of +2 mm. The input matrix varies by 80%
+over the region, so the certificate of the loop that runs (observer at x̂)
+needs the coil's range, 0 ≤ u ≤ U_MAX: the mismatch (g(x) − g(x̂))u is then
+bounded by the slope of g times the command (toolbox.synthesis.mismatch).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from toolbox.model.system import StochasticSystem
 from toolbox.simulation.scenario import set_point_scenario
 
 G, K, M, GAP = 9810.0, 1.0e5, 0.05, 20.0  # mm/s², k in mm³·kg/(s²·A²), kg, mm
+U_MAX = 6.0  # A²: the coil's limit (2.45 A); a squared current is never negative
 
 
 def physical_system() -> StochasticSystem:
@@ -28,6 +29,7 @@ def physical_system() -> StochasticSystem:
         drift=ca.vertcat(v, G - K / M * (u + fa) / x**2),
         diffusion=ca.vertcat(0, 0.02 * v), jump=ca.vertcat(0, 0.05 * v), output=ca.vertcat(x, v + fs),
         jump_intensity=0.1, region={"x": (12.0, 28.0)}, nominal={"x": GAP},
+        input_bounds={"u": (0.0, U_MAX)},
         units={"x": "mm", "v": "mm/s", "u": "A²", "f_a": "A²", "f_s": "mm/s"},
     )  # fmt: skip
 

@@ -168,6 +168,7 @@ def model_document(stage: ModelStage) -> dict[str, Any]:
             "actuator_faults": sysm.actuator_fault_names,
             "sensor_faults": sysm.sensor_fault_names,
             "region": sysm.region.to_dict(),
+            "input_bounds": sysm.input_bounds.to_dict(),
             "nominal": sysm.nominal,
             "jump_intensity": sysm.jump_intensity,
             "terms": {k: [str(v[i]) for i in range(v.numel())] for k, v in sysm.terms().items()},

@@ -69,7 +69,11 @@ def _validity_row(v: dict | None) -> str:
     if v["level"] <= 0:
         return f"| set of validity | none: {v['binding']} |"
     axes = ", ".join(f"{k} within ±{a:.3g}" for k, a in v["semi_axes"].items())
-    return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}); "
+    commands = "".join(
+        f"; command {k} in [{u['range'][0]:.4g}, {u['range'][1]:.4g}]: feedback part up to "
+        f"±{u['max_feedback_in_set']:.3g} in the set, ±{u['reference_reserve']:.3g} left to the "
+        "reference feedforward" for k, u in (v.get("inputs") or {}).items())  # fmt: skip
+    return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}){commands}; "
             f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0 |")
 
 
@@ -81,8 +85,11 @@ def _memberships_row(m: dict | None) -> str:
     if not m.get("covers_running_loop"):
         return ("| loop certified | plant and observer at one point (memberships = 'shared'): "
                 "**not** the loop that runs, which schedules the observer on x̂ |")  # fmt: skip
+    inputs = m.get("inputs") or {}
+    field = "f(x) + g(x)u − f(x̂) − g(x̂)u" if inputs else "f(x) − f(x̂)"
+    ranges = "".join(f"; {k} ∈ [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in inputs.items())
     return (f"| loop certified | the loop that runs: plant at x, observer and controller at x̂; "
-            f"f(x) − f(x̂) in the Jacobian box of the {m['source']} model, "
+            f"{field} in the Jacobian box of the {m['source']} model{ranges}, "
             f"{len(m['channels'])} uncertain entries |")  # fmt: skip
 
 
@@ -107,13 +114,27 @@ def _exits_text(exits: dict | None) -> str:
     return (" Stopped: " + "; ".join(parts) + ".") if parts else " No run left the region."
 
 
+def _input_exits_text(exits: dict | None) -> str:
+    """`` Outside the input range: proposed u in 1 run(s) (first at 2.1 s).`` or nothing."""
+    parts = []
+    for loop, per_input in (exits or {}).items():
+        for name, e in (per_input or {}).items():
+            if e["runs"]:
+                parts.append(f"{loop} {name} in {e['runs']} run(s) (first at "
+                             f"{e['first_time_s']:.3g} s)")  # fmt: skip
+    if parts:
+        return " Command outside its declared range: " + "; ".join(parts) + "."
+    return " Every command stayed in its declared range." if exits and any(exits.values()) else ""
+
+
 def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     lines = [
         "## Closed loop",
         "",
         f"{m['runs']} Monte Carlo runs, seed {m['seed']}; completed: proposed "
         f"{m['completed_runs']['proposed']}, baseline {m['completed_runs']['baseline']}. "
-        f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.{_exits_text(m.get('left_region'))}",
+        f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.{_exits_text(m.get('left_region'))}"
+        f"{_input_exits_text(m.get('left_input_range'))}",
         "",
         "| figure | proposed | baseline |",
         "|---|---|---|",

@@ -193,7 +193,7 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     """The plant in deviation coordinates ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``.
 
     The symbols keep their names (they now mean deviations); the region and the
-    nominal point are shifted by x*; the constant ``f(x*) + g(x*)u*`` is checked
+    nominal point are shifted by x*, the input bounds by u*; the constant ``f(x*) + g(x*)u*`` is checked
     to round-off and removed exactly. The result records ``point`` as its
     :attr:`~toolbox.model.system.StochasticSystem.operating_point`.
 
@@ -228,6 +228,15 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         output = output + ca.mtimes(at(system.d_s, (system.x, x_phys)), fs)
     region = {k: (lo - xs[system.state_index(k)], hi - xs[system.state_index(k)])
               for k, (lo, hi) in system.region.bounds.items()}  # fmt: skip
+    inputs = {k: (lo - us[system.input_names.index(k)], hi - us[system.input_names.index(k)])
+              for k, (lo, hi) in system.input_bounds.bounds.items()}  # fmt: skip
+    outside = [f"{k} = {us[system.input_names.index(k)]:g} ∉ [{lo:g}, {hi:g}]"
+               for k, (lo, hi) in system.input_bounds.bounds.items()
+               if not lo < us[system.input_names.index(k)] < hi]  # fmt: skip
+    if outside:
+        raise ModelError(f"operating point: the input {', '.join(outside)} is not inside its "
+                         "declared input_bounds; widen the bounds or choose another operating "
+                         "point")  # fmt: skip
     nominal = np.asarray(system.nominal, dtype=float) - xs
     for k, (lo, hi) in region.items():
         j = system.state_index(k)
@@ -242,4 +251,5 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
                                        tuple(system.input_names)), units=system.units,
         time_unit=system.time_unit if system.time_unit in TIME_UNITS else system.seconds_per_unit,
+        input_bounds=inputs,
     )  # fmt: skip

@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -33,28 +33,30 @@ class Region:
     """
 
     bounds: Mapping[str, tuple[float, float]]
+    what: str = field(default="region", compare=False)
 
     def __post_init__(self) -> None:
         clean: dict[str, tuple[float, float]] = {}
+        what = self.what
         for name, pair in self.bounds.items():
             try:
                 lo, hi = (float(v) for v in pair)
             except (TypeError, ValueError) as exc:
                 raise RegionError(
-                    f"region bound for '{name}' must be a pair (lower, upper) of numbers, "
+                    f"{what} bound for '{name}' must be a pair (lower, upper) of numbers, "
                     f"got {pair!r}"
                 ) from exc
             if not (math.isfinite(lo) and math.isfinite(hi)):
                 raise RegionError(
-                    f"region bound for '{name}' is not finite: [{lo}, {hi}]; give finite limits"
+                    f"{what} bound for '{name}' is not finite: [{lo}, {hi}]; give finite limits"
                 )
             if lo > hi:
                 raise RegionError(
-                    f"region bound for '{name}' is inverted: lower {lo} > upper {hi}; swap them"
+                    f"{what} bound for '{name}' is inverted: lower {lo} > upper {hi}; swap them"
                 )
             if lo == hi:
                 raise RegionError(
-                    f"region bound for '{name}' is empty: lower = upper = {lo}; "
+                    f"{what} bound for '{name}' is empty: lower = upper = {lo}; "
                     "give an interval of positive width"
                 )
             clean[name] = (lo, hi)
@@ -194,6 +196,15 @@ class StochasticSystem:
         Nominal operating point (values of all states); unnamed states default to 0.
     name : str
         A short identifier of the model.
+    input_bounds : mapping, optional
+        ``{input name: (lower, upper)}``: the range of an input (an actuator's
+        limits). Where the input matrix g(x) varies with the state, the
+        certificate of the loop that runs needs it: the mismatch
+        ``(g(x) − g(x̂))u`` is then bounded by the Jacobian of ``g(x)u`` over
+        this range, times the estimation error, instead of the full range of g
+        times |u| (:mod:`toolbox.synthesis.mismatch`), and the set of validity
+        keeps the command inside it. Not a saturation: the simulated input is
+        not clipped.
     units : mapping, optional
         ``{symbol name: unit}`` for states, inputs and faults, used to label
         figures (not part of the model hash).
@@ -231,6 +242,7 @@ class StochasticSystem:
         operating_point=None,
         units: Mapping[str, str] | None = None,
         time_unit: str | float = "s",
+        input_bounds: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
         self.name = str(name)
         self.operating_point = operating_point
@@ -271,6 +283,12 @@ class StochasticSystem:
                 f"region names unknown states {unknown}; states are {self.state_names}"
             )
         self.nominal = self._nominal(nominal)
+        self.input_bounds = Region(dict(input_bounds or {}), what="input")
+        unknown = [k for k in self.input_bounds.names if k not in self.input_names]
+        if unknown:
+            raise RegionError(
+                f"input_bounds names unknown inputs {unknown}; inputs are {self.input_names}"
+            )
         self.time_unit, self.seconds_per_unit = _time_unit(time_unit)
         self.units = dict(units or {})
         unknown = sorted(set(self.units) - set(all_names))
@@ -447,6 +465,8 @@ class StochasticSystem:
             parts.append(repr(self.operating_point.to_dict()))
         if self.seconds_per_unit != 1.0:  # a model in seconds keeps the hash it always had
             parts.append(f"time_unit={self.seconds_per_unit!r}")
+        if self.input_bounds.names:  # likewise a model without input bounds
+            parts.append(repr(sorted(self.input_bounds.to_dict().items())))
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
     def __repr__(self) -> str:

@@ -198,6 +198,10 @@ def campaign_metrics(
             "proposed": _exits(p.events),
             "baseline": None if c.baseline is None else _exits(c.baseline.events),
         },
+        "left_input_range": {
+            "proposed": _input_exits(p, t, c.design.system),
+            "baseline": None if c.baseline is None else _input_exits(c.baseline, t, c.design.system),
+        },
         "window_s": list(window),
         "proposed": proposed,
         "baseline": None if c.baseline is None else _tracking(c.baseline, mask, names, tracked),
@@ -230,6 +234,22 @@ def _jsonable(d: dict) -> dict:
 def write_metrics_json(metrics: dict, path: str | Path) -> Path:
     """Write ``metrics.json`` atomically."""
     return atomic_write_json(path, metrics)
+
+
+def _input_exits(run: LoopRun, t: np.ndarray, system) -> dict:
+    """Per declared input range (``StochasticSystem.input_bounds``): how many runs applied a
+    command outside it, and when first. The certificate of an input-bounded mismatch holds
+    only inside it (:mod:`toolbox.synthesis.mismatch`); the simulator does not clip."""
+    out = {}
+    for name, (lo, hi) in system.input_bounds.bounds.items():
+        u = run.u[..., system.input_names.index(name)]
+        with np.errstate(invalid="ignore"):
+            outside = (u < lo) | (u > hi)
+        hit = outside.any(axis=1)
+        first = [float(t[np.argmax(row)]) for row in outside[hit]]
+        out[name] = {"range": [lo, hi], "runs": int(hit.sum()),
+                     "first_time_s": min(first) if first else None}  # fmt: skip
+    return out
 
 
 def _exits(events) -> dict:

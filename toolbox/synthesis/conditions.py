@@ -436,10 +436,7 @@ def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.nd
     t = w.n_tracked
     e, a = 2 * t, 2 * t + w.N
     PL = gains["N4"] if "N4" in gains else np.asarray(lyap["P3"]) @ gains["L"]  # P̄₃L
-    u_obs = _input_map(gains, t)  # u = M x̃; matched: its feedback part, without −Π f̂_a
-    if t < w.N:
-        u_obs = np.array(u_obs)
-        u_obs[..., e + t :] = 0.0
+    u_obs = command_map(gains, w)
     K3 = gains.get("K3")
     size = G.shape[-1]
     batch = np.broadcast_shapes(G.shape[:-2], tau.shape[:-1], P.shape[:-2], PL.shape[:-2],
@@ -529,6 +526,18 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     if gains.get("K3") is not None:
         u = u + gains["K3"] @ v[w.D1.shape[1] :]
     return LV + xt @ w.Q @ xt + u @ w.R @ u - rho * vt @ vt
+
+
+def command_map(gains: dict, w: Weights) -> np.ndarray:
+    """``M`` with the observer's command ``u = M x̃ (+ K₃r)`` of (14); under matched
+    compensation its feedback part, without ``−Π f̂_a`` (the input the input matrices'
+    mismatch multiplies, :mod:`toolbox.synthesis.mismatch`)."""
+    t = w.n_tracked
+    M = _input_map(gains, t)
+    if t < w.N:
+        M = np.array(M)
+        M[..., 2 * t + t :] = 0.0
+    return M
 
 
 def _input_map(gains: dict, t: int) -> np.ndarray:

@@ -45,6 +45,7 @@ from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import (
     Weights,
+    command_map,
     lyapunov_matrix,
     performance_weight,
     reference_subspace,
@@ -52,7 +53,7 @@ from toolbox.synthesis.conditions import (
 from toolbox.synthesis.diagnosis import probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
-from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states
+from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
 from toolbox.synthesis.parameters import (
     AUTO_LEAK,
     FREE_SCALE,
@@ -65,7 +66,7 @@ from toolbox.synthesis.record import Design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
-from toolbox.synthesis.validity import region_validity
+from toolbox.synthesis.validity import InputBound, region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
 __all__ = [
@@ -595,9 +596,21 @@ def _mismatch_box(fm, params: DesignParameters, box: dict, diag: dict, log):
     widths = ", ".join(f"∂{k}{i}/∂{fm.system.state_names[j]} ± {r:.3g}"
                        for k, i, j, r in jb.channels[:6])  # fmt: skip
     log(
-        f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model, "
-        f"{len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else "")
+        f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model"
+        + (" with g(x)u" if jb.inputs else "")
+        + f", {len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else "")
     )
+    names = fm.system.input_names
+    varying = [names[k] for k in varying_inputs(fm)]
+    if jb.inputs:
+        log("[design]   input mismatch (g(x) − g(x̂))u bounded by the declared input ranges "
+            + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in jb.inputs.items())
+            + ": the certificate holds while the command stays in them")  # fmt: skip
+    elif varying:
+        missing = [k for k in varying if k not in fm.system.input_bounds]
+        log(f"[design]   input mismatch (g(x) − g(x̂))u of {varying} through the full range of g "
+            f"times |u|; declaring input_bounds for {missing} in the model bounds it by the "
+            "slope of g instead")  # fmt: skip
     return jb
 
 
@@ -701,8 +714,9 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
                             setup.corners, K3=s2.K3)  # fmt: skip
     phases = [s2.L] if L_start is None else [L_start, s2.L]
+    inputs = None if setup.mismatch is None else setup.mismatch.inputs
     checks = [_check(fm, faults, params, setup.box, s1.K1, s2.K2, L, lyap, setup.weights, s2.rho,
-                     schedule, s2.K3)
+                     schedule, s2.K3, inputs)
               for L in phases]  # fmt: skip
     check = next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
     if L_start is not None:
@@ -746,7 +760,8 @@ def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     P = lyapunov_matrix(s2.lyapunov(s1.P2))
     w = setup.weights
     v = region_validity(
-        P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0])
+        P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0]),
+        _input_bounds(fm, setup, s1, s2),
     )
     if v.level > 0:
         log(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
@@ -754,6 +769,19 @@ def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     else:
         log(f"[design] no level set of V lies in the region × scheduling box: {v.binding}")
     return v.to_dict()
+
+
+def _input_bounds(fm, setup: _Setup, s1, s2) -> list[InputBound]:
+    """The commands whose range the input mismatch assumed (:attr:`JacobianBox.inputs`)."""
+    if setup.mismatch is None or not setup.mismatch.inputs:
+        return []
+    sysm = fm.system
+    M = command_map({"K1": s1.K1, "K2": s2.K2}, setup.weights)
+    M = M.reshape(-1, *M.shape[-2:])
+    K3 = None if s2.K3 is None else np.asarray(s2.K3).reshape(-1, *np.shape(s2.K3)[-2:])
+    return [InputBound(name, M[:, k, :], None if K3 is None else K3[:, k, :], lo, hi)
+            for k, (name, (lo, hi)) in ((sysm.input_names.index(nm), (nm, b))
+                                        for nm, b in setup.mismatch.inputs.items())]  # fmt: skip
 
 
 def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mismatch=None
@@ -781,7 +809,7 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mis
 
 
 def _check(
-    fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=None
+    fm, faults, params, box, K1, K2, L, lyap, weights, rho, schedule, K3=None, input_bounds=None
 ) -> SampledCheck:
     """Sampled check of (30) for one observer-gain phase (Γ is affine in L: the phases
     cover every start-up blend)."""
@@ -789,7 +817,7 @@ def _check(
         fm, faults, {"K1": K1, "K2": K2, "L": L, **({} if K3 is None else {"K3": K3})}, lyap,
         weights, rho, box,
         samples=params.verification_samples, seed=params.seed, gain_weights=schedule.weights,
-        memberships=params.memberships,
+        memberships=params.memberships, input_bounds=input_bounds,
     )  # fmt: skip
 
 

@@ -21,11 +21,25 @@ and by the fault estimates, not by e: their mismatch ``(B̄(x) − B̄(x̂))u`` 
 input ``w = δ r u_k`` to error row i, with r the full range of the entry over
 the vertices (x and x̂ are independent), imposed the same way
 (:func:`input_channels`). The nominal error dynamics are the plant vertex's.
+
+Where the model declares the range of every input whose column of g(x)
+varies (``StochasticSystem(input_bounds=...)``), the input mismatch is
+bounded far more tightly by the same mean value theorem applied to
+``F(x, u) = f(x) + g(x)u`` at the observer's input u,
+
+    F(x, u) − F(x̂, u) = J̄_u e_x,   J̄_u = ∫₀¹ ∂F/∂x (x̂ + s(x − x̂), u) ds,
+
+with J̄_u inside the interval box of ``∂F/∂x`` over the region × scheduling
+box × input range: the B channels then vanish (the range times |u| becomes
+the slope of g times |u| times |e_x|), and the certificate holds while the
+command stays in its range, which the set of validity keeps
+(:mod:`toolbox.synthesis.validity`). Under matched compensation the command
+is the feedback part ``u + Πf̂_a``, and ``G = BΠ`` is covered with it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -34,7 +48,8 @@ from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.model.interval import grid_cells, interval_function
 
-__all__ = ["JacobianBox", "input_channels", "jacobian_box", "jacobian_states", "mean_jacobians"]
+__all__ = ["JacobianBox", "bounded_inputs", "input_channels", "jacobian_box", "jacobian_states",
+           "mean_jacobians", "varying_inputs"]
 
 _CELLS = {0: 1, 1: 512, 2: 64, 3: 16, 4: 8, 5: 5}
 _NODES, _PANELS = 8, 8  # composite Gauss–Legendre of the mean value integral
@@ -57,6 +72,12 @@ class JacobianBox:
         ``"fuzzy"`` (the fuzzy model's own blended field, which the observer runs).
     bounds : dict
         The box of states the enclosure used.
+    inputs : dict
+        The input ranges whose ``g(x)u`` the box includes (``∂F/∂x`` with
+        ``F = f + g u``, module docstring); empty: the box of f alone, and the
+        input mismatch goes through :func:`input_channels`.
+    input_columns : tuple of int
+        Their indices in u.
     """
 
     J0: np.ndarray
@@ -65,6 +86,8 @@ class JacobianBox:
     Rc: np.ndarray
     source: str
     bounds: dict
+    inputs: dict = field(default_factory=dict)
+    input_columns: tuple[int, ...] = ()
 
     @property
     def channels(self) -> list[tuple[str, int, int, float]]:
@@ -83,23 +106,52 @@ class JacobianBox:
                 {"term": k, "row": i, "column": j, "radius": r} for k, i, j, r in self.channels
             ],
             "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "inputs": {k: list(v) for k, v in self.inputs.items()},
         }
 
 
-def _fields_sx(fm: FuzzyModel) -> tuple[ca.SX, ca.SX, str]:
-    """The drift and the output the mean value theorem is applied to, as SX of x."""
+def _fields_sx(fm: FuzzyModel, inputs: tuple[int, ...] = ()) -> tuple[ca.SX, ca.SX, str]:
+    """The drift and the output the mean value theorem is applied to, as SX of x; with
+    ``inputs`` (indices) the drift is ``F = f + Σ_k g_k u_k`` over those inputs, of x and u."""
     sysm = fm.system
-    x = sysm.x
+    x, u = sysm.x, sysm.u
     if fm.mode == "sector":  # exact in the region: the plant's own f and c
-        return sysm.f, sysm.c, "plant"
+        F = sysm.f + sum((sysm.g[:, k] * u[k] for k in inputs), ca.SX.zeros(sysm.n_states))
+        return F, sysm.c, "plant"
     A = fm.blend_sx(x, [M.to_sx(x) for M in fm.matrices["A"]])
     C = fm.blend_sx(x, [M.to_sx(x) for M in fm.matrices["C"]])
-    return A @ x, C @ x, "fuzzy"
+    F = A @ x
+    if inputs:
+        B = fm.blend_sx(x, [M.to_sx(x) for M in fm.matrices["B"]])
+        F = F + sum((B[:, k] * u[k] for k in inputs), ca.SX.zeros(sysm.n_states))
+    return F, C @ x, "fuzzy"
+
+
+def varying_inputs(fm: FuzzyModel) -> tuple[int, ...]:
+    """Indices of the inputs whose column of the input matrix depends on the state."""
+    sysm = fm.system
+    x = sysm.x
+    B = sysm.g if fm.mode == "sector" else fm.blend_sx(x, [M.to_sx(x) for M in fm.matrices["B"]])
+    return tuple(k for k in range(sysm.n_inputs) if ca.depends_on(B[:, k], x))
+
+
+def bounded_inputs(fm: FuzzyModel) -> dict[str, tuple[float, float]]:
+    """The declared ranges that cover the input mismatch: every varying input's, or none.
+
+    Returns ``{}`` when no input varies, or when one that varies has no range
+    (the input channels of :func:`input_channels` then cover all of them).
+    """
+    sysm = fm.system
+    names = [sysm.input_names[k] for k in varying_inputs(fm)]
+    if not names or any(nm not in sysm.input_bounds for nm in names):
+        return {}
+    return {nm: sysm.input_bounds[nm] for nm in names}
 
 
 def jacobian_states(fm: FuzzyModel) -> tuple[str, ...]:
-    """The states the Jacobians of f and c depend on: the mismatch needs a bound on each."""
-    f, c, _source = _fields_sx(fm)
+    """The states the Jacobians of f (or F = f + gu, :func:`bounded_inputs`) and c depend
+    on: the mismatch needs a bound on each."""
+    f, c, _source = _fields_sx(fm, _input_indices(fm))
     x = fm.system.x
     jac = ca.vertcat(ca.vec(ca.jacobian(f, x)), ca.vec(ca.jacobian(c, x)))
     return tuple(fm.system.state_names[k] for k in range(x.numel()) if ca.depends_on(jac, x[k]))
@@ -122,7 +174,8 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
         unbounded on the box (a pole): the mismatch has no bound there.
     """
     sysm = fm.system
-    f, c, source = _fields_sx(fm)
+    inputs = _input_indices(fm)
+    f, c, source = _fields_sx(fm, inputs)
     x = sysm.x
     n = sysm.n_states
     jac = ca.vertcat(ca.vec(ca.jacobian(f, x)), ca.vec(ca.jacobian(c, x)))
@@ -140,10 +193,16 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
     lo, hi = np.zeros(n), np.zeros(n)
     for k in deps:
         lo[k], hi[k] = bounds[sysm.state_names[k]]
-    fn = ca.Function("jacobians", [x], [ca.densify(jac)])
+    u_in = sysm.u[list(inputs)] if inputs else ca.SX(0, 1)
+    fn = ca.Function("jacobians", [ca.vertcat(x, u_in)], [ca.densify(jac)])
     clo, chi = grid_cells(lo, hi, deps, _CELLS.get(len(deps), 4))
     if source == "fuzzy":
         clo, chi = _open_cells(clo, chi)
+    # u enters affinely, once per term: splitting its range would not tighten the
+    # enclosure, so the cells split the states only
+    ranges = np.array([sysm.input_bounds[sysm.input_names[k]] for k in inputs]).reshape(-1, 2)
+    clo = np.hstack([clo, np.repeat(ranges[None, :, 0], clo.shape[0], axis=0)])
+    chi = np.hstack([chi, np.repeat(ranges[None, :, 1], chi.shape[0], axis=0)])
     with np.errstate(all="ignore"):
         iv = interval_function(fn, clo, chi)
     jlo, jhi = iv.lo.min(axis=0).ravel(), iv.hi.max(axis=0).ravel()
@@ -166,10 +225,19 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
         J0=unvec(centre[:split], n), Jc0=unvec(centre[split:], p),
         R=unvec(radius[:split], n), Rc=unvec(radius[split:], p),
         source=source, bounds={sysm.state_names[k]: (float(lo[k]), float(hi[k])) for k in deps},
+        inputs={sysm.input_names[k]: tuple(float(b) for b in sysm.input_bounds[sysm.input_names[k]])
+                for k in inputs},
+        input_columns=tuple(inputs),
     )  # fmt: skip
 
 
-def input_channels(rules, n: int, matched: bool) -> list[tuple[str, int, int, float]]:
+def _input_indices(fm: FuzzyModel) -> tuple[int, ...]:
+    """Indices of the inputs :func:`bounded_inputs` covers."""
+    return tuple(fm.system.input_names.index(nm) for nm in bounded_inputs(fm))
+
+
+def input_channels(rules, n: int, matched: bool,
+                   covered: tuple[int, ...] = ()) -> list[tuple[str, int, int, float]]:  # fmt: skip
     """Channels of the input and fault matrices that vary over the vertices.
 
     ``("B", i, k, r)``: ``(B̄(x) − B̄(x̂))_{ik}`` times the observer's input
@@ -177,7 +245,9 @@ def input_channels(rules, n: int, matched: bool) -> list[tuple[str, int, int, fl
     compensation enters through ``G = BΠ``); ``("G", i, j, r)``: a fault column
     of ``Ā`` times the estimate x̂_j of fault state j; ``("S", i, j, r)``: a
     sensor-fault column of ``C̄``, through −L. r is the entry's full range over
-    the vertices, the largest difference between two points.
+    the vertices, the largest difference between two points. The inputs in
+    ``covered`` (:attr:`JacobianBox.inputs`) have no B channel: their mismatch
+    is in the Jacobian box of ``f + gu``.
 
     Raises
     ------
@@ -187,6 +257,7 @@ def input_channels(rules, n: int, matched: bool) -> list[tuple[str, int, int, fl
     """
     out = []
     B_range = np.ptp(rules.B[:, :, :n, :], axis=(0, 1))
+    B_range[:, list(covered)] = 0.0
     out += [("B", int(i), int(k), float(B_range[i, k])) for i, k in zip(*np.nonzero(B_range > 0),
                                                                           strict=True)]
     G_range = np.ptp(rules.A[:, :, :n, n:], axis=(0, 1))
@@ -221,8 +292,12 @@ def _open_cells(clo: np.ndarray, chi: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return clo + gap, chi - gap
 
 
-def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray,
+                   us: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """``J̄`` of f and of c along the segments from ``xhs`` to ``xs`` (rows), by quadrature.
+
+    With ``us`` (input name → one value per row), ``J̄_u`` of
+    ``F = f + Σ_k g_k u_k`` over those inputs at those values instead of f's.
 
     Composite Gauss–Legendre, 8 panels of 8 nodes: exact for polynomial
     fields up to degree 16, and ``f(x) − f(x̂) = J̄ (x − x̂)`` to about 1e-10
@@ -231,20 +306,25 @@ def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray) -> tuple[np.
     points of the box: inside the box whatever the quadrature error.
     Returns arrays (S, n, n) and (S, p, n).
     """
-    f, c, _source = _fields_sx(fm)
+    names = fm.system.input_names
+    inputs = tuple(k for k, nm in enumerate(names) if nm in (us or {}))
+    f, c, _source = _fields_sx(fm, inputs)
     x = fm.system.x
+    u_in = fm.system.u[list(inputs)] if inputs else ca.SX(0, 1)
     n, p = x.numel(), c.shape[0]
-    fn = ca.Function("jacobians", [x], [ca.densify(ca.vertcat(ca.vec(ca.jacobian(f, x)),
-                                                               ca.vec(ca.jacobian(c, x))))])  # fmt: skip
+    jac = ca.vertcat(ca.vec(ca.jacobian(f, x)), ca.vec(ca.jacobian(c, x)))
+    fn = ca.Function("jacobians", [x, u_in], [ca.densify(jac)])
     nodes, weights = np.polynomial.legendre.leggauss(_NODES)
     left = np.arange(_PANELS)[:, None] / _PANELS
     s = (left + 0.5 * (nodes + 1.0) / _PANELS).ravel()
     wq = np.tile(0.5 * weights / _PANELS, _PANELS)
     xs, xhs = np.atleast_2d(xs), np.atleast_2d(xhs)
+    uT = np.array([np.broadcast_to(us[names[k]], xs.shape[:1]) for k in inputs]).reshape(
+        len(inputs), xs.shape[0])
     total = np.zeros((xs.shape[0], n * n + p * n))
     for sk, wk in zip(s, wq, strict=True):
         pts = xhs + sk * (xs - xhs)
-        total += wk * np.asarray(fn(pts.T)).T
+        total += wk * np.asarray(fn(pts.T, uT)).T
     J = total[:, : n * n].reshape(-1, n, n).transpose(0, 2, 1)
     Jc = total[:, n * n :].reshape(-1, n, p).transpose(0, 2, 1)
     return J, Jc

@@ -241,7 +241,8 @@ def solve_step2(
     memberships = "shared" if mismatch is None else "independent"
     _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
     channels = [] if mismatch is None else (
-        mismatch.channels + input_channels(rules, mismatch.J0.shape[0], t < N))  # fmt: skip
+        mismatch.channels + input_channels(rules, mismatch.J0.shape[0], t < N,
+                                           mismatch.input_columns))  # fmt: skip
     cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion",
                             n_channels=len(channels),
                             input_channel=any(ch[0] == "B" for ch in channels))  # fmt: skip

@@ -15,20 +15,30 @@ With ``V = ½x̃ᵀP̄x̃`` (27) and the sub-level set ``Ω(γ) = {x̃ : V(x̃) 
   ``P(x̃ leaves Ω(γ*)) ≤ (V(x̃₀) + ρW) / γ*`` (:meth:`RegionValidity.exit_probability`).
   In particular ``E V ≤ γ*`` for every time when ``V(x̃₀) + ρW ≤ γ*``.
 
-What this does not cover: the certificate itself assumes that plant and
-observer share memberships (docs/deviations.md); the statement holds for the
-loop the certificate describes.
+Where the certificate bounds the input mismatch by declared input ranges
+(:mod:`toolbox.synthesis.mismatch`), the command must stay in them too: each
+command ``u_k = Σ_g w_g M_{g,k} x̃ + K_{g,3,k} r``, with ``b_k`` the distance
+of 0 to the nearer end of its range, gives the bounds
+``|M_{g,k} x̃| ≤ b_k − a_k`` for every gain index g (the weights w_g are
+convex), and the references it admits are ``|K_{g,3,k} r| ≤ a_k``. Without a
+feedforward of r, ``a_k = 0``; with one, ``a_k = b_k/2``, the split that
+maximises the product of the two amplitudes (:func:`reference_bound` gives
+the largest |r_i| each component may take alone).
+
+What this does not cover: with ``memberships = "shared"`` the certificate
+assumes that plant and observer share memberships (docs/deviations.md); the
+statement holds for the loop the certificate describes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from toolbox.errors import ToolboxError
 
-__all__ = ["RegionValidity", "region_validity"]
+__all__ = ["InputBound", "RegionValidity", "reference_bound", "region_validity"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +57,9 @@ class RegionValidity:
     disturbance_energy : float
         ``γ*/ρ``: the energy ∫|ṽ|² that keeps ``E V ≤ γ*`` from x̃₀ = 0.
     rho : float
+    inputs : dict
+        For each bounded command: its range, the reference bound r̄ and the
+        part of the range it reserves, and the largest |u_k| inside Ω(γ*).
     """
 
     level: float
@@ -54,6 +67,7 @@ class RegionValidity:
     semi_axes: dict[str, float]
     disturbance_energy: float
     rho: float
+    inputs: dict = field(default_factory=dict)
 
     def exit_probability(self, V0: float, energy: float) -> float:
         """``P(x̃ leaves Ω(γ*)) ≤ (V(x̃₀) + ρW)/γ*`` (Ville), capped at 1.
@@ -72,11 +86,54 @@ class RegionValidity:
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"level": self.level, "binding": self.binding, "semi_axes": self.semi_axes,
-                "disturbance_energy": self.disturbance_energy}  # fmt: skip
+                "disturbance_energy": self.disturbance_energy, "inputs": self.inputs}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class InputBound:
+    """A command the set of validity must keep in range: ``lo ≤ u ≤ hi``.
+
+    Attributes
+    ----------
+    name : str
+    rows : ndarray (G, size)
+        ``M_{g,k}``: the command's row on x̃ for each gain index g.
+    K3 : ndarray (G, n_r) or None
+        Its feedforward row of the reference input r (None: no feedforward).
+    lo, hi : float
+    """
+
+    name: str
+    rows: np.ndarray
+    K3: np.ndarray | None
+    lo: float
+    hi: float
+
+    @property
+    def reserve(self) -> float:
+        """``a_k``: half the distance of 0 to the nearer end with a feedforward, else 0."""
+        if self.K3 is None or not np.any(self.K3):
+            return 0.0
+        return 0.5 * min(-self.lo, self.hi)
+
+
+def reference_bound(K3: np.ndarray, reserve: float) -> list[float]:
+    """The largest |r_i| with ``max_g |K_{g,3,k,i}| |r_i| ≤ a_k``, each component alone.
+
+    Parameters
+    ----------
+    K3 : ndarray (G, n_r)
+        The command's feedforward row of r for each gain index.
+    reserve : float
+        ``a_k``, the part of the command's range the feedforward may take.
+    """
+    peak = np.abs(np.asarray(K3, dtype=float)).max(axis=0)
+    return [float(reserve / p) if p > 0 else float("inf") for p in peak]
 
 
 def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float,
-                    keep: np.ndarray | None = None) -> RegionValidity:  # fmt: skip
+                    keep: np.ndarray | None = None,
+                    inputs: list[InputBound] | None = None) -> RegionValidity:  # fmt: skip
     """The largest level set of ``V = ½x̃ᵀP̄x̃`` inside the region × scheduling box.
 
     Parameters
@@ -94,6 +151,8 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
     keep : ndarray, optional
         The entries of x̃ that can be nonzero (the reference subspace of (12));
         P̄ is restricted to them.
+    inputs : list of InputBound, optional
+        Commands the set must keep in their ranges (module docstring).
 
     Raises
     ------
@@ -106,7 +165,7 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
     if np.linalg.eigvalsh(Pk).min() <= 0:
         raise ToolboxError("region_validity: P̄ is not positive definite, so V has no level sets")
     Pinv = np.linalg.inv(Pk)
-    t, n = n_tracked, system.n_states
+    t = n_tracked
     bounds = _bounds(system, box)
     level, binding = np.inf, ""
     for name, (lo, hi) in bounds.items():
@@ -123,13 +182,39 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
             if g < level:
                 side = f"≤ {hi:g}" if hi <= -lo else f"≥ {lo:g}"
                 level, binding = g, f"{label}: {name} {side}"
-    if not bounds or n == 0:
+    for ib in inputs or ():
+        if not ib.lo < 0 < ib.hi:
+            return RegionValidity(0.0, f"u = 0 is outside the range of {ib.name}, "
+                                  f"[{ib.lo:g}, {ib.hi:g}]: every level set of V contains it "
+                                  "(shift to deviation coordinates, toolbox.deviation_model)",
+                                  {}, 0.0, rho, _input_record(inputs, Pinv, keep, 0.0))  # fmt: skip
+        room = min(-ib.lo, ib.hi) - ib.reserve
+        for c in ib.rows:
+            ck = c[keep]
+            g = room * room / (2.0 * float(ck @ Pinv @ ck)) if np.any(ck) else np.inf
+            if g < level:
+                level, binding = g, f"u: {ib.name} within [{ib.lo:g}, {ib.hi:g}]"
+    if not np.isfinite(level):
         return RegionValidity(float("inf"), "no state is bounded", {}, float("inf"), rho)
     axes = {}
     for name in bounds:
         c = _row(size, t + system.state_index(name))[keep]
         axes[name] = float(np.sqrt(2.0 * level * (c @ Pinv @ c)))
-    return RegionValidity(float(level), binding, axes, float(level / rho), rho)
+    return RegionValidity(float(level), binding, axes, float(level / rho), rho,
+                          _input_record(inputs, Pinv, keep, level))  # fmt: skip
+
+
+def _input_record(inputs, Pinv: np.ndarray, keep: np.ndarray, level: float) -> dict:
+    """Per bounded command: its range, the reserve of the reference, the largest |u| in Ω."""
+    out = {}
+    for ib in inputs or ():
+        reach = max(float(np.sqrt(2.0 * level * (c[keep] @ Pinv @ c[keep]))) for c in ib.rows)
+        out[ib.name] = {
+            "range": [ib.lo, ib.hi], "max_feedback_in_set": reach,
+            "reference_reserve": ib.reserve,
+            "reference_bound": None if ib.K3 is None else reference_bound(ib.K3, ib.reserve),
+        }  # fmt: skip
+    return out
 
 
 def _row(size: int, k: int) -> np.ndarray:

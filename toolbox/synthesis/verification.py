@@ -15,6 +15,10 @@ blended at x, the observer's model and the gains at x̂, and Γ carries the
 mismatch terms of (19) with the drift and output mismatch ``f(x) − f(x̂)``
 as the mean Jacobian along the segment (:func:`toolbox.synthesis.mismatch.mean_jacobians`),
 the exact value for that pair of points rather than the box the design used.
+Where the design bounded the input mismatch by the declared input ranges
+(:attr:`toolbox.synthesis.mismatch.JacobianBox.inputs`), each sample also draws
+the observer's command u uniformly in those ranges, and J̄ is that of
+``f + gu`` at it (the input matrices' difference is then inside J̄).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import numpy as np
 
 from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import augmented_rules
+from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, default_sample_box
 from toolbox.synthesis.compensation import matched_residual
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
@@ -109,6 +114,7 @@ def sampled_check(
     chunk: int = 1000,
     gain_weights=None,
     memberships: str = "independent",
+    input_bounds: dict[str, tuple[float, float]] | None = None,
 ) -> SampledCheck:
     """Largest eigenvalue of the blended Γ of (30) over random points and memberships.
 
@@ -126,6 +132,9 @@ def sampled_check(
     memberships : {"independent", "shared"}
         Draw the observer's point x̂ independently of the plant's x (the loop
         that runs), or use x̂ = x.
+    input_bounds : dict, optional
+        ``{input: (lo, hi)}``, the ranges whose ``g(x)u`` the design's
+        Jacobian box includes (independent memberships only).
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n_rules = fm.n_rules
@@ -142,8 +151,12 @@ def sampled_check(
             xh = sample_points(fm, scheduling_bounds, n, rng)
             hh = _memberships(fm, xh, rng)
             observer = _blend(fm, faults, xh, hh, "ABC")
+            us = None
+            if input_bounds:  # (g(x) − g(x̂))u is inside J̄_u: the observer sees the plant's g
+                us = _draw_inputs(fm, input_bounds, n, rng)
+                _plant_input_matrix(fm, observer, plant, input_bounds, matched)
             # f(x) − f(x̂) = J̄ e_x: the mean Jacobians along the segment, not the box
-            observer["J"], observer["Jc"] = mean_jacobians(fm, xs, xh)
+            observer["J"], observer["Jc"] = mean_jacobians(fm, xs, xh, us)
         else:
             xh, hh, observer = xs, h, None
         half = n // 2
@@ -174,6 +187,29 @@ def sampled_check(
         worst_memberships=worst_kind,
         compensation_residual=residual,
     )
+
+
+def _draw_inputs(fm: FuzzyModel, bounds: dict, count: int,
+                 rng: np.random.Generator) -> dict[str, np.ndarray]:  # fmt: skip
+    """Observer commands uniform in their ranges, ``count`` per input (in u's order)."""
+    unknown = sorted(set(bounds) - set(fm.system.input_names))
+    if unknown:
+        raise ToolboxError(f"sampled_check: input_bounds names unknown inputs {unknown}; the "
+                           f"inputs are {fm.system.input_names}")  # fmt: skip
+    return {nm: rng.uniform(*bounds[nm], count) for nm in fm.system.input_names if nm in bounds}
+
+
+def _plant_input_matrix(fm: FuzzyModel, observer: dict, plant: dict, bounds: dict,
+                        matched: bool) -> None:  # fmt: skip
+    """Give the observer the plant's input columns (and, under matched compensation, its
+    fault columns G = BΠ): their mismatch is carried by J̄_u."""
+    n = fm.system.n_states
+    cols = [k for k, nm in enumerate(fm.system.input_names) if nm in bounds]
+    observer["B"] = np.array(observer["B"])
+    observer["B"][..., cols] = plant["B"][..., cols]
+    if matched:
+        observer["A"] = np.array(observer["A"])
+        observer["A"][..., :n, n:] = plant["A"][..., :n, n:]
 
 
 def _memberships(fm: FuzzyModel, xs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
