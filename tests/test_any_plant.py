@@ -3,6 +3,8 @@ the sum, non-smooth functions refused, and defaults that come from the plant, no
 
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -196,6 +198,12 @@ def test_step1_infeasibility_names_the_setting_that_restores_it(setting, cause):
         design(fm, params, log=log.append)
     assert exc.value.step == "I"
     assert sum("probe" in line for line in log) >= 3
+    # every probe may restore it at once: a decay far above the plant's own is named first
+    msg = str(exc.value)
+    named = re.search(r"The likely cause: step1_decay = 50 per s is ([0-9.]+)/τ", msg)
+    assert (named is not None) == ("step1_decay" in setting), msg
+    if named:
+        assert msg.index("The likely cause") < msg.index("It becomes feasible")
 
 
 def test_a_term_without_a_finite_slope_at_the_nominal_point_is_named():

@@ -50,7 +50,7 @@ from toolbox.synthesis.conditions import (
     performance_weight,
     reference_subspace,
 )
-from toolbox.synthesis.diagnosis import probe_summary, step1_probes
+from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
@@ -643,7 +643,7 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
         raise InfeasibleDesignError(
             "Step I has no solution: no common P̄₂ and gains make every vertex model of the "
             "augmented system decay at the requested rate with these weights."
-            + probe_summary(probes),
+            + _decay_cause(setup, params) + probe_summary(probes),
             step="I",
         ) from exc
     if setup.compensation is not None:
@@ -653,6 +653,18 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
     return s1
+
+
+def _decay_cause(setup: _Setup, params: DesignParameters) -> str:
+    """:func:`~toolbox.synthesis.diagnosis.decay_note` for a given (not plant-derived) decay;
+    under scaling the normalised decay is σ·τ."""
+    scaling = setup.diagnostics.get("scaling")
+    from_plant = setup.diagnostics.get("time_unit", {}).get("time_scale", {}).get("from_plant", {})
+    if scaling is None or "step1_decay" in from_plant:
+        return ""
+    unit = setup.diagnostics.get("time_unit", {}).get("unit", "s")
+    return decay_note(params.step1_decay, scaling["time_unit"], PLANT_TIME_DEFAULTS["step1_decay"],
+                      unit)  # fmt: skip
 
 
 def _observer_gains(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):

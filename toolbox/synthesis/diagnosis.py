@@ -17,7 +17,7 @@ import numpy as np
 
 from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
 
-__all__ = ["Probe", "probe_summary", "step1_probes"]
+__all__ = ["Probe", "decay_note", "probe_summary", "step1_probes"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,35 @@ def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
         log(f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}")
         out.append(Probe(setting, change, ok))
     return out
+
+
+#: A decay rate this many times the plant-derived default is named as the likely cause.
+_FAST_DECAY = 10.0
+
+
+def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> str:
+    """A sentence naming the decay rate as the likely cause, or ``""``.
+
+    Parameters
+    ----------
+    decay_tau : float
+        The Step-I decay σ in units of the plant's time scale (σ·τ).
+    tau : float
+        τ, in the model's time unit ``unit``.
+    default_tau : float
+        The plant-derived default σ·τ
+        (:data:`~toolbox.synthesis.parameters.PLANT_TIME_DEFAULTS`).
+
+    Every probe may restore feasibility at once (cheaper inputs or a smaller
+    margin buy a faster decay too); a decay far above what the plant's own
+    time scale suggests is then the setting to change.
+    """
+    if decay_tau <= _FAST_DECAY * default_tau:
+        return ""
+    return (f" The likely cause: step1_decay = {decay_tau / tau:.3g} per {unit} is "
+            f"{decay_tau:.3g}/τ, {decay_tau / default_tau:.3g}× the plant-derived default "
+            f"{default_tau:g}/τ = {default_tau / tau:.3g} per {unit} (τ = {tau:.4g} {unit}, "
+            "the plant's time scale): leave step1_decay out to take it from the plant.")
 
 
 def _scalar(R: np.ndarray) -> float:
