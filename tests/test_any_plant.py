@@ -217,3 +217,21 @@ def test_units_naming_unknown_symbols_are_refused():
     with pytest.raises(ModelError, match=r"units name unknown symbols \['speed'\]"):
         StochasticSystem(states=p, inputs=ca.SX.sym("u"), drift=-p, diffusion=0, jump=0,
                          output=p, jump_intensity=0.0, region={}, units={"speed": "m/s"})  # fmt: skip
+
+
+def test_step2_infeasibility_names_the_setting_that_restores_it():
+    """Step II's message listed generic hints; its probes now relax one setting at a time
+    (ρ minimised): an observer disk no gain can reach is named."""
+    from toolbox.errors import InfeasibleDesignError
+    from toolbox.synthesis.design import design
+
+    fm = polynomial_fuzzy_model(small_pendulum())
+    params = DesignParameters(Q_T=[2.0, 1.0], observer_disk=(200.0, 1.0))
+    log: list[str] = []
+    with pytest.raises(InfeasibleDesignError, match=r"It becomes feasible with \[design\] "
+                       r"observer_disk = none") as exc:  # fmt: skip
+        design(fm, params, log=log.append)
+    assert exc.value.step == "II"
+    probes = [line for line in log if "probe" in line]
+    assert len(probes) >= 3 and sum("still infeasible" in line for line in probes) >= 2, probes
+    assert "margin" not in str(exc.value).split("It becomes feasible with")[1]

@@ -351,6 +351,43 @@ def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(mo
     assert sent and sent[0][0] is time.sleep
 
 
+def _slow_solver(seconds: float) -> int:
+    """A stand-in for Clarabel in a child: its iteration table on stdout, one row at a time."""
+    import time
+
+    for k in range(5):
+        print(f"  {k}  +{k + 1}.0000e+02  -1.0000e+00  {k + 1}.00e-03  1.00e-04  1.00e-05", flush=True)
+        time.sleep(seconds / 5)
+    return 42
+
+
+def test_a_long_solve_reports_elapsed_time_iteration_objective_and_gap():
+    """Under a heartbeat a solve in a child writes its table to a file the waiting parent reads;
+    one in a worker thread reports the time only."""
+    import re
+    import time
+
+    from toolbox.sos.interrupt import heartbeat, interruptible
+
+    lines: list[str] = []
+    with heartbeat(lines.append, every=0.4):
+        assert interruptible(_slow_solver, 2.5, separate=True) == 42
+    assert len(lines) >= 3 and all(re.match(r"solving: \d+ s", line) for line in lines), lines
+    last = re.search(r"iteration (\d), objective ([0-9.e+]+), gap", lines[-1])
+    assert last, lines
+    assert float(last.group(2)) == (int(last.group(1)) + 1) * 100.0  # the row, parsed
+    threaded: list[str] = []
+    with heartbeat(threaded.append, every=0.2):
+        interruptible(time.sleep, 0.7, separate=False)
+    assert threaded and all(re.fullmatch(r"solving: \d+ s", line) for line in threaded), threaded
+
+def test_without_a_heartbeat_the_solvers_output_is_not_captured(capfd):
+    from toolbox.sos.interrupt import interruptible
+
+    assert interruptible(_slow_solver, 0.1, separate=True) == 42
+    assert "+5.0000e+02" in capfd.readouterr().out  # the child's table reached the terminal
+
+
 def _lmi_program():
     """min t  s.t.  P ⪯ 4I,  [[tI, I], [I, P]] ⪰ 0  (so t ≥ λmax(P⁻¹) ≥ 1/4)."""
     prog = SOSProgram(["_"])

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SOSError
-from .interrupt import interruptible
+from .interrupt import interruptible, progress_wanted
 from .result import SOSResult, gram_blocks_from_t
 from .svec import svec_pairs
 
@@ -157,10 +157,14 @@ def _solve_clarabel(prog, data: Assembled, verbose: bool, settings: dict) -> SOS
     cones = [("zero", int(form.n_zero))] if form.n_zero else []
     cones += [("nonneg", 1) if m == 1 else ("psd", int(m)) for _off, m in data.blocks]
     n_y = form.R.shape[1]
+    separate = form.A.shape[0] >= SEPARATE_PROCESS_ROWS
+    capture = not verbose and progress_wanted(separate)
+    if capture:  # its iteration table feeds the heartbeat, not the terminal
+        opts["verbose"] = True
     t0 = time.perf_counter()
     raw, sol_x, sol_z, iterations = interruptible(
         _clarabel_run, sp.csc_matrix((n_y, n_y)), form.q, form.A, form.b, cones, opts,
-        separate=form.A.shape[0] >= SEPARATE_PROCESS_ROWS,
+        separate=separate, capture=capture,
     )  # fmt: skip
     seconds = time.perf_counter() - t0
     status = _CLARABEL_STATUS.get(raw, "failed")

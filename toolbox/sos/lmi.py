@@ -139,7 +139,8 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
     raw, d, r, seconds, _Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
-                                           separate=entries >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
+                                           separate=entries >= SEPARATE_PROCESS_ENTRIES,
+                                           capture=not verbose)  # fmt: skip
     status = _status(raw, d, r)
     if np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX:
         raw = f"{raw}, a decision at DSDP's box |d| ≤ {_BOX:g}"
@@ -227,7 +228,8 @@ def dsdp_dual_point(prog, data, verbose: bool = False, gap_tol: float = 1e-7, ma
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
     raw, _z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, N.shape[1], opts,
-                                          separate=n_eq >= SEPARATE_PROCESS_ENTRIES)  # fmt: skip
+                                          separate=n_eq >= SEPARATE_PROCESS_ENTRIES,
+                                          capture=not verbose)  # fmt: skip
     # only a primal-dual feasible end is an answer here; verify() then checks the Gram point
     status = {"DSDP_PDFEASIBLE": "optimal", "DSDP_UNKNOWN": "inaccurate"}.get(raw, "failed")
     if Z is None or r > 1e-8:

@@ -42,6 +42,7 @@ from toolbox.errors import (
 )
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
+from toolbox.sos.interrupt import heartbeat
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import (
     Weights,
@@ -50,7 +51,7 @@ from toolbox.synthesis.conditions import (
     performance_weight,
     reference_subspace,
 )
-from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes
+from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes, step2_probes
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
@@ -441,8 +442,19 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
         The solver stopped without an answer.
     UnverifiedDesignError
         A certificate or the sampled check fails.
+
+    Notes
+    -----
+    A solve that runs longer than :data:`~toolbox.sos.interrupt.HEARTBEAT_SECONDS` logs a
+    line every so often: the time elapsed and, for Clarabel in a child process, its
+    iteration, objective and gap (:func:`toolbox.sos.interrupt.heartbeat`).
     """
-    params = params or DesignParameters()
+    with heartbeat(lambda line: log(f"[design]   {line}")):
+        return _design(fm, params or DesignParameters(), log)
+
+
+def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
+    """The body of :func:`design`."""
     times: dict[str, float] = {}
     t_all = time.perf_counter()
     log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
@@ -796,6 +808,34 @@ def _input_bounds(fm, setup: _Setup, s1, s2) -> list[InputBound]:
                                         for nm, b in setup.mismatch.inputs.items())]  # fmt: skip
 
 
+#: Step II probes run only when the failed solves took less than this (seconds).
+STEP2_PROBE_BUDGET = 120.0
+
+
+def _step2_probes(rules, s1, weights, params: DesignParameters, log, fixed_L, mismatch, c,
+                  elapsed: float, prescribed: bool) -> list:  # fmt: skip
+    """:func:`~toolbox.synthesis.diagnosis.step2_probes` at the first scale, each with ρ
+    minimised; skipped (said) when the failed solves took longer than the budget."""
+    if elapsed > STEP2_PROBE_BUDGET:
+        log(f"[design] Step II took {elapsed:.0f} s: no probes (each would take as long)")
+        return []
+    log("[design] Step II has no solution; probing which setting is the cause:")
+    base = {"margin": params.margin, "observer_disk": params.observer_disk, "weights": weights,
+            "fixed_L": fixed_L, "mismatch": mismatch}  # fmt: skip
+
+    def solve(**override):
+        o = {**base, **override}
+        return solve_step2(
+            rules, s1, o["weights"], c, None, params.gain_scheduling, o["margin"],
+            params.backend_step2, observer_disk=o["observer_disk"],
+            feedforward=params.feedforward_mode, fixed_L=o["fixed_L"], mismatch=o["mismatch"],
+            lyapunov_structure=params.lyapunov_structure,
+        )  # fmt: skip
+
+    return step2_probes(solve, {**base, "fixed": fixed_L is not None, "prescribed": prescribed},
+                        log)  # fmt: skip
+
+
 def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mismatch=None
                          ) -> Step2Result:  # fmt: skip
     """Fixed observer gains whose min-ρ point is not certified: solve again at a ρ above it.
@@ -911,6 +951,7 @@ def _step2_search(
     if len(scales) < len(params.scales):
         log(f"[design] the coupled P̄ has no scale c: one Step II solve, not one per scale in "
             f"{list(params.scales)} (lyapunov_structure = 'diagonal' searches them)")  # fmt: skip
+    t0 = time.perf_counter()
     for c in scales:
         log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
@@ -949,11 +990,14 @@ def _step2_search(
             best = r
             if target is not None and r.rho <= target:
                 break
+    elapsed = time.perf_counter() - t0
     if best is None and len(failures) == len(scales):
         raise SolverFailureError(
             "Step II: the solver failed at every scale tried; " + "; ".join(failures)
         )
     if best is None:
+        probes = _step2_probes(rules, s1, weights, params, log, fixed_L, mismatch, scales[0],
+                               elapsed, direct)  # fmt: skip
         hints = ["other scales (--scales)", "a larger margin"]
         if params.observer == "kalman":
             hints.append("smaller fault priors q_a, q_s (slower Kalman gains)")
@@ -968,7 +1012,9 @@ def _step2_search(
                          "'shared', whose certificate does not cover the loop that runs")  # fmt: skip
         raise InfeasibleDesignError(
             f"Step II has no certified solution at any scale c in {list(params.scales)}, "
-            f"{where} (the log above gives each solve's certificate). Try {', '.join(hints)}.",
+            f"{where} (the log above gives each solve's certificate)."
+            + (probe_summary(probes) if any(p.feasible for p in probes) else
+               f" Try {', '.join(hints)}."),
             step="II",
         )
     if target is not None and best.rho > target:

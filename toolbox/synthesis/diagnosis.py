@@ -6,6 +6,12 @@ input weight R too large for the units of the input, a decay rate the plant
 cannot reach, a margin ε at the scale of the plant's matrices. Each probe
 relaxes exactly one of them and solves Step I again; the message then names
 the settings whose relaxation restores feasibility, with the value to try.
+
+Step II (33)-(35) gets the same treatment (:func:`step2_probes`): the margin,
+the observer disk, the performance weights, fixed (Kalman) observer gains and,
+for the loop that runs, the plant–observer mismatch, one at a time, each with ρ
+minimised. The mismatch probe only locates the cause: shared memberships do
+not certify the loop that runs.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import numpy as np
 
 from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
 
-__all__ = ["Probe", "decay_note", "probe_summary", "step1_probes"]
+__all__ = ["Probe", "decay_note", "probe_summary", "step1_probes", "step2_probes"]
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,48 @@ def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> s
             f"{decay_tau:.3g}/τ, {decay_tau / default_tau:.3g}× the plant-derived default "
             f"{default_tau:g}/τ = {default_tau / tau:.3g} per {unit} (τ = {tau:.4g} {unit}, "
             "the plant's time scale): leave step1_decay out to take it from the plant.")
+
+
+def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
+    """Run Step II again (ρ minimised) with one setting relaxed at a time.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(**overrides)`` runs Step II with overrides of ``margin``,
+        ``observer_disk``, ``weights``, ``fixed_L``, ``mismatch`` and returns a result
+        with ``feasible``; it may raise :class:`~toolbox.errors.SolverFailureError`.
+    settings : dict
+        The failed solve's ``margin``, ``observer_disk`` (or None), ``weights``,
+        ``fixed`` (whether the observer gains were fixed), ``mismatch`` (or None) and
+        ``prescribed`` (whether it was solved at a prescribed ρ).
+    """
+    from dataclasses import replace
+
+    trials: list[tuple[str, str, dict]] = []
+    if settings.get("prescribed"):  # every probe minimises ρ: this one relaxes nothing else
+        trials.append(("[design] rho", '"min"', {}))
+    trials.append(("[design] margin", f"{settings['margin'] / 100:g} (margin/100)",
+                   {"margin": settings["margin"] / 100.0}))  # fmt: skip
+    if settings["observer_disk"] is not None:
+        trials.append(("[design] observer_disk", "none (no pole region)", {"observer_disk": None}))
+    w = settings["weights"]
+    trials.append(("[weights] Q_T, Q_E", "/100", {"weights": replace(w, Q=w.Q / 100.0)}))
+    if settings["fixed"]:
+        trials.append(("[observer] kind", '"lmi" (gains decided by Step II)', {"fixed_L": None}))
+    if settings["mismatch"] is not None:
+        trials.append(("[design] memberships", '"shared" (locates the cause, certifies the wrong '
+                       "loop: declare input_bounds or shrink the region instead)",
+                       {"mismatch": None}))  # fmt: skip
+    out = []
+    for setting, change, override in trials:
+        try:
+            ok = bool(solve(**override).feasible)
+        except SolverFailureError:
+            ok = False
+        log(f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}")
+        out.append(Probe(setting, change, ok))
+    return out
 
 
 def _scalar(R: np.ndarray) -> float:
