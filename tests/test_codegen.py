@@ -84,7 +84,8 @@ class _CInTheLoop(ObserverBasedLoop):
 
     def drift(self, t, Z, xi):
         X, Xh, Xr = self.split(Z)
-        y = self.output(t, X, xi["n"])
+        terms = self.plant.terms_at(X)  # the plant's terms once per step, not once per use
+        y = self.plant.output(t, X, xi["n"], terms)
         st, s = self.c.new_state(np.zeros(6), np.zeros(6))
         s.steps = round(t / DT)  # the C observer's clock: t = steps·Δt
         ctypes.memmove(s.xhat, Xh[0].ctypes.data, Xh[0].nbytes)
@@ -93,7 +94,8 @@ class _CInTheLoop(ObserverBasedLoop):
         assert st == 0
         dxh = (np.array(s.xhat) - Xh[0]) / DT
         dxr = (np.array(s.xr) - Xr[0]) / DT
-        dx = self.plant.drift(t, X, u[None], xi["v"])
+        dx = self.plant.drift(t, X, u[None], xi["v"], terms)
+        self._cache = (Z, self.plant.stacked("h", Z, terms), self.plant.stacked("o", Z, terms))
         return np.hstack([dx, dxh[None], dxr[None]])
 
 

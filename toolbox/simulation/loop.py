@@ -93,6 +93,10 @@ def _batched(fn: ca.Function, shape: tuple[int, int]):
     return call
 
 
+#: The terms of plant (1), in the order :meth:`StochasticPlant.terms_at` evaluates them.
+_TERMS = ("f", "g", "d_a", "h", "o", "c", "d_s")
+
+
 class StochasticPlant:
     """The true nonlinear plant (1), batched over rows of x, with its faults and noise.
 
@@ -114,8 +118,27 @@ class StochasticPlant:
         terms = system.terms()
         self._terms = {
             k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape)
-            for k in ("f", "g", "d_a", "h", "o", "c", "d_s")
+            for k in _TERMS
         }
+        # one dense output: a single conversion to numpy per call
+        self._all = ca.Function("terms", [system.x],
+                                [ca.vertcat(*[ca.vec(ca.densify(terms[k])) for k in _TERMS])])
+        self._shapes = {k: terms[k].shape for k in _TERMS}
+
+    def terms_at(self, X: np.ndarray) -> dict[str, np.ndarray]:
+        """Every term of (1) at the rows of x in one call: ``{name: (P, rows, cols)}``.
+
+        For a caller that needs several of them at the same state (:meth:`drift`,
+        :meth:`output` and :meth:`stacked` take the result as ``terms``).
+        """
+        flat = np.asarray(self._all(X.T)).T  # (P, Σ rows·cols), each term column-major
+        out, at = {}, 0
+        for k in _TERMS:
+            rows, cols = self._shapes[k]
+            block = flat[:, at : at + rows * cols]
+            out[k] = block.reshape(X.shape[0], cols, rows).transpose(0, 2, 1)
+            at += rows * cols
+        return out
 
     @property
     def sources(self) -> dict[str, int]:
@@ -126,34 +149,41 @@ class StochasticPlant:
         """
         return {"v": self._v[0].size, "n": self._n[0].size}
 
-    def drift(self, t: float, X: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _term(self, key: str, X: np.ndarray, terms: dict | None) -> np.ndarray:
+        return self._terms[key](X) if terms is None else terms[key]
+
+    def drift(self, t: float, X: np.ndarray, u: np.ndarray, v: np.ndarray,
+              terms: dict | None = None) -> np.ndarray:  # fmt: skip
         """``f(x) + g(x)u + d_a(x)f_a(t) + v`` of (1), v given as standard normal draws.
 
-        ``v`` has one column per drawn component (:attr:`sources`).
+        ``v`` has one column per drawn component (:attr:`sources`); ``terms`` from
+        :meth:`terms_at` at the same rows, if the caller has them.
         """
         fa = np.atleast_1d(self.f_a(t))
-        dx = self._terms["f"](X)[..., 0] + np.einsum("pij,pj->pi", self._terms["g"](X), u)
+        dx = self._term("f", X, terms)[..., 0] + np.einsum("pij,pj->pi", self._term("g", X, terms), u)
         if fa.size:
-            dx = dx + np.einsum("pij,j->pi", self._terms["d_a"](X), fa)
+            dx = dx + np.einsum("pij,j->pi", self._term("d_a", X, terms), fa)
         index, scale = self._v
         dx[:, index] += scale * _drawn("v", v, index)
         return dx
 
-    def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
-        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
-        y = self._terms["c"](X)[..., 0]
+    def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None,
+               terms: dict | None = None) -> np.ndarray:  # fmt: skip
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x (``terms`` as in :meth:`drift`)."""
+        y = self._term("c", X, terms)[..., 0]
         fs = np.atleast_1d(self.f_s(t))
         if fs.size:
-            y = y + np.einsum("pij,j->pi", self._terms["d_s"](X), fs)
+            y = y + np.einsum("pij,j->pi", self._term("d_s", X, terms), fs)
         if noise is not None:
             index, scale = self._n
             y[:, index] += scale * _drawn("n", noise, index)
         return y
 
-    def stacked(self, key: str, Z: np.ndarray) -> np.ndarray:
-        """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state."""
+    def stacked(self, key: str, Z: np.ndarray, terms: dict | None = None) -> np.ndarray:
+        """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state
+        (``terms`` as in :meth:`drift`, at its plant rows)."""
         out = np.zeros_like(Z)
-        out[:, : self.n] = self._terms[key](Z[:, : self.n])[..., 0]
+        out[:, : self.n] = self._term(key, Z[:, : self.n], terms)[..., 0]
         return out
 
     def fields_sx(self, x: ca.SX, control, fa: ca.SX, fs: ca.SX, v: ca.SX, n: ca.SX):
