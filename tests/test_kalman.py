@@ -154,7 +154,8 @@ def test_fixed_gains_at_a_prescribed_rho_are_one_feasibility_solve(fm):
     assert d.rho == 2 * rho_min and d.step2.feasible and d.check.holds
     assert sum("Step II (33)-(35)" in line for line in log) == 1
     assert any(f"feasibility at ρ = {2 * rho_min:.4g}" in line for line in log)
-    with pytest.raises(InfeasibleDesignError, match=r"at ρ = .*a larger ρ, or ρ minimised"):
+    with pytest.raises(InfeasibleDesignError, match=r'at ρ = .*It becomes feasible with \[design\] '
+                       r'rho = "min"'):  # fmt: skip
         design(fm, DesignParameters(rho=0.5 * rho_min, **base), log=lambda *_: None)
 
 

@@ -814,19 +814,20 @@ STEP2_PROBE_BUDGET = 120.0
 
 def _step2_probes(rules, s1, weights, params: DesignParameters, log, fixed_L, mismatch, c,
                   elapsed: float, prescribed: bool) -> list:  # fmt: skip
-    """:func:`~toolbox.synthesis.diagnosis.step2_probes` at the first scale, each with ρ
-    minimised; skipped (said) when the failed solves took longer than the budget."""
+    """:func:`~toolbox.synthesis.diagnosis.step2_probes` at the first scale, at the failed
+    solve's ρ; skipped (said) when the failed solves took longer than the budget."""
     if elapsed > STEP2_PROBE_BUDGET:
         log(f"[design] Step II took {elapsed:.0f} s: no probes (each would take as long)")
         return []
     log("[design] Step II has no solution; probing which setting is the cause:")
     base = {"margin": params.margin, "observer_disk": params.observer_disk, "weights": weights,
-            "fixed_L": fixed_L, "mismatch": mismatch}  # fmt: skip
+            "fixed_L": fixed_L, "mismatch": mismatch,
+            "rho": params.prescribed_rho if prescribed else None}  # fmt: skip
 
     def solve(**override):
         o = {**base, **override}
         return solve_step2(
-            rules, s1, o["weights"], c, None, params.gain_scheduling, o["margin"],
+            rules, s1, o["weights"], c, o["rho"], params.gain_scheduling, o["margin"],
             params.backend_step2, observer_disk=o["observer_disk"],
             feedforward=params.feedforward_mode, fixed_L=o["fixed_L"], mismatch=o["mismatch"],
             lyapunov_structure=params.lyapunov_structure,

@@ -7,11 +7,11 @@ cannot reach, a margin ε at the scale of the plant's matrices. Each probe
 relaxes exactly one of them and solves Step I again; the message then names
 the settings whose relaxation restores feasibility, with the value to try.
 
-Step II (33)-(35) gets the same treatment (:func:`step2_probes`): the margin,
-the observer disk, the performance weights, fixed (Kalman) observer gains and,
-for the loop that runs, the plant–observer mismatch, one at a time, each with ρ
-minimised. The mismatch probe only locates the cause: shared memberships do
-not certify the loop that runs.
+Step II (33)-(35) gets the same treatment (:func:`step2_probes`): a prescribed
+ρ, the margin, the observer disk, the performance weights, fixed (Kalman)
+observer gains and, for the loop that runs, the plant–observer mismatch, one at
+a time. The mismatch probe only locates the cause: shared memberships do not
+certify the loop that runs.
 """
 
 from __future__ import annotations
@@ -119,12 +119,13 @@ def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> s
 
 
 def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
-    """Run Step II again (ρ minimised) with one setting relaxed at a time.
+    """Run Step II again with one setting relaxed at a time, at the failed solve's ρ
+    (prescribed, or minimised); a prescribed ρ is itself one of the probes.
 
     Parameters
     ----------
     solve : callable
-        ``solve(**overrides)`` runs Step II with overrides of ``margin``,
+        ``solve(**overrides)`` runs Step II with overrides of ``rho``, ``margin``,
         ``observer_disk``, ``weights``, ``fixed_L``, ``mismatch`` and returns a result
         with ``feasible``; it may raise :class:`~toolbox.errors.SolverFailureError`.
     settings : dict
@@ -135,8 +136,8 @@ def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
     from dataclasses import replace
 
     trials: list[tuple[str, str, dict]] = []
-    if settings.get("prescribed"):  # every probe minimises ρ: this one relaxes nothing else
-        trials.append(("[design] rho", '"min"', {}))
+    if settings.get("prescribed"):  # the others keep the prescribed ρ
+        trials.append(("[design] rho", '"min"', {"rho": None}))
     trials.append(("[design] margin", f"{settings['margin'] / 100:g} (margin/100)",
                    {"margin": settings["margin"] / 100.0}))  # fmt: skip
     if settings["observer_disk"] is not None:
