@@ -124,3 +124,16 @@ def test_commands_outside_a_declared_input_range_are_counted_with_their_first_ti
     plant_free = StochasticSystem(states=x, inputs=u, drift=-x + u, diffusion=0, jump=0,
                                   output=x, jump_intensity=0.0, region={})  # fmt: skip
     assert _input_exits(run, t, plant_free) == {}
+
+
+def test_the_report_says_whether_a_command_left_its_declared_range():
+    from toolbox.app.report import _input_exits_text
+
+    inside = {"proposed": {"u": {"range": [-1, 2], "runs": 0, "first_time_s": None}},
+              "baseline": None}  # fmt: skip
+    assert _input_exits_text(inside) == " Every command stayed in its declared range."
+    out = {"proposed": {"u": {"range": [-1, 2], "runs": 2, "first_time_s": 1.25}}}
+    assert _input_exits_text(out) == (" Command outside its declared range: proposed u in 2 "
+                                      "run(s) (first at 1.25 s).")  # fmt: skip
+    assert _input_exits_text({"proposed": {}, "baseline": None}) == ""  # no range declared
+    assert _input_exits_text(None) == ""
