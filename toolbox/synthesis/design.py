@@ -803,9 +803,11 @@ def _input_bounds(fm, setup: _Setup, s1, s2) -> list[InputBound]:
     M = command_map({"K1": s1.K1, "K2": s2.K2}, setup.weights)
     M = M.reshape(-1, *M.shape[-2:])
     K3 = None if s2.K3 is None else np.asarray(s2.K3).reshape(-1, *np.shape(s2.K3)[-2:])
-    return [InputBound(name, M[:, k, :], None if K3 is None else K3[:, k, :], lo, hi)
-            for k, (name, (lo, hi)) in ((sysm.input_names.index(nm), (nm, b))
-                                        for nm, b in setup.mismatch.inputs.items())]  # fmt: skip
+    out = []
+    for name, (lo, hi) in setup.mismatch.inputs.items():
+        k = sysm.input_names.index(name)
+        out.append(InputBound(name, M[:, k, :], None if K3 is None else K3[:, k, :], lo, hi))
+    return out
 
 
 #: Step II probes run only when the failed solves took less than this (seconds).
