@@ -188,10 +188,10 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
         return fn(*args)
     if not separate:
         return _in_thread(fn, args)
+    if not (capture and progress_wanted(separate)):
+        return _in_child(fn, args, None)
     with tempfile.TemporaryDirectory(prefix="spfs-solve-") as tmp:
-        wanted = capture and progress_wanted(separate)
-        progress = os.path.join(tmp, "progress.txt") if wanted else None
-        return _in_child(fn, args, progress)
+        return _in_child(fn, args, os.path.join(tmp, "progress.txt"))
 
 
 def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
