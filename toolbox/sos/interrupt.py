@@ -32,6 +32,8 @@ __all__ = ["HEARTBEAT_SECONDS", "IN_PROCESS_ENV", "heartbeat", "interruptible", 
 
 #: How often a long solve reports that it is still running.
 HEARTBEAT_SECONDS = 10.0
+#: How often the waiting main thread wakes up (a Ctrl-C lands within this).
+_POLL_SECONDS = 0.05
 
 _SINK: ContextVar[tuple[Callable[[str], None], float] | None] = ContextVar("spfs_heartbeat",
                                                                           default=None)
@@ -162,9 +164,6 @@ def _in_thread(fn: Callable[..., Any], args: tuple) -> Any:
         raise box["error"]
     return box["value"]
 
-
-#: How often the waiting main thread wakes up (a Ctrl-C lands within this).
-_POLL_SECONDS = 0.05
 
 
 def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,

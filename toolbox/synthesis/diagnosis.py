@@ -17,7 +17,7 @@ certify the loop that runs.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -133,8 +133,6 @@ def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
         ``fixed`` (whether the observer gains were fixed), ``mismatch`` (or None) and
         ``prescribed`` (whether it was solved at a prescribed ρ).
     """
-    from dataclasses import replace
-
     trials: list[tuple[str, str, dict]] = []
     if settings.get("prescribed"):  # the others keep the prescribed ρ
         trials.append(("[design] rho", '"min"', {"rho": None}))
