@@ -127,3 +127,33 @@ def test_the_checker_sees_a_lazy_backward_import(tmp_path):
         MODULES.update(MODULES_BAK)
     assert "toolbox.app.cli" in deps
     assert _stage("toolbox.app.cli") > _stage("toolbox.fuzzy.fake")
+
+
+@pytest.mark.parametrize(
+    ("statement", "heavy"),
+    [
+        # a solver's child process imports the SOS engine alone (0.9 s, not 3.5 s)
+        ("import toolbox.sos.lmi", ("control", "matplotlib", "scipy.stats", "toolbox.simulation",
+                                    "toolbox.synthesis", "casadi")),
+        # the package itself defers python-control and the figures to their first use
+        ("import toolbox", ("control", "matplotlib", "scipy.stats")),
+    ],
+)
+def test_imports_stay_light(statement, heavy):
+    import subprocess
+    import sys
+
+    probe = f"{statement}; import sys; print(','.join(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, cwd=ROOT).stdout.strip()  # fmt: skip
+    assert out == "", f"`{statement}` imports {out}"
+
+
+def test_the_lazy_entry_points_resolve():
+    import toolbox
+
+    assert toolbox.design.__module__ == "toolbox.synthesis.design"
+    assert toolbox.fuzzy_model.__name__ == "polynomial_fuzzy_model"
+    assert {"design", "simulate", "sos"} <= set(dir(toolbox))
+    with pytest.raises(AttributeError, match="no attribute 'desing'"):
+        toolbox.desing  # noqa: B018

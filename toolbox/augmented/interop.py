@@ -12,13 +12,17 @@ counter of intensity λ adds ``λ·o(x)`` (``E dp = λ dt``), so
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
-import control
 import numpy as np
 
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.observer import observer_function
 from toolbox.model.system import StochasticSystem
+
+if TYPE_CHECKING:  # python-control imports matplotlib and scipy.signal (3 s): on first use only
+    import control
 
 __all__ = ["controller_iosys", "plant_iosys"]
 
@@ -49,6 +53,8 @@ def plant_iosys(system: StochasticSystem, name: str | None = None) -> control.No
     w = ca.vertcat(u, fa, fs)
     f_fn = ca.Function("plant_dynamics", [x, w], [xdot])
     h_fn = ca.Function("plant_output", [x, w], [y])
+    import control
+
     return control.nlsys(
         lambda t, xs, ws, params: _call(f_fn, xs, ws),
         lambda t, xs, ws, params: _call(h_fn, xs, ws),
@@ -83,6 +89,8 @@ def controller_iosys(ctl: ObserverController, name: str = "controller") -> contr
     f_fn = ca.Function("controller_dynamics", [t, z, v], [dyn])
     u_fn = ca.Function("controller_output", [z, v], [u])
     names = list(sysm.state_names) + [f"xbar[{k}]" for k in range(sysm.n_states, N)]
+    import control
+
     return control.nlsys(
         lambda tt, zs, vs, params: _call(f_fn, tt, zs, vs),
         lambda tt, zs, vs, params: _call(u_fn, zs, vs),

@@ -14,7 +14,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from toolbox.artefacts import atomic_write_json
 from toolbox.simulation.campaign import CampaignResult, LoopRun
@@ -52,6 +51,8 @@ def lateral_offset(x: np.ndarray, xr: np.ndarray) -> np.ndarray:
 
 
 def _summary(per_run: np.ndarray) -> dict:
+    from scipy import stats  # 0.6 s to import: not on every start of the toolbox
+
     v = per_run[np.isfinite(per_run)]
     if v.size == 0:
         return {"mean": None, "ci95": None, "runs": 0}
