@@ -33,6 +33,10 @@ def test_hinf_norm_of_a_resonance_and_of_random_systems_against_a_sweep():
         g, _ = hinf_norm(A, B, C, D)
         assert sweep <= g <= sweep * (1 + 1e-3)
     assert hinf_norm(np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2)))[0] == float("inf")
+    # zero DC gain and real poles: s/((s+1)(s+2)) peaks at ω = √2 with 1/3
+    g, w = hinf_norm(np.diag([-1.0, -2.0]), np.ones((2, 1)), np.array([[-1.0, 2.0]]), np.zeros((1, 1)))
+    assert g == pytest.approx(1 / 3, rel=1e-5) and w == pytest.approx(np.sqrt(2), rel=1e-2)
+    assert hinf_norm(-np.eye(1), np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))[0] <= 1e-12
 
 
 @pytest.fixture(scope="module")

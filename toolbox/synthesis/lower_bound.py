@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from toolbox.augmented.vertices import augmented_rules
+from toolbox.errors import SynthesisError
 from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map, reference_subspace
 
 __all__ = [
@@ -60,19 +61,26 @@ class LowerBound:
                 "channel": self.channel, "evaluated": self.evaluated}  # fmt: skip
 
 
+#: Poles whose frequencies start the H∞ iteration (with DC).
+_START_POLES = 4
+
+
 def _imaginary_eigs(H: np.ndarray, tol: float) -> np.ndarray:
     ev = np.linalg.eigvals(H)
     return np.sort(np.abs(ev.imag[np.abs(ev.real) <= tol * max(1.0, np.abs(ev).max())]))
 
 
 def hinf_norm(A, B, C, D, rtol: float = 1e-6) -> tuple[float, float]:
-    """H∞ norm of a stable ``(A, B, C, D)`` and its peak frequency, by Hamiltonian bisection.
+    """H∞ norm of a stable ``(A, B, C, D)`` and its peak frequency (Bruinsma–Steinbuch).
 
     γ > ‖G‖∞ iff the Hamiltonian of γ has no eigenvalue on the imaginary axis
-    (Boyd–Balakrishnan–Kabamba; Bruinsma–Steinbuch). Returns ``(inf, nan)`` for an
-    unstable A.
+    (Boyd–Balakrishnan–Kabamba). The two-step iteration raises a lower bound γ_lo
+    to the largest σ_max at the midpoints of the crossings of (1 + 2·rtol)γ_lo,
+    which converges quadratically, until that level has no crossing: then
+    γ_lo ≤ ‖G‖∞ < (1 + 2·rtol)γ_lo. Returns ``(inf, nan)`` for an unstable A.
     """
-    if np.linalg.eigvals(A).real.max() >= 0:
+    poles = np.linalg.eigvals(A)
+    if poles.real.max() >= 0:
         return float("inf"), float("nan")
     n = A.shape[0]
 
@@ -80,26 +88,28 @@ def hinf_norm(A, B, C, D, rtol: float = 1e-6) -> tuple[float, float]:
         G = C @ np.linalg.solve(1j * w * np.eye(n) - A, B) + D
         return float(np.linalg.svd(G, compute_uv=False)[0])
 
-    # a first lower bound from DC and the poles' frequencies
-    freqs = np.concatenate([[0.0], np.abs(np.linalg.eigvals(A).imag)])
-    sig = [sigma(w) for w in freqs]
-    lo, lo_w = max(sig), float(freqs[int(np.argmax(sig))])
-    hi = max(2.0 * lo, 1e-12)
-    while _crossing(A, B, C, D, hi).size:  # γ below the norm: raise it
-        lo, hi = hi, 2.0 * hi
-    while hi - lo > rtol * hi:
-        g = 0.5 * (lo + hi)
+    # the first lower bound: DC and the frequencies of the least damped poles (a resonance
+    # peaks near them); the iteration needs only a start, not the best of all poles
+    upper = poles[poles.imag > 0]
+    least_damped = upper[np.argsort(-upper.real / np.abs(upper))][:_START_POLES]
+    # the moduli of real poles too: a zero DC gain with real poles peaks near them
+    cand = np.concatenate([[0.0], least_damped.imag, np.abs(poles[poles.imag == 0])])
+    sig = [sigma(w) for w in cand]
+    lo, lo_w = max(sig), float(cand[int(np.argmax(sig))])
+    for _ in range(100):
+        g = max((1.0 + 2.0 * rtol) * lo, 1e-12)  # γ²I − DᵀD must stay invertible
         w = _crossing(A, B, C, D, g)
         if not w.size:
-            hi = g
-            continue
+            return g, lo_w
         # σ_max ≥ γ between consecutive crossings: their midpoints raise the lower bound
-        mids = 0.5 * (w[:-1] + w[1:]) if w.size > 1 else w
-        s = [sigma(x) for x in np.concatenate([w, mids])]
+        mids = np.concatenate([0.5 * (w[:-1] + w[1:]), w]) if w.size > 1 else w
+        s = [sigma(x) for x in mids]
         k = int(np.argmax(s))
-        lo, lo_w = max(g, s[k]), float(np.concatenate([w, mids])[k])
-        hi = max(hi, lo)
-    return hi, lo_w
+        if s[k] <= lo:  # round-off at the peak: the level is the norm to rtol
+            return g, lo_w
+        lo, lo_w = s[k], float(mids[k])
+    raise SynthesisError("lower bound: the H∞ norm iteration did not converge in 100 steps "
+                         f"(last level {g:.6g}); the frozen loop may be nearly unstable")
 
 
 def _crossing(A, B, C, D, g: float) -> np.ndarray:
