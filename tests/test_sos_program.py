@@ -410,6 +410,29 @@ def test_the_dsdp_backend_solves_an_lmi_program_to_the_same_optimum_with_a_check
     assert results["dsdp"] == pytest.approx(results["clarabel"], rel=1e-5)
 
 
+def test_a_dsdp_minimum_short_of_its_tolerance_is_accepted_only_when_its_duality_gap_closes():
+    """DSDP stopped early (DSDP_UNKNOWN): its multipliers' dual objective bounds the minimum
+    from below, and the point is taken as a minimum only when the gap is ≤ GAP_ACCEPT."""
+    from toolbox.sos.lmi import GAP_ACCEPT
+
+    prog, t = _lmi_program()
+    best = prog.solve(backend="clarabel").value(t)
+    seen = set()
+    for iterations in range(3, 15):
+        prog, t = _lmi_program()
+        res = prog.solve(backend="dsdp", max_iter=iterations)
+        text = res.solver_status
+        primal = res.value(t)
+        dual = float(text.split("(dual ")[1].split(",")[0])
+        gap = (primal - dual) / max(1.0, abs(primal))
+        assert dual <= best + 1e-7 <= primal + 2e-7, (iterations, text)  # a lower bound
+        if text.startswith("DSDP_UNKNOWN"):
+            accepted = res.status == "optimal"
+            assert accepted == (gap <= GAP_ACCEPT), (iterations, text)
+            seen.add(accepted)
+    assert seen == {True, False}  # both sides of the test were met
+
+
 def test_the_dsdp_backend_reports_infeasibility_and_refuses_unknown_settings():
     prog = SOSProgram(["_"])
     P = prog.new_symmetric(2, "P")

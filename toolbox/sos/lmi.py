@@ -35,6 +35,10 @@ _SQRT2 = math.sqrt(2.0)
 _BOX, _BOX_WARN = 1e9, 0.5
 #: DSDP solves with at least this many matrix entries run in a child process Ctrl-C can stop.
 SEPARATE_PROCESS_ENTRIES = 20_000
+#: A minimum DSDP ends short of its own tolerance (``DSDP_UNKNOWN``) is accepted when the
+#: duality gap of its point and its LMI multipliers is this small, relative to the objective,
+#: and the multipliers' residual ``c + Gᵀvec Z`` is small against the cost vector.
+GAP_ACCEPT, RESIDUAL_ACCEPT = 1e-5, 1e-4
 
 
 @dataclass(frozen=True)
@@ -138,16 +142,71 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         entries += k * k
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
-    raw, d, r, seconds, _Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
-                                           separate=entries >= SEPARATE_PROCESS_ENTRIES,
-                                           capture=not verbose)  # fmt: skip
+    raw, d, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
+                                          separate=entries >= SEPARATE_PROCESS_ENTRIES,
+                                          capture=not verbose)  # fmt: skip
     status = _status(raw, d, r)
-    if np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX:
+    at_box = bool(np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX)
+    gap = duality_gap(c, blocks, d, Z)
+    if raw == "DSDP_UNKNOWN" and status == "inaccurate" and not at_box and gap and gap.closes:
+        status = "optimal"  # short of DSDP's tolerance, a minimum by its own multipliers
+    if gap is not None:
+        raw = f"{raw}, {gap}"
+    if at_box:
         raw = f"{raw}, a decision at DSDP's box |d| ≤ {_BOX:g}"
     x = np.concatenate([d, _gram_values(prog, lmis, d)]) if np.all(np.isfinite(d)) else None
     if x is None:
         x = np.full(data.n_x, np.nan)
     return status, f"{raw} (r = {r:.1e})", x, seconds
+
+
+@dataclass(frozen=True)
+class DualityGap:
+    """The primal objective of DSDP's point, the dual objective of its LMI multipliers.
+
+    For ``min cᵀz`` s.t. ``mat(G_k z) ⪯ h_k`` and any Z_k ⪰ 0, the Lagrangian gives
+    ``cᵀz ≥ −Σ⟨Z_k, h_k⟩ + sᵀz`` with ``s = c + Σ G_kᵀvec Z_k``: with s ≈ 0 the dual
+    objective bounds the minimum from below.
+    """
+
+    primal: float
+    dual: float
+    residual: float  # ‖s‖∞ / max(1, ‖c‖∞)
+    min_eigenvalue: float  # of the multipliers, relative to their largest entry
+
+    @property
+    def relative(self) -> float:
+        """(primal − dual) / max(1, |primal|)."""
+        return (self.primal - self.dual) / max(1.0, abs(self.primal))
+
+    @property
+    def closes(self) -> bool:
+        """Whether the point is a minimum to :data:`GAP_ACCEPT`."""
+        return bool(abs(self.relative) <= GAP_ACCEPT and self.residual <= RESIDUAL_ACCEPT
+                    and self.min_eigenvalue >= -RESIDUAL_ACCEPT)  # fmt: skip
+
+    def __str__(self) -> str:
+        return (f"duality gap {self.relative:.1e} from its multipliers (dual {self.dual:.8g}, "
+                f"residual {self.residual:.1e})")  # fmt: skip
+
+
+def duality_gap(c: np.ndarray, blocks: list, z: np.ndarray, Z) -> DualityGap | None:
+    """The duality gap of a DSDP minimum from its point z and multipliers Z (None without a cost).
+
+    ``blocks`` holds (values, vec rows, columns, h) of the lower triangle of each G_k, as
+    DSDP takes them (:func:`dsdp_point`).
+    """
+    if Z is None or not np.any(c) or not np.all(np.isfinite(z)):
+        return None
+    dual, s, scale, low = 0.0, np.array(c, dtype=float), 0.0, 0.0
+    for (vals, rows, cols, h), Zk in zip(blocks, Z, strict=True):
+        col, row = np.divmod(rows, h.shape[0])
+        dual -= float(np.sum(Zk * h))
+        np.add.at(s, cols, vals * np.where(row == col, 1.0, 2.0) * Zk[row, col])
+        scale = max(scale, float(np.abs(Zk).max(initial=0.0)))
+        low = min(low, float(np.linalg.eigvalsh(Zk).min()))
+    return DualityGap(float(c @ z), dual, float(np.abs(s).max()) / max(1.0, float(np.abs(c).max())),
+                      low / max(scale, 1e-300))  # fmt: skip
 
 
 def _gram_values(prog, lmis: list[LMI], d: np.ndarray) -> np.ndarray:
