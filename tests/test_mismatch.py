@@ -41,15 +41,23 @@ def _case(rng, n=2, n_f=2, m=1, p=1):
     return plant, gains, lyap, w
 
 
+@pytest.mark.parametrize("structure", ["diagonal", "full"])
 @pytest.mark.parametrize("kinds", [("f", "c"), ("B", "G", "S")])
-def test_the_s_procedure_rows_bound_every_mismatch_in_the_box(kinds):
+def test_the_s_procedure_rows_bound_every_mismatch_in_the_box(kinds, structure):
     """[z; w]ᵀΓ_aug[z; w] = zᵀΓ(mismatch δ)z + Σ τr²s²(1 − δ²) for w = δ r s, s the channel's
     input (e_j, u_k or x̂_j): so Γ_aug ⪯ 0 implies Γ ⪯ 0 for every mismatch in the box. Γ(δ)
-    is the loop that runs, with the observer's own matrices at x̂ (the rule-pair form)."""
+    is the loop that runs, with the observer's own matrices at x̂ (the rule-pair form). With
+    the full P̄ of a recertification the output channels reach the tracking rows too."""
     from toolbox.synthesis.conditions import _input_map
 
     rng = np.random.default_rng(5)
     plant, gains, lyap, w = _case(rng)
+    if structure == "full":
+        N = w.N
+        X = rng.standard_normal((3 * N, 3 * N))
+        P = X @ X.T + 3 * N * np.eye(3 * N)
+        lyap = {**lyap, "P1": P[:N, :N], "P12": P[:N, N : 2 * N], "P22": P[N : 2 * N, N : 2 * N],
+                "P3": P[2 * N :, 2 * N :], "Pte": P[: 2 * N, 2 * N :]}  # fmt: skip
     n = 2
     J0, Jc0 = rng.standard_normal((2, 2)), rng.standard_normal((1, 2))
     nominal = {"A": plant["A"], "B": plant["B"], "C": plant["C"], "J": J0, "Jc": Jc0}

@@ -159,7 +159,8 @@ def performance_weight(
 
 def _lyapunov(lyap: dict) -> np.ndarray:
     """``P̄`` of (27), batched: ``diag(P̄₁, c·Y, P̄₃)``, or with ``P12`` and ``P22`` the coupled
-    ``diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃)``."""
+    ``diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃)``, and with ``Pte`` its block between the tracking
+    states and e (the full P̄)."""
     P1, P3 = np.asarray(lyap["P1"]), np.asarray(lyap["P3"])
     if lyap.get("P22") is not None:
         P12, P22 = np.asarray(lyap["P12"]), np.asarray(lyap["P22"])
@@ -175,6 +176,10 @@ def _lyapunov(lyap: dict) -> np.ndarray:
         P[..., :Nt, Nt : 2 * Nt] = P12
         P[..., Nt : 2 * Nt, :Nt] = _t(P12)
     P[..., 2 * Nt :, 2 * Nt :] = P3
+    if lyap.get("Pte") is not None:  # the full P̄: the tracking states meet e
+        Pte = np.asarray(lyap["Pte"])
+        P[..., : 2 * Nt, 2 * Nt :] = Pte
+        P[..., 2 * Nt :, : 2 * Nt] = _t(Pte)
     return P
 
 
@@ -435,7 +440,10 @@ def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.nd
     tau = np.asarray(uncertainty["tau"], dtype=float)
     t = w.n_tracked
     e, a = 2 * t, 2 * t + w.N
-    PL = gains["N4"] if "N4" in gains else np.asarray(lyap["P3"]) @ gains["L"]  # P̄₃L
+    # P̄ times the error rows' −L: N₄ = P̄₃L on e when P̄ is block diagonal there, else the
+    # whole column block of P̄ on e (the full P̄ of a recertification) times L
+    PL = gains["N4"] if "N4" in gains else P[..., :, e:a] @ gains["L"]
+    rows = slice(e, a) if "N4" in gains else slice(0, a)
     u_obs = command_map(gains, w)
     K3 = gains.get("K3")
     size = G.shape[-1]
@@ -456,7 +464,7 @@ def _with_uncertainty(G, P, gains, lyap, w: Weights, uncertainty: dict) -> np.nd
         if kind in ("f", "B", "G"):
             PE[..., :, col] = P[..., :, e + i]
         else:
-            PE[..., e:, col] = -PL[..., :, i]
+            PE[..., rows, col] = -PL[..., :, i]
     out = np.zeros((*batch, size + k, size + k))
     out[..., :size, :size] = G
     out[..., :size, :size] += _t(ER) @ (tau[..., :, None] * ER)
