@@ -121,7 +121,7 @@ def test_the_coupled_lyapunov_matrix_keeps_gamma_the_generator_and_affine_in_n4(
 def test_a_coupled_step2_certifies_at_most_the_diagonal_rho(small_model, small_params):
     """The coupled P̄ contains the paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) (P̄₁₂ = 0, P̄₂₂ = cP̄₂⁻¹), so its
     minimum of ρ is no larger; each design passes its own vertex LMIs and sampled check."""
-    base = replace(small_params, scales=("free",), verification_samples=2000)
+    base = replace(small_params, scales=("free",), verification_samples=2000, recertify=False)
     diag = design(small_model, replace(base, lyapunov_structure="diagonal"), log=lambda *_: None)
     coup = design(small_model, replace(base, lyapunov_structure="coupled"), log=lambda *_: None)
     assert diag.check.holds and coup.check.holds
@@ -135,6 +135,68 @@ def test_a_coupled_step2_certifies_at_most_the_diagonal_rho(small_model, small_p
     assert _lyapunov_row(doc).startswith("coupled") and _lyapunov_row(diag.to_dict()).startswith("diag")
     with pytest.raises(SynthesisError, match="lyapunov_structure must be"):
         DesignParameters(lyapunov_structure="full")
+
+
+def test_the_full_lyapunov_matrix_keeps_gamma_the_generator():
+    """P̄ whole on [x̄_r; x̄; e] (the recertification of fixed gains): Γ with the block Pte
+    between the tracking states and e is still the Itô–Lévy generator, term by term."""
+    rng = np.random.default_rng(7)
+    plant, gains, lyap, w = _random_case(rng)
+    N = w.N
+    X = rng.standard_normal((3 * N, 3 * N))
+    P = X @ X.T + 3 * N * np.eye(3 * N)
+    full = {**lyap, "P1": P[:N, :N], "P12": P[:N, N : 2 * N], "P22": P[N : 2 * N, N : 2 * N],
+            "P3": P[2 * N :, 2 * N :], "Pte": P[: 2 * N, 2 * N :]}  # fmt: skip
+    np.testing.assert_array_equal(lyapunov_matrix(full), P)
+    rho = 1.9
+    G = dissipation_matrix(plant, gains, full, w, rho)
+    W = _reduced_form(G, w)
+    for _ in range(20):
+        xt = rng.standard_normal(3 * N)
+        vt = rng.standard_normal(w.n_disturbance)
+        z = np.concatenate([xt, vt])
+        assert z @ W @ z == pytest.approx(generator_value(plant, gains, full, w, rho, xt, vt),
+                                          rel=1e-10, abs=1e-9)  # fmt: skip
+    without = dissipation_matrix(plant, gains, {**full, "Pte": None}, w, rho)
+    assert np.abs(G - without).max() > 1.0  # the coupling to e reaches Γ
+
+
+def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small_params):
+    """recertify = true: the gains Step II chose, certified again with P̄ whole. The loop (K₁,
+    K₂, L) is the same to the last bit; ρ falls and stays above the loop's lower bound; the
+    vertex LMIs and the sampled check hold; design.json keeps Pte and where ρ came from."""
+    base = replace(small_params, scales=("free",), verification_samples=2000,
+                   lyapunov_structure="diagonal", recertify=False)  # fmt: skip
+    first = design(small_model, base, log=lambda *_: None)
+    again = design(small_model, replace(base, recertify=True), log=lambda *_: None)
+    for k in ("K1",):
+        np.testing.assert_array_equal(getattr(again.step1, k), getattr(first.step1, k))
+    for k in ("L", "K2"):
+        np.testing.assert_array_equal(getattr(again.step2, k), getattr(first.step2, k))
+    bound = again.diagnostics["lower_bound"]["value"]
+    assert bound <= again.rho < first.rho, (bound, again.rho, first.rho)
+    assert again.check.holds and again.step2.summary["vertex_lmis"]["holds"]
+    assert again.step2.Pte is not None and np.abs(again.step2.Pte).max() > 0
+    assert again.step2.summary["recertified_from"]["rho"] == pytest.approx(first.rho)
+    doc = again.to_dict()
+    back = Design.from_dict(doc, small_model.system)
+    np.testing.assert_allclose(back.step2.Pte, again.step2.Pte)
+    from toolbox.app.report import _lyapunov_row
+
+    assert _lyapunov_row(doc).startswith("full") and "recertified" in _lyapunov_row(doc)
+    free = design(small_model, replace(base, recertify=True, feedforward="free", scales=(3.0,)),
+                  log=lambda *_: None)  # fmt: skip
+    assert "recertified_from" not in free.step2.summary and free.step2.Pte is None
+    with pytest.raises(SynthesisError, match="recertify must be true or false"):
+        replace(base, recertify="yes")
+
+
+def test_a_full_lyapunov_matrix_with_free_observer_gains_is_refused():
+    """P̄L is bilinear when L is a decision: the full P̄ is for fixed gains only."""
+    from toolbox.synthesis.step2 import solve_step2
+
+    with pytest.raises(SynthesisError, match="'full' needs fixed observer gains"):
+        solve_step2(None, None, None, 1.0, None, lyapunov_structure="full")
 
 
 def _observer_model(rng, plant):

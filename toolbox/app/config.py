@@ -14,7 +14,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
     [design]      rho = number | "min", gains, scales, margin, observer_disk = [q, r] | false,
                   feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
                   lyapunov_degree, basis_degree, observer_polish, observer_objective,
-                  lyapunov_structure = "diagonal" | "coupled",
+                  lyapunov_structure = "diagonal" | "coupled", recertify = true | false,
                   verification_samples, seed, memberships = "independent" | "shared",
                   scaling = "auto" | "none",
                   [design.scheduling_bounds] name = [lo, hi]
@@ -71,6 +71,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "observer_polish": (int, float, bool),
         "observer_objective": (str,),
         "lyapunov_structure": (str,),
+        "recertify": (bool,),
         "verification_samples": (int,),
         "seed": (int,),
         "scheduling_bounds": (dict,),

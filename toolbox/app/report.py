@@ -47,6 +47,9 @@ def _certified_by(s2: dict) -> str:
 
 def _lyapunov_row(doc: dict) -> str:
     """Which P̄ the certificate uses (``parameters.lyapunov_structure``)."""
+    if "Pte" in doc["lyapunov"]:
+        return ("full: P̄ on [x̄_r; x̄; e] whole, certifying the loop of fixed gains"
+                + (" (recertified)" if doc["certificates"]["step2"].get("recertified_from") else ""))
     if "P22" in doc["lyapunov"]:
         return "coupled: diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃), V couples the reference and the plant"
     return f"diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃), c = {doc['lyapunov']['c']:.4g}"

@@ -475,6 +475,8 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     s2 = _step2_search(work.rules, s1, work.weights, wparams, log, wL, work.mismatch)
     if fixed_L is None:
         s2 = _polish(work, s1, s2, wparams, log)
+    if params.recertify:
+        s2 = _recertify(work, s1, s2, wparams, log, wL)
     if sim is not None:  # the gains and the certificate in the plant's units
         s1, s2 = sim.physical_step1(s1), sim.physical_step2(s2)
         if fixed_L is not None and s2.feasible:  # fixed gains are data: the given ones exactly
@@ -727,6 +729,39 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     log(f"[design]   max |L| = {np.abs(polished.L).max():.3g} "
         f"({polished.summary['solve_seconds']:.1f} s)")  # fmt: skip
     return polished
+
+
+def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParameters, log,
+               fixed_L=None) -> Step2Result:  # fmt: skip
+    """The loop Step II designed, certified again with P̄ whole (``recertify``; its gains fixed).
+
+    Γ is affine in P̄ on [x̄_r; x̄; e] once K₁, K₂ and L are fixed, so the smallest ρ of that
+    loop under a common quadratic V is one more LMI solve; the smaller certified ρ is kept.
+    """
+    if params.prescribed_rho is not None or not s2.feasible:
+        return s2  # a prescribed ρ is what was asked for
+    if params.feedforward_mode == "free":
+        log("[design] recertify: not with a free K₂, which Step II would choose again")
+        return s2
+    gains = s2.L if fixed_L is None else fixed_L
+    log(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
+        f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
+    again = solve_step2(
+        setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
+        params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
+        fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full",
+    )  # fmt: skip
+    state = f"ρ = {again.rho:.4g}" if again.feasible else "not certified"
+    log(f"[design]   {state} ({again.summary['solve_seconds']:.1f} s, "
+        f"{again.summary['solver_status']})")  # fmt: skip
+    if not again.feasible or again.rho >= s2.rho:
+        log("[design]   keeping the first certificate")
+        return s2
+    again.L = s2.L  # the designed gains, exactly
+    again.summary["recertified_from"] = {"rho": s2.rho,
+                                         "lyapunov_structure": params.lyapunov_structure,
+                                         "solver_status": s2.summary.get("solver_status")}  # fmt: skip
+    return again
 
 
 def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startup,

@@ -203,6 +203,12 @@ class DesignParameters:
         error), and c is not needed. Γ stays affine in the decisions, since K₁ is fixed
         and P̄ stays block diagonal between the tracking states and e
         (docs/synthesis.md, the tight-certificate section).
+    recertify : bool
+        With ρ minimised (default False): once Step II has fixed the gains, certify the same
+        loop again with P̄ decided whole on [x̄_r; x̄; e] (``lyapunov_structure="full"`` of
+        :func:`toolbox.synthesis.step2.solve_step2`: Γ is affine in P̄ when K₁, K₂ and L are
+        fixed) and keep the smaller ρ. The gains, hence the loop, do not change. Not done
+        with a free K₂, which Step II would choose again, nor at a prescribed ρ.
     observer : {"hinf", "kalman"}
         ``"hinf"`` (default, the paper's): the observer gains are decisions of
         Step II. ``"kalman"``: stationary Kalman gains of the augmented model
@@ -283,6 +289,7 @@ class DesignParameters:
     observer_polish: float | None = 0.1
     observer_objective: str = "least_norm"
     lyapunov_structure: str = "coupled"
+    recertify: bool = False
     observer_disk: tuple | str | None = PLANT_TIME
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
@@ -326,6 +333,8 @@ class DesignParameters:
         if self.lyapunov_structure not in ("diagonal", "coupled"):
             raise SynthesisError("lyapunov_structure must be 'diagonal' (the paper's (27)) or "
                                  f"'coupled', got {self.lyapunov_structure!r}")  # fmt: skip
+        if not isinstance(self.recertify, bool):
+            raise SynthesisError(f"recertify must be true or false, got {self.recertify!r}")
         if self.observer not in ("hinf", "kalman"):
             raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
         if self.observer == "kalman":
@@ -501,6 +510,7 @@ class DesignParameters:
         d.setdefault("noise_levels", UNIT_NOISE)  # design.json from before declared noise levels
         d.setdefault("observer_objective", "none")  # design.json from before the least-norm point
         d.setdefault("lyapunov_structure", "diagonal")  # from before the coupled P̄
+        d.setdefault("recertify", False)  # from before the recertified loop
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

@@ -205,6 +205,7 @@ class Design:
                 "c": self.step2.c,
                 **({} if self.step2.P22 is None else {"P12": self.step2.P12.tolist(),
                                                        "P22": self.step2.P22.tolist()}),
+                **({} if self.step2.Pte is None else {"Pte": self.step2.Pte.tolist()}),
             },
             "certificates": {
                 "step1": self.step1.summary,
@@ -279,7 +280,7 @@ class Design:
             True, float(doc["rho"]), float(doc["lyapunov"]["c"]), lyap["P1"], lyap["P3"], K2,
             None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"], gains.get("K3"),
             *(np.asarray(doc["lyapunov"][k], dtype=float) if k in doc["lyapunov"] else None
-              for k in ("P12", "P22")),
+              for k in ("P12", "P22", "Pte")),
         )  # fmt: skip
         v = doc["verification"]
         check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],

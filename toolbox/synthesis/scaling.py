@@ -178,6 +178,9 @@ class Similarity:
             P3=lyap(s2.P3),
             P12=None if s2.P12 is None else lyap(s2.P12),
             P22=None if s2.P22 is None else lyap(s2.P22),
+            Pte=None if s2.Pte is None else t * _congruent(
+                s2.Pte, 1 / np.concatenate([d[: s2.Pte.shape[0] // 2]] * 2),
+                1 / d[: s2.Pte.shape[1]]),
             K2=None if s2.K2 is None else _congruent(s2.K2, self.u, 1 / d[: s2.K2.shape[-1]]),
             K3=None if s2.K3 is None else s2.K3 * self.u[:, None],
             L=_congruent(s2.L, d, 1 / self.y) / t,

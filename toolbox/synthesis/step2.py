@@ -47,6 +47,10 @@ class Step2Result:
     P12, P22 : ndarray (N_t, N_t) or None
         The coupled tracking block of P̄ (``lyapunov_structure="coupled"``), which then
         replaces c·P̄₂⁻¹; None for the paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27).
+    Pte : ndarray (2N_t, N) or None
+        The block of P̄ between the tracking states [x̄_r; x̄] and the error e
+        (``lyapunov_structure="full"``, fixed observer gains only); None: P̄ is block
+        diagonal between them.
     N4, L : ndarray (l_g, N, p)
         ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
     worst_vertex_eigenvalue : float
@@ -66,12 +70,15 @@ class Step2Result:
     K3: np.ndarray | None = None
     P12: np.ndarray | None = None
     P22: np.ndarray | None = None
+    Pte: np.ndarray | None = None
 
     def lyapunov(self, P2: np.ndarray) -> dict:
         """The blocks of P̄ (:func:`toolbox.synthesis.conditions.lyapunov_matrix`), P2 from Step I."""
         lyap = {"P1": self.P1, "P3": self.P3, "c": self.c, "Y": np.linalg.inv(P2)}
         if self.P22 is not None:
             lyap.update(P12=self.P12, P22=self.P22)
+        if self.Pte is not None:
+            lyap["Pte"] = self.Pte
         return lyap
 
 
@@ -113,6 +120,12 @@ def solve_step2(
     and Γ stays affine because K₁ is fixed and P̄ is block diagonal between the tracking
     states and e. Its Γ pattern is dense (x̄_r meets e and v̄), so the LMIs are whole
     (measured on the AGV's paper route: ρ_min 663.7 against 3319).
+
+    ``lyapunov_structure="full"`` decides P̄ on [x̄_r; x̄; e] whole, the block ``Pte``
+    between the tracking states and e included. Γ is then affine in P̄ only when the
+    observer gains are fixed (``fixed_L``): P̄L is bilinear otherwise, and it is refused.
+    It certifies a loop whose gains are already chosen (:func:`toolbox.synthesis.design`'s
+    ``recertify``).
 
     ``c = "free"`` makes the scale a decision variable (``c ≥ margin``): with
     P̄₂ and K₁ from Step I and K₂ fixed (zero or by inversion), Γ is affine in
@@ -158,9 +171,13 @@ def solve_step2(
     A min-ρ solve that DSDP ends short of its gap tolerance (``DSDP_UNKNOWN``) can
     stop well above the optimum (measured on the zoo's spring: 8.1·10⁴ against
     Clarabel's 4.4·10⁴), and where it stops depends on round-off (the test suspension
-    in SI and in cm, kN, ms: 1827.94 and 1829.01). Clarabel then solves the same
-    whole LMIs, not the clique split, whose stacked margins end above (1829.14 in both
-    units); it reached 1827.4145 in both, to 2·10⁻⁸. The smaller certified ρ is kept.
+    in SI and in cm, kN, ms: 1827.94 and 1829.01). Such a point is a minimum when the
+    dual objective of DSDP's own LMI multipliers closes the gap to
+    :data:`toolbox.sos.lmi.GAP_ACCEPT` (:func:`toolbox.sos.lmi.duality_gap`; the
+    AGV's paper route with the coupled P̄: 663.655 against the dual 663.654). Otherwise
+    Clarabel solves the same whole LMIs, not the clique split, whose stacked margins end
+    above (1829.14 in both units); it reached 1827.4145 in both, to 2·10⁻⁸. The smaller
+    certified ρ is kept.
 
     ``selection="h2"`` (at a fixed ρ, with free observer gains) picks the gains on the face of
     min-ρ points by their guaranteed H2 cost instead of their size: minimise
@@ -196,7 +213,11 @@ def solve_step2(
                       feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch,
                       selection=selection, lyapunov_structure=lyapunov_structure)  # fmt: skip
     t0 = time.perf_counter()
-    coupled = lyapunov_structure == "coupled"
+    full = lyapunov_structure == "full"
+    if full and fixed_L is None:
+        raise SynthesisError("Step II: lyapunov_structure = 'full' needs fixed observer gains "
+                             "(P̄L is bilinear with free L); use 'coupled'")  # fmt: skip
+    coupled = lyapunov_structure in ("coupled", "full")
     # DSDP takes each LMI whole; the coupled P̄ fills Γ's pattern (x_r meets e and v̄)
     chordal = chordal and backend != "dsdp" and not coupled
     n_rules, V, N, m = rules.B.shape
@@ -228,7 +249,11 @@ def solve_step2(
     c_var = prog.new_scalar("c") if c == FREE_SCALE and not coupled else None
     P12 = prog.new_poly(degree=0, shape=(t, t), name="P12") if coupled else None
     P22 = prog.new_symmetric(t, "P22") if coupled else None
-    if coupled:  # the tracking block of P̄ as a whole, in place of diag(P̄₁, c·P̄₂⁻¹)
+    Pte = prog.new_poly(degree=0, shape=(2 * t, N), name="Pte") if full else None
+    if full:  # P̄ whole: the tracking block and its coupling to e
+        P_t = AffinePoly.block([[P1, P12], [P12.T, P22]])
+        prog.add_psd(AffinePoly.block([[P_t, Pte], [Pte.T, P3]]), name="P ⪰ εI", margin=margin)
+    elif coupled:  # the tracking block of P̄ as a whole, in place of diag(P̄₁, c·P̄₂⁻¹)
         prog.add_psd(AffinePoly.block([[P1, P12], [P12.T, P22]]), name="P_t ⪰ εI", margin=margin)
     else:
         prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
@@ -263,12 +288,16 @@ def solve_step2(
             names["c"] = c_var
         if coupled:
             names.update(P12=P12, P22=P22)
+        if full:
+            names["Pte"] = Pte
 
         def fn(vals, terms=terms, phase_L=phase_L):
             scale = vals["c"][:, 0, 0] if "c" in vals else (1.0 if coupled else c)
             lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
             if coupled:
                 lyap.update(P12=vals["P12"], P22=vals["P22"])
+            if "Pte" in vals:
+                lyap["Pte"] = vals["Pte"]
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
             box = {"channels": channels, "tau": vals["tau"][..., 0]} if channels else None
             return sum(
@@ -356,6 +385,8 @@ def solve_step2(
     N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
     worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
     blocks = (AffinePoly.block([[P1, P12], [P12.T, P22]]), P3) if coupled else (P1, P3)
+    if full:
+        blocks = (AffinePoly.block([[blocks[0], Pte], [Pte.T, P3]]),)
     lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in blocks), c_value)
     # An LMI's certificate is the matrix itself at the returned decisions; with the
     # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
@@ -384,9 +415,11 @@ def solve_step2(
         K3=None if inverse is None else inverse[1],
         P12=np.atleast_2d(res.value(P12)) if coupled else None,
         P22=np.atleast_2d(res.value(P22)) if coupled else None,
+        Pte=np.atleast_2d(res.value(Pte)) if full else None,
     )
     if backend == "dsdp" and rho is None and res.status == "inaccurate":
-        # the same whole LMIs: the clique split's stacked margins would end above DSDP's point
+        # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
+        # stacked margins would end above DSDP's point)
         again = solve_step2(rules, step1, weights, c, rho, **{**again_args, "chordal": False})
         if again.feasible and (not out.feasible or again.rho < out.rho):
             again.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
