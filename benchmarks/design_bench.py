@@ -1,15 +1,19 @@
-"""Whole-design wall time of the two AGV routes, Step II with DSDP against Clarabel's chordal form.
+"""Whole-design wall time of the AGV routes, Step II with DSDP against Clarabel's chordal form.
 
 Run (from the repository root)::
 
     python benchmarks/design_bench.py --repeats 3 --clarabel-repeats 1 \\
         --out benchmarks/results/design.json
 
+``--routes paper paper-coupled`` runs some of them only.
+
 Side by side in one run, each design in a fresh process (what ``spfs design``
 costs a user, imports included), medians over the repeats:
 
 * the paper's route, ``examples/agv/design_hinf.toml`` (4 rules, scheduled gains,
   observer disk, ρ minimised);
+* the paper's route with the coupled Lyapunov matrix (``lyapunov_structure =
+  "coupled"``, the tight-certificate issue's; the same targets bind it);
 * the default design, ``examples/agv/design.toml`` (exact 18-rule sector model,
   Kalman gains with start-up gains, ρ = 2·10⁶ prescribed);
 
@@ -17,8 +21,9 @@ each with ``backend_step2 = "dsdp"`` (the default: vertex LMIs whole, DSDP) and
 ``"clarabel"`` (the former default: chordal split, Clarabel). Reported per run:
 wall time, the design's own Step II time, peak resident memory (the largest of
 the process and of the solver's child process, where a large solve runs),
-ρ, whether the design verified. Targets (speed issue): paper route < 30 s,
-default < 60 s, same ρ to solver accuracy, every certificate verified.
+ρ and its ratio to the loop's lower bound, whether the design verified. Targets (speed
+issue): paper route < 30 s, default < 60 s, same ρ to solver accuracy, every certificate
+verified.
 """
 
 from __future__ import annotations
@@ -35,7 +40,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-ROUTES = {"paper": ROOT / "examples/agv/design_hinf.toml", "default": ROOT / "examples/agv/design.toml"}
+#: route → (design file, parameter overrides). "paper-coupled" is the paper's route with the
+#: Lyapunov matrix that couples x_r and x (the tight-certificate issue), which the speed targets
+#: also bind.
+ROUTES = {
+    "paper": (ROOT / "examples/agv/design_hinf.toml", {}),
+    "paper-coupled": (ROOT / "examples/agv/design_hinf.toml", {"lyapunov_structure": "coupled"}),
+    "default": (ROOT / "examples/agv/design.toml", {}),
+}
 
 _CHILD = """
 import json, resource, sys, time
@@ -47,9 +59,11 @@ from toolbox.models import agv
 from toolbox.synthesis.design import design
 cfg = load_config(sys.argv[1])
 fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
-d = design(fm, replace(cfg.parameters, backend_step2=sys.argv[2]), log=lambda *_: None)
+params = replace(cfg.parameters, backend_step2=sys.argv[2], **json.loads(sys.argv[3]))
+d = design(fm, params, log=lambda *_: None)
 print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step2"],
                   "rho": d.rho, "verified": bool(d.check.holds),
+                  "ratio": d.diagnostics["lower_bound"]["ratio"],
                   "vertex_lmis_hold": bool(d.step2.summary["vertex_lmis"]["holds"]),
                   "peak_rss_mb": max(resource.getrusage(w).ru_maxrss for w in
                                      (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024}))
@@ -57,7 +71,8 @@ print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step
 
 
 def _run(route: str, backend: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(ROUTES[route]), backend],
+    path, overrides = ROUTES[route]
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(path), backend, json.dumps(overrides)],
                          capture_output=True, text=True, check=True, cwd=ROOT)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -66,30 +81,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3, help="runs per route with dsdp")
     ap.add_argument("--clarabel-repeats", type=int, default=1, help="runs per route with clarabel")
+    ap.add_argument("--routes", nargs="+", choices=list(ROUTES), default=list(ROUTES))
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     rows = []
-    for route in ROUTES:
+    for route in args.routes:
         for backend, reps in (("dsdp", args.repeats), ("clarabel", args.clarabel_repeats)):
+            if reps < 1:
+                continue
             runs = []
             for k in range(reps):
                 t = time.perf_counter()
                 runs.append(_run(route, backend))
                 last = runs[-1]
-                print(f"{route:8s} {backend:9s} run {k + 1}/{reps}: {last['wall_s']:.1f} s "
+                print(f"{route:13s} {backend:9s} run {k + 1}/{reps}: {last['wall_s']:.1f} s "
                       f"(outer {time.perf_counter() - t:.1f} s), ρ {last['rho']:.6g}",
                       flush=True)  # fmt: skip
             rows.append({"route": route, "backend": backend, "runs": runs,
                          "median_wall_s": statistics.median(r["wall_s"] for r in runs),
                          "median_step2_s": statistics.median(r["step2_s"] for r in runs),
                          "peak_rss_mb": max(r["peak_rss_mb"] for r in runs),
-                         "rho": runs[0]["rho"],
+                         "rho": runs[0]["rho"], "ratio": runs[0]["ratio"],
                          "verified": all(r["verified"] and r["vertex_lmis_hold"] for r in runs)})  # fmt: skip
-    print(f"\n{'route':8s} {'backend':9s} {'wall (median)':>14s} {'Step II':>9s} {'peak RSS':>9s} "
-          f"{'ρ':>12s} verified")  # fmt: skip
+    print(f"\n{'route':13s} {'backend':9s} {'wall (median)':>14s} {'Step II':>9s} {'peak RSS':>9s} "
+          f"{'ρ':>12s} {'ρ/bound':>8s} verified")  # fmt: skip
     for r in rows:
-        print(f"{r['route']:8s} {r['backend']:9s} {r['median_wall_s']:12.1f} s {r['median_step2_s']:7.1f} s "
-              f"{r['peak_rss_mb']:6.0f} MB {r['rho']:12.6g} {r['verified']}")  # fmt: skip
+        print(f"{r['route']:13s} {r['backend']:9s} {r['median_wall_s']:12.1f} s {r['median_step2_s']:7.1f} s "
+              f"{r['peak_rss_mb']:6.0f} MB {r['rho']:12.6g} {r['ratio']:8.3g} {r['verified']}")  # fmt: skip
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         machine = {"python": platform.python_version(), "cpu": platform.processor(),

@@ -203,3 +203,6 @@ def test_agv_figures_show_errors_and_keep_the_proposed_loop_visible(agv_short):
     np.testing.assert_allclose(lines["proposed"].get_ydata(), c.proposed.x[0, :, 0] - c.proposed.xr[0, :, 0])
     assert len(figs["fig6_control.png"].axes) == 4
     assert "est." in figs["fig8_estimation_Y_Vy.png"].axes[1].get_ylabel()
+    import matplotlib.pyplot as plt
+
+    plt.close("all")  # figures returned to the caller stay open
