@@ -14,6 +14,7 @@ costs a user, imports included), medians over the repeats:
   observer disk, ρ minimised);
 * the paper's route with the coupled Lyapunov matrix (``lyapunov_structure =
   "coupled"``, the tight-certificate issue's; the same targets bind it);
+* the paper's route with its loop certified again with P̄ whole (``recertify = true``);
 * the default design, ``examples/agv/design.toml`` (exact 18-rule sector model,
   Kalman gains with start-up gains, ρ = 2·10⁶ prescribed);
 
@@ -42,10 +43,11 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 #: route → (design file, parameter overrides). "paper-coupled" is the paper's route with the
 #: Lyapunov matrix that couples x_r and x (the tight-certificate issue), which the speed targets
-#: also bind.
+#: also bind; "paper-recertified" the paper's route with its loop certified again, P̄ whole.
 ROUTES = {
     "paper": (ROOT / "examples/agv/design_hinf.toml", {}),
     "paper-coupled": (ROOT / "examples/agv/design_hinf.toml", {"lyapunov_structure": "coupled"}),
+    "paper-recertified": (ROOT / "examples/agv/design_hinf.toml", {"recertify": True}),
     "default": (ROOT / "examples/agv/design.toml", {}),
 }
 

@@ -171,6 +171,8 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
 
     def spoiled(*args, **kwargs):
         r = real(*args, **kwargs)
+        if kwargs.get("lyapunov_structure") == "full":
+            return r  # the recertification of the gains Step II settled on
         calls.append(args[4])  # rho
         if args[4] is None:  # the min-ρ solve: pretend its certificate failed
             r = dataclasses.replace(r, feasible=False)
@@ -180,6 +182,7 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
     params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
                               kalman_noise=NOISE)  # fmt: skip
     d = design(fm, params, log=lambda *_: None)
-    first = d.step2.summary["rho_min_uncertified"]
+    first = d.step2_certificate["rho_min_uncertified"]
     assert calls == [None, pytest.approx(1.1 * first)]
-    assert d.rho == pytest.approx(1.1 * first) and d.step2.feasible and d.check.holds
+    assert d.step2_certificate["rho"] == pytest.approx(1.1 * first)
+    assert d.rho <= 1.1 * first and d.step2.feasible and d.check.holds

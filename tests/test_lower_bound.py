@@ -62,9 +62,10 @@ def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
     fm, params, d = pendulum
     setup = _prechecks(fm, params, lambda *_: None)
     bound = d.diagnostics["lower_bound"]["value"]
+    structure = "full" if d.step2.Pte is not None else params.lyapunov_structure  # the certificate's
     common = dict(gain_scheduling=params.gain_scheduling, margin=params.margin,
                   feedforward=params.feedforward_mode, fixed_L=d.step2.L,
-                  lyapunov_structure=params.lyapunov_structure)  # fmt: skip
+                  lyapunov_structure=structure)  # fmt: skip
     below = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, 0.9 * bound,
                         backend="clarabel", **common)  # fmt: skip
     assert not below.feasible and below.summary["status"] == "infeasible"

@@ -262,8 +262,10 @@ def test_declared_input_ranges_certify_the_levitation_at_x_hat(levitation_design
 
 
 def test_the_sampled_check_fails_outside_the_certified_input_range(levitation_design):
-    """The check of the real loop is not the design's box: drawn over a range 3× wider, or with
-    the exact (g(x) − g(x̂))u for every command (no range), the same certificate fails."""
+    """The check of the real loop is not the design's box: drawn over a range 5× wider, or with
+    the exact (g(x) − g(x̂))u for every command (no range), the same certificate fails. (The
+    recertified certificate, P̄ whole, still holds 3× wider, −1.2·10⁻⁶, where Step II's own
+    failed, +0.055; 5× wider: +0.24.)"""
     from toolbox.augmented.vertices import augmented_rules
     from toolbox.synthesis.design import certificate_weights
 
@@ -281,5 +283,5 @@ def test_the_sampled_check_fails_outside_the_certified_input_range(levitation_de
                              input_bounds=bounds)  # fmt: skip
 
     assert check({"u": (-1.962, 4.038)}).holds
-    assert not check({"u": (-5.9, 12.1)}).holds
+    assert not check({"u": (1.038 - 5 * 3.0, 1.038 + 5 * 3.0)}).holds  # 5× about its middle
     assert not check(None).holds

@@ -103,7 +103,8 @@ def test_the_h2_selection_lowers_the_guaranteed_estimation_cost_on_the_min_rho_f
     """At ρ = 1.1·ρ_min the observer gains of the smallest guaranteed H2 cost ρ·trace(C_z P̄₃⁻¹ C_zᵀ)
     are chosen instead of the solver's point on the min-ρ face; the design stays verified."""
     fm = toolbox.fuzzy_model(cart())
-    base = {"scaling": "none", "noise_levels": LEVELS}  # the plant's units: P̄₃ as solved
+    # the plant's units: P̄₃ as Step II solved it, not replaced by a recertification
+    base = {"scaling": "none", "noise_levels": LEVELS, "recertify": False}
     quiet = {"log": lambda *_: None}
     plain = toolbox.design(fm, DesignParameters(observer_objective="none", **base), **quiet)
     chosen = toolbox.design(fm, DesignParameters(observer_objective="h2", **base), **quiet)

@@ -106,7 +106,7 @@ def test_the_same_plant_in_two_unit_systems_gives_the_same_design(si_design):
     sx, su, st = UNITS
     conv = _units(sx, su, st, 3, 3)
     np.testing.assert_allclose(a.step1.K1, b.step1.K1 * su / conv, rtol=1e-6, atol=1e-9 * su)
-    assert a.step2.summary["rho_min"] == pytest.approx(b.step2.summary["rho_min"], rel=1e-4)
+    assert a.rho_min == pytest.approx(b.rho_min, rel=1e-4)
     L_b = b.step2.L * conv[None, :, None] / np.r_[sx, sx / st][None, None, :] / st  # in SI
     assert np.abs(a.step2.L - L_b).max() <= 5e-3 * np.abs(a.step2.L).max()
     undeclared = toolbox.fuzzy_model(suspension(*UNITS, declared=False))
@@ -200,7 +200,7 @@ def test_the_least_norm_observer_gains_do_not_depend_on_the_solver(si_design):
     b = toolbox.design(toolbox.fuzzy_model(suspension()), parameters(backend_step2="clarabel"),
                        log=lambda *_: None)  # fmt: skip
     assert b.check.holds and b.step2.summary["vertex_lmis"]["holds"]
-    assert b.rho == pytest.approx(1.1 * b.step2.summary["rho_min"], rel=1e-9)
+    assert b.step2_certificate["rho"] == pytest.approx(1.1 * b.rho_min, rel=1e-9)
     assert np.abs(a.step2.L - b.step2.L).max() <= 2e-2 * np.abs(a.step2.L).max()
 
 

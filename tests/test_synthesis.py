@@ -178,6 +178,8 @@ def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small
     assert again.check.holds and again.step2.summary["vertex_lmis"]["holds"]
     assert again.step2.Pte is not None and np.abs(again.step2.Pte).max() > 0
     assert again.step2.summary["recertified_from"]["rho"] == pytest.approx(first.rho)
+    assert again.rho_min == pytest.approx(first.rho_min)  # Step II's own, kept on record
+    assert again.step2_certificate["solver_status"] == first.step2.summary["solver_status"]
     doc = again.to_dict()
     back = Design.from_dict(doc, small_model.system)
     np.testing.assert_allclose(back.step2.Pte, again.step2.Pte)
@@ -189,6 +191,27 @@ def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small
     assert "recertified_from" not in free.step2.summary and free.step2.Pte is None
     with pytest.raises(SynthesisError, match="recertify must be true or false"):
         replace(base, recertify="yes")
+
+
+def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(small_model, small_params,
+                                                                           monkeypatch):  # fmt: skip
+    """The extra solve only improves on a certificate in hand: its solver failure is logged,
+    and the design is Step II's, verified."""
+    import toolbox.synthesis.design as design_module
+    from toolbox.errors import SolverFailureError
+
+    real = design_module.solve_step2
+
+    def failing(*args, **kwargs):
+        if kwargs.get("lyapunov_structure") == "full":
+            raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(design_module, "solve_step2", failing)
+    log: list[str] = []
+    d = design(small_model, replace(small_params, verification_samples=2000), log=log.append)
+    assert d.check.holds and d.step2.Pte is None and "recertified_from" not in d.step2.summary
+    assert any("solver failure" in line and "keeping the first certificate" in line for line in log)
 
 
 def test_a_full_lyapunov_matrix_with_free_observer_gains_is_refused():
@@ -610,7 +633,8 @@ def test_observer_gain_polish_bounds_the_observer_gain(small_model, small_params
     9.7; 1.7e6 on the AGV); the polish at 1.1·ρ_min must give moderate gains, keeping the
     guarantee."""
     d = design(small_model, replace(small_params, memberships="shared"), log=lambda *_: None)
-    assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9)
+    assert d.step2_certificate["rho"] == pytest.approx(1.1 * d.rho_min, rel=1e-9)
+    assert d.rho <= d.step2_certificate["rho"]  # recertified: the same gains, ρ no larger
     assert np.abs(d.gains["L"]).max() < 100.0
     assert d.check.holds
 
@@ -621,7 +645,8 @@ def test_observer_gain_polish_for_the_loop_that_runs(small_design, small_model, 
     unpolished = design(small_model, replace(small_params, observer_polish=None),
                         log=lambda *_: None)  # fmt: skip
     d = small_design
-    assert d.rho == pytest.approx(1.1 * d.rho_min, rel=1e-9) and d.check.holds
+    assert d.step2_certificate["rho"] == pytest.approx(1.1 * d.rho_min, rel=1e-9) and d.check.holds
+    assert d.rho <= d.step2_certificate["rho"]
     assert np.abs(d.gains["L"]).max() < 0.5 * np.abs(unpolished.gains["L"]).max()
 
 
@@ -644,14 +669,16 @@ def test_observer_disk_places_every_vertex_observer_pole(small_model, small_para
 def test_step2_with_dsdp_matches_clarabels_chordal_form(small_model, small_params):
     """The same Step II through both backends: DSDP on the whole vertex LMIs (the default) and
     Clarabel on the chordal split. Each certified; DSDP's ρ no higher (the split stacks one
-    margin per clique) and within 1% (on the AGV's paper route: 5790 against 6086)."""
+    margin per clique) and within 1% (on the AGV's paper route: 5790 against 6086). Step II's
+    own ρ: each design's gains are then recertified, each at or below it."""
     rho = {}
     for backend in ("dsdp", "clarabel"):
         d = design(small_model, replace(small_params, backend_step2=backend, scales=(3.0,),
                                         verification_samples=2000), log=lambda *_: None)  # fmt: skip
         assert d.step2.summary["vertex_lmis"]["holds"] and d.check.holds, backend
         assert d.step2.summary["certificate"]["holds_on_gram_constraints"], backend
-        rho[backend] = d.rho
+        rho[backend] = d.step2_certificate["rho"]
+        assert d.rho <= rho[backend], backend
     assert rho["dsdp"] <= rho["clarabel"] * (1 + 1e-6)
     assert rho["dsdp"] >= 0.99 * rho["clarabel"], rho
 
@@ -673,7 +700,8 @@ def test_a_free_scale_certifies_at_most_the_best_listed_one():
     """c as a decision variable of Step II (Γ affine in c): one solve, ρ no worse than a list's."""
     fm = polynomial_fuzzy_model(small_pendulum())
     base = dict(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", verification_samples=1000,
-                observer_disk=(20.0, 20.0), lyapunov_structure="diagonal")  # c is the diagonal P̄'s
+                observer_disk=(20.0, 20.0), lyapunov_structure="diagonal",
+                recertify=False)  # c is the diagonal P̄'s, which recertify would replace
     free = design(fm, DesignParameters(scales=("free",), **base), log=lambda *_: None)
     listed = design(fm, DesignParameters(scales=(1.0, 3.0, 10.0), **base), log=lambda *_: None)
     assert free.check.holds and free.step2.summary["vertex_lmis"]["holds"]
@@ -714,8 +742,9 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
     d = design(fm, DesignParameters(scaling="none", **seconds), log=lambda *_: None)
     ref = design(fm, DesignParameters(backend_step2="clarabel", scaling="none", **seconds),
                  log=lambda *_: None)  # fmt: skip
-    first = d.step2.summary["min_rho_solve"]
+    first = d.step2_certificate["min_rho_solve"]
     assert first["fallback_from"].startswith("dsdp: DSDP_UNKNOWN")
     assert d.check.holds and d.rho_min <= ref.rho_min * (1 + 1e-6)
     assert d.rho_min < 0.7 * float(first["fallback_from"].rsplit("ρ ", 1)[1])
-    assert d.to_dict()["certificates"]["step2"]["min_rho_solve"] == first
+    recorded = d.to_dict()["certificates"]["step2"]
+    assert recorded.get("recertified_from", recorded)["min_rho_solve"] == first

@@ -40,7 +40,7 @@ def _row(name: str, out: Path) -> str:
 
 
 def _trust(name: str, out: Path) -> str:
-    """P̄ (coupled, or c of the diagonal P̄), the set of validity and the worst-case test (10 s, 8
+    """P̄ (full, coupled, or c of the diagonal P̄), the set of validity and the worst-case test (10 s, 8
     paths, the scenario's Δt)."""
     from toolbox.app.workflow import scenario_for
     from toolbox.model.loading import load_system
@@ -54,7 +54,8 @@ def _trust(name: str, out: Path) -> str:
     mm = doc.diagnostics.get("memberships", {})
     loop = ("plant at x, observer at x̂ (" + f"{len(mm['channels'])} channels)"
             if mm.get("covers_running_loop") else "one point (shared)")  # fmt: skip
-    lyap = "coupled" if doc.step2.P22 is not None else f"diagonal, c = {doc.step2.c:.3g}"
+    lyap = ("full (recertified)" if doc.step2.Pte is not None else "coupled"
+            if doc.step2.P22 is not None else f"diagonal, c = {doc.step2.c:.3g}")  # fmt: skip
     return (f"| {name} | {loop} | {lyap} | V ≤ {v['level']:.3g} ({v['binding']}) | "
             f"{v['disturbance_energy']:.3g} | {wc.ratio:.4g} | {wc.frozen_norm:.4g} | "
             f"{wc.ratio / doc.rho:.3g} | {'yes' if wc.holds else 'NO'} |")  # fmt: skip

@@ -746,11 +746,15 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     gains = s2.L if fixed_L is None else fixed_L
     log(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
         f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
-    again = solve_step2(
-        setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
-        params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
-        fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full",
-    )  # fmt: skip
+    try:
+        again = solve_step2(
+            setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
+            params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
+            fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full",
+        )  # fmt: skip
+    except SolverFailureError as err:  # the first certificate stands: nothing is lost
+        log(f"[design]   solver failure ({err}); keeping the first certificate")
+        return s2
     state = f"ρ = {again.rho:.4g}" if again.feasible else "not certified"
     log(f"[design]   {state} ({again.summary['solve_seconds']:.1f} s, "
         f"{again.summary['solver_status']})")  # fmt: skip
@@ -758,9 +762,9 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
         log("[design]   keeping the first certificate")
         return s2
     again.L = s2.L  # the designed gains, exactly
-    again.summary["recertified_from"] = {"rho": s2.rho,
-                                         "lyapunov_structure": params.lyapunov_structure,
-                                         "solver_status": s2.summary.get("solver_status")}  # fmt: skip
+    # the first certificate whole: what Step II found (ρ_min, the polish, c) stays on record
+    again.summary["recertified_from"] = {**s2.summary, "rho": s2.rho,
+                                         "lyapunov_structure": params.lyapunov_structure}  # fmt: skip
     return again
 
 

@@ -204,7 +204,7 @@ class DesignParameters:
         and P̄ stays block diagonal between the tracking states and e
         (docs/synthesis.md, the tight-certificate section).
     recertify : bool
-        With ρ minimised (default False): once Step II has fixed the gains, certify the same
+        With ρ minimised (default True): once Step II has fixed the gains, certify the same
         loop again with P̄ decided whole on [x̄_r; x̄; e] (``lyapunov_structure="full"`` of
         :func:`toolbox.synthesis.step2.solve_step2`: Γ is affine in P̄ when K₁, K₂ and L are
         fixed) and keep the smaller ρ. The gains, hence the loop, do not change. Not done
@@ -289,7 +289,7 @@ class DesignParameters:
     observer_polish: float | None = 0.1
     observer_objective: str = "least_norm"
     lyapunov_structure: str = "coupled"
-    recertify: bool = False
+    recertify: bool = True
     observer_disk: tuple | str | None = PLANT_TIME
     feedforward: bool | str = "inversion"
     observer: str = "hinf"

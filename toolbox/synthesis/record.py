@@ -106,8 +106,14 @@ class Design:
 
     @property
     def rho_min(self) -> float:
-        """Smallest ρ Step II found (before the observer-gain polish)."""
-        return self.step2.summary.get("rho_min", self.step2.rho)
+        """Smallest ρ Step II found (before the observer-gain polish and any recertification)."""
+        first = self.step2_certificate
+        return first.get("rho_min", first.get("rho", self.step2.rho))
+
+    @property
+    def step2_certificate(self) -> dict:
+        """The summary of Step II's own certificate: the one ``recertify`` replaced, if it did."""
+        return self.step2.summary.get("recertified_from", self.step2.summary)
 
     @property
     def scheduling_box(self) -> dict[str, tuple[float, float]]:

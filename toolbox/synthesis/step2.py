@@ -28,6 +28,12 @@ from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
 __all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
 
+#: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
+#: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
+#: on a certificate in hand, and on the AGV's default design (ρ minimised) Clarabel had not
+#: ended its first iteration after 260 s. The zoo's recertifications stay below it.
+RECERTIFY_CHECK_ENTRIES = 20_000
+
 
 @dataclass
 class Step2Result:
@@ -346,7 +352,9 @@ def solve_step2(
         prog.minimize(kappa)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
-    if backend == "dsdp" and res.status not in ("optimal", "inaccurate"):
+    # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
+    checked = not full or sum(e.shape[0] ** 2 for e in vertex_exprs) <= RECERTIFY_CHECK_ENTRIES
+    if backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
         # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
         # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
         again = solve_step2(rules, step1, weights, c, rho, **again_args)
@@ -417,7 +425,9 @@ def solve_step2(
         P22=np.atleast_2d(res.value(P22)) if coupled else None,
         Pte=np.atleast_2d(res.value(Pte)) if full else None,
     )
-    if backend == "dsdp" and rho is None and res.status == "inaccurate":
+    if backend == "dsdp" and rho is None and res.status == "inaccurate" and not checked:
+        out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
+    elif backend == "dsdp" and rho is None and res.status == "inaccurate":
         # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
         # stacked margins would end above DSDP's point)
         again = solve_step2(rules, step1, weights, c, rho, **{**again_args, "chordal": False})
