@@ -214,6 +214,30 @@ def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(sma
     assert any("solver failure" in line and "keeping the first certificate" in line for line in log)
 
 
+def test_a_large_recertification_keeps_dsdps_verdict_without_clarabel(small_model, small_params,
+                                                                     monkeypatch):  # fmt: skip
+    """Above RECERTIFY_CHECK_ENTRIES (here 0) an unfinished DSDP recertification (every DSDP
+    minimum made 'inaccurate' here) is taken as DSDP left it, not re-solved by Clarabel; Step
+    II's own unfinished minimum still is. Measured on this plant in its own units: DSDP's
+    recertification stops at its box, 197.1 against Step II's 161, and the first certificate
+    stands; Clarabel's check of it reaches 149.6."""
+    import toolbox.sos.lmi as lmi
+    import toolbox.synthesis.step2 as step2_module
+
+    real = lmi._status
+    monkeypatch.setattr(lmi, "_status", lambda raw, d, r: "inaccurate" if real(raw, d, r) == "optimal"
+                        else real(raw, d, r))  # fmt: skip
+    monkeypatch.setattr(step2_module, "RECERTIFY_CHECK_ENTRIES", 0)
+    log: list[str] = []
+    d = design(small_model, replace(small_params, verification_samples=2000), log=log.append)
+    assert d.check.holds and any("Clarabel's check skipped" in line for line in log)
+    assert d.step2_certificate["min_rho_solve"]["fallback_from"].startswith("dsdp: ")
+    if d.step2.Pte is not None:  # kept only below the first certificate, and as DSDP left it
+        assert d.rho < d.step2_certificate["rho"] and "fallback_from" not in d.step2.summary
+    else:
+        assert any("keeping the first certificate" in line for line in log)
+
+
 def test_a_full_lyapunov_matrix_with_free_observer_gains_is_refused():
     """P̄L is bilinear when L is a decision: the full P̄ is for fixed gains only."""
     from toolbox.synthesis.step2 import solve_step2

@@ -758,6 +758,8 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     state = f"ρ = {again.rho:.4g}" if again.feasible else "not certified"
     log(f"[design]   {state} ({again.summary['solve_seconds']:.1f} s, "
         f"{again.summary['solver_status']})")  # fmt: skip
+    if "clarabel_check" in again.summary:
+        log("[design]   an unfinished DSDP minimum of a large problem: Clarabel's check skipped")
     if not again.feasible or again.rho >= s2.rho:
         log("[design]   keeping the first certificate")
         return s2
