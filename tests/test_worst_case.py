@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tests_paths import AGV_DESIGN
 
@@ -59,3 +60,38 @@ def test_a_design_without_a_set_of_validity_is_refused(agv_system):
 def test_a_step_the_fastest_mode_cannot_take_is_refused(tank):
     with pytest.raises(ToolboxError, match="too long for the loop's fastest mode"):
         worst_case_test(tank, horizon=1.0, dt=1.0)
+
+
+def test_the_euler_inflation_is_the_discrete_loops_peak_over_the_continuous_one():
+    """A resonance (ζ = 0.05, ω₀ = 10): the Euler step raises its peak, by O(Δt); its DC gain
+    is exact. Against the discrete system (I + ΔtA, ΔtB) evaluated on the unit circle."""
+    from toolbox.simulation.worst_case import euler_inflation
+    from toolbox.synthesis.lower_bound import hinf_norm
+
+    A = np.array([[0.0, 1.0], [-100.0, -1.0]])
+    B, C, D = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    _g, w0 = hinf_norm(A, B, C, D)
+    grid = w0 * np.r_[1.0, np.linspace(0.25, 2.0, 176)]
+    g2 = max(abs((C @ np.linalg.solve(1j * w * np.eye(2) - A, B))[0, 0]) for w in grid) ** 2
+    values = []
+    for h in (4e-3, 2e-3, 1e-3):
+        Phi = np.eye(2) + h * A
+        peak = max(abs((C @ np.linalg.solve(np.exp(1j * w * h) * np.eye(2) - Phi, h * B))[0, 0])
+                   for w in grid) ** 2  # fmt: skip
+        values.append(euler_inflation(A, B, C, D, w0, h))
+        assert values[-1] == pytest.approx(peak / g2, rel=1e-9)
+    assert values[0] > values[1] > values[2] > 1.0  # toward 1 as Δt → 0
+    assert euler_inflation(np.array([[-1.0]]), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)),
+                           0.0, 0.5) == pytest.approx(1.0)  # fmt: skip
+
+
+def test_a_step_too_coarse_to_measure_the_gain_is_refined_or_refused(tank):
+    """At 20 ms the Euler step raises the tank's frozen gain by more than 1%: the Python loop is
+    simulated at a halved step until it does not; a controller built for 20 ms is refused."""
+    from toolbox.simulation.worst_case import EULER_INFLATION
+
+    res = worst_case_test(tank, horizon=1.0, dt=0.02, paths=2, seed=1)
+    assert res.dt < 0.02 and res.euler_inflation <= 1 + EULER_INFLATION
+    assert worst_case_test(tank, horizon=1.0, dt=1e-3, paths=2, seed=1).dt == 1e-3
+    with pytest.raises(ToolboxError, match=r"build the controller for Δt = "):
+        worst_case_test(tank, horizon=1.0, dt=0.02, controller=lambda loop: None)

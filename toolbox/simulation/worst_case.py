@@ -34,7 +34,14 @@ from toolbox.synthesis.design import certificate_weights
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system, worst_input
 from toolbox.synthesis.record import Design
 
-__all__ = ["WorstCaseTest", "worst_case_test"]
+__all__ = ["EULER_INFLATION", "WorstCaseTest", "euler_inflation", "worst_case_test"]
+
+#: How much the Euler step may inflate the frozen loop's gain (relative). A coarser step is
+#: halved until it does not for the Python loop, and refused for a given controller (built
+#: for its own step). Measured on a ball and beam whose ρ is 1.03× its frozen norm: at its
+#: scenario's 1 ms the step inflates the gain by 9.7% (4881 against 4447), and the test
+#: measured 4843 against ρ = 4584; at 0.25 ms, +2.2%.
+EULER_INFLATION = 0.01
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,11 @@ class WorstCaseTest:
         95% half-width of the mean ``E∫|z|²``, divided by the energy.
     stopped : int
         Paths the simulator stopped (left the region or became non-finite).
+    dt : float
+        The step simulated: the one asked for, halved until the Euler step inflates the
+        frozen loop's gain by at most :data:`EULER_INFLATION`.
+    euler_inflation : float
+        That inflation at ``dt`` (:func:`euler_inflation`; 1 is exact).
     """
 
     ratio: float
@@ -66,6 +78,8 @@ class WorstCaseTest:
     energy: float
     half_width: float
     stopped: int
+    dt: float
+    euler_inflation: float
 
     @property
     def holds(self) -> bool:
@@ -76,7 +90,8 @@ class WorstCaseTest:
         """JSON-ready form."""
         return {"ratio": self.ratio, "rho": self.rho, "frozen_norm": self.frozen_norm,
                 "frequency_rad_s": self.frequency, "energy": self.energy,
-                "half_width": self.half_width, "stopped": self.stopped, "holds": self.holds}  # fmt: skip
+                "half_width": self.half_width, "stopped": self.stopped, "holds": self.holds,
+                "dt": self.dt, "euler_inflation": self.euler_inflation}  # fmt: skip
 
 
 def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
@@ -89,7 +104,9 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     design : Design
     horizon, dt : float
         Simulated time and step (s): the step of the plant's own scenario
-        (no default; a step the loop's fastest mode cannot take is refused).
+        (no default; a step the loop's fastest mode cannot take is refused). Where the Euler
+        step would inflate the frozen loop's gain by more than :data:`EULER_INFLATION`, the
+        Python loop is simulated at dt/2, dt/4, … until it does not.
     paths : int
         Monte Carlo paths over the Wiener and Poisson terms.
     seed : int
@@ -107,7 +124,8 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     ------
     ToolboxError
         When the design states no set of validity (the injection would leave
-        where the certificate holds), or the frozen loop is unstable.
+        where the certificate holds), the frozen loop is unstable, or a given
+        controller's step is too coarse to measure the gain (it names the step to build for).
     """
     ctl = design.controller()
     fm, sysm, params = ctl.fuzzy, design.system, design.parameters
@@ -123,6 +141,8 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     if a is None:
         raise ToolboxError("worst_case_test: the loop frozen at x = 0 is unstable")
     _check_step(plant, gains, w, dt)
+    dt, inflation = _resolving_step(frozen_system(plant, gains, w), channels, freq, dt,
+                                    fixed=controller is not None)  # fmt: skip
     energy = _energy(design) if energy is None else float(energy)
     steps = round(horizon / dt)
     t = np.arange(steps) * dt
@@ -154,7 +174,47 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     mean = float(np.mean(z2[ok])) if ok.any() else float("nan")
     hw = float(1.96 * np.std(z2[ok], ddof=1) / np.sqrt(ok.sum())) if ok.sum() > 1 else 0.0
     return WorstCaseTest(mean / energy, float(design.rho), float(norm), float(freq), energy,
-                         hw / energy, int((~ok).sum()))  # fmt: skip
+                         hw / energy, int((~ok).sum()), dt, inflation)  # fmt: skip
+
+
+def euler_inflation(A, B, C, D, freq: float, dt: float) -> float:
+    """Peak gain² of the Euler-discretised mean loop over the continuous one's near ``freq``.
+
+    The Euler–Maruyama mean obeys x_{k+1} = (I + ΔtA)x_k + ΔtBv_k, whose response at ω is
+    G_d = C((e^{jωΔt} − 1)/Δt·I − A)⁻¹B + D: the continuous G(s) at s = (e^{jωΔt} − 1)/Δt,
+    which leaves the imaginary axis towards the poles and so raises a resonant peak. Both
+    peaks are taken on ω ∈ [0.25, 2]·freq (at freq alone for a peak at DC, where the Euler
+    gain is exact).
+    """
+    grid = np.array([0.0]) if freq <= 0 else freq * np.r_[1.0, np.linspace(0.25, 2.0, 176)]
+    eye = np.eye(A.shape[0])
+
+    def peak(points) -> float:
+        return max(float(np.linalg.svd(C @ np.linalg.solve(s * eye - A, B) + D,
+                                       compute_uv=False)[0]) for s in points) ** 2  # fmt: skip
+
+    return peak((np.exp(1j * grid * dt) - 1) / dt if freq > 0 else [0.0]) / peak(1j * grid)
+
+
+def _resolving_step(system, channels: np.ndarray, freq: float, dt: float, fixed: bool):
+    """The largest dt/2ᵏ at which Euler inflates the frozen gain by ≤ :data:`EULER_INFLATION`."""
+    A, B, C, D = system
+    B, D = B[:, channels], D[:, channels]
+    step, inflation = dt, euler_inflation(A, B, C, D, freq, dt)
+    while inflation > 1 + EULER_INFLATION and not fixed and step > dt / 1024:
+        step /= 2
+        inflation = euler_inflation(A, B, C, D, freq, step)
+    if inflation > 1 + EULER_INFLATION:
+        finer = step / 2
+        while euler_inflation(A, B, C, D, freq, finer) > 1 + EULER_INFLATION and finer > dt / 1024:
+            finer /= 2
+        what = "build the controller for" if fixed else "use"
+        raise ToolboxError(
+            f"worst_case_test: at Δt = {step:g} s the Euler step inflates the frozen loop's gain "
+            f"by {100 * (inflation - 1):.3g}% (more than {100 * EULER_INFLATION:g}%), so the "
+            f"measured ratio would not be the loop's; {what} Δt = {finer:g} s"
+        )
+    return step, inflation
 
 
 def _check_step(plant: dict, gains: dict, w, dt: float) -> None:
