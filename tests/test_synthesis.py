@@ -186,6 +186,10 @@ def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small
     from toolbox.app.report import _lyapunov_row
 
     assert _lyapunov_row(doc).startswith("full") and "recertified" in _lyapunov_row(doc)
+    from toolbox.app.report import _rho_origin
+
+    assert f"Step II certified {first.rho:.4g}" in _rho_origin(doc)
+    assert _rho_origin(first.to_dict()) == f" (Step II's minimum {first.rho_min:.4g})"
     free = design(small_model, replace(base, recertify=True, feedforward="free", scales=(3.0,)),
                   log=lambda *_: None)  # fmt: skip
     assert "recertified_from" not in free.step2.summary and free.step2.Pte is None

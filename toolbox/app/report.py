@@ -45,6 +45,17 @@ def _certified_by(s2: dict) -> str:
     return f"certified by {lmis}; clique Gram certificates: {grams}"
 
 
+def _rho_origin(doc: dict) -> str:
+    """Where a minimised ρ came from: Step II's minimum, and the recertified loop's."""
+    if doc["rho_mode"] != "minimised":
+        return ""
+    first = doc["certificates"]["step2"].get("recertified_from")
+    if first:
+        return (f" (the loop recertified with P̄ whole; Step II certified {first['rho']:.4g}, "
+                f"its minimum {doc['rho_min']:.4g})")  # fmt: skip
+    return f" (Step II's minimum {doc['rho_min']:.4g})"
+
+
 def _lyapunov_row(doc: dict) -> str:
     """Which P̄ the certificate uses (``parameters.lyapunov_structure``)."""
     if "Pte" in doc["lyapunov"]:
@@ -192,7 +203,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         "| item | value |",
         "|---|---|",
         f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}"
-        + (f" (smallest found {doc['rho_min']:.4g})" if doc["rho_mode"] == "minimised" else "")
+        + _rho_origin(doc)
         + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
         "(Step II row) |",
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
