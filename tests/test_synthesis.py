@@ -776,3 +776,30 @@ def test_an_unfinished_dsdp_minimisation_is_checked_by_clarabel():
     assert d.rho_min < 0.7 * float(first["fallback_from"].rsplit("ρ ", 1)[1])
     recorded = d.to_dict()["certificates"]["step2"]
     assert recorded.get("recertified_from", recorded)["min_rho_solve"] == first
+
+
+def test_a_solver_failure_with_the_coupled_lyapunov_matrix_does_not_suggest_scales(small_design,
+                                                                                   small_model,
+                                                                                   monkeypatch):  # fmt: skip
+    """The coupled P̄ has no scale c: its Step II failure names the structure, not a scale, and
+    does not send the user to --scales, which would change nothing."""
+    import dataclasses
+
+    from toolbox.augmented.vertices import augmented_rules, corner_states
+    from toolbox.errors import SolverFailureError
+    from toolbox.sos import SOSProgram
+    from toolbox.synthesis.design import design_weights
+    from toolbox.synthesis.step2 import solve_step2
+
+    d, fm = small_design, small_model
+    rules = augmented_rules(fm, d.parameters.leaky_faults, corner_states(fm, (), np.zeros((1, 0))))
+    w = design_weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
+    real = SOSProgram.solve
+    monkeypatch.setattr(SOSProgram, "solve", lambda self, **k: dataclasses.replace(
+        real(self, **k), status="failed", solver_status="NumericalError"))  # fmt: skip
+    for structure, text in (("coupled", "Step II (P̄ coupled)"), ("diagonal", "Step II (c = 3)")):
+        with pytest.raises(SolverFailureError) as err:
+            solve_step2(rules, d.step1, w, 3.0, None, "pdc", 1e-4, backend="clarabel",
+                        lyapunov_structure=structure)  # fmt: skip
+        assert str(err.value).startswith(text)
+        assert ("--scales" in str(err.value)) == (structure == "diagonal")

@@ -1042,7 +1042,8 @@ def _step2_search(
     if best is None:
         probes = _step2_probes(rules, s1, weights, params, log, fixed_L, mismatch, scales[0],
                                elapsed, direct)  # fmt: skip
-        hints = ["other scales (--scales)", "a larger margin"]
+        scaled = params.lyapunov_structure == "diagonal"  # only the diagonal P̄ has a scale c
+        hints = ["other scales (--scales)", "a larger margin"] if scaled else ["a larger margin"]
         if params.observer == "kalman":
             hints.append("smaller fault priors q_a, q_s (slower Kalman gains)")
         if params.gain_scheduling != "common":
@@ -1055,8 +1056,9 @@ def _step2_search(
                          "observer grows with it: the Jacobian box above), or memberships = "
                          "'shared', whose certificate does not cover the loop that runs")  # fmt: skip
         raise InfeasibleDesignError(
-            f"Step II has no certified solution at any scale c in {list(params.scales)}, "
-            f"{where} (the log above gives each solve's certificate)."
+            "Step II has no certified solution "
+            + (f"at any scale c in {list(params.scales)}, " if scaled else "")
+            + f"{where} (the log above gives each solve's certificate)."
             + (probe_summary(probes) if any(p.feasible for p in probes) else
                f" Try {', '.join(hints)}."),
             step="II",

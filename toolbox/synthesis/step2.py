@@ -368,10 +368,12 @@ def solve_step2(
         return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
                            float("nan"), summary)  # fmt: skip
     if res.status not in ("optimal", "inaccurate"):
+        # the coupled and the full P̄ have no scale c: another one changes nothing
+        where, other = (("c = " + scale_text(c), "another scale (--scales), ") if not coupled
+                        else (f"P̄ {lyapunov_structure}", ""))  # fmt: skip
         raise SolverFailureError(
-            f"Step II (c = {scale_text(c)}): the solver stopped with '{res.solver_status}'"
-            f"{failure_hint(res)}; try another scale (--scales), a larger margin or a looser "
-            "observer disk"
+            f"Step II ({where}): the solver stopped with '{res.solver_status}'"
+            f"{failure_hint(res)}; try {other}a larger margin or a looser observer disk"
         )
     P3v = res.value(P3)
     if c_var is not None:
