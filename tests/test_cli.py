@@ -269,6 +269,12 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     c = json.loads(AGV_DESIGN.read_text())["lyapunov"]["c"]
     lyapunov = "| Lyapunov matrix of Step II | diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃)"
     assert f"{lyapunov}, c = {c:.4g}" in text
+    # the leaked sensor model (0.95) forgets a constant fault: the report says how fast
+    modes = json.loads(AGV_DESIGN.read_text())["diagnostics"]["fault_modes"]
+    treatment = next(line for line in text.splitlines() if line.startswith("| fault treatment"))
+    memory = 1 / abs(modes["sensor"]["slowest_mode_with_leak"])
+    assert f"sensor fault model forgets a constant fault with time constant {memory:.3g}" in treatment
+    assert "actuator fault model forgets" not in treatment  # exact: integral action
 
 
 @pytest.mark.parametrize("command", [["run", "agv", "--config", str(AGV_DESIGN.parent / "design.toml")],

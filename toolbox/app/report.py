@@ -107,11 +107,19 @@ def _memberships_row(m: dict | None) -> str:
             f"{len(m['channels'])} uncertain entries |")  # fmt: skip
 
 
-def _treatment(params: dict, ver: dict) -> str:
-    """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak)."""
+def _treatment(params: dict, ver: dict, modes: dict | None = None) -> str:
+    """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak), and
+    how long each leaked fault model remembers a constant fault."""
+    from toolbox.synthesis.design import fault_memory
+
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
     if ver.get("compensation_residual") is not None:
         text += f", compensation residual {ver['compensation_residual']:.2g}"
+    for kind, mode in (modes or {}).items():
+        memory = fault_memory(mode)
+        if memory is not None:
+            text += (f"; the {kind} fault model forgets a constant fault with time constant "
+                     f"{memory:.3g}: **slower {kind} faults are not estimated**")  # fmt: skip
     return text
 
 
@@ -212,7 +220,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |",
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
-        f"| fault treatment | {_treatment(params, ver)} |",
+        f"| fault treatment | {_treatment(params, ver, doc.get('diagnostics', {}).get('fault_modes'))} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
         f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",
         f"| Step II | solver {s2.get('solver_status', s2['status'])} ({s2['status']}), "

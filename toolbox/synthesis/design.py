@@ -132,6 +132,16 @@ def fault_mode_diagnostics(
     return out
 
 
+def fault_memory(mode: dict) -> float | None:
+    """How long a leaked fault model remembers a constant fault: 1/|λ| of its slowest mode.
+
+    ``mode`` is one entry of :func:`fault_mode_diagnostics`; the time is the model's. None for
+    an exact model, which keeps a constant fault for ever (integral action).
+    """
+    fast = mode["slowest_mode_with_leak"]
+    return None if fast >= -1e-12 else 1.0 / abs(fast)
+
+
 def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
                        ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The leak factors of ``fault_leak = "auto"``, from the plant (the fault models (6)-(7)).
@@ -507,9 +517,12 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
         "fault_treatment": params.fault_treatment,
     }
     for (k, v), lk in zip(diag["fault_modes"].items(), params.leaks, strict=True):
+        memory = fault_memory(v)
         log(
             f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
             f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
+            + ("" if memory is None else f": it forgets a constant {k} fault with time constant "
+               f"{memory:.3g}, so slower {k} faults are not estimated")
         )
     variables = scheduling_variables(fm)
     box, extra = _split_bounds(fm, params, variables)
