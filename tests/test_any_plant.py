@@ -206,6 +206,37 @@ def test_step1_infeasibility_names_the_setting_that_restores_it(setting, cause):
         assert msg.index("The likely cause") < msg.index("It becomes feasible")
 
 
+def _ball_and_beam() -> StochasticSystem:
+    """A ball on a beam (SI), not linearised, as a new user wrote it: r̈ = 5/7(rω² − g sin θ),
+    θ̈ = (τ + f_a − m g r cos θ − bω)/J, on |r| ≤ 0.4, |θ| ≤ 0.3, |ω| ≤ 1.5."""
+    r, rd, th, w = (ca.SX.sym(n) for n in ("r", "rd", "theta", "omega"))
+    u, fa, fs = ca.SX.sym("tau"), ca.SX.sym("f_a"), ca.SX.sym("f_s")
+    return StochasticSystem(
+        name="ball-and-beam", states=ca.vertcat(r, rd, th, w), inputs=u, actuator_fault=fa,
+        sensor_fault=fs,
+        drift=ca.vertcat(rd, 5.0 / 7.0 * (r * w**2 - 9.81 * ca.sin(th)), w,
+                         (u + fa - 0.11 * 9.81 * r * ca.cos(th) - 0.05 * w) / 0.02),
+        diffusion=ca.vertcat(0, 0.02 * rd, 0, 0.02 * w), jump=ca.vertcat(0, 0, 0, 0.05 * w),
+        output=ca.vertcat(r, th, w + fs), jump_intensity=0.1,
+        region={"r": (-0.4, 0.4), "theta": (-0.3, 0.3), "omega": (-1.5, 1.5)},
+    )  # fmt: skip
+
+
+def test_step1_infeasibility_of_the_loop_that_runs_names_the_memberships():
+    """The ball and beam's Step I fails with the defaults; its probes had named only weights,
+    decay and margin. With the observer at x̂ every plant vertex meets every gain, and the
+    probe of shared memberships (feasible: that design verifies) now says that is the cause."""
+    from toolbox.errors import InfeasibleDesignError
+    from toolbox.synthesis.design import design
+
+    fm = polynomial_fuzzy_model(_ball_and_beam())
+    log: list[str] = []
+    with pytest.raises(InfeasibleDesignError, match=r'memberships = "shared" \(locates the cause'):
+        design(fm, DesignParameters(), log=log.append)
+    assert any("probe [design] memberships" in line and line.endswith("feasible")
+               and "still" not in line for line in log), log
+
+
 def test_a_term_without_a_finite_slope_at_the_nominal_point_is_named():
     """`ca.sqrt(p)` with p = 0 nominal gave an IndexError deep in the factorisation."""
     with pytest.raises(FactorizationError, match=r"sqrt\(p\)\) has no finite slope at the nominal"):

@@ -648,7 +648,7 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
     base = {
         "kappa": setup.kappa, "margin": params.margin,
         "performance": _step1_performance(setup.weights, params) if params.step1_performance
-        else None,
+        else None, "memberships": params.memberships,
     }  # fmt: skip
 
     def solve(**override):
@@ -656,7 +656,7 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
         return solve_step1(
             tracked_rules(rules) if params.matched else rules, opts["kappa"],
             params.gain_scheduling, opts["margin"], params.backend_step1,
-            performance=opts["performance"], memberships=params.memberships,
+            performance=opts["performance"], memberships=opts["memberships"],
         )  # fmt: skip
 
     try:

@@ -52,11 +52,12 @@ def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
     ----------
     solve : callable
         ``solve(**overrides)`` runs Step I with the overrides of ``settings``
-        (keys ``kappa``, ``margin``, ``performance``) and raises
+        (keys ``kappa``, ``margin``, ``performance``, ``memberships``) and raises
         :class:`~toolbox.errors.InfeasibleDesignError` when it fails.
     settings : dict
         The failed solve's ``kappa`` (with the decay rate ``decay``), ``margin``,
-        ``performance`` (or None) and the prescribed ``rho`` (or None).
+        ``performance`` (or None), the prescribed ``rho`` (or None) and ``memberships``
+        (with ``"independent"`` the plant's vertices meet every gain: ``"shared"`` is probed).
 
     Returns
     -------
@@ -77,6 +78,10 @@ def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
         trials.append(("[design] step1_decay", "0", {"kappa": settings["kappa"] - decay}))
     trials.append(("[design] margin", f"{settings['margin'] / 100:g} (margin/100)",
                    {"margin": settings["margin"] / 100.0}))  # fmt: skip
+    if settings.get("memberships") == "independent":  # every plant vertex meets every gain
+        trials.append(("[design] memberships", '"shared" (locates the cause: every plant vertex '
+                       "meets every gain, scheduled on x̂; it certifies the wrong loop)",
+                       {"memberships": "shared"}))  # fmt: skip
     out = []
     for setting, change, override in trials:
         try:
