@@ -222,17 +222,28 @@ def _ball_and_beam() -> StochasticSystem:
     )  # fmt: skip
 
 
-def test_step1_infeasibility_of_the_loop_that_runs_names_the_memberships():
-    """The ball and beam's Step I fails with the defaults; its probes had named only weights,
-    decay and margin. With the observer at x̂ every plant vertex meets every gain, and the
-    probe of shared memberships (feasible: that design verifies) now says that is the cause."""
+def test_a_plant_derived_decay_without_a_step1_is_relaxed_and_a_given_one_is_named():
+    """The ball and beam has no Step I at its plant-derived decay σ = 0.03/τ: with the defaults
+    Step I is solved again at σ/10, the design verifies, and design.json and the report say
+    so. The same σ given by the user is kept: Step I fails, and its probes (every plant
+    vertex meets every gain, scheduled on x̂) name shared memberships as where the cause lies."""
+    from toolbox.app.report import _relaxed_decay
     from toolbox.errors import InfeasibleDesignError
     from toolbox.synthesis.design import design
 
     fm = polynomial_fuzzy_model(_ball_and_beam())
     log: list[str] = []
+    d = design(fm, DesignParameters(verification_samples=2000), log=log.append)
+    relaxed = d.diagnostics["step1_decay_relaxed"]
+    assert d.check.holds and relaxed["factor"] == 0.1
+    assert d.parameters.step1_decay == pytest.approx(0.1 * relaxed["plant_derived"], rel=1e-12)
+    assert any("no solution at the plant-derived decay" in line for line in log)
+    assert "0.1× the plant-derived decay" in _relaxed_decay(d.to_dict()["diagnostics"]["step1_decay_relaxed"])
+    log.clear()
+    given = DesignParameters(step1_decay=relaxed["plant_derived"], verification_samples=2000)
     with pytest.raises(InfeasibleDesignError, match=r'memberships = "shared" \(locates the cause'):
-        design(fm, DesignParameters(), log=log.append)
+        design(fm, given, log=log.append)
+    assert not any("plant-derived decay" in line for line in log)
     assert any("probe [design] memberships" in line and line.endswith("feasible")
                and "still" not in line for line in log), log
 

@@ -45,6 +45,14 @@ def _certified_by(s2: dict) -> str:
     return f"certified by {lmis}; clique Gram certificates: {grams}"
 
 
+def _relaxed_decay(relaxed: dict | None) -> str:
+    """``; at 0.1× the plant-derived decay …`` when Step I had no solution at it."""
+    if not relaxed:
+        return ""
+    return (f"; **at {relaxed['factor']:g}× the plant-derived decay** σ = "
+            f"{relaxed['plant_derived']:.4g} (no solution there): σ = {relaxed['used']:.4g}")
+
+
 def _rho_origin(doc: dict) -> str:
     """Where a minimised ρ came from: Step II's minimum, and the recertified loop's."""
     if doc["rho_mode"] != "minimised":
@@ -222,7 +230,8 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver, doc.get('diagnostics', {}).get('fault_modes'))} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
-        f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s |",
+        f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s"
+        + _relaxed_decay(doc.get("diagnostics", {}).get("step1_decay_relaxed")) + " |",
         f"| Step II | solver {s2.get('solver_status', s2['status'])} ({s2['status']}), "
         f"{s2['solve_seconds']:.1f} s; {_certified_by(s2)} |",
         f"| sampled check of (30) | max eigenvalue {ver['max_eigenvalue']:.3g} at "

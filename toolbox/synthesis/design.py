@@ -86,6 +86,9 @@ __all__ = [
 #: and the visibility below which it is leaked (:func:`resolve_fault_leak`).
 DEFAULT_LEAK = 0.95
 VISIBLE = 0.1
+#: A plant-derived Step-I decay that leaves Step I infeasible is tried at these fractions
+#: (:func:`_smaller_decay`); a decay the user gave is kept.
+DECAY_FALLBACK = (0.1, 0.0)
 
 
 def fault_mode_diagnostics(
@@ -478,6 +481,8 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
     s1 = _step1(work, wparams, log)
+    if "step1_decay_relaxed" in setup.diagnostics:  # the decay the design used, on record
+        params = replace(params, step1_decay=setup.diagnostics["step1_decay_relaxed"]["used"])
     times["step1"] = time.perf_counter() - t
     t = time.perf_counter()
     fixed_L = _observer_gains(fm, setup, params, log)
@@ -662,6 +667,9 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
     try:
         s1 = solve()
     except (InfeasibleDesignError, SolverFailureError) as exc:
+        s1 = _smaller_decay(setup, params, solve, log) if isinstance(exc, InfeasibleDesignError) else None
+        if s1 is not None:
+            return _step1_done(setup, s1, log)
         log(f"[design] Step I failed ({type(exc).__name__}); probing which setting is the cause:")
         probes = step1_probes(solve, {**base, "decay": params.step1_decay,
                                       "rho": params.prescribed_rho}, log)  # fmt: skip
@@ -673,13 +681,44 @@ def _step1(setup: _Setup, params: DesignParameters, log) -> Step1Result:
             + _decay_cause(setup, params) + probe_summary(probes),
             step="I",
         ) from exc
+    return _step1_done(setup, s1, log)
+
+
+def _step1_done(setup: _Setup, s1: Step1Result, log) -> Step1Result:
+    """Step I's gains with the matched compensation, logged."""
     if setup.compensation is not None:
-        s1.K1 = compensated_gains(s1.K1, setup.compensation, rules.n_aug)
+        s1.K1 = compensated_gains(s1.K1, setup.compensation, setup.rules.n_aug)
     log(
         f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
     return s1
+
+
+def _smaller_decay(setup: _Setup, params: DesignParameters, solve, log) -> Step1Result | None:
+    """Step I again at :data:`DECAY_FALLBACK` times a plant-derived decay σ that left it infeasible.
+
+    σ = 0.03/τ is a default, not a requirement: a ball and beam a new user wrote had no Step I
+    at it and verified at σ/10 (ρ/bound 1.01). A decay the user gave is kept (the probes then
+    name it). The factor used goes to ``diagnostics.step1_decay_relaxed``, and :func:`_design`
+    records the decay used in the design's parameters.
+    """
+    from_plant = setup.diagnostics.get("time_unit", {}).get("time_scale", {}).get("from_plant", {})
+    decay = params.step1_decay
+    if "step1_decay" not in from_plant or decay <= 0:
+        return None
+    for factor in DECAY_FALLBACK:
+        log(f"[design] Step I has no solution at the plant-derived decay σ = "
+            f"{from_plant['step1_decay']:.4g}; trying {factor:g}·σ ...")  # fmt: skip
+        try:
+            s1 = solve(kappa=setup.kappa - (1.0 - factor) * decay)
+        except (InfeasibleDesignError, SolverFailureError):
+            continue
+        setup.diagnostics["step1_decay_relaxed"] = {
+            "factor": factor, "plant_derived": from_plant["step1_decay"],
+            "used": factor * from_plant["step1_decay"]}  # fmt: skip
+        return s1
+    return None
 
 
 def _decay_cause(setup: _Setup, params: DesignParameters) -> str:
