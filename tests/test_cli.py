@@ -299,29 +299,42 @@ def test_a_bad_output_file_is_refused_before_the_design(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    ("args", "wait"),
-    [(["simulate", str(AGV_DESIGN), "--runs", "8"], 8.0),  # Monte Carlo jobs running
-     (["design", "agv", "--config", str(HINF_TOML)], 15.0)],  # inside Step II's solve
+    ("args", "marker", "delay"),
+    [(["simulate", str(AGV_DESIGN), "--runs", "8"], "[simulate] jobs:", 2.0),  # jobs running
+     (["design", "agv", "--config", str(HINF_TOML)], "Step II (33)-(35)", 1.0)],  # in Step II
 )  # fmt: skip
-def test_ctrl_c_stops_at_once_with_one_line(args, wait, tmp_path):
+def test_ctrl_c_stops_at_once_with_one_line(args, marker, delay, tmp_path):
     """SIGINT to the process group (a terminal's Ctrl-C) during a Monte Carlo or a solve:
     exit 130 within 5 s, one line and no traceback, no partial artefact (a Monte Carlo took
-    ~30 s and printed a traceback; a design waited 90 s for the solver)."""
+    ~30 s and printed a traceback; a design waited 90 s for the solver). The signal goes
+    ``delay`` after the log line that starts that work (a fixed wait of 15 s outlasted the
+    whole design on a fast day: Step II's solve is 6 s)."""
     import os
     import signal
+    import threading
     import time
 
     out = tmp_path / "out"
     target = out / "design.json" if args[0] == "design" else out
     proc = subprocess.Popen(
-        [sys.executable, "-m", "toolbox", *args, "--out", str(target)], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, start_new_session=True,
+        [sys.executable, "-m", "toolbox", *args, "--out", str(target)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
     )  # fmt: skip
-    time.sleep(wait)
+    buf = bytearray()
+    reader = threading.Thread(target=lambda: [buf.extend(c) for c in iter(
+        lambda: proc.stderr.read1(4096), b"")], daemon=True)  # fmt: skip
+    reader.start()
+    deadline = time.perf_counter() + 300.0
+    while marker.encode() not in buf and proc.poll() is None and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    time.sleep(delay)
+    assert proc.poll() is None, f"ended before the signal: {bytes(buf)[-2000:]!r}"
     t0 = time.perf_counter()
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    proc.wait(timeout=120)
     stopped = time.perf_counter() - t0
+    reader.join(timeout=10)
+    err = buf.decode(errors="replace")
     assert proc.returncode == 130, err[-2000:]
     assert stopped < 5.0, stopped
     assert err.count("spfs: interrupted") == 1 and "Traceback" not in err, err[-2000:]
