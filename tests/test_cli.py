@@ -275,6 +275,8 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     memory = 1 / abs(modes["sensor"]["slowest_mode_with_leak"])
     assert f"sensor fault model forgets a constant fault with time constant {memory:.3g}" in treatment
     assert "actuator fault model forgets" not in treatment  # exact: integral action
+    q, r = json.loads(AGV_DESIGN.read_text())["parameters"]["observer_disk"]
+    assert f"disk q = {q:.4g}, r = {r:.4g} |" in text  # not a raw tuple of 16 digits
 
 
 @pytest.mark.parametrize("command", [["run", "agv", "--config", str(AGV_DESIGN.parent / "design.toml")],

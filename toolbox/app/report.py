@@ -45,6 +45,13 @@ def _certified_by(s2: dict) -> str:
     return f"certified by {lmis}; clique Gram certificates: {grams}"
 
 
+def _disk(disk) -> str:
+    """``q = 50, r = 50`` (the disk |s + q| < r of the observer poles), or ``none``."""
+    if disk is None or isinstance(disk, str):
+        return "none" if disk is None else disk
+    return f"q = {float(disk[0]):.4g}, r = {float(disk[1]):.4g}"
+
+
 def _relaxed_decay(relaxed: dict | None) -> str:
     """``; at 0.1× the plant-derived decay …`` when Step I had no solution at it."""
     if not relaxed:
@@ -238,7 +245,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"{ver['samples']} points (tolerance {ver['tolerance']:.2g}): "
         f"{'holds' if ver['holds'] else 'FAILS'} |",
         f"| observer poles (blended, sampled) | slowest Re {poles.get('max_real', float('nan')):.3g}, "
-        f"fastest {poles.get('max_modulus', float('nan')):.3g}, disk {params.get('observer_disk')} |",
+        f"fastest {poles.get('max_modulus', float('nan')):.3g}, disk {_disk(params.get('observer_disk'))} |",
         f"| total design time | {doc['timings_seconds'].get('total', float('nan')):.1f} s |",
         "",
     ]
