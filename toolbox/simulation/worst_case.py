@@ -140,9 +140,9 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     norm, freq, a = worst_input(plant, gains, w, channels)
     if a is None:
         raise ToolboxError("worst_case_test: the loop frozen at x = 0 is unstable")
-    _check_step(plant, gains, w, dt)
-    dt, inflation = _resolving_step(frozen_system(plant, gains, w), channels, freq, dt,
-                                    fixed=controller is not None)  # fmt: skip
+    system = frozen_system(plant, gains, w)  # the mean loop at x = 0, once
+    _check_step(system[0], dt)
+    dt, inflation = _resolving_step(system, channels, freq, dt, fixed=controller is not None)
     energy = _energy(design) if energy is None else float(energy)
     steps = round(horizon / dt)
     t = np.arange(steps) * dt
@@ -200,26 +200,25 @@ def _resolving_step(system, channels: np.ndarray, freq: float, dt: float, fixed:
     """The largest dt/2ᵏ at which Euler inflates the frozen gain by ≤ :data:`EULER_INFLATION`."""
     A, B, C, D = system
     B, D = B[:, channels], D[:, channels]
-    step, inflation = dt, euler_inflation(A, B, C, D, freq, dt)
-    while inflation > 1 + EULER_INFLATION and not fixed and step > dt / 1024:
+    first = step_inflation = euler_inflation(A, B, C, D, freq, dt)
+    step = dt
+    while step_inflation > 1 + EULER_INFLATION and step > dt / 1024:
         step /= 2
-        inflation = euler_inflation(A, B, C, D, freq, step)
-    if inflation > 1 + EULER_INFLATION:
-        finer = step / 2
-        while euler_inflation(A, B, C, D, freq, finer) > 1 + EULER_INFLATION and finer > dt / 1024:
-            finer /= 2
-        what = "build the controller for" if fixed else "use"
+        step_inflation = euler_inflation(A, B, C, D, freq, step)
+    if step_inflation > 1 + EULER_INFLATION or (fixed and step < dt):
+        what = (f"build the controller for Δt = {step:g} s" if step_inflation <= 1 + EULER_INFLATION
+                else f"not even Δt = {step:g} s resolves it")  # fmt: skip
         raise ToolboxError(
-            f"worst_case_test: at Δt = {step:g} s the Euler step inflates the frozen loop's gain "
-            f"by {100 * (inflation - 1):.3g}% (more than {100 * EULER_INFLATION:g}%), so the "
-            f"measured ratio would not be the loop's; {what} Δt = {finer:g} s"
+            f"worst_case_test: at Δt = {dt:g} s the Euler step inflates the frozen loop's gain "
+            f"by {100 * (first - 1):.3g}% (more than {100 * EULER_INFLATION:g}%), so the "
+            f"measured ratio would not be the loop's; {what}"
         )
-    return step, inflation
+    return step, step_inflation
 
 
-def _check_step(plant: dict, gains: dict, w, dt: float) -> None:
-    """Euler–Maruyama must be stable on the frozen loop: |1 + λΔt| < 1 for its modes λ."""
-    lam = np.linalg.eigvals(frozen_system(plant, gains, w)[0])
+def _check_step(A: np.ndarray, dt: float) -> None:
+    """Euler–Maruyama must be stable on the frozen loop A: |1 + λΔt| < 1 for its modes λ."""
+    lam = np.linalg.eigvals(A)
     worst = float(np.max(np.abs(1 + lam * dt)))
     if worst >= 1.0:
         fastest = lam[np.argmax(np.abs(1 + lam * dt))]
