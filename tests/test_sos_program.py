@@ -459,3 +459,37 @@ def test_a_polynomial_bound_through_the_dual_form_is_certified(backend):
     true_min = float(np.min(xs**4 - 3 * xs**2 + xs + 5))
     assert res.status == "optimal" and res.certified, res.solver_status
     assert res.value(g) == pytest.approx(true_min, abs=1e-5)  # univariate: SOS is exact
+
+
+def test_point_sets_the_named_decisions_and_refuses_what_is_not_a_variable():
+    prog, t = _lmi_program()
+    P = next(v.expr for v in prog.variables if v.name == "P")
+    value = np.array([[2.0, 0.5], [0.5, 3.0]])
+    d = prog.point({"P": value, "t": 0.7})
+    np.testing.assert_array_equal(P.numeric(d).coeffs.sum(axis=0), value)
+    assert t.numeric(d).coeffs.sum() == 0.7
+    assert prog.point({}).tolist() == [0.0] * prog.n_dec
+    with pytest.raises(SOSError, match="'Q' is not a variable"):
+        prog.point({"Q": value})
+    with pytest.raises(SOSError, match="has shape"):
+        prog.point({"P": np.eye(3)})
+
+
+@pytest.mark.parametrize("start", [{"P": [[2.0, 0.0], [0.0, 2.0]], "t": 1.0},  # feasible
+                                   {"P": [[9.0, 4.0], [4.0, -1.0]], "t": -3.0}])  # infeasible
+def test_dsdp_from_a_start_solves_the_same_program(start):
+    """DSDP begins at the start (the program moved to z = d − start): the same minimum, its
+    certificate checked, and its multipliers' dual objective on the program's own scale."""
+    prog, t = _lmi_program()
+    best = prog.solve(backend="clarabel").value(t)  # 1/4 and the margins
+    prog, t = _lmi_program()
+    warm = prog.solve(backend="dsdp", start=prog.point(start))
+    assert warm.status == "optimal" and warm.certified, warm.solver_status
+    assert warm.value(t) == pytest.approx(best, rel=1e-5)  # as cold DSDP against Clarabel
+    for iterations in (6, 200):  # the dual bounds the same minimum, not that of t − t₀
+        prog, t = _lmi_program()
+        res = prog.solve(backend="dsdp", max_iter=iterations, start=prog.point(start))
+        dual = float(res.solver_status.split("(dual ")[1].split(",")[0])
+        assert dual <= best + 1e-7 <= res.value(t) + 2e-7, (iterations, res.solver_status)
+    with pytest.raises(SOSError, match="start: a finite vector"):
+        prog.solve(backend="dsdp", start=np.zeros(prog.n_dec + 1))

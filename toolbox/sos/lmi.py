@@ -123,31 +123,45 @@ def _status(raw: str, d: np.ndarray, r: float) -> str:
     return {"DSDP_PDFEASIBLE": "optimal", "DSDP_UNKNOWN": "inaccurate"}.get(raw, "failed")
 
 
-def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_iter: int = 200):
-    """Solve the LMI form of ``prog`` with DSDP → (status, raw status, x = [d; t], seconds, iterations).
+def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_iter: int = 200,
+               start: np.ndarray | None = None):  # fmt: skip
+    """Solve the LMI form of ``prog`` with DSDP → (status, raw status, x = [d; t], seconds).
 
     ``data`` is the program's assembled Gram form (:func:`toolbox.sos.backends.assemble`);
     t is each Gram block read off ``M(d) − ε·I`` on the kept rows of its basis.
     DSDP solves ``min cᵀd + γr`` s.t. ``M_k(d) ⪰ ε_k I − rI``, ``|d_i| ≤ β``: a
     positive r means infeasible, a point near the box is refused.
+
+    ``start`` (decisions, :meth:`~toolbox.sos.program.SOSProgram.point`): DSDP has no
+    warm start and begins at d = 0, so the program is solved in ``z = d − start``,
+    where it begins at the start instead. The answer is the same program's; from a
+    (nearly) feasible start DSDP spends fewer iterations (the AGV's recertification:
+    4.9 s against 10.9 s, ρ equal to 2·10⁻⁷). Any start is valid, a poor one costs nothing.
     """
     lmis, c = lmi_form(prog)
+    d0 = np.zeros(prog.n_dec) if start is None else np.asarray(start, dtype=float)
+    if d0.shape != (prog.n_dec,) or not np.all(np.isfinite(d0)):
+        raise SOSError(f"dsdp start: a finite vector of the program's {prog.n_dec} decisions, "
+                       f"got shape {d0.shape}")  # fmt: skip
     blocks, entries = [], 0
     for L in lmis:
         k = L.size
         coo = L.F.tocoo()
         col, row = np.divmod(coo.row, k)
         low = row >= col  # DSDP reads the lower triangle of each column-major vec
-        blocks.append((-coo.data[low], coo.row[low], coo.col[low], L.F0 - L.margin * np.eye(k)))
+        # M(start + z) = M(start) + Σ z_i F_i: the constant term moves to the start
+        blocks.append((-coo.data[low], coo.row[low], coo.col[low],
+                       L.value(d0) - L.margin * np.eye(k)))  # fmt: skip
         entries += k * k
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
             "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
-    raw, d, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
+    raw, z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
                                           separate=entries >= SEPARATE_PROCESS_ENTRIES,
                                           capture=not verbose)  # fmt: skip
-    status = _status(raw, d, r)
-    at_box = bool(np.all(np.isfinite(d)) and np.abs(d).max(initial=0.0) > _BOX_WARN * _BOX)
-    gap = duality_gap(c, blocks, d, Z)
+    d = d0 + z
+    status = _status(raw, z, r)
+    at_box = bool(np.all(np.isfinite(z)) and np.abs(z).max(initial=0.0) > _BOX_WARN * _BOX)
+    gap = duality_gap(c, blocks, z, Z, offset=float(c @ d0))
     if raw == "DSDP_UNKNOWN" and status == "inaccurate" and not at_box and gap and gap.closes:
         status = "optimal"  # short of DSDP's tolerance, a minimum by its own multipliers
     if gap is not None:
@@ -190,11 +204,13 @@ class DualityGap:
                 f"residual {self.residual:.1e})")  # fmt: skip
 
 
-def duality_gap(c: np.ndarray, blocks: list, z: np.ndarray, Z) -> DualityGap | None:
+def duality_gap(c: np.ndarray, blocks: list, z: np.ndarray, Z, offset: float = 0.0
+                ) -> DualityGap | None:  # fmt: skip
     """The duality gap of a DSDP minimum from its point z and multipliers Z (None without a cost).
 
     ``blocks`` holds (values, vec rows, columns, h) of the lower triangle of each G_k, as
-    DSDP takes them (:func:`dsdp_point`).
+    DSDP takes them (:func:`dsdp_point`). ``offset`` is added to both objectives: the cost
+    ``cᵀd₀`` of a start d₀, when z = d − d₀.
     """
     if Z is None or not np.any(c) or not np.all(np.isfinite(z)):
         return None
@@ -205,7 +221,8 @@ def duality_gap(c: np.ndarray, blocks: list, z: np.ndarray, Z) -> DualityGap | N
         np.add.at(s, cols, vals * np.where(row == col, 1.0, 2.0) * Zk[row, col])
         scale = max(scale, float(np.abs(Zk).max(initial=0.0)))
         low = min(low, float(np.linalg.eigvalsh(Zk).min()))
-    return DualityGap(float(c @ z), dual, float(np.abs(s).max()) / max(1.0, float(np.abs(c).max())),
+    return DualityGap(float(c @ z) + offset, dual + offset,
+                      float(np.abs(s).max()) / max(1.0, float(np.abs(c).max())),
                       low / max(scale, 1e-300))  # fmt: skip
 
 

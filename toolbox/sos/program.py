@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -286,6 +286,34 @@ class SOSProgram:
             name, "symmetric", idx, AffinePoly.decision(self.n, (size, size), full)
         )
 
+    def point(self, values: Mapping[str, np.ndarray | float]) -> np.ndarray:
+        """The decision vector at which the named variables take these values (the rest 0).
+
+        A start point for a solver that can use one (the ``dsdp`` backend's ``start``).
+
+        Raises
+        ------
+        SOSError
+            When a name is not a variable of the program, a variable depends on the
+            indeterminates, or a value does not have the variable's shape.
+        """
+        d = np.zeros(self.n_dec)
+        known = {v.name: v for v in self.variables}
+        for name, value in values.items():
+            if name not in known:
+                raise SOSError(f"point(): '{name}' is not a variable of the program; it has "
+                               f"{sorted(known)}")  # fmt: skip
+            var = known[name]
+            if var.expr.degree > 0:
+                raise SOSError(f"point(): '{name}' depends on the indeterminates")
+            arr = np.asarray(value, dtype=float)
+            if arr.size != int(np.prod(var.expr.shape)):
+                raise SOSError(f"point(): '{name}' has shape {var.expr.shape}, the value "
+                               f"{arr.shape}")  # fmt: skip
+            mat = var.expr.terms[(0,) * self.n].tocoo()  # entry (row-major) → 1 + decision
+            d[mat.col - 1] = arr.ravel()[mat.row]
+        return d
+
     # -- constraints --------------------------------------------------------------------
     def _name(self, name: str | None, kind: str) -> str:
         return name or f"{kind}{len(self.constraints) + 1}"
@@ -506,7 +534,8 @@ class SOSProgram:
         verbose : bool
             Print the solver's log.
         settings
-            Solver settings (Clarabel: ``max_iter``, ``tol_gap_abs``, ...).
+            Solver settings (Clarabel: ``max_iter``, ``tol_gap_abs``, ...; DSDP: ``gap_tol``,
+            ``max_iter``, and ``start``, a decision vector to begin at, :meth:`point`).
         """
         from .backends import solve_program
 
