@@ -197,6 +197,42 @@ def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small
         replace(base, recertify="yes")
 
 
+@pytest.mark.parametrize("structure", ["diagonal", "coupled"])
+def test_the_recertification_starts_at_step2s_certificate(small_model, small_params, structure,
+                                                          monkeypatch):  # fmt: skip
+    """recertify_start is Step II's P̄ as a whole P̄ (so the start is feasible), and DSDP from it
+    ends at the minimum DSDP finds from 0, both certified."""
+    import toolbox.synthesis.design as design_module
+    from toolbox.synthesis.conditions import lyapunov_matrix
+    from toolbox.synthesis.design import recertify_start
+
+    seen = {"step2": []}
+    real = design_module.solve_step2
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        if kwargs.get("lyapunov_structure") != "full":
+            seen["step2"].append(out)  # the last one before the recertification is its Step II
+        elif "warm" not in seen:
+            seen.update(warm=out, start=kwargs["start"], s2=seen["step2"][-1],
+                        cold=real(*args, **{**kwargs, "start": None}))  # fmt: skip
+        return out
+
+    monkeypatch.setattr(design_module, "solve_step2", spy)
+    base = replace(small_params, scales=("free",), verification_samples=2000,
+                   lyapunov_structure=structure, recertify=True)  # fmt: skip
+    d = design(small_model, base, log=lambda *_: None)
+    s2, start = seen["s2"], seen["start"]
+    assert start.keys() == recertify_start(d.step1, s2).keys()
+    whole = lyapunov_matrix({"P1": start["P1"], "P3": start["P3"], "P12": start["P12"],
+                             "P22": start["P22"], "Pte": start["Pte"], "c": 1.0,
+                             "Y": np.linalg.inv(d.step1.P2)})  # fmt: skip
+    np.testing.assert_allclose(whole, lyapunov_matrix(s2.lyapunov(d.step1.P2)), atol=1e-12)
+    assert start["rho"] == s2.rho and d.rho == seen["warm"].rho < s2.rho
+    assert seen["warm"].feasible and seen["cold"].feasible
+    assert seen["warm"].rho == pytest.approx(seen["cold"].rho, rel=1e-5)
+
+
 def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(small_model, small_params,
                                                                            monkeypatch):  # fmt: skip
     """The extra solve only improves on a certificate in hand: its solver failure is logged,

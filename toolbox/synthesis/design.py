@@ -11,6 +11,7 @@ and returns a :class:`~toolbox.synthesis.record.Design`, which stores itself
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -53,7 +54,7 @@ from toolbox.synthesis.conditions import (
 )
 from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes, step2_probes
 from toolbox.synthesis.kalman import kalman_gains
-from toolbox.synthesis.lower_bound import lower_bound
+from toolbox.synthesis.lower_bound import LowerBound, lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
 from toolbox.synthesis.parameters import (
     AUTO_LEAK,
@@ -490,22 +491,34 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     s2 = _step2_search(work.rules, s1, work.weights, wparams, log, wL, work.mismatch)
     if fixed_L is None:
         s2 = _polish(work, s1, s2, wparams, log)
-    if params.recertify:
-        s2 = _recertify(work, s1, s2, wparams, log, wL)
-    if sim is not None:  # the gains and the certificate in the plant's units
+
+    def physical(s1, s2):  # the gains and the certificate in the plant's units
+        if sim is None:
+            return s1, s2
         s1, s2 = sim.physical_step1(s1), sim.physical_step2(s2)
         if fixed_L is not None and s2.feasible:  # fixed gains are data: the given ones exactly
             s2.L = fixed_L[-1] if fixed_L.ndim == 4 else fixed_L
-    times["step2"] = time.perf_counter() - t
+        return s1, s2
+
+    # the bound depends on the gains alone, which the recertification keeps: it is computed
+    # while the recertification's solver runs (in its own process for a large problem)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spfs-bound")
+    try:
+        bound = pool.submit(_timed, _lower_bound, fm, setup, *physical(s1, s2), params)
+        if params.recertify:
+            s2 = _recertify(work, s1, s2, wparams, log, wL)
+        s1, s2 = physical(s1, s2)
+        times["step2"] = time.perf_counter() - t
+        lb, times["lower_bound"] = bound.result()  # its own time, beside the recertification
+    finally:  # a Ctrl-C does not wait for the bound
+        pool.shutdown(wait=False, cancel_futures=True)
     L_start, startup = None, None
     if fixed_L is not None and fixed_L.shape[0] > 1:
         L_start, startup = fixed_L[0], params.noise.startup_window
     t = time.perf_counter()
     check = _verify(fm, setup, s1, s2, params, L_start, startup, log)
     times["verification"] = time.perf_counter() - t
-    t = time.perf_counter()
-    setup.diagnostics["lower_bound"] = _lower_bound(fm, setup, s1, s2, params, log)
-    times["lower_bound"] = time.perf_counter() - t
+    setup.diagnostics["lower_bound"] = _bound_record(lb, s2.rho, log)
     setup.diagnostics["validity"] = _validity(fm, setup, s1, s2, log)
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(setup.variables), "corners": setup.corners.tolist()}
@@ -803,6 +816,7 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
             setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
             params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
             fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full",
+            start=recertify_start(s1, s2),
         )  # fmt: skip
     except SolverFailureError as err:  # the first certificate stands: nothing is lost
         log(f"[design]   solver failure ({err}); keeping the first certificate")
@@ -820,6 +834,23 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     again.summary["recertified_from"] = {**s2.summary, "rho": s2.rho,
                                          "lyapunov_structure": params.lyapunov_structure}  # fmt: skip
     return again
+
+
+def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
+    """Step II's certificate as a point of the recertification (P̄ whole): a feasible start.
+
+    Its P̄ is the whole P̄ with the blocks it fixes: P̄₁₂ = 0 and P̄₂₂ = c·P̄₂⁻¹ for the
+    paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0; ρ and the S-procedure
+    multipliers are Step II's.
+    """
+    t = s2.P1.shape[0]
+    start = {k: v for k, v in s2.decisions.items() if k.startswith("tau_")}
+    start["rho"] = s2.rho  # also where ρ was data (a polish at a fixed ρ)
+    start["P1"], start["P3"] = s2.P1, s2.P3
+    start["P12"] = np.zeros((t, t)) if s2.P12 is None else s2.P12
+    start["P22"] = s2.c * np.linalg.inv(s1.P2) if s2.P22 is None else s2.P22
+    start["Pte"] = np.zeros((2 * t, s2.P3.shape[0]))
+    return start
 
 
 def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startup,
@@ -861,12 +892,23 @@ def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startu
     return check
 
 
-def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters, log) -> dict:
+def _timed(fn, *args):
+    """``(fn(*args), seconds)``."""
+    t = time.perf_counter()
+    return fn(*args), time.perf_counter() - t
+
+
+def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters) -> LowerBound:
     """The frozen-point lower bound of ρ for the running gains (:mod:`toolbox.synthesis.lower_bound`)."""
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
                             setup.corners, K3=s2.K3)  # fmt: skip
-    lb = lower_bound(fm, params.leaky_faults, schedule, setup.weights, setup.box, seed=params.seed)
-    out = {**lb.to_dict(), "ratio": s2.rho / lb.value if lb.value > 0 else None}
+    return lower_bound(fm, params.leaky_faults, schedule, setup.weights, setup.box,
+                       seed=params.seed)  # fmt: skip
+
+
+def _bound_record(lb: LowerBound, rho: float, log) -> dict:
+    """design.json's record of the lower bound, with the certified ρ's ratio to it."""
+    out = {**lb.to_dict(), "ratio": rho / lb.value if lb.value > 0 else None}
     log(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
         f"{lb.value:.4g}; ρ / bound = {out['ratio']:.3g}")  # fmt: skip
     return out
@@ -951,6 +993,7 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mis
         rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
         feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
         lyapunov_structure=params.lyapunov_structure,
+        start={k: v for k, v in first.decisions.items() if k != "rho"},  # ρ is now data
     )  # fmt: skip
     r.summary["rho_min_uncertified"] = first.rho
     return r

@@ -11,7 +11,8 @@ in ``c·Y·B̄_i K_{j,2}``, so it is searched outside the convex problem
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -57,6 +58,10 @@ class Step2Result:
         The block of P̄ between the tracking states [x̄_r; x̄] and the error e
         (``lyapunov_structure="full"``, fixed observer gains only); None: P̄ is block
         diagonal between them.
+    decisions : dict
+        Every named variable of the program at the solution (``P1``, ``rho``, the
+        S-procedure multipliers ``tau_k``, ...): a start for a later solve
+        (:meth:`toolbox.sos.program.SOSProgram.point`).
     N4, L : ndarray (l_g, N, p)
         ``N_{j,4}`` and ``L_j = P̄₃⁻¹ N_{j,4}``.
     worst_vertex_eigenvalue : float
@@ -77,6 +82,7 @@ class Step2Result:
     P12: np.ndarray | None = None
     P22: np.ndarray | None = None
     Pte: np.ndarray | None = None
+    decisions: dict = field(default_factory=dict)
 
     def lyapunov(self, P2: np.ndarray) -> dict:
         """The blocks of P̄ (:func:`toolbox.synthesis.conditions.lyapunov_matrix`), P2 from Step I."""
@@ -105,6 +111,7 @@ def solve_step2(
     mismatch: JacobianBox | None = None,
     selection: str = "size",
     lyapunov_structure: str = "diagonal",
+    start: Mapping[str, np.ndarray | float] | None = None,
 ) -> Step2Result:
     """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, pick the
     observer gains by ``selection``:
@@ -207,6 +214,11 @@ def solve_step2(
     are scheduled on x̂, so every plant vertex meets every gain
     (:func:`toolbox.augmented.vertices.plant_gain_conditions`). None gives
     plant and observer one point (the shared memberships of the printed (19)).
+
+    ``start`` gives values of named decisions (a :attr:`Step2Result.decisions`) at
+    which the ``"dsdp"`` backend begins (:func:`toolbox.sos.lmi.dsdp_point`); the
+    other backends have no start and ignore it. It changes the solver's path, not
+    the program.
 
     Raises
     ------
@@ -351,7 +363,8 @@ def solve_step2(
             prog.add_psd(bound, name=f"‖N4_{g}‖ ≤ κ", margin=margin)
         prog.minimize(kappa)
     build = time.perf_counter() - t0
-    res = prog.solve(backend=backend)
+    warm = {"start": prog.point(start)} if start is not None and backend == "dsdp" else {}
+    res = prog.solve(backend=backend, **warm)
     # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
     checked = not full or sum(e.shape[0] ** 2 for e in vertex_exprs) <= RECERTIFY_CHECK_ENTRIES
     if backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
@@ -426,6 +439,7 @@ def solve_step2(
         P12=np.atleast_2d(res.value(P12)) if coupled else None,
         P22=np.atleast_2d(res.value(P22)) if coupled else None,
         Pte=np.atleast_2d(res.value(Pte)) if full else None,
+        decisions={v.name: np.atleast_2d(res.value(v.expr)) for v in prog.variables},
     )
     if backend == "dsdp" and rho is None and res.status == "inaccurate" and not checked:
         out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
