@@ -11,10 +11,10 @@ Side by side in one run, each design in a fresh process (what ``spfs design``
 costs a user, imports included), medians over the repeats:
 
 * the paper's route, ``examples/agv/design_hinf.toml`` (4 rules, scheduled gains,
-  observer disk, ρ minimised);
-* the paper's route with the coupled Lyapunov matrix (``lyapunov_structure =
-  "coupled"``, the tight-certificate issue's; the same targets bind it);
-* the paper's route with its loop certified again with P̄ whole (``recertify = true``);
+  observer disk, ρ minimised, the loop then certified again with P̄ whole);
+* the same without that recertification (``recertify = false``: Step II's diagonal P̄);
+* the paper's route with the coupled Lyapunov matrix in Step II (``lyapunov_structure =
+  "coupled"``, the tight-certificate issue's; the same targets bind it), recertified;
 * the default design, ``examples/agv/design.toml`` (exact 18-rule sector model,
   Kalman gains with start-up gains, ρ = 2·10⁶ prescribed);
 
@@ -42,12 +42,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 #: route → (design file, parameter overrides). "paper-coupled" is the paper's route with the
-#: Lyapunov matrix that couples x_r and x (the tight-certificate issue), which the speed targets
-#: also bind; "paper-recertified" the paper's route with its loop certified again, P̄ whole.
+#: Lyapunov matrix that couples x_r and x in Step II (the tight-certificate issue), which the
+#: speed targets also bind; "paper-step2" the paper's route without its recertification.
 ROUTES = {
     "paper": (ROOT / "examples/agv/design_hinf.toml", {}),
+    "paper-step2": (ROOT / "examples/agv/design_hinf.toml", {"recertify": False}),
     "paper-coupled": (ROOT / "examples/agv/design_hinf.toml", {"lyapunov_structure": "coupled"}),
-    "paper-recertified": (ROOT / "examples/agv/design_hinf.toml", {"recertify": True}),
     "default": (ROOT / "examples/agv/design.toml", {}),
 }
 

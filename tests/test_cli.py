@@ -100,7 +100,8 @@ def test_design_command_rejects_bad_input_cleanly(capsys):
 
 def test_agv_design_from_scratch(tmp_path, capsys):
     """The paper's route (design_hinf.toml: the paper's 4-rule model, gains scheduled on Vy, Vθ,
-    c = 3, observer disk (50, 50)): Step I, Step II with minimised ρ, certificates, the
+    c a decision variable, observer disk (50, 50)): Step I, Step II with minimised ρ, its loop
+    certified again with P̄ whole to within 2× of the loop's lower bound, certificates, the
     sampled check at 10⁴ points, and every vertex observer pole inside the disk."""
     from toolbox.augmented.vertices import augmented_rules, corner_states
     from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
@@ -115,6 +116,9 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     assert data["certificates"]["step2"]["vertex_lmis"]["holds"]
     assert data["certificates"]["step1"]["certificate"]["holds"]
     assert np.isfinite(data["rho"]) and data["rho"] > 0
+    bound = data["diagnostics"]["lower_bound"]
+    assert bound["value"] <= data["rho"] <= 2 * bound["value"], bound  # the tight-certificate target
+    assert data["certificates"]["step2"]["recertified_from"]["rho"] > data["rho"]
     assert data["gains"]["mode"] == "scheduled"
     assert np.shape(data["gains"]["K1"]) == (4, 2, 12) and np.shape(data["gains"]["L"]) == (4, 12, 3)
     fm = polynomial_fuzzy_model(agv(), mode="operating-points")

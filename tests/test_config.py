@@ -69,6 +69,23 @@ def test_agv_design_files():
         assert c.simulation["scenario"] == "toolbox.models.agv_lane_change:double_lane_change"
 
 
+def test_the_committed_agv_design_is_what_its_design_file_makes():
+    """examples/agv/design.json is not stale: `spfs run` would reuse it for design.toml (same
+    plant, fuzzy model and parameters as asked for), and the shipped copy of the file is it."""
+    from toolbox.app.workflow import reusable_design
+    from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+    from toolbox.models import agv
+
+    cfg = load_config(AGV_TOML)
+    assert AGV_TOML.read_bytes() == (ROOT / "toolbox" / "models" / "agv_design.toml").read_bytes()
+    fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
+    reasons: list[str] = []
+    d = reusable_design(AGV_TOML.parent / "design.json", fm, cfg.parameters, reasons.append,
+                        "agv", cfg.simulation)  # fmt: skip
+    assert d is not None, reasons
+    assert d.check.holds and d.rho == cfg.parameters.prescribed_rho
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [

@@ -130,8 +130,6 @@ def agv_design_parameters(**overrides):
             "feedforward": False, "memberships": "shared", "scaling": "none",
             "noise_levels": "unit", "observer_objective": "none",
             "lyapunov_structure": "diagonal",
-            # the paper's route certified again with P̄ whole: ρ 558 (ratio 1.35), but 2× the time
-            "recertify": False,
             # the AGV's rates and times in seconds, as its design files have them
             "step1_decay": 0.1, "observer_disk": (50.0, 50.0), "reference_A": -2.0,
             "reference_B": 2.0, "virtual_A": -1.0, "faults": FaultModelSpec()}
