@@ -165,6 +165,9 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     assert "| fault treatment | matched, leak [1.0, 0.95], compensation residual" in text
     lb = doc["diagnostics"]["lower_bound"]
     assert f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g};" in text
+    floor = lb["floor"]
+    assert 0 < floor["value"] <= lb["value"]
+    assert f"| structural floor of ρ | {floor['value']:.4g}: no observer and controller" in text
     assert main(["report", str(AGV_DESIGN), "--metrics", str(tmp_path / "none.json")]) == 2
 
 

@@ -92,3 +92,32 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
                         lyapunov_structure=params.lyapunov_structure)  # fmt: skip
     assert wrong.feasible
     assert wrong.rho < d.diagnostics["lower_bound"]["value"], (wrong.rho, d.diagnostics["lower_bound"])
+
+
+def _scalar_weights(qT: float, qE: float, D1, D2):
+    from toolbox.synthesis.conditions import Weights, performance_weight
+
+    return Weights(Q=performance_weight(np.array([[qT]]), np.array([[qE]]), 1), R=np.eye(1),
+                   Ar=-np.eye(1), Br=np.eye(1), D1=np.atleast_2d(D1), D2=np.atleast_2d(D2),
+                   jump_intensity=0.0)  # fmt: skip
+
+
+@pytest.mark.parametrize(("pole", "floor"), [(0.0, 5.0), (-1.0, 2.5)])
+def test_the_structural_floor_of_a_noisy_sensor(pole, floor):
+    """ẋ = ax + v, y = x + n, z² = q_T x² + q_E e² (q_T + q_E = 5). n = −x hides x, so
+    |z|²/|ṽ|² = 5|x|²/(|v|² + |x|²), largest as ω → 0: 5 for the integrator (a constant offset
+    that integrates), 5/2 for a = −1. A noise-free sensor sees every disturbance: no floor."""
+    from toolbox.synthesis.floor import frozen_floor
+
+    plant = {"A": np.array([[pole]]), "C": np.eye(1), "O": np.zeros((1, 1))}
+    value, omega = frozen_floor(plant, _scalar_weights(2.0, 3.0, [1.0, 0.0], [0.0, 1.0]))
+    assert value == pytest.approx(floor, rel=1e-6) and omega < 1e-3
+    assert frozen_floor(plant, _scalar_weights(2.0, 3.0, [1.0], [0.0]))[0] == 0.0
+
+
+def test_every_design_records_a_floor_below_its_bound(pendulum):
+    """No design does better than the floor, the designed loop included: floor ≤ bound ≤ ρ."""
+    _fm, _params, d = pendulum
+    lb = d.diagnostics["lower_bound"]
+    assert 0 < lb["floor"]["value"] <= lb["value"] <= d.rho, lb
+    assert lb["floor"]["evaluated"] == 3 + 1  # the grid of the region (θ alone) and the bound's point

@@ -86,9 +86,20 @@ def _bound_row(lb: dict | None) -> str:
     if not lb:
         return "| lower bound of ρ | not computed (a design made before the bound existed) |"
     pt = ", ".join(f"{v:.3g}" for v in lb["point"])
-    return (f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g}; "
-            f"worst at x = ({pt}), ω = {lb['frequency_rad_s']:.3g} rad/s, ṽ channel "
-            f"{lb['channel']} |")  # fmt: skip
+    row = (f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g}; "
+           f"worst at x = ({pt}), at {lb['frequency_rad_s']:.3g} rad/s, ṽ channel "
+           f"{lb['channel']} |")  # fmt: skip
+    floor = lb.get("floor")
+    if floor is None:
+        return row
+    if floor["value"] <= 0:
+        text = "none: every disturbance shows in the outputs"
+    else:
+        at = ", ".join(f"{v:.3g}" for v in floor["point"])
+        text = (f"{floor['value']:.4g}: no observer and controller does better with these weights "
+                f"(disturbances the outputs cannot see, at x = ({at}), "
+                f"{floor['frequency_rad_s']:.3g} rad/s)")  # fmt: skip
+    return row + f"\n| structural floor of ρ | {text} |"
 
 
 def _validity_row(v: dict | None) -> str:

@@ -53,8 +53,9 @@ from toolbox.synthesis.conditions import (
     reference_subspace,
 )
 from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes, step2_probes
+from toolbox.synthesis.floor import StructuralFloor, structural_floor
 from toolbox.synthesis.kalman import kalman_gains
-from toolbox.synthesis.lower_bound import LowerBound, lower_bound
+from toolbox.synthesis.lower_bound import LowerBound, grid_states, lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
 from toolbox.synthesis.parameters import (
     AUTO_LEAK,
@@ -898,19 +899,30 @@ def _timed(fn, *args):
     return fn(*args), time.perf_counter() - t
 
 
-def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters) -> LowerBound:
-    """The frozen-point lower bound of ρ for the running gains (:mod:`toolbox.synthesis.lower_bound`)."""
+def _lower_bound(fm, setup: _Setup, s1, s2, params: DesignParameters
+                 ) -> tuple[LowerBound, StructuralFloor]:  # fmt: skip
+    """The frozen-point lower bound of ρ for the running gains (:mod:`toolbox.synthesis.lower_bound`),
+    and the structural floor of the plant and weights (:mod:`toolbox.synthesis.floor`) on the
+    grid of the region × scheduling box and at the bound's worst point."""
     schedule = GainSchedule(params.gain_scheduling, s1.K1, s2.K2, s2.L, fm, setup.variables,
                             setup.corners, K3=s2.K3)  # fmt: skip
-    return lower_bound(fm, params.leaky_faults, schedule, setup.weights, setup.box,
-                       seed=params.seed)  # fmt: skip
+    faults = params.leaky_faults
+    lb = lower_bound(fm, faults, schedule, setup.weights, setup.box, seed=params.seed)
+    points = np.vstack([grid_states(fm, setup.box), [lb.point]])
+    return lb, structural_floor(fm, faults, setup.weights, points)
 
 
-def _bound_record(lb: LowerBound, rho: float, log) -> dict:
-    """design.json's record of the lower bound, with the certified ρ's ratio to it."""
-    out = {**lb.to_dict(), "ratio": rho / lb.value if lb.value > 0 else None}
+def _bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float, log) -> dict:
+    """design.json's record of the lower bound, with the certified ρ's ratio to it, and the floor."""
+    lb, floor = bounds
+    out = {**lb.to_dict(), "ratio": rho / lb.value if lb.value > 0 else None,
+           "floor": floor.to_dict()}  # fmt: skip
     log(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
         f"{lb.value:.4g}; ρ / bound = {out['ratio']:.3g}")  # fmt: skip
+    if floor.value > 0:
+        log(f"[design] structural floor: no observer and controller beats ρ = {floor.value:.4g} "
+            f"with these weights (disturbances the outputs cannot see; frozen points, "
+            f"{floor.evaluated} evaluated)")  # fmt: skip
     return out
 
 

@@ -26,8 +26,8 @@ from toolbox.errors import SynthesisError
 from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map, reference_subspace
 
 __all__ = [
-    "LowerBound", "frozen_hinf_norm", "frozen_loops", "frozen_system", "hinf_norm", "lower_bound",
-    "worst_input",
+    "LowerBound", "box_states", "frozen_hinf_norm", "frozen_loops", "frozen_plants",
+    "frozen_system", "grid_states", "hinf_norm", "lower_bound", "worst_input",
 ]
 
 
@@ -171,26 +171,61 @@ def worst_input(plant: dict, gains: dict, w: Weights, channels: np.ndarray | Non
     return g * g, freq, a
 
 
+def frozen_plants(fm, faults, X: np.ndarray) -> list[dict]:
+    """The augmented plant (8) frozen at each row of X: its matrices blended by the memberships."""
+    X = np.atleast_2d(X)
+    h = fm.membership(X)
+    rules = augmented_rules(fm, faults, X)
+    plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
+    return [{k: v[s] for k, v in plant.items()} for s in range(X.shape[0])]
+
+
 def frozen_loops(fm, faults, schedule, X: np.ndarray) -> list[tuple[dict, dict]]:
     """The loop frozen at each row of X: blended plant matrices (8) and running gains (14).
 
     Returns one ``(plant, gains)`` pair per row, as :func:`frozen_hinf_norm` takes them.
     """
     X = np.atleast_2d(X)
-    h = fm.membership(X)
-    rules = augmented_rules(fm, faults, X)
-    plant = {k: np.einsum("sl,ls...->s...", h, getattr(rules, k)) for k in "ABCHO"}
     g = schedule.blended(X)
     K3 = None
     if schedule.K3 is not None:
         K3 = np.einsum("sg,g...->s...", schedule.weights(X), schedule.K3)
     out = []
-    for s in range(X.shape[0]):
+    for s, plant in enumerate(frozen_plants(fm, faults, X)):
         gains = {"K1": g["K1"][s], "K2": g["K2"][s], "L": g["L"][s]}
         if K3 is not None:
             gains["K3"] = K3[s]
-        out.append(({k: v[s] for k, v in plant.items()}, gains))
+        out.append((plant, gains))
     return out
+
+
+def box_states(fm, box: dict):
+    """``(names, state)``: the bounded variables of the region × scheduling box, and the map
+    from the unit cube of them to a plant state (the others at the nominal point)."""
+    sysm = fm.system
+    bounds = {**sysm.region.bounds, **box}
+    names = list(bounds)
+    lo = np.array([bounds[k][0] for k in names])
+    hi = np.array([bounds[k][1] for k in names])
+    idx = [sysm.state_index(k) for k in names]
+
+    def state(u: np.ndarray) -> np.ndarray:
+        x = np.array(sysm.nominal, dtype=float)
+        x[idx] = lo + np.clip(u, 0.0, 1.0) * (hi - lo)
+        return x
+
+    return names, state
+
+
+def _unit_grid(dim: int, grid: int) -> np.ndarray:
+    axis = np.linspace(0.0, 1.0, grid)
+    return np.array(list(itertools.product(*[axis] * dim)) if dim else [[]], dtype=float)
+
+
+def grid_states(fm, box: dict, grid: int = 3) -> np.ndarray:
+    """Plant states on a grid of ``grid`` points per bounded variable of the region × box."""
+    names, state = box_states(fm, box)
+    return np.stack([state(u) for u in _unit_grid(len(names), grid)])
 
 
 def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3,
@@ -210,25 +245,14 @@ def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3
     grid, samples, refine : int
         Points per axis of the grid, random points, and local refinements from the best.
     """
-    sysm = fm.system
-    bounds = {**sysm.region.bounds, **box}
-    names = list(bounds)
-    lo = np.array([bounds[k][0] for k in names])
-    hi = np.array([bounds[k][1] for k in names])
-    idx = [sysm.state_index(k) for k in names]
+    names, state = box_states(fm, box)
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-
-    def state(u: np.ndarray) -> np.ndarray:
-        x = np.array(sysm.nominal, dtype=float)
-        x[idx] = lo + np.clip(u, 0.0, 1.0) * (hi - lo)
-        return x
 
     def values(U: np.ndarray) -> list[tuple[float, float, int]]:
         X = np.stack([state(u) for u in U])
         return [frozen_hinf_norm(pl, g, weights) for pl, g in frozen_loops(fm, faults, schedule, X)]
 
-    axis = np.linspace(0.0, 1.0, grid)
-    U = np.array(list(itertools.product(*[axis] * len(names))) if names else [[]], dtype=float)
+    U = _unit_grid(len(names), grid)
     U = np.vstack([U, rng.uniform(0.0, 1.0, (samples, len(names)))]) if names else U
     scored = sorted(zip(values(U), U, strict=True), key=lambda s: -s[0][0])
     best, count = scored[0], len(U)
