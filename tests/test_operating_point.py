@@ -53,6 +53,18 @@ def test_the_deviation_model_is_exact_and_remembers_its_operating_point():
                                np.asarray(phys(op.x + dx, op.u + 0.3)).ravel(), atol=1e-14)  # fmt: skip
 
 
+def test_noise_that_vanishes_to_round_off_at_the_operating_point_is_removed_exactly():
+    """h(x*) = 0.01(q* − (0.1 + 0.2)) is 5.6e-19, not 0, at q* = 0.3: the shifted plant keeps no
+    such constant (a fuzzy model of it found one at the origin and refused the plant)."""
+    plant = tank(noise_offset=0.1 + 0.2)  # 0.30000000000000004
+    op = toolbox.find_operating_point(plant, x={"h": 0.36, "q": 0.3})
+    assert ca.Function("h", [plant.x], [plant.h])(op.x)[1] != 0.0  # the round-off is there
+    dev = toolbox.deviation_model(plant, op)
+    for term in (dev.h, dev.o):
+        assert np.asarray(ca.Function("t", [dev.x], [term])(np.zeros(2))).ravel().tolist() == [0.0, 0.0]
+    toolbox.fuzzy_model(dev)  # no constant at the origin
+
+
 def test_noise_that_does_not_vanish_at_the_operating_point_is_refused():
     """h(x*) ≠ 0 would be additive noise after the shift: (2) cannot represent it."""
     plant = tank(noise_offset=0.0)
@@ -156,3 +168,12 @@ def test_input_bounds_are_shifted_to_the_operating_point_and_must_contain_it():
     assert dev.input_bounds["u"] == pytest.approx((-2.0, 3.0))
     with pytest.raises(ModelError, match=r"the input u = 2 ∉ \[2.5, 5\].*input_bounds"):
         toolbox.deviation_model(bounded(2.5, 5.0), op)
+
+
+def test_the_worst_case_test_runs_on_a_plant_without_jumps(tank_design):
+    """λ = 0 (this tank): the injection has no jump term to simulate (it raised before)."""
+    from toolbox.simulation.worst_case import worst_case_test
+
+    assert tank_design.fuzzy.system.jump_intensity == 0.0
+    res = worst_case_test(tank_design, horizon=1.0, dt=1e-3, paths=2, seed=1)
+    assert np.isfinite(res.ratio) and 0 < res.ratio <= tank_design.rho

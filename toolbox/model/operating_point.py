@@ -170,6 +170,11 @@ def _scale(system: StochasticSystem, xs: np.ndarray, us: np.ndarray) -> float:
     return max(1.0, float(np.max(f + gu.ravel(), initial=0.0)))
 
 
+def _value_at(term, x, xs) -> np.ndarray:
+    """A state-dependent term evaluated at x*."""
+    return np.asarray(ca.Function("t", [x], [term])(xs), dtype=float).ravel()
+
+
 def _check_equilibrium(system: StochasticSystem, xs, us, residual: float) -> None:
     scale = _scale(system, xs, us)
     if residual > _TOL * scale:
@@ -179,7 +184,7 @@ def _check_equilibrium(system: StochasticSystem, xs, us, residual: float) -> Non
             f"u* = {np.round(us, 6).tolist()}. Give other known values or a better guess"
         )
     for term, label in ((system.h, "diffusion h"), (system.o, "jump o")):
-        val = np.asarray(ca.Function("t", [system.x], [term])(xs), dtype=float).ravel()
+        val = _value_at(term, system.x, xs)
         if np.abs(val).max(initial=0.0) > _TOL * max(1.0, float(np.abs(xs).max(initial=0.0))):
             raise ModelError(
                 f"operating point: {label}(x*) = {val.tolist()} does not vanish at x*: shifted "
@@ -226,6 +231,10 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     output = at(system.c, (system.x, x_phys)) - ca.DM(y0)
     if system.n_sensor_faults:
         output = output + ca.mtimes(at(system.d_s, (system.x, x_phys)), fs)
+    # h(x*), o(x*) vanish to round-off (checked above): removed exactly, as f(x*) + g(x*)u* is,
+    # or the fuzzy model would find a constant of 1e-17 at the origin
+    noise = [at(term, (system.x, x_phys)) - ca.DM(_value_at(term, system.x, xs))
+             for term in (system.h, system.o)]  # fmt: skip
     region = {k: (lo - xs[system.state_index(k)], hi - xs[system.state_index(k)])
               for k, (lo, hi) in system.region.bounds.items()}  # fmt: skip
     inputs = {k: (lo - us[system.input_names.index(k)], hi - us[system.input_names.index(k)])
@@ -245,8 +254,7 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         name=f"{system.name}@op", states=dx, inputs=du,
         actuator_fault=fa if system.n_actuator_faults else None,
         sensor_fault=fs if system.n_sensor_faults else None,
-        drift=drift, diffusion=at(system.h, (system.x, x_phys)),
-        jump=at(system.o, (system.x, x_phys)), output=output,
+        drift=drift, diffusion=noise[0], jump=noise[1], output=output,
         jump_intensity=system.jump_intensity, region=region, nominal=nominal.tolist(),
         operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
                                        tuple(system.input_names)), units=system.units,

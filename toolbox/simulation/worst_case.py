@@ -162,8 +162,9 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     else:
         target = controller(loop)
         control = lambda tt, Z, xi: target.control(tt, Z)  # noqa: E731
+    lam = sysm.jump_intensity
     res = simulate_sde(
-        signal.drift(target), target.diffusion, target.jump, z0, dt, steps, sysm.jump_intensity,
+        signal.drift(target), target.diffusion, target.jump if lam > 0 else None, z0, dt, steps, lam,
         n_paths=paths, seed=seed, extra_sources=loop.sources, record_every=1, signals=control,
         box=region_box(sysm, z0.size),
     )  # fmt: skip
