@@ -137,3 +137,23 @@ def test_the_report_says_whether_a_command_left_its_declared_range():
                                       "run(s) (first at 1.25 s).")  # fmt: skip
     assert _input_exits_text({"proposed": {}, "baseline": None}) == ""  # no range declared
     assert _input_exits_text(None) == ""
+
+
+def test_the_report_gives_each_tracked_states_figures_not_an_empty_row():
+    """metrics.json's per_state (a dict per tracked state) becomes rows, not 'n/a | n/a'."""
+    from toolbox.app.report import _metrics_section
+
+    def stat(v):
+        return {"mean": v, "ci95": 0.1 * v, "runs": 4}
+
+    def loop(k):
+        return {"rms_tracking_error": stat(0.5 * k),
+                "per_state": {"p": {"rms": stat(0.5 * k), "max": stat(1.0 * k), "mean": stat(0.1 * k)}}}
+
+    m = {"runs": 4, "seed": 1, "completed_runs": {"proposed": 4, "baseline": 4}, "window_s": [1, 2],
+         "proposed": loop(1), "baseline": loop(4),
+         "attenuation": {"empirical": 1.0, "rho": 2.0, "definition": "a ratio. more"}}  # fmt: skip
+    lines = _metrics_section(m, [], Path("."))
+    assert "| rms tracking error of p | 0.5 ± 0.05 | 2 ± 0.2 |" in lines
+    assert "| max tracking error of p | 1 ± 0.1 | 4 ± 0.4 |" in lines
+    assert not any("n/a | n/a" in line for line in lines), lines

@@ -191,7 +191,12 @@ def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     for key, val in p.items():
         if key == "state_estimation_rmse":
             continue
-        if isinstance(val, dict):
+        if key == "per_state":  # one row per tracked state and figure
+            for state, stats in val.items():
+                theirs = (b.get("per_state") or {}).get(state, {})
+                lines += [f"| {stat} tracking error of {state} | {_fmt(stats.get(stat))} | "
+                          f"{_fmt(theirs.get(stat))} |" for stat in ("rms", "max", "mean")]  # fmt: skip
+        elif isinstance(val, dict):
             lines.append(f"| {key} | {_fmt(val)} | {_fmt(b.get(key))} |")
     est = ", ".join(f"{k} {_fmt(v)}" for k, v in p.get("state_estimation_rmse", {}).items())
     a = m["attenuation"]
