@@ -191,7 +191,7 @@ def test_version_and_help_texts(capsys):
     with pytest.raises(SystemExit):
         main(["model", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "operating points (default sector)" in text and "(default simplex)" in text
+    assert "operating points (default sector)" in text and "(default auto)" in text
 
 
 def test_every_subcommand_states_the_same_defaults(capsys):

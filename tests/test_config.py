@@ -92,7 +92,7 @@ def test_the_committed_agv_design_is_what_its_design_file_makes():
         ("[desgin]\nrho = 2.0\n", r"\[desgin\]: unknown section"),
         ("[design]\nrhoo = 2.0\n", r"\[design\] rhoo: unknown key"),
         ("[design]\nrho = -3.0\n", r"\[design\] rho: must be a positive number"),
-        ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of scheduled, pdc, common"),
+        ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of auto, scheduled, pdc, common"),
         ("[design]\nscales = 3\n", r"\[design\] scales: must be list"),
         ("[design]\nobserver_disk = [50, -1]\n", "observer_disk must be"),
         ("[faults]\nleak = 1.5\n", "fault_leak must be 'auto', a number in"),

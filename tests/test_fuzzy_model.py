@@ -177,3 +177,55 @@ def test_repr_is_one_line_with_mode_rules_and_premises(agv_system):
     text = repr(polynomial_fuzzy_model(agv_system, reduction="simplex"))
     assert text.startswith("FuzzyModel('agv', sector, simplex: 18 rules, premises ")
     assert "\n" not in text and len(text) < 200
+
+
+def _cart_pole() -> StochasticSystem:
+    """The inverted pendulum on a cart (M = 1, m = 0.1, l = 0.5): products of atoms of φ."""
+    p, phi, v, w = (ca.SX.sym(n) for n in ("p", "phi", "v", "omega"))
+    F = ca.SX.sym("F")
+    tmp = (F + 0.05 * w**2 * ca.sin(phi)) / 1.1
+    phidd = (9.81 * ca.sin(phi) - ca.cos(phi) * tmp) / (0.5 * (4 / 3 - 0.1 * ca.cos(phi) ** 2 / 1.1))
+    return StochasticSystem(
+        name="cartpole", states=ca.vertcat(p, phi, v, w), inputs=F,
+        drift=ca.vertcat(v, w, tmp - 0.05 * phidd * ca.cos(phi) / 1.1, phidd),
+        diffusion=ca.vertcat(0, 0, 0.01 * v, 0.01 * w), jump=ca.vertcat(0, 0, 0, 0),
+        jump_intensity=0.0, output=ca.vertcat(p, phi),
+        region={"p": (-1.0, 1.5), "phi": (-0.3, 0.3), "v": (-1.5, 1.5), "omega": (-1.5, 1.5)},
+    )  # fmt: skip
+
+
+def test_the_default_reduction_takes_the_fewer_rules(agv_system):
+    """Simplex usually needs fewer rules (the AGV: 18 against 32), but products of atoms of one
+    state that the spread limit splits into groups of their own can need more (the cart-pole:
+    128 against the box's 32). "auto", the default, takes the fewer, simplex on a tie."""
+    counts = {r: polynomial_fuzzy_model(_cart_pole(), reduction=r).n_rules for r in ("simplex", "box")}
+    assert counts == {"simplex": 128, "box": 32}
+    auto = polynomial_fuzzy_model(_cart_pole())
+    assert (auto.reduction, auto.n_rules) == ("box", 32)
+    assert auto.exactness()["drift"]["max_relative_error"] < 1e-12
+    agv = polynomial_fuzzy_model(agv_system, reduction="auto")
+    assert (agv.reduction, agv.n_rules) == ("simplex", 18)
+    with pytest.raises(FuzzyModelError, match="reduction must be one of auto, simplex, box"):
+        polynomial_fuzzy_model(agv_system, reduction="cube")
+
+
+def test_automatic_gains_are_pdc_unless_its_vertex_conditions_are_too_many():
+    """gains 'auto': PDC on the pendulum (2 rules: 4 conditions with the observer at x̂), common
+    gains on the cart-pole (32 rules: PDC would need 1024, which ran out of 24 GB); the record
+    says why. Gains the parameters name are kept."""
+    from conftest import small_pendulum
+
+    from toolbox.synthesis.design import resolve_gain_scheduling
+    from toolbox.synthesis.parameters import GAIN_CONDITIONS_LIMIT, DesignParameters
+
+    log: list[str] = []
+    cart = polynomial_fuzzy_model(_cart_pole())
+    params, record = resolve_gain_scheduling(cart, DesignParameters(), log.append)
+    assert params.gain_scheduling == "common" and record["used"] == "common"
+    assert record["conditions"] == {"pdc": 1024, "common": 32} and 1024 > GAIN_CONDITIONS_LIMIT
+    assert "PDC would need 1024 vertex conditions" in log[0]
+    params, record = resolve_gain_scheduling(polynomial_fuzzy_model(small_pendulum()),
+                                             DesignParameters(), log.append)  # fmt: skip
+    assert params.gain_scheduling == "pdc" and record["conditions"]["pdc"] == 4
+    kept, none = resolve_gain_scheduling(cart, DesignParameters(gain_scheduling="pdc"), log.append)
+    assert kept.gain_scheduling == "pdc" and none is None

@@ -839,3 +839,23 @@ def test_a_solver_failure_with_the_coupled_lyapunov_matrix_does_not_suggest_scal
                         lyapunov_structure=structure)  # fmt: skip
         assert str(err.value).startswith(text)
         assert ("--scales" in str(err.value)) == (structure == "diagonal")
+
+
+def test_a_solver_process_that_dies_is_reported_with_the_design_size(small_model, small_params,
+                                                                     monkeypatch):  # fmt: skip
+    """Out of memory, the solver's child process is killed: the design says how many vertex
+    conditions it holds and what makes them fewer, as a SolverFailureError (a user error)."""
+    import toolbox.synthesis.design as design_module
+    from toolbox.errors import SolverFailureError, SolverProcessError
+
+    def killed(*_args, **_kwargs):
+        raise SolverProcessError("the solver process ended without an answer (exit code -9); "
+                                 "out of memory?")  # fmt: skip
+
+    monkeypatch.setattr(design_module, "solve_step2", killed)
+    params = replace(small_params, gain_scheduling="pdc", verification_samples=2000)
+    with pytest.raises(SolverFailureError) as info:
+        design(small_model, params, log=lambda *_: None)
+    text = str(info.value)
+    assert "exit code -9" in text and f"{small_model.n_rules} rules" in text
+    assert "gains = 'common' (" in text and "reduction = " in text, text

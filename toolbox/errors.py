@@ -13,6 +13,7 @@ from toolbox.sos.errors import (
     BilinearError,
     InfeasibleConstraintError,
     NonPolynomialError,
+    SolverProcessError,
     SOSError,
     UnknownIndeterminateError,
 )
@@ -32,6 +33,7 @@ __all__ = [
     "SOSError",
     "SchemaError",
     "SolverFailureError",
+    "SolverProcessError",
     "SynthesisError",
     "ToolboxError",
     "UnboundedAtomError",

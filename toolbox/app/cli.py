@@ -420,9 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"exact sector model, or the paper's operating points (default {DEFAULT_MODE})",
     )  # fmt: skip
     m.add_argument(
-        "--reduction", choices=("simplex", "box"), default=DEFAULT_REDUCTION,
-        help="sector mode: one simplex per group of atoms, or 2^p rules (box) "
-        f"(default {DEFAULT_REDUCTION})",
+        "--reduction", choices=("auto", "simplex", "box"), default=DEFAULT_REDUCTION,
+        help="sector mode: one simplex per group of atoms, 2^p rules (box), or the one with "
+        f"fewer rules (auto) (default {DEFAULT_REDUCTION})",
     )  # fmt: skip
     m.add_argument("--out", help="write model.json here")
     m.set_defaults(func=_cmd_model)
@@ -436,9 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="results/design.json", help="design.json path")
     d.add_argument("--mode", choices=("sector", "operating-points"),
                    help=f"fuzzy model (default: the config's, or {DEFAULT_MODE})")  # fmt: skip
-    d.add_argument("--reduction", choices=("simplex", "box"),
+    d.add_argument("--reduction", choices=("auto", "simplex", "box"),
                    help=f"sector reduction (default: the config's, or {DEFAULT_REDUCTION})")  # fmt: skip
-    d.add_argument("--gains", choices=("pdc", "common", "scheduled"),
+    d.add_argument("--gains", choices=("auto", "pdc", "common", "scheduled"),
                    help=f"gains (default: the config's, or {defaults.gain_scheduling})")  # fmt: skip
     d.add_argument("--memberships", choices=("independent", "shared"),
                    help="certify the loop that runs, plant at x and observer at x̂ (default: "

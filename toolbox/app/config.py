@@ -6,7 +6,7 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
 .. code-block:: toml
 
     schema_version = 1
-    [model]       mode = "sector" | "operating-points", reduction = "simplex" | "box"
+    [model]       mode = "sector" | "operating-points", reduction = "auto" | "simplex" | "box"
     [faults]      alpha, beta (lists, k = len − 1), h, leak = "auto" | x | [actuator, sensor],
                   treatment = "leak" | "matched"
     [reference]   A, B, virtual_A (scalar, diagonal list or matrix)
@@ -93,8 +93,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
 }
 _CHOICES = {
     ("model", "mode"): ("operating-points", "sector"),
-    ("model", "reduction"): ("box", "simplex"),
-    ("design", "gains"): ("scheduled", "pdc", "common"),
+    ("model", "reduction"): ("auto", "simplex", "box"),
+    ("design", "gains"): ("auto", "scheduled", "pdc", "common"),
     ("faults", "treatment"): ("leak", "matched"),
     ("observer", "kind"): ("hinf", "kalman"),
     ("design", "feedforward"): (True, False, "inversion", "none", "free"),

@@ -15,7 +15,7 @@ import numpy as np
 from toolbox.artefacts import atomic_write_json, load_artefact
 from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.structure import RuleCheck, blocking_failures, structural_checks, summarize
-from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
+from toolbox.fuzzy.fuzzy_model import DEFAULT_REDUCTION, FuzzyModel, polynomial_fuzzy_model
 from toolbox.fuzzy.lipschitz import LipschitzBound, lipschitz_constants
 from toolbox.model.system import StochasticSystem
 from toolbox.version import __version__
@@ -60,7 +60,7 @@ def build_model_stage(
     system: StochasticSystem,
     *,
     mode: str = "sector",
-    reduction: str = "simplex",
+    reduction: str = DEFAULT_REDUCTION,
     faults: FaultModelSpec | None = None,
     n_samples: int = 10_000,
     seed: int = 0,
@@ -91,13 +91,14 @@ def build_model_stage(
         f"region {system.region.to_dict()}"
     )
     fuzzy = polynomial_fuzzy_model(system, mode=mode, reduction=reduction, **fuzzy_options)
+    chosen = fuzzy.reduction + (" (auto: the fewer rules)" if reduction == "auto" else "")
     log(
-        f"[model] {mode} mode{'' if mode != 'sector' else ', ' + reduction}: "
+        f"[model] {mode} mode{'' if mode != 'sector' else ', ' + chosen}: "
         f"{fuzzy.n_rules} rules from {len(fuzzy.groups)} premise group(s)"
     )
     alternatives = {}
     if mode == "sector" and compare_reductions:
-        other = "box" if reduction == "simplex" else "simplex"
+        other = "box" if fuzzy.reduction == "simplex" else "simplex"
         alt = polynomial_fuzzy_model(system, mode=mode, reduction=other, **fuzzy_options)
         alternatives[other] = alt.n_rules
     log(f"[model] exactness check at {n_samples} random points ...")

@@ -509,6 +509,16 @@ def _best_partition(
     return best[1]
 
 
+def _fewer_rules(table, entries, region, reduction: str, spread_limit: float):
+    """``(reduction, (groups, locate))``; ``"auto"`` resolved to the reduction with fewer rules."""
+    if reduction != "auto":
+        return reduction, _sector_groups(table, entries, region, reduction, spread_limit)
+    built = {r: _sector_groups(table, entries, region, r, spread_limit) for r in ("simplex", "box")}
+    count = {r: math.prod(g.n_vertices for g in gl) for r, (gl, _loc) in built.items()}
+    best = "simplex" if count["simplex"] <= count["box"] else "box"
+    return best, built[best]
+
+
 def _sector_groups(table, entries, region, reduction, spread_limit=1.5):
     used_terms = [
         atoms for ent in entries.values() for poly in ent.values() for (_m, atoms) in poly
@@ -603,7 +613,9 @@ def _operating_point_factor(groups, table, n):
 
 
 #: The fuzzy model every entry point builds unless told otherwise: exact, fewest rules.
-DEFAULT_MODE, DEFAULT_REDUCTION = "sector", "simplex"
+DEFAULT_MODE, DEFAULT_REDUCTION = "sector", "auto"
+#: The sector reductions; "auto" takes the one with fewer rules (a tie keeps simplex).
+REDUCTIONS = ("auto", "simplex", "box")
 
 
 def polynomial_fuzzy_model(
@@ -626,10 +638,15 @@ def polynomial_fuzzy_model(
         Plant (1).
     mode : {"sector", "operating-points"}
         Exact sector nonlinearity (default), or the paper's operating-point rules.
-    reduction : {"simplex", "box"}
+    reduction : {"auto", "simplex", "box"}
         Sector mode only: one enclosing simplex per group of atoms that depend
-        on the same states (default: fewer rules, more extreme vertices), or
-        the classical 2^p rules.
+        on the same states (usually fewer rules, more extreme vertices), or
+        the classical 2^p rules. ``"auto"`` (default) takes the one with fewer
+        rules, simplex on a tie: where products of atoms of one state need
+        their own simplex groups to keep the spread limit, simplex can give
+        more (a cart-pole: 128 rules against the box's 32), and every rule
+        multiplies the vertex LMIs of Steps I and II. The model records the
+        reduction it used.
     premise_states : sequence of str, optional
         States whose polynomial occurrences in the matrices are moved into the
         premises (bounded by the region). Default: every state of the region.
@@ -658,8 +675,8 @@ def polynomial_fuzzy_model(
     """
     if mode not in ("sector", "operating-points"):
         raise FuzzyModelError(f"mode must be 'sector' or 'operating-points', got {mode!r}")
-    if reduction not in ("box", "simplex"):
-        raise FuzzyModelError(f"reduction must be 'box' or 'simplex', got {reduction!r}")
+    if reduction not in REDUCTIONS:
+        raise FuzzyModelError(f"reduction must be one of {', '.join(REDUCTIONS)}, got {reduction!r}")
     overrides = dict(overrides or {})
     bad = set(overrides) - set(_FACTORED)
     if bad:
@@ -686,7 +703,8 @@ def polynomial_fuzzy_model(
     shapes = _shapes(system)
     n = system.n_states
     if mode == "sector":
-        groups, locate = _sector_groups(table, entries, region, reduction, simplex_spread_limit)
+        reduction, (groups, locate) = _fewer_rules(table, entries, region, reduction,
+                                                   simplex_spread_limit)  # fmt: skip
     else:
         for ent in entries.values():
             for poly in ent.values():

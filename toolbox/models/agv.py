@@ -126,7 +126,7 @@ def agv_design_parameters(**overrides):
     from toolbox.synthesis.parameters import DesignParameters
 
     base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
-            "fault_leak": (1.0, 0.95),
+            "fault_leak": (1.0, 0.95), "gain_scheduling": "pdc",
             "feedforward": False, "memberships": "shared", "scaling": "none",
             "noise_levels": "unit", "observer_objective": "none",
             "lyapunov_structure": "diagonal",

@@ -40,7 +40,7 @@ from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
-from toolbox.synthesis.design import resolve_time_scale
+from toolbox.synthesis.design import resolve_gain_scheduling, resolve_time_scale
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
@@ -89,6 +89,7 @@ def design_baseline(
     params = params or DesignParameters()
     sysm = fm.system
     params = resolve_time_scale(fm, params, log=lambda *_: None)[0]  # "plant" as design() takes it
+    params = resolve_gain_scheduling(fm, params, log=lambda *_: None)[0]
     n = sysm.n_states
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))

@@ -11,12 +11,17 @@ __all__ = [
     "InfeasibleConstraintError",
     "NonPolynomialError",
     "SOSError",
+    "SolverProcessError",
     "UnknownIndeterminateError",
 ]
 
 
 class SOSError(Exception):
     """An SOS program is malformed: non-polynomial data, unknown indeterminate, bilinear term, ..."""
+
+
+class SolverProcessError(SOSError):
+    """The solver's child process ended without an answer (killed, most often out of memory)."""
 
 
 class NonPolynomialError(SOSError):

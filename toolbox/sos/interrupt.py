@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Any
 
-from .errors import SOSError
+from .errors import SolverProcessError
 
 __all__ = ["HEARTBEAT_SECONDS", "IN_PROCESS_ENV", "heartbeat", "interruptible", "progress_wanted"]
 
@@ -180,7 +180,7 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
     ------
     KeyboardInterrupt
         After ending the child, when the parent is interrupted.
-    SOSError
+    SolverProcessError
         When the child dies without an answer (killed, out of memory).
     """
     if os.environ.get(IN_PROCESS_ENV) == "1":
@@ -217,7 +217,7 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
         raise
     except EOFError:
         proc.join()
-        raise SOSError(
+        raise SolverProcessError(
             f"the solver process ended without an answer (exit code {proc.exitcode}); out of "
             f"memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see"
         ) from None

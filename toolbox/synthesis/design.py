@@ -30,6 +30,7 @@ from toolbox.augmented.vertices import (
     AugmentedRules,
     augmented_rules,
     corner_states,
+    plant_gain_conditions,
     scheduling_box,
     scheduling_corners,
     scheduling_variables,
@@ -38,6 +39,7 @@ from toolbox.augmented.vertices import (
 from toolbox.errors import (
     InfeasibleDesignError,
     SolverFailureError,
+    SolverProcessError,
     SynthesisError,
     UnverifiedDesignError,
 )
@@ -58,8 +60,10 @@ from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import LowerBound, grid_states, lower_bound
 from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
 from toolbox.synthesis.parameters import (
+    AUTO_GAINS,
     AUTO_LEAK,
     FREE_SCALE,
+    GAIN_CONDITIONS_LIMIT,
     PLANT_TIME_DEFAULTS,
     SCENARIO_NOISE,
     UNIT_NOISE,
@@ -464,8 +468,57 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     line every so often: the time elapsed and, for Clarabel in a child process, its
     iteration, objective and gap (:func:`toolbox.sos.interrupt.heartbeat`).
     """
+    params = params or DesignParameters()
     with heartbeat(lambda line: log(f"[design]   {line}")):
-        return _design(fm, params or DesignParameters(), log)
+        try:
+            return _design(fm, params, log)
+        except SolverProcessError as exc:  # most often out of memory: say how to make it smaller
+            raise SolverFailureError(f"{exc}. {_problem_size(fm, params)}") from exc
+
+
+def _condition_counts(fm: FuzzyModel, params: DesignParameters) -> tuple[int, dict[str, int]]:
+    """``(corners, {gains: vertex conditions of Step II})`` for PDC, common and the design's own."""
+    variables = scheduling_variables(fm)
+    box, _extra = _split_bounds(fm, params, variables)
+    corners = scheduling_corners(variables, box).shape[0]
+    kinds = {"pdc", "common", params.gain_scheduling} - {AUTO_GAINS}
+    return corners, {g: len(plant_gain_conditions(fm.n_rules, corners, g, params.memberships)[1])
+                     for g in kinds}  # fmt: skip
+
+
+def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print
+                            ) -> tuple[DesignParameters, dict | None]:  # fmt: skip
+    """``gain_scheduling = "auto"``: PDC up to :data:`GAIN_CONDITIONS_LIMIT` vertex conditions of
+    Step II, common gains beyond (the record for ``diagnostics.gain_scheduling``; None when the
+    parameters name the gains)."""
+    if params.gain_scheduling != AUTO_GAINS:
+        return params, None
+    corners, count = _condition_counts(fm, params)
+    used = "pdc" if count["pdc"] <= GAIN_CONDITIONS_LIMIT else "common"
+    log(f"[design] gains 'auto': {used}" + (
+        f" ({count['pdc']} vertex conditions)" if used == "pdc" else
+        f": PDC would need {count['pdc']} vertex conditions (more than {GAIN_CONDITIONS_LIMIT}; the "
+        f"memory and time of Step II grow with them), common gains {count['common']}; "
+        "gains = 'pdc' asks for it anyway"))  # fmt: skip
+    record = {"requested": AUTO_GAINS, "used": used, "conditions": count, "corners": corners}
+    return replace(params, gain_scheduling=used), record
+
+
+def _problem_size(fm: FuzzyModel, params: DesignParameters) -> str:
+    """How many vertex conditions the design's programs hold, and how to have fewer."""
+    params, _record = resolve_gain_scheduling(fm, params, log=lambda *_: None)
+    corners, count = _condition_counts(fm, params)
+    mine = count[params.gain_scheduling]
+    text = (f"The design has {fm.n_rules} rules × {corners} scheduling corner(s) and gains "
+            f"'{params.gain_scheduling}': {mine} vertex conditions in Step II. Fewer: ")
+    ways = []
+    if mine > count["common"]:
+        ways.append(f"gains = 'common' ({count['common']})")
+    if fm.mode == "sector":
+        other = "box" if fm.reduction == "simplex" else "simplex"
+        ways.append(f"[model] reduction = '{other}' (`spfs model` gives its rule count)")
+    ways.append("a smaller region or scheduling box, or fewer premise nonlinearities")
+    return text + "; ".join(ways)
 
 
 def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
@@ -477,9 +530,12 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     params, clock = model_time(fm, params, log)
     params, leak = resolve_fault_leak(fm, params, log)
     params, noise = _noise_weights(params, log)
+    params, gains = resolve_gain_scheduling(fm, params, log)
     setup = _prechecks(fm, params, log)
     setup.diagnostics.update(requested=requested, time_unit=clock, fault_leak=leak,
                              noise_weights=noise)  # fmt: skip
+    if gains is not None:
+        setup.diagnostics["gain_scheduling"] = gains
     sim, work, wparams = _normalised(fm, setup, params, log)
     t = time.perf_counter()
     s1 = _step1(work, wparams, log)
@@ -577,6 +633,12 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
         f"[design] scheduling {list(variables)} on {box}: "
         f"{corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}"
     )
+    _corners, count = _condition_counts(fm, params)
+    mine = count.get(params.gain_scheduling)  # None: 'auto' not resolved (design() resolves it)
+    if mine is not None:
+        log(f"[design] {mine} vertex conditions in Step II"
+            + (f" (gains 'common' would need {count['common']}: the memory and time of a solve "
+               "grow with them)" if mine > 4 * count["common"] else ""))  # fmt: skip
     weights = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     box = {**box, **extra}
     mismatch = _mismatch_box(fm, params, box, diag, log)
@@ -770,9 +832,10 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     what = {"size": "the smallest observer gains",
             "h2": "the observer gains of the smallest H2 cost",
             "least_norm": "the least-norm point, whose observer gains are unique"}[selection]  # fmt: skip
+    units = " in the normalised coordinates" if params.scaling == "auto" else ""
     log(
         f"[design] Step II polish at ρ = {rho_fix:.4g}: {what} "
-        f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}) ..."
+        f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}{units}) ..."
     )
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
     # a scale found by the solver is on the face too: it stays free where it was
@@ -792,7 +855,7 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     # design.json keeps how the minimum was found (e.g. DSDP's stall finished by Clarabel)
     polished.summary["min_rho_solve"] = {k: s2.summary[k] for k in (
         "solver_status", "fallback_from", "solve_seconds", "c") if k in s2.summary}  # fmt: skip
-    log(f"[design]   max |L| = {np.abs(polished.L).max():.3g} "
+    log(f"[design]   max |L| = {np.abs(polished.L).max():.3g}{units} "
         f"({polished.summary['solve_seconds']:.1f} s)")  # fmt: skip
     return polished
 

@@ -20,7 +20,8 @@ from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import MEMBERSHIPS
 from toolbox.errors import SynthesisError
 
-__all__ = ["FREE_SCALE", "MINIMISE", "PLANT_TIME", "SCALINGS", "DesignParameters"]
+__all__ = ["AUTO_GAINS", "FREE_SCALE", "GAIN_CONDITIONS_LIMIT", "MINIMISE", "PLANT_TIME", "SCALINGS",
+           "DesignParameters"]
 
 #: ``scales = ("free",)``: the scale c of (27) is a decision variable of Step II.
 FREE_SCALE = "free"
@@ -81,6 +82,11 @@ def _check_noise_levels(levels) -> None:
             f"deviations ≥ 0], 'measurement': [p of them]}}, got {levels!r}"
         )
 
+
+#: ``DesignParameters(gain_scheduling=AUTO_GAINS)``: PDC up to this many vertex conditions of
+#: Step II, else common gains. A cart-pole with 32 rules (1024 with the observer at x̂) ran out
+#: of 24 GB in Step II; 32 common ones took 1.2 GB.
+AUTO_GAINS, GAIN_CONDITIONS_LIMIT = "auto", 256
 
 #: ``DesignParameters(scaling=...)``: normalised coordinates for Steps I and II, or the plant's units.
 SCALINGS = ("auto", "none")
@@ -152,10 +158,14 @@ class DesignParameters:
         A variable not named here takes its bound from the modelling region;
         one bounded by neither is an error that names it. Default None: all
         from the region.
-    gain_scheduling : {"pdc", "common", "scheduled"}
+    gain_scheduling : {"auto", "pdc", "common", "scheduled"}
         One gain per rule (the paper's PDC), one gain for all rules, or one gain
         per scheduling corner interpolated multilinearly, i.e. gains that are
-        polynomials in the scheduling states of x̂ (K(x̂) of (13)).
+        polynomials in the scheduling states of x̂ (K(x̂) of (13)). ``"auto"``
+        (default): PDC when it needs at most :data:`GAIN_CONDITIONS_LIMIT` vertex
+        conditions, else common gains (the conditions, and the memory and time
+        of a solve, grow with the square of the rules under PDC;
+        :func:`toolbox.synthesis.design.resolve_gain_scheduling`).
     step1_decay : float or "plant"
         Decay rate σ asked of Step I (s⁻¹), added to the jump term κ. Default
         ``"plant"``: 0.03/τ.
@@ -281,7 +291,7 @@ class DesignParameters:
     rho: float | str = MINIMISE
     lyapunov_degree: int = 2
     scheduling_bounds: dict | None = None
-    gain_scheduling: str = "pdc"
+    gain_scheduling: str = AUTO_GAINS
     step1_decay: float | str = PLANT_TIME
     step1_performance: bool = True
     step1_rho: float | None = None
@@ -320,9 +330,9 @@ class DesignParameters:
                 f"lyapunov_degree = {self.lyapunov_degree}: only s = 2 (a constant Lyapunov "
                 "Hessian) is implemented"
             )
-        if self.gain_scheduling not in ("pdc", "common", "scheduled"):
+        if self.gain_scheduling not in (AUTO_GAINS, "pdc", "common", "scheduled"):
             raise SynthesisError(
-                "gain_scheduling must be 'pdc', 'common' or 'scheduled', got "
+                "gain_scheduling must be 'auto', 'pdc', 'common' or 'scheduled', got "
                 f"{self.gain_scheduling!r}"
             )
         if self.observer_objective not in ("least_norm", "h2", "none"):
