@@ -151,9 +151,12 @@ def structural_floor(fm, faults, weights: Weights, X: np.ndarray) -> StructuralF
     Parameters
     ----------
     fm : FuzzyModel
+        The plant's fuzzy model, frozen at each row of X.
     faults : FaultModelSpec
-        The smoothed fault models of the design (with its leak).
+        The design's fault models (with its leak): their states are moved by the fault-rate
+        channels of v̄, and a sensor fault the outputs cannot tell from noise is invisible.
     weights : Weights
+        The design's index (15).
     X : ndarray (S, n)
         Plant states in the region × scheduling box.
     """
