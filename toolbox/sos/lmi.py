@@ -136,7 +136,8 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     warm start and begins at d = 0, so the program is solved in ``z = d − start``,
     where it begins at the start instead. The answer is the same program's; from a
     (nearly) feasible start DSDP spends fewer iterations (the AGV's recertification:
-    5.9 s against 12.4 s, ρ equal to 2·10⁻⁷; ``benchmarks/recertify_bench.py``). Any start is valid, a poor one costs nothing.
+    5.9 s against 12.4 s, ρ equal to 2·10⁻⁷; ``benchmarks/recertify_bench.py``). Any
+    start is valid, a poor one costs nothing.
     """
     lmis, c = lmi_form(prog)
     d0 = np.zeros(prog.n_dec) if start is None else np.asarray(start, dtype=float)
