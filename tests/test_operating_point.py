@@ -177,3 +177,13 @@ def test_the_worst_case_test_runs_on_a_plant_without_jumps(tank_design):
     assert tank_design.fuzzy.system.jump_intensity == 0.0
     res = worst_case_test(tank_design, horizon=1.0, dt=1e-3, paths=2, seed=1)
     assert np.isfinite(res.ratio) and 0 < res.ratio <= tank_design.rho
+
+
+def test_the_report_says_the_set_of_validity_is_in_deviations(tank_design):
+    """A deviation design's set of validity bounds δx: the report names the operating point."""
+    from toolbox.app.report import design_report
+
+    assert tank_design.diagnostics["validity"]["level"] > 0
+    row = next(line for line in design_report(tank_design).splitlines()
+               if line.startswith("| set of validity"))  # fmt: skip
+    assert "deviations from the operating point h = 4, q = 1" in row, row

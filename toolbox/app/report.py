@@ -102,13 +102,20 @@ def _bound_row(lb: dict | None) -> str:
     return row + f"\n| structural floor of ρ | {text} |"
 
 
-def _validity_row(v: dict | None) -> str:
-    """The level set of V in which the certificate holds (:mod:`toolbox.synthesis.validity`)."""
+def _validity_row(v: dict | None, operating_point=None) -> str:
+    """The level set of V in which the certificate holds (:mod:`toolbox.synthesis.validity`).
+
+    With an operating point (a plant in deviation coordinates) the bounds and semi-axes are
+    deviations from it, and the row says so with x*."""
     if not v:
         return "| set of validity | not computed (a design made before it existed) |"
     if v["level"] <= 0:
         return f"| set of validity | none: {v['binding']} |"
     axes = ", ".join(f"{k} within ±{a:.3g}" for k, a in v["semi_axes"].items())
+    if operating_point is not None:  # the plant was shifted: these are deviations from x*
+        at = ", ".join(f"{k} = {x:.4g}" for k, x in zip(operating_point.state_names,
+                                                         operating_point.x, strict=True))  # fmt: skip
+        axes += f"; deviations from the operating point {at}"
     commands = "".join(
         f"; command {k} in [{u['range'][0]:.4g}, {u['range'][1]:.4g}]: feedback part up to "
         f"±{u['max_feedback_in_set']:.3g} in the set, ±{u['reference_reserve']:.3g} left to the "
@@ -247,7 +254,8 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         "(Step II row) |",
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
-        _validity_row(doc.get("diagnostics", {}).get("validity")),
+        _validity_row(doc.get("diagnostics", {}).get("validity"),
+                      design.fuzzy.system.operating_point),
         f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |",
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
