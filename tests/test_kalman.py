@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -125,6 +127,28 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     sched = Design.load(path, fm).controller().schedule
     assert sched.startup == (1.0, 2.0)
     np.testing.assert_array_equal(sched.L_start, start)
+
+
+def test_the_alternation_moves_both_gain_phases_and_keeps_them_certified(fm):
+    """alternate = "K1+L" from Kalman gains with a start-up phase: both phases' L are chosen
+    again with K₁, the design keeps the new start-up gains (not the Kalman ones), and both
+    phases pass the sampled check, with one P̄ for both in every vertex LMI."""
+    noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
+    params = DesignParameters(
+        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise,
+        faults=FaultModelSpec(h=0.1), verification_samples=2000,
+    )
+    d0 = design(fm, params, log=lambda *_: None)
+    d = design(fm, replace(params, alternations=2, alternate="K1+L"), log=lambda *_: None)
+    assert d.rho < d0.rho and d.check.holds
+    assert np.abs(d.L_start - d0.L_start).max() > 1e-6 * np.abs(d0.L_start).max()
+    assert np.abs(d.step2.L - d0.step2.L).max() > 1e-6 * np.abs(d0.step2.L).max()
+    both = d.diagnostics["startup"]["sampled_max_eigenvalue"]
+    assert both["startup"] < 0 and both["running"] < 0  # the loop that runs, each phase
+    # one P̄ for both phases in every LMI: Γ is affine in L, so every blend is certified too
+    per_phase = len(plant_gain_conditions(fm.n_rules, 1, "pdc", d.parameters.memberships)[1])
+    assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
+    assert d.step2.summary["vertex_lmis"]["holds"]
 
 
 @pytest.mark.parametrize(

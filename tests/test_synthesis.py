@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import replace
 
@@ -197,6 +198,39 @@ def test_recertify_certifies_the_same_loop_with_a_smaller_rho(small_model, small
         replace(base, recertify="yes")
 
 
+def test_the_alternation_lowers_rho_and_verifies_the_new_loop(small_model, small_params):
+    """alternations: the gains for the fixed P̄, then P̄ for the gains. ρ never rises from the
+    recertified one, every step is a checked LMI solve, the new loop passes the sampled check,
+    and its lower bound is its own (the loop changed)."""
+    base = replace(small_params, scales=("free",), verification_samples=2000)
+    first = design(small_model, base, log=lambda *_: None)
+    d = design(small_model, replace(base, alternations=2, alternate="K1+L"), log=lambda *_: None)
+    rec = d.diagnostics["alternation"]
+    assert rec["gains"] == "K1+L" and rec["rho"][0] == pytest.approx(first.rho)
+    solves = [rec["rho"][0], *rec["steps"]]
+    assert all(b <= a for a, b in itertools.pairwise(solves)), solves
+    assert rec["rounds"] == len(rec["rho"]) - 1 >= 1 and rec["rho"] == [solves[0], *solves[2::2]]
+    assert d.rho == rec["rho"][-1] < 0.99 * first.rho, (d.rho, first.rho)
+    from toolbox.app.report import _alternation_row
+
+    row = _alternation_row(d.to_dict()["diagnostics"]["alternation"])
+    assert "K₁ and L" in row and f"{first.rho:.4g} → " in row and f"{d.rho:.4g}" in row
+    assert not np.allclose(d.step1.K1, first.step1.K1) and not np.allclose(d.step2.L, first.step2.L)
+    assert d.check.holds and d.step2.summary["vertex_lmis"]["holds"]
+    bound = d.diagnostics["lower_bound"]["value"]
+    assert bound <= d.rho and bound != first.diagnostics["lower_bound"]["value"]
+    K1_only = design(small_model, replace(base, alternations=1), log=lambda *_: None)
+    np.testing.assert_array_equal(K1_only.step2.L, first.step2.L)  # "K1": L stays Step II's
+    assert K1_only.rho <= first.rho and K1_only.check.holds
+    back = DesignParameters.from_dict(d.parameters.to_dict())
+    assert (back.alternations, back.alternate) == (2, "K1+L")
+    for bad, match in (({"alternations": -1}, "alternations must be a whole number"),
+                       ({"alternations": True}, "alternations must be a whole number"),
+                       ({"alternate": "L"}, "alternate must be one of")):  # fmt: skip
+        with pytest.raises(SynthesisError, match=match):
+            replace(base, **bad)
+
+
 @pytest.mark.parametrize("structure", ["diagonal", "coupled"])
 def test_the_recertification_starts_at_step2s_certificate(small_model, small_params, structure,
                                                           monkeypatch):  # fmt: skip
@@ -231,6 +265,32 @@ def test_the_recertification_starts_at_step2s_certificate(small_model, small_par
     assert start["rho"] == s2.rho and d.rho == seen["warm"].rho < s2.rho
     assert seen["warm"].feasible and seen["cold"].feasible
     assert seen["warm"].rho == pytest.approx(seen["cold"].rho, rel=1e-5)
+
+
+def test_a_recertification_stuck_at_step2s_point_is_solved_again_from_zero(small_model, small_params,
+                                                                          monkeypatch):  # fmt: skip
+    """DSDP begun at Step II's point (on the LMIs' boundary) can end there; the recertification is
+    then solved once more from d = 0, and that answer is the design's."""
+    from dataclasses import replace as copy
+
+    import toolbox.synthesis.design as design_module
+
+    real, starts, logged = design_module.solve_step2, [], []
+
+    def stuck(*args, **kwargs):
+        out = real(*args, **kwargs)
+        if kwargs.get("lyapunov_structure") == "full":
+            starts.append(kwargs.get("start"))
+            if kwargs.get("start") is not None:  # no progress from the start
+                return copy(out, rho=float("inf"))
+        return out
+
+    monkeypatch.setattr(design_module, "solve_step2", stuck)
+    base = replace(small_params, scales=("free",), verification_samples=2000, recertify=True)
+    d = design(small_model, base, log=logged.append)
+    assert len(starts) == 2 and starts[0] is not None and starts[1] is None
+    assert any("once more from d = 0" in line for line in logged)
+    assert d.step2.summary["recertified_from"] and d.check.holds and np.isfinite(d.rho)
 
 
 def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(small_model, small_params,

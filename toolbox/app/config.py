@@ -15,6 +15,8 @@ key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParam
                   feedforward = "inversion" | "none" | "free" (or a bool), step1_decay,
                   lyapunov_degree, basis_degree, observer_polish, observer_objective,
                   lyapunov_structure = "diagonal" | "coupled", recertify = true | false,
+                  alternations (rounds of the gains and P̄ in turn, 0 = none),
+                  alternate = "K1" | "K1+L",
                   verification_samples, seed, memberships = "independent" | "shared",
                   scaling = "auto" | "none",
                   [design.scheduling_bounds] name = [lo, hi]
@@ -72,6 +74,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "observer_objective": (str,),
         "lyapunov_structure": (str,),
         "recertify": (bool,),
+        "alternations": (int,),
+        "alternate": (str,),
         "verification_samples": (int,),
         "seed": (int,),
         "scheduling_bounds": (dict,),
@@ -100,6 +104,7 @@ _CHOICES = {
     ("design", "feedforward"): (True, False, "inversion", "none", "free"),
     ("design", "memberships"): ("independent", "shared"),
     ("design", "scaling"): ("auto", "none"),
+    ("design", "alternate"): ("K1", "K1+L"),
 }
 
 

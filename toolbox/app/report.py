@@ -19,10 +19,14 @@ def _fmt(entry) -> str:
 
 def _observer(params: DesignParameters, gains: dict) -> str:
     """The observer line: Step II's gains, or Kalman gains with their priors and start-up."""
+    moved = params.alternations > 0 and params.alternate == "K1+L"
     if params.observer != "kalman":
-        return "decisions of Step II (the paper's)"
+        return "decisions of Step II (the paper's)" + ("; chosen again by the alternation"
+                                                       if moved else "")  # fmt: skip
     k = params.noise
-    text = f"Kalman, fixed (q_a {k.q_a:g}, q_s {k.q_s:g})"
+    priors = f"(q_a {k.q_a:g}, q_s {k.q_s:g})"
+    text = (f"Kalman {priors} as the alternation's start, then chosen again with K₁ (no "
+            "longer Kalman gains)" if moved else f"Kalman, fixed {priors}")  # fmt: skip
     if gains.get("startup") is not None:
         t0, t1 = gains["startup"]
         text += f"; start-up gains (q_s {k.startup_q_s:g}) blended in over [{t0:g}, {t1:g}] s"
@@ -69,6 +73,16 @@ def _rho_origin(doc: dict) -> str:
         return (f" (the loop recertified with P̄ whole; Step II certified {first['rho']:.4g}, "
                 f"its minimum {doc['rho_min']:.4g})")  # fmt: skip
     return f" (Step II's minimum {doc['rho_min']:.4g})"
+
+
+def _alternation_row(alt: dict | None) -> str:
+    """The rounds of gains and P̄ in turn (``diagnostics.alternation``), or nothing."""
+    if not alt:
+        return ""
+    what = "K₁ and L" if alt["gains"] == "K1+L" else "K₁ (L fixed)"
+    steps = " → ".join(f"{r:.4g}" for r in alt["rho"])
+    return (f"\n| alternation | {alt['rounds']} round(s) of {what} for the fixed P̄, then P̄: "
+            f"ρ {steps}; stopped: {alt['stopped']} |")
 
 
 def _lyapunov_row(doc: dict) -> str:
@@ -256,7 +270,8 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
         _validity_row(doc.get("diagnostics", {}).get("validity"),
                       design.fuzzy.system.operating_point),
-        f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |",
+        f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |"
+        + _alternation_row(doc.get("diagnostics", {}).get("alternation")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
         f"| observer gains | {_observer(design.parameters, doc['gains'])} |",
         f"| fault treatment | {_treatment(params, ver, doc.get('diagnostics', {}).get('fault_modes'))} |",

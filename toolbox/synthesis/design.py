@@ -46,6 +46,7 @@ from toolbox.errors import (
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.sos.interrupt import heartbeat
+from toolbox.synthesis.alternation import alternate
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import (
     Weights,
@@ -564,9 +565,19 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
         bound = pool.submit(_timed, _lower_bound, fm, setup, *physical(s1, s2), params)
         if params.recertify:
             s2 = _recertify(work, s1, s2, wparams, log, wL)
+        first = s1
+        if params.alternations:
+            s1, s2, wL = _alternate(work, s1, s2, wparams, log, wL)
+            if fixed_L is not None:  # the observer gains the alternation ended with
+                fixed_L = wL if sim is None else sim.physical_observer_gains(wL)
+        changed = s1 is not first  # new gains: a new loop, with its own bound
         s1, s2 = physical(s1, s2)
         times["step2"] = time.perf_counter() - t
-        lb, times["lower_bound"] = bound.result()  # its own time, beside the recertification
+        if changed:
+            bound.cancel()
+            lb, times["lower_bound"] = _timed(_lower_bound, fm, setup, s1, s2, params)
+        else:
+            lb, times["lower_bound"] = bound.result()  # its own time, beside the recertification
     finally:  # a Ctrl-C does not wait for the bound
         pool.shutdown(wait=False, cancel_futures=True)
     L_start, startup = None, None
@@ -875,13 +886,21 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     gains = s2.L if fixed_L is None else fixed_L
     log(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
         f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
-    try:
-        again = solve_step2(
+    def solve(start):
+        return solve_step2(
             setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
             params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
-            fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full",
-            start=recertify_start(s1, s2),
+            fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full", start=start,
         )  # fmt: skip
+
+    try:
+        again = solve(recertify_start(s1, s2))
+        if params.backend_step2 == "dsdp" and (not again.feasible or again.rho >= s2.rho):
+            # Step II's point lies on the boundary of the LMIs; on the AGV's default design
+            # (ρ minimised) DSDP made no progress from it, and from d = 0 it certified 7× less
+            log(f"[design]   no progress from Step II's point ({again.summary['solver_status']});"
+                " once more from d = 0 ...")  # fmt: skip
+            again = solve(None)
     except SolverFailureError as err:  # the first certificate stands: nothing is lost
         log(f"[design]   solver failure ({err}); keeping the first certificate")
         return s2
@@ -898,6 +917,27 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     again.summary["recertified_from"] = {**s2.summary, "rho": s2.rho,
                                          "lyapunov_structure": params.lyapunov_structure}  # fmt: skip
     return again
+
+
+def _alternate(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParameters, log,
+               fixed_L=None) -> tuple[Step1Result, Step2Result, np.ndarray | None]:  # fmt: skip
+    """The gains and P̄ in turn (``alternations``, :func:`toolbox.synthesis.alternation.alternate`);
+    the fixed observer gains it ends with (``fixed_L`` itself unless ``alternate = "K1+L"``)."""
+    if params.prescribed_rho is not None or not s2.feasible:
+        return s1, s2, fixed_L  # a prescribed ρ is what was asked for
+    if params.feedforward_mode == "free":
+        log("[design] alternation: not with a free K₂, which Step II chooses with K₁")
+        return s1, s2, fixed_L
+    what = "K₁ and L" if params.alternate == "K1+L" else "K₁"
+    log(f"[design] alternation: {what} for the fixed P̄, then P̄ for them, at most "
+        f"{params.alternations} rounds (ρ = {s2.rho:.4g}) ...")  # fmt: skip
+    gains = s2.L if fixed_L is None else fixed_L
+    n1, n2, record = alternate(setup.rules, s1, s2, setup.weights, gains, params.gain_scheduling,
+                               params.margin, params.alternations, params.backend_step2,
+                               setup.mismatch, log, free_L=params.alternate == "K1+L")  # fmt: skip
+    setup.diagnostics["alternation"] = {"gains": params.alternate, **record.to_dict()}
+    log(f"[design]   {record.stopped}: ρ {record.rho[0]:.4g} → {n2.rho:.4g}")
+    return n1, n2, fixed_L if fixed_L is None or n1 is s1 else record.observer_gains
 
 
 def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:

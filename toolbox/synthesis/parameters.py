@@ -59,6 +59,9 @@ PLANT_TIME = "plant"
 PLANT_TIME_DEFAULTS = {"step1_decay": 0.03, "observer_disk": 15.0, "reference_A": -0.5,
                        "reference_B": 0.5, "virtual_A": -0.25, "h": 0.35}  # fmt: skip
 
+#: ``DesignParameters(alternate=...)``: the gains the alternation chooses again.
+ALTERNATE = ("K1", "K1+L")
+
 #: ``DesignParameters(noise_levels=...)``: the weights of the noise channels of ṽ (15).
 SCENARIO_NOISE, UNIT_NOISE = "scenario", "unit"
 
@@ -219,6 +222,16 @@ class DesignParameters:
         :func:`toolbox.synthesis.step2.solve_step2`: Γ is affine in P̄ when K₁, K₂ and L are
         fixed) and keep the smaller ρ. The gains, hence the loop, do not change. Not done
         with a free K₂, which Step II would choose again, nor at a prescribed ρ.
+    alternations : int
+        With ρ minimised, at most this many rounds of the alternation of
+        :mod:`toolbox.synthesis.alternation` after the recertification: the gains named by
+        :attr:`alternate` chosen again for the fixed P̄, then P̄ for the new gains, while ρ
+        falls by more than 1% a round. The loop changes; its lower bound is computed
+        again. 0 (default): the gains of Steps I and II are kept.
+    alternate : {"K1", "K1+L"}
+        What the alternation chooses again: the controller gains K₁ with L fixed (default),
+        or K₁ and the observer gains L of every phase (start-up and running) together.
+        With ``"K1+L"`` Kalman gains are only the alternation's start.
     observer : {"hinf", "kalman"}
         ``"hinf"`` (default, the paper's): the observer gains are decisions of
         Step II. ``"kalman"``: stationary Kalman gains of the augmented model
@@ -300,6 +313,8 @@ class DesignParameters:
     observer_objective: str = "least_norm"
     lyapunov_structure: str = "coupled"
     recertify: bool = True
+    alternations: int = 0
+    alternate: str = "K1"
     observer_disk: tuple | str | None = PLANT_TIME
     feedforward: bool | str = "inversion"
     observer: str = "hinf"
@@ -345,6 +360,13 @@ class DesignParameters:
                                  f"'coupled', got {self.lyapunov_structure!r}")  # fmt: skip
         if not isinstance(self.recertify, bool):
             raise SynthesisError(f"recertify must be true or false, got {self.recertify!r}")
+        if isinstance(self.alternations, bool) or not isinstance(self.alternations, int) or (
+                self.alternations < 0):
+            raise SynthesisError(f"alternations must be a whole number ≥ 0 (rounds of K₁ and P̄ "
+                                 f"in turn), got {self.alternations!r}")  # fmt: skip
+        if self.alternate not in ALTERNATE:
+            raise SynthesisError(f"alternate must be one of {list(ALTERNATE)} (the gains the "
+                                 f"alternation chooses again), got {self.alternate!r}")  # fmt: skip
         if self.observer not in ("hinf", "kalman"):
             raise SynthesisError(f"observer must be 'hinf' or 'kalman', got {self.observer!r}")
         if self.observer == "kalman":
@@ -521,6 +543,8 @@ class DesignParameters:
         d.setdefault("observer_objective", "none")  # design.json from before the least-norm point
         d.setdefault("lyapunov_structure", "diagonal")  # from before the coupled P̄
         d.setdefault("recertify", False)  # from before the recertified loop
+        d.setdefault("alternations", 0)  # from before the alternation
+        d.setdefault("alternate", "K1")
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(

@@ -142,6 +142,10 @@ class Similarity:
         """L̃ = τ D⁻¹ L D_y (any leading axes: phases, gain indices)."""
         return None if L is None else self.tau * _congruent(L, 1 / self.x, self.y)
 
+    def physical_observer_gains(self, L: np.ndarray | None) -> np.ndarray | None:
+        """L = D L̃ D_y⁻¹/τ, the inverse of :meth:`observer_gains` (any leading axes)."""
+        return None if L is None else _congruent(L, self.x, 1 / self.y) / self.tau
+
     def rate(self, value: float) -> float:
         """A rate (decay, κ, a disk's centre or radius) in the normalised time unit."""
         return self.tau * value
@@ -183,7 +187,7 @@ class Similarity:
                 1 / d[: s2.Pte.shape[1]]),
             K2=None if s2.K2 is None else _congruent(s2.K2, self.u, 1 / d[: s2.K2.shape[-1]]),
             K3=None if s2.K3 is None else s2.K3 * self.u[:, None],
-            L=_congruent(s2.L, d, 1 / self.y) / t,
+            L=self.physical_observer_gains(s2.L),
             N4=_congruent(s2.N4, 1 / d, 1 / self.y),
         )
 

@@ -27,7 +27,7 @@ from toolbox.synthesis.mismatch import JacobianBox, input_channels
 from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
-__all__ = ["Step2Result", "gamma_cliques", "solve_step2"]
+__all__ = ["Step2Result", "gamma_cliques", "mismatch_channels", "solve_step2"]
 
 #: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
 #: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
@@ -283,9 +283,7 @@ def solve_step2(
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
     memberships = "shared" if mismatch is None else "independent"
     _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
-    channels = [] if mismatch is None else (
-        mismatch.channels + input_channels(rules, mismatch.J0.shape[0], t < N,
-                                           mismatch.input_columns))  # fmt: skip
+    channels = mismatch_channels(rules, mismatch, t < N)
     cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion",
                             n_channels=len(channels),
                             input_channel=any(ch[0] == "B" for ch in channels))  # fmt: skip
@@ -453,6 +451,17 @@ def solve_step2(
     return out
 
 
+def mismatch_channels(rules: AugmentedRules, mismatch: JacobianBox | None, matched: bool
+                      ) -> list:  # fmt: skip
+    """The uncertain channels of the loop that runs: the Jacobian box's entries and the input and
+    fault-matrix mismatch (:func:`toolbox.synthesis.mismatch.input_channels`); none when plant
+    and observer share memberships (``mismatch`` None)."""
+    if mismatch is None:
+        return []
+    return mismatch.channels + input_channels(rules, mismatch.J0.shape[0], matched,
+                                              mismatch.input_columns)  # fmt: skip
+
+
 def scale_text(c: float | str) -> str:
     """``3`` or ``free`` for logs and messages."""
     return c if isinstance(c, str) else f"{c:g}"
@@ -595,13 +604,12 @@ def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None, inverse=N
         observer = {"N4": vals[f"N4_{g}"]}
     else:  # P̄₃ L C̄ is affine in P̄₃ when L is fixed
         observer = {"L": fixed_L[g]}
-    batch = vals["P3"].shape[:-2]
     K2 = vals.get(f"K2_{g}")
     extra = {}
     if inverse is not None:  # model inversion: K₂, K₃ fixed data
         K2, extra["K3"] = inverse
     elif K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
-        K2 = np.zeros((*batch, K1.shape[-2], K1.shape[-1]))
+        K2 = np.zeros((*vals["P3"].shape[:-2], K1.shape[-2], K1.shape[-1]))
     gains = {"K1": K1, "K2": K2, **observer, **extra}
     G = dissipation_matrix(plant, gains, lyap, weights, rho, observer_model, uncertainty)
     return on_reference_subspace(G, weights)
