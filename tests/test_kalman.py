@@ -90,7 +90,6 @@ def test_kalman_observer_needs_its_noise_model(tmp_path):
 def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     """Start-up and running Kalman gains share one certificate, so every blend holds."""
     from toolbox.synthesis.record import Design
-    from toolbox.synthesis.verification import sampled_check
 
     noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
     # q_a, q_s are fault-rate intensities for the smoothing step h = 0.1 s; with the default
@@ -112,27 +111,36 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     assert both["startup"] < 0 and both["running"] < 0
     per_phase = len(plant_gain_conditions(fm.n_rules, 1, "pdc", d.parameters.memberships)[1])
     assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
-    # an independent check of a blend that Step II never saw
-    lyap = d.step2.lyapunov(d.step1.P2)
-    blend = 0.3 * start + 0.7 * running
-    from toolbox.synthesis.design import design_weights
-
-    rules = augmented_rules(fm, d.parameters.leaky_faults, np.asarray(fm.system.nominal)[None])
-    w = design_weights(fm, d.parameters, rules.n_aug, rules.n_fa, rules.n_fs)
-    check = sampled_check(fm, d.parameters.leaky_faults, {"K1": d.step1.K1, "K2": d.step2.K2,
-                                                    "L": blend}, lyap, w, d.rho, {},
-                          samples=2000)  # fmt: skip
-    assert check.holds, check.max_eigenvalue
+    # an independent check of a blend that Step II never saw, on the design's own loop
+    assert _phase_check(fm, d, 1.0).max_eigenvalue == pytest.approx(both["running"])
+    assert _phase_check(fm, d, 0.3).holds
     path = d.save(tmp_path / "design.json")
     sched = Design.load(path, fm).controller().schedule
     assert sched.startup == (1.0, 2.0)
     np.testing.assert_array_equal(sched.L_start, start)
 
 
+def _phase_check(fm, d, s: float):
+    """The design's sampled check (the loop that runs, its weights, K₃, gain weights) of the
+    observer gains (1 − s)·L_start + s·L."""
+    from toolbox.synthesis.design import certificate_weights
+    from toolbox.synthesis.verification import sampled_check
+
+    p = d.parameters
+    rules = augmented_rules(fm, p.leaky_faults, np.asarray(fm.system.nominal)[None])
+    w = certificate_weights(fm, p, rules, d.diagnostics)
+    gains = {"K1": d.step1.K1, "K2": d.step2.K2, "L": (1 - s) * d.L_start + s * d.step2.L}
+    if d.step2.K3 is not None:
+        gains["K3"] = d.step2.K3
+    return sampled_check(fm, p.leaky_faults, gains, d.step2.lyapunov(d.step1.P2), w, d.rho,
+                         d.scheduling_box, samples=p.verification_samples, seed=p.seed,
+                         gain_weights=d.schedule().weights, memberships=p.memberships)  # fmt: skip
+
+
 def test_the_alternation_moves_both_gain_phases_and_keeps_them_certified(fm):
     """alternate = "K1+L" from Kalman gains with a start-up phase: both phases' L are chosen
     again with K₁, the design keeps the new start-up gains (not the Kalman ones), and both
-    phases pass the sampled check, with one P̄ for both in every vertex LMI."""
+    phases and a blend pass the sampled check, with one P̄ for both in every vertex LMI."""
     noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
     params = DesignParameters(
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise,
@@ -149,6 +157,8 @@ def test_the_alternation_moves_both_gain_phases_and_keeps_them_certified(fm):
     per_phase = len(plant_gain_conditions(fm.n_rules, 1, "pdc", d.parameters.memberships)[1])
     assert d.step2.summary["vertex_lmis"]["count"] == 2 * per_phase
     assert d.step2.summary["vertex_lmis"]["holds"]
+    assert _phase_check(fm, d, 0.0).max_eigenvalue == pytest.approx(both["startup"])
+    assert _phase_check(fm, d, 0.3).holds
 
 
 @pytest.mark.parametrize(
