@@ -45,6 +45,7 @@ from toolbox.synthesis.step2 import (
     _gamma,
     _phases,
     mismatch_channels,
+    recertify_start,
     solve_step2,
 )
 
@@ -239,9 +240,10 @@ def alternate(
         if free_L:
             fixed_L = info["L"]
         n1 = replace(s1, K1=K1, N1=K1[..., : s1.P2.shape[0]] @ s1.P2)  # N₁ = K₁P̄₂ of (31)
-        start = {**s2.decisions, "rho": rho_k,
+        # the last P̄ (whole, or Step II's as a whole P̄), at the controller step's ρ and τ
+        start = {**recertify_start(s1, s2), **({} if s2.Pte is None else {"Pte": s2.Pte}),
+                 "rho": rho_k,
                  **{n: v for n, v in info["decisions"].items() if n.startswith("tau_")}}  # fmt: skip
-        start = {n: v for n, v in start.items() if n in _RECERTIFY_NAMES or n.startswith("tau_")}
         try:
             n2 = solve_step2(rules, n1, weights, 1.0, None, gain_scheduling, margin, backend,
                              fixed_L=fixed_L, mismatch=mismatch, lyapunov_structure="full",
@@ -267,10 +269,6 @@ def alternate(
     else:
         record.stopped = f"{rounds} rounds"
     return s1, s2, record
-
-
-#: The named decisions of the recertification (P̄ whole and ρ); the multipliers are ``tau_k``.
-_RECERTIFY_NAMES = ("P1", "P3", "P12", "P22", "Pte", "rho")
 
 
 def _feedforward(s2: Step2Result) -> str:

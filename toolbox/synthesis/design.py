@@ -73,7 +73,7 @@ from toolbox.synthesis.parameters import (
 from toolbox.synthesis.record import Design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
-from toolbox.synthesis.step2 import Step2Result, scale_text, solve_step2
+from toolbox.synthesis.step2 import Step2Result, recertify_start, scale_text, solve_step2
 from toolbox.synthesis.validity import InputBound, region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
@@ -938,23 +938,6 @@ def _alternate(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     setup.diagnostics["alternation"] = {"gains": params.alternate, **record.to_dict()}
     log(f"[design]   {record.stopped}: ρ {record.rho[0]:.4g} → {n2.rho:.4g}")
     return n1, n2, fixed_L if fixed_L is None or n1 is s1 else record.observer_gains
-
-
-def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
-    """Step II's certificate as a point of the recertification (P̄ whole): a feasible start.
-
-    Its P̄ is the whole P̄ with the blocks it fixes: P̄₁₂ = 0 and P̄₂₂ = c·P̄₂⁻¹ for the
-    paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0; ρ and the S-procedure
-    multipliers are Step II's.
-    """
-    t = s2.P1.shape[0]
-    start = {k: v for k, v in s2.decisions.items() if k.startswith("tau_")}
-    start["rho"] = s2.rho  # also where ρ was data (a polish at a fixed ρ)
-    start["P1"], start["P3"] = s2.P1, s2.P3
-    start["P12"] = np.zeros((t, t)) if s2.P12 is None else s2.P12
-    start["P22"] = s2.c * np.linalg.inv(s1.P2) if s2.P22 is None else s2.P22
-    start["Pte"] = np.zeros((2 * t, s2.P3.shape[0]))
-    return start
 
 
 def _verify(fm, setup: _Setup, s1, s2, params: DesignParameters, L_start, startup,

@@ -27,7 +27,7 @@ from toolbox.synthesis.mismatch import JacobianBox, input_channels
 from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 
-__all__ = ["Step2Result", "gamma_cliques", "mismatch_channels", "solve_step2"]
+__all__ = ["Step2Result", "gamma_cliques", "mismatch_channels", "recertify_start", "solve_step2"]
 
 #: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
 #: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
@@ -449,6 +449,23 @@ def solve_step2(
             again.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
             return again
     return out
+
+
+def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
+    """Step II's certificate as a point of the recertification (P̄ whole): a feasible start.
+
+    Its P̄ is the whole P̄ with the blocks it fixes: P̄₁₂ = 0 and P̄₂₂ = c·P̄₂⁻¹ for the
+    paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0; ρ and the S-procedure
+    multipliers are Step II's.
+    """
+    t = s2.P1.shape[0]
+    start = {k: v for k, v in s2.decisions.items() if k.startswith("tau_")}
+    start["rho"] = s2.rho  # also where ρ was data (a polish at a fixed ρ)
+    start["P1"], start["P3"] = s2.P1, s2.P3
+    start["P12"] = np.zeros((t, t)) if s2.P12 is None else s2.P12
+    start["P22"] = s2.c * np.linalg.inv(s1.P2) if s2.P22 is None else s2.P22
+    start["Pte"] = np.zeros((2 * t, s2.P3.shape[0]))
+    return start
 
 
 def mismatch_channels(rules: AugmentedRules, mismatch: JacobianBox | None, matched: bool
