@@ -562,19 +562,18 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     # while the recertification's solver runs (in its own process for a large problem)
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="spfs-bound")
     try:
-        bound = pool.submit(_timed, _lower_bound, fm, setup, *physical(s1, s2), params)
+        # with an alternation the gains, hence the bound, are known only after it
+        bound = (None if params.alternations else
+                 pool.submit(_timed, _lower_bound, fm, setup, *physical(s1, s2), params))  # fmt: skip
         if params.recertify:
             s2 = _recertify(work, s1, s2, wparams, log, wL)
-        first = s1
         if params.alternations:
             s1, s2, wL = _alternate(work, s1, s2, wparams, log, wL)
             if fixed_L is not None:  # the observer gains the alternation ended with
                 fixed_L = wL if sim is None else sim.physical_observer_gains(wL)
-        changed = s1 is not first  # new gains: a new loop, with its own bound
         s1, s2 = physical(s1, s2)
         times["step2"] = time.perf_counter() - t
-        if changed:
-            bound.cancel()
+        if bound is None:  # the loop the alternation ended with (new gains: a new loop)
             lb, times["lower_bound"] = _timed(_lower_bound, fm, setup, s1, s2, params)
         else:
             lb, times["lower_bound"] = bound.result()  # its own time, beside the recertification
