@@ -204,6 +204,9 @@ def alternate(
 ) -> tuple[Step1Result, Step2Result, Alternation]:
     """Alternate :func:`controller_step` and the recertification for at most ``rounds`` rounds.
 
+    Both impose Γ ⪯ −εI of (30) at every vertex condition; the first with P̄ of (27) fixed,
+    the second with the gains fixed and P̄ decided whole.
+
     Parameters
     ----------
     rules, s1, s2, weights, fixed_L, gain_scheduling, margin, backend, mismatch
