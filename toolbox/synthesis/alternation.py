@@ -244,8 +244,7 @@ def alternate(
             fixed_L = info["L"]
         n1 = replace(s1, K1=K1, N1=K1[..., : s1.P2.shape[0]] @ s1.P2)  # N₁ = K₁P̄₂ of (31)
         # the last P̄ (whole, or Step II's as a whole P̄), at the controller step's ρ and τ
-        start = {**recertify_start(s1, s2), **({} if s2.Pte is None else {"Pte": s2.Pte}),
-                 "rho": rho_k,
+        start = {**recertify_start(s1, s2), "rho": rho_k,
                  **{n: v for n, v in info["decisions"].items() if n.startswith("tau_")}}  # fmt: skip
         try:
             n2 = solve_step2(rules, n1, weights, 1.0, None, gain_scheduling, margin, backend,

@@ -452,11 +452,11 @@ def solve_step2(
 
 
 def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
-    """Step II's certificate as a point of the recertification (P̄ whole): a feasible start.
+    """A certificate as a point of the recertification (P̄ whole): a feasible start.
 
     Its P̄ is the whole P̄ with the blocks it fixes: P̄₁₂ = 0 and P̄₂₂ = c·P̄₂⁻¹ for the
-    paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0; ρ and the S-procedure
-    multipliers are Step II's.
+    paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0 unless it has one (a recertified
+    P̄, as the alternation's rounds begin at); ρ and the S-procedure multipliers are its own.
     """
     t = s2.P1.shape[0]
     start = {k: v for k, v in s2.decisions.items() if k.startswith("tau_")}
@@ -464,7 +464,7 @@ def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
     start["P1"], start["P3"] = s2.P1, s2.P3
     start["P12"] = np.zeros((t, t)) if s2.P12 is None else s2.P12
     start["P22"] = s2.c * np.linalg.inv(s1.P2) if s2.P22 is None else s2.P22
-    start["Pte"] = np.zeros((2 * t, s2.P3.shape[0]))
+    start["Pte"] = np.zeros((2 * t, s2.P3.shape[0])) if s2.Pte is None else s2.Pte
     return start
 
 
