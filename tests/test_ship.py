@@ -52,6 +52,29 @@ def test_ship_design_is_certified(ship_design):
     assert doc["model"]["source"].endswith("model.py:make_system")
 
 
+def test_ship_certificate_is_for_the_loop_that_runs_where_it_holds(ship_design, tmp_path):
+    """Issue 19 on the ship: plant at x, observer at x̂, a set of validity, and the frozen
+    loop's worst input injected into the nonlinear loop, in Python and through the C."""
+    from codegen import c_in_the_loop
+    from toolbox.simulation.worst_case import worst_case_test
+
+    path, doc = ship_design
+    mm, val = doc["diagnostics"]["memberships"], doc["diagnostics"]["validity"]
+    assert mm["mode"] == "independent" and mm["covers_running_loop"] and mm["channels"]
+    assert val["level"] > 0 and val["binding"].startswith("x̂: r")
+    assert 0 < val["semi_axes"]["r"] <= 0.3
+    d = Design.load(path, load_system(doc["model"]["source"]))
+    dt = scenario_for(d).dt
+    py = worst_case_test(d, horizon=20.0, dt=dt, paths=2, seed=3)
+    assert py.stopped == 0 and py.holds and py.ratio <= d.rho
+    assert py.ratio > 0.1 * doc["diagnostics"]["lower_bound"]["value"]  # not a vanishing input
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    loop = c_in_the_loop(d, dt, tmp_path)
+    c = worst_case_test(d, horizon=20.0, dt=dt, paths=2, seed=3, controller=loop)
+    assert c.holds and c.ratio == pytest.approx(py.ratio, rel=1e-9)
+
+
 def test_ship_closed_loop_and_c_code(ship_design, tmp_path):
     path, doc = ship_design
     system = load_system(doc["model"]["source"])
