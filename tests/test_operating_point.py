@@ -65,12 +65,15 @@ def test_noise_that_vanishes_to_round_off_at_the_operating_point_is_removed_exac
     toolbox.fuzzy_model(dev)  # no constant at the origin
 
 
-def test_noise_that_does_not_vanish_at_the_operating_point_is_refused():
-    """h(x*) ≠ 0 would be additive noise after the shift: (2) cannot represent it."""
+def test_noise_that_does_not_vanish_at_the_operating_point_becomes_a_noise_floor():
+    """h(x*) ≠ 0 is additive noise after the shift: kept as the plant's floor, not a constant the
+    fuzzy model must hold (tests/test_noise_floor.py designs with it)."""
     plant = tank(noise_offset=0.0)
-    with pytest.raises(ModelError, match=r"diffusion h\(x\*\) = .* does not vanish"):
-        toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
-                                                                    guess={"q": 1.0}))  # fmt: skip
+    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
+                                                                      guess={"q": 1.0}))  # fmt: skip
+    np.testing.assert_allclose(dev.diffusion_floor, [0.0, 0.01], atol=1e-15)
+    fm = toolbox.fuzzy_model(dev)
+    assert fm.exactness()["diffusion"]["max_relative_error"] < 1e-12
 
 
 @pytest.fixture(scope="module")

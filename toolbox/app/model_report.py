@@ -118,7 +118,7 @@ def nominal_error(fuzzy: FuzzyModel) -> dict[str, float]:
     """Relative drift error per state equation at the nominal point (u = 0, f_a = 0)."""
     sysm = fuzzy.system
     x0 = sysm.nominal[None, :]
-    true = sysm.evaluate("f", x0)[0, :, 0]
+    true = sysm.evaluate("f", x0, mean=True)[0, :, 0]
     approx = fuzzy.drift(x0, np.zeros((1, sysm.n_inputs)), np.zeros((1, sysm.n_actuator_faults)))[0]
     out = {}
     for k, name in enumerate(sysm.state_names):

@@ -134,8 +134,18 @@ def _validity_row(v: dict | None, operating_point=None) -> str:
         f"; command {k} in [{u['range'][0]:.4g}, {u['range'][1]:.4g}]: feedback part up to "
         f"±{u['max_feedback_in_set']:.3g} in the set, ±{u['reference_reserve']:.3g} left to the "
         "reference feedforward" for k, u in (v.get("inputs") or {}).items())  # fmt: skip
+    floor = ("" if not v.get("floor_horizon") else
+             f"; the noise floor alone uses it in {v['floor_horizon']:.4g} time units")  # fmt: skip
     return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}){commands}; "
-            f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0 |")
+            f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0{floor} |")
+
+
+def _noise_floor_row(floor: dict | None) -> str:
+    """What ρ bounds when the plant has additive noise (``diagnostics.noise_floor``)."""
+    if not floor:
+        return ""
+    return (f"\n| noise floor | additive noise h(0) = {floor['diffusion']}, o(0) = {floor['jump']}: "
+            f"ρ bounds {floor['bound']}, with c₀ = {floor['c0']:.4g} per time unit |")  # fmt: skip
 
 
 def _memberships_row(m: dict | None) -> str:
@@ -265,7 +275,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"| ρ ({doc['rho_mode']}) | {doc['rho']:.4g}"
         + _rho_origin(doc)
         + f"; vertex LMIs {'hold' if s2.get('vertex_lmis', {}).get('holds') else 'FAIL'} "
-        "(Step II row) |",
+        "(Step II row) |" + _noise_floor_row(doc.get("diagnostics", {}).get("noise_floor")),
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
         _validity_row(doc.get("diagnostics", {}).get("validity"),

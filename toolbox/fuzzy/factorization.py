@@ -101,7 +101,7 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
     n = table.x.numel()
     zero = ((0,) * n, ())
     out: Poly = {}
-    const, scale = row.get(zero, 0.0), abs(row.get(zero, 0.0))
+    const, scale = row.get(zero, 0.0), 0.0  # scale: of the function terms' constants
     for key, coef in row.items():
         mono, atoms = key
         if key == zero:
@@ -124,7 +124,7 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
         if const != 0.0 and abs(const) <= 1e-12 * max(size, abs(const)) and size > 0:
             return {k: c for k, c in row.items() if k != zero}
         return row
-    if abs(const) > 1e-12 * scale:
+    if abs(const) > 1e-12 * (scale + abs(row.get(zero, 0.0))):
         return row
     return out
 

@@ -290,15 +290,15 @@ class FuzzyModel:
         fss = rng.standard_normal((n_samples, sys.n_sensor_faults))
         true = {
             "drift": _apply(
-                sys.evaluate("f", xs)[:, :, 0],
+                sys.evaluate("f", xs, mean=True)[:, :, 0],
                 sys.evaluate("g", xs),
                 us,
                 sys.evaluate("d_a", xs),
                 fas,
             ),
             "output": _apply(sys.evaluate("c", xs)[:, :, 0], sys.evaluate("d_s", xs), fss),
-            "diffusion": sys.evaluate("h", xs)[:, :, 0],
-            "jump": sys.evaluate("o", xs)[:, :, 0],
+            "diffusion": sys.evaluate("h", xs, mean=True)[:, :, 0],
+            "jump": sys.evaluate("o", xs, mean=True)[:, :, 0],
         }
         fuzzy = {
             "drift": self.drift(xs, us, fas),
@@ -439,7 +439,7 @@ def _resolve_prefer(system, prefer) -> dict[str, dict[int, int]]:
 def _factor_all(system, table, prefer, overrides, premise):
     entries: dict[str, dict] = {}
     choices: dict[str, list[FactorChoice]] = {}
-    terms = system.terms()
+    terms = system.mean_terms()  # f + λo(0), h − h(0), o − o(0) with a noise floor
     for name, (term, label) in _FACTORED.items():
         expr = terms[term]
         if name in overrides:

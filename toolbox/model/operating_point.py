@@ -10,9 +10,11 @@ the constant exactly. The shifted system remembers its operating point
 be mapped back to physical units (:meth:`OperatingPoint.physical_input`, the
 figures, the generated C).
 
-Noise and jumps must vanish at the operating point: ``h(x*) = 0`` and ``o(x*) = 0``.
-Otherwise the shifted plant has additive noise, which (2) cannot represent and
-whose energy is not finite, so ρ of (15) would bound nothing.
+Noise and jumps need not vanish at the operating point. Where ``h(x*)`` or
+``o(x*)`` is not zero, the shifted plant has additive noise, which (2) cannot
+represent and whose energy is not finite: the equilibrium is then one of the
+mean, ``f(x*) + g(x*)u* + λo(x*) = 0``, and the design certifies (15) with a
+noise floor, ``E∫|z|² ≤ V(x̃₀) + ρE∫|ṽ|² + c₀T`` (docs/synthesis.md).
 """
 
 from __future__ import annotations
@@ -78,8 +80,8 @@ def _values(system: StochasticSystem, given: Mapping[str, float] | None, names, 
 
 
 def _drift_at(system: StochasticSystem):
-    """``(x, u) → f(x) + g(x)u`` as a CasADi function (faults zero)."""
-    expr = system.f + ca.mtimes(system.g, system.u)
+    """``(x, u) → f(x) + g(x)u + λo(x)``, the mean drift, as a CasADi function (faults zero)."""
+    expr = system.f + ca.mtimes(system.g, system.u) + system.jump_intensity * system.o
     return ca.Function("drift", [system.x, system.u], [expr])
 
 
@@ -90,7 +92,8 @@ def find_operating_point(
     y: Mapping[int, float] | None = None,
     guess: Mapping[str, float] | None = None,
 ) -> OperatingPoint:
-    """An equilibrium ``f(x*) + g(x*)u* = 0`` with the given parts of x*, u* and y* held.
+    """An equilibrium of the mean, ``f(x*) + g(x*)u* + λo(x*) = 0``, with the given parts of
+    x*, u* and y* held.
 
     Parameters
     ----------
@@ -164,10 +167,11 @@ def find_operating_point(
 
 
 def _scale(system: StochasticSystem, xs: np.ndarray, us: np.ndarray) -> float:
-    """Size of the terms that must cancel at the equilibrium: |f| and |g u| entry by entry."""
+    """Size of the terms that must cancel at the equilibrium: |f|, |g u| and |λo| entry by entry."""
     f = np.abs(np.asarray(ca.Function("f", [system.x], [system.f])(xs), dtype=float)).ravel()
     gu = np.abs(np.asarray(ca.Function("g", [system.x], [system.g])(xs), dtype=float)) @ np.abs(us)
-    return max(1.0, float(np.max(f + gu.ravel(), initial=0.0)))
+    jump = system.jump_intensity * np.abs(_value_at(system.o, system.x, xs))
+    return max(1.0, float(np.max(f + gu.ravel() + jump, initial=0.0)))
 
 
 def _value_at(term, x, xs) -> np.ndarray:
@@ -180,18 +184,17 @@ def _check_equilibrium(system: StochasticSystem, xs, us, residual: float) -> Non
     if residual > _TOL * scale:
         raise ModelError(
             f"operating point: no equilibrium found; the largest residual of f(x*) + g(x*)u* "
-            f"(and of the held outputs) is {residual:.3g} at x* = {np.round(xs, 6).tolist()}, "
-            f"u* = {np.round(us, 6).tolist()}. Give other known values or a better guess"
+            f"+ λo(x*) (and of the held outputs) is {residual:.3g} at x* = "
+            f"{np.round(xs, 6).tolist()}, u* = {np.round(us, 6).tolist()}. Give other known "
+            "values or a better guess"
         )
-    for term, label in ((system.h, "diffusion h"), (system.o, "jump o")):
-        val = _value_at(term, system.x, xs)
-        if np.abs(val).max(initial=0.0) > _TOL * max(1.0, float(np.abs(xs).max(initial=0.0))):
-            raise ModelError(
-                f"operating point: {label}(x*) = {val.tolist()} does not vanish at x*: shifted "
-                "to the operating point, the plant would have additive noise, which (2) cannot "
-                "represent and whose energy is not finite. Write the noise as a function of the "
-                "deviation x − x*, or choose an operating point where it vanishes"
-            )
+
+
+def _floor(term, x, xs) -> np.ndarray:
+    """``term(x*)`` where it does not vanish (the noise floor), else zero: round-off is removed."""
+    val = _value_at(term, x, xs)
+    vanishes = np.abs(val).max(initial=0.0) <= _TOL * max(1.0, float(np.abs(xs).max(initial=0.0)))
+    return np.zeros_like(val) if vanishes else val
 
 
 def deviation_model(system: StochasticSystem, point: OperatingPoint) -> StochasticSystem:
@@ -205,7 +208,7 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     Raises
     ------
     ModelError
-        When ``point`` is not an equilibrium of ``system``, or h, o do not vanish there.
+        When ``point`` is not an equilibrium of the mean of ``system``.
     """
     xs, us = np.asarray(point.x, dtype=float), np.asarray(point.u, dtype=float)
     if xs.size != system.n_states or us.size != system.n_inputs:
@@ -222,7 +225,11 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     def at(expr, *pairs):
         return ca.substitute([expr], [p[0] for p in pairs], [p[1] for p in pairs])[0]
 
-    f0 = np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()  # round-off only, removed
+    # the residual of the mean drift is round-off, removed; the drift keeps −λo(x*) where the
+    # jump does not vanish there, which balances the mean jump
+    o_star = _value_at(system.o, system.x, xs)
+    f0 = (np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()
+          - system.jump_intensity * (o_star - _floor(system.o, system.x, xs)))  # fmt: skip
     drift = (at(system.f, (system.x, x_phys)) + ca.mtimes(at(system.g, (system.x, x_phys)), u_phys)
              - ca.DM(f0))  # fmt: skip
     if system.n_actuator_faults:
@@ -231,9 +238,10 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     output = at(system.c, (system.x, x_phys)) - ca.DM(y0)
     if system.n_sensor_faults:
         output = output + ca.mtimes(at(system.d_s, (system.x, x_phys)), fs)
-    # h(x*), o(x*) vanish to round-off (checked above): removed exactly, as f(x*) + g(x*)u* is,
-    # or the fuzzy model would find a constant of 1e-17 at the origin
-    noise = [at(term, (system.x, x_phys)) - ca.DM(_value_at(term, system.x, xs))
+    # h(x*), o(x*) that vanish to round-off are removed exactly, or the fuzzy model would find
+    # a floor of 1e-17 at the origin; the others stay: the noise floor
+    noise = [at(term, (system.x, x_phys))
+             - ca.DM(_value_at(term, system.x, xs) - _floor(term, system.x, xs))
              for term in (system.h, system.o)]  # fmt: skip
     region = {k: (lo - xs[system.state_index(k)], hi - xs[system.state_index(k)])
               for k, (lo, hi) in system.region.bounds.items()}  # fmt: skip

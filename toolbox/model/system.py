@@ -289,6 +289,7 @@ class StochasticSystem:
             raise RegionError(
                 f"input_bounds names unknown inputs {unknown}; inputs are {self.input_names}"
             )
+        self.diffusion_floor, self.jump_floor = self._floors()
         self.time_unit, self.seconds_per_unit = _time_unit(time_unit)
         self.units = dict(units or {})
         unknown = sorted(set(self.units) - set(all_names))
@@ -296,6 +297,53 @@ class StochasticSystem:
             raise ModelError(f"units name unknown symbols {unknown}; the symbols are {all_names}")
 
     # -- construction helpers -------------------------------------------------
+    def _floors(self) -> tuple[np.ndarray, np.ndarray]:
+        """``h(0)`` and ``o(0)``: the additive part of the noise, which (2) does not represent."""
+        zero = np.zeros(self.n_states)
+        return tuple(np.asarray(ca.Function("t", [self.x], [term])(zero), dtype=float).ravel()
+                     for term in (self.h, self.o))  # fmt: skip
+
+    @property
+    def has_noise_floor(self) -> bool:
+        """True when ``h(0)`` or ``o(0)`` is not zero: additive noise, a floor c₀ in (15)."""
+        return bool(np.any(self.diffusion_floor) or np.any(self.jump_floor))
+
+    def mean_terms(self) -> dict[str, ca.SX]:
+        """The terms the fuzzy model (2) represents: ``f + λo(0)``, ``h − h(0)``, ``o − o(0)``, c.
+
+        Without a noise floor these are :meth:`terms` themselves. With one, ``h(0)dw``
+        and ``o(0)(dp − λdt)`` are zero-mean additive noise (docs/synthesis.md, the noise
+        floor), and the origin must be an equilibrium of the mean, ``f(0) + λo(0) = 0``.
+
+        Raises
+        ------
+        ModelError
+            When the floor is not finite, or the origin is not an equilibrium of the mean.
+        """
+        terms = self.terms()
+        if not self.has_noise_floor:
+            return terms
+        h0, o0 = self.diffusion_floor, self.jump_floor
+        if not (np.all(np.isfinite(h0)) and np.all(np.isfinite(o0))):
+            raise ModelError(f"h(0) = {h0.tolist()}, o(0) = {o0.tolist()} are not finite: the "
+                             "origin must lie where the noise is defined")  # fmt: skip
+        f0 = np.asarray(ca.Function("f", [self.x], [self.f])(np.zeros(self.n_states)),
+                        dtype=float).ravel()  # fmt: skip
+        mean = f0 + self.jump_intensity * o0
+        scale = max(1.0, float(np.abs(f0).max()), float(np.abs(self.jump_intensity * o0).max()))
+        if not np.all(np.isfinite(mean)) or np.abs(mean).max() > 1e-9 * scale:
+            k = int(np.nanargmax(np.where(np.isfinite(mean), np.abs(mean), np.inf)))
+            raise ModelError(
+                f"the origin is not an equilibrium of the mean: f(0) + λo(0) = {mean.tolist()} "
+                f"(largest in d{self.state_names[k]}/dt). The noise h(0), o(0) need not vanish "
+                "there, but the drift must balance the mean jump λo(0): shift the model to an "
+                "operating point (toolbox.find_operating_point, toolbox.deviation_model)"
+            )
+        terms["f"] = self.f + ca.DM(self.jump_intensity * self.jump_floor)
+        terms["h"] = self.h - ca.DM(self.diffusion_floor)
+        terms["o"] = self.o - ca.DM(self.jump_floor)
+        return terms
+
     def _term(self, expr: object, what: str, length: int | None, allowed: list[ca.SX]) -> ca.SX:
         vec = as_column(expr, what)
         if length is not None and vec.numel() != length:
@@ -439,13 +487,16 @@ class StochasticSystem:
         expr = self.terms()[name]
         return ca.Function(name, [self.x], [ca.vec(expr)])
 
-    def evaluate(self, name: str, xs: np.ndarray) -> np.ndarray:
-        """Evaluate a term at the rows of ``xs`` (N, n); returns (N, rows, cols)."""
+    def evaluate(self, name: str, xs: np.ndarray, mean: bool = False) -> np.ndarray:
+        """Evaluate a term at the rows of ``xs`` (N, n); returns (N, rows, cols).
+
+        ``mean=True`` evaluates the term the fuzzy model represents (:meth:`mean_terms`).
+        """
         xs = np.atleast_2d(np.asarray(xs, dtype=float))
-        expr = self.terms()[name]
+        expr = (self.mean_terms() if mean else self.terms())[name]
         if expr.numel() == 0:
             return np.zeros((xs.shape[0], *expr.shape))
-        vals = np.asarray(self.term_function(name)(xs.T))
+        vals = np.asarray(ca.Function(name, [self.x], [ca.vec(expr)])(xs.T))
         return vals.T.reshape(xs.shape[0], expr.shape[1], expr.shape[0]).transpose(0, 2, 1)
 
     def hash(self) -> str:

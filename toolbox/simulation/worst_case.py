@@ -10,7 +10,9 @@ and controller scheduled on x̂, the true plant, Wiener and Poisson terms on),
 from x̃₀ = 0 so V(x̃₀) = 0. Its energy stays inside the certificate's set of
 validity (:mod:`toolbox.synthesis.validity`). The measured
 ``E∫|z|² / ∫|ṽ|²``, z with the certificate's weights, must not exceed ρ; and
-near x = 0 it should approach the frozen norm.
+near x = 0 it should approach the frozen norm. With additive noise (a noise floor
+c₀, :class:`toolbox.synthesis.conditions.NoiseFloor`) the certificate promises
+``E∫₀ᵀ|z|² ≤ ρ∫|ṽ|² + c₀T``: the ratio may exceed ρ by ``c₀T/∫|ṽ|²``.
 
 Injected channels: the process disturbance v, the measurement disturbance n
 and the reference input r. The fault-increment channels δ̄_a, δ̄_s of ṽ are held
@@ -69,6 +71,8 @@ class WorstCaseTest:
         frozen loop's gain by at most :data:`EULER_INFLATION`.
     euler_inflation : float
         That inflation at ``dt`` (:func:`euler_inflation`; 1 is exact).
+    floor_allowance : float
+        ``c₀T/∫|ṽ|²``: what a noise floor c₀ adds to ρ over the horizon T (0 without one).
     """
 
     ratio: float
@@ -80,18 +84,21 @@ class WorstCaseTest:
     stopped: int
     dt: float
     euler_inflation: float
+    floor_allowance: float = 0.0
 
     @property
     def holds(self) -> bool:
-        """Measured ratio within the certified ρ, every path completed."""
-        return self.stopped == 0 and self.ratio <= self.rho
+        """Measured ratio within the certified ρ (plus the noise floor's allowance), every path
+        completed."""
+        return self.stopped == 0 and self.ratio <= self.rho + self.floor_allowance
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"ratio": self.ratio, "rho": self.rho, "frozen_norm": self.frozen_norm,
                 "frequency_rad_s": self.frequency, "energy": self.energy,
                 "half_width": self.half_width, "stopped": self.stopped, "holds": self.holds,
-                "dt": self.dt, "euler_inflation": self.euler_inflation}  # fmt: skip
+                "dt": self.dt, "euler_inflation": self.euler_inflation,
+                "floor_allowance": self.floor_allowance}  # fmt: skip
 
 
 def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
@@ -174,8 +181,10 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     ok = np.isfinite(z2)
     mean = float(np.mean(z2[ok])) if ok.any() else float("nan")
     hw = float(1.96 * np.std(z2[ok], ddof=1) / np.sqrt(ok.sum())) if ok.sum() > 1 else 0.0
+    floor = design.diagnostics.get("noise_floor")
+    allowance = 0.0 if floor is None else float(floor["c0"]) * steps * dt / energy
     return WorstCaseTest(mean / energy, float(design.rho), float(norm), float(freq), energy,
-                         hw / energy, int((~ok).sum()), dt, inflation)  # fmt: skip
+                         hw / energy, int((~ok).sum()), dt, inflation, allowance)  # fmt: skip
 
 
 def euler_inflation(A, B, C, D, freq: float, dt: float) -> float:

@@ -25,6 +25,7 @@ import numpy as np
 from toolbox.errors import SynthesisError
 
 __all__ = [
+    "NoiseFloor",
     "Weights",
     "dissipation_matrix",
     "generator_value",
@@ -81,6 +82,39 @@ def step1_performance_matrix(A, B, P2, N1, kappa: float, Q_half, R, DD) -> np.nd
 
 
 @dataclass(frozen=True)
+class NoiseFloor:
+    """The additive noise of a plant whose ``h(0)``, ``o(0)`` do not vanish, in x̃ coordinates.
+
+    The loop is then ``dx̃ = (…)dt + (H̃x̃ + s)dw + Õx̃ dp + j(dp − λdt)``, and for
+    ``V = ½x̃ᵀP̄x̃`` Young's inequality on the cross terms gives
+    ``LV ≤ [the quadratic form of Γ, with H̃ᵀP̄H̃ and ÕᵀP̄Õ counted twice] + c₀``,
+    ``c₀ = sᵀP̄s + λjᵀP̄j`` (:meth:`value`). Where the loop has no multiplicative term
+    of that kind (``cross_*`` False) there is no cross term: nothing is doubled and that
+    part of c₀ is halved. (15) then holds with the floor,
+    ``E∫₀ᵀ|z|² ≤ V(x̃₀) + ρE∫₀ᵀ|ṽ|² + c₀T`` (docs/synthesis.md, the noise floor).
+
+    Attributes
+    ----------
+    diffusion, jump : ndarray (2N_t + N,)
+        ``s`` and ``j``: ``h(0)`` and ``o(0)`` on the plant rows of x̄ and of e.
+    cross_diffusion, cross_jump : bool
+        Whether the plant has a multiplicative diffusion H (jump O) as well.
+    """
+
+    diffusion: np.ndarray
+    jump: np.ndarray
+    cross_diffusion: bool = True
+    cross_jump: bool = True
+
+    def value(self, P: np.ndarray, jump_intensity: float) -> float:
+        """``c₀`` for the Lyapunov matrix ``P̄`` (plant time unit⁻¹ times the units of V)."""
+        s, j = self.diffusion, self.jump
+        ks = 1.0 if self.cross_diffusion else 0.5
+        kj = 1.0 if self.cross_jump else 0.5
+        return float(ks * s @ P @ s + jump_intensity * kj * j @ P @ j)
+
+
+@dataclass(frozen=True)
 class Weights:
     """Performance data of (15) and the reference model (12) in closed-loop coordinates.
 
@@ -108,6 +142,8 @@ class Weights:
         ``ṽ = S ṽ₁``: the certificate bounds the energy of ``ṽ₁ = S⁻¹ṽ``, the disturbances
         per unit of the plant's scales (automatic scaling, :mod:`toolbox.synthesis.scaling`).
         None: S = I, ṽ in the plant's units.
+    floor : NoiseFloor or None
+        The plant's additive noise; None when ``h(0) = o(0) = 0``, the paper's case.
     """
 
     Q: np.ndarray
@@ -119,6 +155,7 @@ class Weights:
     jump_intensity: float
     n_reference: int | None = None
     scale: np.ndarray | None = None
+    floor: NoiseFloor | None = None
 
     @property
     def N(self) -> int:
@@ -387,7 +424,10 @@ def dissipation_matrix(
         PA, PD = P @ A, P @ D
     lam = w.jump_intensity
     PO = P @ O
-    theta = 0.5 * _he(PA) + 0.5 * _t(H) @ P @ H + 0.5 * lam * (_he(PO) + _t(O) @ P @ O) + w.Q
+    ks, kj = _young(w.floor)
+    theta = (
+        0.5 * _he(PA) + 0.5 * ks * _t(H) @ P @ H + 0.5 * lam * (_he(PO) + kj * _t(O) @ P @ O) + w.Q
+    )
     M = _input_map(gains, w.n_tracked)
     m, nd = w.R.shape[0], w.n_disturbance
     size = e + N + m + nd
@@ -411,6 +451,14 @@ def dissipation_matrix(
     if uncertainty is not None:
         G = _with_uncertainty(G, P, gains, lyap, w, uncertainty)
     return _per_unit(G, rho, w, b)
+
+
+def _young(floor: NoiseFloor | None) -> tuple[float, float]:
+    """The factors on ``H̃ᵀP̄H̃`` and ``ÕᵀP̄Õ``: 2 where a noise floor has a cross term with them."""
+    if floor is None:
+        return 1.0, 1.0
+    return (2.0 if floor.cross_diffusion and np.any(floor.diffusion) else 1.0,
+            2.0 if floor.cross_jump and np.any(floor.jump) else 1.0)  # fmt: skip
 
 
 def _per_unit(G: np.ndarray, rho, w: Weights, b: int) -> np.ndarray:
@@ -513,7 +561,8 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     Independent of :func:`dissipation_matrix` (used to test it): drift, diffusion
     and jump of (19) are applied to ``x̃`` and ``ṽ``, and the Itô–Lévy formula
     for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term. ``observer`` as in
-    :func:`dissipation_matrix`.
+    :func:`dissipation_matrix`. With a noise floor (:attr:`Weights.floor`) the
+    additive noise is included, and ``Γ ⪯ 0`` bounds this value by ``c₀``.
     """
     P = _lyapunov(lyap)
     A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
@@ -524,9 +573,14 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     drift = A @ xt + D @ v
     diffusion = H @ xt
     jump = O @ xt
+    compensated = np.zeros_like(xt)
+    if w.floor is not None:  # additive noise: h(0)dw and o(0)(dp − λdt)
+        diffusion = diffusion + w.floor.diffusion
+        jump = jump + w.floor.jump
+        compensated = w.floor.jump
     V = 0.5 * xt @ P @ xt
     LV = (
-        (P @ xt) @ drift
+        (P @ xt) @ (drift - w.jump_intensity * compensated)
         + 0.5 * diffusion @ P @ diffusion
         + w.jump_intensity * (0.5 * (xt + jump) @ P @ (xt + jump) - V)
     )

@@ -49,6 +49,7 @@ from toolbox.sos.interrupt import heartbeat
 from toolbox.synthesis.alternation import alternate
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import (
+    NoiseFloor,
     Weights,
     command_map,
     lyapunov_matrix,
@@ -363,6 +364,7 @@ def design_weights(
             D1=D1,
             D2=D2,
             jump_intensity=float(sysm.jump_intensity),
+            floor=noise_floor(fm, N, n),
         )
     ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
     return Weights(
@@ -374,7 +376,29 @@ def design_weights(
         D2=D2,
         jump_intensity=float(sysm.jump_intensity),
         n_reference=n,
+        floor=noise_floor(fm, N, N),
     )
+
+
+def noise_floor(fm: FuzzyModel, N: int, n_tracked: int) -> NoiseFloor | None:
+    """The plant's additive noise ``h(0)``, ``o(0)`` on ``x̃ = [x̄_r; x̄; e]``, or None.
+
+    The noise enters the plant rows of x̄ and, since the observer does not see it, of
+    ``e = x̄ − x̂`` with the same sign (:class:`toolbox.synthesis.conditions.NoiseFloor`).
+    """
+    sysm = fm.system
+    if not sysm.has_noise_floor:
+        return None
+    n = sysm.n_states
+
+    def on_loop(v):
+        out = np.zeros(2 * n_tracked + N)
+        out[n_tracked : n_tracked + n] = v
+        out[2 * n_tracked : 2 * n_tracked + n] = v
+        return out
+
+    return NoiseFloor(on_loop(sysm.diffusion_floor), on_loop(sysm.jump_floor),
+                      cross_diffusion=bool(fm.entries["H"]), cross_jump=bool(fm.entries["O"]))  # fmt: skip
 
 
 def certificate_weights(
@@ -586,6 +610,7 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     check = _verify(fm, setup, s1, s2, params, L_start, startup, log)
     times["verification"] = time.perf_counter() - t
     setup.diagnostics["lower_bound"] = _bound_record(lb, s2.rho, log)
+    setup.diagnostics["noise_floor"] = _noise_floor_record(fm, setup, s1, s2, log)
     setup.diagnostics["validity"] = _validity(fm, setup, s1, s2, log)
     times["total"] = time.perf_counter() - t_all
     scheduling = {"variables": list(setup.variables), "corners": setup.corners.tolist()}
@@ -1011,17 +1036,37 @@ def _bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float, log) -
     return out
 
 
+def _noise_floor_record(fm, setup: _Setup, s1, s2, log) -> dict | None:
+    """``c₀`` of the certificate when the plant has additive noise (:class:`NoiseFloor`), else None."""
+    floor = setup.weights.floor
+    if floor is None:
+        return None
+    sysm = fm.system
+    c0 = floor.value(lyapunov_matrix(s2.lyapunov(s1.P2)), setup.weights.jump_intensity)
+    log(f"[design] additive noise h(0) = {sysm.diffusion_floor.tolist()}, o(0) = "
+        f"{sysm.jump_floor.tolist()}: ρ bounds E∫|z|² ≤ V(x̃₀) + ρE∫|ṽ|² + c₀T with the noise "
+        f"floor c₀ = {c0:.4g} per {sysm.time_unit}")  # fmt: skip
+    return {"c0": c0, "diffusion": sysm.diffusion_floor.tolist(),
+            "jump": sysm.jump_floor.tolist(), "cross_diffusion": floor.cross_diffusion,
+            "cross_jump": floor.cross_jump,
+            "bound": "E∫₀ᵀ|z|² ≤ V(x̃₀) + ρE∫₀ᵀ|ṽ|² + c₀T"}  # fmt: skip
+
+
 def _validity(fm, setup: _Setup, s1, s2, log) -> dict:
     """The largest level set of V in the region × scheduling box (:mod:`toolbox.synthesis.validity`)."""
     P = lyapunov_matrix(s2.lyapunov(s1.P2))
     w = setup.weights
+    floor = setup.diagnostics.get("noise_floor")
     v = region_validity(
         P, fm.system, setup.box, w.n_tracked, s2.rho, reference_subspace(w, P.shape[0]),
-        _input_bounds(fm, setup, s1, s2),
+        _input_bounds(fm, setup, s1, s2), 0.0 if floor is None else floor["c0"],
     )
     if v.level > 0:
         log(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
             f"up to {v.disturbance_energy:.3g} from x̃₀ = 0")  # fmt: skip
+        if v.floor_horizon is not None:
+            log(f"[design] the noise floor alone uses that set in {v.floor_horizon:.4g} "
+                f"{fm.system.time_unit} (Ville: P(exit before T) ≤ (V₀ + ρW + c₀T)/γ*)")  # fmt: skip
     else:
         log(f"[design] no level set of V lies in the region × scheduling box: {v.binding}")
     return v.to_dict()

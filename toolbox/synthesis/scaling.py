@@ -89,10 +89,13 @@ class Similarity:
         )
 
     def weights(self, w: Weights) -> Weights:
-        """Q̃ = D_ξ Q D_ξ on ξ = [x̄_r; x̄; e], R̃ = D_u R D_u, the reference model and D₁, D₂."""
+        """Q̃ = D_ξ Q D_ξ on ξ = [x̄_r; x̄; e], R̃ = D_u R D_u, the reference model and D₁, D₂;
+        a noise floor as H̄ and Ō are: s̃ = √τ D_ξ⁻¹s, j̃ = D_ξ⁻¹j."""
         d, t, Nt = self.x, self.tau, w.n_tracked
         dr = d[: w.Ar.shape[0]]
         xi = np.concatenate([d[:Nt], d[:Nt], d])
+        floor = None if w.floor is None else replace(
+            w.floor, diffusion=np.sqrt(t) * w.floor.diffusion / xi, jump=w.floor.jump / xi)
         return replace(
             w,
             Q=_congruent(w.Q, xi, xi),
@@ -102,6 +105,7 @@ class Similarity:
             D1=t * w.D1 / d[:, None],
             D2=w.D2 / self.y[:, None],
             jump_intensity=t * w.jump_intensity,
+            floor=floor,
         )
 
     def per_unit(self, w: Weights) -> Weights:

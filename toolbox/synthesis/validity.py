@@ -14,6 +14,10 @@ With ``V = ½x̃ᵀP̄x̃`` (27) and the sub-level set ``Ω(γ) = {x̃ : V(x̃) 
   supermartingale up to the exit time, and Ville's maximal inequality gives
   ``P(x̃ leaves Ω(γ*)) ≤ (V(x̃₀) + ρW) / γ*`` (:meth:`RegionValidity.exit_probability`).
   In particular ``E V ≤ γ*`` for every time when ``V(x̃₀) + ρW ≤ γ*``.
+* With a noise floor (additive noise, :class:`toolbox.synthesis.conditions.NoiseFloor`)
+  ``LV ≤ ρ|ṽ|² − |z|² + c₀`` there, the same argument on ``[0, T]`` gives
+  ``P(x̃ leaves Ω(γ*) before T) ≤ (V(x̃₀) + ρW + c₀T) / γ*``: the floor alone uses the
+  set up in ``T = γ*/c₀`` (``floor_horizon``).
 
 Where the certificate bounds the input mismatch by declared input ranges
 (:mod:`toolbox.synthesis.mismatch`), the command must stay in them too: each
@@ -60,6 +64,8 @@ class RegionValidity:
     inputs : dict
         For each bounded command: its range, the reference bound r̄ and the
         part of the range it reserves, and the largest |u_k| inside Ω(γ*).
+    noise_floor : float
+        ``c₀`` of the certificate (0 without additive noise).
     """
 
     level: float
@@ -68,9 +74,15 @@ class RegionValidity:
     disturbance_energy: float
     rho: float
     inputs: dict = field(default_factory=dict)
+    noise_floor: float = 0.0
 
-    def exit_probability(self, V0: float, energy: float) -> float:
-        """``P(x̃ leaves Ω(γ*)) ≤ (V(x̃₀) + ρW)/γ*`` (Ville), capped at 1.
+    @property
+    def floor_horizon(self) -> float | None:
+        """``γ*/c₀``: the time in which the noise floor alone uses the set (None without one)."""
+        return self.level / self.noise_floor if self.noise_floor > 0 else None
+
+    def exit_probability(self, V0: float, energy: float, horizon: float = 0.0) -> float:
+        """``P(x̃ leaves Ω(γ*) before T) ≤ (V(x̃₀) + ρW + c₀T)/γ*`` (Ville), capped at 1.
 
         Parameters
         ----------
@@ -78,15 +90,18 @@ class RegionValidity:
             ``V(x̃₀) = ½x̃₀ᵀP̄x̃₀`` at the initial state.
         energy : float
             ``W = ∫|ṽ|²dt`` of the disturbance.
+        horizon : float
+            T, in the plant's time unit; only a noise floor c₀ makes the bound grow with it.
         """
         if self.level <= 0:
             return 1.0
-        return float(min(1.0, (V0 + self.rho * energy) / self.level))
+        return float(min(1.0, (V0 + self.rho * energy + self.noise_floor * horizon) / self.level))
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"level": self.level, "binding": self.binding, "semi_axes": self.semi_axes,
-                "disturbance_energy": self.disturbance_energy, "inputs": self.inputs}  # fmt: skip
+                "disturbance_energy": self.disturbance_energy, "inputs": self.inputs,
+                "noise_floor": self.noise_floor, "floor_horizon": self.floor_horizon}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -132,8 +147,8 @@ def reference_bound(K3: np.ndarray, reserve: float) -> list[float]:
 
 
 def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float,
-                    keep: np.ndarray | None = None,
-                    inputs: list[InputBound] | None = None) -> RegionValidity:  # fmt: skip
+                    keep: np.ndarray | None = None, inputs: list[InputBound] | None = None,
+                    noise_floor: float = 0.0) -> RegionValidity:  # fmt: skip
     """The largest level set of ``V = ½x̃ᵀP̄x̃`` inside the region × scheduling box.
 
     Parameters
@@ -153,6 +168,8 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
         P̄ is restricted to them.
     inputs : list of InputBound, optional
         Commands the set must keep in their ranges (module docstring).
+    noise_floor : float
+        ``c₀`` of a certificate with additive noise (module docstring).
 
     Raises
     ------
@@ -174,7 +191,7 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
             return RegionValidity(0.0, f"the origin of the coordinates is outside the bound "
                                   f"{name} ∈ [{lo:g}, {hi:g}]: every level set of V contains it "
                                   "(shift to deviation coordinates, toolbox.deviation_model)",
-                                  {}, 0.0, rho)  # fmt: skip
+                                  {}, 0.0, rho, noise_floor=noise_floor)  # fmt: skip
         b = min(-lo, hi)
         for label, c in (("x", _row(size, t + j)), ("x̂", _row(size, t + j) - _row(size, 2 * t + j))):
             ck = c[keep]
@@ -187,7 +204,8 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
             return RegionValidity(0.0, f"u = 0 is outside the range of {ib.name}, "
                                   f"[{ib.lo:g}, {ib.hi:g}]: every level set of V contains it "
                                   "(shift to deviation coordinates, toolbox.deviation_model)",
-                                  {}, 0.0, rho, _input_record(inputs, Pinv, keep, 0.0))  # fmt: skip
+                                  {}, 0.0, rho, _input_record(inputs, Pinv, keep, 0.0),
+                                  noise_floor)  # fmt: skip
         room = min(-ib.lo, ib.hi) - ib.reserve
         for c in ib.rows:
             ck = c[keep]
@@ -195,13 +213,14 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
             if g < level:
                 level, binding = g, f"u: {ib.name} within [{ib.lo:g}, {ib.hi:g}]"
     if not np.isfinite(level):
-        return RegionValidity(float("inf"), "no state is bounded", {}, float("inf"), rho)
+        return RegionValidity(float("inf"), "no state is bounded", {}, float("inf"), rho,
+                              noise_floor=noise_floor)  # fmt: skip
     axes = {}
     for name in bounds:
         c = _row(size, t + system.state_index(name))[keep]
         axes[name] = float(np.sqrt(2.0 * level * (c @ Pinv @ c)))
     return RegionValidity(float(level), binding, axes, float(level / rho), rho,
-                          _input_record(inputs, Pinv, keep, level))  # fmt: skip
+                          _input_record(inputs, Pinv, keep, level), noise_floor)  # fmt: skip
 
 
 def _input_record(inputs, Pinv: np.ndarray, keep: np.ndarray, level: float) -> dict:
