@@ -88,12 +88,16 @@ def _check_physical(c: CController, k: Kernels, design: Design, Xh, Xr, Y, R, rn
     ``x̄_r + Δt·derivative(x̄_r, δr)``, with t = steps·Δt as the C state counts it.
     """
     off = k.physical
-    y_phys, r_phys = Y + off["y"], R - off["r"]
-    dy, dr = y_phys - off["y"], r_phys + off["r"]
     start = k.schedule.startup
     t_max = 0.0 if start is None else 2.0 * start[1] - start[0]  # as _check_times: over and around it
+    if np.any(off["x_rate"]):  # a trim: the offsets move, so check them away from t = 0
+        t_max = max(t_max, 10.0)
     steps = rng.integers(0, int(t_max / k.dt) + 1, len(Y))
     T = steps * k.dt
+    y_star = off["y"] + T[:, None] * off["y_rate"]
+    r_star = off["r"] + T[:, None] * off["r_rate"]
+    y_phys, r_phys = Y + y_star, R - r_star
+    dy, dr = y_phys - y_star, r_phys + r_star
     du = k.schedule.control(Xh, Xr, dr)
     f_obs = observer_function(design.fuzzy, design.parameters.leaky_faults, k.schedule)
     want_xh = Xh + k.dt * np.asarray(f_obs(Xh.T, du.T, dy.T, T[None, :])).T

@@ -98,8 +98,10 @@ def _physical_header(name: str) -> str:
 /* Physical units. The design is in deviation coordinates dx = x - x*, du = u - u*,
  * dy = y - y* (its operating point); these take and give physical values:
  * y in, u out, and r of the physical reference model dxr/dt = Ar xr + Br r. The
- * state struct stays in deviation coordinates. */
+ * state struct stays in deviation coordinates. About a trim the offsets move with
+ * t = steps * DT: x*(t) = x* + x_rate t, y*(t) = y* + y_rate t (zero rates otherwise). */
 extern const double {name}_x_star[{up}_NX], {name}_u_star[{up}_NU], {name}_y_star[{up}_NY];
+extern const double {name}_x_rate[{up}_NX], {name}_y_rate[{up}_NY];
 int {name}_init_physical({name}_state *s, const double x0[{up}_NX], const double xr0[{up}_NX]);
 int {name}_step_physical({name}_state *s, const double y[{up}_NY], const double r[{up}_NR],
                          double u[{up}_NU]);
@@ -119,7 +121,10 @@ def _physical_source(name: str, physical: dict) -> str:
 const double {name}_x_star[{up}_NX] = {_literals(physical["x"])};
 const double {name}_u_star[{up}_NU] = {_literals(physical["u"])};
 const double {name}_y_star[{up}_NY] = {_literals(physical["y"])};
-static const double {name}_r_star[{up}_NR] = {_literals(physical["r"])}; /* Br^-1 Ar x* */
+const double {name}_x_rate[{up}_NX] = {_literals(physical["x_rate"])};
+const double {name}_y_rate[{up}_NY] = {_literals(physical["y_rate"])};
+static const double {name}_r_star[{up}_NR] = {_literals(physical["r"])}; /* Br^-1 (Ar x* - x_rate) */
+static const double {name}_r_rate[{up}_NR] = {_literals(physical["r_rate"])}; /* Br^-1 Ar x_rate */
 
 int {name}_init_physical({name}_state *s, const double x0[{up}_NX], const double xr0[{up}_NX])
 {{
@@ -136,12 +141,13 @@ int {name}_init_physical({name}_state *s, const double x0[{up}_NX], const double
 int {name}_step_physical({name}_state *s, const double y[{up}_NY], const double r[{up}_NR],
                          double u[{up}_NU])
 {{
-    double dy[{up}_NY], dr[{up}_NR], du[{up}_NU], u_tmp[{up}_NU];
+    double dy[{up}_NY], dr[{up}_NR], du[{up}_NU], u_tmp[{up}_NU], t;
     {name}_state before;
     int i, st;
     if (!s || !y || !r || !u) return {up}_E_NULL;
-    for (i = 0; i < {up}_NY; ++i) dy[i] = y[i] - {name}_y_star[i];
-    for (i = 0; i < {up}_NR; ++i) dr[i] = r[i] + {name}_r_star[i];
+    t = (double)s->steps * {up}_DT;
+    for (i = 0; i < {up}_NY; ++i) dy[i] = y[i] - ({name}_y_star[i] + {name}_y_rate[i] * t);
+    for (i = 0; i < {up}_NR; ++i) dr[i] = r[i] + {name}_r_star[i] + {name}_r_rate[i] * t;
     before = *s;
     st = {name}_step(s, dy, dr, du);
     if (st != {up}_OK) return st;
@@ -158,7 +164,8 @@ int {name}_estimate_physical(const {name}_state *s, double x[{up}_NX])
 {{
     int i;
     if (!s || !x) return {up}_E_NULL;
-    for (i = 0; i < {up}_NX; ++i) x[i] = s->xhat[i] + {name}_x_star[i];
+    for (i = 0; i < {up}_NX; ++i)
+        x[i] = s->xhat[i] + {name}_x_star[i] + {name}_x_rate[i] * ((double)s->steps * {up}_DT);
     return {up}_OK;
 }}
 """

@@ -108,12 +108,14 @@ def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray]
     A plant shifted by :func:`toolbox.model.operating_point.deviation_model` is designed
     for ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``. Its reference model (11) runs
     on ``δx_r = x_r − x*``; the physical reference model ``ẋ_r = A_r x_r + B_r r`` with
-    the same A_r, B_r then needs ``δr = r + B_r⁻¹A_r x*``.
+    the same A_r, B_r then needs ``δr = r + B_r⁻¹A_r x*``. About a trim the offsets move,
+    ``x*(t) = x* + ẋ*t``, ``y*(t) = y* + ẏ*t``, and ``δr = r + B_r⁻¹(A_r x*(t) − ẋ*)``.
 
     Returns
     -------
     dict or None
-        ``x, u, y, r``: x*, u*, y* and ``B_r⁻¹A_r x*``; None for a plant without an
+        ``x, u, y, r``: x*, u*, y* and ``B_r⁻¹(A_r x* − ẋ*)`` at t = 0, and their rates
+        ``x_rate, y_rate, r_rate`` (zero for an equilibrium); None for a plant without an
         operating point.
 
     Raises
@@ -131,9 +133,13 @@ def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray]
             f"codegen: the physical API of a deviation design needs an invertible B_r; "
             f"B_r has shape {B_r.shape} and rank {np.linalg.matrix_rank(B_r)}"
         )
-    r = np.linalg.solve(B_r, A_r @ np.asarray(op.x, dtype=float))
-    return {"x": np.asarray(op.x, dtype=float), "u": np.asarray(op.u, dtype=float),
-            "y": np.asarray(op.y, dtype=float), "r": r}  # fmt: skip
+    x = np.asarray(op.x, dtype=float)
+    rate = np.zeros(n) if op.rate is None else np.asarray(op.rate, dtype=float)
+    y_rate = np.zeros_like(op.y) if op.output_rate is None else np.asarray(op.output_rate)
+    return {"x": x, "u": np.asarray(op.u, dtype=float), "y": np.asarray(op.y, dtype=float),
+            "r": np.linalg.solve(B_r, A_r @ x - rate), "x_rate": rate,
+            "y_rate": np.asarray(y_rate, dtype=float),
+            "r_rate": np.linalg.solve(B_r, A_r @ rate)}  # fmt: skip
 
 
 def flop_count(fn: ca.Function) -> dict[str, int]:

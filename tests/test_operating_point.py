@@ -190,3 +190,99 @@ def test_the_report_says_the_set_of_validity_is_in_deviations(tank_design):
     row = next(line for line in design_report(tank_design).splitlines()
                if line.startswith("| set of validity"))  # fmt: skip
     assert "deviations from the operating point h = 4, q = 1" in row, row
+
+
+def cart(drag_noise: float = 0.02) -> StochasticSystem:
+    """A cart at its cruising speed: ṗ = v, v̇ = −v/2 − v³/10 + u. The position only integrates
+    the speed (cyclic), so the cruise is a trim, p*(t) = v*t; the noise 0.02v does not vanish."""
+    p, v = ca.SX.sym("p"), ca.SX.sym("v")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    return StochasticSystem(
+        name="cart", states=ca.vertcat(p, v), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(v, -0.5 * v - 0.1 * v**3 + u + fa), diffusion=ca.vertcat(0, drag_noise * v),
+        jump=ca.vertcat(0, 0.05 * v), output=p + fs, jump_intensity=0.2,
+        region={"v": (0.0, 2.0)}, nominal={"v": 1.0},
+    )  # fmt: skip
+
+
+def test_a_trim_moves_along_its_cyclic_state_and_the_shifted_plant_does_not_depend_on_t():
+    plant = cart()
+    op = toolbox.find_operating_point(plant, x={"v": 1.0}, moving=("p",))
+    np.testing.assert_allclose(op.u, [0.6 - 0.2 * 0.05], atol=1e-12)  # the mean jump balanced
+    np.testing.assert_allclose(op.rate, [1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(op.output_rate, [1.0], atol=1e-12)
+    np.testing.assert_allclose(op.state_at([0.0, 3.0]), [[0.0, 1.0], [3.0, 1.0]])
+    dev = toolbox.deviation_model(plant, op)
+    assert dev.region["v"] == (-1.0, 1.0) and dev.operating_point.to_dict()["rate"]["p"] == 1.0
+    f_phys = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
+    f_dev = ca.Function("f", [dev.x, dev.u], [dev.f + ca.mtimes(dev.g, dev.u)])
+    dx, du = np.array([0.3, -0.4]), 0.2
+    for t in (0.0, 7.5):  # δẋ = f(x*(t) + δx, u* + δu) − ẋ* at every t
+        want = np.asarray(f_phys(op.state_at(t) + dx, op.u + du)).ravel() - op.rate
+        np.testing.assert_allclose(np.asarray(f_dev(dx, du)).ravel(), want, atol=1e-14)
+    fm = toolbox.fuzzy_model(dev)  # exact: each component to round-off of its own size
+    assert max(max(v["per_component"]) for v in fm.exactness().values()) < 1e-14
+
+
+def test_a_moving_state_that_the_plant_depends_on_is_refused():
+    with pytest.raises(ModelError, match="moving state v must be cyclic, but f"):
+        toolbox.find_operating_point(cart(), x={"p": 0.0}, moving=("v",))
+
+
+def test_a_scenario_in_the_moving_frame_is_the_physical_one_less_the_trim():
+    from toolbox.simulation.scenario import deviation_scenario, set_point_scenario
+
+    op = toolbox.find_operating_point(cart(), x={"v": 1.0}, moving=("p",))
+    phys = set_point_scenario(name="cruise", levels=[2.0, 0.0], ramp=(1.0, 3.0), horizon=5.0,
+                              dt=1e-2, v_std=[0.0, 0.01], n_std=[0.01])  # fmt: skip
+    dev = deviation_scenario(phys, op)
+    for t in (0.0, 2.0, 4.5):
+        xd, dxd = phys.desired(t)
+        got, dgot = dev.desired(t)
+        np.testing.assert_allclose(got, xd - op.state_at(t), atol=1e-15)
+        np.testing.assert_allclose(dgot, dxd - op.rate, atol=1e-15)
+    np.testing.assert_allclose(dev.x0, phys.x0 - op.x)
+    assert dev.description["frame"]["moving"] == {"p": 1.0}
+
+
+@pytest.fixture(scope="module")
+def cart_design():
+    plant = cart()
+    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, x={"v": 1.0},
+                                                                      moving=("p",)))  # fmt: skip
+    return toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
+        verification_samples=4000), log=lambda *_: None)  # fmt: skip
+
+
+def test_the_generated_c_of_a_trim_moves_its_physical_offsets_with_time(cart_design, tmp_path):
+    """y*(t) = y* + ẏ*t and δr = r + B_r⁻¹(A_r x*(t) − ẋ*) in C, against Python over 10 s of
+    sample counts; and the C holds the physical cart on its cruise, p(t) ≈ t."""
+    import shutil
+
+    import codegen
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    d, dt = cart_design, 1e-2
+    assert d.check.holds and d.diagnostics["noise_floor"]["c0"] > 0
+    dep = codegen.generate(d, tmp_path / "src", dt=dt, samples=400)
+    assert dep.errors["step_physical"] <= codegen.TOLERANCE
+    name = codegen.c_name(d.system)
+    k = codegen.build_kernels(d, dt, prefix=f"{name}_k_")
+    c = codegen.CController(codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes)
+    plant = cart()
+    f = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
+    n = plant.n_states
+    x = np.array([0.0, 1.0])
+    status, state = c.new_state_physical(x, x)
+    assert status == 0
+    for step in range(round(20.0 / dt)):
+        t = step * dt
+        xd, dxd = np.array([t, 1.0]), np.array([1.0, 0.0])  # the cruise itself
+        r = np.linalg.solve(k.reference.B[:n, :], dxd - k.reference.A[:n, :n] @ xd)
+        status, u = c.step_physical(state, x[:1], r)
+        assert status == 0
+        x = x + dt * np.asarray(f(x, u)).ravel()
+    assert abs(x[0] - 20.0) < 0.05 and abs(x[1] - 1.0) < 0.01, x
+    status, xhat = c.estimate_physical(state)
+    assert status == 0 and abs(xhat[0] - x[0]) < 0.05

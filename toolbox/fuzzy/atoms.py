@@ -85,6 +85,8 @@ class AtomTable:
     names: list[str]
     atoms: list[Atom] = field(default_factory=list)
     _index: dict[str, int] = field(default_factory=dict)
+    # polynomial denominators up to a constant factor: normalised form → (atom, its factor)
+    _denominators: dict[tuple, tuple[int, float]] = field(default_factory=dict)
 
     def add(self, atom: Atom) -> int:
         """Insert an atom (or find the equal one already there) and return its index."""
@@ -113,6 +115,22 @@ class AtomTable:
         return self.add(
             Atom(key=f"1/({den})", expr=1 / den, depends=self.depends(den), kind="inverse")
         )
+
+    def polynomial_inverse_atom(self, den: ca.SX, poly: dict) -> tuple[int, float]:
+        """Atom ``1/p`` for a polynomial denominator, shared by every constant multiple of p.
+
+        ``poly`` is den expanded. Returns the atom and the factor k with ``1/den = k·atom``:
+        1/(1280(15 + Vx)) and 1/(15 + Vx) are one atom, as 1/(1280Vx) and 1/Vx are.
+        """
+        lead = max(poly, key=lambda key: (sum(key[0]), key[0]))
+        c = poly[lead]
+        norm = tuple(sorted((key, v / c) for key, v in poly.items()))
+        if norm in self._denominators:
+            idx, c0 = self._denominators[norm]
+            return idx, c0 / c
+        idx = self.inverse_atom(den)
+        self._denominators[norm] = (idx, c)
+        return idx, 1.0
 
     def state_atom(self, j: int) -> int:
         """The state ``x_j`` itself, used when ``x_j`` is a premise variable."""
@@ -250,6 +268,9 @@ class _Expander:
                     )
                 )
                 return {((0,) * self.n, inv): coef ** (-power)}
+        if all(not atoms for _mono, atoms in d):  # a polynomial: shared up to a constant
+            idx, k = self.table.polynomial_inverse_atom(den, d)
+            return {((0,) * self.n, ((idx, power),)): k**power}
         idx = self.table.inverse_atom(den)
         return {((0,) * self.n, ((idx, power),)): 1.0}
 

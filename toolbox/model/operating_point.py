@@ -19,7 +19,7 @@ noise floor, ``E∫|z|² ≤ V(x̃₀) + ρE∫|ṽ|² + c₀T`` (docs/synthesis
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -36,13 +36,20 @@ _TOL = 1e-9  # equilibrium residual, relative to the size of the terms that canc
 
 @dataclass(frozen=True)
 class OperatingPoint:
-    """An equilibrium ``(x*, u*)`` of a plant and its output ``y* = c(x*)``.
+    """An equilibrium ``(x*, u*)`` of a plant and its output ``y* = c(x*)``, or a trim.
+
+    A trim moves along states that no term of the plant depends on (a position
+    that only integrates a speed, :func:`find_operating_point` ``moving=``):
+    ``x*(t) = x* + ẋ*t`` with ``ẋ*`` the mean drift there, nonzero only on those
+    states, and ``y*(t) = y* + ẏ*t``. The shifted plant is the same at every t.
 
     Attributes
     ----------
     x, u, y : ndarray
-        State, input and fault-free output at the equilibrium.
+        State, input and fault-free output at the equilibrium (at t = 0 for a trim).
     state_names, input_names : tuple of str
+    rate, output_rate : ndarray or None
+        ``ẋ*`` and ``ẏ* = (∂c/∂x)ẋ*`` of a trim; None for an equilibrium.
     """
 
     x: np.ndarray
@@ -50,24 +57,40 @@ class OperatingPoint:
     y: np.ndarray
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
+    rate: np.ndarray | None = None
+    output_rate: np.ndarray | None = None
 
-    def physical_state(self, dx: np.ndarray) -> np.ndarray:
-        """``x = x* + δx`` (rows of δx)."""
-        return np.asarray(dx) + self.x
+    def state_at(self, t=0.0) -> np.ndarray:
+        """``x*(t)``; rows for an array of times."""
+        t = np.asarray(t, dtype=float)[..., None]
+        return self.x + t * (0.0 if self.rate is None else self.rate)
+
+    def output_at(self, t=0.0) -> np.ndarray:
+        """``y*(t)``; rows for an array of times."""
+        t = np.asarray(t, dtype=float)[..., None]
+        return self.y + t * (0.0 if self.output_rate is None else self.output_rate)
+
+    def physical_state(self, dx: np.ndarray, t=0.0) -> np.ndarray:
+        """``x = x*(t) + δx`` (rows of δx; t broadcast against them)."""
+        return np.asarray(dx) + self.state_at(t)
 
     def physical_input(self, du: np.ndarray) -> np.ndarray:
         """``u = u* + δu`` (rows of δu)."""
         return np.asarray(du) + self.u
 
-    def deviation_output(self, y: np.ndarray) -> np.ndarray:
-        """``δy = y − y*`` (rows of y)."""
-        return np.asarray(y) - self.y
+    def deviation_output(self, y: np.ndarray, t=0.0) -> np.ndarray:
+        """``δy = y − y*(t)`` (rows of y)."""
+        return np.asarray(y) - self.output_at(t)
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
-        return {"x": dict(zip(self.state_names, self.x.tolist(), strict=True)),
-                "u": dict(zip(self.input_names, self.u.tolist(), strict=True)),
-                "y": self.y.tolist()}  # fmt: skip
+        out = {"x": dict(zip(self.state_names, self.x.tolist(), strict=True)),
+               "u": dict(zip(self.input_names, self.u.tolist(), strict=True)),
+               "y": self.y.tolist()}  # fmt: skip
+        if self.rate is not None:  # an equilibrium keeps the form (and model hash) it had
+            out["rate"] = dict(zip(self.state_names, self.rate.tolist(), strict=True))
+            out["output_rate"] = self.output_rate.tolist()
+        return out
 
 
 def _values(system: StochasticSystem, given: Mapping[str, float] | None, names, what: str):
@@ -91,6 +114,7 @@ def find_operating_point(
     u: Mapping[str, float] | None = None,
     y: Mapping[int, float] | None = None,
     guess: Mapping[str, float] | None = None,
+    moving: Sequence[str] = (),
 ) -> OperatingPoint:
     """An equilibrium of the mean, ``f(x*) + g(x*)u* + λo(x*) = 0``, with the given parts of
     x*, u* and y* held.
@@ -107,6 +131,12 @@ def find_operating_point(
     guess : mapping, optional
         Starting values of unknown states and inputs (default: the nominal
         state, zero inputs).
+    moving : sequence of str
+        States that may move: a trim instead of an equilibrium (a vehicle's
+        position at its running speed). Their rows are not equations, their
+        values are the given or nominal ones, and their rate is the mean drift
+        there. Each must be cyclic: no term but the output depends on it, and
+        the output only linearly.
 
     Returns
     -------
@@ -115,10 +145,13 @@ def find_operating_point(
     Raises
     ------
     ModelError
-        When no equilibrium is found to round-off (the residual is given), or
-        the equations do not determine the unknowns.
+        When no equilibrium is found to round-off (the residual is given), the
+        equations do not determine the unknowns, or a moving state is not cyclic.
     """
     n, m = system.n_states, system.n_inputs
+    movers = _cyclic(system, moving)
+    if movers:  # their values are fixed (given or nominal): no term depends on them
+        x = {**{system.state_names[j]: system.nominal[j] for j in movers}, **dict(x or {})}
     fx = _values(system, x, system.state_names, "state")
     fu = _values(system, u, system.input_names, "input")
     y = {int(k): float(v) for k, v in (y or {}).items()}
@@ -126,7 +159,8 @@ def find_operating_point(
     if bad:
         raise ModelError(f"operating point: output indices {bad} out of range 0..{system.n_outputs - 1}")
     free = [("x", j) for j in range(n) if j not in fx] + [("u", j) for j in range(m) if j not in fu]
-    n_eq = n + len(y)
+    rows = [j for j in range(n) if j not in movers]
+    n_eq = len(rows) + len(y)
     if len(free) > n_eq:
         raise ModelError(
             f"operating point: {len(free)} unknowns and {n_eq} equations (f = 0 and the held "
@@ -148,7 +182,7 @@ def find_operating_point(
 
     def residual(z):
         xs, us = unpack(z)
-        r = np.asarray(drift(xs, us), dtype=float).ravel()
+        r = np.asarray(drift(xs, us), dtype=float).ravel()[rows]
         c = np.asarray(out(xs), dtype=float).ravel()
         return np.concatenate([r, [c[k] - v for k, v in y.items()]])
 
@@ -162,8 +196,35 @@ def find_operating_point(
         z = least_squares(residual, z, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000).x
     xs, us = unpack(z)
     _check_equilibrium(system, xs, us, np.abs(residual(z)).max() if n_eq else 0.0)
+    rate = output_rate = None
+    if movers:
+        rate = np.zeros(n)
+        rate[movers] = np.asarray(drift(xs, us), dtype=float).ravel()[movers]
+        J = np.asarray(ca.Function("J", [system.x], [ca.jacobian(system.c, system.x)])(xs))
+        output_rate = J @ rate
     return OperatingPoint(xs, us, np.asarray(out(xs), dtype=float).ravel(),
-                          tuple(system.state_names), tuple(system.input_names))  # fmt: skip
+                          tuple(system.state_names), tuple(system.input_names), rate,
+                          output_rate)  # fmt: skip
+
+
+def _cyclic(system: StochasticSystem, moving: Sequence[str]) -> list[int]:
+    """Indices of the moving states, checked cyclic: only the output sees them, linearly."""
+    out = []
+    for name in moving:
+        j = system.state_index(name)
+        xj = system.x[j]
+        terms = system.terms()
+        seen = [k for k in ("f", "g", "d_a", "h", "o", "d_s") if ca.depends_on(terms[k], xj)]
+        if ca.depends_on(ca.jacobian(system.c, xj), system.x):
+            seen.append("c (not linearly)")
+        if seen:
+            raise ModelError(
+                f"operating point: the moving state {name} must be cyclic, but {', '.join(seen)} "
+                "depend(s) on it: a trim moves only along states that no term but the output "
+                "sees (a position that integrates a speed)"
+            )
+        out.append(j)
+    return out
 
 
 def _scale(system: StochasticSystem, xs: np.ndarray, us: np.ndarray) -> float:
@@ -203,19 +264,28 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     The symbols keep their names (they now mean deviations); the region and the
     nominal point are shifted by x*, the input bounds by u*; the constant ``f(x*) + g(x*)u*`` is checked
     to round-off and removed exactly. The result records ``point`` as its
-    :attr:`~toolbox.model.system.StochasticSystem.operating_point`.
+    :attr:`~toolbox.model.system.StochasticSystem.operating_point`. For a trim
+    (``point.rate``) the moving states are deviations from ``x*(t) = x* + ẋ*t``, the
+    outputs from ``y*(t)``: their drift loses ``ẋ*``, and the shifted plant does not
+    depend on t because nothing but the output sees those states.
 
     Raises
     ------
     ModelError
-        When ``point`` is not an equilibrium of the mean of ``system``.
+        When ``point`` is not an equilibrium of the mean of ``system`` (off its moving states).
     """
     xs, us = np.asarray(point.x, dtype=float), np.asarray(point.u, dtype=float)
     if xs.size != system.n_states or us.size != system.n_inputs:
         raise ModelError(f"operating point has {xs.size} states and {us.size} inputs; the plant "
                          f"has {system.n_states} and {system.n_inputs}")  # fmt: skip
-    residual = float(np.abs(np.asarray(_drift_at(system)(xs, us), dtype=float)).max(initial=0.0))
-    _check_equilibrium(system, xs, us, residual)
+    moving = [] if point.rate is None else _cyclic(
+        system, [system.state_names[j] for j in np.flatnonzero(point.rate)])
+    rows = [j for j in range(system.n_states) if j not in moving]
+    mean = np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()
+    _check_equilibrium(system, xs, us, float(np.abs(mean[rows]).max(initial=0.0)))
+    if moving and np.abs(mean[moving] - point.rate[moving]).max() > _TOL * _scale(system, xs, us):
+        raise ModelError(f"operating point: the rate {point.rate[moving].tolist()} of the moving "
+                         f"states is not their mean drift {mean[moving].tolist()} at x*")  # fmt: skip
     dx = ca.vertcat(*[ca.SX.sym(nm) for nm in system.state_names])
     du = ca.vertcat(*[ca.SX.sym(nm) for nm in system.input_names])
     fa = ca.vertcat(*[ca.SX.sym(nm) for nm in system.actuator_fault_names])
@@ -225,8 +295,8 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     def at(expr, *pairs):
         return ca.substitute([expr], [p[0] for p in pairs], [p[1] for p in pairs])[0]
 
-    # the residual of the mean drift is round-off, removed; the drift keeps −λo(x*) where the
-    # jump does not vanish there, which balances the mean jump
+    # the residual of the mean drift is round-off (the rate ẋ* on moving states), removed; the
+    # drift keeps −λo(x*) where the jump does not vanish there, which balances the mean jump
     o_star = _value_at(system.o, system.x, xs)
     f0 = (np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()
           - system.jump_intensity * (o_star - _floor(system.o, system.x, xs)))  # fmt: skip
@@ -265,7 +335,8 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         drift=drift, diffusion=noise[0], jump=noise[1], output=output,
         jump_intensity=system.jump_intensity, region=region, nominal=nominal.tolist(),
         operating_point=OperatingPoint(xs, us, y0, tuple(system.state_names),
-                                       tuple(system.input_names)), units=system.units,
+                                       tuple(system.input_names), point.rate,
+                                       point.output_rate), units=system.units,
         time_unit=system.time_unit if system.time_unit in TIME_UNITS else system.seconds_per_unit,
         input_bounds=inputs,
     )  # fmt: skip

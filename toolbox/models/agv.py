@@ -8,7 +8,7 @@ import casadi as ca
 
 from toolbox.model.system import StochasticSystem
 
-__all__ = ["AGV_PARAMETERS", "AGV_SCHEDULING_BOUNDS", "agv", "agv_design_parameters"]
+__all__ = ["AGV_PARAMETERS", "AGV_SCHEDULING_BOUNDS", "agv", "agv_design_parameters", "agv_frame"]
 
 #: Physical parameters of (36): mass, yaw inertia, cornering stiffnesses, axle distances, λ.
 AGV_PARAMETERS: dict[str, float] = {
@@ -31,6 +31,7 @@ def agv(
     vx_range: tuple[float, float] = (10.0, 20.0),
     theta_range: tuple[float, float] = (-math.pi / 4, math.pi / 4),
     nominal_speed: float = 15.0,
+    input_bounds: dict[str, tuple[float, float]] | None = None,
 ) -> StochasticSystem:
     """Build the AGV of eq. (36) as a :class:`StochasticSystem`.
 
@@ -46,6 +47,9 @@ def agv(
         Modelling region (the paper's operating points span Vx ∈ [10, 20], θ ∈ [−π/4, π/4]).
     nominal_speed : float
         Vx at the nominal operating point (the paper leaves it out; mid-range).
+    input_bounds : dict, optional
+        Ranges of δ_f and δ_b (rad), for a certificate of the loop that runs
+        (:class:`StochasticSystem`); the paper gives none.
 
     Returns
     -------
@@ -95,7 +99,41 @@ def agv(
         jump_intensity=p["lambda"],
         region={"Vx": vx_range, "theta": theta_range},
         nominal={"Vx": nominal_speed},
+        input_bounds=input_bounds,
     )
+
+
+def agv_frame(
+    parameters: dict[str, float] | None = None,
+    vx_range: tuple[float, float] = (10.0, 20.0),
+    theta_range: tuple[float, float] = (-math.pi / 4, math.pi / 4),
+    nominal_speed: float = 15.0,
+    input_bounds: dict[str, tuple[float, float]] | None = None,
+) -> StochasticSystem:
+    """The AGV of :func:`agv` in deviation coordinates about its straight run.
+
+    The trim ``θ = Vy = Vθ = 0``, ``Vx = nominal_speed``, ``Y = 0`` with the rear
+    steering balancing the mean jump of Vx, and X moving at ``Ẋ* = nominal_speed``
+    (:func:`toolbox.find_operating_point` with ``moving=("X",)``): δX = X − Ẋ*t. The
+    region is centred there (δVx ∈ [−5, 5] by default), so level sets of V fit in
+    it. The noise 0.01·Vx and the jump 0.1·Vx do not vanish at the trim: additive
+    noise, so ρ bounds (15) with a noise floor (docs/synthesis.md).
+
+    Parameters
+    ----------
+    parameters, vx_range, theta_range, nominal_speed, input_bounds
+        As for :func:`agv`; the trim is at ``nominal_speed``.
+
+    Returns
+    -------
+    StochasticSystem
+        ``agv@op``, whose :attr:`operating_point` holds the trim and its rate.
+    """
+    from toolbox.model.operating_point import deviation_model, find_operating_point
+
+    plant = agv(parameters, vx_range, theta_range, nominal_speed, input_bounds)
+    trim = {"Y": 0.0, "theta": 0.0, "Vx": nominal_speed, "Vy": 0.0, "Vtheta": 0.0}
+    return deviation_model(plant, find_operating_point(plant, x=trim, moving=("X",)))
 
 
 def agv_design_parameters(**overrides):

@@ -20,7 +20,7 @@ import numpy as np
 
 from toolbox.simulation.scenario import Scenario, smooth_step
 
-__all__ = ["LANE_CHANGE", "double_lane_change"]
+__all__ = ["LANE_CHANGE", "double_lane_change", "double_lane_change_frame"]
 
 #: The scenario's documented choices (the paper gives none of these).
 LANE_CHANGE: dict[str, float] = {
@@ -162,3 +162,16 @@ def double_lane_change(**overrides: float) -> Scenario:
         factory="toolbox.models.agv_lane_change:double_lane_change",
         settings=dict(overrides),
     )
+
+
+def double_lane_change_frame(**overrides: float) -> Scenario:
+    """:func:`double_lane_change` in the moving frame of :func:`toolbox.models.agv.agv_frame`.
+
+    The same run: the desired trajectory and the initial states less the trim
+    ``x*(t)`` (X − 15t, Vx − 15), for a design of ``agv_frame()``.
+    """
+    from toolbox.models.agv import agv_frame
+    from toolbox.simulation.scenario import deviation_scenario
+
+    return deviation_scenario(double_lane_change(**overrides), agv_frame().operating_point,
+                              "toolbox.models.agv_lane_change:double_lane_change_frame")  # fmt: skip

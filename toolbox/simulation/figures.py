@@ -7,6 +7,7 @@ runs, proposed against baseline.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -200,8 +201,6 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
     p, b = c.proposed, c.baseline
     n = len(names)
     paths = []
-    op = c.design.system.operating_point  # deviation coordinates: plot the physical values
-    x0 = np.zeros(n) if op is None else np.asarray(op.x, dtype=float)
     for title, fname, draw in (
         ("states against the reference (run 0)", "fig_states.png", "states"),
         ("estimation errors (run 0)", "fig_estimation.png", "errors"),
@@ -209,12 +208,12 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
         for j, ax in enumerate(axes[:, 0]):
             if draw == "states":
-                ax.plot(c.t, x0[j] + p.xr[0, :, j], color=_COLORS["reference"], lw=1.2,
+                ax.plot(c.t, p.xr[0, :, j], color=_COLORS["reference"], lw=1.2,
                         label="reference")  # fmt: skip
                 if b is not None:
-                    ax.plot(c.t, x0[j] + b.x[0, :, j], color=_COLORS["baseline"], lw=0.8,
+                    ax.plot(c.t, b.x[0, :, j], color=_COLORS["baseline"], lw=0.8,
                             alpha=0.6, label="baseline", zorder=1)  # fmt: skip
-                ax.plot(c.t, x0[j] + p.x[0, :, j], color=_COLORS["proposed"], lw=1.0,
+                ax.plot(c.t, p.x[0, :, j], color=_COLORS["proposed"], lw=1.0,
                         label="proposed", zorder=3)  # fmt: skip
                 ax.set_ylabel(_label(c, names[j]))
             else:
@@ -229,12 +228,11 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         paths.append(_save(fig, out, fname))
     paths.append(_fault_figure(c, out, k1))
     fig, ax = plt.subplots(figsize=(9, 3.5))
-    u0 = np.zeros(p.u.shape[-1]) if op is None else np.asarray(op.u, dtype=float)
     for j in range(p.u.shape[-1]):
         if b is not None:
-            ax.plot(c.t, u0[j] + b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
+            ax.plot(c.t, b.u[0, :, j], color=_COLORS["baseline"], lw=0.6, alpha=0.6,
                     label=f"baseline {c.design.system.input_names[j]}", zorder=1)  # fmt: skip
-        ax.plot(c.t, u0[j] + p.u[0, :, j], color=_COLORS["proposed"], lw=0.9,
+        ax.plot(c.t, p.u[0, :, j], color=_COLORS["proposed"], lw=0.9,
                 label=f"proposed {c.design.system.input_names[j]}", zorder=3)  # fmt: skip
     ax.set_xlabel("t (s)")
     ax.set_ylabel(", ".join(_label(c, v) for v in c.design.system.input_names))
@@ -247,6 +245,31 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
         paths.append(_band_figure(c, out, lambda r, j=j: r.x[..., j] - r.xr[..., j],
                                   _label(c, f"{name} − reference", name), name))  # fmt: skip
     return paths
+
+
+def physical_campaign(c: CampaignResult) -> CampaignResult:
+    """The campaign's states and inputs in physical coordinates: ``x*(t)`` and ``u*`` added
+    back for a plant in deviation coordinates (a trim moves, ``x*(t) = x* + ẋ*t``)."""
+    op = c.design.system.operating_point
+    if op is None:
+        return c
+    star = op.state_at(c.t)  # (T, n)
+    n = star.shape[1]
+
+    def shift(run):
+        if run is None:
+            return None
+        moved = {k: getattr(run, k).copy() for k in ("x", "xr")}
+        for k in ("x", "xr"):
+            moved[k][..., :n] += star
+        moved["u"] = run.u + np.asarray(op.u, dtype=float)
+        xhat = None if run.xhat is None else run.xhat.copy()
+        if xhat is not None:
+            xhat[..., :n] += star
+        return replace(run, **moved, xhat=xhat)
+
+    return replace(c, proposed=shift(c.proposed), baseline=shift(c.baseline),
+                   proposed_clean=shift(c.proposed_clean), baseline_clean=shift(c.baseline_clean))
 
 
 def write_figures(c: CampaignResult, out: str | Path | None = None) -> list:
@@ -262,6 +285,7 @@ def write_figures(c: CampaignResult, out: str | Path | None = None) -> list:
     """
     fault_chain_length = c.design.parameters.faults.k + 1
     names = list(c.design.system.state_names)
+    c = physical_campaign(c)
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

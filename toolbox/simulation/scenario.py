@@ -19,6 +19,7 @@ from toolbox.errors import ToolboxError
 
 __all__ = [
     "Scenario",
+    "deviation_scenario",
     "reference_input",
     "set_point_scenario",
     "smooth_step",
@@ -196,4 +197,39 @@ def set_point_scenario(
         description={"levels": levels.tolist(), "ramp_s": list(ramp), "fault_step": list(fault_step),
                      "fault_sine": list(fault_sine), "horizon_s": horizon, "dt_s": dt},
         factory=factory, settings=dict(settings or {}),
+    )  # fmt: skip
+
+
+def deviation_scenario(scenario: Scenario, point, factory: str = "") -> Scenario:
+    """A scenario written in physical coordinates, in the deviation coordinates of ``point``.
+
+    ``x_d(t) − x*(t)`` and ``ẋ_d(t) − ẋ*`` for the desired trajectory, ``x₀ − x*(0)``
+    and ``x̂₀ − x*(0)`` for the initial states: for a trim
+    (:class:`toolbox.model.operating_point.OperatingPoint` with a rate) the frame
+    moves with ``x*(t) = x* + ẋ*t``. Faults and noise levels are unchanged.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        In the physical coordinates of the plant that ``point`` shifts.
+    point : OperatingPoint
+    factory : str
+        ``"module:function"`` that rebuilds the result (the campaign's other processes).
+    """
+    rate = np.zeros_like(point.x) if point.rate is None else point.rate
+    phys = scenario.desired
+
+    def desired(t: float):
+        xd, dxd = phys(t)
+        return np.asarray(xd, dtype=float) - point.state_at(t), np.asarray(dxd, dtype=float) - rate
+
+    moving = {k: v for k, v in zip(point.state_names, rate.tolist(), strict=True) if v}
+    return Scenario(
+        name=f"{scenario.name}@op", horizon=scenario.horizon, dt=scenario.dt, desired=desired,
+        f_a=scenario.f_a, f_s=scenario.f_s, v_std=scenario.v_std, n_std=scenario.n_std,
+        x0=scenario.x0 - point.state_at(0.0), xhat0=scenario.xhat0 - point.state_at(0.0),
+        description={**scenario.description, "frame": {"operating_point": point.to_dict(),
+                     "moving": moving}},
+        factory=factory or scenario.factory, settings=dict(scenario.settings),
+        tracked=scenario.tracked,
     )  # fmt: skip
