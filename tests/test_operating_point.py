@@ -286,3 +286,30 @@ def test_the_generated_c_of_a_trim_moves_its_physical_offsets_with_time(cart_des
     assert abs(x[0] - 20.0) < 0.05 and abs(x[1] - 1.0) < 0.01, x
     status, xhat = c.estimate_physical(state)
     assert status == 0 and abs(xhat[0] - x[0]) < 0.05
+
+
+def test_the_agv_frame_is_its_straight_run_and_the_lane_change_maps_into_it():
+    """agv_frame: X moves at 15 m/s, the rear steering balances the mean jump of Vx
+    (λ·0.1·15·m/(2(C_af + C_ar))), the noise 0.01·Vx and the jump 0.1·Vx stay as a floor,
+    the sector model is exact; the lane change in the frame is the physical one less x*(t)."""
+    from toolbox.models.agv import AGV_PARAMETERS as P
+    from toolbox.models.agv import agv_frame
+    from toolbox.models.agv_lane_change import double_lane_change, double_lane_change_frame
+
+    dev = agv_frame()
+    op = dev.operating_point
+    assert op.to_dict()["rate"] == {"X": 15.0, "Y": 0.0, "theta": 0.0, "Vx": 0.0, "Vy": 0.0,
+                                    "Vtheta": 0.0}  # fmt: skip
+    db = P["lambda"] * 0.1 * 15.0 * P["m"] / (2 * (P["Caf"] + P["Car"]))
+    np.testing.assert_allclose(op.u, [0.0, db], atol=1e-12)
+    np.testing.assert_allclose(dev.diffusion_floor[3], 0.15, rtol=1e-12)
+    np.testing.assert_allclose(dev.jump_floor[3], 1.5, rtol=1e-12)
+    assert dev.region["Vx"] == (-5.0, 5.0)
+    fm = toolbox.fuzzy_model(dev)
+    assert fm.n_rules == 27  # 1/(15 + Vx) is one atom wherever a constant multiplies it
+    assert max(max(v["per_component"]) for v in fm.exactness().values()) < 1e-13
+    phys, frame = double_lane_change(horizon=12.0), double_lane_change_frame(horizon=12.0)
+    for t in (0.0, 6.0, 11.0):
+        np.testing.assert_allclose(frame.desired(t)[0], phys.desired(t)[0] - op.state_at(t),
+                                   atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(frame.x0, [0.0, 1.0, 0.0, -1.0, 0.0, 0.0], atol=1e-12)
