@@ -7,6 +7,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
+from test_operating_point import designed_at_level
 from test_synthesis import _random_case, _reduced_form
 
 import toolbox
@@ -118,11 +119,7 @@ def test_an_origin_that_is_not_a_mean_equilibrium_is_refused():
 
 @pytest.fixture(scope="module")
 def floor_design():
-    plant = tank()
-    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
-                                                                      guess={"q": 1.0}))  # fmt: skip
-    return toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
-        observer_disk=(20.0, 20.0), verification_samples=4000), log=lambda *_: None)  # fmt: skip
+    return designed_at_level(tank())
 
 
 def test_the_design_records_c0_of_its_own_certificate_and_the_set_counts_it(floor_design):

@@ -76,13 +76,17 @@ def test_noise_that_does_not_vanish_at_the_operating_point_becomes_a_noise_floor
     assert fm.exactness()["diffusion"]["max_relative_error"] < 1e-12
 
 
-@pytest.fixture(scope="module")
-def tank_design():
-    plant = tank()
-    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: 4.0},
+def designed_at_level(plant: StochasticSystem, level: float = 4.0):
+    """A tank shifted to the operating point of a level, designed with the toolbox defaults."""
+    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, y={0: level},
                                                                       guess={"q": 1.0}))  # fmt: skip
     return toolbox.design(toolbox.fuzzy_model(dev), toolbox.DesignParameters(
         observer_disk=(20.0, 20.0), verification_samples=4000), log=lambda *_: None)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tank_design():
+    return designed_at_level(tank())
 
 
 def test_the_generated_c_takes_and_gives_physical_units(tank_design, tmp_path):

@@ -103,17 +103,11 @@ def agv(
     )
 
 
-def agv_frame(
-    parameters: dict[str, float] | None = None,
-    vx_range: tuple[float, float] = (10.0, 20.0),
-    theta_range: tuple[float, float] = (-math.pi / 4, math.pi / 4),
-    nominal_speed: float = 15.0,
-    input_bounds: dict[str, tuple[float, float]] | None = None,
-) -> StochasticSystem:
+def agv_frame(plant: StochasticSystem | None = None) -> StochasticSystem:
     """The AGV of :func:`agv` in deviation coordinates about its straight run.
 
-    The trim ``θ = Vy = Vθ = 0``, ``Vx = nominal_speed``, ``Y = 0`` with the rear
-    steering balancing the mean jump of Vx, and X moving at ``Ẋ* = nominal_speed``
+    The trim ``θ = Vy = Vθ = 0``, ``Y = 0``, Vx at the plant's nominal speed, with
+    the rear steering balancing the mean jump of Vx, and X moving at that speed
     (:func:`toolbox.find_operating_point` with ``moving=("X",)``): δX = X − Ẋ*t. The
     region is centred there (δVx ∈ [−5, 5] by default), so level sets of V fit in
     it. The noise 0.01·Vx and the jump 0.1·Vx do not vanish at the trim: additive
@@ -121,8 +115,8 @@ def agv_frame(
 
     Parameters
     ----------
-    parameters, vx_range, theta_range, nominal_speed, input_bounds
-        As for :func:`agv`; the trim is at ``nominal_speed``.
+    plant : StochasticSystem, optional
+        An AGV from :func:`agv` (its region, nominal speed, input bounds); default ``agv()``.
 
     Returns
     -------
@@ -131,8 +125,9 @@ def agv_frame(
     """
     from toolbox.model.operating_point import deviation_model, find_operating_point
 
-    plant = agv(parameters, vx_range, theta_range, nominal_speed, input_bounds)
-    trim = {"Y": 0.0, "theta": 0.0, "Vx": nominal_speed, "Vy": 0.0, "Vtheta": 0.0}
+    plant = agv() if plant is None else plant
+    speed = float(plant.nominal[plant.state_index("Vx")])
+    trim = {"Y": 0.0, "theta": 0.0, "Vx": speed, "Vy": 0.0, "Vtheta": 0.0}
     return deviation_model(plant, find_operating_point(plant, x=trim, moving=("X",)))
 
 
