@@ -317,3 +317,21 @@ def test_the_agv_frame_is_its_straight_run_and_the_lane_change_maps_into_it():
         np.testing.assert_allclose(frame.desired(t)[0], phys.desired(t)[0] - op.state_at(t),
                                    atol=1e-12)  # fmt: skip
     np.testing.assert_allclose(frame.x0, [0.0, 1.0, 0.0, -1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_spfs_model_states_the_trim_and_the_additive_noise(tmp_path):
+    from toolbox.app import model_report as mr
+
+    plant = cart()
+    dev = toolbox.deviation_model(plant, toolbox.find_operating_point(plant, x={"v": 1.0},
+                                                                      moving=("p",)))  # fmt: skip
+    stage = mr.build_model_stage(dev, n_samples=500, log=lambda *_: None)
+    text = mr.model_summary(stage)
+    assert "moving frame: p at 1/s" in text and "h(0) = [0.0, 0.02]" in text
+    doc = mr.load_model_json(mr.write_model_json(stage, tmp_path / "model.json"))
+    assert doc["model"]["trim_rate"] == {"p": 1.0, "v": 0.0}
+    assert doc["model"]["noise_floor"] == {"diffusion": [0.0, 0.02], "jump": [0.0, 0.05]}
+    level = toolbox.deviation_model(tank(), toolbox.find_operating_point(tank(), y={0: 4.0},
+                                                                         guess={"q": 1.0}))  # fmt: skip
+    plain = mr.model_summary(mr.build_model_stage(level, n_samples=500, log=lambda *_: None))
+    assert "moving frame" not in plain and "additive" not in plain

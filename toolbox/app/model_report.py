@@ -173,6 +173,8 @@ def model_document(stage: ModelStage) -> dict[str, Any]:
             "nominal": sysm.nominal,
             "jump_intensity": sysm.jump_intensity,
             "terms": {k: [str(v[i]) for i in range(v.numel())] for k, v in sysm.terms().items()},
+            "noise_floor": _noise_floor(sysm),
+            "trim_rate": _trim_rate(sysm),
         },
         "fuzzy": {
             "mode": fm.mode,
@@ -262,6 +264,33 @@ def load_model_json(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def _noise_floor(sysm) -> dict | None:
+    """h(0), o(0) of a plant with additive noise, else None."""
+    if not sysm.has_noise_floor:
+        return None
+    return {"diffusion": sysm.diffusion_floor.tolist(), "jump": sysm.jump_floor.tolist()}
+
+
+def _trim_rate(sysm) -> dict | None:
+    """ẋ* of a plant shifted to a trim (a moving frame), else None."""
+    op = sysm.operating_point
+    return None if op is None or op.rate is None else op.to_dict()["rate"]
+
+
+def _shift_lines(sysm) -> list[str]:
+    """The trim a plant moves along and its additive noise, when it has them."""
+    lines = []
+    op = sysm.operating_point
+    if op is not None and op.rate is not None:
+        moving = ", ".join(f"{k} at {v:g}/{sysm.time_unit}" for k, v in op.to_dict()["rate"].items() if v)
+        lines.append(f"  trim    moving frame: {moving} (deviations from x*(t) = x* + ẋ*t)")
+    if sysm.has_noise_floor:
+        lines.append(f"  noise   additive at the origin: h(0) = {sysm.diffusion_floor.tolist()}, "
+                     f"o(0) = {sysm.jump_floor.tolist()}; ρ will bound (15) with a noise floor "
+                     "c₀ (docs/synthesis.md)")  # fmt: skip
+    return lines
+
+
 def model_summary(stage: ModelStage) -> str:
     """Readable multi-line summary: rules, atoms with bounds, Lipschitz constants, PBH results."""
     fm = stage.fuzzy
@@ -273,6 +302,7 @@ def model_summary(stage: ModelStage) -> str:
         f"  f_s: {', '.join(sysm.sensor_fault_names) or '-'};  λ = {sysm.jump_intensity:g}",
         "  region  "
         + ", ".join(f"{k} ∈ [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in sysm.region.bounds.items()),
+        *_shift_lines(sysm),
         "",
         f"Fuzzy model: {fm.mode}"
         + (f" ({fm.reduction})" if fm.mode == "sector" else "")
