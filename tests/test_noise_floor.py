@@ -157,3 +157,15 @@ def test_the_worst_case_injection_holds_with_the_floor_allowance(floor_design):
     assert res.holds and res.floor_allowance > 0
     assert res.ratio <= floor_design.rho + res.floor_allowance
     assert res.ratio > 0.3 * res.frozen_norm  # the injected input shows (DC: a slow rise)
+
+
+def test_the_report_states_what_rho_bounds_and_how_long_the_floor_takes(floor_design):
+    from toolbox.app.report import design_report
+
+    text = design_report(floor_design)
+    floor = next(line for line in text.splitlines() if line.startswith("| noise floor"))
+    c0 = floor_design.diagnostics["noise_floor"]["c0"]
+    assert f"c₀ = {c0:.4g}" in floor and "ρE∫₀ᵀ|ṽ|² + c₀T" in floor, floor
+    validity = next(line for line in text.splitlines() if line.startswith("| set of validity"))
+    horizon = floor_design.diagnostics["validity"]["floor_horizon"]
+    assert f"the noise floor alone uses it in {horizon:.4g} time units" in validity, validity
