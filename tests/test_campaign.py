@@ -206,3 +206,26 @@ def test_agv_figures_show_errors_and_keep_the_proposed_loop_visible(agv_short):
     import matplotlib.pyplot as plt
 
     plt.close("all")  # figures returned to the caller stay open
+
+
+def test_a_baseline_that_cannot_be_designed_does_not_stop_the_proposed_loop(pendulum_case,
+                                                                            monkeypatch, tmp_path):
+    """The baseline is a comparison: when its SOS design fails, the proposed loop still runs, the
+    log says why, and metrics.json records it instead of the baseline's gains."""
+    from toolbox.errors import InfeasibleDesignError
+    from toolbox.simulation import monte_carlo
+
+    def infeasible(*_a, **_k):
+        raise InfeasibleDesignError("Step I is infeasible: no common P̄₂ and gains")
+
+    monkeypatch.setattr(monte_carlo, "design_baseline", infeasible)
+    lines = []
+    _fm, doc, sc, _base = pendulum_case
+    res = monte_carlo.simulate(doc, sc, runs=2, seed=1, log=lines.append)
+    assert res.campaign.baseline is None and res.baseline is None
+    assert any("the baseline (deterministic state feedback (32)) has no design" in line
+               for line in lines), lines  # fmt: skip
+    skipped = res.metrics()["baseline_design"]["skipped"]
+    assert "Step I is infeasible" in skipped
+    assert np.isfinite(res.metrics()["proposed"]["rms_tracking_error"]["mean"])
+    res.save(tmp_path / "out")  # metrics.json with the reason passes its schema check

@@ -168,4 +168,5 @@ def test_the_report_states_what_rho_bounds_and_how_long_the_floor_takes(floor_de
     assert f"c₀ = {c0:.4g}" in floor and "ρE∫₀ᵀ|ṽ|² + c₀T" in floor, floor
     validity = next(line for line in text.splitlines() if line.startswith("| set of validity"))
     horizon = floor_design.diagnostics["validity"]["floor_horizon"]
-    assert f"the noise floor alone uses it in {horizon:.4g} time units" in validity, validity
+    assert f"the noise floor alone uses it in {horizon:.4g} s" in validity, validity
+    assert f"c₀ = {c0:.4g} per s" in floor

@@ -328,6 +328,7 @@ def test_spfs_model_states_the_trim_and_the_additive_noise(tmp_path):
     stage = mr.build_model_stage(dev, n_samples=500, log=lambda *_: None)
     text = mr.model_summary(stage)
     assert "moving frame: p at 1/s" in text and "h(0) = [0.0, 0.02]" in text
+    assert "shifted to x* (p = 0, v = 1), u* (u = 0.59)" in text, text
     doc = mr.load_model_json(mr.write_model_json(stage, tmp_path / "model.json"))
     assert doc["model"]["trim_rate"] == {"p": 1.0, "v": 0.0}
     assert doc["model"]["noise_floor"] == {"diffusion": [0.0, 0.02], "jump": [0.0, 0.05]}
@@ -335,3 +336,22 @@ def test_spfs_model_states_the_trim_and_the_additive_noise(tmp_path):
                                                                          guess={"q": 1.0}))  # fmt: skip
     plain = mr.model_summary(mr.build_model_stage(level, n_samples=500, log=lambda *_: None))
     assert "moving frame" not in plain and "additive" not in plain
+
+
+def test_an_operating_point_found_to_round_off_leaves_no_constant_in_a_shifted_function():
+    """tanh((v* + δv)/0.05) at v* = −1.7·10⁻¹⁸ (least squares' zero) is −3.5·10⁻¹⁷ at δv = 0:
+    shifted, the row keeps a constant of 10⁻¹⁷, round-off of coefficients of order 1. It was
+    refused as "not an equilibrium" of a plant that already was in deviation coordinates."""
+    x, v = ca.SX.sym("x"), ca.SX.sym("v")
+    u, fa, fs = ca.SX.sym("u"), ca.SX.sym("fa"), ca.SX.sym("fs")
+    plant = StochasticSystem(
+        name="stage", states=ca.vertcat(x, v), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(v, u + fa - 200.0 * x - 2.0 * v - 0.5 * ca.tanh(v / 0.05)),
+        diffusion=ca.vertcat(0, 0.05 * v), jump=ca.vertcat(0, 0), output=ca.vertcat(x + fs, v),
+        jump_intensity=0.0, region={"v": (-0.3, 0.3)}, nominal={"x": 0.02},
+    )  # fmt: skip
+    op = toolbox.OperatingPoint(np.array([0.02, -1.74297104e-18]), np.array([4.0]),
+                                np.array([0.02, -1.74297104e-18]), ("x", "v"), ("u",))  # fmt: skip
+    dev = toolbox.deviation_model(plant, op)
+    fm = toolbox.fuzzy_model(dev)
+    assert max(max(r["per_component"]) for r in fm.exactness().values()) < 1e-14

@@ -225,3 +225,44 @@ def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_the
             baseline.design_baseline(fm, params, log=lambda *_: None)
     tau = model_time(fm, DesignParameters(), lambda *_: None)[1]["time_scale"]["tau"]
     assert seen == pytest.approx([1e-4, 0.03 / tau], rel=1e-12)
+
+
+def cruising_car(position_unit: float = 1.0, force_unit: float = 1.0):
+    """A car at 20 m/s: ṗ = v, m v̇ = F + f_a − c_d v² − c_r m g, gusts of force; the position
+    only integrates the speed, so the cruise is a trim. ``position_unit`` in metres (1000: km),
+    ``force_unit`` in newtons."""
+    import casadi as ca
+
+    from toolbox.model.system import StochasticSystem
+
+    sp, sf, m = position_unit, force_unit, 1200.0
+    p, v = ca.SX.sym("p"), ca.SX.sym("v")
+    u, fa, fs = ca.SX.sym("F"), ca.SX.sym("f_a"), ca.SX.sym("f_s")
+    plant = StochasticSystem(
+        name="car", states=ca.vertcat(p, v), inputs=u, actuator_fault=fa, sensor_fault=fs,
+        drift=ca.vertcat(v / sp, (sf * (u + fa) - 0.4 * v**2 - 0.01 * m * 9.81) / m),
+        diffusion=ca.vertcat(0, 60.0 / m + 0.001 * v), jump=ca.vertcat(0, 0),
+        output=ca.vertcat(p, v + fs), jump_intensity=0.1, region={"v": (10.0, 35.0)},
+        nominal={"v": 20.0},
+    )  # fmt: skip
+    op = toolbox.find_operating_point(plant, x={"v": 20.0}, moving=("p",))
+    return toolbox.deviation_model(plant, op)
+
+
+def test_the_position_of_a_trim_is_scaled_by_the_speeds_rate_not_by_its_unit():
+    """Balancing leaves a state no row depends on at scale 1, so the position's row set τ
+    from the unit the position is written in: 0.067 s for a car whose speed settles in 75 s,
+    and a design that commanded 750 kN. The position now gets the distance its speed scale
+    covers at the speed's own rate: τ is the speed's, and metres or kilometres, newtons or
+    kilonewtons give the same normalised problem and the same ρ."""
+    quiet = {"log": lambda *_: None}
+    a = toolbox.design(toolbox.fuzzy_model(cruising_car()), DesignParameters(), **quiet)
+    b = toolbox.design(toolbox.fuzzy_model(cruising_car(1000.0, 1000.0)), DesignParameters(), **quiet)
+    sa, sb = a.diagnostics["scaling"], b.diagnostics["scaling"]
+    rate = 2 * 0.4 * 20.0 / 1200.0  # the speed's own rate at the trim, 1/75 s
+    assert 0.3 / rate <= sa["time_unit"] <= 3.0 / rate, sa["time_unit"]
+    assert sb["time_unit"] == pytest.approx(sa["time_unit"], rel=1e-9)
+    assert sb["states"]["p"] == pytest.approx(sa["states"]["p"] / 1000.0, rel=1e-9)
+    assert sb["inputs"]["F"] == pytest.approx(sa["inputs"]["F"] / 1000.0, rel=1e-9)
+    assert a.check.holds and b.check.holds
+    assert abs(a.rho - b.rho) <= 1e-4 * a.rho, (a.rho, b.rho)

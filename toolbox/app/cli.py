@@ -383,10 +383,13 @@ def _run_workflow(ref: str, config_path, args) -> int:
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
     seed = args.seed if args.seed is not None else sim.get("seed", 2024)
     scenario = scenario_for(d, args.horizon)
-    _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed and baseline ...")
+    base = not getattr(args, "no_baseline", False)
+    _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed"
+         + (" and baseline ..." if base else " (no baseline) ..."))  # fmt: skip
     with _executor(None, None) as executor, ProgressBars() as bars:
         result = simulate_and_write(
             d, design_path, scenario, runs, seed, out, log=_log, progress=bars, executor=executor,
+            baseline=base,
         )  # fmt: skip
     print(_metrics_summary(result.metrics()))
     _log("[run] 4/4 C code: observer, reference model and controller ...")
@@ -503,6 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument(
             "--redesign", action="store_true", help="design again even if design.json matches"
         )
+        q.add_argument("--no-baseline", action="store_true", help="skip the baseline comparison")
     w.set_defaults(func=_cmd_run)
     a.set_defaults(func=_cmd_agv)
     return p

@@ -278,9 +278,14 @@ def _trim_rate(sysm) -> dict | None:
 
 
 def _shift_lines(sysm) -> list[str]:
-    """The trim a plant moves along and its additive noise, when it has them."""
+    """The operating point or trim of a shifted plant, and its additive noise, when it has them."""
     lines = []
     op = sysm.operating_point
+    if op is not None:
+        at = ", ".join(f"{k} = {v:.6g}" for k, v in op.to_dict()["x"].items())
+        inputs = ", ".join(f"{k} = {v:.6g}" for k, v in op.to_dict()["u"].items())
+        lines.append(f"  shifted to x* ({at}), u* ({inputs}): states, inputs and outputs are "
+                     "deviations from it")  # fmt: skip
     if op is not None and op.rate is not None:
         moving = ", ".join(f"{k} at {v:g}/{sysm.time_unit}" for k, v in op.to_dict()["rate"].items() if v)
         lines.append(f"  trim    moving frame: {moving} (deviations from x*(t) = x* + ẋ*t)")

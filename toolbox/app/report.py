@@ -116,7 +116,7 @@ def _bound_row(lb: dict | None) -> str:
     return row + f"\n| structural floor of ρ | {text} |"
 
 
-def _validity_row(v: dict | None, operating_point=None) -> str:
+def _validity_row(v: dict | None, operating_point=None, time_unit: str = "s") -> str:
     """The level set of V in which the certificate holds (:mod:`toolbox.synthesis.validity`).
 
     With an operating point (a plant in deviation coordinates) the bounds and semi-axes are
@@ -130,12 +130,16 @@ def _validity_row(v: dict | None, operating_point=None) -> str:
         at = ", ".join(f"{k} = {x:.4g}" for k, x in zip(operating_point.state_names,
                                                          operating_point.x, strict=True))  # fmt: skip
         axes += f"; deviations from the operating point {at}"
+        if operating_point.rate is not None:  # a trim: the frame moves
+            moving = ", ".join(f"{k} at {r:.4g}/{time_unit}" for k, r in zip(
+                operating_point.state_names, operating_point.rate, strict=True) if r)  # fmt: skip
+            axes += f", a frame moving with {moving}"
     commands = "".join(
         f"; command {k} in [{u['range'][0]:.4g}, {u['range'][1]:.4g}]: feedback part up to "
         f"±{u['max_feedback_in_set']:.3g} in the set, ±{u['reference_reserve']:.3g} left to the "
         "reference feedforward" for k, u in (v.get("inputs") or {}).items())  # fmt: skip
     floor = ("" if not v.get("floor_horizon") else
-             f"; the noise floor alone uses it in {v['floor_horizon']:.4g} time units")  # fmt: skip
+             f"; the noise floor alone uses it in {v['floor_horizon']:.4g} {time_unit}")  # fmt: skip
     return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}){commands}; "
             f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0{floor} |")
 
@@ -145,7 +149,8 @@ def _noise_floor_row(floor: dict | None) -> str:
     if not floor:
         return ""
     return (f"\n| noise floor | additive noise h(0) = {floor['diffusion']}, o(0) = {floor['jump']}: "
-            f"ρ bounds {floor['bound']}, with c₀ = {floor['c0']:.4g} per time unit |")  # fmt: skip
+            f"ρ bounds {floor['bound']}, with c₀ = {floor['c0']:.4g} per "
+            f"{floor.get('time_unit', 'time unit')} |")  # fmt: skip
 
 
 def _memberships_row(m: dict | None) -> str:
@@ -279,7 +284,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
         _validity_row(doc.get("diagnostics", {}).get("validity"),
-                      design.fuzzy.system.operating_point),
+                      design.fuzzy.system.operating_point, design.fuzzy.system.time_unit),
         f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |"
         + _alternation_row(doc.get("diagnostics", {}).get("alternation")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",

@@ -119,12 +119,14 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
                 scale += abs(coef * value)
                 continue
         out = poly_add(out, {key: coef})
+    # round-off: relative to the constants that cancel and to the row's other coefficients (a
+    # plant shifted to an operating point found to 1e-18 leaves φ(0) ≈ 1e-17 in its atoms)
+    size = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
     if scale == 0.0:  # no function term to shift: only a round-off constant may be dropped
-        size = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
         if const != 0.0 and abs(const) <= 1e-12 * max(size, abs(const)) and size > 0:
             return {k: c for k, c in row.items() if k != zero}
         return row
-    if abs(const) > 1e-12 * (scale + abs(row.get(zero, 0.0))):
+    if abs(const) > 1e-12 * max(scale + abs(row.get(zero, 0.0)), size):
         return row
     return out
 

@@ -21,7 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from toolbox.artefacts import load_artefact, staged_set
-from toolbox.errors import ToolboxError
+from toolbox.errors import (
+    InfeasibleDesignError,
+    SolverFailureError,
+    ToolboxError,
+    UnverifiedDesignError,
+)
 from toolbox.simulation.baseline import BaselineDesign, design_baseline
 from toolbox.simulation.campaign import CampaignResult, run_campaign
 from toolbox.simulation.figures import write_figures
@@ -55,12 +60,15 @@ class MonteCarloResult:
         Time window (s) of the RMS figures.
     seconds : float
         Wall time of the simulation.
+    baseline_error : str or None
+        Why no baseline ran although one was asked for (its design failed), else None.
     """
 
     campaign: CampaignResult
     baseline: BaselineDesign | None
     window: tuple[float, float]
     seconds: float
+    baseline_error: str | None = None
 
     @property
     def design(self) -> Design:
@@ -80,6 +88,8 @@ class MonteCarloResult:
                 "worst_vertex_eigenvalue": self.baseline.step1.worst_vertex_eigenvalue,
                 "status": self.baseline.step1.summary["status"],
             }
+        elif self.baseline_error is not None:
+            m["baseline_design"] = {"skipped": self.baseline_error}
         return m
 
     def metrics(self) -> dict:
@@ -158,7 +168,7 @@ def simulate(
     """
     if runs < 1:
         raise ToolboxError(f"runs must be ≥ 1, got {runs}")
-    base = design_baseline(design.fuzzy, design.parameters, log=log) if baseline else None
+    base, why = _baseline(design, log) if baseline else (None, None)
     log(
         f"[simulate] {scenario.name}: {runs} runs + 1 noise-free, {scenario.horizon:g} s at "
         f"Δt = {scenario.dt:g} s, seed {seed}"
@@ -174,4 +184,14 @@ def simulate(
             log(f"[simulate] {name}: {len({e.path for e in run.events})} run(s) stopped, e.g. "
                 + run.events[0].describe())  # fmt: skip
     window = window or (min(10.0, scenario.horizon / 2), scenario.horizon)
-    return MonteCarloResult(c, base, window, time.perf_counter() - t0)
+    return MonteCarloResult(c, base, window, time.perf_counter() - t0, why)
+
+
+def _baseline(design: Design, log) -> tuple[BaselineDesign | None, str | None]:
+    """The comparison design, or None and why: its failure does not stop the proposed loop."""
+    try:
+        return design_baseline(design.fuzzy, design.parameters, log=log), None
+    except (InfeasibleDesignError, SolverFailureError, UnverifiedDesignError) as exc:
+        why = f"the baseline (deterministic state feedback (32)) has no design: {str(exc).rstrip('.')}"
+        log(f"[baseline] {why}. The proposed loop runs alone; metrics.json records why")
+        return None, why

@@ -106,6 +106,16 @@ class NoiseFloor:
     cross_diffusion: bool = True
     cross_jump: bool = True
 
+    @property
+    def doubles_diffusion(self) -> bool:
+        """Whether Γ counts H̃ᵀP̄H̃ twice: a diffusion floor with a multiplicative diffusion."""
+        return bool(self.cross_diffusion and np.any(self.diffusion))
+
+    @property
+    def doubles_jump(self) -> bool:
+        """Whether Γ counts ÕᵀP̄Õ twice: a jump floor with a multiplicative jump."""
+        return bool(self.cross_jump and np.any(self.jump))
+
     def value(self, P: np.ndarray, jump_intensity: float) -> float:
         """``c₀`` for the Lyapunov matrix ``P̄`` (plant time unit⁻¹ times the units of V)."""
         s, j = self.diffusion, self.jump
@@ -457,8 +467,7 @@ def _young(floor: NoiseFloor | None) -> tuple[float, float]:
     """The factors on ``H̃ᵀP̄H̃`` and ``ÕᵀP̄Õ``: 2 where a noise floor has a cross term with them."""
     if floor is None:
         return 1.0, 1.0
-    return (2.0 if floor.cross_diffusion and np.any(floor.diffusion) else 1.0,
-            2.0 if floor.cross_jump and np.any(floor.jump) else 1.0)  # fmt: skip
+    return 2.0 if floor.doubles_diffusion else 1.0, 2.0 if floor.doubles_jump else 1.0
 
 
 def _per_unit(G: np.ndarray, rho, w: Weights, b: int) -> np.ndarray:

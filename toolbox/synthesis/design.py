@@ -1047,8 +1047,8 @@ def _noise_floor_record(fm, setup: _Setup, s1, s2, log) -> dict | None:
         f"{sysm.jump_floor.tolist()}: ρ bounds E∫|z|² ≤ V(x̃₀) + ρE∫|ṽ|² + c₀T with the noise "
         f"floor c₀ = {c0:.4g} per {sysm.time_unit}")  # fmt: skip
     return {"c0": c0, "diffusion": sysm.diffusion_floor.tolist(),
-            "jump": sysm.jump_floor.tolist(), "cross_diffusion": floor.cross_diffusion,
-            "cross_jump": floor.cross_jump,
+            "jump": sysm.jump_floor.tolist(), "cross_diffusion": floor.doubles_diffusion,
+            "cross_jump": floor.doubles_jump, "time_unit": sysm.time_unit,
             "bound": "E∫₀ᵀ|z|² ≤ V(x̃₀) + ρE∫₀ᵀ|ṽ|² + c₀T"}  # fmt: skip
 
 

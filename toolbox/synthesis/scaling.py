@@ -23,7 +23,9 @@ same (``tests/test_scaling.py``). The rules:
 
 * a plant state: the larger bound of the region or the scheduling box; a state nothing
   bounds gets the scale that balances its row and column of D⁻¹|A|D (Osborne), e.g. a
-  velocity its position's scale times the natural frequency;
+  velocity its position's scale times the natural frequency; a state that only
+  integrates others (no row depends on it: the position of a trim) gets the scale at
+  which its row's rate is the rate of the others;
 * a fault chain: the column of its fault in Ā (actuator) or C̄ (sensor) has unit norm;
 * an input: its column of D⁻¹B̄ has unit norm, the largest over the vertices;
 * an output: its row of C̄ D on the plant states has unit norm;
@@ -238,6 +240,31 @@ def _balanced(M: np.ndarray, d: np.ndarray, fixed: np.ndarray, sweeps: int = 100
     return d
 
 
+def _integrator_scales(A: np.ndarray, d: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Scales of the free states that only integrate others (no row depends on them).
+
+    Balancing leaves such a state (a position that only integrates its speed, the
+    cyclic state of a trim) at 1, and its row then sets the fastest rate, hence τ,
+    from the unit it happens to be written in. It gets instead the scale that
+    makes its row's rate the rate of the other states, ``d_j = Σ_k|A_jk|d_k / r``:
+    the distance its rates cover in the plant's own time unit. Equivariant, like
+    the balancing. Where the other states have no rate, it keeps its scale.
+    """
+    d = d.copy()
+    M = np.max(np.abs(A), axis=0) * (1.0 - np.eye(A.shape[-1]))
+    ends = [j for j in np.flatnonzero(~fixed) if not M[:, j].any() and M[j, :].any()]
+    rest = np.setdiff1d(np.arange(A.shape[-1]), ends)
+    if not ends or rest.size == 0:
+        return d
+    Ar = A[:, rest][:, :, rest] / d[rest][None, :, None] * d[rest][None, None, :]
+    rate = float(np.max(np.linalg.norm(Ar, ord=2, axis=(1, 2))))
+    if not (np.isfinite(rate) and rate > 0):
+        return d
+    for j in ends:
+        d[j] = float(np.sum(M[j, :] * d)) / rate
+    return d
+
+
 def _unit(norms: np.ndarray) -> np.ndarray:
     """Scales that give these column or row norms the value 1 (1 where a norm is zero)."""
     norms = np.asarray(norms, dtype=float)
@@ -274,6 +301,7 @@ def plant_similarity(rules: AugmentedRules, state_names, bounds: dict, n_fa: int
                 dx[j], fixed[j] = big, True
     A = rules.A.reshape(-1, N, N)
     dx = _balanced(np.max(np.abs(A[:, :n, :n]), axis=0), dx, fixed)
+    dx = _integrator_scales(A[:, :n, :n], dx, fixed)
     B = rules.B.reshape(-1, N, rules.B.shape[-1])
     C = rules.C.reshape(-1, rules.C.shape[-2], N)
     # time first: the input and fault scales are taken from rates in the normalised time unit
