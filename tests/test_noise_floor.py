@@ -170,3 +170,32 @@ def test_the_report_states_what_rho_bounds_and_how_long_the_floor_takes(floor_de
     horizon = floor_design.diagnostics["validity"]["floor_horizon"]
     assert f"the noise floor alone uses it in {horizon:.4g} s" in validity, validity
     assert f"c₀ = {c0:.4g} per s" in floor
+
+
+def test_what_is_and_is_not_a_floor():
+    """A noise singular at the origin (0.01·Vy/Vx, the origin outside the region) is no floor:
+    the factorisation decides, as before floors existed. Round-off of the terms that cancel
+    (0.1(q + 0.7) − 0.07 = −1.4·10⁻¹⁷) is no floor either. A small real floor on a state of a
+    plant whose other state is large (1e-4 K/√s beside 2·10⁵ Pa) is kept by the shift."""
+    vx, vy, u = ca.SX.sym("Vx"), ca.SX.sym("Vy"), ca.SX.sym("u")
+    singular = StochasticSystem(name="s", states=ca.vertcat(vx, vy), inputs=u,
+                                drift=ca.vertcat(-vx + 15 + u, -vy), diffusion=ca.vertcat(0, 0.01 * vy / vx),
+                                jump=ca.vertcat(0, 0), output=vx, jump_intensity=0.0,
+                                region={"Vx": (10.0, 20.0)}, nominal={"Vx": 15.0})  # fmt: skip
+    assert not singular.has_noise_floor
+    assert singular.mean_terms()["h"] is singular.h
+    q = ca.SX.sym("q")
+    roundoff = StochasticSystem(name="r", states=q, inputs=u, drift=-q + u,
+                                diffusion=0.1 * (q + 0.7) - 0.07, jump=0, output=q,
+                                jump_intensity=0.0, region={"q": (-1.0, 1.0)})  # fmt: skip
+    assert float(ca.Function("h", [q], [roundoff.h])(0.0)) != 0.0  # the round-off is there
+    assert not roundoff.has_noise_floor
+    P, T = ca.SX.sym("P"), ca.SX.sym("T")
+    vessel = StochasticSystem(name="v", states=ca.vertcat(P, T), inputs=u,
+                              drift=ca.vertcat(-(P - 2e5) + 1e3 * (T - 300), -(T - 300) + u),
+                              diffusion=ca.vertcat(0, 1e-4), jump=ca.vertcat(0, 0),
+                              output=ca.vertcat(P, T), jump_intensity=0.0,
+                              region={"T": (250.0, 350.0)}, nominal={"P": 2e5, "T": 300.0})  # fmt: skip
+    op = toolbox.find_operating_point(vessel, x={"P": 2e5, "T": 300.0})
+    dev = toolbox.deviation_model(vessel, op)
+    np.testing.assert_allclose(dev.diffusion_floor, [0.0, 1e-4], rtol=1e-12)

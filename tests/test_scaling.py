@@ -266,3 +266,22 @@ def test_the_position_of_a_trim_is_scaled_by_the_speeds_rate_not_by_its_unit():
     assert sb["inputs"]["F"] == pytest.approx(sa["inputs"]["F"] / 1000.0, rel=1e-9)
     assert a.check.holds and b.check.holds
     assert abs(a.rho - b.rho) <= 1e-4 * a.rho, (a.rho, b.rho)
+
+
+def test_an_integrating_state_in_other_units_scales_by_its_conversion_alone():
+    """Ẋ = V, V̇ = W, Ẇ = −4V − W/2 with W bounded: X only integrates. Its row must not move
+    the balanced scale of V, or X in mm would change V's scale (×0.055, measured before) and
+    with it the design; now X's scale follows its unit and nothing else does."""
+    from types import SimpleNamespace
+
+    def similarity(per_mm: float):
+        A = np.array([[[0.0, per_mm, 0.0], [0.0, 0.0, 1.0], [0.0, -4.0, -0.5]]])[None]
+        rules = SimpleNamespace(A=A, B=np.array([[[0.0], [0.0], [1.0]]])[None],
+                                C=np.array([[[1.0, 0.0, 0.0]]])[None], n=3, n_aug=3,
+                                n_fa=0, n_fs=0)  # fmt: skip
+        return plant_similarity(rules, ["X", "V", "W"], {"W": (-2.0, 2.0)}, 0, 0)
+
+    m, mm = similarity(1.0), similarity(1000.0)  # X in metres, then in millimetres
+    np.testing.assert_allclose(mm.x, m.x * np.r_[1000.0, 1.0, 1.0], rtol=1e-12)
+    assert mm.tau == pytest.approx(m.tau, rel=1e-12)
+    assert np.all(np.isfinite(m.x)) and np.all(m.x > 0)

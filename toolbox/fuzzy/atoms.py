@@ -122,6 +122,8 @@ class AtomTable:
         ``poly`` is den expanded. Returns the atom and the factor k with ``1/den = k·atom``:
         1/(1280(15 + Vx)) and 1/(15 + Vx) are one atom, as 1/(1280Vx) and 1/Vx are.
         """
+        if not poly:
+            raise FuzzyModelError(f"the denominator {den} is identically zero")
         lead = max(poly, key=lambda key: (sum(key[0]), key[0]))
         c = poly[lead]
         norm = tuple(sorted((key, v / c) for key, v in poly.items()))

@@ -85,7 +85,7 @@ def _atom_at_zero(table: AtomTable, a: int) -> float:
         return float(_eval(table.atoms[a].expr, table, np.zeros(table.x.numel())).ravel()[0])
 
 
-def _shift_constants(row: Poly, table: AtomTable) -> Poly:
+def _shift_constants(row: Poly, table: AtomTable, size: float = 0.0) -> Poly:
     """Split each function term ``c·φ(x)`` with ``φ(0) ≠ 0`` into ``c·(φ(x) − φ(0)) + c·φ(0)``.
 
     ``√(1 + p²) − 1`` or ``eᵖ − 1`` vanish at 0 only as sums: each term alone has
@@ -119,11 +119,12 @@ def _shift_constants(row: Poly, table: AtomTable) -> Poly:
                 scale += abs(coef * value)
                 continue
         out = poly_add(out, {key: coef})
-    # round-off: relative to the constants that cancel and to the row's other coefficients (a
-    # plant shifted to an operating point found to 1e-18 leaves φ(0) ≈ 1e-17 in its atoms)
-    size = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
+    # round-off: relative to the constants that cancel, those of the expanded row and ``size``,
+    # the additive terms of the row's expression at 0 (a plant shifted to an operating point
+    # found to 1e-18 leaves φ(0) ≈ 1e-17 in its atoms, against terms of order 1)
+    coefs = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
     if scale == 0.0:  # no function term to shift: only a round-off constant may be dropped
-        if const != 0.0 and abs(const) <= 1e-12 * max(size, abs(const)) and size > 0:
+        if const != 0.0 and abs(const) <= 1e-12 * size and coefs > 0:
             return {k: c for k, c in row.items() if k != zero}
         return row
     if abs(const) > 1e-12 * max(scale + abs(row.get(zero, 0.0)), size):
@@ -192,6 +193,7 @@ def factor_rows(
     what: str,
     prefer: Mapping[int, int] | None = None,
     premise: tuple[int, ...] = (),
+    sizes: list[float] | None = None,
 ) -> tuple[dict[tuple[int, int], Poly], list[FactorChoice]]:
     """Factor each component ``rows[k](x)`` as ``Σ_j A_kj(x) x_j``.
 
@@ -212,6 +214,10 @@ def factor_rows(
         Premise states (they become sector atoms); among equally good choices the
         one whose A(x) entry has the lowest polynomial degree in the *other*
         states wins, since the SOS conditions must handle that degree globally.
+    sizes : list of float, optional
+        Per row, the size a constant is round-off of (:func:`toolbox.model.system.term_size`:
+        the terms that cancel at 0, the row over the region): a constant below 10⁻¹² of it
+        is dropped. None: only constants that cancel in the expansion.
 
     Returns
     -------
@@ -232,7 +238,7 @@ def factor_rows(
     prefer = dict(prefer or {})
     pending: list[tuple[int, object, float, list[_Candidate]]] = []
     for r, row in enumerate(rows):
-        row = _shift_constants(row, table)
+        row = _shift_constants(row, table, 0.0 if sizes is None else sizes[r])
         for key, coef in row.items():
             cands = _candidates(key, coef, table)
             if not cands:

@@ -37,7 +37,7 @@ from toolbox.fuzzy.premises import (
     sector_group,
     simplex_group,
 )
-from toolbox.model.system import StochasticSystem
+from toolbox.model.system import StochasticSystem, term_size
 from toolbox.sos.polymatrix import PolyMatrix
 
 __all__ = [
@@ -447,8 +447,10 @@ def _factor_all(system, table, prefer, overrides, premise):
             choices[name] = []
             continue
         rows = [expand(expr[k], table, f"{label}[{k}]") for k in range(expr.numel())]
+        zero, corners = np.zeros(system.n_states), system.region_corners()
+        sizes = [term_size(expr[k], system.x, zero, corners) for k in range(expr.numel())]
         entries[name], choices[name] = factor_rows(
-            rows, table, system.nominal, label, prefer.get(name), premise
+            rows, table, system.nominal, label, prefer.get(name), premise, sizes
         )
     for name, term in _DIRECT.items():
         entries[name] = _expand_matrix(terms[term], table, term)

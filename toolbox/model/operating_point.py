@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from toolbox.errors import ModelError
-from toolbox.model.system import TIME_UNITS, StochasticSystem
+from toolbox.model.system import TIME_UNITS, StochasticSystem, floor_values
 
 __all__ = ["OperatingPoint", "deviation_model", "find_operating_point"]
 
@@ -251,11 +251,17 @@ def _check_equilibrium(system: StochasticSystem, xs, us, residual: float) -> Non
         )
 
 
-def _floor(term, x, xs) -> np.ndarray:
-    """``term(x*)`` where it does not vanish (the noise floor), else zero: round-off is removed."""
+def _removed(term, x, xs, over) -> np.ndarray:
+    """What the shift removes from a noise term at x*: its round-off, not its floor."""
     val = _value_at(term, x, xs)
-    vanishes = np.abs(val).max(initial=0.0) <= _TOL * max(1.0, float(np.abs(xs).max(initial=0.0)))
-    return np.zeros_like(val) if vanishes else val
+    return np.where(np.isfinite(val), val - _floor(term, x, xs, over), 0.0)
+
+
+def _floor(term, x, xs, over) -> np.ndarray:
+    """``term(x*)`` where it does not vanish (the noise floor), else zero: an entry that is
+    round-off of the terms that cancel in it, or of its size over the region's corners
+    ``over``, is removed (:func:`floor_values`)."""
+    return floor_values(term, x, xs, over)
 
 
 def deviation_model(system: StochasticSystem, point: OperatingPoint) -> StochasticSystem:
@@ -298,8 +304,9 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     # the residual of the mean drift is round-off (the rate ẋ* on moving states), removed; the
     # drift keeps −λo(x*) where the jump does not vanish there, which balances the mean jump
     o_star = _value_at(system.o, system.x, xs)
+    corners = system.region_corners()
     f0 = (np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()
-          - system.jump_intensity * (o_star - _floor(system.o, system.x, xs)))  # fmt: skip
+          - system.jump_intensity * (o_star - _floor(system.o, system.x, xs, corners)))  # fmt: skip
     drift = (at(system.f, (system.x, x_phys)) + ca.mtimes(at(system.g, (system.x, x_phys)), u_phys)
              - ca.DM(f0))  # fmt: skip
     if system.n_actuator_faults:
@@ -310,8 +317,7 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
         output = output + ca.mtimes(at(system.d_s, (system.x, x_phys)), fs)
     # h(x*), o(x*) that vanish to round-off are removed exactly, or the fuzzy model would find
     # a floor of 1e-17 at the origin; the others stay: the noise floor
-    noise = [at(term, (system.x, x_phys))
-             - ca.DM(_value_at(term, system.x, xs) - _floor(term, system.x, xs))
+    noise = [at(term, (system.x, x_phys)) - ca.DM(_removed(term, system.x, xs, corners))
              for term in (system.h, system.o)]  # fmt: skip
     region = {k: (lo - xs[system.state_index(k)], hi - xs[system.state_index(k)])
               for k, (lo, hi) in system.region.bounds.items()}  # fmt: skip

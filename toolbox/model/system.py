@@ -171,6 +171,65 @@ def _names(vec: ca.SX) -> list[str]:
     return [vec[k].name() for k in range(vec.numel())]
 
 
+def additive_size(expr: ca.SX, x: ca.SX, at: np.ndarray) -> float:
+    """The size of the terms that cancel in a scalar expression at a point.
+
+    Each sum is replaced by the sum of its terms' sizes, a product by the product,
+    a quotient by the numerator's size over |denominator|, and every other node
+    (a state, a constant, a function) by its absolute value: the value the expression
+    would have if nothing cancelled. A value below 10⁻¹² of it is round-off, whatever
+    the units (the size is in the expression's own units).
+    """
+    memo: dict[int, ca.SX] = {}
+
+    def size(e: ca.SX) -> ca.SX:
+        key = e.element_hash()
+        if key in memo:
+            return memo[key]
+        op = e.op() if e.n_dep() else None
+        if op in (ca.OP_ADD, ca.OP_SUB):
+            out = size(e.dep(0)) + size(e.dep(1))
+        elif op == ca.OP_MUL:
+            out = size(e.dep(0)) * size(e.dep(1))
+        elif op == ca.OP_DIV:
+            out = size(e.dep(0)) / ca.fabs(e.dep(1))
+        elif op in (ca.OP_NEG, ca.OP_TWICE):
+            out = (2.0 if op == ca.OP_TWICE else 1.0) * size(e.dep(0))
+        else:
+            out = ca.fabs(e)
+        memo[key] = out
+        return out
+
+    with np.errstate(all="ignore"):
+        val = float(np.asarray(ca.Function("s", [x], [size(expr)])(at), dtype=float).ravel()[0])
+    return val if np.isfinite(val) else 0.0
+
+
+def term_size(expr: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = None) -> float:
+    """What a value of a scalar term at ``at`` is round-off of: the larger of the terms that
+    cancel there (:func:`additive_size`) and the term's size at the points ``over`` (rows:
+    the region's corners). An operating point found to 10⁻¹⁸ leaves 0.05·v* ≈ 10⁻¹⁹ in a
+    noise 0.05·v whose size over the region is 0.015."""
+    size = additive_size(expr, x, at)
+    if over is not None and len(over):
+        with np.errstate(all="ignore"):
+            vals = np.abs(np.asarray(ca.Function("t", [x], [expr])(np.asarray(over).T), dtype=float))
+        vals = vals[np.isfinite(vals)]
+        size = max(size, float(vals.max(initial=0.0)))
+    return size
+
+
+def floor_values(term: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = None
+                 ) -> np.ndarray:  # fmt: skip
+    """A vector term at ``at``, its round-off (:func:`term_size`) and non-finite entries set to 0."""
+    with np.errstate(all="ignore"):
+        val = np.asarray(ca.Function("t", [x], [term])(at), dtype=float).ravel()
+    for i, v in enumerate(val):
+        if not np.isfinite(v) or abs(v) <= 1e-12 * term_size(term[i], x, at, over):
+            val[i] = 0.0
+    return val
+
+
 class StochasticSystem:
     """Nonlinear stochastic plant (1) held as CasADi SX expressions.
 
@@ -298,10 +357,25 @@ class StochasticSystem:
 
     # -- construction helpers -------------------------------------------------
     def _floors(self) -> tuple[np.ndarray, np.ndarray]:
-        """``h(0)`` and ``o(0)``: the additive part of the noise, which (2) does not represent."""
+        """``h(0)`` and ``o(0)``: the additive part of the noise, which (2) does not represent.
+
+        An entry that is round-off of the terms that cancel in it (``additive_size``) is
+        no floor, nor one that is not finite at 0 (``0.01·Vy/Vx``: the factorisation
+        decides whether it vanishes there).
+        """
         zero = np.zeros(self.n_states)
-        return tuple(np.asarray(ca.Function("t", [self.x], [term])(zero), dtype=float).ravel()
-                     for term in (self.h, self.o))  # fmt: skip
+        corners = self.region_corners()
+        return tuple(floor_values(term, self.x, zero, corners) for term in (self.h, self.o))
+
+    def region_corners(self) -> np.ndarray:
+        """The corners of the modelling region (rows), the other states at their nominal values."""
+        names = list(self.region.bounds)
+        out = np.tile(self.nominal, (2 ** len(names), 1))
+        for k, name in enumerate(names):
+            lo, hi = self.region.bounds[name]
+            bit = (np.arange(out.shape[0]) >> k) & 1
+            out[:, self.state_index(name)] = np.where(bit, hi, lo)
+        return out
 
     @property
     def has_noise_floor(self) -> bool:
@@ -318,20 +392,17 @@ class StochasticSystem:
         Raises
         ------
         ModelError
-            When the floor is not finite, or the origin is not an equilibrium of the mean.
+            When the origin is not an equilibrium of the mean.
         """
         terms = self.terms()
         if not self.has_noise_floor:
             return terms
-        h0, o0 = self.diffusion_floor, self.jump_floor
-        if not (np.all(np.isfinite(h0)) and np.all(np.isfinite(o0))):
-            raise ModelError(f"h(0) = {h0.tolist()}, o(0) = {o0.tolist()} are not finite: the "
-                             "origin must lie where the noise is defined")  # fmt: skip
-        f0 = np.asarray(ca.Function("f", [self.x], [self.f])(np.zeros(self.n_states)),
-                        dtype=float).ravel()  # fmt: skip
-        mean = f0 + self.jump_intensity * o0
-        scale = max(1.0, float(np.abs(f0).max()), float(np.abs(self.jump_intensity * o0).max()))
-        if not np.all(np.isfinite(mean)) or np.abs(mean).max() > 1e-9 * scale:
+        zero = np.zeros(self.n_states)
+        jump = self.jump_intensity * self.jump_floor
+        mean = np.asarray(ca.Function("f", [self.x], [self.f])(zero), dtype=float).ravel() + jump
+        # round-off of the terms that cancel in each row, the mean jump among them
+        scale = np.array([additive_size(self.f[i], self.x, zero) for i in range(self.n_states)])
+        if not np.all(np.isfinite(mean)) or np.any(np.abs(mean) > 1e-9 * (scale + np.abs(jump))):
             k = int(np.nanargmax(np.where(np.isfinite(mean), np.abs(mean), np.inf)))
             raise ModelError(
                 f"the origin is not an equilibrium of the mean: f(0) + λo(0) = {mean.tolist()} "

@@ -240,19 +240,25 @@ def _balanced(M: np.ndarray, d: np.ndarray, fixed: np.ndarray, sweeps: int = 100
     return d
 
 
-def _integrator_scales(A: np.ndarray, d: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+def _integrators(M: np.ndarray, fixed: np.ndarray) -> list[int]:
+    """The free states no other row depends on but whose own row depends on others."""
+    off = M * (1.0 - np.eye(M.shape[0]))
+    return [j for j in np.flatnonzero(~fixed) if not off[:, j].any() and off[j, :].any()]
+
+
+def _integrator_scales(A: np.ndarray, d: np.ndarray, ends: list[int]) -> np.ndarray:
     """Scales of the free states that only integrate others (no row depends on them).
 
     Balancing leaves such a state (a position that only integrates its speed, the
     cyclic state of a trim) at 1, and its row then sets the fastest rate, hence τ,
     from the unit it happens to be written in. It gets instead the scale that
     makes its row's rate the rate of the other states, ``d_j = Σ_k|A_jk|d_k / r``:
-    the distance its rates cover in the plant's own time unit. Equivariant, like
-    the balancing. Where the other states have no rate, it keeps its scale.
+    the distance its rates cover in the plant's own time unit. The balancing of the
+    others leaves its row out (:func:`plant_similarity`), so both are equivariant.
+    Where the other states have no rate, it keeps its scale.
     """
     d = d.copy()
     M = np.max(np.abs(A), axis=0) * (1.0 - np.eye(A.shape[-1]))
-    ends = [j for j in np.flatnonzero(~fixed) if not M[:, j].any() and M[j, :].any()]
     rest = np.setdiff1d(np.arange(A.shape[-1]), ends)
     if not ends or rest.size == 0:
         return d
@@ -300,8 +306,11 @@ def plant_similarity(rules: AugmentedRules, state_names, bounds: dict, n_fa: int
             if np.isfinite(big) and big > 0:
                 dx[j], fixed[j] = big, True
     A = rules.A.reshape(-1, N, N)
-    dx = _balanced(np.max(np.abs(A[:, :n, :n]), axis=0), dx, fixed)
-    dx = _integrator_scales(A[:, :n, :n], dx, fixed)
+    M = np.max(np.abs(A[:, :n, :n]), axis=0)
+    ends = _integrators(M, fixed)
+    M[ends, :] = 0.0  # their rows, in their own units, must not move the balanced scales
+    dx = _balanced(M, dx, fixed)
+    dx = _integrator_scales(A[:, :n, :n], dx, ends)
     B = rules.B.reshape(-1, N, rules.B.shape[-1])
     C = rules.C.reshape(-1, rules.C.shape[-2], N)
     # time first: the input and fault scales are taken from rates in the normalised time unit
