@@ -199,3 +199,23 @@ def test_what_is_and_is_not_a_floor():
     op = toolbox.find_operating_point(vessel, x={"P": 2e5, "T": 300.0})
     dev = toolbox.deviation_model(vessel, op)
     np.testing.assert_allclose(dev.diffusion_floor, [0.0, 1e-4], rtol=1e-12)
+
+
+def test_a_mean_equilibrium_found_to_round_off_is_accepted_with_its_floor():
+    """Additive noise h(0) = 0.001 on a stage whose operating point least squares found at
+    v* = −1.7·10⁻¹⁸: f(0) ≈ 2·10⁻¹⁷ is round-off of the row over the region (size of order
+    1), not a missing equilibrium; the constants of the shifted row fold away, so the terms
+    that cancel at 0 alone are of the size of the round-off itself."""
+    x, v, u = ca.SX.sym("x"), ca.SX.sym("v"), ca.SX.sym("u")
+    plant = StochasticSystem(
+        name="noisy_stage", states=ca.vertcat(x, v), inputs=u,
+        drift=ca.vertcat(v, u - 200.0 * x - 2.0 * v - 0.5 * ca.tanh(v / 0.05)),
+        diffusion=ca.vertcat(0, 0.05 * v + 0.001), jump=ca.vertcat(0, 0), output=ca.vertcat(x, v),
+        jump_intensity=0.0, region={"v": (-0.3, 0.3)}, nominal={"x": 0.02},
+    )  # fmt: skip
+    op = toolbox.OperatingPoint(np.array([0.02, -1.74297104e-18]), np.array([4.0]),
+                                np.array([0.02, -1.74297104e-18]), ("x", "v"), ("u",))  # fmt: skip
+    dev = toolbox.deviation_model(plant, op)
+    assert dev.has_noise_floor and dev.diffusion_floor[1] == pytest.approx(0.001)
+    fm = toolbox.fuzzy_model(dev)
+    assert max(max(r["per_component"]) for r in fm.exactness().values()) < 1e-14

@@ -225,7 +225,7 @@ def floor_values(term: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None 
     with np.errstate(all="ignore"):
         val = np.asarray(ca.Function("t", [x], [term])(at), dtype=float).ravel()
     for i, v in enumerate(val):
-        if not np.isfinite(v) or abs(v) <= 1e-12 * term_size(term[i], x, at, over):
+        if v != 0.0 and (not np.isfinite(v) or abs(v) <= 1e-12 * term_size(term[i], x, at, over)):
             val[i] = 0.0
     return val
 
@@ -400,8 +400,10 @@ class StochasticSystem:
         zero = np.zeros(self.n_states)
         jump = self.jump_intensity * self.jump_floor
         mean = np.asarray(ca.Function("f", [self.x], [self.f])(zero), dtype=float).ravel() + jump
-        # round-off of the terms that cancel in each row, the mean jump among them
-        scale = np.array([additive_size(self.f[i], self.x, zero) for i in range(self.n_states)])
+        # round-off of each row's terms (term_size: those that cancel, the row over the region)
+        corners = self.region_corners()
+        scale = np.array([term_size(self.f[i], self.x, zero, corners)
+                          for i in range(self.n_states)])  # fmt: skip
         if not np.all(np.isfinite(mean)) or np.any(np.abs(mean) > 1e-9 * (scale + np.abs(jump))):
             k = int(np.nanargmax(np.where(np.isfinite(mean), np.abs(mean), np.inf)))
             raise ModelError(
