@@ -229,3 +229,8 @@ def test_a_baseline_that_cannot_be_designed_does_not_stop_the_proposed_loop(pend
     assert "Step I is infeasible" in skipped
     assert np.isfinite(res.metrics()["proposed"]["rms_tracking_error"]["mean"])
     res.save(tmp_path / "out")  # metrics.json with the reason passes its schema check
+    from toolbox.app.report import design_report
+
+    text = design_report(doc, res.metrics())
+    assert "no baseline (the baseline (deterministic state feedback (32)) has no design" in text
+    assert "baseline None" not in text

@@ -211,12 +211,21 @@ def _input_exits_text(exits: dict | None) -> str:
     return " Every command stayed in its declared range." if exits and any(exits.values()) else ""
 
 
+def _baseline_text(m: dict) -> str:
+    """How many baseline runs completed, or why there was no baseline."""
+    skipped = (m.get("baseline_design") or {}).get("skipped")
+    if skipped:
+        return f"no baseline ({skipped})"
+    done = m["completed_runs"]["baseline"]
+    return "no baseline (not asked for)" if done is None else f"baseline {done}"
+
+
 def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     lines = [
         "## Closed loop",
         "",
         f"{m['runs']} Monte Carlo runs, seed {m['seed']}; completed: proposed "
-        f"{m['completed_runs']['proposed']}, baseline {m['completed_runs']['baseline']}. "
+        f"{m['completed_runs']['proposed']}, {_baseline_text(m)}. "
         f"Mean ± 95% half-width; RMS over t ∈ {m['window_s']} s.{_exits_text(m.get('left_region'))}"
         f"{_input_exits_text(m.get('left_input_range'))}",
         "",
