@@ -119,9 +119,9 @@ def _shift_constants(row: Poly, table: AtomTable, size: float = 0.0) -> Poly:
                 scale += abs(coef * value)
                 continue
         out = poly_add(out, {key: coef})
-    # round-off: relative to the constants that cancel, those of the expanded row and ``size``,
-    # the additive terms of the row's expression at 0 (a plant shifted to an operating point
-    # found to 1e-18 leaves φ(0) ≈ 1e-17 in its atoms, against terms of order 1)
+    # round-off: relative to the constants that cancel in the expansion and to ``size``, the
+    # row's term_size (a plant shifted to an operating point found to 1e-18 leaves φ(0) ≈ 1e-17
+    # in its atoms, against terms of order 1)
     coefs = max((abs(c) for k, c in row.items() if k != zero), default=0.0)
     if scale == 0.0:  # no function term to shift: only a round-off constant may be dropped
         if const != 0.0 and abs(const) <= 1e-12 * size and coefs > 0:

@@ -440,6 +440,7 @@ def _factor_all(system, table, prefer, overrides, premise):
     entries: dict[str, dict] = {}
     choices: dict[str, list[FactorChoice]] = {}
     terms = system.mean_terms()  # f + λo(0), h − h(0), o − o(0) with a noise floor
+    zero, corners = np.zeros(system.n_states), system.region_corners()
     for name, (term, label) in _FACTORED.items():
         expr = terms[term]
         if name in overrides:
@@ -447,7 +448,6 @@ def _factor_all(system, table, prefer, overrides, premise):
             choices[name] = []
             continue
         rows = [expand(expr[k], table, f"{label}[{k}]") for k in range(expr.numel())]
-        zero, corners = np.zeros(system.n_states), system.region_corners()
         sizes = [term_size(expr[k], system.x, zero, corners) for k in range(expr.numel())]
         entries[name], choices[name] = factor_rows(
             rows, table, system.nominal, label, prefer.get(name), premise, sizes

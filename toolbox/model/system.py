@@ -349,6 +349,7 @@ class StochasticSystem:
                 f"input_bounds names unknown inputs {unknown}; inputs are {self.input_names}"
             )
         self.diffusion_floor, self.jump_floor = self._floors()
+        self._mean_terms: dict[str, ca.SX] | None = None
         self.time_unit, self.seconds_per_unit = _time_unit(time_unit)
         self.units = dict(units or {})
         unknown = sorted(set(self.units) - set(all_names))
@@ -359,9 +360,9 @@ class StochasticSystem:
     def _floors(self) -> tuple[np.ndarray, np.ndarray]:
         """``h(0)`` and ``o(0)``: the additive part of the noise, which (2) does not represent.
 
-        An entry that is round-off of the terms that cancel in it (``additive_size``) is
-        no floor, nor one that is not finite at 0 (``0.01·Vy/Vx``: the factorisation
-        decides whether it vanishes there).
+        An entry that is round-off (:func:`term_size`: of the terms that cancel in it, and
+        of its size over the region's corners) is no floor, nor one that is not finite at 0
+        (``0.01·Vy/Vx``: the factorisation decides whether it vanishes there).
         """
         zero = np.zeros(self.n_states)
         corners = self.region_corners()
@@ -397,6 +398,12 @@ class StochasticSystem:
         terms = self.terms()
         if not self.has_noise_floor:
             return terms
+        if self._mean_terms is None:  # the terms are fixed once built: check and shift once
+            self._mean_terms = self._shifted_mean_terms(terms)
+        return dict(self._mean_terms)
+
+    def _shifted_mean_terms(self, terms: dict[str, ca.SX]) -> dict[str, ca.SX]:
+        """:meth:`mean_terms` with a noise floor, after checking the mean equilibrium."""
         zero = np.zeros(self.n_states)
         jump = self.jump_intensity * self.jump_floor
         mean = np.asarray(ca.Function("f", [self.x], [self.f])(zero), dtype=float).ravel() + jump
