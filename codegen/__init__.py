@@ -19,7 +19,7 @@ from codegen.emit import emit_c
 from codegen.harness import CController, CInTheLoop, build_shared
 from codegen.kernels import Kernels, build_kernels, flop_count
 from toolbox.artefacts import staged_set
-from toolbox.errors import ToolboxError
+from toolbox.errors import ToolboxError, refuse_while_reimported
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 from toolbox.synthesis.record import Design
 
@@ -117,6 +117,7 @@ def generate(
         A bad ``dt``, no gcc (with ``check``), a compile error, or a kernel
         that differs from Python by more than :data:`TOLERANCE`.
     """
+    refuse_while_reimported("codegen.generate")
     if not (math.isfinite(dt) and dt > 0):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
     log = log or (lambda _msg: None)

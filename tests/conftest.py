@@ -79,3 +79,22 @@ def agv_points(agv_system):
 @pytest.fixture(scope="session")
 def other_system():
     return pendulum_like()
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    """Ctrl-C raises KeyboardInterrupt in this test, as in a terminal, even when the suite was
+    started with SIGINT ignored (a background job); the handler that was there is put back."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a child that a test interrupts: SIGINT as in a terminal, even when the
+    suite runs with it ignored (an ignored signal stays ignored across exec)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

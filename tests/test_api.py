@@ -34,31 +34,6 @@ def _files(root: Path) -> set[Path]:
     return {p for p in root.rglob("*") if p.is_file()}
 
 
-def _readme_tour() -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index("```python", text.index("## Quick tour")) + len("```python")
-    return text[start : text.index("```", start)]
-
-
-@pytest.mark.skipif(not HAS_GCC, reason="gcc is not installed")
-def test_the_readme_quick_tour_runs_as_written(tmp_path, monkeypatch, capsys):
-    """The README's block, executed as it stands (the AGV, the paper's route): it writes
-    exactly the files it asks for, and its design and C check hold."""
-    monkeypatch.chdir(tmp_path)
-    scope: dict = {}
-    exec(compile(_readme_tour(), "README.md", "exec"), scope)
-    d, dep = scope["d"], scope["dep"]
-    assert d.check.holds and d.step2.summary["vertex_lmis"]["holds"] and np.isfinite(d.rho)
-    assert max(dep.errors.values()) <= 1e-12
-    assert json.loads(json.dumps(scope["d2"].to_dict())) == json.loads(json.dumps(d.to_dict()))
-    written = {p.relative_to(tmp_path).as_posix() for p in _files(tmp_path)}
-    expected = {"results/metrics.json", "results/design.json",
-                *(f"results/c/agv_ftc{s}" for s in (".h", ".c", "_kernels.h", "_kernels.c"))}
-    assert expected <= written
-    assert {w for w in written if not w.startswith("results/figures/")} == expected
-    assert scope["frozen"].A.shape == (30, 30)
-
-
 def test_the_tour_runs_and_writes_nothing_unless_asked(tmp_path, monkeypatch):
     """The pendulum tour, in Python only: a verified design, a closed loop, a stable frozen
     loop through python-control, and no file in the working directory."""

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import default_sigint
 from tests_paths import AGV_DESIGN
 from tests_paths import AGV_HINF_TOML as HINF_TOML
 
@@ -328,6 +329,7 @@ def test_ctrl_c_stops_at_once_with_one_line(args, marker, delay, tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "toolbox", *args, "--out", str(target)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+        preexec_fn=default_sigint,
     )  # fmt: skip
     buf = bytearray()
     reader = threading.Thread(target=lambda: [buf.extend(c) for c in iter(

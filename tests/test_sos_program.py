@@ -9,6 +9,7 @@ problems.
 from __future__ import annotations
 
 import itertools
+import sys
 
 import numpy as np
 import pytest
@@ -309,46 +310,119 @@ def test_sign_symmetry_splits_blocks():
 
 
 def test_the_solver_child_starts_with_ctrl_c_ignored():
-    """A Ctrl-C while the spawned solver child still imported its modules killed it with its own
+    """A Ctrl-C while the solver child still imported its modules killed it with its own
     traceback (seen in CI under load). The child now starts with SIGINT ignored: raising SIGINT
-    as its very first act must leave it alive (exit code 0; it was 1, KeyboardInterrupt)."""
-    import multiprocessing
+    as its very first act must leave it alive (exit code 0; it was 1, KeyboardInterrupt). The
+    parent's handler, whatever it was (ignored too, when the suite runs as a background job),
+    is put back."""
     import signal
+    import subprocess
 
     from toolbox.sos.interrupt import _start_ignoring_interrupts
 
-    proc = multiprocessing.get_context("spawn").Process(target=signal.raise_signal,
-                                                        args=(signal.SIGINT,))  # fmt: skip
-    _start_ignoring_interrupts(proc)
-    proc.join(timeout=60)
-    assert proc.exitcode == 0
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the parent's restored
+    before = signal.getsignal(signal.SIGINT)
+    proc = _start_ignoring_interrupts(lambda: subprocess.Popen(
+        [sys.executable, "-c", "import signal; signal.raise_signal(signal.SIGINT)"]))
+    assert proc.wait(timeout=60) == 0
+    assert signal.getsignal(signal.SIGINT) is before  # the parent's restored
 
 
-def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(monkeypatch):
-    """The problem was pickled into ``start()``, which lasts until the child has read it (seconds
-    for a large one), with SIGINT ignored: a Ctrl-C in that time was lost and the design ran on
-    (the flaky Ctrl-C test of test_cli). It now goes through a pipe once the child exists, where
-    a Ctrl-C raises at once and ends the child."""
-    import multiprocessing.connection
+def _recording_popen(monkeypatch) -> list:
+    """Record every solver child that :mod:`toolbox.sos.interrupt` starts."""
+    import subprocess
+
+    from toolbox.sos import interrupt
+
+    real, started = subprocess.Popen, []
+
+    def popen(*args, **kwargs):
+        started.append(real(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(interrupt.subprocess, "Popen", popen)
+    return started
+
+
+def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(monkeypatch,
+                                                                              ctrl_c_raises):
+    """The problem was pickled into the child's start, with SIGINT ignored: a Ctrl-C in that
+    time was lost and the design ran on (the flaky Ctrl-C test of test_cli). It now goes
+    through a pipe once the child exists, where a Ctrl-C raises at once and ends the child."""
     import os
     import signal
     import time
 
+    from toolbox.sos import interrupt
+
+    started, framed = _recording_popen(monkeypatch), []
+    real = interrupt._framed
+
+    def framing(blob):
+        framed.append(blob)
+        if len(framed) == 2:  # the problem, as it is handed over
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(blob)
+
+    monkeypatch.setattr(interrupt, "_framed", framing)
+    with pytest.raises(KeyboardInterrupt):
+        interrupt.interruptible(time.sleep, 5.0)
+    assert len(framed) == 2 and len(started) == 1
+    assert started[0].poll() is not None  # the child is ended, not left to finish
+
+
+_ORPHAN_SCRIPT = """
+import sys, time
+from toolbox.sos import interrupt
+real = interrupt.subprocess.Popen
+def popen(*args, **kwargs):
+    proc = real(*args, **kwargs)
+    print(proc.pid, flush=True)
+    return proc
+interrupt.subprocess.Popen = popen
+interrupt.interruptible(time.sleep, 120.0)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its new parent to reap it has ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_solver_child_ends_when_its_parent_is_killed():
+    """SIGKILL (or a scheduler's SIGTERM) gives the parent no chance to end its child: the
+    child notices that its parent is gone and ends itself, so no solve runs on as an orphan."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_SCRIPT], stdout=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    child = int(proc.stdout.readline())
+    time.sleep(1.0)
+    assert _alive(child)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10.0
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)
+
+
+def test_a_solver_child_that_dies_is_reported_with_its_exit_code():
+    """A child killed on its way (out of memory, most often) gives SolverProcessError."""
+    import os
+
+    from toolbox.sos.errors import SolverProcessError
     from toolbox.sos.interrupt import interruptible
 
-    real, sent = multiprocessing.connection.Connection.send, []
-
-    def send(self, obj):
-        if not sent:  # the parent's hand-over of (fn, args)
-            sent.append(obj)
-            os.kill(os.getpid(), signal.SIGINT)
-        return real(self, obj)
-
-    monkeypatch.setattr(multiprocessing.connection.Connection, "send", send)
-    with pytest.raises(KeyboardInterrupt):
-        interruptible(time.sleep, 5.0)
-    assert sent and sent[0][0] is time.sleep
+    with pytest.raises(SolverProcessError, match=r"exit code 3"):
+        interruptible(os._exit, 3)
 
 
 def _slow_solver(seconds: float) -> int:

@@ -9,6 +9,8 @@ do about it.
 
 from __future__ import annotations
 
+import multiprocessing
+
 from toolbox.sos.errors import (
     BilinearError,
     InfeasibleConstraintError,
@@ -24,6 +26,7 @@ __all__ = [
     "ConfigError",
     "FactorizationError",
     "FuzzyModelError",
+    "GuardRequiredError",
     "InfeasibleConstraintError",
     "InfeasibleDesignError",
     "ModelError",
@@ -39,6 +42,7 @@ __all__ = [
     "UnboundedAtomError",
     "UnknownIndeterminateError",
     "UnverifiedDesignError",
+    "refuse_while_reimported",
 ]
 
 
@@ -105,6 +109,41 @@ class SolverFailureError(SynthesisError):
 
 class UnverifiedDesignError(SynthesisError):
     """A solution was returned but its certificate or the sampled check does not hold."""
+
+
+class GuardRequiredError(ToolboxError):
+    """The toolbox was called while a worker process re-imported the user's main module.
+
+    The toolbox's own solver processes never do that; a process pool the user made with
+    the "spawn" or "forkserver" start method does, and a script without an
+    ``if __name__ == "__main__":`` guard would then run its whole design again in every
+    worker.
+    """
+
+
+def refuse_while_reimported(what: str) -> None:
+    """Raise :class:`GuardRequiredError` when called during a spawned worker's start-up.
+
+    Python re-imports the main module in each worker of a "spawn" or "forkserver"
+    pool; a script that calls ``what`` at its top level would then call it again there.
+
+    Parameters
+    ----------
+    what : str
+        The function called (named in the message).
+
+    Raises
+    ------
+    GuardRequiredError
+        While :mod:`multiprocessing` starts a worker process.
+    """
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise GuardRequiredError(
+            f"{what} was called while a worker process started by multiprocessing re-imported "
+            "your script (a process pool with the 'spawn' or 'forkserver' start method does "
+            "that). Put the script's top-level code under 'if __name__ == \"__main__\":', or "
+            "pass no executor: the toolbox's own solver processes need no guard"
+        )
 
 
 #: Every exception the toolbox raises on purpose: catch this tuple.

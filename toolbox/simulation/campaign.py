@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from concurrent.futures import Executor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 import numpy as np
@@ -351,10 +352,18 @@ def _run_on(executor, design, scenario, baseline, children, record_every, batch_
     if progress is not None:
         progress("jobs", 0, len(futures))  # starts the clock at submission
     parts = []
-    for k, f in enumerate(futures):
-        parts.append(f.result())
-        if progress is not None:
-            progress("jobs", k + 1, len(futures))
+    try:
+        for k, f in enumerate(futures):
+            parts.append(f.result())
+            if progress is not None:
+                progress("jobs", k + 1, len(futures))
+    except BrokenProcessPool as exc:
+        raise ToolboxError(
+            "a simulation worker process died before it answered (its error, if any, is printed "
+            "above). With a 'spawn' or 'forkserver' process pool the usual cause is a script "
+            "without an 'if __name__ == \"__main__\":' guard, which every worker re-imports; "
+            "otherwise memory, or a crash in the worker"
+        ) from exc
     return _merge(parts)
 
 

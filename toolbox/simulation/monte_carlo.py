@@ -26,6 +26,7 @@ from toolbox.errors import (
     SolverFailureError,
     ToolboxError,
     UnverifiedDesignError,
+    refuse_while_reimported,
 )
 from toolbox.simulation.baseline import BaselineDesign, design_baseline
 from toolbox.simulation.campaign import CampaignResult, run_campaign
@@ -166,6 +167,7 @@ def simulate(
     ToolboxError
         ``runs < 1``, or a campaign that cannot be rebuilt in another process.
     """
+    refuse_while_reimported("toolbox.simulate")
     if runs < 1:
         raise ToolboxError(f"runs must be ≥ 1, got {runs}")
     base, why = _baseline(design, log) if baseline else (None, None)

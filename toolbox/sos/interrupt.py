@@ -2,27 +2,35 @@
 
 Clarabel's solve runs in native code and does not look at Python's signals, so
 an interrupt would wait for the whole solve (90 s on the AGV's Step II). A
-large problem is solved instead in a fresh child process ("spawn": a child
-forked from a process whose solver threads already ran can deadlock); the
-parent waits on a pipe, where a KeyboardInterrupt lands at once, and then ends
-the child. Small problems, where starting a process (about 0.5 s) would cost
-more than the solve, stay in-process, in a worker thread: Clarabel releases
-the GIL while it solves, so the main thread keeps waiting where a Ctrl-C lands
-at once (a 7-s Step I below the process threshold delayed Ctrl-C by as much).
-The interrupted solve then finishes in the background and its answer is dropped.
+large problem is solved instead in a fresh child process, started at its own
+entry point (``python -c`` with a few lines that read the problem from a pipe),
+never by ``multiprocessing``: a spawned child re-imports the user's main module,
+so a script without an ``if __name__ == "__main__":`` guard ran its design again
+inside the child and the hand-over broke (and a child forked from a process
+whose solver threads already ran can deadlock). The parent waits, where a
+KeyboardInterrupt lands at once, and then ends the child; the child ends itself
+if its parent disappears, so none is left behind. Small problems, where
+starting a process (about 0.5 s) would cost more than the solve, stay
+in-process, in a worker thread: Clarabel releases the GIL while it solves, so
+the main thread keeps waiting where a Ctrl-C lands at once (a 7-s Step I below
+the process threshold delayed Ctrl-C by as much). The interrupted solve then
+finishes in the background and its answer is dropped.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
+import pickle
 import re
 import signal
+import struct
+import subprocess
+import sys
 import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from contextvars import ContextVar
 from typing import Any
 
@@ -109,35 +117,68 @@ def _last_iteration(path: str | None) -> str:
 IN_PROCESS_ENV = "SPFS_SOLVE_IN_PROCESS"
 
 
-def _child(inbox, outbox) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and ends us with SIGTERM
+#: The child's entry point: it reads the parent's ``sys.path`` and the problem from its standard
+#: input first (so the parent's write never waits on the child's imports), then imports what
+#: the problem needs. It never imports the user's main module.
+_BOOT = (
+    "import pickle, struct, sys\n"
+    "def _blob():\n"
+    "    n, = struct.unpack('<Q', sys.stdin.buffer.read(8))\n"
+    "    return sys.stdin.buffer.read(n)\n"
+    "path, problem = _blob(), _blob()\n"
+    "sys.path[:] = pickle.loads(path)\n"
+    "from toolbox.sos.interrupt import _serve\n"
+    "_serve(problem, sys.argv[1])\n"
+)
+#: How often the child checks that its parent is still there.
+_ORPHAN_CHECK_SECONDS = 0.5
+
+
+def _end_if_orphaned(parent: int) -> None:
+    """In the child: exit once the parent is gone (killed, or ended by a scheduler's SIGTERM)."""
+    while True:
+        time.sleep(_ORPHAN_CHECK_SECONDS)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _serve(problem: bytes, answer: str) -> None:
+    """In the child: solve ``problem`` and write ``("ok", value)`` or ``("error", exc)`` to the
+    file ``answer`` (written whole, then renamed, so a half-written answer is never read)."""
+    parent = int(os.environ["SPFS_SOLVER_PARENT"])
+    threading.Thread(target=_end_if_orphaned, args=(parent,), daemon=True).start()
     try:
-        fn, args, progress = inbox.recv()
+        fn, args, progress = pickle.loads(problem)
         if progress is not None:  # the solver's own output, for the parent's heartbeat
             fd = os.open(progress, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
             os.dup2(fd, 1)
             os.close(fd)
-        outbox.send(("ok", fn(*args)))
+        reply: tuple = ("ok", fn(*args))
     except BaseException as exc:
-        outbox.send(("error", exc))
-    finally:
-        inbox.close()
-        outbox.close()
+        reply = ("error", exc)
+    try:
+        data = pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:  # an answer or an error that does not pickle
+        data = pickle.dumps(("error", SolverProcessError(
+            f"the solver process's answer could not be sent back: {exc!r} ({reply[1]!r})")))
+    with open(answer + ".part", "wb") as fh:
+        fh.write(data)
+    os.replace(answer + ".part", answer)
 
 
-def _start_ignoring_interrupts(proc) -> None:
-    """Start the child with SIGINT ignored from its first instruction.
+def _start_ignoring_interrupts(start: Callable[[], Any]) -> Any:
+    """``start()``, a child's start, with SIGINT ignored from the child's first instruction.
 
     An ignored signal stays ignored across exec, and Python then leaves it so:
     a Ctrl-C while the child still imports its modules would otherwise print a
-    traceback from the child. Only the main thread may change signal handlers.
+    traceback from the child. Only the main thread may change signal handlers;
+    the parent's handler, whatever it was, is put back.
     """
     if threading.current_thread() is not threading.main_thread():
-        proc.start()
-        return
+        return start()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        proc.start()
+        return start()
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -194,37 +235,43 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
 
 
 def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
-    """``fn(*args)`` in a spawned child; the solver's output goes to ``progress`` if given."""
-    ctx = multiprocessing.get_context("spawn")
-    inbox, to_child = ctx.Pipe(duplex=False)
-    receive, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(inbox, send), daemon=True)
-    # the problem goes through the pipe, not start(): start() then returns as soon as the
-    # child exists, and the time SIGINT is ignored does not grow with the problem (a Ctrl-C
-    # while a large problem was handed over was lost)
-    _start_ignoring_interrupts(proc)
-    send.close()
-    inbox.close()
-    beat = _Beat(progress)
-    try:
-        to_child.send((fn, args, progress))
-        while not receive.poll(_POLL_SECONDS):
-            beat.tick()
-        kind, value = receive.recv()
-    except KeyboardInterrupt:
-        proc.terminate()
-        proc.join()
-        raise
-    except EOFError:
-        proc.join()
-        raise SolverProcessError(
-            f"the solver process ended without an answer (exit code {proc.exitcode}); out of "
-            f"memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see"
-        ) from None
-    finally:
-        to_child.close()
-        receive.close()
-    proc.join()
+    """``fn(*args)`` in a child started at :data:`_BOOT`; its output goes to ``progress`` if given."""
+    problem = pickle.dumps((fn, args, progress), protocol=pickle.HIGHEST_PROTOCOL)
+    path = pickle.dumps(list(sys.path))
+    with tempfile.TemporaryDirectory(prefix="spfs-answer-") as tmp:
+        answer = os.path.join(tmp, "answer.pickle")
+        env = {**os.environ, "SPFS_SOLVER_PARENT": str(os.getpid())}
+        proc = _start_ignoring_interrupts(lambda: subprocess.Popen(
+            [sys.executable, "-c", _BOOT, answer], stdin=subprocess.PIPE, env=env))
+        beat = _Beat(progress)
+        try:
+            # the problem goes through the pipe once the child exists: a Ctrl-C during a
+            # large hand-over raises here at once (with SIGINT ignored it was lost)
+            try:
+                proc.stdin.write(_framed(path) + _framed(problem))
+                proc.stdin.close()
+            except BrokenPipeError:  # the child died on its way up; its exit code says how
+                pass
+            while proc.poll() is None:
+                time.sleep(_POLL_SECONDS)
+                beat.tick()
+        finally:
+            if proc.poll() is None:  # interrupted, or the hand-over failed: end the child now
+                proc.terminate()
+                proc.wait()
+            with suppress(OSError):
+                proc.stdin.close()
+        if not os.path.exists(answer):
+            raise SolverProcessError(
+                f"the solver process ended without an answer (exit code {proc.returncode}); out "
+                f"of memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see")
+        with open(answer, "rb") as fh:
+            kind, value = pickle.load(fh)
     if kind == "error":
         raise value
     return value
+
+
+def _framed(blob: bytes) -> bytes:
+    """``blob`` with its length in front, as :data:`_BOOT` reads it."""
+    return struct.pack("<Q", len(blob)) + blob

@@ -42,6 +42,7 @@ from toolbox.errors import (
     SolverProcessError,
     SynthesisError,
     UnverifiedDesignError,
+    refuse_while_reimported,
 )
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
@@ -493,6 +494,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     line every so often: the time elapsed and, for Clarabel in a child process, its
     iteration, objective and gap (:func:`toolbox.sos.interrupt.heartbeat`).
     """
+    refuse_while_reimported("toolbox.design")
     params = params or DesignParameters()
     with heartbeat(lambda line: log(f"[design]   {line}")):
         try:
