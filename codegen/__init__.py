@@ -21,6 +21,7 @@ from codegen.kernels import Kernels, build_kernels, flop_count
 from toolbox.artefacts import staged_set
 from toolbox.errors import ToolboxError, refuse_while_reimported
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
+from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
 
 __all__ = [
@@ -114,12 +115,14 @@ def generate(
     Raises
     ------
     ToolboxError
-        A bad ``dt``, no gcc (with ``check``), a compile error, or a kernel
+        A bad ``dt`` (not positive, or too long for the loop's fastest mode:
+        :func:`toolbox.simulation.step.check_step`), no gcc (with ``check``), a compile error, or a kernel
         that differs from Python by more than :data:`TOLERANCE`.
     """
     refuse_while_reimported("codegen.generate")
     if not (math.isfinite(dt) and dt > 0):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
+    check_step(design, dt, "codegen")  # an Euler step the loop cannot take diverges in the C
     log = log or (lambda _msg: None)
     out = Path(out)
     name = c_name(design.system)

@@ -227,8 +227,12 @@ def test_a_design_json_that_is_not_utf8_is_a_clean_error(tmp_path, capsys):
 
 def test_report_checks_the_model_hash(tmp_path, capsys):
     """spfs report loads the plant the design names and refuses another model."""
+    from toolbox.artefacts import section_digests
+    from toolbox.synthesis.record import _digested
+
     doc = json.loads(AGV_DESIGN.read_text())
-    doc["model"]["hash"] = "0" * 64
+    doc["model"]["hash"] = "0" * 64  # a design written for another model, digest and all
+    doc["digest"]["sections"] = section_digests(_digested(doc))
     (tmp_path / "design.json").write_text(json.dumps(doc))
     assert main(["report", str(tmp_path / "design.json")]) == 2
     assert "model hash" in capsys.readouterr().err
@@ -321,14 +325,28 @@ def test_ctrl_c_stops_at_once_with_one_line(args, marker, delay, tmp_path):
     whole design on a fast day: Step II's solve is 6 s)."""
     import os
     import signal
+
+    out = tmp_path / "out"
+    proc, err = _started(args, out, marker, delay, session=True)
+    assert proc.poll() is None, f"ended before the signal: {err()[-2000:]!r}"
+    stopped = _signalled(proc, lambda: os.killpg(proc.pid, signal.SIGINT))
+    assert proc.returncode == 130, err()[-2000:]
+    assert stopped < 5.0, stopped
+    assert err().count("spfs: interrupted") == 1 and "Traceback" not in err(), err()[-2000:]
+    assert not (out / "metrics.json").exists() and not (out / "figures").exists()
+    assert not (out / "design.json").exists()
+
+
+def _started(args: list[str], out: Path, marker: str, delay: float, session: bool):
+    """``spfs ARGS --out …`` started, ``delay`` s after its stderr shows ``marker``; returns
+    the process and a function giving its stderr so far."""
     import threading
     import time
 
-    out = tmp_path / "out"
     target = out / "design.json" if args[0] == "design" else out
     proc = subprocess.Popen(
         [sys.executable, "-m", "toolbox", *args, "--out", str(target)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=session,
         preexec_fn=default_sigint,
     )  # fmt: skip
     buf = bytearray()
@@ -339,18 +357,79 @@ def test_ctrl_c_stops_at_once_with_one_line(args, marker, delay, tmp_path):
     while marker.encode() not in buf and proc.poll() is None and time.perf_counter() < deadline:
         time.sleep(0.05)
     time.sleep(delay)
-    assert proc.poll() is None, f"ended before the signal: {bytes(buf)[-2000:]!r}"
+    return proc, lambda: bytes(buf).decode(errors="replace")
+
+
+def _signalled(proc, send) -> float:
+    """Seconds from ``send()`` until ``proc`` has exited (and its stderr is read)."""
+    import time
+
     t0 = time.perf_counter()
-    os.killpg(proc.pid, signal.SIGINT)
+    send()
     proc.wait(timeout=120)
     stopped = time.perf_counter() - t0
-    reader.join(timeout=10)
-    err = buf.decode(errors="replace")
-    assert proc.returncode == 130, err[-2000:]
+    time.sleep(0.2)  # the reader drains what was left
+    return stopped
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (from /proc)."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents[int(stat.parent.name)] = int(fields[1])
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, pp in parents.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize(
+    ("args", "marker", "delay"),
+    [(["simulate", str(AGV_DESIGN), "--runs", "8"], "[simulate] jobs:", 2.0),  # workers running
+     (["design", "agv", "--config", str(HINF_TOML)], "Step II (33)-(35)", 1.0)],  # solver child
+)  # fmt: skip
+def test_sigterm_to_the_parent_alone_ends_it_its_workers_and_its_solver(args, marker, delay,
+                                                                        tmp_path):
+    """A job scheduler's SIGTERM goes to the parent only: it exited 143 with no message and
+    left the simulation workers running under PID 1. Now: 143 within 5 s, one line, no
+    traceback, and no process of its own left."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    proc, err = _started(args, out, marker, delay, session=False)
+    below, deadline = set(), time.perf_counter() + 120.0
+    while not below and proc.poll() is None and time.perf_counter() < deadline:
+        below = _descendants(proc.pid)  # the workers, or the solver child once a solve starts
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert proc.poll() is None, f"ended before the signal: {err()[-2000:]!r}"
+    below |= _descendants(proc.pid)
+    assert below, "no worker or solver process to end"
+    stopped = _signalled(proc, lambda: os.kill(proc.pid, signal.SIGTERM))
+    assert proc.returncode == 143, err()[-2000:]
     assert stopped < 5.0, stopped
-    assert err.count("spfs: interrupted") == 1 and "Traceback" not in err, err[-2000:]
-    assert not (out / "metrics.json").exists() and not (out / "figures").exists()
-    assert not (out / "design.json").exists()
+    assert err().count("spfs: terminated (SIGTERM)") == 1 and "Traceback" not in err(), err()[-2000:]
+    deadline = time.perf_counter() + 5.0
+    while any(_alive(c) for c in below) and time.perf_counter() < deadline:
+        time.sleep(0.1)
+    assert not [c for c in below if _alive(c)], "processes left behind"
+    assert not (out / "metrics.json").exists() and not (out / "design.json").exists()
 
 
 def _kill_9_when(script: str, marker: Path) -> None:

@@ -123,7 +123,7 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
 def _phase_check(fm, d, s: float):
     """The design's sampled check (the loop that runs, its weights, K₃, gain weights) of the
     observer gains (1 − s)·L_start + s·L."""
-    from toolbox.synthesis.design import certificate_weights
+    from toolbox.synthesis.certificate import certificate_weights
     from toolbox.synthesis.verification import sampled_check
 
     p = d.parameters

@@ -165,7 +165,7 @@ def test_a_certificate_of_shared_memberships_fails_on_the_loop_that_runs(spring_
     d = shared
     assert d.check.holds
     lyap = d.step2.lyapunov(d.step1.P2)
-    from toolbox.synthesis.design import design_weights
+    from toolbox.synthesis.certificate import design_weights
 
     w = design_weights(fm, d.parameters, d.step2.P3.shape[0], 3, 3)
     gains = {k: d.gains[k] for k in ("K1", "K2", "L")}
@@ -267,7 +267,7 @@ def test_the_sampled_check_fails_outside_the_certified_input_range(levitation_de
     recertified certificate, P̄ whole, still holds 3× wider, −1.2·10⁻⁶, where Step II's own
     failed, +0.055; 5× wider: +0.24.)"""
     from toolbox.augmented.vertices import augmented_rules
-    from toolbox.synthesis.design import certificate_weights
+    from toolbox.synthesis.certificate import certificate_weights
 
     fm, d = levitation_design
     lyap = d.step2.lyapunov(d.step1.P2)

@@ -14,13 +14,13 @@ import toolbox
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ModelError
 from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.conditions import (
     NoiseFloor,
     dissipation_matrix,
     generator_value,
     lyapunov_matrix,
 )
-from toolbox.synthesis.design import certificate_weights
 
 
 def _with_floor(rng, w, cross=(True, True)):

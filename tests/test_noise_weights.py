@@ -12,8 +12,9 @@ from toolbox.app.workflow import scenario_noise
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.simulation.scenario import set_point_scenario
+from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import certificate_weights, model_time
+from toolbox.synthesis.design import model_time
 from toolbox.synthesis.parameters import DesignParameters
 
 LEVELS = {"process": [0.0, 0.01], "measurement": [0.002, 0.0]}

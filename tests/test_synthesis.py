@@ -501,8 +501,8 @@ def test_vertex_conditions_imply_the_blended_inequality(
     conditions of the loop that runs are checked in tests/test_mismatch.py.)"""
     from toolbox.augmented.gains import GainSchedule
     from toolbox.augmented.vertices import augmented_rules, corner_states, vertex_conditions
+    from toolbox.synthesis.certificate import design_weights
     from toolbox.synthesis.compensation import compensated_gains, matched_input_map
-    from toolbox.synthesis.design import design_weights
 
     fm = small_model if model_name == "small" else agv_simplex
     treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
@@ -553,7 +553,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
 
 def test_wrong_gains_fail_the_sampled_check(small_design, small_model):
     d = small_design
-    from toolbox.synthesis.design import design_weights
+    from toolbox.synthesis.certificate import design_weights
 
     w = design_weights(small_model, d.parameters, 8, 3, 3)
     lyap = d.step2.lyapunov(d.step1.P2)
@@ -740,7 +740,7 @@ def test_gain_schedule_numpy_and_casadi_agree(agv_simplex):
 def test_step2_at_a_fixed_rho_is_monotone(small_design, small_model):
     """At a fixed ρ Step II is a feasibility problem: feasible above ρ_min, not below."""
     from toolbox.augmented.vertices import augmented_rules, corner_states
-    from toolbox.synthesis.design import design_weights
+    from toolbox.synthesis.certificate import design_weights
     from toolbox.synthesis.step2 import solve_step2
 
     d, fm = small_design, small_model
@@ -884,7 +884,7 @@ def test_a_solver_failure_with_the_coupled_lyapunov_matrix_does_not_suggest_scal
     from toolbox.augmented.vertices import augmented_rules, corner_states
     from toolbox.errors import SolverFailureError
     from toolbox.sos import SOSProgram
-    from toolbox.synthesis.design import design_weights
+    from toolbox.synthesis.certificate import design_weights
     from toolbox.synthesis.step2 import solve_step2
 
     d, fm = small_design, small_model

@@ -9,6 +9,7 @@ crash never leaves half a file. No pickle anywhere.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -20,7 +21,8 @@ from typing import Any
 
 from toolbox.errors import SchemaError
 
-__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact", "staged_set"]
+__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact", "section_digests",
+           "staged_set"]
 
 
 def jsonable(obj: Any) -> Any:
@@ -41,6 +43,21 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, complex):
         return [obj.real, obj.imag]
     return obj
+
+
+def section_digests(sections: Mapping[str, Any]) -> dict[str, str]:
+    """SHA-256 of each section of a document, over its canonical JSON (sorted keys, no spaces).
+
+    A document read back from its file gives the same digests as the one written, so an
+    edit of a section after it was written changes that section's digest.
+    """
+    return {
+        str(k): hashlib.sha256(
+            json.dumps(jsonable(v), sort_keys=True, ensure_ascii=False, allow_nan=False,
+                       separators=(",", ":")).encode()
+        ).hexdigest()
+        for k, v in sections.items()
+    }
 
 
 def _umask() -> int:

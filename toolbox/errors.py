@@ -24,6 +24,7 @@ __all__ = [
     "USER_ERRORS",
     "BilinearError",
     "ConfigError",
+    "DesignCheckError",
     "FactorizationError",
     "FuzzyModelError",
     "GuardRequiredError",
@@ -80,6 +81,11 @@ class ConfigError(ToolboxError):
 
 class SchemaError(ToolboxError):
     """A saved artefact (model.json, design.json, ...) does not match its documented schema."""
+
+
+class DesignCheckError(SchemaError):
+    """A design.json does not hold as recorded: it was edited after it was written (its digest
+    names the sections), or its certificate fails when it is checked again on load."""
 
 
 class SynthesisError(ToolboxError):

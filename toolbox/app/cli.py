@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from toolbox.errors import USER_ERRORS, ToolboxError
@@ -223,7 +225,7 @@ def _executor(workers: int | None, scheduler: str | None):
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=workers)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
     _log(f"[simulate] runs on {workers} local processes")
     try:
         yield pool
@@ -512,11 +514,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler's stop): handled as a Ctrl-C is, so the same clean-up runs
+    (solver child ended, worker processes ended, nothing partial written)."""
+
+
+def _on_sigterm(_signum, _frame) -> None:
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While a command runs, SIGTERM raises :class:`Terminated` in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _worker_signals() -> None:
+    """A simulation worker forked from the CLI: SIGTERM ends it at once (the parent's handler,
+    inherited by the fork, would raise inside the worker's job)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with _sigterm_as_interrupt():
+            return int(args.func(args) or 0)
     except USER_ERRORS as exc:
         print(f"spfs: error: {exc}", file=sys.stderr)
         return 2
@@ -525,7 +556,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"spfs: error: {exc.strerror or exc}{where}; the previous artefacts are as they were",
               file=sys.stderr)  # fmt: skip
         return 2
-    except KeyboardInterrupt:
-        print("spfs: interrupted; artefacts are written whole or not at all, so nothing is "
-              "partial", file=sys.stderr)  # fmt: skip
-        return 130
+    except KeyboardInterrupt as exc:
+        how, code = ("terminated (SIGTERM)", 143) if isinstance(exc, Terminated) else (
+            "interrupted", 130)
+        print(f"spfs: {how}; artefacts are written whole or not at all, so nothing is partial",
+              file=sys.stderr)
+        return code

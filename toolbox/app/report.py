@@ -259,6 +259,18 @@ def _metrics_section(m: dict, figures: list[Path], base: Path) -> list[str]:
     return lines
 
 
+def _loaded_row(design: Design) -> str:
+    """What loading checked again (:attr:`Design.loaded`), or that this design is fresh."""
+    chk = design.loaded
+    if chk is None:
+        return "| checked again on load | no: made in this process, not read from a file |"
+    bound = "" if chk.lower_bound is None else f"; ρ ≥ its lower bound {chk.lower_bound:.4g}"
+    return (f"| checked again on load | digest intact; P̄ ≻ 0 (smallest eigenvalue "
+            f"{chk.min_lyapunov_eigenvalue:.3g}){bound}; (30) at the first {chk.samples} of its "
+            f"points: max eigenvalue {chk.max_eigenvalue:.3g} (tolerance {chk.tolerance:.2g}) "
+            "→ holds |")
+
+
 def design_report(design: Design, metrics: dict | None = None, figures: list[Path] | None = None,
                   base: Path | None = None) -> str:  # fmt: skip
     """The report text.
@@ -307,6 +319,7 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"| sampled check of (30) | max eigenvalue {ver['max_eigenvalue']:.3g} at "
         f"{ver['samples']} points (tolerance {ver['tolerance']:.2g}): "
         f"{'holds' if ver['holds'] else 'FAILS'} |",
+        _loaded_row(design),
         f"| observer poles (blended, sampled) | slowest Re {poles.get('max_real', float('nan')):.3g}, "
         f"fastest {poles.get('max_modulus', float('nan')):.3g}, disk {_disk(params.get('observer_disk'))} |",
         f"| total design time | {doc['timings_seconds'].get('total', float('nan')):.1f} s |",

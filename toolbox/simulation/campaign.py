@@ -225,7 +225,8 @@ def _run_job(job: _Job, seeds: list, offset: int):
         raise ToolboxError(  # never run a model file the design was not made from
             f"the model file of {job.system_source} changed while the campaign ran; rerun it"
         )
-    design = Design.from_dict(job.doc, load_system(job.system_source))
+    # the parent's own document, checked there: the digest again, not the certificate
+    design = Design.from_dict(job.doc, load_system(job.system_source), verify=False)
     target, func = job.scenario_factory.rsplit(":", 1)
     module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
     scenario = getattr(module, func)(**job.scenario_settings)

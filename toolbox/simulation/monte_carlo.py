@@ -38,7 +38,12 @@ from toolbox.simulation.metrics import (
     write_metrics_json,
 )
 from toolbox.simulation.scenario import Scenario
+from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
+
+#: Upper limits of one campaign: beyond them a run would not end in any useful time.
+MAX_RUNS = 100_000
+MAX_STEPS = 1e8
 
 __all__ = ["MonteCarloResult", "simulate"]
 
@@ -168,8 +173,18 @@ def simulate(
         ``runs < 1``, or a campaign that cannot be rebuilt in another process.
     """
     refuse_while_reimported("toolbox.simulate")
-    if runs < 1:
-        raise ToolboxError(f"runs must be ≥ 1, got {runs}")
+    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or not 1 <= runs <= MAX_RUNS:
+        raise ToolboxError(f"runs must be a whole number in [1, {MAX_RUNS}], got {runs!r}")
+    steps = scenario.horizon / scenario.dt
+    if not steps <= MAX_STEPS:
+        raise ToolboxError(
+            f"scenario '{scenario.name}': {scenario.horizon:g} s at Δt = {scenario.dt:g} s is "
+            f"{steps:.3g} steps a run, more than {MAX_STEPS:.0e}: shorten the horizon or "
+            "lengthen the step")
+    sysm = design.system
+    scenario.check_for(sysm.n_states, sysm.n_outputs, sysm.n_actuator_faults,
+                       sysm.n_sensor_faults)
+    check_step(design, scenario.dt, f"simulate (scenario '{scenario.name}')")
     base, why = _baseline(design, log) if baseline else (None, None)
     log(
         f"[simulate] {scenario.name}: {runs} runs + 1 noise-free, {scenario.horizon:g} s at "

@@ -110,7 +110,12 @@ class Scenario:
     tracked: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.dt) and self.dt > 0 and self.horizon > self.dt):
+        if not all(isinstance(v, int | float | np.number) and not isinstance(v, bool)
+                   for v in (self.dt, self.horizon)):
+            raise ToolboxError(f"scenario '{self.name}': dt and horizon must be numbers, got "
+                               f"dt = {self.dt!r}, horizon = {self.horizon!r}")
+        if not (np.isfinite(self.dt) and self.dt > 0 and np.isfinite(self.horizon)
+                and self.horizon > self.dt):
             raise ToolboxError(
                 f"scenario '{self.name}': need 0 < dt < horizon, got dt = {self.dt}, "
                 f"horizon = {self.horizon}"
@@ -119,6 +124,55 @@ class Scenario:
         self.n_std = np.asarray(self.n_std, dtype=float)
         self.x0 = np.asarray(self.x0, dtype=float)
         self.xhat0 = np.asarray(self.xhat0, dtype=float)
+
+    def check_for(self, n: int, p: int, n_a: int, n_s: int) -> None:
+        """Refuse a scenario that does not fit a plant of ``n`` states, ``p`` outputs and
+        ``n_a``, ``n_s`` faults: shapes, finite values, non-negative noise, and callables that
+        answer at the start, the middle and the end of the horizon.
+
+        Raises
+        ------
+        ToolboxError
+            Naming the field, what it holds and what the plant needs.
+        """
+        where = f"scenario '{self.name}'"
+        for field_name, size in (("x0", n), ("xhat0", n), ("v_std", n), ("n_std", p)):
+            v = getattr(self, field_name)
+            if v.shape != (size,):
+                raise ToolboxError(f"{where}: {field_name} has shape {v.shape}; the plant needs "
+                                   f"({size},)")
+            if not np.all(np.isfinite(v)):
+                raise ToolboxError(f"{where}: {field_name} must be finite, got {v.tolist()}")
+        for field_name in ("v_std", "n_std"):
+            if np.any(getattr(self, field_name) < 0):
+                raise ToolboxError(f"{where}: {field_name} is a standard deviation and must be "
+                                   f"≥ 0, got {getattr(self, field_name).tolist()}")
+        for t in (0.0, 0.5 * self.horizon, self.horizon):
+            xd, dxd = self._answer("desired", t, 2)
+            self._answer_shape("desired", t, "x_d", xd, n)
+            self._answer_shape("desired", t, "ẋ_d", dxd, n)
+            self._answer_shape("f_a", t, "f_a", self._answer("f_a", t), n_a)
+            self._answer_shape("f_s", t, "f_s", self._answer("f_s", t), n_s)
+
+    def _answer(self, name: str, t: float, parts: int = 0):
+        try:
+            out = getattr(self, name)(t)
+            return tuple(out) if parts else out
+        except Exception as exc:  # the user's function: say which and when
+            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) raised "
+                               f"{type(exc).__name__}: {exc}") from exc
+
+    def _answer_shape(self, name: str, t: float, what: str, value, size: int) -> None:
+        try:
+            arr = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.size != size:
+            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) gives {what} = {value!r}; "
+                               f"the plant needs {size} number(s)")
+        if not np.all(np.isfinite(arr)):
+            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) gives a non-finite {what} "
+                               f"{arr.tolist()}")
 
     def tracked_states(self, names: list[str]) -> list[str]:
         """The states whose tracking the metrics report (:attr:`tracked`, or the moving ones)."""

@@ -32,7 +32,7 @@ from toolbox.errors import ToolboxError
 from toolbox.simulation.campaign import region_box
 from toolbox.simulation.loop import ObserverBasedLoop
 from toolbox.simulation.sde import simulate_sde
-from toolbox.synthesis.design import certificate_weights
+from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system, worst_input
 from toolbox.synthesis.record import Design
 

@@ -7,5 +7,6 @@
 - :mod:`~toolbox.synthesis.kalman`: Kalman observer gains, certified by Step II.
 - :mod:`~toolbox.synthesis.step2`: Step II (33)-(35): P̄₁, P̄₃, K₂, L and ρ.
 - :mod:`~toolbox.synthesis.verification`: the sampled check of (25)/(30).
+- :mod:`~toolbox.synthesis.certificate`: the weights and the box a certificate is for.
 - :mod:`~toolbox.synthesis.design`: :func:`design` and the :class:`Design` it returns.
 """

@@ -16,10 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from toolbox.augmented.closed_loop import disturbance_matrices
 from toolbox.augmented.faults import FaultModelSpec, smoothed_fault_matrix
 from toolbox.augmented.gains import GainSchedule
-from toolbox.augmented.reference import extended_reference
 from toolbox.augmented.structure import (
     blocking_failures,
     constant_fault_visibility,
@@ -31,7 +29,6 @@ from toolbox.augmented.vertices import (
     augmented_rules,
     corner_states,
     plant_gain_conditions,
-    scheduling_box,
     scheduling_corners,
     scheduling_variables,
     vertex_conditions,
@@ -48,20 +45,23 @@ from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
 from toolbox.sos.interrupt import heartbeat
 from toolbox.synthesis.alternation import alternate
+from toolbox.synthesis.certificate import (
+    declared_noise,
+    design_weights,
+    split_bounds,
+)
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, tracked_rules
 from toolbox.synthesis.conditions import (
-    NoiseFloor,
     Weights,
     command_map,
     lyapunov_matrix,
-    performance_weight,
     reference_subspace,
 )
 from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes, step2_probes
 from toolbox.synthesis.floor import StructuralFloor, structural_floor
 from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.lower_bound import LowerBound, grid_states, lower_bound
-from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, jacobian_states, varying_inputs
+from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, varying_inputs
 from toolbox.synthesis.parameters import (
     AUTO_GAINS,
     AUTO_LEAK,
@@ -73,16 +73,14 @@ from toolbox.synthesis.parameters import (
     DesignParameters,
 )
 from toolbox.synthesis.record import Design
-from toolbox.synthesis.scaling import Similarity, plant_similarity
+from toolbox.synthesis.scaling import plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 from toolbox.synthesis.step2 import Step2Result, recertify_start, scale_text, solve_step2
 from toolbox.synthesis.validity import InputBound, region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
 __all__ = [
-    "certificate_weights",
     "design",
-    "design_weights",
     "fault_mode_diagnostics",
     "in_model_time",
     "model_time",
@@ -183,7 +181,7 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
         return params, {"requested": params.fault_leak, "used": list(params.leaks)}
     sysm = fm.system
     exact = replace(params, fault_leak=1.0)
-    box = _split_bounds(fm, exact, scheduling_variables(fm))[0]
+    box = split_bounds(fm, exact, scheduling_variables(fm))[0]
     rules = augmented_rules(fm, exact.leaky_faults, _vertex_points(fm, exact))
     sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
                            sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
@@ -285,7 +283,7 @@ def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
     from the plant block of the vertex models; the fault models do not enter it.
     """
     sysm = fm.system
-    box = _split_bounds(fm, params, scheduling_variables(fm))[0]
+    box = split_bounds(fm, params, scheduling_variables(fm))[0]
     probe = FaultModelSpec(params.faults.alpha, params.faults.beta, h=1.0)  # h does not enter τ
     rules = augmented_rules(fm, probe, _vertex_points(fm, params))
     sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
@@ -343,99 +341,6 @@ def _noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dic
     log(f"[design] noise weights: per unit of the declared levels, process "
         f"{list(levels['process'])}, measurement {list(levels['measurement'])}{free}")  # fmt: skip
     return params, {"requested": levels, "used": levels, "noise_free": off}
-
-
-def design_weights(
-    fm: FuzzyModel, params: DesignParameters, N: int, n_fa: int, n_fs: int
-) -> Weights:
-    """The performance data of (15) and the reference model (12) of a design, in x̃ coordinates.
-
-    ``N``, ``n_fa``, ``n_fs``: sizes of x̄ and of the fault chains (:class:`AugmentedRules`).
-    """
-    sysm = fm.system
-    n = sysm.n_states
-    mats = params.matrices(n, N, sysm.n_inputs, n_fa, n_fs)
-    D1, D2 = disturbance_matrices(n, n_fa, n_fs, sysm.n_outputs)
-    if params.matched:  # fault states exogenous: x̄_r and x̄ blocks hold the plant states only
-        return Weights(
-            Q=performance_weight(mats["Q_T"], mats["Q_E"], N, n_tracked=n),
-            R=mats["R"],
-            Ar=mats["A_r"],
-            Br=mats["B_r"],
-            D1=D1,
-            D2=D2,
-            jump_intensity=float(sysm.jump_intensity),
-            floor=noise_floor(fm, N, n),
-        )
-    ref = extended_reference(mats["A_r"], mats["B_r"], mats["A_v1"], mats["A_v2"])
-    return Weights(
-        Q=performance_weight(mats["Q_T"], mats["Q_E"], N),
-        R=mats["R"],
-        Ar=ref.A,
-        Br=ref.B,
-        D1=D1,
-        D2=D2,
-        jump_intensity=float(sysm.jump_intensity),
-        n_reference=n,
-        floor=noise_floor(fm, N, N),
-    )
-
-
-def noise_floor(fm: FuzzyModel, N: int, n_tracked: int) -> NoiseFloor | None:
-    """The plant's additive noise ``h(0)``, ``o(0)`` on ``x̃ = [x̄_r; x̄; e]``, or None.
-
-    The noise enters the plant rows of x̄ and, since the observer does not see it, of
-    ``e = x̄ − x̂`` with the same sign (:class:`toolbox.synthesis.conditions.NoiseFloor`).
-    """
-    sysm = fm.system
-    if not sysm.has_noise_floor:
-        return None
-    n = sysm.n_states
-
-    def on_loop(v):
-        out = np.zeros(2 * n_tracked + N)
-        out[n_tracked : n_tracked + n] = v
-        out[2 * n_tracked : 2 * n_tracked + n] = v
-        return out
-
-    return NoiseFloor(on_loop(sysm.diffusion_floor), on_loop(sysm.jump_floor),
-                      cross_diffusion=bool(fm.entries["H"]), cross_jump=bool(fm.entries["O"]))  # fmt: skip
-
-
-def certificate_weights(
-    fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict
-) -> Weights:
-    """The weights a design's certificate is for: :func:`design_weights`, per unit of the
-    plant's scales when the design was normalised (``diagnostics.scaling``), with the noise
-    channels per unit of their declared levels (``noise_levels``)."""
-    w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
-    record = diagnostics.get("scaling")
-    w = w if record is None else Similarity.from_dict(record).per_unit(w)
-    return declared_noise(w, params.noise_levels, fm.system.n_states, fm.system.n_outputs)
-
-
-def declared_noise(w: Weights, levels, n: int, p: int) -> Weights:
-    """The weights of (15) with its noise channels per unit of their declared levels.
-
-    ṽ = [v; δ̄; n; r] (8), ṽ = Sṽ₁ (:attr:`Weights.scale`): the process noise v on
-    the n plant states and the measurement noise n on the p outputs get
-    ``S = σ`` from ``levels = {"process": σ_v, "measurement": σ_n}``, so ρ bounds
-    the energy of the noise per unit of its standard deviation; a level 0 removes
-    that channel from ṽ. The fault-rate and reference channels keep their scale.
-    ``levels`` ``"unit"`` or ``"scenario"`` (none given) leaves ``w`` unchanged.
-    """
-    if not isinstance(levels, dict):
-        return w
-    sv, sn = (np.asarray(levels[k], dtype=float) for k in ("process", "measurement"))
-    if sv.size != n or sn.size != p:
-        raise SynthesisError(
-            f"noise_levels: process has {sv.size} entries and measurement {sn.size}; the plant "
-            f"has {n} states and {p} outputs"
-        )
-    N = w.D1.shape[0]
-    scale = np.ones(w.n_disturbance) if w.scale is None else w.scale.copy()
-    scale[:n], scale[N : N + p] = sv, sn
-    return replace(w, scale=scale)
 
 
 @dataclass
@@ -506,7 +411,7 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
 def _condition_counts(fm: FuzzyModel, params: DesignParameters) -> tuple[int, dict[str, int]]:
     """``(corners, {gains: vertex conditions of Step II})`` for PDC, common and the design's own."""
     variables = scheduling_variables(fm)
-    box, _extra = _split_bounds(fm, params, variables)
+    box, _extra = split_bounds(fm, params, variables)
     corners = scheduling_corners(variables, box).shape[0]
     kinds = {"pdc", "common", params.gain_scheduling} - {AUTO_GAINS}
     return corners, {g: len(plant_gain_conditions(fm.n_rules, corners, g, params.memberships)[1])
@@ -612,6 +517,10 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     check = _verify(fm, setup, s1, s2, params, L_start, startup, log)
     times["verification"] = time.perf_counter() - t
     setup.diagnostics["lower_bound"] = _bound_record(lb, s2.rho, log)
+    if s2.rho < lb[0].value * (1 - 1e-6):  # a sound certificate never is: weights not PSD?
+        raise UnverifiedDesignError(
+            f"ρ = {s2.rho:.6g} is below the loop's own lower bound {lb[0].value:.6g}: the "
+            "certificate contradicts itself (are the weights Q_T, Q_E, R positive semidefinite?)")
     setup.diagnostics["noise_floor"] = _noise_floor_record(fm, setup, s1, s2, log)
     setup.diagnostics["validity"] = _validity(fm, setup, s1, s2, log)
     times["total"] = time.perf_counter() - t_all
@@ -637,7 +546,7 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, log) -> _Setup:
                f"{memory:.3g}, so slower {k} faults are not estimated")
         )
     variables = scheduling_variables(fm)
-    box, extra = _split_bounds(fm, params, variables)
+    box, extra = split_bounds(fm, params, variables)
     corners = scheduling_corners(variables, box)
     points = corner_states(fm, variables, corners)
     vertex_checks = [c for x in points for c in structural_checks(fm, faults, point=x)]
@@ -714,19 +623,8 @@ def _normalised(fm: FuzzyModel, setup: _Setup, params: DesignParameters, log):
 def _vertex_points(fm: FuzzyModel, params: DesignParameters) -> np.ndarray:
     """The states at which the vertex models are evaluated: one per scheduling corner."""
     variables = scheduling_variables(fm)
-    corners = scheduling_corners(variables, _split_bounds(fm, params, variables)[0])
+    corners = scheduling_corners(variables, split_bounds(fm, params, variables)[0])
     return corner_states(fm, variables, corners)
-
-
-def _split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[dict, dict]:
-    """The scheduling box, and the given bounds of states only the mismatch needs (the
-    Jacobian of f or c depends on them, no rule matrix does)."""
-    given = dict(params.scheduling_bounds or {})
-    needed = set(jacobian_states(fm)) if params.memberships == "independent" else set()
-    extra = {k: tuple(float(b) for b in v) for k, v in given.items()
-             if k not in variables and k in needed}  # fmt: skip
-    box = scheduling_box(fm, {k: v for k, v in given.items() if k not in extra})
-    return box, extra
 
 
 def _mismatch_box(fm, params: DesignParameters, box: dict, diag: dict, log):

@@ -98,6 +98,36 @@ SCALINGS = ("auto", "none")
 MINIMISE = "minimise"
 
 
+def _check_weight(name: str, value, definite: bool) -> None:
+    """A weight of (15) as the index needs it: finite, symmetric, positive semidefinite
+    (``definite``: positive definite, as R must be for the Schur block ``−R⁻¹``)."""
+    want = "positive definite" if definite else "positive semidefinite"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SynthesisError(f"{name} must be a number, a diagonal or a square matrix, got "
+                             f"{value!r}") from None
+    if arr.ndim > 2 or (arr.ndim == 2 and arr.shape[0] != arr.shape[1]) or arr.size == 0:
+        raise SynthesisError(f"{name} must be a scalar (×I), a diagonal or a square matrix, got "
+                             f"shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise SynthesisError(f"{name} must be finite, got {value!r}")
+    if arr.ndim == 2:
+        scale = max(float(np.abs(arr).max()), 1e-300)
+        if np.abs(arr - arr.T).max() > 1e-12 * scale:
+            raise SynthesisError(f"{name} must be symmetric, got {arr.tolist()}")
+        eig = np.linalg.eigvalsh(arr)
+    else:
+        eig, scale = np.atleast_1d(arr), 1.0
+    low = float(eig.min())
+    if (definite and low <= 0) or (not definite and low < -1e-12 * scale):
+        raise SynthesisError(
+            f"{name} must be {want} (the index (15) weighs |z|² with it), but its smallest "
+            f"eigenvalue is {low:.3g}: a weight that is not would let ρ fall below the loop's "
+            "own lower bound"
+        )
+
+
 def _diag(value, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -330,6 +360,8 @@ class DesignParameters:
 
     def __post_init__(self) -> None:
         _check_noise_levels(self.noise_levels)
+        for name, definite in (("Q_T", False), ("Q_E", False), ("R", True)):
+            _check_weight(name, getattr(self, name), definite)
         if self.scaling not in SCALINGS:
             raise SynthesisError(
                 f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}: 'auto' solves "

@@ -17,24 +17,66 @@ from typing import Any
 
 import numpy as np
 
-from toolbox.artefacts import atomic_write_json, load_artefact
+from toolbox.artefacts import atomic_write_json, load_artefact, section_digests
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
-from toolbox.errors import SchemaError, ToolboxError
+from toolbox.augmented.vertices import augmented_rules, corner_states
+from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
+from toolbox.synthesis.certificate import certificate_weights, split_bounds
+from toolbox.synthesis.conditions import lyapunov_matrix
+from toolbox.synthesis.mismatch import bounded_inputs
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result
-from toolbox.synthesis.verification import SampledCheck
+from toolbox.synthesis.verification import SampledCheck, sampled_check
 
-__all__ = ["DESIGN_SCHEMA", "DESIGN_SCHEMA_VERSION", "Design"]
+__all__ = ["DESIGN_SCHEMA", "DESIGN_SCHEMA_VERSION", "LOAD_SAMPLES", "Design", "LoadCheck"]
 
 DESIGN_SCHEMA = "spfs.design"
-DESIGN_SCHEMA_VERSION = 1
+#: 2: with the content digest (``digest``), checked with the certificate on every load.
+DESIGN_SCHEMA_VERSION = 2
 
-_REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification")
+_REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification",
+             "digest")  # fmt: skip
+#: Points of the design's own sampled check that :meth:`Design.load` evaluates again (its
+#: first chunk: the same points, drawn from the same seed).
+LOAD_SAMPLES = 1000
+#: Sections of design.json outside the digest: where the model file is, and how long it took.
+_UNDIGESTED = ("digest", "timings_seconds", "schema", "schema_version")
+_UNDIGESTED_MODEL = ("source", "source_sha256")
+
+
+@dataclass(frozen=True)
+class LoadCheck:
+    """What :meth:`Design.load` checked again before the design is used.
+
+    Attributes
+    ----------
+    samples : int
+        Points of the sampled check of (25)/(30) evaluated again, per observer-gain phase.
+    max_eigenvalue, tolerance : float
+        The largest eigenvalue of the blended Γ of (30) found at them, and its round-off
+        allowance; the check holds when ``max_eigenvalue ≤ tolerance``.
+    min_lyapunov_eigenvalue : float
+        The smallest eigenvalue of P̄ (27), positive for a Lyapunov function.
+    lower_bound : float or None
+        The recorded frozen-point lower bound that ρ must not be below.
+    """
+
+    samples: int
+    max_eigenvalue: float
+    tolerance: float
+    min_lyapunov_eigenvalue: float
+    lower_bound: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"samples": self.samples, "max_eigenvalue": self.max_eigenvalue,
+                "tolerance": self.tolerance, "holds": True,
+                "min_lyapunov_eigenvalue": self.min_lyapunov_eigenvalue,
+                "lower_bound": self.lower_bound}  # fmt: skip
 
 _GAINS_DESCRIPTION = (
     "one coefficient matrix per gain index g, interpolated by weights ω_g(x̂): memberships h_g "
@@ -76,6 +118,8 @@ class Design:
         SHA-256 of that model file, checked before the file is run again.
     simulation : dict or None
         The design file's ``[simulation]`` table (scenario, runs, seed, settings).
+    loaded : LoadCheck or None
+        What :meth:`load` checked again; None for a design made in this process.
     """
 
     parameters: DesignParameters
@@ -92,6 +136,7 @@ class Design:
     source: str | None = None
     simulation: dict | None = None
     source_sha256: str | None = None
+    loaded: LoadCheck | None = None
 
     # -- what the design guarantees ----------------------------------------------
     @property
@@ -227,6 +272,7 @@ class Design:
             doc["model"]["source_sha256"] = self.source_sha256
         if self.simulation:
             doc["simulation"] = self.simulation
+        doc["digest"] = {"algorithm": "sha256", "sections": section_digests(_digested(doc))}
         return doc
 
     def save(self, path: str | Path) -> Path:
@@ -244,11 +290,18 @@ class Design:
             The plant (its hash is checked), or its fuzzy model when one is
             already built (its mode and reduction are checked too).
 
+        The design is checked again before it is returned (:attr:`loaded`): its digest
+        (a section edited after it was written is named), finite gains, a positive definite
+        P̄, ρ not below its recorded lower bound, and the blended inequality (30) at the
+        first :data:`LOAD_SAMPLES` points of its own sampled check.
+
         Raises
         ------
         SchemaError
             Wrong schema or version, missing keys, inconsistent gain shapes, a
             design whose verification did not hold, or another model.
+        DesignCheckError
+            An edited section, or a certificate that does not hold when checked again.
         """
         return cls.from_dict(cls.read(path), model, where=str(path))
 
@@ -259,6 +312,8 @@ class Design:
         A model file source comes back absolute (it is stored relative to the file).
         """
         doc = load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
+        _gains(doc, str(path))  # the structure first: its messages are the more precise
+        _check_digest(doc, str(path))
         source = doc["model"].get("source", "")
         if ".py:" in source and not Path(source.rsplit(":", 1)[0]).is_absolute():
             target, func = source.rsplit(":", 1)
@@ -267,10 +322,16 @@ class Design:
 
     @classmethod
     def from_dict(
-        cls, doc: dict[str, Any], model: StochasticSystem | FuzzyModel, where: str = "design"
+        cls, doc: dict[str, Any], model: StochasticSystem | FuzzyModel, where: str = "design",
+        verify: bool = True,
     ) -> Design:
-        """Inverse of :meth:`to_dict`; see :meth:`load`."""
+        """Inverse of :meth:`to_dict`; see :meth:`load`.
+
+        ``verify=False`` skips the numerical check of the certificate (not the digest): for a
+        document this process has already checked, such as a simulation worker's copy.
+        """
         gains = _gains(doc, where)
+        _check_digest(doc, where)
         fm = _fuzzy_model(doc, model, where)
         try:
             params = DesignParameters.from_dict(doc["parameters"])
@@ -292,12 +353,15 @@ class Design:
         check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],
                              v["worst_memberships"], v.get("compensation_residual"))  # fmt: skip
         window = doc["gains"].get("startup")
-        return cls(
+        out = cls(
             params, doc["model"]["hash"], fm, doc["scheduling"], doc.get("diagnostics", {}), step1,
             step2, check, dict(doc.get("timings_seconds", {})), gains.get("L_start"),
             None if window is None else (float(window[0]), float(window[1])),
             doc["model"].get("source"), doc.get("simulation"), doc["model"].get("source_sha256"),
         )  # fmt: skip
+        if verify:
+            out.loaded = _recheck(out, where)
+        return out
 
 
 def _readable(path: Path) -> None:
@@ -367,3 +431,86 @@ def _fuzzy_model(doc: dict, model: StochasticSystem | FuzzyModel, where: str) ->
             )
         return model
     return polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+
+
+def _digested(doc: dict) -> dict:
+    """The sections of a design.json its digest covers: everything the certificate depends on."""
+    out = {k: v for k, v in doc.items() if k not in _UNDIGESTED}
+    out["model"] = {k: v for k, v in doc["model"].items() if k not in _UNDIGESTED_MODEL}
+    return out
+
+
+def _check_digest(doc: dict, where: str) -> None:
+    """Refuse a document whose sections differ from the digest it was written with."""
+    record = doc.get("digest")
+    if not isinstance(record, dict) or record.get("algorithm") != "sha256" or not isinstance(
+            record.get("sections"), dict):
+        raise DesignCheckError(f"{where}: 'digest' must be {{'algorithm': 'sha256', 'sections': "
+                               "{...}}} as the toolbox writes it; run `spfs design` again")
+    now = section_digests(_digested(doc))
+    edited = sorted(k for k in set(now) | set(record["sections"])
+                    if now.get(k) != record["sections"].get(k))  # fmt: skip
+    if edited:
+        raise DesignCheckError(
+            f"{where}: {', '.join(edited)} changed after the design was written (its digest "
+            "differs): a design.json is not edited by hand; run `spfs design` again"
+        )
+
+
+def _recheck(d: Design, where: str) -> LoadCheck:
+    """Check a loaded design's certificate again (:meth:`Design.load`); raise if it fails."""
+    arrays = {"K1": d.step1.K1, "K2": d.step2.K2, "L": d.step2.L, "K3": d.step2.K3,
+              "L_start": d.L_start, "P1": d.step2.P1, "P2": d.step1.P2, "P3": d.step2.P3,
+              "P12": d.step2.P12, "P22": d.step2.P22, "Pte": d.step2.Pte}  # fmt: skip
+    bad = [k for k, v in arrays.items() if v is not None and not np.all(np.isfinite(v))]
+    if bad or not (np.isfinite(d.rho) and d.rho > 0 and np.isfinite(d.step2.c) and d.step2.c > 0):
+        what = ", ".join(bad) or f"ρ = {d.rho}, c = {d.step2.c}"
+        raise DesignCheckError(f"{where}: {what} not finite and positive where it must be; run "
+                               "`spfs design` again")  # fmt: skip
+    try:
+        lyap = d.step2.lyapunov(d.step1.P2)
+        lam = float(np.linalg.eigvalsh(0.5 * (lyapunov_matrix(lyap) + lyapunov_matrix(lyap).T)).min())
+    except np.linalg.LinAlgError:
+        lam = float("-inf")
+    if not lam > 0:
+        raise DesignCheckError(f"{where}: the Lyapunov matrix P̄ (27) is not positive definite "
+                               f"(smallest eigenvalue {lam:.3g}): no certificate")  # fmt: skip
+    bound = (d.diagnostics.get("lower_bound") or {}).get("value")
+    if bound is not None and d.rho < float(bound) * (1 - 1e-9):
+        raise DesignCheckError(
+            f"{where}: ρ = {d.rho:.6g} is below the loop's own lower bound {float(bound):.6g}: "
+            "no certificate can hold there; run `spfs design` again"
+        )
+    worst = _sampled_again(d, lyap)
+    if not worst.holds:
+        raise DesignCheckError(
+            f"{where}: the blended inequality (30) fails when checked again at "
+            f"{worst.worst_point} (max eigenvalue {worst.max_eigenvalue:.3e}, tolerance "
+            f"{worst.tolerance:.1e}): these gains, P̄ and ρ are not a certificate"
+        )
+    return LoadCheck(worst.samples, worst.max_eigenvalue, worst.tolerance, lam,
+                     None if bound is None else float(bound))  # fmt: skip
+
+
+def _sampled_again(d: Design, lyap: dict) -> SampledCheck:
+    """The design's sampled check of (30) at its first :data:`LOAD_SAMPLES` points, for every
+    observer-gain phase; the phase with the largest eigenvalue."""
+    fm, p = d.fuzzy, d.parameters
+    variables = tuple(d.scheduling["variables"])
+    corners = np.asarray(d.scheduling["corners"], dtype=float).reshape(
+        len(d.scheduling["corners"]), len(variables))
+    box, extra = split_bounds(fm, p, variables)
+    point = corner_states(fm, variables, corners)[:1]
+    rules = augmented_rules(fm, p.leaky_faults, point)
+    weights = certificate_weights(fm, p, rules, d.diagnostics)
+    inputs = bounded_inputs(fm) if p.memberships == "independent" else None
+    schedule = d.schedule()
+    samples = min(int(d.check.samples), LOAD_SAMPLES)
+    checks = [
+        sampled_check(fm, p.leaky_faults, {**d.gains, "L": L}, lyap, weights, d.rho,
+                      {**box, **extra}, samples=samples, seed=p.seed,
+                      gain_weights=schedule.weights, memberships=p.memberships,
+                      input_bounds=inputs or None)
+        for L in ([d.step2.L] if d.L_start is None else [d.L_start, d.step2.L])
+    ]
+    return next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))
