@@ -131,7 +131,7 @@ def generate(
     kernels = build_kernels(design, dt, prefix=f"{name}_k_")
     errors = None
     with staged_set(out) as stage, tempfile.TemporaryDirectory() as build:
-        staged = emit_c(kernels, stage, name, design.model_hash)
+        staged = emit_c(kernels, stage, name, design.model_hash, design.digest)
         if check:
             log(f"[codegen] compiling with {' '.join(C_FLAGS)}, checking {samples} points ...")
             c = CController(build_shared(stage, name, build), name, kernels.sizes)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -227,3 +228,102 @@ def test_a_scenario_that_does_not_fit_the_plant_is_refused_by_name(case, agv_fuz
     d = Design.from_dict(copy.deepcopy(DOC), agv_fuzzy, "agv", verify=False)
     with pytest.raises(ToolboxError, match=message):
         toolbox.simulate(d, scenario, runs=1, baseline=False)
+
+
+def test_metrics_and_c_name_the_design_they_came_from(agv_fuzzy, tmp_path, capsys):
+    """An interrupted `spfs run` after a design change left the new design.json beside the old
+    metrics.json and C, and `spfs report` printed both ρ with no warning: metrics.json recorded
+    only the model hash. Both now record the design's digest, and the report refuses a pair
+    that does not match."""
+    from tests_paths import GENERATED
+
+    d = Design.from_dict(copy.deepcopy(DOC), agv_fuzzy, "agv", verify=False)
+    assert len(d.digest) == 64 and d.digest == Design.from_dict(
+        json.loads(json.dumps(d.to_dict())), agv_fuzzy, "agv", verify=False).digest
+    assert f'AGV_FTC_DESIGN_DIGEST "{d.digest}"' in (GENERATED / "agv_ftc.h").read_text()
+    (tmp_path / "design.json").write_text(AGV_DESIGN.read_text())
+    for recorded, why in ((None, "records no design digest"), ("0" * 64, "digest 000000000000…")):
+        metrics = {"schema": "spfs.metrics", "design": {"model_hash": d.model_hash}}
+        if recorded:
+            metrics["design"]["digest"] = recorded
+        (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+        assert main(["report", str(tmp_path / "design.json")]) == 2
+        err = capsys.readouterr().err
+        assert "is not of" in err and why in err, err
+    assert not (tmp_path / "report.md").exists()
+
+
+def _bad_inputs(tmp: Path) -> dict:
+    doc = copy.deepcopy(DOC)
+    doc["model"]["source"] = "m.txt:make"
+    (tmp / "m.txt").write_text("not python")
+    (tmp / "src.json").write_text(json.dumps(doc))
+    (tmp / "folder").mkdir()
+    (tmp / "bounds.toml").write_text("schema_version = 1\n[design.scheduling_bounds]\n"
+                                     "Vy = [1.0, -1.0]\n")  # fmt: skip
+    (tmp / "alpha.toml").write_text("schema_version = 1\n[faults]\nalpha = [nan, 0.1, 0.1]\n")
+    (tmp / "samples.toml").write_text("schema_version = 1\n[design]\nverification_samples = -5\n")
+    design, out = str(AGV_DESIGN), str(tmp / "out")
+    return {
+        "model source not Python": (["simulate", str(tmp / "src.json"), "--out", out],
+                                    "m.txt is not a Python file"),
+        "directory as design.json": (["simulate", str(tmp / "folder"), "--out", out],
+                                     "is a directory, not a JSON file"),
+        "directory as design file": (["design", "agv", "--config", str(tmp / "folder"),
+                                      "--out", out + "/d.json"], "is a directory; give the design.toml"),
+        "seed -1": (["simulate", design, "--seed", "-1", "--runs", "1", "--out", out],
+                    "--seed must be a whole number ≥ 0, got -1"),
+        "runs 1e9": (["simulate", design, "--runs", "1000000000", "--out", out],
+                     "--runs must be at most 100000"),
+        "samples 0": (["design", "agv", "--samples", "0", "--out", out + "/d.json"],
+                      "verification_samples must be a whole number in"),
+        "samples -5 in a file": (["design", "agv", "--config", str(tmp / "samples.toml"),
+                                  "--out", out + "/d.json"], "verification_samples must be"),
+        "bound lo > hi": (["design", "agv", "--config", str(tmp / "bounds.toml"),
+                           "--out", out + "/d.json"], "scheduling_bounds.Vy = [1, -1]: need finite"),
+        "alpha NaN": (["design", "agv", "--config", str(tmp / "alpha.toml"), "--out", out + "/d.json"],
+                      "faults.alpha (the extrapolation coefficients"),
+        "codegen dt 1": (["codegen", design, "--dt", "1.0", "--out", out],
+                         "codegen: Δt = 1 s is too long for the loop"),
+    }  # fmt: skip
+
+
+BAD_INPUTS = ["model source not Python", "directory as design.json", "directory as design file",
+              "seed -1", "runs 1e9", "samples 0", "samples -5 in a file", "bound lo > hi",
+              "alpha NaN", "codegen dt 1"]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", BAD_INPUTS)
+def test_a_bad_input_is_a_clear_error_not_a_traceback_or_a_hang(case, tmp_path, capsys):
+    args, message = _bad_inputs(tmp_path)[case]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("*.json"))
+
+
+def test_a_design_moved_with_its_files_simulates_from_any_folder(tmp_path, monkeypatch):
+    """The model source was resolved against the design.json's folder but the scenario
+    reference against the working directory: a design moved with its files then simulated
+    only from one folder. Both are written relative to the file and resolved against it."""
+    import shutil
+
+    from tests_paths import ROOT
+
+    work = tmp_path / "project"
+    work.mkdir()
+    for name in ("pendulum.py", "pendulum.toml"):
+        shutil.copy(ROOT / "examples" / "zoo" / name, work / name)
+    monkeypatch.chdir(work)
+    assert main(["design", "pendulum.py:make_system", "--config", "pendulum.toml",
+                 "--out", "out/design.json"]) == 0  # fmt: skip
+    doc = json.loads((work / "out" / "design.json").read_text())
+    assert doc["model"]["source"] == "../pendulum.py:make_system"
+    assert doc["simulation"]["scenario"] == "../pendulum.py:make_scenario"
+    moved = tmp_path / "elsewhere" / "project"
+    moved.parent.mkdir()
+    shutil.move(work, moved)
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", str(moved / "out" / "design.json"), "--runs", "1", "--horizon", "2",
+                 "--workers", "1", "--no-baseline", "--out", str(tmp_path / "sim")]) == 0  # fmt: skip
+    assert (tmp_path / "sim" / "metrics.json").is_file()

@@ -186,7 +186,7 @@ def _cmd_simulate(args) -> int:
     d = _load_design(args.design)
     sim = d.simulation or {}
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
-    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
+    seed = _seed(args.seed if args.seed is not None else sim.get("seed", 2024))
     with _executor(args.workers, args.scheduler) as executor, ProgressBars() as bars:
         result = simulate_and_write(
             d, args.design, scenario_for(d, args.horizon), runs, seed, args.out, log=_log,
@@ -198,9 +198,20 @@ def _cmd_simulate(args) -> int:
 
 def _positive_runs(runs: int) -> int:
     """The Monte Carlo run count, checked before any worker starts."""
+    from toolbox.simulation.monte_carlo import MAX_RUNS
+
     if runs < 1:
         raise ToolboxError(f"--runs must be ≥ 1, got {runs}")
+    if runs > MAX_RUNS:
+        raise ToolboxError(f"--runs must be at most {MAX_RUNS}, got {runs}")
     return runs
+
+
+def _seed(seed) -> int:
+    """The root seed, checked before any worker starts (SeedSequence takes seeds ≥ 0)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ToolboxError(f"--seed must be a whole number ≥ 0, got {seed!r}")
+    return seed
 
 
 @contextlib.contextmanager
@@ -306,6 +317,15 @@ def _cmd_report(args) -> int:
             raise SchemaError(f"{metrics_path}: not valid JSON ({exc})") from exc
         if metrics.get("schema") != "spfs.metrics":
             raise SchemaError(f"{metrics_path}: expected schema 'spfs.metrics'")
+        made_by = (metrics.get("design") or {}).get("digest")
+        if made_by != design.digest:  # a set from another run: never report them as one
+            raise SchemaError(
+                f"{metrics_path} is not of {design_path}: "
+                + ("it records no design digest (an older toolbox wrote it)" if made_by is None
+                   else f"it was simulated with the design of digest {made_by[:12]}…, this one "
+                   f"is {design.digest[:12]}…")
+                + "; run `spfs simulate` (or `spfs run`) again"
+            )
         figures = _figures_of(metrics, metrics_path.parent / "figures")
     elif args.metrics:
         raise ToolboxError(f"metrics file {metrics_path} does not exist")
@@ -383,7 +403,7 @@ def _run_workflow(ref: str, config_path, args) -> int:
         print(f"design verified: ρ = {d.rho:.4g}; wrote {design_path}")
     sim = d.simulation or {}
     runs = _positive_runs(args.runs if args.runs is not None else sim.get("runs", 50))
-    seed = args.seed if args.seed is not None else sim.get("seed", 2024)
+    seed = _seed(args.seed if args.seed is not None else sim.get("seed", 2024))
     scenario = scenario_for(d, args.horizon)
     base = not getattr(args, "no_baseline", False)
     _log(f"[run] 3/4 simulation: {runs} Monte Carlo runs, proposed"

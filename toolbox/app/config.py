@@ -256,6 +256,8 @@ def load_config(path: str | Path) -> DesignConfig:
         Missing file, bad TOML, unknown section or key, wrong type or value.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"design file {path} is a directory; give the design.toml in it")
     if not path.is_file():
         raise ConfigError(f"design file {path} does not exist")
     try:

@@ -74,6 +74,18 @@ class FaultModelSpec:
     h: float = 0.1
     notes: tuple[str, ...] = field(default=())
 
+    def __post_init__(self) -> None:
+        for name in ("alpha", "beta"):
+            coeffs = getattr(self, name)
+            try:
+                values = np.asarray(coeffs, dtype=float)
+            except (TypeError, ValueError):
+                values = None
+            if values is None or values.ndim != 1 or values.size == 0 or not np.all(
+                    np.isfinite(values)):
+                raise ToolboxError(f"faults.{name} (the extrapolation coefficients of (6)-(7)) "
+                                   f"must be a non-empty list of finite numbers, got {coeffs!r}")
+
     @property
     def k(self) -> int:
         """Number of delayed samples k (needs len(alpha) == len(beta))."""

@@ -38,12 +38,17 @@ def load_module(path: str | Path) -> ModuleType:
         When the file does not exist or raises while importing.
     """
     path = Path(path).resolve()
+    if path.is_dir():
+        raise ModelError(f"model file {path} is a directory, not a Python file")
     if not path.is_file():
         raise ModelError(f"model file {path} does not exist")
     name = "spfs_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
     if name in sys.modules:
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None:  # not a .py file: no loader for it
+        raise ModelError(f"model file {path} is not a Python file (.py); a model reference is "
+                         "'path/model.py:function'")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     try:
@@ -76,7 +81,17 @@ def load_system(ref: str) -> StochasticSystem:
         does not return a StochasticSystem.
     """
     target, func = _split(ref)
-    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
+    if target.endswith(".py"):
+        module = load_module(target)
+    elif Path(target).exists():  # a file, but not Python
+        raise ModelError(f"model reference '{ref}': {target} is not a Python file (.py); a model "
+                         "reference is 'path/model.py:function' or a built-in name")
+    else:
+        try:
+            module = importlib.import_module(target)
+        except ImportError as exc:
+            raise ModelError(f"model reference '{ref}': no module '{target}' ({exc}); a model "
+                             "reference is 'path/model.py:function' or a built-in name") from exc
     fn = getattr(module, func, None)
     if not callable(fn):
         raise ModelError(f"{target} has no function '{func}' (model reference '{ref}')")

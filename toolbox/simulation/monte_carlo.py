@@ -85,7 +85,7 @@ class MonteCarloResult:
     def _metrics(self) -> dict:
         m = campaign_metrics(self.campaign, window=self.window)
         m["simulation_seconds"] = round(self.seconds, 2)
-        m["design"] = {"model_hash": self.design.model_hash}
+        m["design"] = {"model_hash": self.design.model_hash, "digest": self.design.digest}
         if self.baseline is not None:
             m["baseline_design"] = {
                 "description": "deterministic SOS tracking design (32) on the plant states, "
@@ -175,6 +175,8 @@ def simulate(
     refuse_while_reimported("toolbox.simulate")
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or not 1 <= runs <= MAX_RUNS:
         raise ToolboxError(f"runs must be a whole number in [1, {MAX_RUNS}], got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ToolboxError(f"seed must be a whole number ≥ 0, got {seed!r}")
     steps = scenario.horizon / scenario.dt
     if not steps <= MAX_STEPS:
         raise ToolboxError(

@@ -98,6 +98,12 @@ SCALINGS = ("auto", "none")
 MINIMISE = "minimise"
 
 
+#: The largest sampled check and prescribed ρ a design takes: beyond them it would not end,
+#: or ρ would be below the solver's accuracy relative to it.
+MAX_SAMPLES = 10_000_000
+MAX_RHO = 1e12
+
+
 def _check_weight(name: str, value, definite: bool) -> None:
     """A weight of (15) as the index needs it: finite, symmetric, positive semidefinite
     (``definite``: positive definite, as R must be for the Schur block ``−R⁻¹``)."""
@@ -362,6 +368,7 @@ class DesignParameters:
         _check_noise_levels(self.noise_levels)
         for name, definite in (("Q_T", False), ("Q_E", False), ("R", True)):
             _check_weight(name, getattr(self, name), definite)
+        self._check_sizes()
         if self.scaling not in SCALINGS:
             raise SynthesisError(
                 f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}: 'auto' solves "
@@ -524,6 +531,28 @@ class DesignParameters:
                 f"{name} = {value!r} is taken from the plant's time scale by design(); use the "
                 "design's parameters, toolbox.synthesis.design.model_time(fm, params), or a number"
             )
+
+    def _check_sizes(self) -> None:
+        """Counts, seeds, bounds and ρ within what a design can use (a hang otherwise)."""
+        n = self.verification_samples
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= MAX_SAMPLES:
+            raise SynthesisError(f"verification_samples must be a whole number in [1, "
+                                 f"{MAX_SAMPLES:.0e}], got {n!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or not (
+                0 <= self.seed < 2**63):
+            raise SynthesisError(f"seed must be a whole number ≥ 0, got {self.seed!r}")
+        if self.rho != MINIMISE and isinstance(self.rho, int | float) and self.rho > MAX_RHO:
+            raise SynthesisError(f"rho = {self.rho:g} is beyond any certificate's accuracy "
+                                 f"(at most {MAX_RHO:.0e}); give a smaller ρ or 'min'")
+        for name, bound in (self.scheduling_bounds or {}).items():
+            try:
+                lo, hi = (float(b) for b in bound)
+            except (TypeError, ValueError):
+                raise SynthesisError(f"scheduling_bounds.{name} must be [lo, hi], got "
+                                     f"{bound!r}") from None
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+                raise SynthesisError(f"scheduling_bounds.{name} = [{lo:g}, {hi:g}]: need finite "
+                                     "lo < hi")
 
     @property
     def matched(self) -> bool:

@@ -44,8 +44,9 @@ _REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", 
 #: Points of the design's own sampled check that :meth:`Design.load` evaluates again (its
 #: first chunk: the same points, drawn from the same seed).
 LOAD_SAMPLES = 1000
-#: Sections of design.json outside the digest: where the model file is, and how long it took.
-_UNDIGESTED = ("digest", "timings_seconds", "schema", "schema_version")
+#: Sections of design.json outside the digest: where the model and scenario files are (they
+#: are written relative to the file and read back absolute), and how long it took.
+_UNDIGESTED = ("digest", "timings_seconds", "schema", "schema_version", "simulation")
 _UNDIGESTED_MODEL = ("source", "source_sha256")
 
 
@@ -171,6 +172,12 @@ class Design:
                 for k, v in enumerate(names)}  # fmt: skip
 
     @property
+    def digest(self) -> str:
+        """SHA-256 of everything the certificate depends on (the sections of ``digest``):
+        what metrics.json and the generated C record of the design they came from."""
+        return section_digests({"design": _digested(self.to_dict())})["design"]
+
+    @property
     def gains(self) -> dict[str, np.ndarray]:
         """``K1 (l_g, m, N)``, ``K2 (l_g, m, N)``, ``L (l_g, N, p)`` and ``K3 (l_g, m, n)`` if any."""
         out = {"K1": self.step1.K1, "K2": self.step2.K2, "L": self.step2.L}
@@ -271,7 +278,10 @@ class Design:
         if self.source_sha256 is not None:
             doc["model"]["source_sha256"] = self.source_sha256
         if self.simulation:
-            doc["simulation"] = self.simulation
+            doc["simulation"] = dict(self.simulation)
+            if doc["simulation"].get("scenario"):  # relative to the file, as the model's source
+                doc["simulation"]["scenario"] = _relative(doc["simulation"]["scenario"],
+                                                          relative_to)
         doc["digest"] = {"algorithm": "sha256", "sections": section_digests(_digested(doc))}
         return doc
 
@@ -314,10 +324,10 @@ class Design:
         doc = load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
         _gains(doc, str(path))  # the structure first: its messages are the more precise
         _check_digest(doc, str(path))
-        source = doc["model"].get("source", "")
-        if ".py:" in source and not Path(source.rsplit(":", 1)[0]).is_absolute():
-            target, func = source.rsplit(":", 1)
-            doc["model"]["source"] = f"{(Path(path).parent / target).resolve()}:{func}"
+        doc["model"]["source"] = _against(doc["model"].get("source", ""), Path(path).parent)
+        if isinstance(doc.get("simulation"), dict) and doc["simulation"].get("scenario"):
+            doc["simulation"]["scenario"] = _against(doc["simulation"]["scenario"],
+                                                     Path(path).parent)
         return doc
 
     @classmethod
@@ -367,6 +377,18 @@ class Design:
 def _readable(path: Path) -> None:
     """The written document loads as a design.json (schema, keys, gain shapes)."""
     _gains(Design.read(path), str(path))
+
+
+def _against(ref: str, folder: Path) -> str:
+    """A ``path:function`` reference resolved against ``folder`` (the design.json's), where
+    it names a file there; a module or built-in name as it is."""
+    if ":" not in ref:
+        return ref
+    target, func = ref.rsplit(":", 1)
+    here = folder / target
+    if Path(target).is_absolute() or not (target.endswith(".py") or here.exists()):
+        return ref
+    return f"{here.resolve()}:{func}"
 
 
 def _relative(source: str | None, base: str | Path | None) -> str | None:
