@@ -327,3 +327,28 @@ def test_a_design_moved_with_its_files_simulates_from_any_folder(tmp_path, monke
     assert main(["simulate", str(moved / "out" / "design.json"), "--runs", "1", "--horizon", "2",
                  "--workers", "1", "--no-baseline", "--out", str(tmp_path / "sim")]) == 0  # fmt: skip
     assert (tmp_path / "sim" / "metrics.json").is_file()
+
+
+def test_a_wrong_argument_of_the_python_api_is_named(agv_fuzzy, tmp_path):
+    """Wrong types reached deep code and came back as a raw AttributeError or TypeError."""
+    import codegen
+    import toolbox
+    from toolbox.models.agv_lane_change import double_lane_change
+
+    d = Design.from_dict(copy.deepcopy(DOC), agv_fuzzy, "agv", verify=False)
+    calls = [
+        (lambda: toolbox.fuzzy_model("agv"), "toolbox.fuzzy_model: system must be a StochasticSystem"),
+        (lambda: toolbox.design(agv()), "toolbox.design: fm must be a FuzzyModel, got StochasticSystem"),
+        (lambda: toolbox.design(agv_fuzzy, {"rho": 1}), "toolbox.design: params must be"),
+        (lambda: toolbox.design(agv_fuzzy, log="print"), "log must be callable"),
+        (lambda: toolbox.simulate(DOC, double_lane_change()), "toolbox.simulate: design must be a Design"),
+        (lambda: toolbox.simulate(d, "lane change"), "toolbox.simulate: scenario must be a Scenario"),
+        (lambda: toolbox.simulate(d, double_lane_change(), runs=2.5), "runs must be a whole number"),
+        (lambda: toolbox.simulate(d, double_lane_change(), seed=-3), "seed must be a whole number ≥ 0"),
+        (lambda: codegen.generate(DOC, tmp_path, dt=1e-3), "codegen.generate: design must be a Design"),
+        (lambda: codegen.generate(d, tmp_path, dt="1ms"), "the sample time dt must be positive"),
+        (lambda: Design.load(AGV_DESIGN, "agv"), "Design.load: model must be a StochasticSystem"),
+    ]  # fmt: skip
+    for call, message in calls:
+        with pytest.raises(ToolboxError, match=message.replace("(", r"\(")):
+            call()

@@ -44,6 +44,7 @@ __all__ = [
     "UnknownIndeterminateError",
     "UnverifiedDesignError",
     "refuse_while_reimported",
+    "require_type",
 ]
 
 
@@ -150,6 +151,25 @@ def refuse_while_reimported(what: str) -> None:
             "that). Put the script's top-level code under 'if __name__ == \"__main__\":', or "
             "pass no executor: the toolbox's own solver processes need no guard"
         )
+
+
+def require_type(value, kind: type | tuple[type, ...], what: str, hint: str = "") -> None:
+    """Raise :class:`ToolboxError` when ``value`` is not a ``kind``: a wrong argument of the
+    Python API is named, with what it should be, instead of failing deep inside.
+
+    Parameters
+    ----------
+    value : object
+    kind : type or tuple of types
+    what : str
+        The argument, as the message names it (``"toolbox.design: fm"``).
+    hint : str
+        How to get the right thing.
+    """
+    if not isinstance(value, kind):
+        names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+        raise ToolboxError(f"{what} must be a {names}, got {type(value).__name__}"
+                           + (f"; {hint}" if hint else ""))
 
 
 #: Every exception the toolbox raises on purpose: catch this tuple.

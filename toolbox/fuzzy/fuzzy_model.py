@@ -27,7 +27,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from toolbox.errors import FactorizationError, FuzzyModelError, refuse_while_reimported
+from toolbox.errors import (
+    FactorizationError,
+    FuzzyModelError,
+    refuse_while_reimported,
+    require_type,
+)
 from toolbox.fuzzy.atoms import AtomTable, Poly, expand, poly_to_sx
 from toolbox.fuzzy.factorization import FactorChoice, factor_rows
 from toolbox.fuzzy.premises import (
@@ -676,6 +681,8 @@ def polynomial_fuzzy_model(
         With the term, the atom or the option at fault named.
     """
     refuse_while_reimported("toolbox.fuzzy_model")
+    require_type(system, StochasticSystem, "toolbox.fuzzy_model: system",
+                 "build the plant with toolbox.StochasticSystem or toolbox.load_system")
     if mode not in ("sector", "operating-points"):
         raise FuzzyModelError(f"mode must be 'sector' or 'operating-points', got {mode!r}")
     if reduction not in REDUCTIONS:

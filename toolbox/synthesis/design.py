@@ -40,6 +40,7 @@ from toolbox.errors import (
     SynthesisError,
     UnverifiedDesignError,
     refuse_while_reimported,
+    require_type,
 )
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
@@ -400,6 +401,13 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     iteration, objective and gap (:func:`toolbox.sos.interrupt.heartbeat`).
     """
     refuse_while_reimported("toolbox.design")
+    require_type(fm, FuzzyModel, "toolbox.design: fm",
+                 "build it from the plant with toolbox.fuzzy_model(plant)")
+    require_type(params, (DesignParameters, type(None)), "toolbox.design: params",
+                 "toolbox.DesignParameters(...), or load_config(path).parameters")
+    if not callable(log):
+        raise SynthesisError(f"toolbox.design: log must be callable (print, or lambda line: "
+                             f"None), got {type(log).__name__}")
     params = params or DesignParameters()
     with heartbeat(lambda line: log(f"[design]   {line}")):
         try:

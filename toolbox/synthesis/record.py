@@ -22,7 +22,7 @@ from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
 from toolbox.augmented.vertices import augmented_rules, corner_states
-from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
+from toolbox.errors import DesignCheckError, SchemaError, ToolboxError, require_type
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.certificate import certificate_weights, split_bounds
@@ -313,6 +313,9 @@ class Design:
         DesignCheckError
             An edited section, or a certificate that does not hold when checked again.
         """
+        require_type(path, (str, os.PathLike), "Design.load: path", "the design.json's path")
+        require_type(model, (StochasticSystem, FuzzyModel), "Design.load: model",
+                     "the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
         return cls.from_dict(cls.read(path), model, where=str(path))
 
     @staticmethod
