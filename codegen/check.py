@@ -107,7 +107,7 @@ def _check_physical(c: CController, k: Kernels, design: Design, Xh, Xr, Y, R, rn
         _st, state = c.new_state(np.zeros(k.sizes["nx"]), np.zeros(k.sizes["nx"]))
         state.xhat[:], state.xr[:], state.steps = Xh[j].tolist(), Xr[j].tolist(), int(steps[j])
         status, u = c.step_physical(state, y_phys[j], r_phys[j])
-        if status != 0:
+        if status < 0:  # > 0: a warning (a point outside the covered box), the step was taken
             return float("inf")
         got = (u, np.array(state.xhat), np.array(state.xr))
         for a, b in zip(got, (off["u"] + du[j], want_xh[j], want_xr[j]), strict=True):

@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from codegen.kernels import Kernels
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS
@@ -63,9 +64,20 @@ def _header(name: str, k: Kernels, design_hash: str, digest: str) -> str:
 #define {up}_DESIGN_DIGEST "{digest}"  /* SHA-256 of the design.json's certificate */
 
 #define {up}_OK 0
+#define {up}_W_REGION 1        /* step taken, but xhat is outside {name}_x_lo..x_hi (the region
+                                  and scheduling box the certificate holds on) */
+#define {up}_W_INPUT 2         /* step taken, but u is outside {name}_u_lo..u_hi (the declared
+                                  input ranges the certificate assumes) */
 #define {up}_E_NULL (-1)       /* a pointer argument is NULL */
 #define {up}_E_NONFINITE (-2)  /* an input or a result is NaN or infinite; nothing changed */
 #define {up}_E_KERNEL (-3)     /* a CasADi kernel reported failure */
+#define {up}_E_RANGE (-4)      /* an input beyond {up}_MAX_ABS in magnitude; nothing changed */
+#define {up}_MAX_ABS 1e150     /* inputs above it could overflow inside a kernel */
+
+/* The input contract of {name}_step (HUGE_VAL where nothing is declared), in the
+ * design's coordinates (deviations for a shifted plant, as the state struct). */
+extern const double {name}_x_lo[{up}_NX], {name}_x_hi[{up}_NX];
+extern const double {name}_u_lo[{up}_NU], {name}_u_hi[{up}_NU];
 
 typedef struct {{
     double xhat[{up}_N]; /* estimate of the augmented state (8) */
@@ -77,7 +89,9 @@ typedef struct {{
  * virtual reference states start at zero). */
 int {name}_init({name}_state *s, const double xhat0[{up}_NX], const double xr0[{up}_NX]);
 
-/* One sample: read y and r, write u, advance the state. */
+/* One sample: read y and r, write u, advance the state. Returns OK, or a warning
+ * (W_REGION, W_INPUT: the step was taken outside what the certificate covers), or an
+ * error (< 0: nothing changed). */
 int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR],
                 double u[{up}_NU]);
 
@@ -116,6 +130,12 @@ def _literals(values) -> str:
     return "{" + ", ".join(repr(float(v)) for v in values) + "}"
 
 
+def _bounds(values) -> str:
+    """A C initialiser of bounds: every double exactly, ±HUGE_VAL where there is none."""
+    return "{" + ", ".join(("HUGE_VAL" if v > 0 else "-HUGE_VAL") if np.isinf(v) else repr(float(v))
+                           for v in values) + "}"
+
+
 def _physical_source(name: str, physical: dict) -> str:
     """The physical API: offsets, then the deviation API in between (see the header)."""
     up = name.upper()
@@ -152,14 +172,14 @@ int {name}_step_physical({name}_state *s, const double y[{up}_NY], const double 
     for (i = 0; i < {up}_NR; ++i) dr[i] = r[i] + {name}_r_star[i] + {name}_r_rate[i] * t;
     before = *s;
     st = {name}_step(s, dy, dr, du);
-    if (st != {up}_OK) return st;
+    if (st < 0) return st;
     for (i = 0; i < {up}_NU; ++i) u_tmp[i] = {name}_u_star[i] + du[i];
     if (!all_finite(u_tmp, {up}_NU)) {{
         *s = before;
         return {up}_E_NONFINITE;
     }}
     copy(u, u_tmp, {up}_NU);
-    return {up}_OK;
+    return st; /* OK, or the warning of the deviation step */
 }}
 
 int {name}_estimate_physical(const {name}_state *s, double x[{up}_NX])
@@ -185,7 +205,7 @@ def _call(name: str, kernel: str, args: list[str], res: list[str]) -> str:
 """
 
 
-def _source(name: str, physical: dict | None = None) -> str:
+def _source(name: str, physical: dict | None, contract: dict) -> str:
     up = name.upper()
 
     def fn(signature: str, checks: list[tuple[str, str]], body: str, outs: list[tuple[str, str]]):
@@ -224,11 +244,31 @@ static void copy(double *dst, const double *src, int n)
     for (i = 0; i < n; ++i) dst[i] = src[i];
 }}
 
+static int all_moderate(const double *v, int n)
+{{
+    int ok = 1, i;
+    for (i = 0; i < n; ++i) ok &= fabs(v[i]) <= {up}_MAX_ABS ? 1 : 0;
+    return ok;
+}}
+
+static int all_inside(const double *v, const double *lo, const double *hi, int n)
+{{
+    int ok = 1, i;
+    for (i = 0; i < n; ++i) ok &= (v[i] >= lo[i] && v[i] <= hi[i]) ? 1 : 0;
+    return ok;
+}}
+
+const double {name}_x_lo[{up}_NX] = {_bounds(contract["x_lo"])};
+const double {name}_x_hi[{up}_NX] = {_bounds(contract["x_hi"])};
+const double {name}_u_lo[{up}_NU] = {_bounds(contract["u_lo"])};
+const double {name}_u_hi[{up}_NU] = {_bounds(contract["u_hi"])};
+
 int {name}_init({name}_state *s, const double xhat0[{up}_NX], const double xr0[{up}_NX])
 {{
     int i;
     if (!s || !xhat0 || !xr0) return {up}_E_NULL;
     if (!all_finite(xhat0, {up}_NX) || !all_finite(xr0, {up}_NX)) return {up}_E_NONFINITE;
+    if (!all_moderate(xhat0, {up}_NX) || !all_moderate(xr0, {up}_NX)) return {up}_E_RANGE;
     for (i = 0; i < {up}_N; ++i) {{
         s->xhat[i] = i < {up}_NX ? xhat0[i] : 0.0;
         s->xr[i] = i < {up}_NX ? xr0[i] : 0.0;
@@ -242,18 +282,22 @@ int {name}_step({name}_state *s, const double y[{up}_NY], const double r[{up}_NR
 {{
     double u_tmp[{up}_NU], xhat_tmp[{up}_N], xr_tmp[{up}_N];
     double t;
+    int st;
     if (!s || !y || !r || !u) return {up}_E_NULL;
     t = (double)s->steps * {up}_DT;
     if (!all_finite(y, {up}_NY) || !all_finite(r, {up}_NR)) return {up}_E_NONFINITE;
+    if (!all_moderate(y, {up}_NY) || !all_moderate(r, {up}_NR)) return {up}_E_RANGE;
 """
         + _call(name, "step", ["s->xhat", "s->xr", "y", "r", "&t"], ["u_tmp", "xhat_tmp", "xr_tmp"])
         + f"""    if (!all_finite(u_tmp, {up}_NU) || !all_finite(xhat_tmp, {up}_N)
         || !all_finite(xr_tmp, {up}_N)) return {up}_E_NONFINITE;
+    st = !all_inside(s->xhat, {name}_x_lo, {name}_x_hi, {up}_NX) ? {up}_W_REGION
+         : !all_inside(u_tmp, {name}_u_lo, {name}_u_hi, {up}_NU) ? {up}_W_INPUT : {up}_OK;
     copy(u, u_tmp, {up}_NU);
     copy(s->xhat, xhat_tmp, {up}_N);
     copy(s->xr, xr_tmp, {up}_N);
     s->steps += 1;
-    return {up}_OK;
+    return st;
 }}
 """,
         fn(
@@ -311,7 +355,7 @@ def emit_c(k: Kernels, out: str | Path, name: str, design_hash: str, digest: str
         cg.generate(tmp + os.sep)
         files = {
             f"{name}.h": _header(name, k, design_hash, digest),
-            f"{name}.c": _source(name, k.physical),
+            f"{name}.c": _source(name, k.physical, k.contract),
         }
         for suffix in (".c", ".h"):
             files[f"{name}_kernels{suffix}"] = Path(tmp, f"{name}_kernels{suffix}").read_text()

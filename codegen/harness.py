@@ -179,7 +179,7 @@ class CInTheLoop:
         for p in range(Z.shape[0]):
             s = self._state(t, Xh[p], Xr[p])
             st, U[p] = self.c.step(s, y[p], r)
-            if st != 0:
+            if st < 0:  # > 0: a warning (outside the covered box), the step was taken
                 raise ToolboxError(f"the generated C step returned {st} at t = {t:g} (path {p})")
             dXh[p] = (np.array(s.xhat) - Xh[p]) / self.dt
             dXr[p] = (np.array(s.xr) - Xr[p]) / self.dt

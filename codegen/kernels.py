@@ -44,6 +44,9 @@ class Kernels:
     physical : dict of str to ndarray or None
         For a design in deviation coordinates, the offsets of the physical API
         (:func:`physical_offsets`); None otherwise.
+    contract : dict of str to ndarray
+        The C input contract (:func:`input_contract`): ``x_lo, x_hi`` (nx) and ``u_lo, u_hi``
+        (nu), ±inf where nothing is declared.
     """
 
     functions: dict[str, ca.Function]
@@ -52,6 +55,7 @@ class Kernels:
     schedule: GainSchedule
     reference: ReferenceModel
     physical: dict[str, np.ndarray] | None = None
+    contract: dict[str, np.ndarray] | None = None
 
 
 def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
@@ -99,7 +103,26 @@ def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
         ),
     }  # fmt: skip
     sizes = {"nx": n, "n_aug": N, "nu": m, "ny": p, "nr": nr, "rules": fm.n_rules}
-    return Kernels(functions, sizes, float(dt), schedule, ref, physical_offsets(sysm, ref))
+    return Kernels(functions, sizes, float(dt), schedule, ref, physical_offsets(sysm, ref),
+                   input_contract(design))
+
+
+def input_contract(design: Design) -> dict[str, np.ndarray]:
+    """Where the deployed loop is covered by the design: the estimate's box and the command's.
+
+    ``x_lo, x_hi``: the region of the fuzzy model (where it is exact) with the scheduling box
+    of the gains (where Step II's vertex conditions hold), on each plant state, ±inf where
+    neither bounds it; ``u_lo, u_hi``: the model's declared input ranges (``input_bounds``),
+    ±inf where none is declared. In the design's own coordinates (deviations for a shifted
+    plant), as the C state is. A sample outside them is flagged by the C step, never clipped.
+    """
+    sysm = design.system
+    bounds = {**dict(sysm.region.bounds), **design.scheduling_box}
+    x = np.array([bounds.get(nm, (-np.inf, np.inf)) for nm in sysm.state_names], dtype=float)
+    declared = dict(sysm.input_bounds.bounds)
+    u = np.array([declared.get(nm, (-np.inf, np.inf)) for nm in sysm.input_names],
+                 dtype=float).reshape(-1, 2)
+    return {"x_lo": x[:, 0], "x_hi": x[:, 1], "u_lo": u[:, 0], "u_hi": u[:, 1]}
 
 
 def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray] | None:

@@ -27,9 +27,20 @@
 #define AGV_FTC_DESIGN_DIGEST "7dd899131912c1e10633f66426b1fada4bfa1ab698d85d91d87238f09635ab53"  /* SHA-256 of the design.json's certificate */
 
 #define AGV_FTC_OK 0
+#define AGV_FTC_W_REGION 1        /* step taken, but xhat is outside agv_ftc_x_lo..x_hi (the region
+                                  and scheduling box the certificate holds on) */
+#define AGV_FTC_W_INPUT 2         /* step taken, but u is outside agv_ftc_u_lo..u_hi (the declared
+                                  input ranges the certificate assumes) */
 #define AGV_FTC_E_NULL (-1)       /* a pointer argument is NULL */
 #define AGV_FTC_E_NONFINITE (-2)  /* an input or a result is NaN or infinite; nothing changed */
 #define AGV_FTC_E_KERNEL (-3)     /* a CasADi kernel reported failure */
+#define AGV_FTC_E_RANGE (-4)      /* an input beyond AGV_FTC_MAX_ABS in magnitude; nothing changed */
+#define AGV_FTC_MAX_ABS 1e150     /* inputs above it could overflow inside a kernel */
+
+/* The input contract of agv_ftc_step (HUGE_VAL where nothing is declared), in the
+ * design's coordinates (deviations for a shifted plant, as the state struct). */
+extern const double agv_ftc_x_lo[AGV_FTC_NX], agv_ftc_x_hi[AGV_FTC_NX];
+extern const double agv_ftc_u_lo[AGV_FTC_NU], agv_ftc_u_hi[AGV_FTC_NU];
 
 typedef struct {
     double xhat[AGV_FTC_N]; /* estimate of the augmented state (8) */
@@ -41,7 +52,9 @@ typedef struct {
  * virtual reference states start at zero). */
 int agv_ftc_init(agv_ftc_state *s, const double xhat0[AGV_FTC_NX], const double xr0[AGV_FTC_NX]);
 
-/* One sample: read y and r, write u, advance the state. */
+/* One sample: read y and r, write u, advance the state. Returns OK, or a warning
+ * (W_REGION, W_INPUT: the step was taken outside what the certificate covers), or an
+ * error (< 0: nothing changed). */
 int agv_ftc_step(agv_ftc_state *s, const double y[AGV_FTC_NY], const double r[AGV_FTC_NR],
                 double u[AGV_FTC_NU]);
 

@@ -77,6 +77,33 @@ def test_non_finite_input_is_an_error_and_leaves_the_state_unchanged(deployment)
     assert c.lib.agv_ftc_step(ctypes.byref(s), null, null, null) == -1
 
 
+def test_the_c_input_contract_flags_what_the_design_does_not_cover(deployment):
+    """A finite but huge input gave an absurd command with return code 0, and 1e308 raised
+    FE_INVALID inside a kernel. An input beyond AGV_FTC_MAX_ABS is now E_RANGE (−4) with
+    nothing changed, before any kernel runs; an estimate outside the region × scheduling box
+    takes the step but returns W_REGION (1), never 0, and nothing is clipped."""
+    doc, _fm, _, kernels, c = deployment
+    lo, hi = kernels.contract["x_lo"], kernels.contract["x_hi"]
+    box = {**doc.system.region.bounds, **doc.scheduling_box}
+    for j, name in enumerate(doc.system.state_names):
+        assert (lo[j], hi[j]) == tuple(box.get(name, (-np.inf, np.inf)))
+    x0 = np.array([0, 0, 0, 15.0, 0, 0])
+    st, s = c.new_state(x0, x0)
+    y, r = np.array([0.1, 0.0, 0.0]), np.zeros(6)
+    before = (list(s.xhat), list(s.xr), s.steps)
+    for big_y, big_r in ((np.array([1e200, 0, 0]), r), (y, np.array([0, 0, 0, 1e308, 0, 0]))):
+        assert c.step(s, big_y, big_r)[0] == -4
+        assert (list(s.xhat), list(s.xr), s.steps) == before
+    assert c.new_state(np.array([0, 0, 0, 1e308, 0, 0]), x0)[0] == -4
+    assert c.step(s, y, r)[0] == 0  # inside: OK
+    outside = np.array([0, 0, 0, 25.0, 0, 0])  # Vx = 25 m/s, above the region's 20
+    st, s = c.new_state(outside, outside)
+    st, u = c.step(s, y, r)
+    assert st == 1 and s.steps == 1 and np.all(np.isfinite(u))
+    st2, u2 = c.control(np.r_[outside, np.zeros(6)], np.r_[outside, np.zeros(6)], r)
+    assert st2 == 0 and np.allclose(u, u2, rtol=1e-12, atol=0)  # the command as computed
+
+
 class _CInTheLoop(ObserverBasedLoop):
     """The proposed loop with the generated C as observer, controller and reference model."""
 
@@ -154,6 +181,13 @@ def test_c_example_builds_and_replays_a_logged_run(deployment, tmp_path):
         bad = subprocess.run([str(build / "agv_ftc_replay"), str(log)], capture_output=True,
                              text=True, check=False)  # fmt: skip
         assert bad.returncode == 2 and f"sample {steps + 1}: malformed" in bad.stderr, bad.stderr
+    # a NaN on the 11th sample line is reported as sample 11, as a malformed line is (it said 10)
+    nan_lines = list(lines)
+    nan_lines[11] = " ".join(["nan", *nan_lines[11].split()[1:]])
+    log.write_text("\n".join(nan_lines) + "\n")
+    bad = subprocess.run([str(build / "agv_ftc_replay"), str(log)], capture_output=True,
+                         text=True, check=False)  # fmt: skip
+    assert bad.returncode == 1 and "sample 11: agv_ftc_step returned -2" in bad.stderr, bad.stderr
 
 
 def test_kernels_run_under_fp_traps_and_ubsan_on_the_region_and_its_boundary(deployment, tmp_path):

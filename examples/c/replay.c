@@ -46,11 +46,15 @@ int main(int argc, char **argv)
             break;
         }
         status = agv_ftc_step(&s, y, r, u);
-        if (status != AGV_FTC_OK) {
-            fprintf(stderr, "sample %lu: agv_ftc_step returned %d\n", s.steps, status);
+        if (status < 0) { /* the state did not advance: this is sample s.steps + 1 */
+            fprintf(stderr, "sample %lu: agv_ftc_step returned %d\n", s.steps + 1, status);
             fclose(f);
             return 1;
         }
+        if (status > 0) /* taken, outside the box or the input range the design covers */
+            fprintf(stderr, "sample %lu: warning %d (%s)\n", s.steps, status,
+                    status == AGV_FTC_W_REGION ? "estimate outside the region"
+                                               : "command outside its range");
         for (k = 0; k < AGV_FTC_NU; ++k) printf(k ? " %.17g" : "%.17g", u[k]);
         printf("\n");
     }
