@@ -120,6 +120,7 @@ def trial(command: str, how: str, fraction: float, duration: float, out: Path, e
             "one_line": finished or err.count(line) == 1, "traceback": "Traceback" in err,
             "processes_left": left, "artefacts_whole": whole, "rerun_exit_code": rerun_rc,
             "rerun_error": rerun_err.strip().splitlines()[-1:] if rerun_rc else [],
+            "stderr_tail": [] if ok else err.strip().splitlines()[-12:],
             "ok": bool(ok)}  # fmt: skip
 
 
@@ -152,6 +153,8 @@ def main() -> int:
               f"(want {r['expected']}), stopped in {r['stopped_in_s']:.2f} s, left "
               f"{r['processes_left']}, rerun {r['rerun_exit_code']} → {'ok' if r['ok'] else 'FAIL'}",
               flush=True)  # fmt: skip
+        for line in r["stderr_tail"]:
+            print(f"     | {line}", flush=True)
     summary = {"trials": len(rows), "ok": sum(r["ok"] for r in rows),
                "interrupted": sum(not r["finished_first"] for r in rows),
                "durations_s": {k: round(v, 2) for k, v in durations.items()},

@@ -551,3 +551,31 @@ def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypat
     with pytest.raises(ValueError, match="bad document"):
         artefacts.atomic_write_json(target, {"newer": True}, check=refuse)
     assert json.loads(target.read_text()) == {"new": True}
+
+
+@pytest.mark.parametrize(("signum", "code", "line"), [("SIGINT", 130, "spfs: interrupted"),
+                                                      ("SIGTERM", 143, "spfs: terminated")])
+def test_an_interrupt_inside_native_code_is_still_an_interrupt(signum, code, line, monkeypatch,
+                                                               capsys, ctrl_c_raises):  # fmt: skip
+    """Found by benchmarks/interrupt_trials.py: a signal that lands inside a CasADi call came
+    out of SWIG as NotImplementedError ("Wrong number or type of arguments"), and one inside a
+    C extension's import as ImportError ("initialization failed"): exit 1 with a traceback.
+    The CLI remembers the signal, so whatever the native code made of it, it is the signal."""
+    import os
+    import signal
+    import time
+
+    from toolbox.app import cli
+
+    def native(_args):
+        try:
+            os.kill(os.getpid(), getattr(signal, signum))
+            time.sleep(5)
+        except KeyboardInterrupt:  # what a SWIG wrapper or an extension's init made of it
+            raise NotImplementedError("Wrong number or type of arguments for 'Function_call'") from None
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_report", native)
+    assert cli.main(["report", "design.json"]) == code
+    err = capsys.readouterr().err
+    assert err.count(line) == 1 and "Traceback" not in err and "NotImplementedError" not in err

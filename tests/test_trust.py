@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -352,3 +353,36 @@ def test_a_wrong_argument_of_the_python_api_is_named(agv_fuzzy, tmp_path):
     for call, message in calls:
         with pytest.raises(ToolboxError, match=message.replace("(", r"\(")):
             call()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="flock")
+def test_a_second_writer_into_the_same_folder_is_told_so_and_writes_nothing(tmp_path, capsys):
+    """Two `spfs run` into one folder: the second removed the first's live stage as stale, and
+    the loser said "the previous artefacts are as they were" although the other had replaced
+    them. A set is now staged and moved under a lock on the folder; a second writer is
+    refused with that said, and the first's stage and set are left alone."""
+    import fcntl
+    import os
+
+    from toolbox.artefacts import staged_set
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")
+    live = out / ".spfs-stage-live"  # the other writer's stage, in use
+    live.mkdir()
+    fd = os.open(out, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # the other writer
+    try:
+        with pytest.raises(ToolboxError, match="another process is writing its results there"):
+            with staged_set(out) as stage:
+                (stage / "metrics.json").write_text('{"new": 1}')
+        assert main(["simulate", str(AGV_DESIGN), "--runs", "1", "--horizon", "0.5",
+                     "--workers", "1", "--out", str(out)]) == 2  # fmt: skip
+        assert "nothing of this run was written into it" in capsys.readouterr().err
+    finally:
+        os.close(fd)
+    assert (out / "metrics.json").read_text() == "{}" and live.is_dir()
+    with staged_set(out) as stage:  # once it is done, the next writer proceeds
+        (stage / "metrics.json").write_text('{"new": 1}')
+    assert (out / "metrics.json").read_text() == '{"new": 1}'

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from toolbox.errors import SchemaError
+from toolbox.errors import SchemaError, ToolboxError
 
 __all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact", "section_digests",
            "staged_set"]
@@ -152,20 +152,52 @@ def staged_set(out: str | os.PathLike):
     Yields the staging directory (inside ``out``, hidden). When the block
     completes, each of its entries replaces the one of the same name in ``out``
     (directories whole); when it raises, ``out`` keeps its previous set and the
-    stage is removed. Stages left by a killed process are removed next time.
+    stage is removed. Stages left by a killed process are removed next time (a live
+    writer's stage never is).
+
+    Raises
+    ------
+    ToolboxError
+        When another process is writing a set into ``out`` at the same time: nothing of
+        this one is written, and the other's set is left to complete whole.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".spfs-stage-*"):
-        shutil.rmtree(stale, ignore_errors=True)
-    stage = Path(tempfile.mkdtemp(prefix=".spfs-stage-", dir=out))
+    with _writer_lock(out):
+        for stale in out.glob(".spfs-stage-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        stage = Path(tempfile.mkdtemp(prefix=".spfs-stage-", dir=out))
+        try:
+            yield stage
+            for entry in sorted(stage.iterdir()):  # directories (figures/) before the index file
+                target = out / entry.name
+                if entry.is_dir() and target.is_dir():
+                    old = stage / f".old-{entry.name}"
+                    os.replace(target, old)
+                os.replace(entry, target)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _writer_lock(out: Path):
+    """Hold an advisory lock on the directory ``out`` while a set is staged and moved there
+    (no lock file is left behind); refuse if another process holds it."""
     try:
-        yield stage
-        for entry in sorted(stage.iterdir()):  # directories (figures/) before the index file
-            target = out / entry.name
-            if entry.is_dir() and target.is_dir():
-                old = stage / f".old-{entry.name}"
-                os.replace(target, old)
-            os.replace(entry, target)
+        import fcntl
+    except ImportError:  # no advisory locks on this platform: one writer is assumed
+        yield
+        return
+    fd = os.open(out, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ToolboxError(
+                f"{out}: another process is writing its results there now; nothing of this "
+                "run was written into it, and the other's set stays whole. Run again when it "
+                "has finished, or give another --out"
+            ) from None
+        yield
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        os.close(fd)  # releases the lock

@@ -539,46 +539,66 @@ class Terminated(KeyboardInterrupt):
     (solver child ended, worker processes ended, nothing partial written)."""
 
 
-def _on_sigterm(_signum, _frame) -> None:
-    raise Terminated
+#: The signals received while a command runs (the first decides the exit code).
+_RECEIVED: list[int] = []
+
+
+def _on_signal(signum, _frame) -> None:
+    _RECEIVED.append(signum)
+    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """While a command runs, SIGTERM raises :class:`Terminated` in the main thread."""
+def _signals_as_interrupts():
+    """While a command runs, SIGTERM raises :class:`Terminated` and SIGINT KeyboardInterrupt
+    in the main thread, and both are remembered: an interrupt that lands inside native code
+    (a CasADi call, a C extension's import) can come out as another exception."""
+    _RECEIVED.clear()
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_signal)}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_signal)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _worker_signals() -> None:
     """A simulation worker forked from the CLI: SIGTERM ends it at once (the parent's handler,
-    inherited by the fork, would raise inside the worker's job)."""
+    inherited by the fork, would raise inside the worker's job), and a Ctrl-C to the process
+    group is the parent's to handle (it ends the workers), not a traceback of each worker."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stopped(terminated: bool) -> int:
+    how, code = ("terminated (SIGTERM)", 143) if terminated else ("interrupted", 130)
+    print(f"spfs: {how}; artefacts are written whole or not at all, so nothing is partial",
+          file=sys.stderr)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
-    args = build_parser().parse_args(argv)
-    try:
-        with _sigterm_as_interrupt():
+    with _signals_as_interrupts():
+        try:
+            args = build_parser().parse_args(argv)
             return int(args.func(args) or 0)
-    except USER_ERRORS as exc:
-        print(f"spfs: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a full disk, a vanished directory: the system's reason, no traceback
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"spfs: error: {exc.strerror or exc}{where}; the previous artefacts are as they were",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    except KeyboardInterrupt as exc:
-        how, code = ("terminated (SIGTERM)", 143) if isinstance(exc, Terminated) else (
-            "interrupted", 130)
-        print(f"spfs: {how}; artefacts are written whole or not at all, so nothing is partial",
-              file=sys.stderr)
-        return code
+        except KeyboardInterrupt as exc:
+            return _stopped(isinstance(exc, Terminated))
+        except Exception as exc:
+            if _RECEIVED:  # the interrupt surfaced as another error inside native code
+                return _stopped(_RECEIVED[0] == signal.SIGTERM)
+            if isinstance(exc, USER_ERRORS):
+                print(f"spfs: error: {exc}", file=sys.stderr)
+                return 2
+            if isinstance(exc, OSError):  # a full disk, a vanished directory: no traceback
+                where = f" ({exc.filename})" if exc.filename else ""
+                print(f"spfs: error: {exc.strerror or exc}{where}; the previous artefacts are "
+                      "as they were", file=sys.stderr)  # fmt: skip
+                return 2
+            raise
