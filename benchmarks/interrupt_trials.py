@@ -79,6 +79,13 @@ def _artefacts_whole(out: Path) -> bool:
     return True
 
 
+def _complete(command: str, out: Path) -> bool:
+    """Whether the command's whole output is there (its work was done before the signal)."""
+    wanted = ["design.json"] if command == "design" else [
+        "design.json", "metrics.json", "generated"]
+    return all((out / name).exists() for name in wanted)
+
+
 def trial(command: str, how: str, fraction: float, duration: float, out: Path, env: dict) -> dict:
     """One interrupted command and its rerun."""
     args = _commands(out)[command]
@@ -110,6 +117,8 @@ def trial(command: str, how: str, fraction: float, duration: float, out: Path, e
     time.sleep(0.5)
     left = sorted(c for c in below if _alive(c))
     expected = 0 if finished else (130 if how == "SIGINT" else 143)
+    if proc.returncode == 0 and _complete(command, out):  # the signal came after the work
+        finished, expected = True, 0
     line = "spfs: interrupted" if how == "SIGINT" else "spfs: terminated (SIGTERM)"
     whole = _artefacts_whole(out)
     rerun_rc, rerun_err, _ = _run(args, env)

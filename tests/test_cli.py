@@ -579,3 +579,18 @@ def test_an_interrupt_inside_native_code_is_still_an_interrupt(signum, code, lin
     assert cli.main(["report", "design.json"]) == code
     err = capsys.readouterr().err
     assert err.count(line) == 1 and "Traceback" not in err and "NotImplementedError" not in err
+
+
+def test_a_signal_after_the_command_finished_does_not_change_its_exit_code(tmp_path):
+    """Found by benchmarks/interrupt_trials.py: a SIGTERM that arrived while the interpreter
+    shut down, after every artefact was written, ended the process with −15 (a Ctrl-C with −2).
+    `spfs` (toolbox.app.cli:run) keeps the command's own code."""
+    script = ("import atexit, os, signal, sys, time\n"
+              "atexit.register(lambda: (os.kill(os.getpid(), signal.SIGTERM), time.sleep(0.5)))\n"
+              "sys.argv = ['spfs', 'model', 'agv', '--out', sys.argv[1]]\n"
+              "from toolbox.app.cli import run\n"
+              "run()\n")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "model.json")],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert (tmp_path / "model.json").is_file()

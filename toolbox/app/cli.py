@@ -602,3 +602,17 @@ def main(argv: list[str] | None = None) -> int:
                       "as they were", file=sys.stderr)  # fmt: skip
                 return 2
             raise
+
+
+def run() -> None:
+    """The ``spfs`` command (and ``python -m toolbox``): :func:`main`, then exit with its code.
+
+    Once the command has finished, a signal that arrives while the interpreter shuts down
+    does not change the code: a Ctrl-C there exited −2 (SIGINT re-raised by Python), a SIGTERM
+    −15, after every artefact had been written (found by benchmarks/interrupt_trials.py).
+    """
+    code = main()
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+    sys.exit(code)
