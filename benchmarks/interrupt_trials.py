@@ -29,6 +29,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = ROOT / "examples" / "zoo"
+sys.path.insert(0, str(ROOT / "tests"))
+from processes import alive, descendants  # noqa: E402 - the tests' own, one copy
 
 
 def _commands(out: Path) -> dict[str, list[str]]:
@@ -38,29 +40,6 @@ def _commands(out: Path) -> dict[str, list[str]]:
         "design": ["design", model, "--config", config, "--out", str(out / "design.json")],
         "run": ["run", model, "--config", config, "--out", str(out), "--runs", "2"],
     }
-
-
-def _descendants(pid: int) -> set[int]:
-    parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[0] != "Z":
-            parents[int(stat.parent.name)] = int(fields[1])
-    out, frontier = set(), {pid}
-    while frontier:
-        frontier = {c for c, pp in parents.items() if pp in frontier} - out
-        out |= frontier
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _run(args: list[str], env: dict) -> tuple[int, str, float]:
@@ -100,9 +79,9 @@ def trial(command: str, how: str, fraction: float, duration: float, out: Path, e
     deadline = time.perf_counter() + delay
     below: set[int] = set()
     while time.perf_counter() < deadline and proc.poll() is None:
-        below |= _descendants(proc.pid)
+        below |= descendants(proc.pid)
         time.sleep(0.02)
-    below |= _descendants(proc.pid)
+    below |= descendants(proc.pid)
     finished = proc.poll() is not None
     t0 = time.perf_counter()
     if not finished:
@@ -115,7 +94,7 @@ def trial(command: str, how: str, fraction: float, duration: float, out: Path, e
     reader.join(timeout=10)
     err = buf.decode(errors="replace")
     time.sleep(0.5)
-    left = sorted(c for c in below if _alive(c))
+    left = sorted(c for c in below if alive(c))
     expected = 0 if finished else (130 if how == "SIGINT" else 143)
     if proc.returncode == 0 and _complete(command, out):  # the signal came after the work
         finished, expected = True, 0

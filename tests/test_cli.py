@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import default_sigint
+from processes import alive, descendants
 from tests_paths import AGV_DESIGN
 from tests_paths import AGV_HINF_TOML as HINF_TOML
 
@@ -372,30 +373,6 @@ def _signalled(proc, send) -> float:
     return stopped
 
 
-def _descendants(pid: int) -> set[int]:
-    """Every live process below ``pid`` (from /proc)."""
-    parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[0] != "Z":
-            parents[int(stat.parent.name)] = int(fields[1])
-    out, frontier = set(), {pid}
-    while frontier:
-        frontier = {c for c, pp in parents.items() if pp in frontier} - out
-        out |= frontier
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize(
     ("args", "marker", "delay"),
@@ -415,20 +392,20 @@ def test_sigterm_to_the_parent_alone_ends_it_its_workers_and_its_solver(args, ma
     proc, err = _started(args, out, marker, delay, session=False)
     below, deadline = set(), time.perf_counter() + 120.0
     while not below and proc.poll() is None and time.perf_counter() < deadline:
-        below = _descendants(proc.pid)  # the workers, or the solver child once a solve starts
+        below = descendants(proc.pid)  # the workers, or the solver child once a solve starts
         time.sleep(0.05)
     time.sleep(0.5)
     assert proc.poll() is None, f"ended before the signal: {err()[-2000:]!r}"
-    below |= _descendants(proc.pid)
+    below |= descendants(proc.pid)
     assert below, "no worker or solver process to end"
     stopped = _signalled(proc, lambda: os.kill(proc.pid, signal.SIGTERM))
     assert proc.returncode == 143, err()[-2000:]
     assert stopped < 5.0, stopped
     assert err().count("spfs: terminated (SIGTERM)") == 1 and "Traceback" not in err(), err()[-2000:]
     deadline = time.perf_counter() + 5.0
-    while any(_alive(c) for c in below) and time.perf_counter() < deadline:
+    while any(alive(c) for c in below) and time.perf_counter() < deadline:
         time.sleep(0.1)
-    assert not [c for c in below if _alive(c)], "processes left behind"
+    assert not [c for c in below if alive(c)], "processes left behind"
     assert not (out / "metrics.json").exists() and not (out / "design.json").exists()
 
 

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 import scipy.linalg
+from processes import alive
 
 from toolbox.errors import InfeasibleConstraintError, SOSError
 from toolbox.sos import AffinePoly, SOSProgram, half_newton_basis
@@ -383,15 +384,6 @@ interrupt.interruptible(time.sleep, 120.0)
 """
 
 
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie waiting for its new parent to reap it has ended)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_a_solver_child_ends_when_its_parent_is_killed():
     """SIGKILL (or a scheduler's SIGTERM) gives the parent no chance to end its child: the
@@ -405,13 +397,13 @@ def test_a_solver_child_ends_when_its_parent_is_killed():
                             text=True)  # fmt: skip
     child = int(proc.stdout.readline())
     time.sleep(1.0)
-    assert _alive(child)
+    assert alive(child)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     deadline = time.monotonic() + 10.0
-    while _alive(child) and time.monotonic() < deadline:
+    while alive(child) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _alive(child)
+    assert not alive(child)
 
 
 def test_a_solver_child_that_dies_is_reported_with_its_exit_code():
