@@ -283,7 +283,7 @@ def _bad_inputs(tmp: Path) -> dict:
         "bound lo > hi": (["design", "agv", "--config", str(tmp / "bounds.toml"),
                            "--out", out + "/d.json"], "scheduling_bounds.Vy = [1, -1]: need finite"),
         "alpha NaN": (["design", "agv", "--config", str(tmp / "alpha.toml"), "--out", out + "/d.json"],
-                      "faults.alpha (the extrapolation coefficients"),
+                      "alpha.toml: [faults]: faults.alpha (the extrapolation coefficients"),
         "codegen dt 1": (["codegen", design, "--dt", "1.0", "--out", out],
                          "codegen: Δt = 1 s is too long for the loop"),
     }  # fmt: skip

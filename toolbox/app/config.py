@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from toolbox.augmented.faults import FaultModelSpec
-from toolbox.errors import ConfigError, SynthesisError
+from toolbox.errors import ConfigError, SynthesisError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import DEFAULT_MODE, DEFAULT_REDUCTION
 from toolbox.synthesis.parameters import MINIMISE, DesignParameters
 
@@ -177,11 +177,14 @@ def _parameters_of(path: Path, data: dict) -> DesignParameters:
     f, d = data.get("faults", {}), data.get("design", {})
     opts: dict[str, Any] = {}
     if {"alpha", "beta", "h"} & set(f):
-        opts["faults"] = FaultModelSpec(
-            alpha=tuple(float(a) for a in f.get("alpha", base.faults.alpha)),
-            beta=tuple(float(b) for b in f.get("beta", base.faults.beta)),
-            h=float(f["h"]) if "h" in f else base.faults.h,
-        )
+        try:
+            opts["faults"] = FaultModelSpec(
+                alpha=tuple(float(a) for a in f.get("alpha", base.faults.alpha)),
+                beta=tuple(float(b) for b in f.get("beta", base.faults.beta)),
+                h=float(f["h"]) if "h" in f else base.faults.h,
+            )
+        except ToolboxError as exc:  # a NaN coefficient: name the file and the table
+            raise _fail(path, "[faults]", str(exc)) from exc
         if len(opts["faults"].alpha) != len(opts["faults"].beta):
             raise _fail(path, "[faults] alpha, beta", "must have the same length k + 1")
     if "leak" in f:
