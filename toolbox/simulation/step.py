@@ -13,9 +13,9 @@ import dataclasses
 
 import numpy as np
 
-from toolbox.augmented.vertices import augmented_rules, corner_states
+from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ToolboxError
-from toolbox.synthesis.certificate import certificate_weights
+from toolbox.synthesis.certificate import certificate_weights, scheduling_points
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system
 from toolbox.synthesis.record import Design
 
@@ -41,10 +41,7 @@ def euler_step_limit(design: Design) -> tuple[float, complex]:
         The mode that sets it.
     """
     fm, params = design.fuzzy, design.parameters
-    variables = tuple(design.scheduling["variables"])
-    corners = np.asarray(design.scheduling["corners"], dtype=float).reshape(
-        len(design.scheduling["corners"]), len(variables))
-    points = corner_states(fm, variables, corners)
+    points = scheduling_points(fm, design.scheduling)
     rules = augmented_rules(fm, params.leaky_faults, points[:1])
     w = certificate_weights(fm, params, rules, design.diagnostics)
     schedule = design.schedule()

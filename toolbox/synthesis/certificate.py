@@ -14,7 +14,7 @@ import numpy as np
 
 from toolbox.augmented.closed_loop import disturbance_matrices
 from toolbox.augmented.reference import extended_reference
-from toolbox.augmented.vertices import scheduling_box
+from toolbox.augmented.vertices import corner_states, scheduling_box
 from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.synthesis.conditions import NoiseFloor, Weights, performance_weight
@@ -23,7 +23,7 @@ from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import Similarity
 
 __all__ = ["certificate_weights", "declared_noise", "design_weights", "noise_floor",
-           "split_bounds"]
+           "scheduling_points", "split_bounds"]
 
 
 def design_weights(
@@ -128,3 +128,13 @@ def split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[d
              if k not in variables and k in needed}  # fmt: skip
     box = scheduling_box(fm, {k: v for k, v in given.items() if k not in extra})
     return box, extra
+
+
+def scheduling_points(fm: FuzzyModel, scheduling: dict) -> np.ndarray:
+    """The vertex states of a design's record ``scheduling`` (``variables``, ``corners``):
+    one plant state per corner of its scheduling box, as Step II evaluated them."""
+    variables = tuple(scheduling["variables"])
+    corners = np.asarray(scheduling["corners"], dtype=float).reshape(
+        len(scheduling["corners"]), len(variables))
+    return corner_states(fm, variables, corners)
+

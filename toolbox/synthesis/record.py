@@ -21,11 +21,11 @@ from toolbox.artefacts import atomic_write_json, load_artefact, section_digests
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
-from toolbox.augmented.vertices import augmented_rules, corner_states
+from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import DesignCheckError, SchemaError, ToolboxError, require_type
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
-from toolbox.synthesis.certificate import certificate_weights, split_bounds
+from toolbox.synthesis.certificate import certificate_weights, scheduling_points, split_bounds
 from toolbox.synthesis.conditions import lyapunov_matrix
 from toolbox.synthesis.mismatch import bounded_inputs
 from toolbox.synthesis.parameters import DesignParameters
@@ -521,11 +521,8 @@ def _sampled_again(d: Design, lyap: dict) -> SampledCheck:
     """The design's sampled check of (30) at its first :data:`LOAD_SAMPLES` points, for every
     observer-gain phase; the phase with the largest eigenvalue."""
     fm, p = d.fuzzy, d.parameters
-    variables = tuple(d.scheduling["variables"])
-    corners = np.asarray(d.scheduling["corners"], dtype=float).reshape(
-        len(d.scheduling["corners"]), len(variables))
-    box, extra = split_bounds(fm, p, variables)
-    point = corner_states(fm, variables, corners)[:1]
+    box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
+    point = scheduling_points(fm, d.scheduling)[:1]
     rules = augmented_rules(fm, p.leaky_faults, point)
     weights = certificate_weights(fm, p, rules, d.diagnostics)
     inputs = bounded_inputs(fm) if p.memberships == "independent" else None
