@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import small_pendulum
 
-import toolbox.synthesis.step2 as step2_module
+import toolbox.synthesis.vertex_lmis as vertex_lmis_module
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.synthesis.design import _prechecks, design
 from toolbox.synthesis.lower_bound import hinf_norm
@@ -79,12 +79,12 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
     """A Γ with the disturbance matrix D̃ scaled by 0.2 (a wrong D̃) certifies a ρ below the
     true loop's bound, which no valid certificate can: the bound exposes it."""
     fm, params, d = pendulum
-    real = step2_module.dissipation_matrix
+    real = vertex_lmis_module.dissipation_matrix
 
     def broken(plant, gains, lyap, w, rho, *rest):
         return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho, *rest)
 
-    monkeypatch.setattr(step2_module, "dissipation_matrix", broken)
+    monkeypatch.setattr(vertex_lmis_module, "dissipation_matrix", broken)
     setup = _prechecks(fm, params, lambda *_: None)
     wrong = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, None,
                         params.gain_scheduling, params.margin, "dsdp",

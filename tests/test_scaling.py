@@ -20,7 +20,9 @@ from toolbox.synthesis.design import (
     resolve_fault_leak,
 )
 from toolbox.synthesis.parameters import DesignParameters
-from toolbox.synthesis.scaling import plant_similarity
+from toolbox.synthesis.scaling import Similarity, plant_similarity
+from toolbox.synthesis.step1 import Step1Result
+from toolbox.synthesis.step2 import Step2Result
 
 M, K, K3, C = 300.0, 2.0e4, 2.0e6, 1.5e3  # a quarter-car suspension, SI: kg, N/m, N/m³, N·s/m
 
@@ -171,6 +173,32 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     Gn = dissipation_matrix(plant_n, gains_n, lyap_n, work.weights, 7.0)
     T = np.r_[d[:t], d[:t], d, 1 / du, np.ones(G.shape[-1] - 2 * t - N - m)]
     np.testing.assert_allclose(Gn, T[:, None] * G * T[None, :], rtol=1e-9, atol=1e-9 * np.abs(Gn).max())
+
+
+def test_a_record_maps_back_to_the_coordinates_step2_solved_in():
+    """normalised_step1/2 invert physical_step1/2 (a loaded design's vertex LMIs are checked
+    where Step II imposed them), every block of P̄ and every gain included."""
+    rng = np.random.default_rng(5)
+    n, N, m, p, t, g = 3, 5, 2, 2, 3, 2
+    sim = Similarity(x=rng.uniform(0.1, 10, N), u=rng.uniform(0.1, 10, m),
+                     y=rng.uniform(0.1, 10, p), tau=0.37, n=n)  # fmt: skip
+
+    def block(*shape):
+        return rng.normal(size=shape)
+
+    s1 = Step1Result(P2=block(t, t), N1=block(g, m, t), K1=block(g, m, N),
+                     worst_vertex_eigenvalue=-1.0, summary={})  # fmt: skip
+    P3, L = block(N, N), block(g, N, p)
+    s2 = Step2Result(True, 7.0, 1.3, block(t, t), P3, block(g, m, N), P3 @ L, L, -1.0, {},
+                     K3=block(g, m, n), P12=block(t, t), P22=block(t, t), Pte=block(2 * t, N))  # fmt: skip
+    back1 = sim.normalised_step1(sim.physical_step1(s1))
+    back2 = sim.normalised_step2(sim.physical_step2(s2))
+    for k in ("P2", "N1", "K1"):
+        np.testing.assert_allclose(getattr(back1, k), getattr(s1, k), rtol=1e-12, atol=0)
+    for k in ("P1", "P3", "P12", "P22", "Pte", "K2", "K3", "L", "N4"):
+        np.testing.assert_allclose(getattr(back2, k), getattr(s2, k), rtol=1e-12, atol=1e-15)
+    # a map that did nothing would pass the round trip: the physical gains differ
+    assert not np.allclose(sim.physical_step2(s2).L, s2.L)
 
 
 def test_a_bad_scaling_value_is_a_clear_error():

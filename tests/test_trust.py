@@ -11,12 +11,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from tests_paths import AGV_DESIGN
+from tests_paths import AGV_DESIGN, ZOO
 
 from toolbox.app.cli import main
 from toolbox.app.config import load_config
@@ -24,9 +25,16 @@ from toolbox.app.report import design_report
 from toolbox.artefacts import section_digests
 from toolbox.errors import ConfigError, DesignCheckError, SchemaError, SynthesisError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.model.loading import load_system
 from toolbox.models import agv
 from toolbox.synthesis.parameters import DesignParameters
-from toolbox.synthesis.record import LOAD_SAMPLES, Design, _digested
+from toolbox.synthesis.record import (
+    LOAD_SAMPLES,
+    Design,
+    _digested,
+    _sampled_again,
+    _vertex_lmis_again,
+)
 
 DOC = Design.read(AGV_DESIGN)
 
@@ -73,13 +81,13 @@ def _bound_and_rho(doc):  # the bound lowered too: only the inequality itself is
 
 
 TAMPERED = {
-    "K1 sign flipped": (_flip_K1, "gains", "(30) fails when checked again"),
+    "K1 sign flipped": (_flip_K1, "gains", "vertex LMI Γ [rule"),
     "rho 1e-6": (_tiny_rho, "rho", "below the loop's own lower bound"),
     "rho below its bound": (_rho_below_bound, "rho", "below the loop's own lower bound"),
-    "P1 scaled": (_scale_P1, "lyapunov", "(30) fails when checked again"),
+    "P1 scaled": (_scale_P1, "lyapunov", "vertex LMI Γ [rule"),
     "NaN observer gain": (_nan_L, "gains", "L not finite"),
     "P3 indefinite": (_indefinite_P3, "lyapunov", "not positive definite"),
-    "bound lowered with rho": (_bound_and_rho, "diagnostics, rho", "(30) fails when checked again"),
+    "bound lowered with rho": (_bound_and_rho, "diagnostics, rho", "vertex LMI Γ [rule"),
 }
 
 
@@ -112,8 +120,93 @@ def test_a_tampered_design_with_a_recomputed_digest_is_refused_by_its_numbers(ca
     edit, _sections, numeric = TAMPERED[case]
     doc = copy.deepcopy(DOC)
     edit(doc)
-    with pytest.raises(DesignCheckError, match=numeric.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(DesignCheckError, match=re.escape(numeric)):
         Design.from_dict(_redigested(doc), agv_fuzzy, "agv")
+
+
+@pytest.fixture(scope="module")
+def pendulum_doc(tmp_path_factory):
+    """A zoo pendulum design (the loop that runs: a mismatch box, S-procedure multipliers)."""
+    out = tmp_path_factory.mktemp("pendulum") / "design.json"
+    assert main(["design", f"{ZOO / 'pendulum'}.py:make_system", "--config",
+                 str(ZOO / "pendulum.toml"), "--out", str(out)]) == 0  # fmt: skip
+    doc = Design.read(out)
+    return doc, Design.from_dict(copy.deepcopy(doc), load_system(doc["model"]["source"]),
+                                 verify=False).fuzzy  # fmt: skip
+
+
+def test_the_vertex_lmis_are_evaluated_again_at_the_recorded_multipliers(pendulum_doc):
+    doc, fm = pendulum_doc
+    assert list(doc["certificates"]["step2_multipliers"]) == ["tau_0"]
+    d = Design.from_dict(copy.deepcopy(doc), fm, "pendulum")
+    vertex = d.loaded.vertex_lmis
+    assert vertex.count == doc["certificates"]["step2"]["memberships"]["lmis"] > 0
+    # the same matrices as Step II's own check of −Γ(d), from the record alone
+    recorded = doc["certificates"]["step2_worst_vertex_eigenvalue"]
+    assert vertex.worst_eigenvalue < 0
+    assert vertex.worst_eigenvalue == pytest.approx(recorded, rel=1e-6)
+    row = next(line for line in design_report(d).splitlines() if "checked again on load" in line)
+    assert f"{vertex.count} vertex LMIs" in row
+
+
+def _multipliers(doc, value):
+    for k, v in doc["certificates"]["step2_multipliers"].items():
+        doc["certificates"]["step2_multipliers"][k] = (value * np.asarray(v)).tolist()
+
+
+def _rho_just_below(doc):  # Γ is active at some vertex: 0.1 % less ρ is not a certificate
+    doc["rho"] *= 1 - 1e-3
+
+
+def _fault_columns(doc):  # the matched compensation's −ΠT_a columns of K₁, off by 1e-6:
+    K1 = np.asarray(doc["gains"]["K1"])  # Γ (which assumes they cancel G T_a) still holds
+    K1[..., 2:] *= 1 + 1e-6
+    doc["gains"]["K1"] = K1.tolist()
+
+
+def _no_multipliers(doc):
+    doc["certificates"]["step2_multipliers"] = {}
+
+
+def _nan_multiplier(doc):
+    doc["certificates"]["step2_multipliers"]["tau_0"][0][0] = None
+
+
+PENDULUM_TAMPERED = {
+    "rho just below its certificate": (_rho_just_below, DesignCheckError, "vertex LMI Γ [rule"),
+    "multipliers zero": (lambda doc: _multipliers(doc, 0.0), DesignCheckError, "vertex LMI Γ [rule"),
+    "multipliers removed": (_no_multipliers, DesignCheckError, "holds no multiplier column"),
+    "NaN multiplier": (_nan_multiplier, SchemaError, "step2_multipliers.tau_0 is not a finite"),
+    "compensation broken": (_fault_columns, DesignCheckError, "blended inequality (30) fails"),
+}
+
+
+@pytest.mark.parametrize("case", PENDULUM_TAMPERED, ids=list(PENDULUM_TAMPERED))
+def test_an_edit_of_the_loop_that_runs_is_refused_by_its_numbers(case, pendulum_doc):
+    doc, fm = pendulum_doc
+    edit, error, message = PENDULUM_TAMPERED[case]
+    doc = copy.deepcopy(doc)
+    edit(doc)
+    with pytest.raises(error, match=re.escape(message)):
+        Design.from_dict(_redigested(doc), fm, "pendulum")
+
+
+def test_only_the_vertex_lmis_refuse_a_rho_just_below_its_certificate(pendulum_doc):
+    """ρ lowered by a few 0.01 %: above the lower bound, and the blended (30) still holds at
+    every sampled point the load evaluates, but Γ ⪯ 0 fails at a vertex, where it is active."""
+    doc, fm = pendulum_doc
+    caught = []
+    for cut in np.geomspace(1e-4, 1e-2, 11):
+        edited = copy.deepcopy(doc)
+        edited["rho"] *= 1 - cut
+        d = Design.from_dict(_redigested(edited), fm, "pendulum", verify=False)
+        above = d.rho > doc["diagnostics"]["lower_bound"]["value"]
+        if above and _sampled_again(d, d.step2.lyapunov(d.step1.P2)).holds:
+            if not _vertex_lmis_again(d, "pendulum").holds:
+                caught.append(edited)
+    assert caught, "no ρ that only the vertex LMIs refuse"
+    with pytest.raises(DesignCheckError, match=re.escape("vertex LMI Γ [rule")):
+        Design.from_dict(caught[0], fm, "pendulum")
 
 
 def test_a_looser_but_true_certificate_is_accepted(agv_fuzzy):

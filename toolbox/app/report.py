@@ -265,10 +265,12 @@ def _loaded_row(design: Design) -> str:
     if chk is None:
         return "| checked again on load | no: made in this process, not read from a file |"
     bound = "" if chk.lower_bound is None else f"; ρ ≥ its lower bound {chk.lower_bound:.4g}"
+    vertex = chk.vertex_lmis
     return (f"| checked again on load | digest intact; P̄ ≻ 0 (smallest eigenvalue "
-            f"{chk.min_lyapunov_eigenvalue:.3g}){bound}; (30) at the first {chk.samples} of its "
-            f"points: max eigenvalue {chk.max_eigenvalue:.3g} (tolerance {chk.tolerance:.2g}) "
-            "→ holds |")
+            f"{chk.min_lyapunov_eigenvalue:.3g}){bound}; Step II's {vertex.count} vertex LMIs "
+            f"at the recorded decisions: largest eigenvalue {vertex.worst_eigenvalue:.3g} < 0; "
+            f"(30) at the first {chk.samples} of its points: max eigenvalue "
+            f"{chk.max_eigenvalue:.3g} (tolerance {chk.tolerance:.2g}) → holds |")
 
 
 def design_report(design: Design, metrics: dict | None = None, figures: list[Path] | None = None,

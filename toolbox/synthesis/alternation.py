@@ -33,21 +33,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from toolbox.augmented.vertices import AugmentedRules, plant_gain_conditions
+from toolbox.augmented.vertices import AugmentedRules
 from toolbox.errors import SolverFailureError, SynthesisError
 from toolbox.sos import SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.synthesis.conditions import Weights
 from toolbox.synthesis.mismatch import JacobianBox
 from toolbox.synthesis.step1 import Step1Result, failure_hint
-from toolbox.synthesis.step2 import (
-    Step2Result,
-    _gamma,
-    _phases,
-    mismatch_channels,
-    recertify_start,
-    solve_step2,
-)
+from toolbox.synthesis.step2 import Step2Result, _phases, recertify_start, solve_step2
+from toolbox.synthesis.vertex_lmis import VertexLMIs
 
 __all__ = ["ALTERNATION_TOL", "Alternation", "alternate", "controller_step"]
 
@@ -130,17 +124,16 @@ def controller_step(
     if s2.K2 is not None and np.any(s2.K2) and s2.K3 is None:
         raise SynthesisError("controller_step: a free K₂ is chosen with K₁ by Step II; the "
                              "alternation needs K₂ fixed (feedforward 'inversion' or 'none')")
-    n_rules, V, N, m = rules.B.shape
+    _rules, _corners, N, m = rules.B.shape
     t = weights.n_tracked
     fixed = np.asarray(s1.K1)[..., t:]  # the fault columns −ΠT_a under matched compensation
     n_gain = s1.K1.shape[0]
     prog = SOSProgram(["_"])
     K1 = [prog.new_poly(degree=0, shape=(m, t), name=f"K1_{g}") for g in range(n_gain)]
     rho = prog.new_scalar("rho")
-    memberships = "shared" if mismatch is None else "independent"
-    _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
-    channels = mismatch_channels(rules, mismatch, t < N)
     phases = list(_phases(fixed_L))
+    lmis = VertexLMIs(rules, weights, gain_scheduling, mismatch, len(phases))
+    channels = lmis.channels
     tau = [prog.new_poly(degree=0, shape=(len(channels), 1), name=f"tau_{k}")
            for k in range(len(phases))] if channels else []  # fmt: skip
     lyap = s2.lyapunov(s1.P2)
@@ -148,30 +141,25 @@ def controller_step(
     Lv = ([[prog.new_poly(degree=0, shape=(N, p), name=f"L{k}_{g}") for g in range(len(f))]
            for k, f in enumerate(phases)] if free_L else None)  # fmt: skip
     exprs = []
-    for k, terms, phase_L in ((k, c, f) for k, f in enumerate(phases) for c in conditions):
+    for k, terms, label in lmis.labelled():
         names = {"rho": rho, **{f"K1_{g}": K1[g] for _i, _v, g in terms}}
         if free_L:
             names.update({f"L{k}_{g}": Lv[k][g] for _i, _v, g in terms})
         if channels:
             names["tau"] = tau[k]
 
-        def fn(vals, terms=terms, phase_L=phase_L, k=k):
-            box = {"channels": channels, "tau": vals["tau"][..., 0]} if channels else None
-            r = vals["rho"][:, 0, 0]
+        def fn(vals, terms=terms, phase_L=phases[k], k=k):
             if free_L:
                 phase_L = {g: vals[f"L{k}_{g}"] for _i, _v, g in terms}
-            out = 0.0
-            for i, v, g in terms:
+            K = {}
+            for _i, _v, g in terms:
                 Kg = vals[f"K1_{g}"]
-                K = np.concatenate([Kg, np.broadcast_to(fixed[g], (*Kg.shape[:-1], N - t))], -1)
-                ff = (s2.K2[g], None if s2.K3 is None else s2.K3[g])
-                out = out + _gamma(rules, i, v, K, vals, g, lyap, weights, r, phase_L, ff,
-                                   mismatch, box)  # fmt: skip
-            return out
+                K[g] = np.concatenate([Kg, np.broadcast_to(fixed[g], (*Kg.shape[:-1], N - t))], -1)
+            return lmis.gamma(terms, K, lyap, vals["rho"][:, 0, 0], L=phase_L, K2=s2.K2,
+                              K3=s2.K3, tau=vals["tau"][..., 0] if channels else None)  # fmt: skip
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
-        label = "Γ(K₁) " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
-        prog.add_psd(-G, name=label + (f" phase {k}" if len(phases) > 1 else ""), margin=margin)
+        prog.add_psd(-G, name=label.replace("Γ ", "Γ(K₁) ", 1), margin=margin)
         exprs.append(-G)
     prog.minimize(rho)
     start = {f"K1_{g}": s1.K1[g][:, :t] for g in range(n_gain)}

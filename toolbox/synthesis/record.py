@@ -1,10 +1,10 @@
 """The design as an object: :class:`Design`, its ``design.json`` schema and its controller.
 
 A :class:`Design` is what :func:`toolbox.synthesis.design.design` returns, and
-what :meth:`Design.load` gives back from a ``design.json`` (schema
-``spfs.design`` v1, ``docs/design-json.md``). The simulator, the metrics, the
-figures, the reports and the C code generator take a Design; only the command
-line deals in paths.
+what :meth:`Design.load` gives back from a ``design.json`` (schema ``spfs.design``,
+version :data:`DESIGN_SCHEMA_VERSION`, ``docs/design-json.md``). The simulator, the
+metrics, the figures, the reports and the C code generator take a Design; only the
+command line deals in paths.
 """
 
 from __future__ import annotations
@@ -27,17 +27,21 @@ from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.certificate import certificate_weights, scheduling_points, split_bounds
 from toolbox.synthesis.conditions import lyapunov_matrix
-from toolbox.synthesis.mismatch import bounded_inputs
+from toolbox.synthesis.mismatch import bounded_inputs, jacobian_box
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.scaling import Similarity
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result
 from toolbox.synthesis.verification import SampledCheck, sampled_check
+from toolbox.synthesis.vertex_lmis import VertexCheck, VertexLMIs
 
 __all__ = ["DESIGN_SCHEMA", "DESIGN_SCHEMA_VERSION", "LOAD_SAMPLES", "Design", "LoadCheck"]
 
 DESIGN_SCHEMA = "spfs.design"
 #: 2: with the content digest (``digest``), checked with the certificate on every load.
-DESIGN_SCHEMA_VERSION = 2
+#: 3: with Step II's S-procedure multipliers (``certificates.step2_multipliers``), so that a
+#: load evaluates the vertex LMIs themselves again.
+DESIGN_SCHEMA_VERSION = 3
 
 _REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification",
              "digest")  # fmt: skip
@@ -65,6 +69,9 @@ class LoadCheck:
         The smallest eigenvalue of P̄ (27), positive for a Lyapunov function.
     lower_bound : float or None
         The recorded frozen-point lower bound that ρ must not be below.
+    vertex_lmis : VertexCheck
+        Step II's vertex LMIs Γ ⪯ 0 of (30), every condition and phase, at the recorded
+        gains, P̄, ρ and S-procedure multipliers (in Step II's coordinates).
     """
 
     samples: int
@@ -72,12 +79,17 @@ class LoadCheck:
     tolerance: float
     min_lyapunov_eigenvalue: float
     lower_bound: float | None
+    vertex_lmis: VertexCheck
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record of the check."""
         return {"samples": self.samples, "max_eigenvalue": self.max_eigenvalue,
                 "tolerance": self.tolerance, "holds": True,
                 "min_lyapunov_eigenvalue": self.min_lyapunov_eigenvalue,
-                "lower_bound": self.lower_bound}  # fmt: skip
+                "lower_bound": self.lower_bound,
+                "vertex_lmis": {"count": self.vertex_lmis.count,
+                                "worst_eigenvalue": self.vertex_lmis.worst_eigenvalue,
+                                "worst": self.vertex_lmis.worst}}  # fmt: skip
 
 _GAINS_DESCRIPTION = (
     "one coefficient matrix per gain index g, interpolated by weights ω_g(x̂): memberships h_g "
@@ -270,6 +282,8 @@ class Design:
                 "step1_worst_vertex_eigenvalue": self.step1.worst_vertex_eigenvalue,
                 "step2": self.step2.summary,
                 "step2_worst_vertex_eigenvalue": self.step2.worst_vertex_eigenvalue,
+                "step2_multipliers": {k: np.asarray(v).tolist() for k, v in
+                                      self.step2.decisions.items() if k.startswith("tau_")},
             },
             "verification": self.check.to_dict(),
             "timings_seconds": {k: round(v, 3) for k, v in self.timings.items()},
@@ -302,8 +316,9 @@ class Design:
 
         The design is checked again before it is returned (:attr:`loaded`): its digest
         (a section edited after it was written is named), finite gains, a positive definite
-        P̄, ρ not below its recorded lower bound, and the blended inequality (30) at the
-        first :data:`LOAD_SAMPLES` points of its own sampled check.
+        P̄, ρ not below its recorded lower bound, Step II's vertex LMIs of (30) at the
+        recorded gains, P̄, ρ and S-procedure multipliers, and the blended inequality (30) at
+        the first :data:`LOAD_SAMPLES` points of its own sampled check.
 
         Raises
         ------
@@ -361,6 +376,7 @@ class Design:
             None, L, cert["step2_worst_vertex_eigenvalue"], cert["step2"], gains.get("K3"),
             *(np.asarray(doc["lyapunov"][k], dtype=float) if k in doc["lyapunov"] else None
               for k in ("P12", "P22", "Pte")),
+            _multipliers(cert, where),
         )  # fmt: skip
         v = doc["verification"]
         check = SampledCheck(v["samples"], v["max_eigenvalue"], v["tolerance"], v["worst_point"],
@@ -506,6 +522,14 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             f"{where}: ρ = {d.rho:.6g} is below the loop's own lower bound {float(bound):.6g}: "
             "no certificate can hold there; run `spfs design` again"
         )
+    vertex = _vertex_lmis_again(d, where)
+    if not vertex.holds:
+        raise DesignCheckError(
+            f"{where}: the vertex LMI {vertex.worst} of (30) fails when checked again at the "
+            f"recorded gains, P̄, ρ and multipliers (largest eigenvalue "
+            f"{vertex.worst_eigenvalue:.3e}, not < 0): these are not a certificate; run "
+            "`spfs design` again"
+        )
     worst = _sampled_again(d, lyap)
     if not worst.holds:
         raise DesignCheckError(
@@ -514,7 +538,49 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             f"{worst.tolerance:.1e}): these gains, P̄ and ρ are not a certificate"
         )
     return LoadCheck(worst.samples, worst.max_eigenvalue, worst.tolerance, lam,
-                     None if bound is None else float(bound))  # fmt: skip
+                     None if bound is None else float(bound), vertex)  # fmt: skip
+
+
+def _multipliers(cert: dict, where: str) -> dict[str, np.ndarray]:
+    """Step II's S-procedure multipliers τ_k (one vector per observer-gain phase)."""
+    out = {}
+    for k, v in (cert.get("step2_multipliers") or {}).items():
+        arr = np.asarray(v, dtype=float) if isinstance(v, list) else np.array([np.nan])
+        if not (k.startswith("tau_") and arr.ndim == 2 and np.all(np.isfinite(arr))):
+            raise SchemaError(f"{where}: certificates.step2_multipliers.{k} is not a finite "
+                              "column of S-procedure multipliers; run `spfs design` again")  # fmt: skip
+        out[k] = arr
+    return out
+
+
+def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
+    """Step II's vertex LMIs at the recorded gains, P̄, ρ and multipliers, in the coordinates
+    Step II solved them in (``diagnostics.scaling``): the rules, the weights and the mismatch
+    box built again from the design's own record."""
+    fm, p = d.fuzzy, d.parameters
+    box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
+    rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
+    weights = certificate_weights(fm, p, rules, d.diagnostics)
+    mismatch = jacobian_box(fm, {**box, **extra}) if p.memberships == "independent" else None
+    s1, s2 = d.step1, d.step2
+    phases = [s2.L] if d.L_start is None else [d.L_start, s2.L]
+    record = d.diagnostics.get("scaling")
+    if record is not None:
+        sim = Similarity.from_dict(record)
+        rules, weights, mismatch = sim.rules(rules), sim.weights(weights), sim.mismatch(mismatch)
+        s1, s2 = sim.normalised_step1(s1), sim.normalised_step2(s2)
+        phases = [sim.observer_gains(L) for L in phases]
+    lmis = VertexLMIs(rules, weights, p.gain_scheduling, mismatch, len(phases))
+    tau = {k: s2.decisions.get(f"tau_{k}") for k in range(len(phases))}
+    if lmis.channels and any(
+        v is None or v.shape != (len(lmis.channels), 1) for v in tau.values()
+    ):
+        raise DesignCheckError(
+            f"{where}: certificates.step2_multipliers holds no multiplier column of "
+            f"{len(lmis.channels)} entries for each of the {len(phases)} observer-gain phases: "
+            "the vertex LMIs of (30) cannot be checked; run `spfs design` again"
+        )
+    return lmis.check(s1.K1, s2.lyapunov(s1.P2), s2.rho, phases, K2=s2.K2, K3=s2.K3, tau=tau)
 
 
 def _sampled_again(d: Design, lyap: dict) -> SampledCheck:

@@ -197,6 +197,45 @@ class Similarity:
             N4=_congruent(s2.N4, 1 / d, 1 / self.y),
         )
 
+    # -- a design's record back into the normalised coordinates ----------------
+    def normalised_step1(self, s1: Step1Result) -> Step1Result:
+        """The inverse of :meth:`physical_step1`: P̃₂ = τD⁻¹P̄₂D⁻¹, Ñ₁ = τD_u⁻¹N₁D⁻¹,
+        K̃₁ = D_u⁻¹K₁D (what Step II saw)."""
+        k = s1.P2.shape[0]
+        d, t = self.x, self.tau
+        return replace(
+            s1,
+            P2=t * _congruent(s1.P2, 1 / d[:k], 1 / d[:k]),
+            N1=None if s1.N1 is None else t * _congruent(s1.N1, 1 / self.u, 1 / d[: s1.N1.shape[-1]]),
+            K1=_congruent(s1.K1, 1 / self.u, d[: s1.K1.shape[-1]]),
+        )
+
+    def normalised_step2(self, s2: Step2Result) -> Step2Result:
+        """The inverse of :meth:`physical_step2`: P̃ = DP̄D/τ, K̃₂ = D_u⁻¹K₂D, K̃₃ = D_u⁻¹K₃,
+        L̃ = τD⁻¹LD_y, Ñ₄ = DN₄D_y (the S-procedure multipliers are kept normalised)."""
+        if not s2.feasible:
+            return s2
+        d, t = self.x, self.tau
+
+        def lyap(P):
+            k = P.shape[0]
+            return _congruent(P, d[:k], d[:k]) / t
+
+        return replace(
+            s2,
+            P1=lyap(s2.P1),
+            P3=lyap(s2.P3),
+            P12=None if s2.P12 is None else lyap(s2.P12),
+            P22=None if s2.P22 is None else lyap(s2.P22),
+            Pte=None if s2.Pte is None else _congruent(
+                s2.Pte, np.concatenate([d[: s2.Pte.shape[0] // 2]] * 2),
+                d[: s2.Pte.shape[1]]) / t,
+            K2=None if s2.K2 is None else _congruent(s2.K2, 1 / self.u, d[: s2.K2.shape[-1]]),
+            K3=None if s2.K3 is None else s2.K3 / self.u[:, None],
+            L=self.observer_gains(s2.L),
+            N4=None if s2.N4 is None else _congruent(s2.N4, d, self.y),
+        )
+
     @classmethod
     def from_dict(cls, data: dict) -> Similarity:
         """Inverse of :meth:`to_dict` (``diagnostics.scaling`` of a design.json)."""

@@ -16,16 +16,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from toolbox.augmented.vertices import AugmentedRules, plant_gain_conditions, vertex_conditions
+from toolbox.augmented.vertices import AugmentedRules, vertex_conditions
 from toolbox.errors import SolverFailureError, SynthesisError
 from toolbox.sos import AffinePoly, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
-from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
+from toolbox.synthesis.conditions import Weights
 from toolbox.synthesis.feedforward import inversion_gains
-from toolbox.synthesis.mismatch import JacobianBox, input_channels
+from toolbox.synthesis.mismatch import JacobianBox
 from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
+from toolbox.synthesis.vertex_lmis import VertexLMIs, mismatch_channels
 
 __all__ = ["Step2Result", "gamma_cliques", "mismatch_channels", "recertify_start", "solve_step2"]
 
@@ -281,15 +282,15 @@ def solve_step2(
     vertex_exprs = []
     gammas = []  # the (fn, names) of each vertex condition, for the H2 selection
     phases = [None] if fixed_L is None else list(_phases(fixed_L))
-    memberships = "shared" if mismatch is None else "independent"
-    _n, conditions = plant_gain_conditions(n_rules, V, gain_scheduling, memberships)
-    channels = mismatch_channels(rules, mismatch, t < N)
+    lmis = VertexLMIs(rules, weights, gain_scheduling, mismatch, len(phases))
+    channels = lmis.channels
     cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion",
                             n_channels=len(channels),
                             input_channel=any(ch[0] == "B" for ch in channels))  # fmt: skip
     tau = [prog.new_poly(degree=0, shape=(len(channels), 1), name=f"tau_{k}")
            for k in range(len(phases))] if channels else []  # fmt: skip
-    for k, terms, phase_L in ((k, t, f) for k, f in enumerate(phases) for t in conditions):
+    for k, terms, label in lmis.labelled():
+        phase_L = phases[k]
         names = {"P1": P1, "P3": P3}
         for _i, _v, g in terms:
             if N4 is not None:
@@ -315,20 +316,19 @@ def solve_step2(
             if "Pte" in vals:
                 lyap["Pte"] = vals["Pte"]
             r = vals["rho"][:, 0, 0] if "rho" in vals else rho
-            box = {"channels": channels, "tau": vals["tau"][..., 0]} if channels else None
-            return sum(
-                _gamma(rules, i, v, step1.K1[g], vals, g, lyap, weights, r, phase_L,
-                       None if inverse is None else (inverse[0][g], inverse[1][g]),
-                       mismatch, box)
-                for i, v, g in terms
-            )  # fmt: skip
+            if inverse is not None:  # model inversion: K₂, K₃ fixed data
+                feedforward = {"K2": inverse[0], "K3": inverse[1]}
+            else:
+                feedforward = {"K2": None if K2 is None else {g: vals[f"K2_{g}"] for *_, g in terms}}
+            return lmis.gamma(
+                terms, step1.K1, lyap, r, L=phase_L,
+                N4=None if phase_L is not None else {g: vals[f"N4_{g}"] for *_, g in terms},
+                tau=vals["tau"][..., 0] if channels else None, **feedforward,
+            )
 
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
         if selection == "h2" and k == 0:
             gammas.append((fn, dict(names)))
-        label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
-        if len(phases) > 1:
-            label += f" phase {k}"
         if chordal:
             add_chordal_psd(prog, -G, cliques, label, margin)
         else:
@@ -372,6 +372,7 @@ def solve_step2(
         again.summary["fallback_from"] = f"dsdp: {res.solver_status}"
         return again
     summary = solve_summary(res, prog, build)
+    memberships = "shared" if mismatch is None else "independent"
     summary["memberships"] = {"mode": memberships, "lmis": len(vertex_exprs),
                               "channels": [list(ch) for ch in channels]}  # fmt: skip
     if res.status == "infeasible":
@@ -466,17 +467,6 @@ def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
     start["P22"] = s2.c * np.linalg.inv(s1.P2) if s2.P22 is None else s2.P22
     start["Pte"] = np.zeros((2 * t, s2.P3.shape[0])) if s2.Pte is None else s2.Pte
     return start
-
-
-def mismatch_channels(rules: AugmentedRules, mismatch: JacobianBox | None, matched: bool
-                      ) -> list:  # fmt: skip
-    """The uncertain channels of the loop that runs: the Jacobian box's entries and the input and
-    fault-matrix mismatch (:func:`toolbox.synthesis.mismatch.input_channels`); none when plant
-    and observer share memberships (``mismatch`` None)."""
-    if mismatch is None:
-        return []
-    return mismatch.channels + input_channels(rules, mismatch.J0.shape[0], matched,
-                                              mismatch.input_columns)  # fmt: skip
 
 
 def scale_text(c: float | str) -> str:
@@ -606,27 +596,3 @@ def _disk(A, C, P3, N4, q: float, r: float) -> np.ndarray:
     top = np.concatenate([-r * P3, q * P3 + PM], axis=-1)
     bottom = np.concatenate([q * P3 + np.swapaxes(PM, -1, -2), -r * P3], axis=-1)
     return np.concatenate([top, bottom], axis=-2)
-
-
-def _gamma(rules, i, v, K1, vals, g, lyap, weights, rho, fixed_L=None, inverse=None,
-           mismatch=None, uncertainty=None):  # fmt: skip
-    """Γ of (30) at plant vertex (i, v) with gain g; with ``mismatch``, the error rows of the
-    loop that runs (the box's centre, and its channels in ``uncertainty``)."""
-    plant = {k: getattr(rules, k)[i, v] for k in ("A", "B", "C", "H", "O")}
-    observer_model = None
-    if mismatch is not None:  # nominal: the plant vertex, with f(x) − f(x̂) = J₀e_x
-        observer_model = {"A": plant["A"], "B": plant["B"], "C": plant["C"],
-                          "J": mismatch.J0, "Jc": mismatch.Jc0}  # fmt: skip
-    if fixed_L is None:
-        observer = {"N4": vals[f"N4_{g}"]}
-    else:  # P̄₃ L C̄ is affine in P̄₃ when L is fixed
-        observer = {"L": fixed_L[g]}
-    K2 = vals.get(f"K2_{g}")
-    extra = {}
-    if inverse is not None:  # model inversion: K₂, K₃ fixed data
-        K2, extra["K3"] = inverse
-    elif K2 is None:  # K₂ ≡ 0: no feedforward of x̄_r
-        K2 = np.zeros((*vals["P3"].shape[:-2], K1.shape[-2], K1.shape[-1]))
-    gains = {"K1": K1, "K2": K2, **observer, **extra}
-    G = dissipation_matrix(plant, gains, lyap, weights, rho, observer_model, uncertainty)
-    return on_reference_subspace(G, weights)
