@@ -54,12 +54,18 @@ def _flip_K1(doc):
     doc["gains"]["K1"] = (-np.asarray(doc["gains"]["K1"])).tolist()
 
 
+def _set_rho(doc, value):
+    """ρ edited in every record of it (the AGV's is prescribed: asked for and recorded)."""
+    doc["rho"] = doc["rho_min"] = doc["parameters"]["rho"] = value
+    doc["diagnostics"]["requested"]["rho"] = value
+
+
 def _tiny_rho(doc):
-    doc["rho"] = 1e-6
+    _set_rho(doc, 1e-6)
 
 
 def _rho_below_bound(doc):
-    doc["rho"] = 0.5 * doc["diagnostics"]["lower_bound"]["value"]
+    _set_rho(doc, 0.5 * doc["diagnostics"]["lower_bound"]["value"])
 
 
 def _scale_P1(doc):
@@ -76,18 +82,22 @@ def _indefinite_P3(doc):
 
 
 def _bound_and_rho(doc):  # the bound lowered too: only the inequality itself is left to refuse it
-    doc["rho"] = 1e-6
+    _set_rho(doc, 1e-6)
     doc["diagnostics"]["lower_bound"]["value"] = 1e-7
 
 
 TAMPERED = {
     "K1 sign flipped": (_flip_K1, "gains", "vertex LMI Γ [rule"),
-    "rho 1e-6": (_tiny_rho, "rho", "below the loop's own lower bound"),
-    "rho below its bound": (_rho_below_bound, "rho", "below the loop's own lower bound"),
+    "rho 1e-6": (_tiny_rho, "diagnostics, parameters, rho, rho_min",
+                 "below the loop's own lower bound"),
+    "rho below its bound": (_rho_below_bound, "diagnostics, parameters, rho, rho_min",
+                            "below the loop's own lower bound"),
     "P1 scaled": (_scale_P1, "lyapunov", "vertex LMI Γ [rule"),
     "NaN observer gain": (_nan_L, "gains", "L not finite"),
     "P3 indefinite": (_indefinite_P3, "lyapunov", "not positive definite"),
-    "bound lowered with rho": (_bound_and_rho, "diagnostics, rho", "vertex LMI Γ [rule"),
+    "bound lowered with rho": (_bound_and_rho, "diagnostics, parameters, rho, rho_min",
+                               "vertex LMI Γ [rule"),
+    "rho alone": (lambda doc: doc.__setitem__("rho", 3e6), "rho", "the parameters prescribe"),
 }
 
 
@@ -164,6 +174,38 @@ def _fault_columns(doc):  # the matched compensation's −ΠT_a columns of K₁,
     doc["gains"]["K1"] = K1.tolist()
 
 
+def _shared_memberships(doc):  # the loop that runs, claimed away with weaker observer gains
+    doc["parameters"]["memberships"] = "shared"
+    doc["gains"]["L"] = (0.8 * np.asarray(doc["gains"]["L"])).tolist()
+
+
+def _shared_everywhere(doc):  # every record of it edited: the channels are still the plant's
+    _shared_memberships(doc)
+    doc["diagnostics"]["requested"]["memberships"] = "shared"
+    doc["diagnostics"]["memberships"] = {"mode": "shared", "covers_running_loop": False}
+    doc["certificates"]["step2"]["memberships"]["mode"] = "shared"
+
+
+def _gain_scheduling_common(doc):  # 4 PDC gain sets under a mode that reads one
+    doc["parameters"]["gain_scheduling"] = doc["gains"]["mode"] = "common"
+
+
+def _rule_dropped(doc):
+    for k in ("K1", "K2", "L", "K3"):
+        if doc["gains"].get(k) is not None:
+            doc["gains"][k] = doc["gains"][k][:-1]
+
+
+def _verification(**changes):
+    def edit(doc):
+        doc["verification"].update(changes)
+    return edit
+
+
+def _recorded_max_lowered(doc):  # the design's points reach more than the record says
+    doc["verification"]["max_eigenvalue"] *= 10.0
+
+
 def _no_multipliers(doc):
     doc["certificates"]["step2_multipliers"] = {}
 
@@ -177,7 +219,23 @@ PENDULUM_TAMPERED = {
     "multipliers zero": (lambda doc: _multipliers(doc, 0.0), DesignCheckError, "vertex LMI Γ [rule"),
     "multipliers removed": (_no_multipliers, DesignCheckError, "holds no multiplier column"),
     "NaN multiplier": (_nan_multiplier, SchemaError, "step2_multipliers.tau_0 is not a finite"),
-    "compensation broken": (_fault_columns, DesignCheckError, "blended inequality (30) fails"),
+    "compensation broken": (_fault_columns, DesignCheckError,
+                            "matched compensation does not cancel the fault"),
+    "memberships shared": (_shared_memberships, DesignCheckError, "the record contradicts itself"),
+    "memberships shared everywhere": (_shared_everywhere, DesignCheckError,
+                                      "records 1 mismatch channels"),
+    "noise levels edited": (lambda doc: doc["parameters"].__setitem__(
+        "noise_levels", {"process": [0.0, 0.0], "measurement": [0.0]}), DesignCheckError,
+        "the record contradicts itself"),
+    "gains mode edited": (lambda doc: doc["gains"].__setitem__("mode", "common"),
+                          DesignCheckError, "the record contradicts itself"),
+    "gain scheduling common": (_gain_scheduling_common, SchemaError, "gain rules; gains 'common'"),
+    "a rule dropped": (_rule_dropped, SchemaError, "gain rules; gains 'pdc'"),
+    "samples 0": (_verification(samples=0), SchemaError, "samples ≥ 1"),
+    "samples edited": (_verification(samples=1), DesignCheckError, "contradicts itself"),
+    "verification above its tolerance": (_verification(max_eigenvalue=1.0), DesignCheckError,
+                                         "is not ≤ its tolerance"),
+    "verification lowered": (_recorded_max_lowered, DesignCheckError, "the record is not the design's"),
 }
 
 
@@ -189,6 +247,14 @@ def test_an_edit_of_the_loop_that_runs_is_refused_by_its_numbers(case, pendulum_
     edit(doc)
     with pytest.raises(error, match=re.escape(message)):
         Design.from_dict(_redigested(doc), fm, "pendulum")
+
+
+def test_an_unknown_fuzzy_mode_is_named_with_its_key(pendulum_doc):
+    doc, fm = pendulum_doc
+    doc = copy.deepcopy(doc)
+    doc["model"]["mode"] = "polynomial"
+    with pytest.raises(SchemaError, match=re.escape("pendulum: model.mode, model.reduction: mode")):
+        Design.from_dict(_redigested(doc), fm.system, "pendulum")
 
 
 def test_only_the_vertex_lmis_refuse_a_rho_just_below_its_certificate(pendulum_doc):
@@ -213,7 +279,7 @@ def test_a_looser_but_true_certificate_is_accepted(agv_fuzzy):
     """The numeric check refuses what is false, not what was changed: twice the certified ρ
     is still a certificate (with a recomputed digest it loads)."""
     doc = copy.deepcopy(DOC)
-    doc["rho"] *= 2.0
+    _set_rho(doc, 2.0 * doc["rho"])
     assert Design.from_dict(_redigested(doc), agv_fuzzy, "agv").loaded is not None
 
 
@@ -308,11 +374,15 @@ def _bad_scenarios():
                       r"f_s\(0\) gives a non-finite"),
         "desired wrong": (dataclasses.replace(base, desired=lambda t: (np.zeros(2), np.zeros(2))),
                           r"desired\(0\) gives x_d"),
+        # between the instants the scenario check probes (0, T/2, T): refused at its step
+        "fault NaN later": (dataclasses.replace(
+            base, f_s=lambda t: np.array([np.nan if 0.3 <= t < 0.35 else 0.0])),
+            r"f_s\(0\.3\d*\) is \[nan\], not finite"),
     }  # fmt: skip
 
 
 @pytest.mark.parametrize("case", ["x0 NaN", "x0 short", "negative std", "fault raises", "fault NaN",
-                                  "desired wrong"])  # fmt: skip
+                                  "desired wrong", "fault NaN later"])  # fmt: skip
 def test_a_scenario_that_does_not_fit_the_plant_is_refused_by_name(case, agv_fuzzy):
     """A NaN x0 or fault ran to 'exit 0 with 0 of 2 runs completed'; a negative noise std was
     accepted; a scenario function that raised or gave the wrong shape ended in a traceback."""

@@ -97,6 +97,27 @@ def _batched(fn: ca.Function, shape: tuple[int, int]):
 _TERMS = ("f", "g", "d_a", "h", "o", "c", "d_s")
 
 
+class FiniteSignal:
+    """A scenario's signal ``t → array`` that refuses a value that is not finite, at the step
+    it comes at (a NaN fault once ran every path to its end as 'not completed', exit 0)."""
+
+    def __init__(self, name: str, fn: Callable[[float], np.ndarray]):
+        self.name, self.fn = name, fn
+
+    def __call__(self, t: float):
+        return finite_value(self.name, t, self.fn(t))
+
+
+def finite_value(name: str, t: float, value):
+    """``value`` of the scenario's signal ``name`` at t, refused when it is not finite."""
+    if not np.all(np.isfinite(value)):
+        raise ToolboxError(
+            f"the scenario's {name}({t:g}) is {np.asarray(value).tolist()}, not finite: its "
+            "signals must be finite over the whole horizon"
+        )
+    return value
+
+
 class StochasticPlant:
     """The true nonlinear plant (1), batched over rows of x, with its faults and noise.
 
@@ -110,7 +131,8 @@ class StochasticPlant:
     """
 
     def __init__(self, system, f_a, f_s, v_std=0.0, n_std=0.0):
-        self.system, self.f_a, self.f_s = system, f_a, f_s
+        self.system = system
+        self.f_a, self.f_s = FiniteSignal("f_a", f_a), FiniteSignal("f_s", f_s)
         self.v_std, self.n_std = v_std, n_std
         self.n, self.p = system.n_states, system.n_outputs
         self._v = noise_channels(v_std, self.n)
@@ -245,7 +267,7 @@ class CompiledFields:
 
     def shared(self, t: float) -> tuple:
         """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``."""
-        return self.r(t), self.plant.f_a(t), self.plant.f_s(t)
+        return finite_value("r", t, self.r(t)), self.plant.f_a(t), self.plant.f_s(t)
 
     def time_loop(self):
         """The whole time loop of this loop in C (:class:`toolbox.simulation.time_loop.CompiledTimeLoop`).

@@ -10,6 +10,7 @@ command line deals in paths.
 from __future__ import annotations
 
 import functools
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import Similarity
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result
-from toolbox.synthesis.verification import SampledCheck, sampled_check
+from toolbox.synthesis.verification import COMPENSATION_TOL, SampledCheck, sampled_check
 from toolbox.synthesis.vertex_lmis import VertexCheck, VertexLMIs
 
 __all__ = ["DESIGN_SCHEMA", "DESIGN_SCHEMA_VERSION", "LOAD_SAMPLES", "Design", "LoadCheck"]
@@ -52,6 +53,10 @@ LOAD_SAMPLES = 1000
 #: are written relative to the file and read back absolute), and how long it took.
 _UNDIGESTED = ("digest", "timings_seconds", "schema", "schema_version", "simulation")
 _UNDIGESTED_MODEL = ("source", "source_sha256")
+#: Design parameters the design resolves from the plant or its defaults (in
+#: :func:`toolbox.synthesis.design.design`): the others are recorded as they were asked for.
+_RESOLVED = ("step1_decay", "observer_disk", "reference_A", "reference_B", "virtual_A",
+             "fault_leak", "gain_scheduling", "noise_levels", "faults")
 
 
 @dataclass(frozen=True)
@@ -365,6 +370,7 @@ class Design:
             params = DesignParameters.from_dict(doc["parameters"])
         except ToolboxError as exc:
             raise SchemaError(f"{where}: parameters: {exc}") from exc
+        _consistent(doc, params, where)
         lyap = {k: np.asarray(doc["lyapunov"][k], dtype=float) for k in ("P1", "P2", "P3")}
         cert = doc["certificates"]
         K1, K2, L = gains["K1"], gains["K2"], gains["L"]
@@ -388,6 +394,10 @@ class Design:
             None if window is None else (float(window[0]), float(window[1])),
             doc["model"].get("source"), doc.get("simulation"), doc["model"].get("source_sha256"),
         )  # fmt: skip
+        if not np.isclose(float(doc.get("rho_min", np.nan)), out.rho_min, rtol=1e-12, atol=0):
+            raise DesignCheckError(
+                f"{where}: rho_min is {doc.get('rho_min')!r} but Step II's certificate records "
+                f"{out.rho_min!r}: the record contradicts itself; run `spfs design` again")
         if verify:
             out.loaded = _recheck(out, where)
         return out
@@ -471,7 +481,112 @@ def _fuzzy_model(doc: dict, model: StochasticSystem | FuzzyModel, where: str) ->
                 f"{model.mode} ({model.reduction}); pass the plant instead"
             )
         return model
-    return polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+    try:
+        return polynomial_fuzzy_model(system, mode=mode, reduction=reduction)
+    except ToolboxError as exc:
+        raise SchemaError(f"{where}: model.mode, model.reduction: {exc}") from exc
+
+
+def _consistent(doc: dict, params: DesignParameters, where: str) -> None:
+    """Refuse a record that contradicts itself: what the parameters say the certificate is for
+    against what the design recorded of it (a digest recomputed after an edit of one of them
+    would otherwise change the claim silently)."""
+    diag, cert = doc.get("diagnostics") or {}, doc["certificates"]
+    said = {
+        "diagnostics.memberships.mode": (diag.get("memberships") or {}).get("mode"),
+        "certificates.step2.memberships.mode": ((cert.get("step2") or {}).get("memberships")
+                                                or {}).get("mode"),
+    }  # fmt: skip
+    for key, value in said.items():
+        if value is not None and value != params.memberships:
+            raise DesignCheckError(
+                f"{where}: parameters.memberships is '{params.memberships}' but {key} is "
+                f"'{value}': the record contradicts itself; run `spfs design` again")
+    if doc["gains"]["mode"] != params.gain_scheduling:
+        raise DesignCheckError(
+            f"{where}: gains.mode is '{doc['gains']['mode']}' but parameters.gain_scheduling is "
+            f"'{params.gain_scheduling}': the record contradicts itself; run `spfs design` again")
+    used = (diag.get("noise_weights") or {}).get("used")
+    if used is not None and used != params.to_dict()["noise_levels"]:
+        raise DesignCheckError(
+            f"{where}: parameters.noise_levels is {params.to_dict()['noise_levels']} but the design "
+            f"weighed the noise by {used} (diagnostics.noise_weights.used): the record "
+            "contradicts itself; run `spfs design` again")
+    _as_requested(doc["parameters"], diag.get("requested"), where)
+    _from_plant_time(doc["parameters"], (diag.get("time_unit") or {}).get("time_scale"), where)
+    mode = "prescribed" if params.prescribed_rho is not None else "minimised"
+    if doc.get("rho_mode") != mode:
+        raise DesignCheckError(f"{where}: rho_mode is {doc.get('rho_mode')!r} but the parameters "
+                               f"ask for a {mode} ρ: the record contradicts itself; run "
+                               "`spfs design` again")  # fmt: skip
+    if mode == "prescribed" and not np.isclose(float(doc["rho"]), params.prescribed_rho,
+                                               rtol=1e-12, atol=0):  # fmt: skip
+        raise DesignCheckError(f"{where}: ρ is {doc['rho']!r} but the parameters prescribe "
+                               f"{params.prescribed_rho!r}: the record contradicts itself; run "
+                               "`spfs design` again")  # fmt: skip
+    if "P22" in doc["lyapunov"] and doc["lyapunov"]["c"] != 1.0:
+        raise DesignCheckError(f"{where}: lyapunov.c is {doc['lyapunov']['c']!r}; with the coupled "
+                               "P̄ (P12, P22) it is 1 and unused: the record contradicts itself")  # fmt: skip
+    v = doc["verification"]
+    samples = v.get("samples")
+    if not (isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1
+            and isinstance(v.get("worst_point"), list)):  # fmt: skip
+        raise SchemaError(f"{where}: verification must record samples ≥ 1 and its worst_point, "
+                          f"got samples {samples!r}; run `spfs design` again")  # fmt: skip
+    if samples != params.verification_samples:
+        raise DesignCheckError(
+            f"{where}: verification.samples is {samples} but parameters.verification_samples is "
+            f"{params.verification_samples}: the record contradicts itself; run `spfs design` again")
+    try:
+        numbers = float(v["max_eigenvalue"]) <= float(v["tolerance"])
+    except (KeyError, TypeError, ValueError):
+        numbers = False
+    if not numbers:
+        raise DesignCheckError(
+            f"{where}: verification says it holds, but its max_eigenvalue "
+            f"{v.get('max_eigenvalue')!r} is not ≤ its tolerance {v.get('tolerance')!r}; run "
+            "`spfs design` again")
+
+
+def _as_requested(given: dict, requested, where: str) -> None:
+    """The design's parameters are what was asked for (``diagnostics.requested``), except those
+    the design resolves from the plant (:data:`_RESOLVED`: the time scale, the fault leak,
+    the noise weights, the gain scheduling, the fault model's step h)."""
+    if not isinstance(requested, dict):
+        return
+    changed = sorted(k for k in set(given) | set(requested)
+                     if k not in _RESOLVED and given.get(k) != requested.get(k))  # fmt: skip
+    faults, asked = given.get("faults") or {}, requested.get("faults") or {}
+    changed += [f"faults.{k}" for k in ("alpha", "beta") if faults.get(k) != asked.get(k)]
+    if changed:
+        raise DesignCheckError(
+            f"{where}: parameters {', '.join(changed)} differ from what the design was asked for "
+            "(diagnostics.requested), and the design does not resolve them: the record "
+            "contradicts itself; run `spfs design` again")
+
+
+def _from_plant_time(given: dict, scale, where: str) -> None:
+    """The rates and times the design took from the plant's time scale are the parameters'."""
+    if not isinstance(scale, dict):
+        return
+    for name, value in (scale.get("from_plant") or {}).items():
+        if name == "h":
+            have = (given.get("faults") or {}).get("h")
+        elif name == "observer_disk":
+            have = given.get("observer_disk")
+            value = [value, value]
+        else:
+            have = given.get(name)
+        try:
+            same = np.allclose(np.asarray(have, dtype=float), np.asarray(value, dtype=float),
+                               rtol=1e-12, atol=0)  # fmt: skip
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            raise DesignCheckError(
+                f"{where}: parameters.{name} is {have!r}, but the design took {value!r} from the "
+                "plant's time scale (diagnostics.time_unit.time_scale.from_plant): the record "
+                "contradicts itself; run `spfs design` again")
 
 
 def _digested(doc: dict) -> dict:
@@ -531,11 +646,25 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             "`spfs design` again"
         )
     worst = _sampled_again(d, lyap)
+    residual = worst.compensation_residual
+    if residual is not None and not residual <= COMPENSATION_TOL:
+        raise DesignCheckError(
+            f"{where}: the matched compensation does not cancel the fault (residual "
+            f"{residual:.3g} > {COMPENSATION_TOL:g}: K₁'s fault columns are not −ΠT_a), so the "
+            "blended inequality (30) fails when checked again; run `spfs design` again"
+        )
     if not worst.holds:
         raise DesignCheckError(
             f"{where}: the blended inequality (30) fails when checked again at "
             f"{worst.worst_point} (max eigenvalue {worst.max_eigenvalue:.3e}, tolerance "
             f"{worst.tolerance:.1e}): these gains, P̄ and ρ are not a certificate"
+        )
+    recorded = float(d.check.max_eigenvalue)
+    if worst.max_eigenvalue > recorded + 1e-9 * abs(worst.tolerance):
+        raise DesignCheckError(
+            f"{where}: (30) at the first {worst.samples} of the design's own points reaches "
+            f"{worst.max_eigenvalue:.6e}, above the {recorded:.6e} its verification records over "
+            "all of them: the record is not the design's; run `spfs design` again"
         )
     return LoadCheck(worst.samples, worst.max_eigenvalue, worst.tolerance, lam,
                      None if bound is None else float(bound), vertex)  # fmt: skip
@@ -553,6 +682,46 @@ def _multipliers(cert: dict, where: str) -> dict[str, np.ndarray]:
     return out
 
 
+def _same_channels(channels: list, recorded: dict, where: str) -> None:
+    """The mismatch channels built again are the ones Step II recorded (kind, row, column and
+    width), so the multipliers are read against the same channels."""
+    mine = recorded.get("channels", [])
+    same = len(mine) == len(channels) and all(
+        list(a[:3]) == list(b[:3]) and np.isclose(float(a[3]), float(b[3]), rtol=1e-9, atol=0)
+        for a, b in zip(mine, channels, strict=False))  # fmt: skip
+    if not same:
+        raise DesignCheckError(
+            f"{where}: certificates.step2.memberships.channels records {len(mine)} mismatch "
+            f"channels, the plant's Jacobian box on the design's box gives {len(channels)} "
+            "others: the record does not fit its plant; run `spfs design` again")
+
+
+def _same_box(mismatch, recorded, where: str) -> None:
+    """``diagnostics.memberships`` is the Jacobian box built again from the plant (or says
+    that plant and observer share one point)."""
+    if recorded is None:
+        return
+    want = ({"mode": "shared", "covers_running_loop": False} if mismatch is None else
+            {"mode": "independent", "covers_running_loop": True, **mismatch.to_dict()})  # fmt: skip
+    if not _close(json.loads(json.dumps(want)), recorded):
+        raise DesignCheckError(
+            f"{where}: diagnostics.memberships is not the plant's Jacobian box on the design's "
+            "box (or not what the memberships say): the record does not fit its plant; run "
+            "`spfs design` again")
+
+
+def _close(a, b) -> bool:
+    """JSON values equal, numbers to 1e-9 relative."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b, strict=True))
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
+        return bool(np.isclose(a, b, rtol=1e-9, atol=0))
+    return a == b
+
+
 def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
     """Step II's vertex LMIs at the recorded gains, P̄, ρ and multipliers, in the coordinates
     Step II solved them in (``diagnostics.scaling``): the rules, the weights and the mismatch
@@ -562,6 +731,7 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
     rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
     weights = certificate_weights(fm, p, rules, d.diagnostics)
     mismatch = jacobian_box(fm, {**box, **extra}) if p.memberships == "independent" else None
+    _same_box(mismatch, d.diagnostics.get("memberships"), where)
     s1, s2 = d.step1, d.step2
     phases = [s2.L] if d.L_start is None else [d.L_start, s2.L]
     record = d.diagnostics.get("scaling")
@@ -571,6 +741,12 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
         s1, s2 = sim.normalised_step1(s1), sim.normalised_step2(s2)
         phases = [sim.observer_gains(L) for L in phases]
     lmis = VertexLMIs(rules, weights, p.gain_scheduling, mismatch, len(phases))
+    if s1.K1.shape[0] != lmis.n_gain:
+        raise SchemaError(
+            f"{where}: the gains hold {s1.K1.shape[0]} gain rules; gains '{p.gain_scheduling}' of "
+            f"{rules.A.shape[0]} rules at {rules.A.shape[1]} corners need {lmis.n_gain}; run "
+            "`spfs design` again")
+    _same_channels(lmis.channels, d.step2.summary.get("memberships") or {}, where)
     tau = {k: s2.decisions.get(f"tau_{k}") for k in range(len(phases))}
     if lmis.channels and any(
         v is None or v.shape != (len(lmis.channels), 1) for v in tau.values()
