@@ -9,7 +9,6 @@ and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
 from __future__ import annotations
 
 import math
-import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,8 +18,9 @@ from codegen.check import check_kernels
 from codegen.emit import emit_c
 from codegen.harness import CController, CInTheLoop, build_shared
 from codegen.kernels import Kernels, build_kernels, flop_count
+from toolbox.arguments import checked
 from toolbox.artefacts import staged_set
-from toolbox.errors import ToolboxError, refuse_while_reimported, require_type
+from toolbox.errors import ToolboxError, refuse_while_reimported
 from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
@@ -83,6 +83,8 @@ class Deployment:
 TOLERANCE = 1e-12
 
 
+@checked("codegen.generate", design="toolbox.design(...) or toolbox.Design.load(path, plant)",
+         out="a directory path")
 def generate(
     design: Design, out: str | Path, dt: float, check: bool = True, samples: int = 2000,
     log: Callable[[str], None] | None = None,
@@ -121,9 +123,6 @@ def generate(
         that differs from Python by more than :data:`TOLERANCE`.
     """
     refuse_while_reimported("codegen.generate")
-    require_type(design, Design, "codegen.generate: design",
-                 "toolbox.design(...) or toolbox.Design.load(path, plant)")
-    require_type(out, (str, os.PathLike), "codegen.generate: out", "a directory path")
     if isinstance(dt, bool) or not isinstance(dt, int | float) or not (math.isfinite(dt) and dt > 0):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
     check_step(design, dt, "codegen")  # an Euler step the loop cannot take diverges in the C

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import shutil
 import subprocess
@@ -206,8 +207,8 @@ def test_every_subcommand_states_the_same_defaults(capsys):
     cfg = DesignConfig(path=Path("design.toml"))
     assert (cfg.mode, cfg.reduction) == (DEFAULT_MODE, DEFAULT_REDUCTION)
     assert cfg.parameters == DesignParameters()
-    kw = polynomial_fuzzy_model.__kwdefaults__
-    assert (kw["mode"], kw["reduction"]) == (DEFAULT_MODE, DEFAULT_REDUCTION)
+    kw = inspect.signature(polynomial_fuzzy_model).parameters
+    assert (kw["mode"].default, kw["reduction"].default) == (DEFAULT_MODE, DEFAULT_REDUCTION)
     with pytest.raises(SystemExit):
         main(["design", "--help"])
     text = " ".join(capsys.readouterr().out.split())

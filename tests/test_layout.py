@@ -18,6 +18,7 @@ STAGES = (
     "toolbox.sos",  # the SOS engine, a library on its own
     "toolbox.version",
     "toolbox.errors",
+    "toolbox.arguments",  # the public API's arguments checked against their annotations
     "toolbox.artefacts",
     "toolbox.model",  # (1)
     "toolbox.fuzzy",  # (2)-(3)

@@ -510,7 +510,8 @@ def test_a_wrong_argument_of_the_python_api_is_named(agv_fuzzy, tmp_path):
         (lambda: toolbox.simulate(d, double_lane_change(), runs=2.5), "runs must be a whole number"),
         (lambda: toolbox.simulate(d, double_lane_change(), seed=-3), "seed must be a whole number ≥ 0"),
         (lambda: codegen.generate(DOC, tmp_path, dt=1e-3), "codegen.generate: design must be a Design"),
-        (lambda: codegen.generate(d, tmp_path, dt="1ms"), "the sample time dt must be positive"),
+        (lambda: codegen.generate(d, tmp_path, dt="1ms"), "codegen.generate: dt must be a number"),
+        (lambda: codegen.generate(d, tmp_path, dt=-1e-3), "the sample time dt must be positive"),
         (lambda: Design.load(AGV_DESIGN, "agv"), "Design.load: model must be a StochasticSystem"),
     ]  # fmt: skip
     for call, message in calls:

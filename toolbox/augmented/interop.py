@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
+from toolbox.arguments import checked
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.observer import observer_function
 from toolbox.model.system import StochasticSystem
@@ -31,6 +32,7 @@ def _call(fn: ca.Function, *args) -> np.ndarray:
     return np.asarray(fn(*args), dtype=float).ravel()
 
 
+@checked("toolbox.plant_iosys", system="toolbox.load_system(ref) or toolbox.StochasticSystem")
 def plant_iosys(system: StochasticSystem, name: str | None = None) -> control.NonlinearIOSystem:
     """The plant (1) as a python-control system: inputs ``[u, f_a, f_s]``, outputs y, states x.
 
@@ -65,6 +67,7 @@ def plant_iosys(system: StochasticSystem, name: str | None = None) -> control.No
     )
 
 
+@checked("toolbox.controller_iosys", ctl="a design's controller(): design.controller()")
 def controller_iosys(ctl: ObserverController, name: str = "controller") -> control.NonlinearIOSystem:
     """The observer (10), reference model (12) and controller (14) as one python-control system.
 

@@ -27,11 +27,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from toolbox.arguments import checked
 from toolbox.errors import (
     FactorizationError,
     FuzzyModelError,
     refuse_while_reimported,
-    require_type,
 )
 from toolbox.fuzzy.atoms import AtomTable, Poly, expand, poly_to_sx
 from toolbox.fuzzy.factorization import FactorChoice, factor_rows
@@ -625,6 +625,8 @@ DEFAULT_MODE, DEFAULT_REDUCTION = "sector", "auto"
 REDUCTIONS = ("auto", "simplex", "box")
 
 
+@checked("toolbox.fuzzy_model",
+         system="build the plant with toolbox.StochasticSystem or toolbox.load_system")
 def polynomial_fuzzy_model(
     system: StochasticSystem,
     *,
@@ -681,8 +683,6 @@ def polynomial_fuzzy_model(
         With the term, the atom or the option at fault named.
     """
     refuse_while_reimported("toolbox.fuzzy_model")
-    require_type(system, StochasticSystem, "toolbox.fuzzy_model: system",
-                 "build the plant with toolbox.StochasticSystem or toolbox.load_system")
     if mode not in ("sector", "operating-points"):
         raise FuzzyModelError(f"mode must be 'sector' or 'operating-points', got {mode!r}")
     if reduction not in REDUCTIONS:

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from toolbox.arguments import checked
 from toolbox.errors import ModelError
 from toolbox.model.system import StochasticSystem
 
@@ -71,6 +72,7 @@ def _split(ref: str) -> tuple[str, str]:
     return target, func
 
 
+@checked("toolbox.load_system", ref="'agv' or 'path/model.py:function'")
 def load_system(ref: str) -> StochasticSystem:
     """The plant named by ``ref``: ``"agv"`` or ``"path/to/model.py:make_system"``.
 

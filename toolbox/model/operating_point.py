@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
 
+from toolbox.arguments import checked
 from toolbox.errors import ModelError
 from toolbox.model.system import TIME_UNITS, StochasticSystem, floor_values
 
@@ -108,6 +109,7 @@ def _drift_at(system: StochasticSystem):
     return ca.Function("drift", [system.x, system.u], [expr])
 
 
+@checked("toolbox.find_operating_point")
 def find_operating_point(
     system: StochasticSystem,
     x: Mapping[str, float] | None = None,
@@ -264,6 +266,7 @@ def _floor(term, x, xs, over) -> np.ndarray:
     return floor_values(term, x, xs, over)
 
 
+@checked("toolbox.deviation_model", point="toolbox.find_operating_point(plant, ...)")
 def deviation_model(system: StochasticSystem, point: OperatingPoint) -> StochasticSystem:
     """The plant in deviation coordinates ``δx = x − x*``, ``δu = u − u*``, ``δy = y − y*``.
 

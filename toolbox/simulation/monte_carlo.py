@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toolbox.arguments import checked
 from toolbox.artefacts import load_artefact, staged_set
 from toolbox.errors import (
     InfeasibleDesignError,
@@ -27,7 +28,6 @@ from toolbox.errors import (
     ToolboxError,
     UnverifiedDesignError,
     refuse_while_reimported,
-    require_type,
 )
 from toolbox.simulation.baseline import BaselineDesign, design_baseline
 from toolbox.simulation.campaign import CampaignResult, run_campaign
@@ -127,6 +127,8 @@ class MonteCarloResult:
                 "figures": [out / "figures" / name for name in digests]}  # fmt: skip
 
 
+@checked("toolbox.simulate", design="toolbox.design(...) or toolbox.Design.load(path, plant)",
+         scenario="a toolbox.Scenario, e.g. from the model file's make_scenario()")
 def simulate(
     design: Design,
     scenario: Scenario,
@@ -174,10 +176,6 @@ def simulate(
         ``runs < 1``, or a campaign that cannot be rebuilt in another process.
     """
     refuse_while_reimported("toolbox.simulate")
-    require_type(design, Design, "toolbox.simulate: design",
-                 "toolbox.design(...) or toolbox.Design.load(path, plant)")
-    require_type(scenario, Scenario, "toolbox.simulate: scenario",
-                 "a toolbox.Scenario, e.g. from the model file's make_scenario()")
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or not 1 <= runs <= MAX_RUNS:
         raise ToolboxError(f"runs must be a whole number in [1, {MAX_RUNS}], got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:

@@ -11,11 +11,13 @@ and returns a :class:`~toolbox.synthesis.record.Design`, which stores itself
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from toolbox.arguments import checked
 from toolbox.augmented.faults import FaultModelSpec, smoothed_fault_matrix
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.structure import (
@@ -40,7 +42,6 @@ from toolbox.errors import (
     SynthesisError,
     UnverifiedDesignError,
     refuse_while_reimported,
-    require_type,
 )
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.fuzzy.lipschitz import lipschitz_constants
@@ -360,7 +361,11 @@ class _Setup:
     mismatch: JacobianBox | None  # None: plant and observer share memberships
 
 
-def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) -> Design:
+@checked("toolbox.design", fm="build it from the plant with toolbox.fuzzy_model(plant)",
+         params="toolbox.DesignParameters(...), or load_config(path).parameters",
+         log="print, or lambda line: None")
+def design(fm: FuzzyModel, params: DesignParameters | None = None,
+           log: Callable[[str], None] = print) -> Design:
     """Run the two-step design of Theorem 3 and verify it.
 
     The stages, each a function below: :func:`_prechecks` (fault modes (6)-(7),
@@ -401,13 +406,6 @@ def design(fm: FuzzyModel, params: DesignParameters | None = None, log=print) ->
     iteration, objective and gap (:func:`toolbox.sos.interrupt.heartbeat`).
     """
     refuse_while_reimported("toolbox.design")
-    require_type(fm, FuzzyModel, "toolbox.design: fm",
-                 "build it from the plant with toolbox.fuzzy_model(plant)")
-    require_type(params, (DesignParameters, type(None)), "toolbox.design: params",
-                 "toolbox.DesignParameters(...), or load_config(path).parameters")
-    if not callable(log):
-        raise SynthesisError(f"toolbox.design: log must be callable (print, or lambda line: "
-                             f"None), got {type(log).__name__}")
     params = params or DesignParameters()
     with heartbeat(lambda line: log(f"[design]   {line}")):
         try:

@@ -18,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from toolbox.arguments import checked
 from toolbox.artefacts import atomic_write_json, load_artefact, section_digests
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
 from toolbox.augmented.vertices import augmented_rules
-from toolbox.errors import DesignCheckError, SchemaError, ToolboxError, require_type
+from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.certificate import certificate_weights, scheduling_points, split_bounds
@@ -309,6 +310,8 @@ class Design:
         return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent), check=_readable)
 
     @classmethod
+    @checked("Design.load", path="the design.json's path",
+             model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
     def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
         """Read a ``design.json`` written by :meth:`save`, for the plant it was made for.
 
@@ -333,9 +336,6 @@ class Design:
         DesignCheckError
             An edited section, or a certificate that does not hold when checked again.
         """
-        require_type(path, (str, os.PathLike), "Design.load: path", "the design.json's path")
-        require_type(model, (StochasticSystem, FuzzyModel), "Design.load: model",
-                     "the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
         return cls.from_dict(cls.read(path), model, where=str(path))
 
     @staticmethod
@@ -354,6 +354,8 @@ class Design:
         return doc
 
     @classmethod
+    @checked("Design.from_dict", doc="the document Design.read(path) gives",
+             model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
     def from_dict(
         cls, doc: dict[str, Any], model: StochasticSystem | FuzzyModel, where: str = "design",
         verify: bool = True,
