@@ -163,78 +163,22 @@ class Similarity:
         V is a storage function: in normalised time its rate is τ times the
         plant's, so the plant's V is τ times the normalised one.
         """
-        k = s1.P2.shape[0]
-        d, t = self.x, self.tau
-        return replace(
-            s1,
-            P2=_congruent(s1.P2, d[:k], d[:k]) / t,
-            N1=_congruent(s1.N1, self.u, d[: s1.N1.shape[-1]]) / t,
-            K1=_congruent(s1.K1, self.u, 1 / d[: s1.K1.shape[-1]]),
-        )
+        return _step1_by(s1, self.x, self.u, self.tau)
 
     def physical_step2(self, s2: Step2Result) -> Step2Result:
         """P̄ = τD⁻¹P̃D⁻¹ (V = ξᵀP̄ξ), K₂ = D_uK̃₂D⁻¹, K₃ = D_uK̃₃, L = D L̃ D_y⁻¹/τ, N₄ = P̄₃L."""
-        if not s2.feasible:
-            return s2
-        d, t = self.x, self.tau
-
-        def lyap(P):
-            k = P.shape[0]
-            return t * _congruent(P, 1 / d[:k], 1 / d[:k])
-
-        return replace(
-            s2,
-            P1=lyap(s2.P1),
-            P3=lyap(s2.P3),
-            P12=None if s2.P12 is None else lyap(s2.P12),
-            P22=None if s2.P22 is None else lyap(s2.P22),
-            Pte=None if s2.Pte is None else t * _congruent(
-                s2.Pte, 1 / np.concatenate([d[: s2.Pte.shape[0] // 2]] * 2),
-                1 / d[: s2.Pte.shape[1]]),
-            K2=None if s2.K2 is None else _congruent(s2.K2, self.u, 1 / d[: s2.K2.shape[-1]]),
-            K3=None if s2.K3 is None else s2.K3 * self.u[:, None],
-            L=self.physical_observer_gains(s2.L),
-            N4=_congruent(s2.N4, 1 / d, 1 / self.y),
-        )
+        return _step2_by(s2, self.x, self.u, self.y, self.tau)
 
     # -- a design's record back into the normalised coordinates ----------------
     def normalised_step1(self, s1: Step1Result) -> Step1Result:
         """The inverse of :meth:`physical_step1`: P̃₂ = τD⁻¹P̄₂D⁻¹, Ñ₁ = τD_u⁻¹N₁D⁻¹,
-        K̃₁ = D_u⁻¹K₁D (what Step II saw)."""
-        k = s1.P2.shape[0]
-        d, t = self.x, self.tau
-        return replace(
-            s1,
-            P2=t * _congruent(s1.P2, 1 / d[:k], 1 / d[:k]),
-            N1=None if s1.N1 is None else t * _congruent(s1.N1, 1 / self.u, 1 / d[: s1.N1.shape[-1]]),
-            K1=_congruent(s1.K1, 1 / self.u, d[: s1.K1.shape[-1]]),
-        )
+        K̃₁ = D_u⁻¹K₁D (what Step II saw): the same map with every scale inverted."""
+        return _step1_by(s1, 1 / self.x, 1 / self.u, 1 / self.tau)
 
     def normalised_step2(self, s2: Step2Result) -> Step2Result:
         """The inverse of :meth:`physical_step2`: P̃ = DP̄D/τ, K̃₂ = D_u⁻¹K₂D, K̃₃ = D_u⁻¹K₃,
         L̃ = τD⁻¹LD_y, Ñ₄ = DN₄D_y (the S-procedure multipliers are kept normalised)."""
-        if not s2.feasible:
-            return s2
-        d, t = self.x, self.tau
-
-        def lyap(P):
-            k = P.shape[0]
-            return _congruent(P, d[:k], d[:k]) / t
-
-        return replace(
-            s2,
-            P1=lyap(s2.P1),
-            P3=lyap(s2.P3),
-            P12=None if s2.P12 is None else lyap(s2.P12),
-            P22=None if s2.P22 is None else lyap(s2.P22),
-            Pte=None if s2.Pte is None else _congruent(
-                s2.Pte, np.concatenate([d[: s2.Pte.shape[0] // 2]] * 2),
-                d[: s2.Pte.shape[1]]) / t,
-            K2=None if s2.K2 is None else _congruent(s2.K2, 1 / self.u, d[: s2.K2.shape[-1]]),
-            K3=None if s2.K3 is None else s2.K3 / self.u[:, None],
-            L=self.observer_gains(s2.L),
-            N4=None if s2.N4 is None else _congruent(s2.N4, d, self.y),
-        )
+        return _step2_by(s2, 1 / self.x, 1 / self.u, 1 / self.y, 1 / self.tau)
 
     @classmethod
     def from_dict(cls, data: dict) -> Similarity:
@@ -253,6 +197,42 @@ class Similarity:
             "outputs": self.y.tolist(),
             "time_unit": self.tau,
         }
+
+
+def _step1_by(s1: Step1Result, d: np.ndarray, du: np.ndarray, t: float) -> Step1Result:
+    """Step I's result under the scales (d, d_u, τ): P̄₂ = DP₂D/τ, N₁ = D_uN₁D/τ, K₁ = D_uK₁D⁻¹."""
+    k = s1.P2.shape[0]
+    return replace(
+        s1,
+        P2=_congruent(s1.P2, d[:k], d[:k]) / t,
+        N1=None if s1.N1 is None else _congruent(s1.N1, du, d[: s1.N1.shape[-1]]) / t,
+        K1=_congruent(s1.K1, du, 1 / d[: s1.K1.shape[-1]]),
+    )
+
+
+def _step2_by(s2: Step2Result, d: np.ndarray, du: np.ndarray, dy: np.ndarray, t: float
+              ) -> Step2Result:  # fmt: skip
+    """Step II's result under the scales (d, d_u, d_y, τ): P̄ = τD⁻¹PD⁻¹, K₂ = D_uK₂D⁻¹,
+    K₃ = D_uK₃, L = DLD_y⁻¹/τ, N₄ = D⁻¹N₄D_y⁻¹."""
+    if not s2.feasible:
+        return s2
+
+    def lyap(P, rows, cols):
+        return t * _congruent(P, 1 / rows, 1 / cols)
+
+    t2 = None if s2.Pte is None else np.concatenate([d[: s2.Pte.shape[0] // 2]] * 2)
+    return replace(
+        s2,
+        P1=lyap(s2.P1, d[: s2.P1.shape[0]], d[: s2.P1.shape[0]]),
+        P3=lyap(s2.P3, d[: s2.P3.shape[0]], d[: s2.P3.shape[0]]),
+        P12=None if s2.P12 is None else lyap(s2.P12, d[: s2.P12.shape[0]], d[: s2.P12.shape[0]]),
+        P22=None if s2.P22 is None else lyap(s2.P22, d[: s2.P22.shape[0]], d[: s2.P22.shape[0]]),
+        Pte=None if s2.Pte is None else lyap(s2.Pte, t2, d[: s2.Pte.shape[1]]),
+        K2=None if s2.K2 is None else _congruent(s2.K2, du, 1 / d[: s2.K2.shape[-1]]),
+        K3=None if s2.K3 is None else s2.K3 * du[:, None],
+        L=None if s2.L is None else _congruent(s2.L, d, 1 / dy) / t,
+        N4=None if s2.N4 is None else _congruent(s2.N4, 1 / d, 1 / dy),
+    )
 
 
 def _balanced(M: np.ndarray, d: np.ndarray, fixed: np.ndarray, sweeps: int = 100) -> np.ndarray:
