@@ -10,9 +10,10 @@ in ``c·Y·B̄_i K_{j,2}``, so it is searched outside the convex problem
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,7 +29,8 @@ from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 from toolbox.synthesis.vertex_lmis import VertexLMIs, mismatch_channels
 
-__all__ = ["Step2Result", "gamma_cliques", "mismatch_channels", "recertify_start", "solve_step2"]
+__all__ = ["Step2Options", "Step2Program", "Step2Result", "build_step2", "gamma_cliques",
+           "mismatch_channels", "recertify_start", "solve_step2"]
 
 #: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
 #: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
@@ -95,6 +97,126 @@ class Step2Result:
         return lyap
 
 
+@dataclass(frozen=True)
+class Step2Options:
+    """How Step II is posed (:func:`solve_step2`); vary it with :func:`dataclasses.replace`.
+
+    Attributes
+    ----------
+    c : float or "free"
+        The scale of P̄₂⁻¹ in P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) (27), or a decision.
+    rho : float or None
+        A prescribed ρ, or None to minimise it.
+    gain_scheduling : str
+        ``"pdc"``, ``"common"`` or ``"scheduled"``.
+    margin : float
+        ε of ``Γ ⪯ −εI`` and ``P̄ ⪰ εI``.
+    backend : str
+        The SOS backend (``"clarabel"``, ``"dsdp"``, ...).
+    chordal : bool
+        Split each vertex LMI over the cliques of Γ's pattern (Clarabel only).
+    p3_floor : float
+        ``P̄₃ ⪰ p3_floor·I`` of the smallest-gain selection.
+    observer_disk : (q, r) or None
+        Place the vertex observers' poles in ``|s + q| < r``.
+    feedforward : bool or str
+        K₂: ``"none"`` (False, K₂ = 0), ``"free"`` (True) or ``"inversion"`` (K₂, K₃ fixed).
+    fixed_L : ndarray or None
+        Observer gains (G, N, p) or phases of them (S, G, N, p); None: Step II decides L.
+    mismatch : JacobianBox or None
+        The loop that runs (plant at x, observer and controller at x̂).
+    selection : str
+        At a fixed ρ with free L: ``"size"``, ``"h2"`` or ``"least_norm"``.
+    lyapunov_structure : str
+        ``"diagonal"`` (27), ``"coupled"`` or ``"full"`` (fixed L only).
+    """
+
+    c: float | str
+    rho: float | None
+    gain_scheduling: str = "pdc"
+    margin: float = 1e-6
+    backend: str = "clarabel"
+    chordal: bool = True
+    p3_floor: float = 0.0
+    observer_disk: tuple[float, float] | None = None
+    feedforward: bool | str = False
+    fixed_L: np.ndarray | None = None  # noqa: N815 - the paper's L
+    mismatch: JacobianBox | None = None
+    selection: str = "size"
+    lyapunov_structure: str = "diagonal"
+
+    @property
+    def feedforward_mode(self) -> str:
+        """``"none"``, ``"free"`` or ``"inversion"``."""
+        return {True: "free", False: "none"}.get(self.feedforward, self.feedforward)
+
+    @property
+    def full(self) -> bool:
+        """P̄ decided whole on [x̄_r; x̄; e]."""
+        return self.lyapunov_structure == "full"
+
+    @property
+    def coupled(self) -> bool:
+        """The tracking block of P̄ decided whole (``"coupled"`` or ``"full"``)."""
+        return self.lyapunov_structure in ("coupled", "full")
+
+    @property
+    def split(self) -> bool:
+        """The clique split of the vertex LMIs in use: DSDP takes each LMI whole, and the
+        coupled P̄ fills Γ's pattern (x̄_r meets e and v̄)."""
+        return self.chordal and self.backend != "dsdp" and not self.coupled
+
+    def phases(self) -> list:
+        """The fixed observer gains per phase, or ``[None]`` (Step II decides L)."""
+        return [None] if self.fixed_L is None else list(_phases(self.fixed_L))
+
+
+@dataclass
+class Step2Program:
+    """Step II's SOS program and the handles of its decisions (:func:`build_step2`).
+
+    Attributes
+    ----------
+    prog : SOSProgram
+    options : Step2Options
+    lmis : VertexLMIs
+        The vertex conditions and their Γ.
+    P1, P3, P12, P22, Pte
+        The blocks of P̄ (P12, P22 with the coupled P̄, Pte with the full one, else None).
+    K2, N4 : list or None
+        A free K₂ and N₄ = P̄₃L per gain index (None when fixed).
+    rho, c
+        ρ and c when they are decisions, else None.
+    tau : list
+        The S-procedure multipliers per observer-gain phase.
+    inverse : (K2, K3) or None
+        The model-inversion feedforward, fixed data.
+    vertex_exprs : list
+        −Γ of every vertex condition and the observer-disk LMIs, checked at the answer.
+    gammas : list
+        ``(fn, names)`` of the vertex conditions of phase 0 (the H2 selection).
+    build_seconds : float
+    """
+
+    prog: SOSProgram
+    options: Step2Options
+    lmis: VertexLMIs
+    P1: AffinePoly
+    P3: AffinePoly
+    K2: list | None
+    N4: list | None
+    rho: AffinePoly | None
+    c: AffinePoly | None
+    P12: AffinePoly | None
+    P22: AffinePoly | None
+    Pte: AffinePoly | None
+    tau: list = field(default_factory=list)
+    inverse: tuple | None = None
+    vertex_exprs: list = field(default_factory=list)
+    gammas: list = field(default_factory=list)
+    build_seconds: float = 0.0
+
+
 def solve_step2(
     rules: AugmentedRules,
     step1: Step1Result,
@@ -114,307 +236,289 @@ def solve_step2(
     lyapunov_structure: str = "diagonal",
     start: Mapping[str, np.ndarray | float] | None = None,
 ) -> Step2Result:
-    """Solve Step II at scale ``c``: minimise ρ (``rho=None``), or, at a fixed ρ, pick the
-    observer gains by ``selection``:
+    """Solve Step II, (33)–(35): Γ ⪯ −εI of (30) at every vertex condition, P̄ ⪰ εI.
 
-    - ``"size"``: the smallest observer gains (``‖N_{g,4}‖ ≤ κ``, κ minimised, with
-      ``P̄₃ ⪰ p3_floor·I`` so that ``‖L_g‖ ≤ κ/p3_floor``);
-    - ``"h2"``: the smallest guaranteed H2 cost of the estimation error (below);
-    - ``"least_norm"``: the least-norm point ``min ‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F``. It is
-      strictly convex in (P̄₃, N₄), so the point, and with it every ``L_g = P̄₃⁻¹N_{g,4}``,
-      is unique: the min-ρ face is flat in the gains of the channels that do not set ρ,
-      and an interior-point solver stops anywhere on it (the same plant in two unit
-      systems gave L differing by 1.1·max |L|). Its point lies where the LMIs are
-      active, where Clarabel's clique Grams of the chordal split end a round-off below
-      zero; the point is kept when the vertex LMIs hold on −Γ(d) itself, the certificate.
+    At scale ``c`` it minimises ρ (``rho=None``), or at a fixed ρ picks the observer gains
+    by ``selection``. What each option imposes, and the measurements behind the defaults,
+    are in docs/synthesis.md ("Step II's options").
 
-    ``lyapunov_structure="coupled"`` decides the whole tracking block of
-    ``P̄ = diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃)`` (``P_t ⪰ εI``) instead of the paper's
-    ``diag(P̄₁, c·P̄₂⁻¹, P̄₃)`` of (27): V couples x̄_r and x̄, c is not used (recorded as 1),
-    and Γ stays affine because K₁ is fixed and P̄ is block diagonal between the tracking
-    states and e. Its Γ pattern is dense (x̄_r meets e and v̄), so the LMIs are whole
-    (measured on the AGV's paper route: ρ_min 663.7 against 3319).
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The augmented rule matrices (8) at the scheduling corners.
+    step1 : Step1Result
+        P̄₂ and K₁ of Step I (31)–(32).
+    weights : Weights
+        The performance data of (15).
+    c, rho, gain_scheduling, margin, backend, chordal, p3_floor, observer_disk, feedforward,
+    fixed_L, mismatch, selection, lyapunov_structure
+        The problem: see :class:`Step2Options`.
+    start : mapping, optional
+        Values of named decisions (a :attr:`Step2Result.decisions`) at which the ``"dsdp"``
+        backend begins; it changes the solver's path, not the program.
 
-    ``lyapunov_structure="full"`` decides P̄ on [x̄_r; x̄; e] whole, the block ``Pte``
-    between the tracking states and e included. Γ is then affine in P̄ only when the
-    observer gains are fixed (``fixed_L``): P̄L is bilinear otherwise, and it is refused.
-    It certifies a loop whose gains are already chosen (:func:`toolbox.synthesis.design`'s
-    ``recertify``).
-
-    ``c = "free"`` makes the scale a decision variable (``c ≥ margin``): with
-    P̄₂ and K₁ from Step I and K₂ fixed (zero or by inversion), Γ is affine in
-    ``c`` because P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) (27) enters (29) linearly, so one
-    solve finds the best c instead of a search over a list. With a free K₂ the
-    product c·K₂ is bilinear, and ``"free"`` is refused.
-
-    ``observer_disk = (q, r)`` also places the poles of every vertex observer,
-    ``Ā_i − L_g C̄_i`` for the single-term conditions (rule i with its own gain
-    g at each corner), in the disk ``|s + q| < r`` (a D-region LMI with the
-    same P̄₃). It bounds the observer bandwidth and is not part of the H∞
-    certificate, which Γ carries alone; the pair terms are left out because
-    they only serve the blended H∞ inequality and cost 2.6× the solve time on
-    the AGV (measured: 401 s against 152 s, and ρ_min 3339 against 3091).
-
-    ``feedforward="inversion"`` fixes K₂ and K₃ (the feedforward of r) by model
-    inversion (:func:`toolbox.synthesis.feedforward.inversion_gains`): Γ carries
-    them as data, so ρ is certified for the controller that tracks.
-    ``feedforward=False`` (or ``"none"``, the default) fixes ``K_{j,2} = 0``, so the controller
-    (14) is ``u = K₁(x̂)(x̂ − x̄_r)``. A free K₂ multiplies x̄_r itself, and with a
-    reference that ramps (the AGV's X_r reaches 750 m) any K₂ column on a
-    position injects an input that grows with distance. Measured on the AGV:
-    min-ρ returns K₂ ≈ K₁ on the plant columns, which makes u ≈ K₁x̂, a
-    regulator to the origin that brakes the vehicle to a stop.
-
-    ``fixed_L`` (G, N, p) fixes the observer gains (e.g. Kalman gains,
-    :mod:`toolbox.synthesis.kalman`): Γ is then affine in P̄₁, P̄₃, K₂ and ρ alone, the
-    disk and the gain bound are not imposed, and Step II minimises ρ for
-    those gains (``rho=None``) or, at a given ρ, finds any feasible point.
-    With ``fixed_L`` of shape (S, G, N, p), S gain phases (e.g. start-up and
-    running gains), every vertex condition is imposed for every
-    phase with the same decisions; Γ is affine in L, so any convex blend of
-    the phases, even one varying in time, is certified too. The result's L
-    is the last phase.
-
-    With ``chordal`` every vertex LMI is split over the cliques of Γ's block
-    pattern (:func:`gamma_cliques`), which is exact and much cheaper for
-    Clarabel than one large cone. The ``"dsdp"`` backend takes each vertex LMI
-    whole (no split, no Gram copies: :mod:`toolbox.sos.lmi`), which is faster
-    still and avoids the split's stacked margins (paper's route: ρ 5790 against
-    6086, 7 s against 102 s).
-
-    A min-ρ solve that DSDP ends short of its gap tolerance (``DSDP_UNKNOWN``) can
-    stop well above the optimum (measured on the zoo's spring: 8.1·10⁴ against
-    Clarabel's 4.4·10⁴), and where it stops depends on round-off (the test suspension
-    in SI and in cm, kN, ms: 1827.94 and 1829.01). Such a point is a minimum when the
-    dual objective of DSDP's own LMI multipliers closes the gap to
-    :data:`toolbox.sos.lmi.GAP_ACCEPT` (:func:`toolbox.sos.lmi.duality_gap`; the
-    AGV's paper route with the coupled P̄: 663.655 against the dual 663.654). Otherwise
-    Clarabel solves the same whole LMIs, not the clique split, whose stacked margins end
-    above (1829.14 in both units); it reached 1827.4145 in both, to 2·10⁻⁸. The smaller
-    certified ρ is kept.
-
-    ``selection="h2"`` (at a fixed ρ, with free observer gains) picks the gains on the face of
-    min-ρ points by their guaranteed H2 cost instead of their size: minimise
-    ``trace W`` with ``[[W, C_z], [C_zᵀ, P̄₃]] ⪰ 0`` (``C_zᵀC_z = Q_E``, the
-    estimation-error block of Q̃) and, at every vertex condition, the principal
-    block of Γ on the estimation error e and the noise and fault-rate channels v̄
-    less its Q_E, ``⪯ 0``: ``[[He(P̄₃M) + (Itô, mismatch terms), P̄₃B̃], [·, −ρI]]``,
-    M and B̃ the error dynamics and its v̄ input at their weights. Γ ⪯ 0 implies it,
-    so the min-ρ point is feasible; it bounds the error covariance of white noise
-    v̄ = Sṽ₁ by ρP̄₃⁻¹, hence ``E|C_z e|² ≤ ρ·trace W``. A selection criterion, not part of the certificate,
-    which Γ carries alone.
-
-    ``mismatch`` (the Jacobian box of :mod:`toolbox.synthesis.mismatch`)
-    certifies the loop that runs: the plant at x, the observer and the
-    controller at x̂. The error rows of (19) are then the plant vertex's, with
-    the drift and output mismatch ``f(x) − f(x̂) = J e_x`` (J in the box) and
-    the input and fault-matrix mismatch as scalar channels
-    (:func:`toolbox.synthesis.mismatch.input_channels`), each imposed by the
-    S-procedure with one multiplier per channel shared by the LMIs of a gain
-    phase (:func:`toolbox.synthesis.conditions.dissipation_matrix`). The gains
-    are scheduled on x̂, so every plant vertex meets every gain
-    (:func:`toolbox.augmented.vertices.plant_gain_conditions`). None gives
-    plant and observer one point (the shared memberships of the printed (19)).
-
-    ``start`` gives values of named decisions (a :attr:`Step2Result.decisions`) at
-    which the ``"dsdp"`` backend begins (:func:`toolbox.sos.lmi.dsdp_point`); the
-    other backends have no start and ignore it. It changes the solver's path, not
-    the program.
+    Returns
+    -------
+    Step2Result
+        Infeasibility is reported here (``feasible`` False), not raised: the caller
+        searches over c.
 
     Raises
     ------
+    SynthesisError
+        A combination that is not affine in the decisions (``"full"`` with free L, a free
+        c with a free K₂).
     SolverFailureError
-        When the solver stops without an answer (infeasibility is reported in
-        the result, not raised: the caller searches over c).
+        When the solver stops without an answer.
     """
-    again_args = dict(gain_scheduling=gain_scheduling, margin=margin, backend="clarabel",
-                      chordal=True, p3_floor=p3_floor, observer_disk=observer_disk,
-                      feedforward=feedforward, fixed_L=fixed_L, mismatch=mismatch,
-                      selection=selection, lyapunov_structure=lyapunov_structure)  # fmt: skip
+    opts = Step2Options(c, rho, gain_scheduling, margin, backend, chordal, p3_floor,
+                        observer_disk, feedforward, fixed_L, mismatch, selection,
+                        lyapunov_structure)  # fmt: skip
+    return _solve(rules, step1, weights, opts, start)
+
+
+def _solve(rules, step1, weights, opts: Step2Options, start=None) -> Step2Result:
+    """Build, solve and read Step II; DSDP's verdicts checked by Clarabel (the fallback)."""
+    program = build_step2(rules, step1, weights, opts)
+    prog = program.prog
+    warm = {"start": prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
+    res = prog.solve(backend=opts.backend, **warm)
+    # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
+    entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
+    checked = not opts.full or entries <= RECERTIFY_CHECK_ENTRIES
+    again = replace(opts, backend="clarabel", chordal=True)
+    if opts.backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
+        # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
+        # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
+        other = _solve(rules, step1, weights, again)
+        other.summary["fallback_from"] = f"dsdp: {res.solver_status}"
+        return other
+    out = _result(program, res, step1)
+    if opts.backend == "dsdp" and opts.rho is None and res.status == "inaccurate":
+        if not checked:
+            out.summary["clarabel_check"] = ("skipped: a recertification above "
+                                             "RECERTIFY_CHECK_ENTRIES")  # fmt: skip
+            return out
+        # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
+        # stacked margins would end above DSDP's point)
+        other = _solve(rules, step1, weights, replace(again, chordal=False))
+        if other.feasible and (not out.feasible or other.rho < out.rho):
+            other.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
+            return other
+    return out
+
+
+def build_step2(rules: AugmentedRules, step1: Step1Result, weights: Weights,
+                opts: Step2Options) -> Step2Program:  # fmt: skip
+    """The SOS program of Step II, (33)–(35), for :func:`solve_step2` (not solved).
+
+    Raises
+    ------
+    SynthesisError
+        A combination that is not affine in the decisions.
+    """
     t0 = time.perf_counter()
-    full = lyapunov_structure == "full"
-    if full and fixed_L is None:
+    if opts.full and opts.fixed_L is None:
         raise SynthesisError("Step II: lyapunov_structure = 'full' needs fixed observer gains "
                              "(P̄L is bilinear with free L); use 'coupled'")  # fmt: skip
-    coupled = lyapunov_structure in ("coupled", "full")
-    # DSDP takes each LMI whole; the coupled P̄ fills Γ's pattern (x_r meets e and v̄)
-    chordal = chordal and backend != "dsdp" and not coupled
-    n_rules, V, N, m = rules.B.shape
+    program = _decisions(rules, step1, weights, opts)
+    _lyapunov_bounds(program)
+    _vertex_constraints(program, rules, step1, weights)
+    _objective(program, weights, rules.C.shape[2], rules.B.shape[3])
+    program.build_seconds = time.perf_counter() - t0
+    return program
+
+
+def _decisions(rules, step1, weights, opts: Step2Options) -> Step2Program:
+    """The decision variables of Step II, in the order the program has always declared them."""
+    _n_rules, _V, N, m = rules.B.shape
     p = rules.C.shape[2]
-    Y = np.linalg.inv(step1.P2)
     t = weights.n_tracked  # N, or n under matched compensation
+    n_gain = step1.K1.shape[0]
+    mode = opts.feedforward_mode
     prog = SOSProgram(["_"])
     P1 = prog.new_symmetric(t, "P1")
     P3 = prog.new_symmetric(N, "P3")
-    n_gain = step1.K1.shape[0]
-    mode = {True: "free", False: "none"}.get(feedforward, feedforward)
-    K2 = (
-        [prog.new_poly(degree=0, shape=(m, t), name=f"K2_{j}") for j in range(n_gain)]
-        if mode == "free"
-        else None
-    )
-    inverse = inversion_gains(rules, weights, gain_scheduling) if mode == "inversion" else None
-    if c == FREE_SCALE and mode == "free":
+    K2 = ([prog.new_poly(degree=0, shape=(m, t), name=f"K2_{j}") for j in range(n_gain)]
+          if mode == "free" else None)  # fmt: skip
+    inverse = inversion_gains(rules, weights, opts.gain_scheduling) if mode == "inversion" else None
+    if opts.c == FREE_SCALE and mode == "free":
         raise SynthesisError(
             "Step II: the scale c cannot be a decision variable with a free K₂ (c·K₂ is "
             "bilinear); give scales as numbers, or feedforward = 'inversion' or 'none'"
         )
-    N4 = (
-        [prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
-        if fixed_L is None
-        else None
-    )
-    rho_var = prog.new_scalar("rho") if rho is None else None
-    c_var = prog.new_scalar("c") if c == FREE_SCALE and not coupled else None
-    P12 = prog.new_poly(degree=0, shape=(t, t), name="P12") if coupled else None
-    P22 = prog.new_symmetric(t, "P22") if coupled else None
-    Pte = prog.new_poly(degree=0, shape=(2 * t, N), name="Pte") if full else None
-    if full:  # P̄ whole: the tracking block and its coupling to e
-        P_t = AffinePoly.block([[P1, P12], [P12.T, P22]])
-        prog.add_psd(AffinePoly.block([[P_t, Pte], [Pte.T, P3]]), name="P ⪰ εI", margin=margin)
-    elif coupled:  # the tracking block of P̄ as a whole, in place of diag(P̄₁, c·P̄₂⁻¹)
-        prog.add_psd(AffinePoly.block([[P1, P12], [P12.T, P22]]), name="P_t ⪰ εI", margin=margin)
+    N4 = ([prog.new_poly(degree=0, shape=(N, p), name=f"N4_{j}") for j in range(n_gain)]
+          if opts.fixed_L is None else None)  # fmt: skip
+    rho_var = prog.new_scalar("rho") if opts.rho is None else None
+    c_var = prog.new_scalar("c") if opts.c == FREE_SCALE and not opts.coupled else None
+    P12 = prog.new_poly(degree=0, shape=(t, t), name="P12") if opts.coupled else None
+    P22 = prog.new_symmetric(t, "P22") if opts.coupled else None
+    Pte = prog.new_poly(degree=0, shape=(2 * t, N), name="Pte") if opts.full else None
+    lmis = VertexLMIs(rules, weights, opts.gain_scheduling, opts.mismatch, len(opts.phases()))
+    return Step2Program(prog, opts, lmis, P1, P3, K2, N4, rho_var, c_var, P12, P22, Pte,
+                        inverse=inverse)  # fmt: skip
+
+
+def _lyapunov_bounds(s: Step2Program) -> None:
+    """P̄ ⪰ εI on its decided blocks (27), and c ≥ ε when c is a decision."""
+    prog, margin = s.prog, s.options.margin
+    if s.options.full:  # P̄ whole: the tracking block and its coupling to e
+        P_t = AffinePoly.block([[s.P1, s.P12], [s.P12.T, s.P22]])
+        prog.add_psd(AffinePoly.block([[P_t, s.Pte], [s.Pte.T, s.P3]]), name="P ⪰ εI",
+                     margin=margin)  # fmt: skip
+    elif s.options.coupled:  # the tracking block of P̄ as a whole, in place of diag(P̄₁, c·P̄₂⁻¹)
+        prog.add_psd(AffinePoly.block([[s.P1, s.P12], [s.P12.T, s.P22]]), name="P_t ⪰ εI",
+                     margin=margin)  # fmt: skip
     else:
-        prog.add_psd(P1, name="P1 ⪰ εI", margin=margin)
-    prog.add_psd(P3, name="P3 ⪰ εI", margin=margin)
-    if c_var is not None:  # Γ is affine in c: P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) with P̄₂ from Step I
-        prog.add_psd(c_var, name="c ≥ ε", margin=margin)
-    vertex_exprs = []
-    gammas = []  # the (fn, names) of each vertex condition, for the H2 selection
-    phases = [None] if fixed_L is None else list(_phases(fixed_L))
-    lmis = VertexLMIs(rules, weights, gain_scheduling, mismatch, len(phases))
-    channels = lmis.channels
-    cliques = gamma_cliques(weights, m, feedforward_r=mode == "inversion",
+        prog.add_psd(s.P1, name="P1 ⪰ εI", margin=margin)
+    prog.add_psd(s.P3, name="P3 ⪰ εI", margin=margin)
+    if s.c is not None:  # Γ is affine in c: P̄ = diag(P̄₁, c·P̄₂⁻¹, P̄₃) with P̄₂ from Step I
+        prog.add_psd(s.c, name="c ≥ ε", margin=margin)
+
+
+def _vertex_constraints(s: Step2Program, rules, step1, weights) -> None:
+    """Γ ⪯ −εI at every vertex condition and phase (whole, or over Γ's cliques), and the
+    observer-disk LMIs of the vertex observers."""
+    opts, prog, lmis = s.options, s.prog, s.lmis
+    channels, phases = lmis.channels, opts.phases()
+    m = rules.B.shape[3]
+    cliques = gamma_cliques(weights, m, feedforward_r=opts.feedforward_mode == "inversion",
                             n_channels=len(channels),
                             input_channel=any(ch[0] == "B" for ch in channels))  # fmt: skip
-    tau = [prog.new_poly(degree=0, shape=(len(channels), 1), name=f"tau_{k}")
-           for k in range(len(phases))] if channels else []  # fmt: skip
+    s.tau = [prog.new_poly(degree=0, shape=(len(channels), 1), name=f"tau_{k}")
+             for k in range(len(phases))] if channels else []  # fmt: skip
+    Y = np.linalg.inv(step1.P2)
     for k, terms, label in lmis.labelled():
-        phase_L = phases[k]
-        names = {"P1": P1, "P3": P3}
-        for _i, _v, g in terms:
-            if N4 is not None:
-                names[f"N4_{g}"] = N4[g]
-            if K2 is not None:
-                names[f"K2_{g}"] = K2[g]
-        if channels:
-            names["tau"] = tau[k]
-        if rho_var is not None:
-            names["rho"] = rho_var
-        if c_var is not None:
-            names["c"] = c_var
-        if coupled:
-            names.update(P12=P12, P22=P22)
-        if full:
-            names["Pte"] = Pte
-
-        def fn(vals, terms=terms, phase_L=phase_L):
-            scale = vals["c"][:, 0, 0] if "c" in vals else (1.0 if coupled else c)
-            lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
-            if coupled:
-                lyap.update(P12=vals["P12"], P22=vals["P22"])
-            if "Pte" in vals:
-                lyap["Pte"] = vals["Pte"]
-            r = vals["rho"][:, 0, 0] if "rho" in vals else rho
-            if inverse is not None:  # model inversion: K₂, K₃ fixed data
-                feedforward = {"K2": inverse[0], "K3": inverse[1]}
-            else:
-                feedforward = {"K2": None if K2 is None else {g: vals[f"K2_{g}"] for *_, g in terms}}
-            return lmis.gamma(
-                terms, step1.K1, lyap, r, L=phase_L,
-                N4=None if phase_L is not None else {g: vals[f"N4_{g}"] for *_, g in terms},
-                tau=vals["tau"][..., 0] if channels else None, **feedforward,
-            )
-
+        names = _condition_names(s, terms, k)
+        fn = functools.partial(_condition_gamma, s, step1.K1, Y, terms, phases[k])
         G = affine_from_function(fn, names, prog.n_dec, prog.n)
-        if selection == "h2" and k == 0:
-            gammas.append((fn, dict(names)))
-        if chordal:
-            add_chordal_psd(prog, -G, cliques, label, margin)
+        if opts.selection == "h2" and k == 0:
+            s.gammas.append((fn, dict(names)))
+        if opts.split:
+            add_chordal_psd(prog, -G, cliques, label, opts.margin)
         else:
-            prog.add_psd(-G, name=label, margin=margin)
-        vertex_exprs.append(-G)
-        if mismatch is None and len(terms) == 1:  # shared: the vertex observer of this LMI
-            vertex_exprs += _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin)
-    if mismatch is not None:  # the vertex observers at x̂, once each (not per plant vertex)
-        for terms in vertex_conditions(n_rules, V, gain_scheduling)[1]:
+            prog.add_psd(-G, name=label, margin=opts.margin)
+        s.vertex_exprs.append(-G)
+        if opts.mismatch is None and len(terms) == 1:  # shared: the vertex observer of this LMI
+            s.vertex_exprs += _disk_constraints(prog, rules, terms, s.N4, s.P3,
+                                                opts.observer_disk, opts.margin)  # fmt: skip
+    if opts.mismatch is not None:  # the vertex observers at x̂, once each (not per plant vertex)
+        n_rules, V = rules.B.shape[:2]
+        for terms in vertex_conditions(n_rules, V, opts.gain_scheduling)[1]:
             if len(terms) == 1:
-                vertex_exprs += _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin)
-    if rho_var is not None:
-        prog.minimize(rho_var)
+                s.vertex_exprs += _disk_constraints(prog, rules, terms, s.N4, s.P3,
+                                                    opts.observer_disk, opts.margin)  # fmt: skip
+
+
+def _condition_names(s: Step2Program, terms, k: int) -> dict:
+    """The decisions Γ of one vertex condition (phase k) depends on, by name."""
+    names = {"P1": s.P1, "P3": s.P3}
+    for _i, _v, g in terms:
+        if s.N4 is not None:
+            names[f"N4_{g}"] = s.N4[g]
+        if s.K2 is not None:
+            names[f"K2_{g}"] = s.K2[g]
+    if s.tau:
+        names["tau"] = s.tau[k]
+    if s.rho is not None:
+        names["rho"] = s.rho
+    if s.c is not None:
+        names["c"] = s.c
+    if s.options.coupled:
+        names.update(P12=s.P12, P22=s.P22)
+    if s.options.full:
+        names["Pte"] = s.Pte
+    return names
+
+
+def _condition_gamma(s: Step2Program, K1, Y, terms, phase_L, vals) -> np.ndarray:
+    """Γ of one vertex condition at decision values ``vals`` (batched, as
+    :func:`toolbox.sos.affine.affine_from_function` gives them)."""
+    opts = s.options
+    scale = vals["c"][:, 0, 0] if "c" in vals else (1.0 if opts.coupled else opts.c)
+    lyap = {"P1": vals["P1"], "P3": vals["P3"], "c": scale, "Y": Y}
+    if opts.coupled:
+        lyap.update(P12=vals["P12"], P22=vals["P22"])
+    if "Pte" in vals:
+        lyap["Pte"] = vals["Pte"]
+    r = vals["rho"][:, 0, 0] if "rho" in vals else opts.rho
+    if s.inverse is not None:  # model inversion: K₂, K₃ fixed data
+        feedforward = {"K2": s.inverse[0], "K3": s.inverse[1]}
+    else:
+        feedforward = {"K2": None if s.K2 is None else {g: vals[f"K2_{g}"] for *_, g in terms}}
+    return s.lmis.gamma(
+        terms, K1, lyap, r, L=phase_L,
+        N4=None if phase_L is not None else {g: vals[f"N4_{g}"] for *_, g in terms},
+        tau=vals["tau"][..., 0] if s.lmis.channels else None, **feedforward,
+    )
+
+
+def _objective(s: Step2Program, weights: Weights, p: int, m: int) -> None:
+    """min ρ; or at a fixed ρ, the observer gains' selection (none with fixed gains)."""
+    opts, prog, P3, N4 = s.options, s.prog, s.P3, s.N4
+    if s.rho is not None:
+        prog.minimize(s.rho)
     elif N4 is None:
         pass  # fixed gains at a fixed ρ: a feasibility problem, solved to an interior point
-    elif selection == "h2":
-        vertex_exprs += _h2_selection(prog, weights, gammas, P3, m, margin)
-    elif selection == "least_norm":
-        _least_norm(prog, P3, N4, rho)
+    elif opts.selection == "h2":
+        s.vertex_exprs += _h2_selection(prog, weights, s.gammas, P3, m, opts.margin)
+    elif opts.selection == "least_norm":
+        _least_norm(prog, P3, N4, opts.rho)
     else:
         # at a fixed ρ: the smallest observer gains. ‖N_{g,4}‖ ≤ κ with P̄₃ ⪰ p₀I bounds
         # ‖L_g‖ ≤ κ/p₀; min-ρ alone leaves L unbounded (it only costs measurement noise)
+        N = P3.shape[0]
         kappa = prog.new_scalar("kappa")
-        if p3_floor > 0:
-            prog.add_psd(P3 - p3_floor * AffinePoly.identity(N, 1), name="P3 ⪰ p0·I")
+        if opts.p3_floor > 0:
+            prog.add_psd(P3 - opts.p3_floor * AffinePoly.identity(N, 1), name="P3 ⪰ p0·I")
         for g, X in enumerate(N4):
             bound = AffinePoly.block(
                 [[kappa * AffinePoly.identity(p, 1), X.T], [X, kappa * AffinePoly.identity(N, 1)]]
             )
-            prog.add_psd(bound, name=f"‖N4_{g}‖ ≤ κ", margin=margin)
+            prog.add_psd(bound, name=f"‖N4_{g}‖ ≤ κ", margin=opts.margin)
         prog.minimize(kappa)
-    build = time.perf_counter() - t0
-    warm = {"start": prog.point(start)} if start is not None and backend == "dsdp" else {}
-    res = prog.solve(backend=backend, **warm)
-    # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
-    checked = not full or sum(e.shape[0] ** 2 for e in vertex_exprs) <= RECERTIFY_CHECK_ENTRIES
-    if backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
-        # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
-        # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
-        again = solve_step2(rules, step1, weights, c, rho, **again_args)
-        again.summary["fallback_from"] = f"dsdp: {res.solver_status}"
-        return again
-    summary = solve_summary(res, prog, build)
-    memberships = "shared" if mismatch is None else "independent"
-    summary["memberships"] = {"mode": memberships, "lmis": len(vertex_exprs),
-                              "channels": [list(ch) for ch in channels]}  # fmt: skip
+
+
+def _result(s: Step2Program, res, step1: Step1Result) -> Step2Result:
+    """The solve read back as a :class:`Step2Result`, its vertex LMIs checked on −Γ(d)."""
+    opts, prog = s.options, s.prog
+    summary = solve_summary(res, prog, s.build_seconds)
+    memberships = "shared" if opts.mismatch is None else "independent"
+    summary["memberships"] = {"mode": memberships, "lmis": len(s.vertex_exprs),
+                              "channels": [list(ch) for ch in s.lmis.channels]}  # fmt: skip
     if res.status == "infeasible":
-        summary["c"] = c
-        return Step2Result(False, float("inf") if rho is None else rho, c, *([None] * 5),
-                           float("nan"), summary)  # fmt: skip
+        summary["c"] = opts.c
+        return Step2Result(False, float("inf") if opts.rho is None else opts.rho, opts.c,
+                           *([None] * 5), float("nan"), summary)  # fmt: skip
     if res.status not in ("optimal", "inaccurate"):
         # the coupled and the full P̄ have no scale c: another one changes nothing
-        where, other = (("c = " + scale_text(c), "another scale (--scales), ") if not coupled
-                        else (f"P̄ {lyapunov_structure}", ""))  # fmt: skip
+        where, other = (("c = " + scale_text(opts.c), "another scale (--scales), ")
+                        if not opts.coupled else (f"P̄ {opts.lyapunov_structure}", ""))  # fmt: skip
         raise SolverFailureError(
             f"Step II ({where}): the solver stopped with '{res.solver_status}'"
             f"{failure_hint(res)}; try {other}a larger margin or a looser observer disk"
         )
-    P3v = res.value(P3)
-    if c_var is not None:
-        c_value = float(np.squeeze(res.value(c_var)))
+    P3v = res.value(s.P3)
+    if s.c is not None:
+        c_value = float(np.squeeze(res.value(s.c)))
     else:
-        c_value = 1.0 if coupled else float(c)  # coupled: P̄₂₂ replaces c·P̄₂⁻¹
+        c_value = 1.0 if opts.coupled else float(opts.c)  # coupled: P̄₂₂ replaces c·P̄₂⁻¹
     summary["c"] = c_value
-    summary["lyapunov_structure"] = lyapunov_structure
-    if c_var is not None:
+    summary["lyapunov_structure"] = opts.lyapunov_structure
+    if s.c is not None:
         summary["c_decision"] = True
-    if inverse is not None:
-        K2v = inverse[0]
-    elif K2 is None:
-        K2v = np.zeros((n_gain, m, N))
-    else:
-        K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
-        K2v[..., :t] = np.stack([np.atleast_2d(res.value(X)) for X in K2])
-    L_run = None if fixed_L is None else phases[-1]
-    N4v = np.stack([np.atleast_2d(res.value(X)) for X in N4]) if N4 is not None else P3v @ L_run
-    worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in vertex_exprs)
-    blocks = (AffinePoly.block([[P1, P12], [P12.T, P22]]), P3) if coupled else (P1, P3)
-    if full:
-        blocks = (AffinePoly.block([[blocks[0], Pte], [Pte.T, P3]]),)
-    lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in blocks), c_value)
+    K2v = _feedforward_values(s, res, step1, rules_shape=P3v.shape[0])
+    L_run = None if opts.fixed_L is None else opts.phases()[-1]
+    N4v = (np.stack([np.atleast_2d(res.value(X)) for X in s.N4]) if s.N4 is not None
+           else P3v @ L_run)  # fmt: skip
+    worst = max(-float(np.linalg.eigvalsh(res.value(e)).min()) for e in s.vertex_exprs)
+    lyap_min = min(min(float(np.linalg.eigvalsh(res.value(X)).min()) for X in _blocks(s)),
+                   c_value)  # fmt: skip
     # An LMI's certificate is the matrix itself at the returned decisions; with the
     # chordal split the clique Grams certify Σ E_kᵀZ_kE_k and the equations carry
     # round-off, so the decisive check is on −Γ(d) directly.
     summary["vertex_lmis"] = {
-        "count": len(vertex_exprs),
+        "count": len(s.vertex_exprs),
         "worst_eigenvalue": worst,
         "min_lyapunov_eigenvalue": lyap_min,
         "holds": bool(worst < 0 and lyap_min > 0),
@@ -422,34 +526,46 @@ def solve_step2(
     summary["certificate"]["holds_on_gram_constraints"] = all(
         c.holds for c in res.verify().checks if c.kind == "sos"
     )
-    grams = summary["certificate"]["holds_on_gram_constraints"] or selection == "least_norm"
-    out = Step2Result(
+    grams = summary["certificate"]["holds_on_gram_constraints"] or opts.selection == "least_norm"
+    return Step2Result(
         feasible=bool(worst < 0 and lyap_min > 0 and grams),
-        rho=float(res.value(rho_var)) if rho_var is not None else float(rho),
+        rho=float(res.value(s.rho)) if s.rho is not None else float(opts.rho),
         c=c_value,
-        P1=res.value(P1),
+        P1=res.value(s.P1),
         P3=P3v,
         K2=K2v,
         N4=N4v,
-        L=np.linalg.solve(P3v, N4v) if fixed_L is None else L_run,
+        L=np.linalg.solve(P3v, N4v) if opts.fixed_L is None else L_run,
         worst_vertex_eigenvalue=worst,
         summary=summary,
-        K3=None if inverse is None else inverse[1],
-        P12=np.atleast_2d(res.value(P12)) if coupled else None,
-        P22=np.atleast_2d(res.value(P22)) if coupled else None,
-        Pte=np.atleast_2d(res.value(Pte)) if full else None,
+        K3=None if s.inverse is None else s.inverse[1],
+        P12=np.atleast_2d(res.value(s.P12)) if opts.coupled else None,
+        P22=np.atleast_2d(res.value(s.P22)) if opts.coupled else None,
+        Pte=np.atleast_2d(res.value(s.Pte)) if opts.full else None,
         decisions={v.name: np.atleast_2d(res.value(v.expr)) for v in prog.variables},
     )
-    if backend == "dsdp" and rho is None and res.status == "inaccurate" and not checked:
-        out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
-    elif backend == "dsdp" and rho is None and res.status == "inaccurate":
-        # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
-        # stacked margins would end above DSDP's point)
-        again = solve_step2(rules, step1, weights, c, rho, **{**again_args, "chordal": False})
-        if again.feasible and (not out.feasible or again.rho < out.rho):
-            again.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
-            return again
-    return out
+
+
+def _feedforward_values(s: Step2Program, res, step1: Step1Result, rules_shape: int) -> np.ndarray:
+    """K₂ per gain index (l_g, m, N): fixed by inversion, zero, or the decided columns."""
+    n_gain, m, _N = step1.K1.shape
+    N = rules_shape
+    if s.inverse is not None:
+        return s.inverse[0]
+    K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
+    if s.K2 is not None:
+        K2v[..., : s.P1.shape[0]] = np.stack([np.atleast_2d(res.value(X)) for X in s.K2])
+    return K2v
+
+
+def _blocks(s: Step2Program) -> tuple:
+    """The decided blocks of P̄, whose smallest eigenvalue must be positive."""
+    if s.options.full:
+        P_t = AffinePoly.block([[s.P1, s.P12], [s.P12.T, s.P22]])
+        return (AffinePoly.block([[P_t, s.Pte], [s.Pte.T, s.P3]]),)
+    if s.options.coupled:
+        return (AffinePoly.block([[s.P1, s.P12], [s.P12.T, s.P22]]), s.P3)
+    return (s.P1, s.P3)
 
 
 def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
