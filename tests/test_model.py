@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -166,3 +167,21 @@ def test_input_bounds_enter_the_hash_only_when_declared():
     b = StochasticSystem(**kw, input_bounds={"u": (-1, 2)})
     assert len({plain.hash(), a.hash(), b.hash()}) == 3
     assert a.input_bounds["u"] == (-1.0, 1.0)
+
+
+def test_one_reader_of_references_names_what_it_was_for(tmp_path):
+    """The plant, the scenario factory and a worker's copy of both read references the same way."""
+    from toolbox.model.loading import resolve_reference
+
+    model = tmp_path / "plant.py"
+    model.write_text("def make_scenario(**settings):\n    return settings\n")
+    assert resolve_reference(f"{model}:make_scenario", "scenario")(a=1) == {"a": 1}
+    assert callable(resolve_reference("toolbox.models.agv_lane_change:double_lane_change",
+                                      "scenario"))  # fmt: skip
+    (tmp_path / "table.csv").write_text("1,2\n")
+    for ref, message in ((f"{model}:missing", "has no function 'missing' (scenario reference"),
+                         (f"{tmp_path / 'table.csv'}:f", "is not a Python file"),
+                         ("no.such.module:f", "scenario reference 'no.such.module:f': no module"),
+                         ("plain", "is not 'path/file.py:function'")):  # fmt: skip
+        with pytest.raises(ModelError, match=re.escape(message)):
+            resolve_reference(ref, "scenario")

@@ -7,7 +7,6 @@ is the same call with the AGV and the design file shipped with the package
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Callable
 from dataclasses import replace
@@ -28,14 +27,9 @@ AGV_DESIGN_FILE = Path(__file__).parents[1] / "models" / "agv_design.toml"
 
 
 def _factory(ref: str) -> Callable[..., Scenario]:
-    from toolbox.model.loading import load_module
+    from toolbox.model.loading import resolve_reference
 
-    target, func = ref.rsplit(":", 1)
-    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
-    fn = getattr(module, func, None)
-    if not callable(fn):
-        raise ToolboxError(f"scenario function '{ref}' does not exist")
-    return fn
+    return resolve_reference(ref, "scenario")
 
 
 def scenario_for(design: Design, horizon: float | None = None) -> Scenario:

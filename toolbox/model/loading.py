@@ -24,6 +24,7 @@ __all__ = [
     "load_module",
     "load_system",
     "model_file_sha256",
+    "resolve_reference",
 ]
 
 #: Built-in models, by name.
@@ -72,6 +73,49 @@ def _split(ref: str) -> tuple[str, str]:
     return target, func
 
 
+def resolve_reference(ref: str, what: str = "model"):
+    """The function a reference names: ``"path/to/model.py:function"``, ``"package.module:function"``
+    or (a model) a built-in name. The one reader of references: the plant, the scenario
+    factory, and a simulation worker's copy of both.
+
+    Parameters
+    ----------
+    ref : str
+    what : str
+        What the reference is for, as messages name it (``"model"``, ``"scenario"``).
+
+    Raises
+    ------
+    ModelError
+        Unknown name, a file that does not exist or is not Python, a module that does not
+        import, or no such function in it.
+    """
+    target, func = _split(ref) if what == "model" else _split_any(ref, what)
+    if target.endswith(".py"):
+        module = load_module(target)
+    elif Path(target).exists():  # a file, but not Python
+        raise ModelError(f"{what} reference '{ref}': {target} is not a Python file (.py); a "
+                         f"{what} reference is 'path/file.py:function'")  # fmt: skip
+    else:
+        try:
+            module = importlib.import_module(target)
+        except ImportError as exc:
+            raise ModelError(f"{what} reference '{ref}': no module '{target}' ({exc}); a {what} "
+                             "reference is 'path/file.py:function'") from exc  # fmt: skip
+    fn = getattr(module, func, None)
+    if not callable(fn):
+        raise ModelError(f"{target} has no function '{func}' ({what} reference '{ref}')")
+    return fn
+
+
+def _split_any(ref: str, what: str) -> tuple[str, str]:
+    if ":" not in ref:
+        raise ModelError(f"{what} reference '{ref}' is not 'path/file.py:function' or "
+                         "'package.module:function'")  # fmt: skip
+    target, func = ref.rsplit(":", 1)
+    return target, func
+
+
 @checked("toolbox.load_system", ref="'agv' or 'path/model.py:function'")
 def load_system(ref: str) -> StochasticSystem:
     """The plant named by ``ref``: ``"agv"`` or ``"path/to/model.py:make_system"``.
@@ -82,21 +126,7 @@ def load_system(ref: str) -> StochasticSystem:
         Unknown name, missing file or function, or a function that fails or
         does not return a StochasticSystem.
     """
-    target, func = _split(ref)
-    if target.endswith(".py"):
-        module = load_module(target)
-    elif Path(target).exists():  # a file, but not Python
-        raise ModelError(f"model reference '{ref}': {target} is not a Python file (.py); a model "
-                         "reference is 'path/model.py:function' or a built-in name")
-    else:
-        try:
-            module = importlib.import_module(target)
-        except ImportError as exc:
-            raise ModelError(f"model reference '{ref}': no module '{target}' ({exc}); a model "
-                             "reference is 'path/model.py:function' or a built-in name") from exc
-    fn = getattr(module, func, None)
-    if not callable(fn):
-        raise ModelError(f"{target} has no function '{func}' (model reference '{ref}')")
+    fn = resolve_reference(ref, "model")
     try:
         system = fn()
     except Exception as exc:

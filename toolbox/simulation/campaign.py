@@ -13,7 +13,6 @@ the deterministic part of the response, for the empirical attenuation of
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from concurrent.futures import Executor
 from concurrent.futures.process import BrokenProcessPool
@@ -218,7 +217,7 @@ class _Job:
 
 def _run_job(job: _Job, seeds: list, offset: int):
     """Worker: rebuild model, scenario and baseline, then simulate these runs."""
-    from toolbox.model.loading import load_module, load_system, model_file_sha256
+    from toolbox.model.loading import load_system, model_file_sha256, resolve_reference
 
     recorded = job.doc["model"].get("source_sha256")
     if recorded is not None and model_file_sha256(job.system_source) != recorded:
@@ -227,9 +226,7 @@ def _run_job(job: _Job, seeds: list, offset: int):
         )
     # the parent's own document, checked there: the digest again, not the certificate
     design = Design.from_dict(job.doc, load_system(job.system_source), verify=False)
-    target, func = job.scenario_factory.rsplit(":", 1)
-    module = load_module(target) if target.endswith(".py") else importlib.import_module(target)
-    scenario = getattr(module, func)(**job.scenario_settings)
+    scenario = resolve_reference(job.scenario_factory, "scenario")(**job.scenario_settings)
     baseline = None
     if job.baseline_gains is not None:
         baseline = BaselineDesign(design.schedule(K1=job.baseline_gains), None)
