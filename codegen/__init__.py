@@ -21,9 +21,9 @@ from codegen.kernels import Kernels, build_kernels, flop_count
 from toolbox.arguments import checked
 from toolbox.artefacts import staged_set
 from toolbox.errors import ToolboxError, refuse_while_reimported
-from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
 from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
+from toolbox.toolchain import C_FLAGS, KERNEL_FLAGS, find_gcc
 
 __all__ = [
     "C_FLAGS",

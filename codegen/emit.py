@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.kernels import Kernels
-from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS
+from toolbox.toolchain import C_FLAGS, KERNEL_FLAGS
 
 __all__ = ["C_FLAGS", "KERNEL_FLAGS", "emit_c"]
 

@@ -1,7 +1,7 @@
 """Build the generated C into a shared library and call it through ctypes (tests, benchmarks).
 
-The API files are compiled with :data:`toolbox.simulation.compiled.C_FLAGS` and the kernels
-with :data:`toolbox.simulation.compiled.KERNEL_FLAGS`, so a warning fails the build exactly
+The API files are compiled with :data:`toolbox.toolchain.C_FLAGS` and the kernels
+with :data:`toolbox.toolchain.KERNEL_FLAGS`, so a warning fails the build exactly
 as it would in a deployment.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from toolbox.errors import ToolboxError
-from toolbox.simulation.compiled import C_FLAGS, KERNEL_FLAGS, find_gcc
+from toolbox.toolchain import C_FLAGS, KERNEL_FLAGS, find_gcc
 
 __all__ = ["CController", "CInTheLoop", "build_shared"]
 

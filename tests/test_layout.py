@@ -20,6 +20,7 @@ STAGES = (
     "toolbox.errors",
     "toolbox.arguments",  # the public API's arguments checked against their annotations
     "toolbox.artefacts",
+    "toolbox.toolchain",  # the C compiler and its flags, for the simulator and the codegen
     "toolbox.model",  # (1)
     "toolbox.fuzzy",  # (2)-(3)
     "toolbox.augmented",  # (4)-(14), (19)

@@ -10,9 +10,9 @@ from tests_paths import ROOT
 from toolbox.errors import ToolboxError
 from toolbox.simulation.baseline import design_baseline
 from toolbox.simulation.campaign import closed_loops, run_campaign, time_loop_route
-from toolbox.simulation.compiled import find_gcc
 from toolbox.simulation.sde import simulate_sde
 from toolbox.simulation.time_loop import TimeLoopRun, split_shared
+from toolbox.toolchain import find_gcc
 
 try:
     find_gcc()

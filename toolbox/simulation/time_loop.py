@@ -31,8 +31,9 @@ import casadi as ca
 import numpy as np
 
 from toolbox.errors import ToolboxError
-from toolbox.simulation.compiled import NATIVE_FLAGS, casadi_sources, compile_library
+from toolbox.simulation.compiled import casadi_sources
 from toolbox.simulation.sde import Event, SimulationResult, path_generators
+from toolbox.toolchain import NATIVE_FLAGS, compile_library
 
 __all__ = ["CompiledTimeLoop", "TimeLoopRun", "npyrandom_flags", "split_shared"]
 
