@@ -60,11 +60,14 @@ class Deployment:
         points (:func:`codegen.check.check_kernels`); None when not checked.
     samples : int
         Check points (a tenth on the region's boundary).
+    kernels : Kernels
+        The CasADi kernels the C was emitted from (their sizes and functions).
     """
 
     paths: list[Path]
     errors: dict[str, float] | None
     samples: int
+    kernels: Kernels | None = None
 
     def summary(self) -> str:
         """One line per fact, for a terminal."""
@@ -145,7 +148,7 @@ def generate(
                     f"({errors}); {out} is left as it was"
                 )
     paths = [out / p.name for p in staged]
-    return Deployment(paths, errors, samples if check else 0)
+    return Deployment(paths, errors, samples if check else 0, kernels)
 
 
 def c_in_the_loop(design, dt: float, build: str | Path):
@@ -166,8 +169,7 @@ def c_in_the_loop(design, dt: float, build: str | Path):
     """
     build = Path(build)
     name = c_name(design.system)
-    generate(design, build / "src", dt=dt)
+    deployment = generate(design, build / "src", dt=dt)
     lib = build_shared(build / "src", name, build / "lib")
-    sizes = build_kernels(design, dt, prefix=f"{name}_k_").sizes
-    c = CController(lib, name, sizes)
+    c = CController(lib, name, deployment.kernels.sizes)
     return lambda loop: CInTheLoop(loop, c, dt)

@@ -41,11 +41,16 @@ def test_the_injected_worst_case_stays_below_rho_and_near_the_frozen_norm(tank):
     assert res.ratio > 0.5 * tank.diagnostics["lower_bound"]["value"]
 
 
-def test_the_generated_c_in_the_loop_gives_the_same_ratio(tank, tmp_path):
+def test_the_generated_c_in_the_loop_gives_the_same_ratio(tank, tmp_path, monkeypatch):
+    import codegen
     from codegen import c_in_the_loop
 
+    built = []
+    real = codegen.build_kernels
+    monkeypatch.setattr(codegen, "build_kernels", lambda *a, **k: built.append(1) or real(*a, **k))
     py = worst_case_test(tank, horizon=2.0, dt=1e-3, paths=2, seed=3)
     loop = c_in_the_loop(tank, 1e-3, tmp_path)
+    assert len(built) == 1  # the kernels of the emitted C, not built again for their sizes
     c = worst_case_test(tank, horizon=2.0, dt=1e-3, paths=2, seed=3, controller=loop)
     assert c.holds and c.ratio == pytest.approx(py.ratio, rel=1e-9)
 
