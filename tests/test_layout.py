@@ -7,6 +7,7 @@ inside functions, so a lazy import cannot hide a backward edge or a circle.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -159,3 +160,64 @@ def test_the_lazy_entry_points_resolve():
     assert {"design", "simulate", "sos"} <= set(dir(toolbox))
     with pytest.raises(AttributeError, match="no attribute 'desing'"):
         toolbox.desing  # noqa: B018
+
+
+def _layout_rows() -> dict[str, str]:
+    """docs/layout.md's table: the package (or base modules) cell → the modules cell."""
+    rows = {}
+    for line in (ROOT / "docs" / "layout.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and "`" in cells[1]:
+            rows[cells[1]] = cells[3]
+    return rows
+
+
+def _items(cell: str) -> list[str]:
+    """The first backticked name of each top-level item of a modules cell (items are split at
+    commas outside parentheses)."""
+    items, depth, start = [], 0, 0
+    for k, ch in enumerate(cell + ","):
+        depth += ch == "("
+        depth -= ch == ")"
+        if ch == "," and depth == 0:
+            found = re.search(r"`([A-Za-z_][\w.]*)", cell[start:k])
+            if found:
+                items.append(found.group(1))
+            start = k + 1
+    return items
+
+
+def test_the_layout_page_names_every_module_and_only_modules():
+    """docs/layout.md lists each stage's modules: a module missing from it, or a listed one
+    that is not in the tree, fails (the page once omitted scaling, mismatch, alternation and
+    sos/interrupt)."""
+    rows = _layout_rows()
+    packages = {"toolbox.sos", "toolbox.model", "toolbox.fuzzy", "toolbox.augmented",
+                "toolbox.synthesis", "toolbox.simulation", "toolbox.app", "codegen/"}  # fmt: skip
+    problems = []
+    for key, cell in rows.items():
+        package = key.strip("`")
+        if package not in packages:
+            continue
+        folder = ROOT / package.replace("toolbox.", "toolbox/").rstrip("/")
+        tree = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
+        listed = set(_items(cell))
+        problems += [f"{package}: {m} not on the page" for m in sorted(tree - listed)]
+        problems += [f"{package}: {m} listed, not in the tree" for m in sorted(listed - tree)]
+    top = {p.stem for p in (ROOT / "toolbox").glob("*.py") if p.stem not in ("__init__", "__main__")}
+    base_key = next(key for key in rows if "toolbox.errors" in key)
+    named = {n.removeprefix("toolbox.") for n in re.findall(r"`([\w.]+)`", base_key)}
+    problems += [f"toolbox.{m} not on the page" for m in sorted(top - named)]
+    problems += [f"toolbox.{m} listed, not in the tree" for m in sorted(named - top)]
+    assert not problems, problems
+
+
+@pytest.mark.parametrize("package", ["model", "fuzzy", "augmented", "synthesis", "simulation", "app"])
+def test_a_stage_package_lists_each_of_its_modules_once(package):
+    """A stage's docstring lists its modules (synthesis once listed 8 of 17, and placed Design
+    in the wrong one)."""
+    folder = ROOT / "toolbox" / package
+    doc = ast.get_docstring(ast.parse((folder / "__init__.py").read_text()))
+    listed = re.findall(rf":mod:`~toolbox\.{package}\.(\w+)`", doc)
+    tree = sorted(p.stem for p in folder.glob("*.py") if p.stem != "__init__")
+    assert sorted(listed) == tree, (sorted(set(tree) - set(listed)), sorted(set(listed) - set(tree)))

@@ -3,10 +3,20 @@
 - :mod:`~toolbox.synthesis.parameters`: :class:`DesignParameters` (weights, ρ, faults, ...).
 - :mod:`~toolbox.synthesis.conditions`: the matrix inequality (30) at a vertex.
 - :mod:`~toolbox.synthesis.compensation`: matched fault compensation (G = BΠ).
+- :mod:`~toolbox.synthesis.feedforward`: K₂, K₃ by model inversion.
+- :mod:`~toolbox.synthesis.scaling`: Steps I and II in normalised coordinates.
+- :mod:`~toolbox.synthesis.mismatch`: the Jacobian box of the loop that runs.
 - :mod:`~toolbox.synthesis.step1`: Step I (31)-(32): P̄₂ and K₁.
+- :mod:`~toolbox.synthesis.diagnosis`: probes of a failed step.
 - :mod:`~toolbox.synthesis.kalman`: Kalman observer gains, certified by Step II.
+- :mod:`~toolbox.synthesis.vertex_lmis`: Γ ⪯ 0 of (30) at every vertex condition.
 - :mod:`~toolbox.synthesis.step2`: Step II (33)-(35): P̄₁, P̄₃, K₂, L and ρ.
+- :mod:`~toolbox.synthesis.alternation`: K₁ and P̄ in turn.
 - :mod:`~toolbox.synthesis.verification`: the sampled check of (25)/(30).
 - :mod:`~toolbox.synthesis.certificate`: the weights and the box a certificate is for.
-- :mod:`~toolbox.synthesis.design`: :func:`design` and the :class:`Design` it returns.
+- :mod:`~toolbox.synthesis.lower_bound`: the frozen-point lower bound of ρ.
+- :mod:`~toolbox.synthesis.floor`: the structural floor of ρ.
+- :mod:`~toolbox.synthesis.validity`: the set in which the certificate holds.
+- :mod:`~toolbox.synthesis.design`: :func:`design`, the procedure.
+- :mod:`~toolbox.synthesis.record`: the :class:`Design` it returns, its design.json.
 """
