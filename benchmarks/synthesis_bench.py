@@ -38,7 +38,8 @@ def _problem(name: str):
     )
     from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
     from toolbox.fuzzy.lipschitz import lipschitz_constants
-    from toolbox.synthesis.design import _step1_performance, _weights
+    from toolbox.synthesis.certificate import design_weights as _weights
+    from toolbox.synthesis.design import _step1_performance
     from toolbox.synthesis.parameters import DesignParameters
     from toolbox.synthesis.step1 import solve_step1
 

@@ -14,8 +14,8 @@ from toolbox.augmented.vertices import scheduling_box
 from toolbox.errors import FactorizationError, ModelError, SynthesisError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
-from toolbox.synthesis.design import model_time
 from toolbox.synthesis.parameters import MINIMISE, DesignParameters
+from toolbox.synthesis.resolve import model_time
 
 
 def _plant(term, region=(-1.0, 1.0)) -> StochasticSystem:

@@ -14,8 +14,9 @@ from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.synthesis.compensation import compensated_gains, matched_input_map, matched_residual
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, performance_weight
-from toolbox.synthesis.design import design, fault_mode_diagnostics
+from toolbox.synthesis.design import design
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import fault_mode_diagnostics
 
 
 def _matched_case(rng, n=3, m=2, d=1, k=2, p=2, unmatched=0.0):

@@ -17,8 +17,8 @@ from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.models import agv
 from toolbox.models.agv import agv_design_parameters
-from toolbox.synthesis.design import model_time, resolve_fault_leak
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import model_time, resolve_fault_leak
 from toolbox.synthesis.scaling import plant_similarity
 
 QUIET = lambda *_: None  # noqa: E731

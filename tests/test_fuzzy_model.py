@@ -215,8 +215,8 @@ def test_automatic_gains_are_pdc_unless_its_vertex_conditions_are_too_many():
     says why. Gains the parameters name are kept."""
     from conftest import small_pendulum
 
-    from toolbox.synthesis.design import resolve_gain_scheduling
     from toolbox.synthesis.parameters import GAIN_CONDITIONS_LIMIT, DesignParameters
+    from toolbox.synthesis.resolve import resolve_gain_scheduling
 
     log: list[str] = []
     cart = polynomial_fuzzy_model(_cart_pole())

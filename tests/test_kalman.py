@@ -14,9 +14,10 @@ from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import augmented_rules, plant_gain_conditions
 from toolbox.errors import ConfigError, SynthesisError
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
-from toolbox.synthesis.design import design, model_time
+from toolbox.synthesis.design import design
 from toolbox.synthesis.kalman import KalmanNoise, kalman_gains
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import model_time
 
 NOISE = {"process": [0.0, 1e-3], "measurement": [1e-3], "q_a": 1e-3, "q_s": 1e-2}
 

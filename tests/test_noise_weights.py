@@ -14,8 +14,8 @@ from toolbox.errors import ConfigError, SynthesisError
 from toolbox.simulation.scenario import set_point_scenario
 from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import model_time
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import model_time
 
 LEVELS = {"process": [0.0, 0.01], "measurement": [0.002, 0.0]}
 

@@ -12,14 +12,9 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import SynthesisError
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import (
-    _normalised,
-    _prechecks,
-    in_model_time,
-    model_time,
-    resolve_fault_leak,
-)
+from toolbox.synthesis.design import _normalised, _prechecks
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import in_model_time, model_time, resolve_fault_leak
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result

@@ -25,9 +25,10 @@ from toolbox.synthesis.conditions import (
     performance_weight,
     step1_matrix,
 )
-from toolbox.synthesis.design import design, fault_mode_diagnostics, model_time
+from toolbox.synthesis.design import design
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
+from toolbox.synthesis.resolve import fault_mode_diagnostics, model_time
 from toolbox.synthesis.verification import sampled_check
 
 

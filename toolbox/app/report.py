@@ -172,7 +172,7 @@ def _memberships_row(m: dict | None) -> str:
 def _treatment(params: dict, ver: dict, modes: dict | None = None) -> str:
     """``matched, leak [1.0, 0.95], compensation residual 0`` (older designs: the leak), and
     how long each leaked fault model remembers a constant fault."""
-    from toolbox.synthesis.design import fault_memory
+    from toolbox.synthesis.resolve import fault_memory
 
     text = f"{params.get('fault_treatment', 'leak')}, leak {params.get('fault_leak')}"
     if ver.get("compensation_residual") is not None:

@@ -48,7 +48,7 @@ def smoothed_fault_matrix(coefficients: Sequence[float], h: float, dim: int = 1)
         )
     if isinstance(h, str):  # the "plant" default: design() takes it from the time scale
         raise ToolboxError(f"smoothing step h = {h!r} is not resolved yet; use the design's "
-                           "parameters, toolbox.synthesis.design.model_time(fm, params), or a number")
+                           "parameters, toolbox.synthesis.resolve.model_time(fm, params), or a number")
     if not (np.isfinite(h) and h > 0):
         raise ToolboxError(f"smoothing step h must be positive and finite, got {h}")
     k = a.size - 1

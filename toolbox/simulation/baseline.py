@@ -40,8 +40,8 @@ from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
-from toolbox.synthesis.design import resolve_gain_scheduling, resolve_time_scale
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import resolve_gain_scheduling, resolve_time_scale
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
 __all__ = ["BaselineDesign", "OutputFeedbackLoop", "design_baseline", "measured_indices"]

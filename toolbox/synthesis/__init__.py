@@ -1,6 +1,7 @@
 """Stage 4, the two-step SOS design of Theorem 3 and its verification.
 
 - :mod:`~toolbox.synthesis.parameters`: :class:`DesignParameters` (weights, ρ, faults, ...).
+- :mod:`~toolbox.synthesis.resolve`: the parameters resolved from the plant, once.
 - :mod:`~toolbox.synthesis.conditions`: the matrix inequality (30) at a vertex.
 - :mod:`~toolbox.synthesis.compensation`: matched fault compensation (G = BΠ).
 - :mod:`~toolbox.synthesis.feedforward`: K₂, K₃ by model inversion.

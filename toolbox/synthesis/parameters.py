@@ -49,7 +49,7 @@ def _valid_leak(leak) -> bool:
 
 
 #: The default of every rate and time of the design: from the plant's own time scale τ
-#: (:func:`toolbox.synthesis.design.resolve_time_scale`), not in seconds.
+#: (:func:`toolbox.synthesis.resolve.resolve_time_scale`), not in seconds.
 PLANT_TIME = "plant"
 
 #: Those defaults per τ (rates ×1/τ, the smoothing step h ×τ). They are the values that
@@ -172,7 +172,7 @@ class DesignParameters:
         constant-fault mode to a slow stable pole; a pair gives the actuator
         and the sensor factor. 1 means no leak. Default ``"auto"``, resolved by
         :func:`toolbox.synthesis.design.design` from the plant
-        (:func:`~toolbox.synthesis.design.resolve_fault_leak`): a fault model is
+        (:func:`~toolbox.synthesis.resolve.resolve_fault_leak`): a fault model is
         kept exact where a constant fault is detectable at every vertex model
         (the PBH test of the augmented (Ā, C̄)), and leaked by 0.95 where it is
         not (a constant bias on an output whose state nothing else sees, like
@@ -180,7 +180,7 @@ class DesignParameters:
     reference_A, reference_B, virtual_A : float, array or "plant"
         A_r, B_r of (11) and A_{r,v1} = A_{r,v2} of (12), in s⁻¹; scalars mean ×I.
         Paper (40): −2, 2, −1. Default ``"plant"`` (:data:`PLANT_TIME`): −0.5/τ, 0.5/τ,
-        −0.25/τ with τ the plant's time scale (:func:`toolbox.synthesis.design.resolve_time_scale`).
+        −0.25/τ with τ the plant's time scale (:func:`toolbox.synthesis.resolve.resolve_time_scale`).
     Q_T, Q_E, R : float or array
         Weights of (15): a scalar (×I at the plant's size), a diagonal or a
         matrix. Defaults 1, 2, 0.01 (the paper's (41) for the AGV is
@@ -204,7 +204,7 @@ class DesignParameters:
         (default): PDC when it needs at most :data:`GAIN_CONDITIONS_LIMIT` vertex
         conditions, else common gains (the conditions, and the memory and time
         of a solve, grow with the square of the rules under PDC;
-        :func:`toolbox.synthesis.design.resolve_gain_scheduling`).
+        :func:`toolbox.synthesis.resolve.resolve_gain_scheduling`).
     step1_decay : float or "plant"
         Decay rate σ asked of Step I (s⁻¹), added to the jump term κ. Default
         ``"plant"``: 0.03/τ.
@@ -482,7 +482,7 @@ class DesignParameters:
         if isinstance(self.fault_leak, str):
             raise SynthesisError(
                 "fault_leak = 'auto' is resolved from the plant by design() "
-                "(toolbox.synthesis.design.resolve_fault_leak): use the design's parameters, or "
+                "(toolbox.synthesis.resolve.resolve_fault_leak): use the design's parameters, or "
                 "give the leak as a number"
             )
         v = np.atleast_1d(np.asarray(self.fault_leak, dtype=float))
@@ -529,7 +529,7 @@ class DesignParameters:
         if isinstance(value, str):
             raise SynthesisError(
                 f"{name} = {value!r} is taken from the plant's time scale by design(); use the "
-                "design's parameters, toolbox.synthesis.design.model_time(fm, params), or a number"
+                "design's parameters, toolbox.synthesis.resolve.model_time(fm, params), or a number"
             )
 
     def _check_sizes(self) -> None:
@@ -566,7 +566,7 @@ class DesignParameters:
         ------
         SynthesisError
             On a weight of the wrong size, or a rate still at ``"plant"`` (resolve it with
-            :func:`toolbox.synthesis.design.model_time`).
+            :func:`toolbox.synthesis.resolve.model_time`).
         """
         weights = {"Q_T": _diag(self.Q_T, n, "Q_T"), "Q_E": _diag(self.Q_E, N, "Q_E"),
                    "R": _diag(self.R, m, "R")}  # fmt: skip
