@@ -124,12 +124,11 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
 def _phase_check(fm, d, s: float):
     """The design's sampled check (the loop that runs, its weights, K₃, gain weights) of the
     observer gains (1 − s)·L_start + s·L."""
-    from toolbox.synthesis.certificate import certificate_weights
     from toolbox.synthesis.verification import sampled_check
 
     p = d.parameters
     rules = augmented_rules(fm, p.leaky_faults, np.asarray(fm.system.nominal)[None])
-    w = certificate_weights(fm, p, rules, d.diagnostics)
+    w = d.certificate_weights(rules)
     gains = {"K1": d.step1.K1, "K2": d.step2.K2, "L": (1 - s) * d.L_start + s * d.step2.L}
     if d.step2.K3 is not None:
         gains["K3"] = d.step2.K3

@@ -267,13 +267,12 @@ def test_the_sampled_check_fails_outside_the_certified_input_range(levitation_de
     recertified certificate, P̄ whole, still holds 3× wider, −1.2·10⁻⁶, where Step II's own
     failed, +0.055; 5× wider: +0.24.)"""
     from toolbox.augmented.vertices import augmented_rules
-    from toolbox.synthesis.certificate import certificate_weights
 
     fm, d = levitation_design
     lyap = d.step2.lyapunov(d.step1.P2)
     p = d.parameters
     rules = augmented_rules(fm, p.leaky_faults, np.zeros((1, fm.system.n_states)))
-    w = certificate_weights(fm, p, rules, d.diagnostics)
+    w = d.certificate_weights(rules)
     gains = {k: d.gains[k] for k in ("K1", "K2", "L")}
     if d.step2.K3 is not None:
         gains["K3"] = d.step2.K3

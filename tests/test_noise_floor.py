@@ -14,7 +14,6 @@ import toolbox
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ModelError
 from toolbox.model.system import StochasticSystem
-from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.conditions import (
     NoiseFloor,
     dissipation_matrix,
@@ -128,7 +127,7 @@ def test_the_design_records_c0_of_its_own_certificate_and_the_set_counts_it(floo
     assert d.check.holds and floor["cross_diffusion"] and floor["cross_jump"]
     P = lyapunov_matrix(d.step2.lyapunov(d.step1.P2))
     rules = augmented_rules(d.fuzzy, d.parameters.leaky_faults, np.zeros((1, 2)))
-    w = certificate_weights(d.fuzzy, d.parameters, rules, d.diagnostics)
+    w = d.certificate_weights(rules)
     assert floor["c0"] == pytest.approx(w.floor.value(P, w.jump_intensity), rel=1e-12)
     assert floor["c0"] > 0
     v = d.diagnostics["validity"]

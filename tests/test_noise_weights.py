@@ -34,8 +34,8 @@ def test_the_noise_channels_are_weighed_by_their_levels_and_a_noise_free_one_dro
     fm, d, log = cart_design
     rules = augmented_rules(fm, d.parameters.leaky_faults, np.zeros((1, 2)))
     unit_params = model_time(fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), log=log.append)[0]
-    unit = certificate_weights(fm, unit_params, rules, d.diagnostics)
-    w = certificate_weights(fm, d.parameters, rules, d.diagnostics)
+    unit = certificate_weights(fm, unit_params, rules, d.similarity)
+    w = d.certificate_weights(rules)
     N = rules.n_aug
     np.testing.assert_array_equal(w.scale[:2], LEVELS["process"])
     np.testing.assert_array_equal(w.scale[N : N + 2], LEVELS["measurement"])

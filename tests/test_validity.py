@@ -63,6 +63,10 @@ def test_the_level_set_touches_its_binding_bound_and_no_other(pendulum_design):
 def test_the_design_records_its_validity(pendulum_design):
     rec = pendulum_design.diagnostics["validity"]
     assert rec["level"] > 0 and rec["disturbance_energy"] == pytest.approx(rec["level"] / pendulum_design.rho)
+    # the typed view the worst-case test reads: the set computed again from P̄, field by field
+    d = pendulum_design
+    v = region_validity(_P(d), d.system, d.scheduling_box, d.step1.P2.shape[0], d.rho)
+    assert d.validity == v and RegionValidity.from_dict(v.to_dict(), v.rho) == v
 
 
 def test_a_region_that_excludes_the_origin_has_no_level_set(agv_system):

@@ -116,7 +116,7 @@ def reusable_design(
     except SchemaError as exc:
         log(f"[run] not reusing {path}: {exc}")
         return None
-    asked = d.diagnostics.get("requested")  # what was asked for, before design() resolved it
+    asked = d.requested  # what was asked for, before design() resolved it
     old = d.parameters if asked is None else DesignParameters.from_dict(asked)
     changed = _changed(old, scenario_noise(parameters, source, simulation, lambda _m: None))
     if changed:

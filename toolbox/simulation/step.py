@@ -15,7 +15,7 @@ import numpy as np
 
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ToolboxError
-from toolbox.synthesis.certificate import certificate_weights, scheduling_points
+from toolbox.synthesis.certificate import scheduling_points
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system
 from toolbox.synthesis.record import Design
 
@@ -43,7 +43,7 @@ def euler_step_limit(design: Design) -> tuple[float, complex]:
     fm, params = design.fuzzy, design.parameters
     points = scheduling_points(fm, design.scheduling)
     rules = augmented_rules(fm, params.leaky_faults, points[:1])
-    w = certificate_weights(fm, params, rules, design.diagnostics)
+    w = design.certificate_weights(rules)
     schedule = design.schedule()
     phases = [schedule] if design.L_start is None else [
         schedule, dataclasses.replace(schedule, L=design.L_start)]

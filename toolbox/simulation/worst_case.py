@@ -32,7 +32,6 @@ from toolbox.errors import ToolboxError
 from toolbox.simulation.campaign import region_box
 from toolbox.simulation.loop import ObserverBasedLoop
 from toolbox.simulation.sde import simulate_sde
-from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.lower_bound import frozen_loops, frozen_system, worst_input
 from toolbox.synthesis.record import Design
 
@@ -139,7 +138,7 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     n, p = sysm.n_states, sysm.n_outputs
     x0 = np.zeros(n)
     rules = augmented_rules(fm, params.leaky_faults, x0[None])
-    w = certificate_weights(fm, params, rules, design.diagnostics)
+    w = design.certificate_weights(rules)
     N = rules.n_aug
     n_r = w.Br.shape[1]
     channels = np.r_[np.arange(n), np.arange(N, N + p), np.arange(N + p, N + p + n_r)]
@@ -181,8 +180,7 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
     ok = np.isfinite(z2)
     mean = float(np.mean(z2[ok])) if ok.any() else float("nan")
     hw = float(1.96 * np.std(z2[ok], ddof=1) / np.sqrt(ok.sum())) if ok.sum() > 1 else 0.0
-    floor = design.diagnostics.get("noise_floor")
-    allowance = 0.0 if floor is None else float(floor["c0"]) * steps * dt / energy
+    allowance = design.noise_floor * steps * dt / energy
     return WorstCaseTest(mean / energy, float(design.rho), float(norm), float(freq), energy,
                          hw / energy, int((~ok).sum()), dt, inflation, allowance)  # fmt: skip
 
@@ -241,14 +239,14 @@ def _check_step(A: np.ndarray, dt: float) -> None:
 
 
 def _energy(design: Design) -> float:
-    v = design.diagnostics.get("validity")
-    if not v or v["level"] <= 0:
-        why = v["binding"] if v else "the design records none"
+    v = design.validity
+    if v is None or v.level <= 0:
+        why = v.binding if v is not None else "the design records none"
         raise ToolboxError(
             f"worst_case_test: no set of validity ({why}); give energy= explicitly to test "
             "outside what the certificate covers"
         )
-    return 0.5 * float(v["disturbance_energy"])
+    return 0.5 * v.disturbance_energy
 
 
 @dataclass

@@ -84,14 +84,13 @@ def noise_floor(fm: FuzzyModel, N: int, n_tracked: int) -> NoiseFloor | None:
 
 
 def certificate_weights(
-    fm: FuzzyModel, params: DesignParameters, rules, diagnostics: dict
+    fm: FuzzyModel, params: DesignParameters, rules, similarity: Similarity | None
 ) -> Weights:
     """The weights a design's certificate is for: :func:`design_weights`, per unit of the
-    plant's scales when the design was normalised (``diagnostics.scaling``), with the noise
-    channels per unit of their declared levels (``noise_levels``)."""
+    plant's scales when the design was normalised (``similarity``, :attr:`Design.similarity`),
+    with the noise channels per unit of their declared levels (``noise_levels``)."""
     w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
-    record = diagnostics.get("scaling")
-    w = w if record is None else Similarity.from_dict(record).per_unit(w)
+    w = w if similarity is None else similarity.per_unit(w)
     return declared_noise(w, params.noise_levels, fm.system.n_states, fm.system.n_outputs)
 
 

@@ -28,12 +28,13 @@ from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.certificate import certificate_weights, scheduling_points, split_bounds
-from toolbox.synthesis.conditions import lyapunov_matrix
+from toolbox.synthesis.conditions import Weights, lyapunov_matrix
 from toolbox.synthesis.mismatch import bounded_inputs, jacobian_box
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import Similarity
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result
+from toolbox.synthesis.validity import RegionValidity
 from toolbox.synthesis.verification import COMPENSATION_TOL, SampledCheck, sampled_check
 from toolbox.synthesis.vertex_lmis import VertexCheck, VertexLMIs
 
@@ -188,6 +189,41 @@ class Design:
         corners = np.asarray(self.scheduling["corners"], dtype=float).reshape(-1, len(names))
         return {v: (float(corners[:, k].min()), float(corners[:, k].max()))
                 for k, v in enumerate(names)}  # fmt: skip
+
+    # -- the certificate's data, typed (the JSON record is diagnostics) ----------
+    @property
+    def similarity(self) -> Similarity | None:
+        """The coordinates Steps I and II were solved in (``scaling = "auto"``), or None."""
+        record = self.diagnostics.get("scaling")
+        return None if record is None else Similarity.from_dict(record)
+
+    @property
+    def lower_bound(self) -> float | None:
+        """The frozen-point lower bound of ρ recorded for this loop (None if none)."""
+        value = (self.diagnostics.get("lower_bound") or {}).get("value")
+        return None if value is None else float(value)
+
+    @property
+    def noise_floor(self) -> float:
+        """``c₀``, the noise floor of the certificate's bound (0 without additive noise)."""
+        record = self.diagnostics.get("noise_floor")
+        return 0.0 if record is None else float(record["c0"])
+
+    @property
+    def validity(self) -> RegionValidity | None:
+        """The set in which the certificate holds, as recorded (None when none was computed)."""
+        record = self.diagnostics.get("validity")
+        return None if not record else RegionValidity.from_dict(record, self.rho)
+
+    @property
+    def requested(self) -> dict | None:
+        """The design parameters as they were asked for, before the design resolved them."""
+        return self.diagnostics.get("requested")
+
+    def certificate_weights(self, rules) -> Weights:
+        """The weights of (15) the certificate is for, at the sizes of ``rules``
+        (:func:`toolbox.synthesis.certificate.certificate_weights`)."""
+        return certificate_weights(self.fuzzy, self.parameters, rules, self.similarity)
 
     @property
     def digest(self) -> str:
@@ -633,7 +669,7 @@ def _recheck(d: Design, where: str) -> LoadCheck:
     if not lam > 0:
         raise DesignCheckError(f"{where}: the Lyapunov matrix P̄ (27) is not positive definite "
                                f"(smallest eigenvalue {lam:.3g}): no certificate")  # fmt: skip
-    bound = (d.diagnostics.get("lower_bound") or {}).get("value")
+    bound = d.lower_bound
     if bound is not None and d.rho < float(bound) * (1 - 1e-9):
         raise DesignCheckError(
             f"{where}: ρ = {d.rho:.6g} is below the loop's own lower bound {float(bound):.6g}: "
@@ -731,14 +767,13 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
     fm, p = d.fuzzy, d.parameters
     box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
     rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
-    weights = certificate_weights(fm, p, rules, d.diagnostics)
+    weights = d.certificate_weights(rules)
     mismatch = jacobian_box(fm, {**box, **extra}) if p.memberships == "independent" else None
     _same_box(mismatch, d.diagnostics.get("memberships"), where)
     s1, s2 = d.step1, d.step2
     phases = [s2.L] if d.L_start is None else [d.L_start, s2.L]
-    record = d.diagnostics.get("scaling")
-    if record is not None:
-        sim = Similarity.from_dict(record)
+    sim = d.similarity
+    if sim is not None:
         rules, weights, mismatch = sim.rules(rules), sim.weights(weights), sim.mismatch(mismatch)
         s1, s2 = sim.normalised_step1(s1), sim.normalised_step2(s2)
         phases = [sim.observer_gains(L) for L in phases]
@@ -768,7 +803,7 @@ def _sampled_again(d: Design, lyap: dict) -> SampledCheck:
     box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
     point = scheduling_points(fm, d.scheduling)[:1]
     rules = augmented_rules(fm, p.leaky_faults, point)
-    weights = certificate_weights(fm, p, rules, d.diagnostics)
+    weights = d.certificate_weights(rules)
     inputs = bounded_inputs(fm) if p.memberships == "independent" else None
     schedule = d.schedule()
     samples = min(int(d.check.samples), LOAD_SAMPLES)

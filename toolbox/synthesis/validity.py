@@ -97,6 +97,13 @@ class RegionValidity:
             return 1.0
         return float(min(1.0, (V0 + self.rho * energy + self.noise_floor * horizon) / self.level))
 
+    @classmethod
+    def from_dict(cls, record: dict, rho: float) -> RegionValidity:
+        """Inverse of :meth:`to_dict` (``diagnostics.validity``); ``rho`` is the design's."""
+        return cls(float(record["level"]), str(record["binding"]), dict(record["semi_axes"]),
+                   float(record["disturbance_energy"]), float(rho), dict(record.get("inputs", {})),
+                   float(record.get("noise_floor", 0.0)))  # fmt: skip
+
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"level": self.level, "binding": self.binding, "semi_axes": self.semi_axes,
