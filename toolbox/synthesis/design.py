@@ -76,7 +76,13 @@ from toolbox.synthesis.resolve import (
 )
 from toolbox.synthesis.scaling import plant_similarity
 from toolbox.synthesis.step1 import Step1Result, solve_step1
-from toolbox.synthesis.step2 import Step2Result, recertify_start, scale_text, solve_step2
+from toolbox.synthesis.step2 import (
+    Step2Options,
+    Step2Result,
+    recertify_start,
+    scale_text,
+    solve_posed,
+)
 from toolbox.synthesis.validity import InputBound, region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
@@ -482,13 +488,9 @@ def _polish(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignParam
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
     # a scale found by the solver is on the face too: it stays free where it was
     c = FREE_SCALE if selection == "least_norm" and s2.summary.get("c_decision") else s2.c
-    polished = solve_step2(
-        setup.rules, s1, setup.weights, c, rho_fix, params.gain_scheduling, params.margin,
-        params.backend_step2, p3_floor=0.999 * p0 if selection == "size" else 0.0,
-        observer_disk=params.observer_disk, feedforward=params.feedforward_mode,
-        mismatch=setup.mismatch, selection=selection,
-        lyapunov_structure=params.lyapunov_structure,
-    )  # fmt: skip
+    polished = solve_posed(setup.rules, s1, setup.weights, step2_options(
+        params, c, rho_fix, p3_floor=0.999 * p0 if selection == "size" else 0.0,
+        observer_disk=params.observer_disk, mismatch=setup.mismatch, selection=selection))
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
             "keeping the min-ρ gains")  # fmt: skip
@@ -518,11 +520,9 @@ def _recertify(setup: _Setup, s1: Step1Result, s2: Step2Result, params: DesignPa
     log(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
         f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
     def solve(start):
-        return solve_step2(
-            setup.rules, s1, setup.weights, 1.0, None, params.gain_scheduling, params.margin,
-            params.backend_step2, observer_disk=None, feedforward=params.feedforward_mode,
-            fixed_L=gains, mismatch=setup.mismatch, lyapunov_structure="full", start=start,
-        )  # fmt: skip
+        return solve_posed(setup.rules, s1, setup.weights, step2_options(
+            params, 1.0, None, fixed_L=gains, mismatch=setup.mismatch,
+            lyapunov_structure="full"), start)
 
     try:
         again = solve(recertify_start(s1, s2))
@@ -712,12 +712,9 @@ def _step2_probes(rules, s1, weights, params: DesignParameters, log, fixed_L, mi
 
     def solve(**override):
         o = {**base, **override}
-        return solve_step2(
-            rules, s1, o["weights"], c, o["rho"], params.gain_scheduling, o["margin"],
-            params.backend_step2, observer_disk=o["observer_disk"],
-            feedforward=params.feedforward_mode, fixed_L=o["fixed_L"], mismatch=o["mismatch"],
-            lyapunov_structure=params.lyapunov_structure,
-        )  # fmt: skip
+        return solve_posed(rules, s1, o["weights"], step2_options(
+            params, c, o["rho"], margin=o["margin"], observer_disk=o["observer_disk"],
+            fixed_L=o["fixed_L"], mismatch=o["mismatch"]))
 
     return step2_probes(solve, {**base, "fixed": fixed_L is not None, "prescribed": prescribed},
                         log)  # fmt: skip
@@ -738,14 +735,21 @@ def _certify_fixed_gains(rules, s1, weights, params, log, fixed_L, c, first, mis
         f"[design]   min-ρ point (ρ = {first.rho:.4g}) not certified (min Gram λ "
         f"{cert['min_lambda']:.2e}); feasibility at ρ = {rho:.4g} ..."
     )
-    r = solve_step2(
-        rules, s1, weights, c, rho, params.gain_scheduling, params.margin, params.backend_step2,
-        feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
-        lyapunov_structure=params.lyapunov_structure,
-        start={k: v for k, v in first.decisions.items() if k != "rho"},  # ρ is now data
-    )  # fmt: skip
+    r = solve_posed(rules, s1, weights,
+                    step2_options(params, c, rho, fixed_L=fixed_L, mismatch=mismatch),
+                    start={k: v for k, v in first.decisions.items() if k != "rho"})  # ρ: data
     r.summary["rho_min_uncertified"] = first.rho
     return r
+
+
+def step2_options(params: DesignParameters, c: float | str, rho: float | None,
+                  **changes) -> Step2Options:  # fmt: skip
+    """Step II as the design parameters pose it at scale ``c`` and ρ (None: minimised), with
+    ``changes`` (:class:`~toolbox.synthesis.step2.Step2Options` fields); the observer disk
+    and the mismatch only where given."""
+    return replace(Step2Options(c, rho, params.gain_scheduling, params.margin,
+                                params.backend_step2, feedforward=params.feedforward_mode,
+                                lyapunov_structure=params.lyapunov_structure), **changes)  # fmt: skip
 
 
 def _check(
@@ -844,12 +848,9 @@ def _step2_search(
         log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
         try:
-            r = solve_step2(
-                rules, s1, weights, c, target if direct else None, params.gain_scheduling,
-                params.margin, params.backend_step2, observer_disk=params.observer_disk,
-                feedforward=params.feedforward_mode, fixed_L=fixed_L, mismatch=mismatch,
-                lyapunov_structure=params.lyapunov_structure,
-            )  # fmt: skip
+            r = solve_posed(rules, s1, weights, step2_options(
+                params, c, target if direct else None, observer_disk=params.observer_disk,
+                fixed_L=fixed_L, mismatch=mismatch))
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
             log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
             failures.append(f"c = {scale_text(c)}: {exc}")

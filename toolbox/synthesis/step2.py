@@ -30,7 +30,7 @@ from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 from toolbox.synthesis.vertex_lmis import VertexLMIs, mismatch_channels
 
 __all__ = ["Step2Options", "Step2Program", "Step2Result", "build_step2", "gamma_cliques",
-           "mismatch_channels", "recertify_start", "solve_step2"]
+           "mismatch_channels", "recertify_start", "solve_posed", "solve_step2"]
 
 #: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
 #: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
@@ -274,11 +274,27 @@ def solve_step2(
     opts = Step2Options(c, rho, gain_scheduling, margin, backend, chordal, p3_floor,
                         observer_disk, feedforward, fixed_L, mismatch, selection,
                         lyapunov_structure)  # fmt: skip
-    return _solve(rules, step1, weights, opts, start)
+    return solve_posed(rules, step1, weights, opts, start)
 
 
-def _solve(rules, step1, weights, opts: Step2Options, start=None) -> Step2Result:
-    """Build, solve and read Step II; DSDP's verdicts checked by Clarabel (the fallback)."""
+def solve_posed(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: Step2Options,
+                start: Mapping[str, np.ndarray | float] | None = None) -> Step2Result:  # fmt: skip
+    """Step II as ``opts`` poses it (:func:`solve_step2`): built, solved and read back, with
+    DSDP's verdicts checked by Clarabel (an unfinished or failed DSDP solve is solved again
+    with the whole LMIs, and the smaller certified ρ is kept).
+
+    Parameters
+    ----------
+    rules, step1, weights
+        As for :func:`solve_step2`.
+    opts : Step2Options
+    start : mapping, optional
+        Where the ``"dsdp"`` backend begins.
+
+    Returns
+    -------
+    Step2Result
+    """
     program = build_step2(rules, step1, weights, opts)
     prog = program.prog
     warm = {"start": prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
@@ -290,7 +306,7 @@ def _solve(rules, step1, weights, opts: Step2Options, start=None) -> Step2Result
     if opts.backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
         # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
         # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
-        other = _solve(rules, step1, weights, again)
+        other = solve_posed(rules, step1, weights, again)
         other.summary["fallback_from"] = f"dsdp: {res.solver_status}"
         return other
     out = _result(program, res, step1)
@@ -301,7 +317,7 @@ def _solve(rules, step1, weights, opts: Step2Options, start=None) -> Step2Result
             return out
         # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
         # stacked margins would end above DSDP's point)
-        other = _solve(rules, step1, weights, replace(again, chordal=False))
+        other = solve_posed(rules, step1, weights, replace(again, chordal=False))
         if other.feasible and (not out.feasible or other.rho < out.rho):
             other.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
             return other
