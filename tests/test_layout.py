@@ -221,3 +221,21 @@ def test_a_stage_package_lists_each_of_its_modules_once(package):
     listed = re.findall(rf":mod:`~toolbox\.{package}\.(\w+)`", doc)
     tree = sorted(p.stem for p in folder.glob("*.py") if p.stem != "__init__")
     assert sorted(listed) == tree, (sorted(set(tree) - set(listed)), sorted(set(listed) - set(tree)))
+
+
+#: The longest a function of toolbox/ may be, docstring included: one that grows past it
+#: holds more than one step of the procedure.
+MAX_FUNCTION_LINES = 120
+
+
+def test_no_function_of_the_toolbox_is_longer_than_the_limit():
+    long = []
+    for name, path in MODULES.items():
+        if not name.startswith("toolbox"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                size = node.end_lineno - node.lineno + 1
+                if size > MAX_FUNCTION_LINES:
+                    long.append(f"{name}.{node.name}: {size} lines")
+    assert not long, long

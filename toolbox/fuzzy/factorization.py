@@ -186,6 +186,39 @@ def _free_degree(poly: Poly, premise: tuple[int, ...]) -> int:
     )
 
 
+def _scored_candidates(rows, table, x0, sizes, what: str
+                       ) -> list[tuple[int, object, float, list[_Candidate]]]:  # fmt: skip
+    """Every term's candidate factors, each scored by how far its column's slope is from the
+    term's Jacobian at the nominal point x0 (``mismatch``)."""
+    pending: list[tuple[int, object, float, list[_Candidate]]] = []
+    for r, row in enumerate(rows):
+        row = _shift_constants(row, table, 0.0 if sizes is None else sizes[r])
+        for key, coef in row.items():
+            cands = _candidates(key, coef, table)
+            if not cands:
+                raise _no_factor_error(what, r, row, key, coef, table)
+            term_expr = _term_sx(key, coef, table)
+            with np.errstate(all="ignore"):
+                jac = _eval(ca.jacobian(term_expr, table.x), table, x0).ravel()
+            if not np.all(np.isfinite(jac)):
+                raise FactorizationError(
+                    f"{what}[{r}]: the term {term_expr} has no finite slope at the nominal point "
+                    f"{dict(zip(table.names, np.round(x0, 6).tolist(), strict=True))} (e.g. √x at "
+                    "x = 0): A(x)x needs a bounded A there. Move the nominal point (and the "
+                    "region) away from the singularity, or write the term in a smooth form"
+                )
+            jn = float(np.linalg.norm(jac))
+            for c in cands:
+                val = float(_eval(poly_to_sx(c.poly, table), table, x0).ravel()[0])
+                contrib = np.zeros_like(jac)
+                contrib[c.column] = val
+                c.mismatch = (
+                    float(np.linalg.norm(contrib - jac)) / max(jn, 1e-300) if jn else abs(val)
+                )
+            pending.append((r, key, coef, cands))
+    return pending
+
+
 def factor_rows(
     rows: list[Poly],
     table: AtomTable,
@@ -236,32 +269,7 @@ def factor_rows(
     Builds the ``A_i(x)x`` structure of the plant rules (2)-(3).
     """
     prefer = dict(prefer or {})
-    pending: list[tuple[int, object, float, list[_Candidate]]] = []
-    for r, row in enumerate(rows):
-        row = _shift_constants(row, table, 0.0 if sizes is None else sizes[r])
-        for key, coef in row.items():
-            cands = _candidates(key, coef, table)
-            if not cands:
-                raise _no_factor_error(what, r, row, key, coef, table)
-            term_expr = _term_sx(key, coef, table)
-            with np.errstate(all="ignore"):
-                jac = _eval(ca.jacobian(term_expr, table.x), table, x0).ravel()
-            if not np.all(np.isfinite(jac)):
-                raise FactorizationError(
-                    f"{what}[{r}]: the term {term_expr} has no finite slope at the nominal point "
-                    f"{dict(zip(table.names, np.round(x0, 6).tolist(), strict=True))} (e.g. √x at "
-                    "x = 0): A(x)x needs a bounded A there. Move the nominal point (and the "
-                    "region) away from the singularity, or write the term in a smooth form"
-                )
-            jn = float(np.linalg.norm(jac))
-            for c in cands:
-                val = float(_eval(poly_to_sx(c.poly, table), table, x0).ravel()[0])
-                contrib = np.zeros_like(jac)
-                contrib[c.column] = val
-                c.mismatch = (
-                    float(np.linalg.norm(contrib - jac)) / max(jn, 1e-300) if jn else abs(val)
-                )
-            pending.append((r, key, coef, cands))
+    pending = _scored_candidates(rows, table, x0, sizes, what)
 
     # decided terms first, so that ties can reuse the atoms those terms force
     def best(cands):

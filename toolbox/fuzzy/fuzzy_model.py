@@ -625,6 +625,21 @@ DEFAULT_MODE, DEFAULT_REDUCTION = "sector", "auto"
 REDUCTIONS = ("auto", "simplex", "box")
 
 
+def _premise_atoms_only(system, table: AtomTable, entries: dict, premise: tuple) -> None:
+    """Operating-point mode: every atom of the factored entries depends on premise states only."""
+    for ent in entries.values():
+        for poly in ent.values():
+            for _m, atoms in poly:
+                for i, _p in atoms:
+                    stray = set(table.atoms[i].depends) - set(premise)
+                    if stray:
+                        raise FuzzyModelError(
+                            f"operating-point mode: atom '{table.atoms[i].key}' depends on "
+                            f"{[system.state_names[j] for j in stray]}, which are not premise "
+                            "variables; add them to operating_points"
+                        )
+
+
 @checked("toolbox.fuzzy_model",
          system="build the plant with toolbox.StochasticSystem or toolbox.load_system")
 def polynomial_fuzzy_model(
@@ -716,17 +731,7 @@ def polynomial_fuzzy_model(
         reduction, (groups, locate) = _fewer_rules(table, entries, region, reduction,
                                                    simplex_spread_limit)  # fmt: skip
     else:
-        for ent in entries.values():
-            for poly in ent.values():
-                for _m, atoms in poly:
-                    for i, _p in atoms:
-                        stray = set(table.atoms[i].depends) - set(premise)
-                        if stray:
-                            raise FuzzyModelError(
-                                f"operating-point mode: atom '{table.atoms[i].key}' depends on "
-                                f"{[system.state_names[j] for j in stray]}, which are not premise "
-                                "variables; add them to operating_points"
-                            )
+        _premise_atoms_only(system, table, entries, premise)
         groups = [
             operating_point_group(table, system.state_index(k), pts, plateau)
             for k, pts in sorted(ops.items(), key=lambda kv: system.state_index(kv[0]))
