@@ -3,6 +3,7 @@ the sum, non-smooth functions refused, and defaults that come from the plant, no
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import casadi as ca
@@ -131,15 +132,15 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
     import toolbox.synthesis.design as design_module
     from toolbox.errors import SolverFailureError
 
-    real, calls = design_module.solve_step2, []
+    real, calls = design_module.solve_posed, []
 
-    def flaky(rules, s1, weights, c, *args, **kwargs):
-        calls.append(c)
-        if c == 1.0:
+    def flaky(rules, s1, weights, opts, start=None):
+        calls.append(opts.c)
+        if opts.c == 1.0:
             raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
-        return real(rules, s1, weights, c, *args, **kwargs)
+        return real(rules, s1, weights, opts, start)
 
-    monkeypatch.setattr(design_module, "solve_step2", flaky)
+    monkeypatch.setattr(design_module, "solve_posed", flaky)
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(Q_T=[2.0, 1.0], scales=(1.0, 3.0), verification_samples=2000,
                               observer_disk=(20.0, 20.0), lyapunov_structure="diagonal")  # fmt: skip
@@ -148,8 +149,8 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
     assert calls[:2] == [1.0, 3.0] and d.step2.c == 3.0 and d.check.holds
     assert any("solver failure at c = 1" in line for line in log)
     with pytest.raises(SolverFailureError, match=r"every scale tried; c = 1: .*; c = 3: "):
-        monkeypatch.setattr(design_module, "solve_step2",
-                            lambda *a, **k: flaky(a[0], a[1], a[2], 1.0))  # fmt: skip
+        monkeypatch.setattr(design_module, "solve_posed", lambda r, s, w, o, start=None: flaky(
+            r, s, w, dataclasses.replace(o, c=1.0)))  # fmt: skip
         design_module.design(fm, params, log=lambda *_: None)
 
 

@@ -201,18 +201,18 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
     import toolbox.synthesis.design as design_module
 
     calls = []
-    real = design_module.solve_step2
+    real = design_module.solve_posed
 
-    def spoiled(*args, **kwargs):
-        r = real(*args, **kwargs)
-        if kwargs.get("lyapunov_structure") == "full":
+    def spoiled(rules, s1, weights, opts, start=None):
+        r = real(rules, s1, weights, opts, start)
+        if opts.lyapunov_structure == "full":
             return r  # the recertification of the gains Step II settled on
-        calls.append(args[4])  # rho
-        if args[4] is None:  # the min-ρ solve: pretend its certificate failed
+        calls.append(opts.rho)
+        if opts.rho is None:  # the min-ρ solve: pretend its certificate failed
             r = dataclasses.replace(r, feasible=False)
         return r
 
-    monkeypatch.setattr(design_module, "solve_step2", spoiled)
+    monkeypatch.setattr(design_module, "solve_posed", spoiled)
     params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
                               kalman_noise=NOISE)  # fmt: skip
     d = design(fm, params, log=lambda *_: None)

@@ -242,18 +242,18 @@ def test_the_recertification_starts_at_step2s_certificate(small_model, small_par
     from toolbox.synthesis.design import recertify_start
 
     seen = {"step2": []}
-    real = design_module.solve_step2
+    real = design_module.solve_posed
 
-    def spy(*args, **kwargs):
-        out = real(*args, **kwargs)
-        if kwargs.get("lyapunov_structure") != "full":
+    def spy(rules, s1, weights, opts, start=None):
+        out = real(rules, s1, weights, opts, start)
+        if opts.lyapunov_structure != "full":
             seen["step2"].append(out)  # the last one before the recertification is its Step II
         elif "warm" not in seen:
-            seen.update(warm=out, start=kwargs["start"], s2=seen["step2"][-1],
-                        cold=real(*args, **{**kwargs, "start": None}))  # fmt: skip
+            seen.update(warm=out, start=start, s2=seen["step2"][-1],
+                        cold=real(rules, s1, weights, opts, None))  # fmt: skip
         return out
 
-    monkeypatch.setattr(design_module, "solve_step2", spy)
+    monkeypatch.setattr(design_module, "solve_posed", spy)
     base = replace(small_params, scales=("free",), verification_samples=2000,
                    lyapunov_structure=structure, recertify=True)  # fmt: skip
     d = design(small_model, base, log=lambda *_: None)
@@ -276,17 +276,17 @@ def test_a_recertification_stuck_at_step2s_point_is_solved_again_from_zero(small
 
     import toolbox.synthesis.design as design_module
 
-    real, starts, logged = design_module.solve_step2, [], []
+    real, starts, logged = design_module.solve_posed, [], []
 
-    def stuck(*args, **kwargs):
-        out = real(*args, **kwargs)
-        if kwargs.get("lyapunov_structure") == "full":
-            starts.append(kwargs.get("start"))
-            if kwargs.get("start") is not None:  # no progress from the start
+    def stuck(rules, s1, weights, opts, start=None):
+        out = real(rules, s1, weights, opts, start)
+        if opts.lyapunov_structure == "full":
+            starts.append(start)
+            if start is not None:  # no progress from the start
                 return copy(out, rho=float("inf"))
         return out
 
-    monkeypatch.setattr(design_module, "solve_step2", stuck)
+    monkeypatch.setattr(design_module, "solve_posed", stuck)
     base = replace(small_params, scales=("free",), verification_samples=2000, recertify=True)
     d = design(small_model, base, log=logged.append)
     assert len(starts) == 2 and starts[0] is not None and starts[1] is None
@@ -301,14 +301,14 @@ def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(sma
     import toolbox.synthesis.design as design_module
     from toolbox.errors import SolverFailureError
 
-    real = design_module.solve_step2
+    real = design_module.solve_posed
 
-    def failing(*args, **kwargs):
-        if kwargs.get("lyapunov_structure") == "full":
+    def failing(rules, s1, weights, opts, start=None):
+        if opts.lyapunov_structure == "full":
             raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
-        return real(*args, **kwargs)
+        return real(rules, s1, weights, opts, start)
 
-    monkeypatch.setattr(design_module, "solve_step2", failing)
+    monkeypatch.setattr(design_module, "solve_posed", failing)
     log: list[str] = []
     d = design(small_model, replace(small_params, verification_samples=2000), log=log.append)
     assert d.check.holds and d.step2.Pte is None and "recertified_from" not in d.step2.summary
@@ -913,7 +913,7 @@ def test_a_solver_process_that_dies_is_reported_with_the_design_size(small_model
         raise SolverProcessError("the solver process ended without an answer (exit code -9); "
                                  "out of memory?")  # fmt: skip
 
-    monkeypatch.setattr(design_module, "solve_step2", killed)
+    monkeypatch.setattr(design_module, "solve_posed", killed)
     params = replace(small_params, gain_scheduling="pdc", verification_samples=2000)
     with pytest.raises(SolverFailureError) as info:
         design(small_model, params, log=lambda *_: None)
