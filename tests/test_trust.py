@@ -236,6 +236,12 @@ PENDULUM_TAMPERED = {
     "verification above its tolerance": (_verification(max_eigenvalue=1.0), DesignCheckError,
                                          "is not ≤ its tolerance"),
     "verification lowered": (_recorded_max_lowered, DesignCheckError, "the record is not the design's"),
+    "bound raised to rho": (lambda doc: doc["diagnostics"]["lower_bound"].__setitem__(
+        "value", doc["rho"]), DesignCheckError, "is not attained at its point"),
+    "bound point moved": (lambda doc: doc["diagnostics"]["lower_bound"].__setitem__(
+        "point", [0.5 * v for v in doc["diagnostics"]["lower_bound"]["point"]] if any(
+            doc["diagnostics"]["lower_bound"]["point"]) else [0.3, 0.0]), DesignCheckError,
+        "is not attained at its point"),
 }
 
 

@@ -9,6 +9,7 @@ command line deals in paths.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -23,12 +24,13 @@ from toolbox.artefacts import atomic_write_json, load_artefact, section_digests
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
-from toolbox.augmented.vertices import augmented_rules
+from toolbox.augmented.vertices import augmented_rules, vertex_conditions
 from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.certificate import certificate_weights, scheduling_points, split_bounds
 from toolbox.synthesis.conditions import Weights, lyapunov_matrix
+from toolbox.synthesis.lower_bound import frozen_hinf_norm, frozen_loops
 from toolbox.synthesis.mismatch import bounded_inputs, jacobian_box
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import Similarity
@@ -48,6 +50,9 @@ DESIGN_SCHEMA_VERSION = 3
 
 _REQUIRED = ("model", "parameters", "rho", "gains", "lyapunov", "certificates", "verification",
              "digest")  # fmt: skip
+#: How far a recorded lower bound may exceed the frozen loop's norm at its point (the H∞
+#: norm's bisection tolerance, squared).
+BOUND_RTOL = 1e-5
 #: Points of the design's own sampled check that :meth:`Design.load` evaluates again (its
 #: first chunk: the same points, drawn from the same seed).
 LOAD_SAMPLES = 1000
@@ -653,6 +658,7 @@ def _check_digest(doc: dict, where: str) -> None:
 
 def _recheck(d: Design, where: str) -> LoadCheck:
     """Check a loaded design's certificate again (:meth:`Design.load`); raise if it fails."""
+    _gain_count(d, where)
     arrays = {"K1": d.step1.K1, "K2": d.step2.K2, "L": d.step2.L, "K3": d.step2.K3,
               "L_start": d.L_start, "P1": d.step2.P1, "P2": d.step1.P2, "P3": d.step2.P3,
               "P12": d.step2.P12, "P22": d.step2.P22, "Pte": d.step2.Pte}  # fmt: skip
@@ -675,6 +681,8 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             f"{where}: ρ = {d.rho:.6g} is below the loop's own lower bound {float(bound):.6g}: "
             "no certificate can hold there; run `spfs design` again"
         )
+    if bound is not None:
+        _bound_attained(d, float(bound), where)
     vertex = _vertex_lmis_again(d, where)
     if not vertex.holds:
         raise DesignCheckError(
@@ -706,6 +714,40 @@ def _recheck(d: Design, where: str) -> LoadCheck:
         )
     return LoadCheck(worst.samples, worst.max_eigenvalue, worst.tolerance, lam,
                      None if bound is None else float(bound), vertex)  # fmt: skip
+
+
+def _gain_count(d: Design, where: str) -> None:
+    """The gains hold as many gain rules as their scheduling needs on the design's rules and
+    corners (:func:`toolbox.augmented.vertices.vertex_conditions`)."""
+    corners = len(d.scheduling["corners"])
+    need = vertex_conditions(d.fuzzy.n_rules, corners, d.parameters.gain_scheduling)[0]
+    have = d.step1.K1.shape[0]
+    if have != need:
+        raise SchemaError(
+            f"{where}: the gains hold {have} gain rules; gains '{d.parameters.gain_scheduling}' "
+            f"of {d.fuzzy.n_rules} rules at {corners} corners need {need}; run `spfs design` "
+            "again")
+
+
+def _bound_attained(d: Design, bound: float, where: str) -> None:
+    """The recorded lower bound is attained where it says: the frozen loop's squared H∞ norm
+    at ``diagnostics.lower_bound.point`` (running gains, the certificate's weights) is not
+    below it, so it is a true lower bound of ρ (a raised one would claim a tightness the loop
+    does not have)."""
+    point = np.asarray((d.diagnostics.get("lower_bound") or {}).get("point", []), dtype=float)
+    if point.shape != (d.system.n_states,) or not np.all(np.isfinite(point)):
+        raise SchemaError(f"{where}: diagnostics.lower_bound.point must be a plant state of "
+                          f"{d.system.n_states} finite entries; run `spfs design` again")  # fmt: skip
+    faults = d.parameters.leaky_faults
+    weights = d.certificate_weights(augmented_rules(d.fuzzy, faults, point[None]))
+    running = dataclasses.replace(d.schedule(), L_start=None, startup=None)
+    plant, gains = frozen_loops(d.fuzzy, faults, running, point[None])[0]
+    attained = frozen_hinf_norm(plant, gains, weights)[0]
+    if bound > attained * (1 + BOUND_RTOL):
+        raise DesignCheckError(
+            f"{where}: the recorded lower bound {bound:.6g} is not attained at its point (the "
+            f"frozen loop's squared H∞ norm there is {attained:.6g}): the record is not the "
+            "design's; run `spfs design` again")
 
 
 def _multipliers(cert: dict, where: str) -> dict[str, np.ndarray]:
@@ -778,11 +820,6 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
         s1, s2 = sim.normalised_step1(s1), sim.normalised_step2(s2)
         phases = [sim.observer_gains(L) for L in phases]
     lmis = VertexLMIs(rules, weights, p.gain_scheduling, mismatch, len(phases))
-    if s1.K1.shape[0] != lmis.n_gain:
-        raise SchemaError(
-            f"{where}: the gains hold {s1.K1.shape[0]} gain rules; gains '{p.gain_scheduling}' of "
-            f"{rules.A.shape[0]} rules at {rules.A.shape[1]} corners need {lmis.n_gain}; run "
-            "`spfs design` again")
     _same_channels(lmis.channels, d.step2.summary.get("memberships") or {}, where)
     tau = {k: s2.decisions.get(f"tau_{k}") for k in range(len(phases))}
     if lmis.channels and any(
