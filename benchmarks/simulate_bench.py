@@ -79,7 +79,7 @@ def _rate(setup, paths: int, steps: int, runs: int = 1, workers: int | None = No
                 seed=k, extra_sources=loop.sources, record_every=50,
             )  # fmt: skip
         else:
-            run = TimeLoopRun(z0, sc.dt, steps, lam, True, True, None, 50, loop.shared)
+            run = TimeLoopRun(z0, sc.dt, steps, lam, True, True, None, 50, loop.shared_unchecked)
             res = loop.time_loop().simulate(run, k, paths, workers=workers)
         if res.events:
             raise RuntimeError(f"benchmark run stopped early: {res.events[0].describe()}")

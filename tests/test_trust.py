@@ -400,6 +400,18 @@ def test_a_scenario_that_does_not_fit_the_plant_is_refused_by_name(case, agv_fuz
         toolbox.simulate(d, scenario, runs=1, baseline=False)
 
 
+@pytest.mark.parametrize("route", ["c", "numpy"])
+def test_a_signal_that_turns_nan_is_refused_on_every_route(route, agv_fuzzy):
+    """The compiled time loop checks its table of shared signals at once, the numpy route
+    each step: both name the signal and the time."""
+    import toolbox
+
+    scenario, message = _bad_scenarios()["fault NaN later"]
+    d = Design.from_dict(copy.deepcopy(DOC), agv_fuzzy, "agv", verify=False)
+    with pytest.raises(ToolboxError, match=message):
+        toolbox.simulate(d, scenario, runs=1, baseline=False, route=route)
+
+
 def test_metrics_and_c_name_the_design_they_came_from(agv_fuzzy, tmp_path, capsys):
     """An interrupted `spfs run` after a design change left the new design.json beside the old
     metrics.json and C, and `spfs report` printed both ρ with no warning: metrics.json recorded

@@ -144,7 +144,7 @@ def _simulate(loop, z0, scenario, seeds, noisy, record_every, batch_size, box, p
     lam = loop.plant.system.jump_intensity if noisy else 0.0
     if time_loop_route(route, loop) == "c":  # the whole time loop in C, the same numbers
         run = TimeLoopRun(z0, scenario.dt, scenario.n_steps, lam, noisy, noisy and lam > 0, box,
-                          record_every, loop.shared)  # fmt: skip
+                          record_every, loop.shared_unchecked)  # fmt: skip
         return loop.time_loop().simulate(run, list(seeds), len(seeds), progress=progress)
     return simulate_sde(
         loop.drift, loop.diffusion if noisy else None, loop.jump if noisy and lam > 0 else None, z0,

@@ -35,6 +35,7 @@ from toolbox.augmented.observer import observer_function
 from toolbox.augmented.reference import ReferenceModel
 from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.simulation.scenario import finite_value
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS, CompiledTimeLoop
 
 __all__ = ["CompiledFields", "ObserverBasedLoop", "StochasticPlant", "noise_channels"]
@@ -106,16 +107,6 @@ class FiniteSignal:
 
     def __call__(self, t: float):
         return finite_value(self.name, t, self.fn(t))
-
-
-def finite_value(name: str, t: float, value):
-    """``value`` of the scenario's signal ``name`` at t, refused when it is not finite."""
-    if not np.all(np.isfinite(value)):
-        raise ToolboxError(
-            f"the scenario's {name}({t:g}) is {np.asarray(value).tolist()}, not finite: its "
-            "signals must be finite over the whole horizon"
-        )
-    return value
 
 
 class StochasticPlant:
@@ -266,8 +257,13 @@ class CompiledFields:
         return self._batch is not None
 
     def shared(self, t: float) -> tuple:
-        """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``."""
+        """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``, each checked finite."""
         return finite_value("r", t, self.r(t)), self.plant.f_a(t), self.plant.f_s(t)
+
+    def shared_unchecked(self, t: float) -> tuple:
+        """:meth:`shared` without the check per step: for the compiled time loop, which checks
+        its whole table of them at once."""
+        return self.r(t), self.plant.f_a.fn(t), self.plant.f_s.fn(t)
 
     def time_loop(self):
         """The whole time loop of this loop in C (:class:`toolbox.simulation.time_loop.CompiledTimeLoop`).

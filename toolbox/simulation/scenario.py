@@ -20,6 +20,7 @@ from toolbox.errors import ToolboxError
 __all__ = [
     "Scenario",
     "deviation_scenario",
+    "finite_value",
     "reference_input",
     "set_point_scenario",
     "smooth_step",
@@ -59,6 +60,16 @@ def reference_input(
         return B_inv @ (dxd - A_r @ xd)
 
     return r
+
+
+def finite_value(name: str, t: float, value):
+    """``value`` of the scenario's signal ``name`` at t, refused when it is not finite."""
+    if not np.all(np.isfinite(value)):
+        raise ToolboxError(
+            f"the scenario's {name}({t:g}) is {np.asarray(value).tolist()}, not finite: its "
+            "signals must be finite over the whole horizon"
+        )
+    return value
 
 
 @dataclass

@@ -32,6 +32,7 @@ import numpy as np
 
 from toolbox.errors import ToolboxError
 from toolbox.simulation.compiled import casadi_sources
+from toolbox.simulation.scenario import finite_value
 from toolbox.simulation.sde import Event, SimulationResult, path_generators
 from toolbox.toolchain import NATIVE_FLAGS, compile_library
 
@@ -431,6 +432,10 @@ class CompiledTimeLoop:
         for j, (lo, hi) in enumerate(itertools.pairwise(offsets)):
             # raises on a wrong size, checked before with a clear message
             table[a:b, lo:hi] = np.reshape([v[j] for v in values], (b - a, hi - lo))
+            bad = ~np.isfinite(table[a:b, lo:hi]).all(axis=1)
+            if bad.any():  # the whole block at once, not a check per step
+                k = int(np.argmax(bad))
+                finite_value(("r", "f_a", "f_s")[j], times[k], table[a + k, lo:hi])
         table[a:b, offsets[-1]] = times
         if b > a and self._shared(b - a, table[a:].ctypes.data) != 0:
             raise ToolboxError("the compiled time loop reported an evaluation error")
