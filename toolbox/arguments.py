@@ -60,20 +60,16 @@ def checked(where: str, **hints: str):
 
     def decorate(fn):
         sig = inspect.signature(fn)
-        specs: dict[str, _Spec] = {}
-        ready = []
+        specs = functools.cache(lambda: _specs(fn, sig))
 
         @functools.wraps(fn)
         def call(*args, **kwargs):
-            if not ready:
-                specs.update(_specs(fn, sig))
-                ready.append(True)
             try:
                 bound = sig.bind(*args, **kwargs)
             except TypeError as exc:
                 raise ToolboxError(f"{where}: {exc}") from None
             for name, value in bound.arguments.items():
-                spec = specs.get(name)
+                spec = specs().get(name)
                 if spec is not None and not spec.accepts(value):
                     hint = f"; {hints[name]}" if name in hints else ""
                     raise ToolboxError(f"{where}: {name} must be {spec.text}, got "

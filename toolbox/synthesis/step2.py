@@ -523,7 +523,7 @@ def _result(s: Step2Program, res, step1: Step1Result) -> Step2Result:
     summary["lyapunov_structure"] = opts.lyapunov_structure
     if s.c is not None:
         summary["c_decision"] = True
-    K2v = _feedforward_values(s, res, step1, rules_shape=P3v.shape[0])
+    K2v = _feedforward_values(s, res, step1)
     L_run = None if opts.fixed_L is None else opts.phases()[-1]
     N4v = (np.stack([np.atleast_2d(res.value(X)) for X in s.N4]) if s.N4 is not None
            else P3v @ L_run)  # fmt: skip
@@ -562,10 +562,9 @@ def _result(s: Step2Program, res, step1: Step1Result) -> Step2Result:
     )
 
 
-def _feedforward_values(s: Step2Program, res, step1: Step1Result, rules_shape: int) -> np.ndarray:
+def _feedforward_values(s: Step2Program, res, step1: Step1Result) -> np.ndarray:
     """K₂ per gain index (l_g, m, N): fixed by inversion, zero, or the decided columns."""
-    n_gain, m, _N = step1.K1.shape
-    N = rules_shape
+    n_gain, m, N = step1.K1.shape
     if s.inverse is not None:
         return s.inverse[0]
     K2v = np.zeros((n_gain, m, N))  # columns beyond N_t act on virtual states ≡ 0
