@@ -7,7 +7,7 @@ Run (from the repository root)::
 One design of each route (recertification off) gives Step I, Step II and the
 program of the recertification; that program is then solved side by side in one
 run, alternately, ``--repeats`` times each: DSDP from d = 0 (no start, as before)
-and from Step II's certificate (``start``, :func:`toolbox.synthesis.design.recertify_start`).
+and from Step II's certificate (``start``, :func:`toolbox.synthesis.step2.recertify_start`).
 The table gives the medians of the solve, ρ, the relative difference of the two ρ,
 and whether the vertex LMIs hold at each answer.
 """
@@ -49,23 +49,22 @@ def _captured(route: str):
     fm = polynomial_fuzzy_model(getattr(importlib.import_module(module), name)(),
                                 mode=cfg.mode, reduction=cfg.reduction)  # fmt: skip
     seen = {}
-    original = design_module._recertify
+    original = design_module.recertified
 
-    def capture(setup, s1, s2, params, log, fixed_L=None):
-        seen.update(setup=setup, s1=s1, s2=s2, params=params, fixed_L=fixed_L)
+    def capture(posed, s1, s2, log, fixed_L=None):
+        seen.update(setup=posed, s1=s1, s2=s2, params=posed.params, fixed_L=fixed_L)
         return s2
 
-    design_module._recertify = capture
+    design_module.recertified = capture
     try:
         design_module.design(fm, replace(cfg.parameters, recertify=True), log=lambda *_: None)
     finally:
-        design_module._recertify = original
+        design_module.recertified = original
     return seen
 
 
 def _solve(seen: dict, warm: bool) -> dict:
-    from toolbox.synthesis.design import recertify_start
-    from toolbox.synthesis.step2 import solve_step2
+    from toolbox.synthesis.step2 import recertify_start, solve_step2
 
     s, p = seen["setup"], seen["params"]
     gains = seen["s2"].L if seen["fixed_L"] is None else seen["fixed_L"]

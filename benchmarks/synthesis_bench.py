@@ -39,9 +39,9 @@ def _problem(name: str):
     from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
     from toolbox.fuzzy.lipschitz import lipschitz_constants
     from toolbox.synthesis.certificate import design_weights as _weights
-    from toolbox.synthesis.design import _step1_performance
     from toolbox.synthesis.parameters import DesignParameters
     from toolbox.synthesis.step1 import solve_step1
+    from toolbox.synthesis.step1_design import step1_performance as _step1_performance
 
     if name == "pendulum":
         from conftest import small_pendulum
@@ -67,7 +67,7 @@ def _problem(name: str):
     w = _weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     s1 = solve_step1(
         rules, kappa, params.gain_scheduling, params.margin,
-        performance=_step1_performance(w, params),
+        performance=_step1_performance(w, params.prescribed_rho),
     )  # fmt: skip
     return rules, s1, w, params
 

@@ -129,10 +129,11 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
     and only a failure at every scale is raised (naming each)."""
     from conftest import small_pendulum
 
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
     from toolbox.errors import SolverFailureError
+    from toolbox.synthesis.design import design
 
-    real, calls = design_module.solve_posed, []
+    real, calls = step2_module.solve_posed, []
 
     def flaky(rules, s1, weights, opts, start=None):
         calls.append(opts.c)
@@ -140,18 +141,18 @@ def test_a_solver_failure_at_one_scale_tries_the_next(monkeypatch):
             raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
         return real(rules, s1, weights, opts, start)
 
-    monkeypatch.setattr(design_module, "solve_posed", flaky)
+    monkeypatch.setattr(step2_module, "solve_posed", flaky)
     fm = polynomial_fuzzy_model(small_pendulum())
     params = DesignParameters(Q_T=[2.0, 1.0], scales=(1.0, 3.0), verification_samples=2000,
                               observer_disk=(20.0, 20.0), lyapunov_structure="diagonal")  # fmt: skip
     log: list[str] = []
-    d = design_module.design(fm, params, log=log.append)
+    d = design(fm, params, log=log.append)
     assert calls[:2] == [1.0, 3.0] and d.step2.c == 3.0 and d.check.holds
     assert any("solver failure at c = 1" in line for line in log)
     with pytest.raises(SolverFailureError, match=r"every scale tried; c = 1: .*; c = 3: "):
-        monkeypatch.setattr(design_module, "solve_posed", lambda r, s, w, o, start=None: flaky(
+        monkeypatch.setattr(step2_module, "solve_posed", lambda r, s, w, o, start=None: flaky(
             r, s, w, dataclasses.replace(o, c=1.0)))  # fmt: skip
-        design_module.design(fm, params, log=lambda *_: None)
+        design(fm, params, log=lambda *_: None)
 
 
 def test_metrics_report_every_tracked_state_over_the_design_files_window(tmp_path):

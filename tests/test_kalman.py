@@ -198,10 +198,10 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
     feasibility at (1 + observer_polish)·ρ, and that point is what the design certifies."""
     import dataclasses
 
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
 
     calls = []
-    real = design_module.solve_posed
+    real = step2_module.solve_posed
 
     def spoiled(rules, s1, weights, opts, start=None):
         r = real(rules, s1, weights, opts, start)
@@ -212,7 +212,7 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
             r = dataclasses.replace(r, feasible=False)
         return r
 
-    monkeypatch.setattr(design_module, "solve_posed", spoiled)
+    monkeypatch.setattr(step2_module, "solve_posed", spoiled)
     params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
                               kalman_noise=NOISE)  # fmt: skip
     d = design(fm, params, log=lambda *_: None)

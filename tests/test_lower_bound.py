@@ -10,9 +10,10 @@ from conftest import small_pendulum
 
 import toolbox.synthesis.vertex_lmis as vertex_lmis_module
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
-from toolbox.synthesis.design import _prechecks, design
+from toolbox.synthesis.design import design
 from toolbox.synthesis.lower_bound import hinf_norm
 from toolbox.synthesis.parameters import DesignParameters
+from toolbox.synthesis.resolve import resolve_design
 from toolbox.synthesis.step2 import solve_step2
 
 
@@ -60,7 +61,7 @@ def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
     """Step II again with this design's gains fixed: at ρ = 0.9 × bound it must be infeasible
     (Clarabel's Farkas certificate checked), at the design's own ρ feasible."""
     fm, params, d = pendulum
-    setup = _prechecks(fm, params, lambda *_: None)
+    setup = resolve_design(fm, params, lambda *_: None)
     bound = d.diagnostics["lower_bound"]["value"]
     structure = "full" if d.step2.Pte is not None else params.lyapunov_structure  # the certificate's
     common = dict(gain_scheduling=params.gain_scheduling, margin=params.margin,
@@ -85,7 +86,7 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
         return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho, *rest)
 
     monkeypatch.setattr(vertex_lmis_module, "dissipation_matrix", broken)
-    setup = _prechecks(fm, params, lambda *_: None)
+    setup = resolve_design(fm, params, lambda *_: None)
     wrong = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, None,
                         params.gain_scheduling, params.margin, "dsdp",
                         feedforward=params.feedforward_mode, fixed_L=d.step2.L,

@@ -12,9 +12,8 @@ from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import SynthesisError
 from toolbox.model.system import StochasticSystem
 from toolbox.synthesis.conditions import dissipation_matrix
-from toolbox.synthesis.design import _normalised, _prechecks
 from toolbox.synthesis.parameters import DesignParameters
-from toolbox.synthesis.resolve import in_model_time, model_time, resolve_fault_leak
+from toolbox.synthesis.resolve import in_model_time, model_time, resolve_design
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result
@@ -138,10 +137,8 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     """Γ of (30) from the normalised data, gains and certificate equals TᵀΓT of the plant's
     units with T = diag(D_ξ, D_u⁻¹, I): the same dissipation inequality in other coordinates."""
     fm = toolbox.fuzzy_model(suspension())
-    params = resolve_fault_leak(fm, model_time(fm, DesignParameters(), lambda *_: None)[0],
-                                lambda *_: None)[0]  # fmt: skip
-    setup = _prechecks(fm, params, lambda *_: None)
-    sim, work, _ = _normalised(fm, setup, params, lambda *_: None)
+    setup = resolve_design(fm, DesignParameters(), lambda *_: None)
+    sim, work = setup.similarity, setup.posed
     rng = np.random.default_rng(3)
     r, rn = setup.rules, work.rules
     plant = {k: getattr(r, k)[0, 0] for k in "ABCHO"}

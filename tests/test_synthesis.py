@@ -237,12 +237,12 @@ def test_the_recertification_starts_at_step2s_certificate(small_model, small_par
                                                           monkeypatch):  # fmt: skip
     """recertify_start is Step II's P̄ as a whole P̄ (so the start is feasible), and DSDP from it
     ends at the minimum DSDP finds from 0, both certified."""
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
     from toolbox.synthesis.conditions import lyapunov_matrix
-    from toolbox.synthesis.design import recertify_start
+    from toolbox.synthesis.step2 import recertify_start
 
     seen = {"step2": []}
-    real = design_module.solve_posed
+    real = step2_module.solve_posed
 
     def spy(rules, s1, weights, opts, start=None):
         out = real(rules, s1, weights, opts, start)
@@ -253,7 +253,7 @@ def test_the_recertification_starts_at_step2s_certificate(small_model, small_par
                         cold=real(rules, s1, weights, opts, None))  # fmt: skip
         return out
 
-    monkeypatch.setattr(design_module, "solve_posed", spy)
+    monkeypatch.setattr(step2_module, "solve_posed", spy)
     base = replace(small_params, scales=("free",), verification_samples=2000,
                    lyapunov_structure=structure, recertify=True)  # fmt: skip
     d = design(small_model, base, log=lambda *_: None)
@@ -274,9 +274,9 @@ def test_a_recertification_stuck_at_step2s_point_is_solved_again_from_zero(small
     then solved once more from d = 0, and that answer is the design's."""
     from dataclasses import replace as copy
 
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
 
-    real, starts, logged = design_module.solve_posed, [], []
+    real, starts, logged = step2_module.solve_posed, [], []
 
     def stuck(rules, s1, weights, opts, start=None):
         out = real(rules, s1, weights, opts, start)
@@ -286,7 +286,7 @@ def test_a_recertification_stuck_at_step2s_point_is_solved_again_from_zero(small
                 return copy(out, rho=float("inf"))
         return out
 
-    monkeypatch.setattr(design_module, "solve_posed", stuck)
+    monkeypatch.setattr(step2_module, "solve_posed", stuck)
     base = replace(small_params, scales=("free",), verification_samples=2000, recertify=True)
     d = design(small_model, base, log=logged.append)
     assert len(starts) == 2 and starts[0] is not None and starts[1] is None
@@ -298,17 +298,17 @@ def test_a_solver_failure_of_the_recertification_keeps_the_first_certificate(sma
                                                                            monkeypatch):  # fmt: skip
     """The extra solve only improves on a certificate in hand: its solver failure is logged,
     and the design is Step II's, verified."""
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
     from toolbox.errors import SolverFailureError
 
-    real = design_module.solve_posed
+    real = step2_module.solve_posed
 
     def failing(rules, s1, weights, opts, start=None):
         if opts.lyapunov_structure == "full":
             raise SolverFailureError("Step II (c = 1): the solver stopped with 'NumericalError'")
         return real(rules, s1, weights, opts, start)
 
-    monkeypatch.setattr(design_module, "solve_posed", failing)
+    monkeypatch.setattr(step2_module, "solve_posed", failing)
     log: list[str] = []
     d = design(small_model, replace(small_params, verification_samples=2000), log=log.append)
     assert d.check.holds and d.step2.Pte is None and "recertified_from" not in d.step2.summary
@@ -672,7 +672,7 @@ def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
 
 
 def test_solver_failure_and_unverified_design_are_reported(small_model, small_params, monkeypatch):
-    import toolbox.synthesis.design as design_mod
+    import toolbox.synthesis.certification as certification
     from toolbox.errors import SolverFailureError, UnverifiedDesignError
     from toolbox.sos.program import SOSProgram as Program
     from toolbox.synthesis.verification import SampledCheck
@@ -690,7 +690,7 @@ def test_solver_failure_and_unverified_design_are_reported(small_model, small_pa
     def failing_check(*args, **kwargs):
         return SampledCheck(10_000, 0.5, 1e-9, [0.3, 0.0], "random")
 
-    monkeypatch.setattr(design_mod, "sampled_check", failing_check)
+    monkeypatch.setattr(certification, "sampled_check", failing_check)
     with pytest.raises(UnverifiedDesignError, match="fails at"):
         design(small_model, small_params, log=lambda *_: None)
 
@@ -906,14 +906,14 @@ def test_a_solver_process_that_dies_is_reported_with_the_design_size(small_model
                                                                      monkeypatch):  # fmt: skip
     """Out of memory, the solver's child process is killed: the design says how many vertex
     conditions it holds and what makes them fewer, as a SolverFailureError (a user error)."""
-    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
     from toolbox.errors import SolverFailureError, SolverProcessError
 
     def killed(*_args, **_kwargs):
         raise SolverProcessError("the solver process ended without an answer (exit code -9); "
                                  "out of memory?")  # fmt: skip
 
-    monkeypatch.setattr(design_module, "solve_posed", killed)
+    monkeypatch.setattr(step2_module, "solve_posed", killed)
     params = replace(small_params, gain_scheduling="pdc", verification_samples=2000)
     with pytest.raises(SolverFailureError) as info:
         design(small_model, params, log=lambda *_: None)

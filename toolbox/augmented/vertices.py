@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -33,6 +33,7 @@ __all__ = [
     "scheduling_corners",
     "scheduling_variables",
     "vertex_conditions",
+    "with_fault_models",
 ]
 
 MEMBERSHIPS = ("independent", "shared")
@@ -255,6 +256,25 @@ def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> A
         out["C"].append(Cb)
     A, B, C, H, O = (np.stack(out[k]) for k in ("A", "B", "C", "H", "O"))  # noqa: E741
     return AugmentedRules(A=A, B=B, C=C, H=H, O=O, n=n, n_fa=Aa.shape[0], n_fs=As.shape[0])
+
+
+def with_fault_models(rules: AugmentedRules, faults: FaultModelSpec, n_fa: int, n_fs: int
+                      ) -> AugmentedRules:  # fmt: skip
+    """The same vertex models (8) with other fault models (6)-(7), through :func:`augment`.
+
+    The plant's blocks ``A, B, G, C, S`` are read back from ``rules``, so the rule matrices are
+    not evaluated again (the design resolves the fault leak on the exact models, then solves
+    with the leaky ones). ``n_fa``, ``n_fs``: the fault signals (not their chains).
+    """
+    n, na = rules.n, rules.n_fa
+    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
+    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
+    if (Aa.shape[0], As.shape[0]) != (rules.n_fa, rules.n_fs):
+        raise ValueError(f"fault chains of {Aa.shape[0]} + {As.shape[0]} states, the rules have "
+                         f"{rules.n_fa} + {rules.n_fs}")  # fmt: skip
+    A, B, C = augment(rules.A[..., :n, :n], rules.B[..., :n, :], rules.A[..., :n, n : n + n_fa],
+                      rules.C[..., :n], rules.C[..., n + na : n + na + n_fs], Aa, As)  # fmt: skip
+    return replace(rules, A=A, B=B, C=C)
 
 
 def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarray) -> np.ndarray:

@@ -118,11 +118,15 @@ def declared_noise(w: Weights, levels, n: int, p: int) -> Weights:
     return replace(w, scale=scale)
 
 
-def split_bounds(fm: FuzzyModel, params: DesignParameters, variables) -> tuple[dict, dict]:
+def split_bounds(fm: FuzzyModel, bounds: dict | None, memberships: str, variables
+                 ) -> tuple[dict, dict]:  # fmt: skip
     """The scheduling box, and the given bounds of states only the mismatch needs (the
-    Jacobian of f or c depends on them, no rule matrix does)."""
-    given = dict(params.scheduling_bounds or {})
-    needed = set(jacobian_states(fm)) if params.memberships == "independent" else set()
+    Jacobian of f or c depends on them, no rule matrix does).
+
+    ``bounds`` and ``memberships`` are the design's ``scheduling_bounds`` and ``memberships``.
+    """
+    given = dict(bounds or {})
+    needed = set(jacobian_states(fm)) if memberships == "independent" else set()
     extra = {k: tuple(float(b) for b in v) for k, v in given.items()
              if k not in variables and k in needed}  # fmt: skip
     box = scheduling_box(fm, {k: v for k, v in given.items() if k not in extra})

@@ -807,7 +807,7 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
     Step II solved them in (``diagnostics.scaling``): the rules, the weights and the mismatch
     box built again from the design's own record."""
     fm, p = d.fuzzy, d.parameters
-    box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
+    box, extra = split_bounds(fm, p.scheduling_bounds, p.memberships, tuple(d.scheduling["variables"]))
     rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
     weights = d.certificate_weights(rules)
     mismatch = jacobian_box(fm, {**box, **extra}) if p.memberships == "independent" else None
@@ -837,7 +837,7 @@ def _sampled_again(d: Design, lyap: dict) -> SampledCheck:
     """The design's sampled check of (30) at its first :data:`LOAD_SAMPLES` points, for every
     observer-gain phase; the phase with the largest eigenvalue."""
     fm, p = d.fuzzy, d.parameters
-    box, extra = split_bounds(fm, p, tuple(d.scheduling["variables"]))
+    box, extra = split_bounds(fm, p.scheduling_bounds, p.memberships, tuple(d.scheduling["variables"]))
     point = scheduling_points(fm, d.scheduling)[:1]
     rules = augmented_rules(fm, p.leaky_faults, point)
     weights = d.certificate_weights(rules)

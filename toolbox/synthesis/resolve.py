@@ -1,10 +1,18 @@
-"""The design parameters resolved from the plant, once, before Steps I and II.
+"""The design parameters and the plant resolved once, before Steps I and II.
 
-What a design file may leave to the toolbox is resolved here, in this order, each recorded
-in ``design.json`` (``diagnostics``): the rates and times in the model's time unit and from
-the plant's time scale (:func:`model_time`), the fault leak (:func:`resolve_fault_leak`),
-the noise weights (:func:`resolve_noise_weights`) and the gain scheduling
-(:func:`resolve_gain_scheduling`). :func:`resolve_parameters` applies all four.
+:func:`resolve_design` turns the requested :class:`DesignParameters` and the plant into one
+frozen :class:`ResolvedDesign`: everything Steps I and II and the checks after them use, each
+computed once, and the record of how (``design.json``'s ``diagnostics``). In this order:
+
+1. the scheduling box, its corners and the vertex states (:class:`Scheduling`);
+2. the plant's similarity (:mod:`toolbox.synthesis.scaling`) and its time scale τ;
+3. the rates and times in the model's time unit and from τ (:func:`model_time`), the fault
+   leak (:func:`resolve_fault_leak`), the noise weights (:func:`resolve_noise_weights`) and
+   the gain scheduling (:func:`resolve_gain_scheduling`);
+4. the prechecks: the fault modes (6)-(7), the PBH test of every vertex model (8), the
+   matched compensation and κ of (31);
+5. the certificate's weights (15), the plant–observer mismatch box and the data of Steps I
+   and II in the coordinates they are solved in (:class:`Posed`).
 """
 
 from __future__ import annotations
@@ -14,17 +22,28 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from toolbox.augmented.faults import FaultModelSpec, smoothed_fault_matrix
-from toolbox.augmented.structure import constant_fault_visibility
+from toolbox.augmented.structure import (
+    blocking_failures,
+    constant_fault_visibility,
+    structural_checks,
+    summarize,
+)
 from toolbox.augmented.vertices import (
+    AugmentedRules,
     augmented_rules,
     corner_states,
     plant_gain_conditions,
     scheduling_corners,
     scheduling_variables,
+    with_fault_models,
 )
 from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
-from toolbox.synthesis.certificate import split_bounds
+from toolbox.fuzzy.lipschitz import lipschitz_constants
+from toolbox.synthesis.certificate import certificate_weights, split_bounds
+from toolbox.synthesis.compensation import matched_input_map
+from toolbox.synthesis.conditions import Weights
+from toolbox.synthesis.mismatch import JacobianBox, jacobian_box, varying_inputs
 from toolbox.synthesis.parameters import (
     AUTO_GAINS,
     AUTO_LEAK,
@@ -34,12 +53,12 @@ from toolbox.synthesis.parameters import (
     UNIT_NOISE,
     DesignParameters,
 )
-from toolbox.synthesis.scaling import plant_similarity
+from toolbox.synthesis.scaling import Similarity, plant_similarity
 
-__all__ = ["DEFAULT_LEAK", "VISIBLE", "Resolution", "fault_memory", "fault_mode_diagnostics",
-           "in_model_time", "model_time", "plant_time_scale", "resolve_fault_leak",
-           "resolve_gain_scheduling", "resolve_noise_weights", "resolve_parameters",
-           "resolve_time_scale"]
+__all__ = ["DEFAULT_LEAK", "VISIBLE", "Posed", "ResolvedDesign", "Scheduling", "condition_counts",
+           "fault_memory", "fault_mode_diagnostics", "in_model_time", "model_time",
+           "plant_time_scale", "resolve_design", "resolve_fault_leak", "resolve_gain_scheduling",
+           "resolve_noise_weights", "resolve_time_scale", "scheduling_grid"]
 
 #: ``fault_leak = "auto"``: the leak of a fault model whose constant fault is barely visible,
 #: and the visibility below which it is leaked (:func:`resolve_fault_leak`).
@@ -99,7 +118,8 @@ def fault_memory(mode: dict) -> float | None:
     fast = mode["slowest_mode_with_leak"]
     return None if fast >= -1e-12 else 1.0 / abs(fast)
 
-def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
+def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
+                       rules: AugmentedRules | None = None, similarity: Similarity | None = None
                        ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The leak factors of ``fault_leak = "auto"``, from the plant (the fault models (6)-(7)).
 
@@ -117,6 +137,9 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
     needs them to decay: both are leaked. A given number or
     pair is returned unchanged.
 
+    ``rules`` and ``similarity``: the vertex models (any fault models) and the plant's
+    similarity, when the caller has them (:func:`resolve_design`); else they are built.
+
     Returns
     -------
     (DesignParameters, dict)
@@ -127,11 +150,12 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print
     if params.fault_leak != AUTO_LEAK:
         return params, {"requested": params.fault_leak, "used": list(params.leaks)}
     sysm = fm.system
-    exact = replace(params, fault_leak=1.0)
-    box = split_bounds(fm, exact, scheduling_variables(fm))[0]
-    rules = augmented_rules(fm, exact.leaky_faults, _vertex_points(fm, exact))
-    sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
-                           sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
+    exact = replace(params, fault_leak=1.0).leaky_faults
+    if rules is None:
+        rules = augmented_rules(fm, exact, scheduling_grid(fm, params).points)
+    else:
+        rules = with_fault_models(rules, exact, sysm.n_actuator_faults, sysm.n_sensor_faults)
+    sim = similarity or _similarity(fm, rules, scheduling_grid(fm, params))
     normalised = sim.rules(rules)
     kinds = ("actuator", "sensor")
     seen = {}  # visibility of the faults kept exact, per candidate
@@ -202,7 +226,8 @@ def in_model_time(params: DesignParameters, seconds: float, label: str = "s", lo
         f"{out.observer_disk}, smoothing step h {out.faults.h} in the model's unit")  # fmt: skip
     return out, record
 
-def model_time(fm: FuzzyModel, params: DesignParameters, log=print) -> tuple[DesignParameters, dict]:
+def model_time(fm: FuzzyModel, params: DesignParameters, log=print, *,
+               similarity: Similarity | None = None) -> tuple[DesignParameters, dict]:  # fmt: skip
     """Every rate and time of the design as a number in the model's time unit.
 
     Numbers, given in seconds, are converted (:func:`in_model_time`); those left at
@@ -217,7 +242,7 @@ def model_time(fm: FuzzyModel, params: DesignParameters, log=print) -> tuple[Des
         The parameters, and ``diagnostics.time_unit`` with its ``time_scale``.
     """
     params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
-    params, clock["time_scale"] = resolve_time_scale(fm, params, log)
+    params, clock["time_scale"] = resolve_time_scale(fm, params, log, similarity=similarity)
     return params, clock
 
 def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
@@ -226,15 +251,27 @@ def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
     The time unit of the automatic scaling (:func:`toolbox.synthesis.scaling.plant_similarity`),
     from the plant block of the vertex models; the fault models do not enter it.
     """
-    sysm = fm.system
-    box = split_bounds(fm, params, scheduling_variables(fm))[0]
-    probe = FaultModelSpec(params.faults.alpha, params.faults.beta, h=1.0)  # h does not enter τ
-    rules = augmented_rules(fm, probe, _vertex_points(fm, params))
-    sim = plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **box},
-                           sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
-    return float(sim.tau)
+    grid = scheduling_grid(fm, params)
+    return float(_similarity(fm, _probe_rules(fm, params, grid), grid).tau)
 
-def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print
+
+def _probe_rules(fm: FuzzyModel, params: DesignParameters, grid: Scheduling) -> AugmentedRules:
+    """The vertex models with the fault models' coefficients at h = 1: the similarity, which
+    their rates do not enter, is taken from them before h and the leak are resolved."""
+    probe = FaultModelSpec(params.faults.alpha, params.faults.beta, h=1.0)
+    return augmented_rules(fm, probe, grid.points)
+
+
+def _similarity(fm: FuzzyModel, rules: AugmentedRules, grid: Scheduling) -> Similarity:
+    """The plant's similarity (:func:`~toolbox.synthesis.scaling.plant_similarity`) on the
+    region and the scheduling box."""
+    sysm = fm.system
+    return plant_similarity(rules, sysm.state_names, {**sysm.region.bounds, **grid.bounds},
+                            sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
+
+
+def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print, *,
+                       similarity: Similarity | None = None
                        ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The rates and times left at ``"plant"`` (:data:`~toolbox.synthesis.parameters.PLANT_TIME`),
     from the plant's time scale τ (:func:`plant_time_scale`).
@@ -254,7 +291,7 @@ def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print
     names = params.time_scaled
     if not names:
         return params, {"tau": None, "from_plant": {}}
-    tau = plant_time_scale(fm, params)
+    tau = plant_time_scale(fm, params) if similarity is None else float(similarity.tau)
     k = PLANT_TIME_DEFAULTS
     values = {name: (k[name] * tau if name == "h" else k[name] / tau) for name in names}
     changes = {n: v for n, v in values.items() if n not in ("observer_disk", "h")}
@@ -284,23 +321,26 @@ def resolve_noise_weights(params: DesignParameters, log) -> tuple[DesignParamete
         f"{list(levels['process'])}, measurement {list(levels['measurement'])}{free}")  # fmt: skip
     return params, {"requested": levels, "used": levels, "noise_free": off}
 
-def _condition_counts(fm: FuzzyModel, params: DesignParameters) -> tuple[int, dict[str, int]]:
-    """``(corners, {gains: vertex conditions of Step II})`` for PDC, common and the design's own."""
-    variables = scheduling_variables(fm)
-    box, _extra = split_bounds(fm, params, variables)
-    corners = scheduling_corners(variables, box).shape[0]
+def condition_counts(fm: FuzzyModel, params: DesignParameters, corners: int | None = None
+                     ) -> tuple[int, dict[str, int]]:  # fmt: skip
+    """``(corners, {gains: vertex conditions of Step II})`` for PDC, common and the design's own
+    (``corners``: the count of scheduling corners, when the caller has it)."""
+    if corners is None:
+        corners = scheduling_grid(fm, params).corners.shape[0]
     kinds = {"pdc", "common", params.gain_scheduling} - {AUTO_GAINS}
     return corners, {g: len(plant_gain_conditions(fm.n_rules, corners, g, params.memberships)[1])
                      for g in kinds}  # fmt: skip
 
-def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print
+
+def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print, *,
+                            corners: int | None = None
                             ) -> tuple[DesignParameters, dict | None]:  # fmt: skip
     """``gain_scheduling = "auto"``: PDC up to :data:`GAIN_CONDITIONS_LIMIT` vertex conditions of
     Step II, common gains beyond (the record for ``diagnostics.gain_scheduling``; None when the
     parameters name the gains)."""
     if params.gain_scheduling != AUTO_GAINS:
         return params, None
-    corners, count = _condition_counts(fm, params)
+    corners, count = condition_counts(fm, params, corners)
     used = "pdc" if count["pdc"] <= GAIN_CONDITIONS_LIMIT else "common"
     log(f"[design] gains 'auto': {used}" + (
         f" ({count['pdc']} vertex conditions)" if used == "pdc" else
@@ -310,16 +350,61 @@ def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print
     record = {"requested": AUTO_GAINS, "used": used, "conditions": count, "corners": corners}
     return replace(params, gain_scheduling=used), record
 
-def _vertex_points(fm: FuzzyModel, params: DesignParameters) -> np.ndarray:
-    """The states at which the vertex models are evaluated: one per scheduling corner."""
+
+@dataclass(frozen=True)
+class Scheduling:
+    """The box of the scheduling variables and its corners, at which the vertex models (8) are
+    evaluated (one plant state per corner).
+
+    Attributes
+    ----------
+    variables : tuple of str
+        The states some rule matrix depends on.
+    box : dict
+        Their box: the design's ``scheduling_bounds``, else the region's.
+    extra : dict
+        Given bounds of states only the plant–observer mismatch needs.
+    corners : ndarray, shape (2^q, q)
+    points : ndarray, shape (2^q, n)
+        The plant state at each corner (the other states at the nominal point).
+    """
+
+    variables: tuple[str, ...]
+    box: dict
+    extra: dict
+    corners: np.ndarray
+    points: np.ndarray
+
+    @property
+    def bounds(self) -> dict:
+        """The box with the extra bounds: where the certificate is checked."""
+        return {**self.box, **self.extra}
+
+
+def scheduling_grid(fm: FuzzyModel, params: DesignParameters) -> Scheduling:
+    """The design's :class:`Scheduling` (its ``scheduling_bounds`` and ``memberships``)."""
     variables = scheduling_variables(fm)
-    corners = scheduling_corners(variables, split_bounds(fm, params, variables)[0])
-    return corner_states(fm, variables, corners)
+    box, extra = split_bounds(fm, params.scheduling_bounds, params.memberships, variables)
+    corners = scheduling_corners(variables, box)
+    return Scheduling(variables, box, extra, corners, corner_states(fm, variables, corners))
 
 
 @dataclass(frozen=True)
-class Resolution:
-    """The design parameters as resolved (:func:`resolve_parameters`), and what was done.
+class Posed:
+    """The data of Steps I (31)-(32) and II (33)-(35), in the coordinates they are solved in:
+    normalised (``scaling = "auto"``, :mod:`toolbox.synthesis.scaling`) or the plant's own."""
+
+    rules: AugmentedRules
+    weights: Weights
+    kappa: float
+    mismatch: JacobianBox | None
+    compensation: np.ndarray | None
+    params: DesignParameters  # the rates (decay, observer disk) in the solve's time unit
+
+
+@dataclass(frozen=True)
+class ResolvedDesign:
+    """The design parameters and the plant, resolved once (:func:`resolve_design`).
 
     Attributes
     ----------
@@ -328,36 +413,184 @@ class Resolution:
     params : DesignParameters
         Every rate and time a number in the model's time unit, the fault leak, the noise
         weights and the gain scheduling resolved.
+    scheduling : Scheduling
+    rules : AugmentedRules
+        The vertex models (8) with the design's fault models, in the plant's units.
+    compensation : ndarray or None
+        Π of the matched compensation G_i = B_i Π.
+    kappa : float
+        κ of (31): the jump term and the Step-I decay.
+    weights : Weights
+        The certificate's weights (15), in the plant's units.
+    mismatch : JacobianBox or None
+        The plant–observer mismatch box; None when they share memberships.
+    similarity : Similarity or None
+        The plant's scales, when the design is normalised.
+    posed : Posed
+        Steps I and II's data in their coordinates.
     record : dict
-        ``time_unit``, ``fault_leak``, ``noise_weights`` and, when it was ``"auto"``,
-        ``gain_scheduling``: the entries of ``diagnostics``.
+        The entries of ``design.json``'s ``diagnostics`` the resolution writes.
     """
 
     requested: dict
     params: DesignParameters
+    scheduling: Scheduling
+    rules: AugmentedRules
+    compensation: np.ndarray | None
+    kappa: float
+    weights: Weights
+    mismatch: JacobianBox | None
+    similarity: Similarity | None
+    posed: Posed
     record: dict
 
+    @property
+    def box(self) -> dict:
+        """The scheduling box with the mismatch's extra bounds."""
+        return self.scheduling.bounds
 
-def resolve_parameters(fm: FuzzyModel, params: DesignParameters, log=print) -> Resolution:
-    """Resolve every parameter the design may take from the plant, once, in the design's order.
+
+def resolve_design(fm: FuzzyModel, params: DesignParameters, log=print) -> ResolvedDesign:
+    """Resolve every parameter the design takes from the plant, and everything Steps I and II
+    use, once, in the order of the module docstring.
 
     Parameters
     ----------
     fm : FuzzyModel
+        The polynomial fuzzy model (2).
     params : DesignParameters
         As asked for.
     log : callable
+        Receives the progress lines.
 
     Returns
     -------
-    Resolution
+    ResolvedDesign
+
+    Raises
+    ------
+    SynthesisError
+        A marginal fault mode without a remedy (6)-(7), or a vertex model (8) that fails
+        the PBH test.
     """
     requested = params.to_dict()  # what was asked for: `spfs run` reuses a design by it
-    params, clock = model_time(fm, params, log)
-    params, leak = resolve_fault_leak(fm, params, log)
+    grid = scheduling_grid(fm, params)
+    probe = _probe_rules(fm, params, grid)
+    sim = _similarity(fm, probe, grid)
+    params, clock = model_time(fm, params, log, similarity=sim)
+    params, leak = resolve_fault_leak(fm, params, log, rules=probe, similarity=sim)
     params, noise = resolve_noise_weights(params, log)
-    params, gains = resolve_gain_scheduling(fm, params, log)
-    record = {"time_unit": clock, "fault_leak": leak, "noise_weights": noise}
+    params, gains = resolve_gain_scheduling(fm, params, log, corners=grid.corners.shape[0])
+    record = _prechecks(fm, params, grid, log)
+    record.update(requested=requested, time_unit=clock, fault_leak=leak, noise_weights=noise)
     if gains is not None:
         record["gain_scheduling"] = gains
-    return Resolution(requested, params, record)
+    sysm = fm.system
+    rules = with_fault_models(probe, params.leaky_faults, sysm.n_actuator_faults,
+                              sysm.n_sensor_faults)  # fmt: skip
+    compensation = _compensation(rules, params, sysm.n_actuator_faults, record, log)
+    similarity = sim if params.scaling == "auto" else None
+    weights = certificate_weights(fm, params, rules, similarity)
+    kappa = _kappa(fm, params, grid, log)
+    mismatch = _mismatch_box(fm, params.memberships, grid.bounds, record, log)
+    plant = Posed(rules, weights, kappa, mismatch, compensation, params)
+    posed = plant if similarity is None else _normalised(fm, plant, similarity, record, log)
+    return ResolvedDesign(requested, params, grid, rules, compensation, kappa, weights, mismatch,
+                          similarity, posed, record)  # fmt: skip
+
+
+def _prechecks(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) -> dict:
+    """The fault modes (6)-(7) and the PBH test of every vertex model (rule × corner)."""
+    faults = params.leaky_faults
+    record = {
+        "fault_modes": fault_mode_diagnostics(params.faults, params.leaks, params.fault_treatment),
+        "fault_treatment": params.fault_treatment,
+    }
+    for (k, v), lk in zip(record["fault_modes"].items(), params.leaks, strict=True):
+        memory = fault_memory(v)
+        log(f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
+            f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
+            + ("" if memory is None else f": it forgets a constant {k} fault with time constant "
+               f"{memory:.3g}, so slower {k} faults are not estimated"))  # fmt: skip
+    vertex_checks = [c for x in grid.points for c in structural_checks(fm, faults, point=x)]
+    record["pbh"] = checks = summarize(vertex_checks)
+    needed = blocking_failures(vertex_checks, params.matched)
+    if needed:
+        what = ("the plant (A, B) and the augmented (Ā, C̄)" if params.matched
+                else "the augmented system (8)")  # fmt: skip
+        raise SynthesisError(f"{what} fail the PBH test at some vertex: " + "; ".join(needed[:3]))
+    log(f"[design] PBH: all {checks['rules']} vertex models (rules × corners) "
+        + ("stabilisable on x and detectable on x̄ (matched compensation)" if params.matched
+           else "stabilisable and detectable"))  # fmt: skip
+    return record
+
+
+def _compensation(rules: AugmentedRules, params: DesignParameters, n_fa: int, record: dict,
+                  log) -> np.ndarray | None:  # fmt: skip
+    """Π of the matched compensation G_i = B_i Π, when the design asks for it."""
+    if not params.matched:
+        return None
+    compensation = matched_input_map(rules, n_fa)
+    record["compensation"] = {"Pi": compensation.tolist()}
+    shown = (np.round(compensation, 12) + 0.0).tolist()  # + 0.0: no "-0.0" in the log
+    log(f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {shown}")
+    return compensation
+
+
+def _kappa(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) -> float:
+    """κ of (31): the jump term (1 + L_poi)² − 1 of the Itô–Lévy generator and the decay."""
+    sysm = fm.system
+    L_poi = lipschitz_constants(sysm)["o"].upper
+    kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
+    log(f"[design] scheduling {list(grid.variables)} on {grid.box}: "
+        f"{grid.corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}")  # fmt: skip
+    _corners, count = condition_counts(fm, params, grid.corners.shape[0])
+    mine = count[params.gain_scheduling]
+    log(f"[design] {mine} vertex conditions in Step II"
+        + (f" (gains 'common' would need {count['common']}: the memory and time of a solve "
+           "grow with them)" if mine > 4 * count["common"] else ""))  # fmt: skip
+    return kappa
+
+
+def _mismatch_box(fm: FuzzyModel, memberships: str, box: dict, record: dict,
+                  log) -> JacobianBox | None:  # fmt: skip
+    """The Jacobian box of the plant–observer mismatch (:mod:`toolbox.synthesis.mismatch`)."""
+    if memberships != "independent":
+        record["memberships"] = {"mode": "shared", "covers_running_loop": False}
+        log("[design] memberships shared by plant and observer: the certificate does not cover "
+            "the loop that runs, which schedules the observer on x̂")  # fmt: skip
+        return None
+    jb = jacobian_box(fm, box)
+    record["memberships"] = {"mode": "independent", "covers_running_loop": True, **jb.to_dict()}
+    widths = ", ".join(f"∂{k}{i}/∂{fm.system.state_names[j]} ± {r:.3g}"
+                       for k, i, j, r in jb.channels[:6])  # fmt: skip
+    log(f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model"
+        + (" with g(x)u" if jb.inputs else "")
+        + f", {len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else ""))  # fmt: skip
+    names = fm.system.input_names
+    varying = [names[k] for k in varying_inputs(fm)]
+    if jb.inputs:
+        log("[design]   input mismatch (g(x) − g(x̂))u bounded by the declared input ranges "
+            + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in jb.inputs.items())
+            + ": the certificate holds while the command stays in them")  # fmt: skip
+    elif varying:
+        missing = [k for k in varying if k not in fm.system.input_bounds]
+        log(f"[design]   input mismatch (g(x) − g(x̂))u of {varying} through the full range of g "
+            f"times |u|; declaring input_bounds for {missing} in the model bounds it by the "
+            "slope of g instead")  # fmt: skip
+    return jb
+
+
+def _normalised(fm: FuzzyModel, plant: Posed, sim: Similarity, record: dict, log) -> Posed:
+    """Steps I and II's data in the normalised coordinates of ``sim``, logged and recorded."""
+    sysm, params = fm.system, plant.params
+    disk = params.observer_disk
+    work = replace(params, step1_decay=sim.rate(params.step1_decay),
+                   observer_disk=None if disk is None else tuple(sim.rate(v) for v in disk))  # fmt: skip
+    record["scaling"] = scaling = sim.to_dict(sysm.state_names, sysm.input_names)
+    states = ", ".join(f"{k} {v:.3g}" for k, v in scaling["states"].items())
+    inputs = ", ".join(f"{k} {v:.3g}" for k, v in scaling["inputs"].items())
+    log(f"[design] scaling: states {states}; inputs {inputs}; outputs "
+        f"{', '.join(f'{v:.3g}' for v in sim.y)}; time unit {sim.tau:.3g}")  # fmt: skip
+    return Posed(sim.rules(plant.rules), sim.weights(plant.weights), sim.rate(plant.kappa),
+                 sim.mismatch(plant.mismatch), sim.compensation(plant.compensation), work)  # fmt: skip

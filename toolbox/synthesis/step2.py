@@ -295,6 +295,13 @@ def solve_posed(rules: AugmentedRules, step1: Step1Result, weights: Weights, opt
     -------
     Step2Result
     """
+    return _solved(rules, step1, weights, opts, start)
+
+
+def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: Step2Options,
+            start: Mapping[str, np.ndarray | float] | None = None) -> Step2Result:  # fmt: skip
+    """The body of :func:`solve_posed`; its fallback solves call this one, so one patched
+    :func:`solve_posed` sees the design's solves, not the fallbacks inside them."""
     program = build_step2(rules, step1, weights, opts)
     prog = program.prog
     warm = {"start": prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
@@ -306,7 +313,7 @@ def solve_posed(rules: AugmentedRules, step1: Step1Result, weights: Weights, opt
     if opts.backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
         # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
         # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
-        other = solve_posed(rules, step1, weights, again)
+        other = _solved(rules, step1, weights, again)
         other.summary["fallback_from"] = f"dsdp: {res.solver_status}"
         return other
     out = _result(program, res, step1)
@@ -317,7 +324,7 @@ def solve_posed(rules: AugmentedRules, step1: Step1Result, weights: Weights, opt
             return out
         # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
         # stacked margins would end above DSDP's point)
-        other = solve_posed(rules, step1, weights, replace(again, chordal=False))
+        other = _solved(rules, step1, weights, replace(again, chordal=False))
         if other.feasible and (not out.feasible or other.rho < out.rho):
             other.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
             return other
