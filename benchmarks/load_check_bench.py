@@ -32,6 +32,7 @@ from toolbox.model.loading import load_system  # noqa: E402
 from toolbox.synthesis.record import (  # noqa: E402
     LOAD_SAMPLES,
     Design,
+    _rebuilt,
     _sampled_again,
     _vertex_lmis_again,
 )
@@ -53,7 +54,8 @@ def measure(path: Path, repeats: int) -> dict:
                           verify=False).fuzzy  # fmt: skip
     d = Design.from_dict(copy.deepcopy(doc), fm, verify=False)
     lyap = d.step2.lyapunov(d.step1.P2)
-    vertex = _vertex_lmis_again(d, str(path))
+    rules, weights, box = _rebuilt(d)
+    vertex = _vertex_lmis_again(d, rules, weights, box, str(path))
     return {
         "vertex_conditions": vertex.count,
         "worst_vertex_eigenvalue": vertex.worst_eigenvalue,
@@ -62,8 +64,10 @@ def measure(path: Path, repeats: int) -> dict:
             "read": _median_seconds(lambda: Design.read(path), repeats),
             "unchecked": _median_seconds(
                 lambda: Design.from_dict(copy.deepcopy(doc), fm, verify=False), repeats),
-            "vertex_lmis": _median_seconds(lambda: _vertex_lmis_again(d, str(path)), repeats),
-            "sampled": _median_seconds(lambda: _sampled_again(d, lyap), repeats),
+            "rebuild": _median_seconds(lambda: _rebuilt(d), repeats),
+            "vertex_lmis": _median_seconds(
+                lambda: _vertex_lmis_again(d, rules, weights, box, str(path)), repeats),
+            "sampled": _median_seconds(lambda: _sampled_again(d, weights, box, lyap), repeats),
             "checked": _median_seconds(lambda: Design.from_dict(copy.deepcopy(doc), fm), repeats),
         },
     }

@@ -32,6 +32,7 @@ from toolbox.synthesis.record import (
     LOAD_SAMPLES,
     Design,
     _digested,
+    _rebuilt,
     _sampled_again,
     _vertex_lmis_again,
 )
@@ -273,8 +274,9 @@ def test_only_the_vertex_lmis_refuse_a_rho_just_below_its_certificate(pendulum_d
         edited["rho"] *= 1 - cut
         d = Design.from_dict(_redigested(edited), fm, "pendulum", verify=False)
         above = d.rho > doc["diagnostics"]["lower_bound"]["value"]
-        if above and _sampled_again(d, d.step2.lyapunov(d.step1.P2)).holds:
-            if not _vertex_lmis_again(d, "pendulum").holds:
+        rules, weights, box = _rebuilt(d)
+        if above and _sampled_again(d, weights, box, d.step2.lyapunov(d.step1.P2)).holds:
+            if not _vertex_lmis_again(d, rules, weights, box, "pendulum").holds:
                 caught.append(edited)
     assert caught, "no ρ that only the vertex LMIs refuse"
     with pytest.raises(DesignCheckError, match=re.escape("vertex LMI Γ [rule")):

@@ -24,7 +24,7 @@ from toolbox.artefacts import atomic_write_json, load_artefact, section_digests
 from toolbox.augmented.controller import ObserverController
 from toolbox.augmented.gains import GainSchedule
 from toolbox.augmented.reference import extended_reference
-from toolbox.augmented.vertices import augmented_rules, vertex_conditions
+from toolbox.augmented.vertices import AugmentedRules, augmented_rules, vertex_conditions
 from toolbox.errors import DesignCheckError, SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel, polynomial_fuzzy_model
 from toolbox.model.system import StochasticSystem
@@ -681,9 +681,10 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             f"{where}: ρ = {d.rho:.6g} is below the loop's own lower bound {float(bound):.6g}: "
             "no certificate can hold there; run `spfs design` again"
         )
+    rules, weights, box = _rebuilt(d)
     if bound is not None:
-        _bound_attained(d, float(bound), where)
-    vertex = _vertex_lmis_again(d, where)
+        _bound_attained(d, weights, float(bound), where)
+    vertex = _vertex_lmis_again(d, rules, weights, box, where)
     if not vertex.holds:
         raise DesignCheckError(
             f"{where}: the vertex LMI {vertex.worst} of (30) fails when checked again at the "
@@ -691,7 +692,7 @@ def _recheck(d: Design, where: str) -> LoadCheck:
             f"{vertex.worst_eigenvalue:.3e}, not < 0): these are not a certificate; run "
             "`spfs design` again"
         )
-    worst = _sampled_again(d, lyap)
+    worst = _sampled_again(d, weights, box, lyap)
     residual = worst.compensation_residual
     if residual is not None and not residual <= COMPENSATION_TOL:
         raise DesignCheckError(
@@ -729,7 +730,17 @@ def _gain_count(d: Design, where: str) -> None:
             "again")
 
 
-def _bound_attained(d: Design, bound: float, where: str) -> None:
+def _rebuilt(d: Design) -> tuple[AugmentedRules, Weights, dict]:
+    """The vertex models (8) at the recorded scheduling corners, the certificate's weights and
+    the box the design was checked on, built once from the design's record for every check."""
+    fm, p = d.fuzzy, d.parameters
+    variables = tuple(d.scheduling["variables"])
+    box, extra = split_bounds(fm, p.scheduling_bounds, p.memberships, variables)
+    rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
+    return rules, d.certificate_weights(rules), {**box, **extra}
+
+
+def _bound_attained(d: Design, weights: Weights, bound: float, where: str) -> None:
     """The recorded lower bound is attained where it says: the frozen loop's squared H∞ norm
     at ``diagnostics.lower_bound.point`` (running gains, the certificate's weights) is not
     below it, so it is a true lower bound of ρ (a raised one would claim a tightness the loop
@@ -739,7 +750,6 @@ def _bound_attained(d: Design, bound: float, where: str) -> None:
         raise SchemaError(f"{where}: diagnostics.lower_bound.point must be a plant state of "
                           f"{d.system.n_states} finite entries; run `spfs design` again")  # fmt: skip
     faults = d.parameters.leaky_faults
-    weights = d.certificate_weights(augmented_rules(d.fuzzy, faults, point[None]))
     running = dataclasses.replace(d.schedule(), L_start=None, startup=None)
     plant, gains = frozen_loops(d.fuzzy, faults, running, point[None])[0]
     attained = frozen_hinf_norm(plant, gains, weights)[0]
@@ -802,15 +812,13 @@ def _close(a, b) -> bool:
     return a == b
 
 
-def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
+def _vertex_lmis_again(d: Design, rules: AugmentedRules, weights: Weights, box: dict,
+                       where: str) -> VertexCheck:  # fmt: skip
     """Step II's vertex LMIs at the recorded gains, P̄, ρ and multipliers, in the coordinates
     Step II solved them in (``diagnostics.scaling``): the rules, the weights and the mismatch
-    box built again from the design's own record."""
+    box built again from the design's own record (:func:`_rebuilt`)."""
     fm, p = d.fuzzy, d.parameters
-    box, extra = split_bounds(fm, p.scheduling_bounds, p.memberships, tuple(d.scheduling["variables"]))
-    rules = augmented_rules(fm, p.leaky_faults, scheduling_points(fm, d.scheduling))
-    weights = d.certificate_weights(rules)
-    mismatch = jacobian_box(fm, {**box, **extra}) if p.memberships == "independent" else None
+    mismatch = jacobian_box(fm, box) if p.memberships == "independent" else None
     _same_box(mismatch, d.diagnostics.get("memberships"), where)
     s1, s2 = d.step1, d.step2
     phases = [s2.L] if d.L_start is None else [d.L_start, s2.L]
@@ -833,20 +841,16 @@ def _vertex_lmis_again(d: Design, where: str) -> VertexCheck:
     return lmis.check(s1.K1, s2.lyapunov(s1.P2), s2.rho, phases, K2=s2.K2, K3=s2.K3, tau=tau)
 
 
-def _sampled_again(d: Design, lyap: dict) -> SampledCheck:
+def _sampled_again(d: Design, weights: Weights, box: dict, lyap: dict) -> SampledCheck:
     """The design's sampled check of (30) at its first :data:`LOAD_SAMPLES` points, for every
     observer-gain phase; the phase with the largest eigenvalue."""
     fm, p = d.fuzzy, d.parameters
-    box, extra = split_bounds(fm, p.scheduling_bounds, p.memberships, tuple(d.scheduling["variables"]))
-    point = scheduling_points(fm, d.scheduling)[:1]
-    rules = augmented_rules(fm, p.leaky_faults, point)
-    weights = d.certificate_weights(rules)
     inputs = bounded_inputs(fm) if p.memberships == "independent" else None
     schedule = d.schedule()
     samples = min(int(d.check.samples), LOAD_SAMPLES)
     checks = [
         sampled_check(fm, p.leaky_faults, {**d.gains, "L": L}, lyap, weights, d.rho,
-                      {**box, **extra}, samples=samples, seed=p.seed,
+                      box, samples=samples, seed=p.seed,
                       gain_weights=schedule.weights, memberships=p.memberships,
                       input_bounds=inputs or None)
         for L in ([d.step2.L] if d.L_start is None else [d.L_start, d.step2.L])
