@@ -29,12 +29,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: A plant of the zoo whose Step I takes a second: the walk ends before Step II solves.
-PLANT = ("examples/zoo/pendulum.py:make_system", "examples/zoo/pendulum.toml")
+#: The walks are taken on these designs (model, design file): a zoo plant (scaled, the fault
+#: leak and the gains "auto") and the AGV's default (Kalman gains, matched compensation).
+PLANTS = {
+    "pendulum": ("examples/zoo/pendulum.py:make_system", "examples/zoo/pendulum.toml"),
+    "agv": ("agv", "examples/agv/design.toml"),
+}
 #: Where Step II's program is built: the walk ends at the first call.
 STEP2 = {("toolbox.synthesis.step2", name) for name in ("build_step2", "solve_posed", "solve_step2")}
 
@@ -76,7 +81,7 @@ def _tracked(frame, kinds: dict[str, type | tuple[type, ...]]) -> list[str]:
     return hits
 
 
-def trace_walk(plant: tuple[str, str] = PLANT) -> dict[str, Walk]:
+def trace_walk(plant: tuple[str, str]) -> dict[str, Walk]:
     """Run ``spfs design`` on ``plant`` (model, design file) up to Step II and return the walks."""
     sys.path.insert(0, str(ROOT))
     from toolbox.app import cli
@@ -106,15 +111,16 @@ def trace_walk(plant: tuple[str, str] = PLANT) -> dict[str, Walk]:
             live.add(id(frame))
             _extend(walks[label], module, live)
 
-    out = Path(ROOT / "benchmarks" / "results" / "walk_design.json")
-    argv = ["design", PLANT[0], "--config", plant[1], "--out", str(out)]
-    sys.setprofile(profile)
-    try:
-        cli.main(argv)
-    except _ReachedStep2Error:
-        pass
-    finally:
-        sys.setprofile(None)
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = ["design", plant[0], "--config", str(ROOT / plant[1]), "--out",
+                str(Path(tmp) / "design.json")]  # fmt: skip
+        sys.setprofile(profile)
+        try:
+            cli.main(argv)
+        except _ReachedStep2Error:
+            pass
+        finally:
+            sys.setprofile(None)
     return walks
 
 
@@ -144,14 +150,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="write benchmarks/results/parameter_walk.json")
     args = ap.parse_args(argv)
-    walks = {k: w.to_dict() for k, w in trace_walk().items()}
-    for name, w in walks.items():
-        print(f"{name}: {w['stays']} stays in {w['rooms']} rooms, {w['climbs']} climbs "
-              f"({w['hand_backs']} hand-backs), {w['revisits']} revisits")  # fmt: skip
-        print("   " + " → ".join(s.removeprefix("toolbox.") for s in w["path"]))
+    record = {}
+    for plant, files in PLANTS.items():
+        walks = {k: w.to_dict() for k, w in trace_walk(files).items()}
+        record[plant] = {"model": files[0], "design_file": files[1], "walks": walks}
+        for name, w in walks.items():
+            print(f"{plant}, {name}: {w['stays']} stays in {w['rooms']} rooms, {w['climbs']} "
+                  f"climbs ({w['hand_backs']} hand-backs), {w['revisits']} revisits")  # fmt: skip
+            print("   " + " → ".join(s.removeprefix("toolbox.") for s in w["path"]))
     if args.json:
         path = ROOT / "benchmarks" / "results" / "parameter_walk.json"
-        path.write_text(json.dumps({"plant": list(PLANT), "walks": walks}, indent=1) + "\n")
+        path.write_text(json.dumps(record, indent=1, ensure_ascii=False) + "\n")
     return 0
 
 

@@ -239,3 +239,29 @@ def test_no_function_of_the_toolbox_is_longer_than_the_limit():
                 if size > MAX_FUNCTION_LINES:
                     long.append(f"{name}.{node.name}: {size} lines")
     assert not long, long
+
+
+#: The architecture issue's target for the walk of the design parameters, and of the resolved
+#: objects that carry them on, from the CLI to Step II (benchmarks/parameter_walk.py).
+WALK_STAYS, WALK_CLIMBS = 15, 3
+
+
+def test_the_design_parameters_walk_to_step2_in_few_stays_and_climbs():
+    """``spfs design`` on a zoo plant, traced up to Step II: the parameters and the resolved
+    design each make at most WALK_STAYS stays and WALK_CLIMBS climbs, and no room is left
+    and entered again more than once (the parameters used to alternate between the design and
+    the certificate's module 14 times)."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from parameter_walk import PLANTS, trace_walk
+
+    walks = trace_walk(PLANTS["pendulum"])
+    assert set(walks) == {"DesignParameters", "ResolvedDesign"}
+    for name, walk in walks.items():
+        w = walk.to_dict()
+        assert w["stays"] <= WALK_STAYS and w["climbs"] <= WALK_CLIMBS, (name, w)
+        assert w["revisits"] <= 1, (name, w)
+    # the walk reaches Step II through the resolved design: Steps I and II are on its path
+    path = walks["ResolvedDesign"].to_dict()["path"]
+    assert path[-1] == "toolbox.synthesis.step2_design" and "toolbox.synthesis.step1_design" in path
