@@ -1,66 +1,91 @@
 """Independent numpy references (oracles) for the symbolic builders of the toolbox.
 
-The toolbox builds each equation once, as CasADi expressions, and evaluates it
-numerically through CasADi functions. These plain-numpy forms are written from
-the paper's formulas separately, so the tests can compare the two.
+The toolbox builds each equation once, as CasADi expressions or batched numpy blocks. These
+plain-numpy forms are written from the paper's formulas separately, point by point and block by
+block, and import nothing of the toolbox, so the tests compare two ways of writing one formula.
 """
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
-from toolbox.augmented.vertices import corner_weights
+
+def fault_chain(coefficients, h: float, dim: int) -> np.ndarray:
+    """``A_a`` of (6) (``A_s`` of (7)) from its difference equations, one sample at a time:
+    ``ḟ(t) ≈ (Σ_i α_i f(t − ih) − f(t))/h`` and ``ḟ(t − ih) ≈ (f(t − (i−1)h) − f(t − ih))/h``."""
+    k = len(coefficients) - 1
+    A = np.zeros((k + 1, k + 1))
+    A[0, :] = np.asarray(coefficients, dtype=float) / h
+    A[0, 0] -= 1.0 / h
+    for i in range(1, k + 1):
+        A[i, i - 1], A[i, i] = 1.0 / h, -1.0 / h
+    return np.kron(A, np.eye(dim))
 
 
 def augment(A, B, G, C, S, Aa, As):
-    """``Ā, B̄, C̄`` of (8): ``[[A, G T_a, 0], [0, A_a, 0], [0, 0, A_s]]``, ``[B; 0; 0]``,
-    ``[C, 0, S T_s]``, batched over leading dimensions."""
-    A, B, G, C, S = (np.asarray(m, dtype=float) for m in (A, B, G, C, S))
-    batch = A.shape[:-2]
-    n, m_in, p = A.shape[-1], B.shape[-1], C.shape[-2]
+    """``Ā, B̄, C̄`` of (8) at one point, assembled block by block:
+    ``[[A, G T_a, 0], [0, A_a, 0], [0, 0, A_s]]``, ``[B; 0; 0]``, ``[C, 0, S T_s]``,
+    with ``T_a = [I 0 … 0]`` picking the current fault sample."""
+    A, B, G, C, S = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, G, C, S))
+    n, p = A.shape[0], C.shape[0]
     na, ns = Aa.shape[0], As.shape[0]
-    nfa, nfs = G.shape[-1], S.shape[-1]
-    N = n + na + ns
-    Abar = np.zeros((*batch, N, N))
-    Abar[..., :n, :n] = A
-    Abar[..., :n, n : n + nfa] = G
-    Abar[..., n : n + na, n : n + na] = Aa
-    Abar[..., n + na :, n + na :] = As
-    Bbar = np.zeros((*batch, N, m_in))
-    Bbar[..., :n, :] = B
-    Cbar = np.zeros((*batch, p, N))
-    Cbar[..., :n] = C
-    Cbar[..., n + na : n + na + nfs] = S
+    Ta = np.eye(G.shape[1], na)  # [I 0 … 0]
+    Ts = np.eye(S.shape[1], ns)
+    Abar = np.block([
+        [A, G @ Ta, np.zeros((n, ns))],
+        [np.zeros((na, n)), Aa, np.zeros((na, ns))],
+        [np.zeros((ns, n)), np.zeros((ns, na)), As],
+    ])  # fmt: skip
+    Bbar = np.vstack([B, np.zeros((na + ns, B.shape[1]))])
+    Cbar = np.hstack([C, np.zeros((p, na)), S @ Ts])
     return Abar, Bbar, Cbar
 
 
 def augmented_rules(fm, faults, xs):
-    """Every rule's (8) at the rows of ``xs``: arrays (l, P, ·, ·) of Ā, B̄, C̄, H̄, Ō."""
+    """Every rule's (8) at the rows of ``xs``: arrays (l, P, ·, ·) of Ā, B̄, C̄, H̄, Ō, point by
+    point; the fault chains from (6)-(7) (:func:`fault_chain`)."""
     xs = np.atleast_2d(np.asarray(xs, dtype=float))
     sysm = fm.system
-    n, P = sysm.n_states, xs.shape[0]
+    n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
     n_fa, n_fs = sysm.n_actuator_faults, sysm.n_sensor_faults
-    Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
-    As = faults.sensor_matrix(n_fs) if n_fs else np.zeros((0, 0))
+    Aa = fault_chain(faults.alpha, faults.h, n_fa) if n_fa else np.zeros((0, 0))
+    As = fault_chain(faults.beta, faults.h, n_fs) if n_fs else np.zeros((0, 0))
+    shapes = {"A": (n, n), "B": (n, m), "G": (n, n_fa), "C": (p, n), "S": (p, n_fs),
+              "H": (n, n), "O": (n, n)}  # fmt: skip
 
-    def rule(key, i, shape):
+    def rule(key, i, x):
         mats = fm.matrices.get(key)
-        return mats[i](xs) if mats else np.zeros((P, *shape))
+        return np.asarray(mats[i](x[None]), dtype=float).reshape(shapes[key]) if mats else \
+            np.zeros(shapes[key])
 
     out = {k: [] for k in ("A", "B", "C", "H", "O")}
-    p, m = sysm.n_outputs, sysm.n_inputs
     for i in range(fm.n_rules):
-        Ab, Bb, Cb = augment(rule("A", i, (n, n)), rule("B", i, (n, m)), rule("G", i, (n, n_fa)),
-                             rule("C", i, (p, n)), rule("S", i, (p, n_fs)), Aa, As)  # fmt: skip
-        N = Ab.shape[-1]
-        for key in ("H", "O"):
-            full = np.zeros((P, N, N))
-            full[:, :n, :n] = rule(key, i, (n, n))
-            out[key].append(full)
-        out["A"].append(Ab)
-        out["B"].append(Bb)
-        out["C"].append(Cb)
+        per_point = {k: [] for k in out}
+        for x in xs:
+            Ab, Bb, Cb = augment(*(rule(k, i, x) for k in "ABGCS"), Aa, As)
+            N = Ab.shape[0]
+            for key, M in (("A", Ab), ("B", Bb), ("C", Cb)):
+                per_point[key].append(M)
+            for key in ("H", "O"):  # diag(H_i, 0, 0)
+                per_point[key].append(np.pad(rule(key, i, x), ((0, N - n), (0, N - n))))
+        for key in out:
+            out[key].append(np.stack(per_point[key]))
     return {k: np.stack(v) for k, v in out.items()}
+
+
+def corner_weights(values, corners):
+    """Multilinear interpolation weights: ``w_c(p) = Π_k (p_k − lo_k)/(hi_k − lo_k)`` on the
+    upper side of coordinate k, ``(hi_k − p_k)/(hi_k − lo_k)`` on the lower side, with p
+    clamped to the box; corner by corner."""
+    values, corners = np.atleast_2d(values), np.atleast_2d(corners)
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    out = np.ones((values.shape[0], corners.shape[0]))
+    for c, k in itertools.product(range(corners.shape[0]), range(corners.shape[1])):
+        t = (np.clip(values[:, k], lo[k], hi[k]) - lo[k]) / (hi[k] - lo[k])
+        out[:, c] *= t if corners[c, k] == hi[k] else 1.0 - t
+    return out
 
 
 def gain_weights(schedule, xs, h=None):

@@ -83,3 +83,24 @@ def test_startup_gains_are_checked_for_consistency(agv_points):
         GainSchedule("common", z, z, L, agv_points, L_start=np.zeros((2, 12, 3)), startup=(0, 1))
     with pytest.raises(SchemaError, match="t₀ < t₁"):
         GainSchedule("common", z, z, L, agv_points, L_start=L, startup=(3.0, 1.0))
+
+
+def test_fault_chains_and_corner_weights_against_the_oracle():
+    """``A_a`` of (6) and the multilinear corner weights, as the toolbox builds them (batched),
+    equal the oracle's, written from the formulas one sample and one corner at a time."""
+    from oracle import corner_weights as corner_weights_oracle
+    from oracle import fault_chain
+
+    from toolbox.augmented.faults import smoothed_fault_matrix
+    from toolbox.augmented.vertices import corner_weights, scheduling_corners
+
+    rng = np.random.default_rng(8)
+    for k, dim in ((0, 1), (2, 1), (3, 2)):
+        alpha, h = rng.uniform(-1, 2, k + 1), rng.uniform(0.01, 1.0)
+        np.testing.assert_allclose(smoothed_fault_matrix(alpha, h, dim), fault_chain(alpha, h, dim),
+                                   rtol=1e-14, atol=0)  # fmt: skip
+    corners = scheduling_corners(("a", "b", "c"), {"a": (-1.0, 2.0), "b": (0.5, 0.7),
+                                                   "c": (-3.0, -1.0)})  # fmt: skip
+    values = rng.uniform([-1.5, 0.4, -3.5], [2.5, 0.8, -0.5], size=(200, 3))  # some outside
+    np.testing.assert_allclose(corner_weights(values, corners),
+                               corner_weights_oracle(values, corners), rtol=1e-12, atol=1e-15)  # fmt: skip
