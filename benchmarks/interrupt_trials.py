@@ -60,8 +60,9 @@ def _artefacts_whole(out: Path) -> bool:
 
 def _complete(command: str, out: Path) -> bool:
     """Whether the command's whole output is there (its work was done before the signal)."""
-    wanted = ["design.json"] if command == "design" else [
-        "design.json", "metrics.json", "generated"]
+    wanted = (
+        ["design.json"] if command == "design" else ["design.json", "metrics.json", "generated"]
+    )
     return all((out / name).exists() for name in wanted)
 
 
@@ -149,7 +150,9 @@ def main() -> int:
                "max_stop_s": max((r["stopped_in_s"] for r in rows if not r["finished_first"]),
                                  default=None), "rows": rows}  # fmt: skip
     Path(opts.out).write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"{summary['ok']} of {summary['trials']} trials ok ({summary['interrupted']} interrupted)")
+    print(
+        f"{summary['ok']} of {summary['trials']} trials ok ({summary['interrupted']} interrupted)"
+    )
     return 0 if summary["ok"] == summary["trials"] else 1
 
 

@@ -63,10 +63,12 @@ def measure(path: Path, repeats: int) -> dict:
         "seconds": {
             "read": _median_seconds(lambda: Design.read(path), repeats),
             "unchecked": _median_seconds(
-                lambda: Design.from_dict(copy.deepcopy(doc), fm, verify=False), repeats),
+                lambda: Design.from_dict(copy.deepcopy(doc), fm, verify=False), repeats
+            ),
             "rebuild": _median_seconds(lambda: _rebuilt(d), repeats),
             "vertex_lmis": _median_seconds(
-                lambda: _vertex_lmis_again(d, rules, weights, box, str(path)), repeats),
+                lambda: _vertex_lmis_again(d, rules, weights, box, str(path)), repeats
+            ),
             "sampled": _median_seconds(lambda: _sampled_again(d, weights, box, lyap), repeats),
             "checked": _median_seconds(lambda: Design.from_dict(copy.deepcopy(doc), fm), repeats),
         },
@@ -85,8 +87,9 @@ def run(repeats: int) -> dict:
         return {
             "repeats": repeats,
             "designs": {
-                "agv (examples/agv/design.json)": measure(ROOT / "examples/agv/design.json",
-                                                          repeats),
+                "agv (examples/agv/design.json)": measure(
+                    ROOT / "examples/agv/design.json", repeats
+                ),
                 "pendulum (examples/zoo)": measure(pendulum, repeats),
             },
         }

@@ -41,7 +41,9 @@ PLANTS = {
     "agv": ("agv", "examples/agv/design.toml"),
 }
 #: Where Step II's program is built: the walk ends at the first call.
-STEP2 = {("toolbox.synthesis.step2", name) for name in ("build_step2", "solve_posed", "solve_step2")}
+STEP2 = {
+    ("toolbox.synthesis.step2", name) for name in ("build_step2", "solve_posed", "solve_step2")
+}
 
 
 class _ReachedStep2Error(Exception):
@@ -148,7 +150,9 @@ def _extend(walk: Walk, module: str, live: set[int]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Print the walks (or write their record with ``--json``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="write benchmarks/results/parameter_walk.json")
+    ap.add_argument(
+        "--json", action="store_true", help="write benchmarks/results/parameter_walk.json"
+    )
     args = ap.parse_args(argv)
     record = {}
     for plant, files in PLANTS.items():

@@ -174,7 +174,9 @@ def main(argv=None) -> int:
             "goal_met": full["path_steps_per_second"] >= 5e6,
         },
     }
-    print("| route | threads | paths × steps | median time | path·steps/s | ratio to per-path loop |")
+    print(
+        "| route | threads | paths × steps | median time | path·steps/s | ratio to per-path loop |"
+    )
     print("|---|---|---|---|---|---|")
     for key, r in rows.items():
         print(f"| {key} | {r['threads']} | {r['paths']} × {r['steps']} | {r['median_seconds']:.2f} s | "

@@ -153,8 +153,13 @@ def problems():
         (
             "Motzkin polynomial (not SOS)",
             {"expect": "infeasible"},
-            _with_peers({"engine": _engine(_motzkin_engine),
-                         "engine (dsdp)": _engine(_motzkin_engine, "dsdp")}, "motzkin"),
+            _with_peers(
+                {
+                    "engine": _engine(_motzkin_engine),
+                    "engine (dsdp)": _engine(_motzkin_engine, "dsdp"),
+                },
+                "motzkin",
+            ),
         )
     ]
     out.append(

@@ -49,7 +49,11 @@ def _problem(name: str):
         fm = polynomial_fuzzy_model(small_pendulum())
         # the leaky treatment, as in the recorded results (the split is the same for both)
         params = DesignParameters(
-            Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", fault_treatment="leak", fault_leak=0.95,
+            Q_T=[2.0, 1.0],
+            scheduling_bounds={},
+            rho="minimise",
+            fault_treatment="leak",
+            fault_leak=0.95,
             gain_scheduling="pdc",
         )
     else:

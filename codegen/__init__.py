@@ -86,10 +86,17 @@ class Deployment:
 TOLERANCE = 1e-12
 
 
-@checked("codegen.generate", design="toolbox.design(...) or toolbox.Design.load(path, plant)",
-         out="a directory path")
+@checked(
+    "codegen.generate",
+    design="toolbox.design(...) or toolbox.Design.load(path, plant)",
+    out="a directory path",
+)
 def generate(
-    design: Design, out: str | Path, dt: float, check: bool = True, samples: int = 2000,
+    design: Design,
+    out: str | Path,
+    dt: float,
+    check: bool = True,
+    samples: int = 2000,
     log: Callable[[str], None] | None = None,
 ) -> Deployment:
     """Emit the C deployment of a design into ``out``, compiled and checked against Python first.
@@ -126,7 +133,11 @@ def generate(
         that differs from Python by more than :data:`TOLERANCE`.
     """
     refuse_while_reimported("codegen.generate")
-    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (math.isfinite(dt) and dt > 0):
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, int | float)
+        or not (math.isfinite(dt) and dt > 0)
+    ):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
     check_step(design, dt, "codegen")  # an Euler step the loop cannot take diverges in the C
     log = log or (lambda _msg: None)

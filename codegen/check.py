@@ -62,8 +62,10 @@ def check_kernels(
         "membership": fm.membership(xs),
         "control": k.schedule.control(Xh, Xr, R),
         "observer_step": Xh
-        + k.dt * np.asarray(observer_function(fm, params.leaky_faults, k.schedule)(
-            Xh.T, U.T, Y.T, T[None, :])).T,
+        + k.dt
+        * np.asarray(
+            observer_function(fm, params.leaky_faults, k.schedule)(Xh.T, U.T, Y.T, T[None, :])
+        ).T,
         "reference_step": Xr + k.dt * k.reference.derivative(Xr, R),
     }
     worst = dict.fromkeys(refs, 0.0)
@@ -89,7 +91,9 @@ def _check_physical(c: CController, k: Kernels, design: Design, Xh, Xr, Y, R, rn
     """
     off = k.physical
     start = k.schedule.startup
-    t_max = 0.0 if start is None else 2.0 * start[1] - start[0]  # as _check_times: over and around it
+    t_max = (
+        0.0 if start is None else 2.0 * start[1] - start[0]
+    )  # as _check_times: over and around it
     if np.any(off["x_rate"]):  # a trim: the offsets move, so check them away from t = 0
         t_max = max(t_max, 10.0)
     steps = rng.integers(0, int(t_max / k.dt) + 1, len(Y))

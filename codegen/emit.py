@@ -132,8 +132,14 @@ def _literals(values) -> str:
 
 def _bounds(values) -> str:
     """A C initialiser of bounds: every double exactly, ±HUGE_VAL where there is none."""
-    return "{" + ", ".join(("HUGE_VAL" if v > 0 else "-HUGE_VAL") if np.isinf(v) else repr(float(v))
-                           for v in values) + "}"
+    return (
+        "{"
+        + ", ".join(
+            ("HUGE_VAL" if v > 0 else "-HUGE_VAL") if np.isinf(v) else repr(float(v))
+            for v in values
+        )
+        + "}"
+    )
 
 
 def _physical_source(name: str, physical: dict) -> str:

@@ -198,4 +198,3 @@ class CInTheLoop:
     def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
         """The plant's Poisson term."""
         return self.loop.plant.stacked("o", Z)
-

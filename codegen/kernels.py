@@ -103,8 +103,15 @@ def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
         ),
     }  # fmt: skip
     sizes = {"nx": n, "n_aug": N, "nu": m, "ny": p, "nr": nr, "rules": fm.n_rules}
-    return Kernels(functions, sizes, float(dt), schedule, ref, physical_offsets(sysm, ref),
-                   input_contract(design))
+    return Kernels(
+        functions,
+        sizes,
+        float(dt),
+        schedule,
+        ref,
+        physical_offsets(sysm, ref),
+        input_contract(design),
+    )
 
 
 def input_contract(design: Design) -> dict[str, np.ndarray]:
@@ -120,8 +127,9 @@ def input_contract(design: Design) -> dict[str, np.ndarray]:
     bounds = {**dict(sysm.region.bounds), **design.scheduling_box}
     x = np.array([bounds.get(nm, (-np.inf, np.inf)) for nm in sysm.state_names], dtype=float)
     declared = dict(sysm.input_bounds.bounds)
-    u = np.array([declared.get(nm, (-np.inf, np.inf)) for nm in sysm.input_names],
-                 dtype=float).reshape(-1, 2)
+    u = np.array(
+        [declared.get(nm, (-np.inf, np.inf)) for nm in sysm.input_names], dtype=float
+    ).reshape(-1, 2)
     return {"x_lo": x[:, 0], "x_hi": x[:, 1], "u_lo": u[:, 0], "u_hi": u[:, 1]}
 
 

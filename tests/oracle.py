@@ -57,8 +57,11 @@ def augmented_rules(fm, faults, xs):
 
     def rule(key, i, x):
         mats = fm.matrices.get(key)
-        return np.asarray(mats[i](x[None]), dtype=float).reshape(shapes[key]) if mats else \
-            np.zeros(shapes[key])
+        return (
+            np.asarray(mats[i](x[None]), dtype=float).reshape(shapes[key])
+            if mats
+            else np.zeros(shapes[key])
+        )
 
     out = {k: [] for k in ("A", "B", "C", "H", "O")}
     for i in range(fm.n_rules):

@@ -70,7 +70,9 @@ def test_a_non_smooth_function_is_refused_by_name(name, term):
 
 def test_a_model_whose_origin_is_not_an_equilibrium_says_so():
     """f(0) ≠ 0 is named as such, with the value, instead of 'shift the state' for one term."""
-    with pytest.raises(FactorizationError, match=r"f\(x\)\[1\] = -0.5 at x = 0.*not an equilibrium"):
+    with pytest.raises(
+        FactorizationError, match=r"f\(x\)\[1\] = -0.5 at x = 0.*not an equilibrium"
+    ):
         polynomial_fuzzy_model(_plant(lambda p: ca.cos(p) - 0.5))
 
 
@@ -83,7 +85,9 @@ def test_defaults_hold_for_any_plant():
     # every rate and time comes from the plant's time scale τ, none in the AGV's seconds
     assert d.time_scaled == ["step1_decay", "observer_disk", "reference_A", "reference_B",
                              "virtual_A", "h"]  # fmt: skip
-    with pytest.raises(SynthesisError, match=r"reference_A = 'plant' is taken from the plant's time"):
+    with pytest.raises(
+        SynthesisError, match=r"reference_A = 'plant' is taken from the plant's time"
+    ):
         d.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
     fm = polynomial_fuzzy_model(small_pendulum())
     resolved, clock = model_time(fm, d, log=lambda *_: None)
@@ -106,7 +110,9 @@ def test_the_scheduling_box_comes_from_the_region_or_an_error_names_the_key():
         jump=ca.vertcat(0, 0.05 * q), output=p + fs, jump_intensity=0.1, region={"p": (-1.0, 1.0)},
     )  # fmt: skip
     fm = polynomial_fuzzy_model(plant, premise_states=[])
-    with pytest.raises(SynthesisError, match=r"depend on \['q'\].*\[design.scheduling_bounds\] q = "):
+    with pytest.raises(
+        SynthesisError, match=r"depend on \['q'\].*\[design.scheduling_bounds\] q = "
+    ):
         scheduling_box(fm, None)
     assert scheduling_box(fm, {"q": (-2.0, 2.0)}) == {"p": (-1.0, 1.0), "q": (-2.0, 2.0)}
     assert scheduling_box(fm, {"p": (-0.5, 0.5), "q": (-2, 2)})["p"] == (-0.5, 0.5)
@@ -240,14 +246,18 @@ def test_a_plant_derived_decay_without_a_step1_is_relaxed_and_a_given_one_is_nam
     assert d.check.holds and relaxed["factor"] == 0.1
     assert d.parameters.step1_decay == pytest.approx(0.1 * relaxed["plant_derived"], rel=1e-12)
     assert any("no solution at the plant-derived decay" in line for line in log)
-    assert "0.1× the plant-derived decay" in _relaxed_decay(d.to_dict()["diagnostics"]["step1_decay_relaxed"])
+    assert "0.1× the plant-derived decay" in _relaxed_decay(
+        d.to_dict()["diagnostics"]["step1_decay_relaxed"]
+    )
     log.clear()
     given = DesignParameters(step1_decay=relaxed["plant_derived"], verification_samples=2000)
     with pytest.raises(InfeasibleDesignError, match=r'memberships = "shared" \(locates the cause'):
         design(fm, given, log=log.append)
     assert not any("plant-derived decay" in line for line in log)
-    assert any("probe [design] memberships" in line and line.endswith("feasible")
-               and "still" not in line for line in log), log
+    assert any(
+        "probe [design] memberships" in line and line.endswith("feasible") and "still" not in line
+        for line in log
+    ), log
 
 
 def test_a_term_without_a_finite_slope_at_the_nominal_point_is_named():

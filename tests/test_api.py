@@ -57,8 +57,12 @@ def test_the_tour_writes_figures_and_checked_c_when_asked(tmp_path):
     got = TOUR.tour("pendulum", str(tmp_path / "out"), runs=2, horizon=1.0)
     dep = got["deployment"]
     assert max(dep.errors.values()) <= 1e-12, dep.errors
-    assert {p.name for p in dep.paths} == {"pendulum_ftc.h", "pendulum_ftc.c",
-                                           "pendulum_ftc_kernels.h", "pendulum_ftc_kernels.c"}
+    assert {p.name for p in dep.paths} == {
+        "pendulum_ftc.h",
+        "pendulum_ftc.c",
+        "pendulum_ftc_kernels.h",
+        "pendulum_ftc_kernels.c",
+    }
     assert all(Path(f).exists() for f in got["figures"])
     assert not any(p.name.startswith(".") for p in (tmp_path / "out").iterdir())  # no staging left
 

@@ -75,7 +75,9 @@ def test_a_wrong_argument_is_named(name, param, valid):
             kwargs[other] = _Wrong()
         elif spec.default is inspect.Parameter.empty and other not in ("self", "cls"):
             kwargs[other] = valid[other]
-    with pytest.raises(ToolboxError, match=rf"{name.split('.')[-1]}: {param} must be .*, got _Wrong"):
+    with pytest.raises(
+        ToolboxError, match=rf"{name.split('.')[-1]}: {param} must be .*, got _Wrong"
+    ):
         fn(**kwargs)
 
 

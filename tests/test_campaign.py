@@ -200,7 +200,9 @@ def test_agv_figures_show_errors_and_keep_the_proposed_loop_visible(agv_short):
     assert ax.get_ylabel().startswith("X − X_r")
     lines = {line.get_label(): line for line in ax.get_lines()}
     assert lines["proposed"].get_zorder() > lines["baseline"].get_zorder()
-    np.testing.assert_allclose(lines["proposed"].get_ydata(), c.proposed.x[0, :, 0] - c.proposed.xr[0, :, 0])
+    np.testing.assert_allclose(
+        lines["proposed"].get_ydata(), c.proposed.x[0, :, 0] - c.proposed.xr[0, :, 0]
+    )
     assert len(figs["fig6_control.png"].axes) == 4
     assert "est." in figs["fig8_estimation_Y_Vy.png"].axes[1].get_ylabel()
     import matplotlib.pyplot as plt
@@ -208,8 +210,9 @@ def test_agv_figures_show_errors_and_keep_the_proposed_loop_visible(agv_short):
     plt.close("all")  # figures returned to the caller stay open
 
 
-def test_a_baseline_that_cannot_be_designed_does_not_stop_the_proposed_loop(pendulum_case,
-                                                                            monkeypatch, tmp_path):
+def test_a_baseline_that_cannot_be_designed_does_not_stop_the_proposed_loop(
+    pendulum_case, monkeypatch, tmp_path
+):
     """The baseline is a comparison: when its SOS design fails, the proposed loop still runs, the
     log says why, and metrics.json records it instead of the baseline's gains."""
     from toolbox.errors import InfeasibleDesignError

@@ -120,10 +120,16 @@ def test_agv_design_from_scratch(tmp_path, capsys):
     assert data["certificates"]["step1"]["certificate"]["holds"]
     assert np.isfinite(data["rho"]) and data["rho"] > 0
     bound = data["diagnostics"]["lower_bound"]
-    assert bound["value"] <= data["rho"] <= 2 * bound["value"], bound  # the tight-certificate target
+    assert bound["value"] <= data["rho"] <= 2 * bound["value"], (
+        bound
+    )  # the tight-certificate target
     assert data["certificates"]["step2"]["recertified_from"]["rho"] > data["rho"]
     assert data["gains"]["mode"] == "scheduled"
-    assert np.shape(data["gains"]["K1"]) == (4, 2, 12) and np.shape(data["gains"]["L"]) == (4, 12, 3)
+    assert np.shape(data["gains"]["K1"]) == (4, 2, 12) and np.shape(data["gains"]["L"]) == (
+        4,
+        12,
+        3,
+    )
     fm = polynomial_fuzzy_model(agv(), mode="operating-points")
     corners = np.asarray(data["scheduling"]["corners"])
     rules = augmented_rules(
@@ -167,7 +173,10 @@ def test_simulate_command_and_its_input_errors(tmp_path, capsys):
     assert "## Closed loop" in text and "![fig1_path](figures/fig1_path.png)" in text
     assert "| fault treatment | matched, leak [1.0, 0.95], compensation residual" in text
     lb = doc["diagnostics"]["lower_bound"]
-    assert f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g};" in text
+    assert (
+        f"| lower bound of ρ (frozen points) | {lb['value']:.4g}; ρ / bound = {lb['ratio']:.3g};"
+        in text
+    )
     floor = lb["floor"]
     assert 0 < floor["value"] <= lb["value"]
     assert f"| structural floor of ρ | {floor['value']:.4g}: no observer and controller" in text
@@ -287,7 +296,9 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     modes = json.loads(AGV_DESIGN.read_text())["diagnostics"]["fault_modes"]
     treatment = next(line for line in text.splitlines() if line.startswith("| fault treatment"))
     memory = 1 / abs(modes["sensor"]["slowest_mode_with_leak"])
-    assert f"sensor fault model forgets a constant fault with time constant {memory:.3g}" in treatment
+    assert (
+        f"sensor fault model forgets a constant fault with time constant {memory:.3g}" in treatment
+    )
     assert "actuator fault model forgets" not in treatment  # exact: integral action
     q, r = json.loads(AGV_DESIGN.read_text())["parameters"]["observer_disk"]
     assert f"disk q = {q:.4g}, r = {r:.4g} |" in text  # not a raw tuple of 16 digits
@@ -380,8 +391,9 @@ def _signalled(proc, send) -> float:
     [(["simulate", str(AGV_DESIGN), "--runs", "8"], "[simulate] jobs:", 2.0),  # workers running
      (["design", "agv", "--config", str(HINF_TOML)], "Step II (33)-(35)", 1.0)],  # solver child
 )  # fmt: skip
-def test_sigterm_to_the_parent_alone_ends_it_its_workers_and_its_solver(args, marker, delay,
-                                                                        tmp_path):
+def test_sigterm_to_the_parent_alone_ends_it_its_workers_and_its_solver(
+    args, marker, delay, tmp_path
+):
     """A job scheduler's SIGTERM goes to the parent only: it exited 143 with no message and
     left the simulation workers running under PID 1. Now: 143 within 5 s, one line, no
     traceback, and no process of its own left."""
@@ -402,7 +414,9 @@ def test_sigterm_to_the_parent_alone_ends_it_its_workers_and_its_solver(args, ma
     stopped = _signalled(proc, lambda: os.kill(proc.pid, signal.SIGTERM))
     assert proc.returncode == 143, err()[-2000:]
     assert stopped < 5.0, stopped
-    assert err().count("spfs: terminated (SIGTERM)") == 1 and "Traceback" not in err(), err()[-2000:]
+    assert err().count("spfs: terminated (SIGTERM)") == 1 and "Traceback" not in err(), err()[
+        -2000:
+    ]
     deadline = time.perf_counter() + 5.0
     while any(alive(c) for c in below) and time.perf_counter() < deadline:
         time.sleep(0.1)
@@ -481,7 +495,10 @@ def test_a_full_disk_leaves_the_previous_design_and_no_temporary(tmp_path, monke
 
 def test_a_truncated_or_corrupted_design_json_is_a_clean_error(tmp_path, capsys):
     text = AGV_DESIGN.read_text()
-    for name, body in (("truncated", text[: len(text) // 2]), ("corrupted", text.replace('"K1"', '"K9"'))):
+    for name, body in (
+        ("truncated", text[: len(text) // 2]),
+        ("corrupted", text.replace('"K1"', '"K9"')),
+    ):
         p = tmp_path / f"{name}.json"
         p.write_text(body)
         assert main(["simulate", str(p), "--out", str(tmp_path / name)]) == 2
@@ -531,8 +548,10 @@ def test_a_read_only_or_killed_write_keeps_the_previous_file(tmp_path, monkeypat
     assert json.loads(target.read_text()) == {"new": True}
 
 
-@pytest.mark.parametrize(("signum", "code", "line"), [("SIGINT", 130, "spfs: interrupted"),
-                                                      ("SIGTERM", 143, "spfs: terminated")])
+@pytest.mark.parametrize(
+    ("signum", "code", "line"),
+    [("SIGINT", 130, "spfs: interrupted"), ("SIGTERM", 143, "spfs: terminated")],
+)
 def test_an_interrupt_inside_native_code_is_still_an_interrupt(signum, code, line, monkeypatch,
                                                                capsys, ctrl_c_raises):  # fmt: skip
     """Found by benchmarks/interrupt_trials.py: a signal that lands inside a CasADi call came
@@ -550,7 +569,9 @@ def test_an_interrupt_inside_native_code_is_still_an_interrupt(signum, code, lin
             os.kill(os.getpid(), getattr(signal, signum))
             time.sleep(5)
         except KeyboardInterrupt:  # what a SWIG wrapper or an extension's init made of it
-            raise NotImplementedError("Wrong number or type of arguments for 'Function_call'") from None
+            raise NotImplementedError(
+                "Wrong number or type of arguments for 'Function_call'"
+            ) from None
         return 0
 
     monkeypatch.setattr(cli, "_cmd_report", native)

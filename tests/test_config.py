@@ -92,7 +92,10 @@ def test_the_committed_agv_design_is_what_its_design_file_makes():
         ("[desgin]\nrho = 2.0\n", r"\[desgin\]: unknown section"),
         ("[design]\nrhoo = 2.0\n", r"\[design\] rhoo: unknown key"),
         ("[design]\nrho = -3.0\n", r"\[design\] rho: must be a positive number"),
-        ("[design]\ngains = 'fuzzy'\n", r"\[design\] gains: must be one of auto, scheduled, pdc, common"),
+        (
+            "[design]\ngains = 'fuzzy'\n",
+            r"\[design\] gains: must be one of auto, scheduled, pdc, common",
+        ),
         ("[design]\nscales = 3\n", r"\[design\] scales: must be list"),
         ("[design]\nobserver_disk = [50, -1]\n", "observer_disk must be"),
         ("[faults]\nleak = 1.5\n", "fault_leak must be 'auto', a number in"),
@@ -154,7 +157,10 @@ def test_design_a_user_model_from_its_design_file(tmp_path, capsys):
     assert doc["model"]["source"] == f"{f.resolve()}:make_system"
     assert doc["gains"]["mode"] == "pdc" and doc["verification"]["holds"]
     assert np.isfinite(doc["rho"])
-    assert main(["codegen", str(out), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"]) == 0
+    assert (
+        main(["codegen", str(out), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"])
+        == 0
+    )
     assert (tmp_path / "c" / "user_pendulum_ftc.h").exists()
     capsys.readouterr()
 
@@ -180,11 +186,17 @@ def test_design_json_records_its_model_file_relative_with_its_hash(tmp_path, cap
     moved = tmp_path / "moved"
     shutil.move(work, moved)  # the project moves: the design still finds its model
     design = moved / "results" / "design.json"
-    assert main(["codegen", str(design), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"]) == 0
+    assert (
+        main(["codegen", str(design), "--out", str(tmp_path / "c"), "--no-check", "--dt", "0.002"])
+        == 0
+    )
     marker = tmp_path / "executed"
     (moved / "model.py").write_text(PENDULUM + f"\nopen({str(marker)!r}, 'w').close()\n")
     capsys.readouterr()
-    assert main(["codegen", str(design), "--out", str(tmp_path / "c2"), "--no-check", "--dt", "0.002"]) == 2
+    assert (
+        main(["codegen", str(design), "--out", str(tmp_path / "c2"), "--no-check", "--dt", "0.002"])
+        == 2
+    )
     assert "content hash differs" in capsys.readouterr().err
     assert not marker.exists(), "the changed model file was run"
 

@@ -65,8 +65,11 @@ def test_a_docs_block_runs_as_a_plain_script(block, tmp_path):
         assert "vertex LMIs hold: True" in done.stdout
         written = {p.relative_to(cwd).as_posix() for p in (cwd / "results").rglob("*")
                    if p.is_file()}  # fmt: skip
-        expected = {"results/metrics.json", "results/design.json",
-                    *(f"results/c/agv_ftc{s}" for s in (".h", ".c", "_kernels.h", "_kernels.c"))}
+        expected = {
+            "results/metrics.json",
+            "results/design.json",
+            *(f"results/c/agv_ftc{s}" for s in (".h", ".c", "_kernels.h", "_kernels.c")),
+        }
         assert {w for w in written if not w.startswith("results/figures/")} == expected
         assert json.loads((cwd / "results" / "design.json").read_text())["rho"] > 0
 

@@ -117,8 +117,13 @@ def test_a_spawn_pool_of_the_users_own_names_the_guard_it_needs(tmp_path):
     (cwd / "script.py").write_text(_UNGUARDED_POOL)
     done = run_python(["script.py"], cwd)
     assert done.returncode == 1, (done.stdout[-2000:], done.stderr[-3000:])
-    assert "GuardRequiredError: toolbox.fuzzy_model was called while a worker process" in done.stderr
-    parent = [ln for ln in done.stderr.splitlines()
-              if ln.startswith("toolbox.errors.ToolboxError: a simulation worker process died")]
+    assert (
+        "GuardRequiredError: toolbox.fuzzy_model was called while a worker process" in done.stderr
+    )
+    parent = [
+        ln
+        for ln in done.stderr.splitlines()
+        if ln.startswith("toolbox.errors.ToolboxError: a simulation worker process died")
+    ]
     assert parent, done.stderr[-3000:]  # the workers' own tracebacks may print after it
     assert 'if __name__ == "__main__":' in parent[0], parent[0]

@@ -68,7 +68,9 @@ def test_a_bias_a_steady_state_explains_is_leaked():
     """The bias on the integrating position: no observer can tell it from an offset of x."""
     used, record = _used(integrator())
     assert used == [1.0, 0.95]
-    assert record["visibility"]["actuator + sensor"] < 1e-9 and record["visibility"]["actuator"] > 0.5
+    assert (
+        record["visibility"]["actuator + sensor"] < 1e-9 and record["visibility"]["actuator"] > 0.5
+    )
     assert "steady state" in record["leaked_because"]["sensor"]
 
 

@@ -46,14 +46,22 @@ def test_the_feedforward_of_r_enters_gamma_as_the_generator_says():
         G[a:b, a:b], G[np.ix_(range(a, b), keep)])  # fmt: skip
     without = {k: v for k, v in gains.items() if k != "K3"}
     P = np.zeros((3 * N, 3 * N))
-    P[:N, :N], P[N : 2 * N, N : 2 * N], P[2 * N :, 2 * N :] = lyap["P1"], 2.0 * lyap["Y"], lyap["P3"]
+    P[:N, :N], P[N : 2 * N, N : 2 * N], P[2 * N :, 2 * N :] = (
+        lyap["P1"],
+        2.0 * lyap["Y"],
+        lyap["P3"],
+    )
     for _ in range(10):
         xt, vt = rng.standard_normal(3 * N), rng.standard_normal(w.n_disturbance)
         z = np.concatenate([xt, vt])
         full = generator_value(plant, gains, lyap, w, rho, xt, vt)
         assert z @ W @ z == pytest.approx(full, rel=1e-10, abs=1e-9)
         r = vt[N + 1 :]
-        u0 = (gains["K2"] - gains["K1"]) @ xt[:N] + gains["K1"] @ xt[N : 2 * N] - gains["K1"] @ xt[2 * N :]
+        u0 = (
+            (gains["K2"] - gains["K1"]) @ xt[:N]
+            + gains["K1"] @ xt[N : 2 * N]
+            - gains["K1"] @ xt[2 * N :]
+        )
         u1 = u0 + gains["K3"] @ r
         push = np.zeros(3 * N)
         push[N : 2 * N] = plant["B"] @ gains["K3"] @ r
@@ -113,6 +121,8 @@ def test_the_loop_holds_a_constant_reference_against_gravity(pendulum_pair):
         c = res.campaign
         err[ff] = float(np.mean(c.proposed.x[:, -500:, 0] - c.proposed.xr[:, -500:, 0]))
         assert d.check.holds and d.step2.summary["vertex_lmis"]["holds"]
-    assert abs(err["inversion"]) < 0.05 * 0.5 and abs(err["inversion"]) < 0.1 * abs(err["none"]), err
+    assert abs(err["inversion"]) < 0.05 * 0.5 and abs(err["inversion"]) < 0.1 * abs(err["none"]), (
+        err
+    )
     d = pendulum_pair["inversion"][0]
     assert d.step2.K3 is not None and d.step2.K3.shape == (d.step1.K1.shape[0], 1, 2)

@@ -153,7 +153,9 @@ def test_term_not_vanishing_at_origin():
         jump_intensity=0.0,
         region={"x1": (-1, 1)},
     )
-    with pytest.raises(FactorizationError, match=r"= 1 at x = 0 \(from the term cos\(x1\)\).*equilibrium"):
+    with pytest.raises(
+        FactorizationError, match=r"= 1 at x = 0 \(from the term cos\(x1\)\).*equilibrium"
+    ):
         polynomial_fuzzy_model(s)
 
 
@@ -184,7 +186,9 @@ def _cart_pole() -> StochasticSystem:
     p, phi, v, w = (ca.SX.sym(n) for n in ("p", "phi", "v", "omega"))
     F = ca.SX.sym("F")
     tmp = (F + 0.05 * w**2 * ca.sin(phi)) / 1.1
-    phidd = (9.81 * ca.sin(phi) - ca.cos(phi) * tmp) / (0.5 * (4 / 3 - 0.1 * ca.cos(phi) ** 2 / 1.1))
+    phidd = (9.81 * ca.sin(phi) - ca.cos(phi) * tmp) / (
+        0.5 * (4 / 3 - 0.1 * ca.cos(phi) ** 2 / 1.1)
+    )
     return StochasticSystem(
         name="cartpole", states=ca.vertcat(p, phi, v, w), inputs=F,
         drift=ca.vertcat(v, w, tmp - 0.05 * phidd * ca.cos(phi) / 1.1, phidd),
@@ -198,7 +202,9 @@ def test_the_default_reduction_takes_the_fewer_rules(agv_system):
     """Simplex usually needs fewer rules (the AGV: 18 against 32), but products of atoms of one
     state that the spread limit splits into groups of their own can need more (the cart-pole:
     128 against the box's 32). "auto", the default, takes the fewer, simplex on a tie."""
-    counts = {r: polynomial_fuzzy_model(_cart_pole(), reduction=r).n_rules for r in ("simplex", "box")}
+    counts = {
+        r: polynomial_fuzzy_model(_cart_pole(), reduction=r).n_rules for r in ("simplex", "box")
+    }
     assert counts == {"simplex": 128, "box": 32}
     auto = polynomial_fuzzy_model(_cart_pole())
     assert (auto.reduction, auto.n_rules) == ("box", 32)

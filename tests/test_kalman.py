@@ -58,7 +58,9 @@ def test_kalman_observer_design_is_certified_with_the_gains_fixed(fm):
         Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=NOISE
     )
     d = design(fm, params, log=lambda *_: None)
-    expected = kalman_gains(fm, d.parameters.leaky_faults, params.noise, "pdc", np.zeros((1, 0)), None)
+    expected = kalman_gains(
+        fm, d.parameters.leaky_faults, params.noise, "pdc", np.zeros((1, 0)), None
+    )
     np.testing.assert_array_equal(d.step2.L, expected)  # Step II did not change them
     assert d.step2.feasible and d.check.holds and np.isfinite(d.rho)
     assert d.diagnostics["observer_poles"]["max_real"] < 0
@@ -75,7 +77,9 @@ def test_kalman_observer_needs_its_noise_model(tmp_path):
         DesignParameters(observer="kalman", kalman_noise={**NOISE, "q_s": -1.0})
     assert "q_s = -1.0" in str(bad.value) and "KalmanNoise(" not in str(bad.value)  # the key
     with pytest.raises(SynthesisError, match=r"measurement\[0\] = nan"):
-        DesignParameters(observer="kalman", kalman_noise={**NOISE, "measurement": [float("nan")] * 3})
+        DesignParameters(
+            observer="kalman", kalman_noise={**NOISE, "measurement": [float("nan")] * 3}
+        )
     f = tmp_path / "design.toml"
     f.write_text('[observer]\nkind = "kalman"\nprocess = [0.0, 1e-3]\nmeasurement = [1e-3]\n')
     p = load_config(f).parameters
@@ -96,7 +100,11 @@ def test_startup_gains_are_certified_with_the_running_gains(fm, tmp_path):
     # q_a, q_s are fault-rate intensities for the smoothing step h = 0.1 s; with the default
     # h = 0.35τ = 0.21 s these Kalman gains leave Step II without a certified point
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise,
+        Q_T=[2.0, 1.0],
+        scheduling_bounds={},
+        rho="minimise",
+        observer="kalman",
+        kalman_noise=noise,
         faults=FaultModelSpec(h=0.1),
     )
     d = design(fm, params, log=lambda *_: None)
@@ -143,8 +151,13 @@ def test_the_alternation_moves_both_gain_phases_and_keeps_them_certified(fm):
     phases and a blend pass the sampled check, with one P̄ for both in every vertex LMI."""
     noise = {**NOISE, "startup_q_s": 1e-4, "startup_window": [1.0, 2.0]}
     params = DesignParameters(
-        Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman", kalman_noise=noise,
-        faults=FaultModelSpec(h=0.1), verification_samples=2000,
+        Q_T=[2.0, 1.0],
+        scheduling_bounds={},
+        rho="minimise",
+        observer="kalman",
+        kalman_noise=noise,
+        faults=FaultModelSpec(h=0.1),
+        verification_samples=2000,
     )
     d0 = design(fm, params, log=lambda *_: None)
     d = design(fm, replace(params, alternations=2, alternate="K1+L"), log=lambda *_: None)

@@ -105,7 +105,7 @@ def test_no_import_circle():
         stack.append(m)
         for d in sorted(GRAPH[m]):
             if state.get(d) == 1:
-                return [*stack[stack.index(d):], d]
+                return [*stack[stack.index(d) :], d]
             if d not in state and (cycle := visit(d)):
                 return cycle
         stack.pop()
@@ -136,8 +136,17 @@ def test_the_checker_sees_a_lazy_backward_import(tmp_path):
     ("statement", "heavy"),
     [
         # a solver's child process imports the SOS engine alone (0.9 s, not 3.5 s)
-        ("import toolbox.sos.lmi", ("control", "matplotlib", "scipy.stats", "toolbox.simulation",
-                                    "toolbox.synthesis", "casadi")),
+        (
+            "import toolbox.sos.lmi",
+            (
+                "control",
+                "matplotlib",
+                "scipy.stats",
+                "toolbox.simulation",
+                "toolbox.synthesis",
+                "casadi",
+            ),
+        ),
         # the package itself defers python-control and the figures to their first use
         ("import toolbox", ("control", "matplotlib", "scipy.stats")),
     ],
@@ -204,7 +213,9 @@ def test_the_layout_page_names_every_module_and_only_modules():
         listed = set(_items(cell))
         problems += [f"{package}: {m} not on the page" for m in sorted(tree - listed)]
         problems += [f"{package}: {m} listed, not in the tree" for m in sorted(listed - tree)]
-    top = {p.stem for p in (ROOT / "toolbox").glob("*.py") if p.stem not in ("__init__", "__main__")}
+    top = {
+        p.stem for p in (ROOT / "toolbox").glob("*.py") if p.stem not in ("__init__", "__main__")
+    }
     base_key = next(key for key in rows if "toolbox.errors" in key)
     named = {n.removeprefix("toolbox.") for n in re.findall(r"`([\w.]+)`", base_key)}
     problems += [f"toolbox.{m} not on the page" for m in sorted(top - named)]
@@ -212,7 +223,9 @@ def test_the_layout_page_names_every_module_and_only_modules():
     assert not problems, problems
 
 
-@pytest.mark.parametrize("package", ["model", "fuzzy", "augmented", "synthesis", "simulation", "app"])
+@pytest.mark.parametrize(
+    "package", ["model", "fuzzy", "augmented", "synthesis", "simulation", "app"]
+)
 def test_a_stage_package_lists_each_of_its_modules_once(package):
     """A stage's docstring lists its modules (synthesis once listed 8 of 17, and placed Design
     in the wrong one)."""
@@ -220,7 +233,10 @@ def test_a_stage_package_lists_each_of_its_modules_once(package):
     doc = ast.get_docstring(ast.parse((folder / "__init__.py").read_text()))
     listed = re.findall(rf":mod:`~toolbox\.{package}\.(\w+)`", doc)
     tree = sorted(p.stem for p in folder.glob("*.py") if p.stem != "__init__")
-    assert sorted(listed) == tree, (sorted(set(tree) - set(listed)), sorted(set(listed) - set(tree)))
+    assert sorted(listed) == tree, (
+        sorted(set(tree) - set(listed)),
+        sorted(set(listed) - set(tree)),
+    )
 
 
 #: The longest a function of toolbox/ may be, docstring included: one that grows past it

@@ -28,14 +28,20 @@ def test_hinf_norm_of_a_resonance_and_of_random_systems_against_a_sweep():
         n = 6
         A = rng.standard_normal((n, n))
         A -= (np.linalg.eigvals(A).real.max() + 0.3) * np.eye(n)
-        B, C, D = rng.standard_normal((n, 3)), rng.standard_normal((2, n)), 0.1 * rng.standard_normal((2, 3))
+        B, C, D = (
+            rng.standard_normal((n, 3)),
+            rng.standard_normal((2, n)),
+            0.1 * rng.standard_normal((2, 3)),
+        )
         sweep = max(np.linalg.svd(C @ np.linalg.solve(1j * f * np.eye(n) - A, B) + D, compute_uv=False)[0]
                     for f in np.linspace(0.0, 40.0, 8001))  # fmt: skip
         g, _ = hinf_norm(A, B, C, D)
         assert sweep <= g <= sweep * (1 + 1e-3)
     assert hinf_norm(np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2)))[0] == float("inf")
     # zero DC gain and real poles: s/((s+1)(s+2)) peaks at ω = √2 with 1/3
-    g, w = hinf_norm(np.diag([-1.0, -2.0]), np.ones((2, 1)), np.array([[-1.0, 2.0]]), np.zeros((1, 1)))
+    g, w = hinf_norm(
+        np.diag([-1.0, -2.0]), np.ones((2, 1)), np.array([[-1.0, 2.0]]), np.zeros((1, 1))
+    )
     assert g == pytest.approx(1 / 3, rel=1e-5) and w == pytest.approx(np.sqrt(2), rel=1e-2)
     assert hinf_norm(-np.eye(1), np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))[0] <= 1e-12
 
@@ -63,7 +69,9 @@ def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
     fm, params, d = pendulum
     setup = resolve_design(fm, params, lambda *_: None)
     bound = d.diagnostics["lower_bound"]["value"]
-    structure = "full" if d.step2.Pte is not None else params.lyapunov_structure  # the certificate's
+    structure = (
+        "full" if d.step2.Pte is not None else params.lyapunov_structure
+    )  # the certificate's
     common = dict(gain_scheduling=params.gain_scheduling, margin=params.margin,
                   feedforward=params.feedforward_mode, fixed_L=d.step2.L,
                   lyapunov_structure=structure)  # fmt: skip
@@ -92,7 +100,10 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
                         feedforward=params.feedforward_mode, fixed_L=d.step2.L,
                         lyapunov_structure=params.lyapunov_structure)  # fmt: skip
     assert wrong.feasible
-    assert wrong.rho < d.diagnostics["lower_bound"]["value"], (wrong.rho, d.diagnostics["lower_bound"])
+    assert wrong.rho < d.diagnostics["lower_bound"]["value"], (
+        wrong.rho,
+        d.diagnostics["lower_bound"],
+    )
 
 
 def _scalar_weights(qT: float, qE: float, D1, D2):
@@ -121,4 +132,6 @@ def test_every_design_records_a_floor_below_its_bound(pendulum):
     _fm, _params, d = pendulum
     lb = d.diagnostics["lower_bound"]
     assert 0 < lb["floor"]["value"] <= lb["value"] <= d.rho, lb
-    assert lb["floor"]["evaluated"] == 3 + 1  # the grid of the region (θ alone) and the bound's point
+    assert (
+        lb["floor"]["evaluated"] == 3 + 1
+    )  # the grid of the region (θ alone) and the bound's point

@@ -147,8 +147,10 @@ def test_the_report_gives_each_tracked_states_figures_not_an_empty_row():
         return {"mean": v, "ci95": 0.1 * v, "runs": 4}
 
     def loop(k):
-        return {"rms_tracking_error": stat(0.5 * k),
-                "per_state": {"p": {"rms": stat(0.5 * k), "max": stat(1.0 * k), "mean": stat(0.1 * k)}}}
+        return {
+            "rms_tracking_error": stat(0.5 * k),
+            "per_state": {"p": {"rms": stat(0.5 * k), "max": stat(1.0 * k), "mean": stat(0.1 * k)}},
+        }
 
     m = {"runs": 4, "seed": 1, "completed_runs": {"proposed": 4, "baseline": 4}, "window_s": [1, 2],
          "proposed": loop(1), "baseline": loop(4),

@@ -144,8 +144,10 @@ def test_an_unbounded_state_in_the_jacobian_is_a_clear_error():
 def spring_designs():
     fm = _zoo("duffing")
     quiet = {"log": lambda *_: None}
-    return fm, design(fm, DesignParameters(), **quiet), design(
-        fm, DesignParameters(memberships="shared"), **quiet
+    return (
+        fm,
+        design(fm, DesignParameters(), **quiet),
+        design(fm, DesignParameters(memberships="shared"), **quiet),
     )
 
 

@@ -42,8 +42,10 @@ def test_gamma_with_the_floor_bounds_the_generator_by_c0_and_the_paper_form_does
     c0 = wf.floor.value(P, wf.jump_intensity)
     W = _reduced_form(dissipation_matrix(plant, gains, lyap, wf, rho), wf)
     W0 = _reduced_form(dissipation_matrix(plant, gains, lyap, w, rho), w)  # H̃, Õ counted once
-    exact0 = 0.5 * wf.floor.diffusion @ P @ wf.floor.diffusion \
+    exact0 = (
+        0.5 * wf.floor.diffusion @ P @ wf.floor.diffusion
         + 0.5 * wf.jump_intensity * wf.floor.jump @ P @ wf.floor.jump
+    )
     excess = []
     for _ in range(200):
         xt = rng.standard_normal(W.shape[0] - w.n_disturbance)
@@ -75,7 +77,8 @@ def test_without_a_multiplicative_term_nothing_is_doubled_and_the_floor_is_exact
         vt = rng.standard_normal(w.n_disturbance)
         z = np.concatenate([xt, vt])
         assert generator_value(plant, gains, lyap, wf, rho, xt, vt) == pytest.approx(
-            z @ W @ z + c0, rel=1e-10, abs=1e-9)
+            z @ W @ z + c0, rel=1e-10, abs=1e-9
+        )
 
 
 def tank(level_noise: float = 0.01) -> StochasticSystem:
@@ -132,7 +135,8 @@ def test_the_design_records_c0_of_its_own_certificate_and_the_set_counts_it(floo
     assert floor["c0"] > 0
     v = d.diagnostics["validity"]
     assert v["noise_floor"] == floor["c0"] and v["floor_horizon"] == pytest.approx(
-        v["level"] / floor["c0"])
+        v["level"] / floor["c0"]
+    )
 
 
 def test_the_loop_with_only_its_additive_noise_stays_below_the_floor(floor_design):

@@ -33,7 +33,9 @@ def test_the_noise_channels_are_weighed_by_their_levels_and_a_noise_free_one_dro
     leaves that channel of ṽ₁ out of Γ: its row and column are zero but for −ρ on the diagonal."""
     fm, d, log = cart_design
     rules = augmented_rules(fm, d.parameters.leaky_faults, np.zeros((1, 2)))
-    unit_params = model_time(fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), log=log.append)[0]
+    unit_params = model_time(
+        fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), log=log.append
+    )[0]
     unit = certificate_weights(fm, unit_params, rules, d.similarity)
     w = d.certificate_weights(rules)
     N = rules.n_aug
@@ -64,11 +66,15 @@ def test_bad_levels_are_clear_errors(tmp_path):
     with pytest.raises(SynthesisError, match="noise_levels must be"):
         DesignParameters(noise_levels={"process": [-1.0], "measurement": [0.1]})
     fm = toolbox.fuzzy_model(cart())  # lengths are checked against the plant
-    with pytest.raises(SynthesisError, match="process has 1 entries and measurement 2; the plant has 2"):
+    with pytest.raises(
+        SynthesisError, match="process has 1 entries and measurement 2; the plant has 2"
+    ):
         toolbox.design(fm, DesignParameters(noise_levels={"process": [0.1], "measurement": [0.1, 0.1]}),
                        log=lambda *_: None)  # fmt: skip
     path = tmp_path / "design.toml"
-    path.write_text("[design]\nnoise_levels = { process = [0.0, 0.01], measurement = [0.002, 0.0] }\n")
+    path.write_text(
+        "[design]\nnoise_levels = { process = [0.0, 0.01], measurement = [0.002, 0.0] }\n"
+    )
     assert load_config(path).parameters.noise_levels == LEVELS
     path.write_text("[design]\nnoise_levels = 3\n")
     with pytest.raises(ConfigError, match="noise_levels"):
@@ -92,11 +98,16 @@ def test_the_scenario_gives_the_levels_and_without_one_design_says_it_uses_unit_
                           ).noise_levels == "unit"  # fmt: skip
     assert scenario_noise(DesignParameters(), f"{model}:x", None, log.append).noise_levels == "unit"
     none = scenario_noise(asked, "nowhere", None, log.append)
-    assert none.noise_levels == "scenario" and "no scenario to take the noise levels from" in log[-1]
+    assert (
+        none.noise_levels == "scenario" and "no scenario to take the noise levels from" in log[-1]
+    )
     # "scenario" left unresolved (no scenario known): design() weighs per unit and says so
     d_log: list[str] = []
     d = toolbox.design(toolbox.fuzzy_model(cart()), asked, log=d_log.append)
-    assert d.parameters.noise_levels == "unit" and d.diagnostics["noise_weights"]["requested"] == "scenario"
+    assert (
+        d.parameters.noise_levels == "unit"
+        and d.diagnostics["noise_weights"]["requested"] == "scenario"
+    )
     assert any("ṽ per unit" in line for line in d_log)
 
 

@@ -48,7 +48,9 @@ def test_casadi_observer_matches_the_numpy_reference(model, mode, startup, reque
     close = {"rtol": 1e-12, "atol": 1e-12}
     np.testing.assert_allclose(sched.control(Xh, Xr), control_oracle(sched, Xh, Xr), **close)
     np.testing.assert_allclose(sched.weights(xs), gain_weights(sched, xs), **close)
-    np.testing.assert_allclose(sched.observer_gain(xs, T), observer_gain_oracle(sched, xs, T), **close)
+    np.testing.assert_allclose(
+        sched.observer_gain(xs, T), observer_gain_oracle(sched, xs, T), **close
+    )
     running = sched.blended(xs)
     np.testing.assert_allclose(running["L"], observer_gain_oracle(sched, xs, 10.0), **close)
     # (8) at the same points

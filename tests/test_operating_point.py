@@ -61,7 +61,10 @@ def test_noise_that_vanishes_to_round_off_at_the_operating_point_is_removed_exac
     assert ca.Function("h", [plant.x], [plant.h])(op.x)[1] != 0.0  # the round-off is there
     dev = toolbox.deviation_model(plant, op)
     for term in (dev.h, dev.o):
-        assert np.asarray(ca.Function("t", [dev.x], [term])(np.zeros(2))).ravel().tolist() == [0.0, 0.0]
+        assert np.asarray(ca.Function("t", [dev.x], [term])(np.zeros(2))).ravel().tolist() == [
+            0.0,
+            0.0,
+        ]
     toolbox.fuzzy_model(dev)  # no constant at the origin
 
 
@@ -105,7 +108,9 @@ def test_the_generated_c_takes_and_gives_physical_units(tank_design, tmp_path):
     header = (tmp_path / "src" / f"{name}.h").read_text()
     assert f"int {name}_step_physical(" in header and f"{name}_y_star[" in header
     k = codegen.build_kernels(d, dt, prefix=f"{name}_k_")
-    c = codegen.CController(codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes)
+    c = codegen.CController(
+        codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes
+    )
     # the physical plant, stepped by Euler, with the C controller in physical units
     plant = tank()
     f = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
@@ -273,7 +278,9 @@ def test_the_generated_c_of_a_trim_moves_its_physical_offsets_with_time(cart_des
     assert dep.errors["step_physical"] <= codegen.TOLERANCE
     name = codegen.c_name(d.system)
     k = codegen.build_kernels(d, dt, prefix=f"{name}_k_")
-    c = codegen.CController(codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes)
+    c = codegen.CController(
+        codegen.build_shared(tmp_path / "src", name, tmp_path / "lib"), name, k.sizes
+    )
     plant = cart()
     f = ca.Function("f", [plant.x, plant.u], [plant.f + ca.mtimes(plant.g, plant.u)])
     n = plant.n_states

@@ -164,7 +164,9 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     G = dissipation_matrix(plant, gains, lyap, setup.weights, 7.0)
     Gn = dissipation_matrix(plant_n, gains_n, lyap_n, work.weights, 7.0)
     T = np.r_[d[:t], d[:t], d, 1 / du, np.ones(G.shape[-1] - 2 * t - N - m)]
-    np.testing.assert_allclose(Gn, T[:, None] * G * T[None, :], rtol=1e-9, atol=1e-9 * np.abs(Gn).max())
+    np.testing.assert_allclose(
+        Gn, T[:, None] * G * T[None, :], rtol=1e-9, atol=1e-9 * np.abs(Gn).max()
+    )
 
 
 def test_a_record_maps_back_to_the_coordinates_step2_solved_in():
@@ -224,7 +226,9 @@ def test_the_least_norm_observer_gains_do_not_depend_on_the_solver(si_design):
     assert np.abs(a.step2.L - b.step2.L).max() <= 2e-2 * np.abs(a.step2.L).max()
 
 
-def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_them_again(monkeypatch):
+def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_them_again(
+    monkeypatch,
+):
     """simulate() hands the baseline the design's parameters, already in the model's time unit
     (here ms): the baseline resolves only what is left at "plant", so its Step-I decay is the
     design's (converting again from seconds would make it 1000× smaller)."""
@@ -277,7 +281,9 @@ def test_the_position_of_a_trim_is_scaled_by_the_speeds_rate_not_by_its_unit():
     kilonewtons give the same normalised problem and the same ρ."""
     quiet = {"log": lambda *_: None}
     a = toolbox.design(toolbox.fuzzy_model(cruising_car()), DesignParameters(), **quiet)
-    b = toolbox.design(toolbox.fuzzy_model(cruising_car(1000.0, 1000.0)), DesignParameters(), **quiet)
+    b = toolbox.design(
+        toolbox.fuzzy_model(cruising_car(1000.0, 1000.0)), DesignParameters(), **quiet
+    )
     sa, sb = a.diagnostics["scaling"], b.diagnostics["scaling"]
     rate = 2 * 0.4 * 20.0 / 1200.0  # the speed's own rate at the trim, 1/75 s
     assert 0.3 / rate <= sa["time_unit"] <= 3.0 / rate, sa["time_unit"]

@@ -322,8 +322,11 @@ def test_the_solver_child_starts_with_ctrl_c_ignored():
     from toolbox.sos.interrupt import _start_ignoring_interrupts
 
     before = signal.getsignal(signal.SIGINT)
-    proc = _start_ignoring_interrupts(lambda: subprocess.Popen(
-        [sys.executable, "-c", "import signal; signal.raise_signal(signal.SIGINT)"]))
+    proc = _start_ignoring_interrupts(
+        lambda: subprocess.Popen(
+            [sys.executable, "-c", "import signal; signal.raise_signal(signal.SIGINT)"]
+        )
+    )
     assert proc.wait(timeout=60) == 0
     assert signal.getsignal(signal.SIGINT) is before  # the parent's restored
 
@@ -344,8 +347,9 @@ def _recording_popen(monkeypatch) -> list:
     return started
 
 
-def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(monkeypatch,
-                                                                              ctrl_c_raises):
+def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(
+    monkeypatch, ctrl_c_raises
+):
     """The problem was pickled into the child's start, with SIGINT ignored: a Ctrl-C in that
     time was lost and the design ran on (the flaky Ctrl-C test of test_cli). It now goes
     through a pipe once the child exists, where a Ctrl-C raises at once and ends the child."""
@@ -422,7 +426,9 @@ def _slow_solver(seconds: float) -> int:
     import time
 
     for k in range(5):
-        print(f"  {k}  +{k + 1}.0000e+02  -1.0000e+00  {k + 1}.00e-03  1.00e-04  1.00e-05", flush=True)
+        print(
+            f"  {k}  +{k + 1}.0000e+02  -1.0000e+00  {k + 1}.00e-03  1.00e-04  1.00e-05", flush=True
+        )
         time.sleep(seconds / 5)
     return 42
 
@@ -446,6 +452,7 @@ def test_a_long_solve_reports_elapsed_time_iteration_objective_and_gap():
     with heartbeat(threaded.append, every=0.2):
         interruptible(time.sleep, 0.7, separate=False)
     assert threaded and all(re.fullmatch(r"solving: \d+ s", line) for line in threaded), threaded
+
 
 def test_without_a_heartbeat_the_solvers_output_is_not_captured(capfd):
     from toolbox.sos.interrupt import interruptible
@@ -541,8 +548,13 @@ def test_point_sets_the_named_decisions_and_refuses_what_is_not_a_variable():
         prog.point({"P": np.eye(3)})
 
 
-@pytest.mark.parametrize("start", [{"P": [[2.0, 0.0], [0.0, 2.0]], "t": 1.0},  # feasible
-                                   {"P": [[9.0, 4.0], [4.0, -1.0]], "t": -3.0}])  # infeasible
+@pytest.mark.parametrize(
+    "start",
+    [
+        {"P": [[2.0, 0.0], [0.0, 2.0]], "t": 1.0},  # feasible
+        {"P": [[9.0, 4.0], [4.0, -1.0]], "t": -3.0},
+    ],
+)  # infeasible
 def test_dsdp_from_a_start_solves_the_same_program(start):
     """DSDP begins at the start (the program moved to z = d − start): the same minimum, its
     certificate checked, and its multipliers' dual objective on the program's own scale."""

@@ -134,7 +134,9 @@ def test_a_coupled_step2_certifies_at_most_the_diagonal_rho(small_model, small_p
     assert Design.from_dict(doc, small_model.system).step2.P12 == pytest.approx(coup.step2.P12)
     from toolbox.app.report import _lyapunov_row
 
-    assert _lyapunov_row(doc).startswith("coupled") and _lyapunov_row(diag.to_dict()).startswith("diag")
+    assert _lyapunov_row(doc).startswith("coupled") and _lyapunov_row(diag.to_dict()).startswith(
+        "diag"
+    )
     with pytest.raises(SynthesisError, match="lyapunov_structure must be"):
         DesignParameters(lyapunov_structure="full")
 
@@ -824,9 +826,15 @@ def test_a_dsdp_failure_in_step2_is_checked_by_clarabel(small_model, small_param
 def test_a_free_scale_certifies_at_most_the_best_listed_one():
     """c as a decision variable of Step II (Γ affine in c): one solve, ρ no worse than a list's."""
     fm = polynomial_fuzzy_model(small_pendulum())
-    base = dict(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", verification_samples=1000,
-                observer_disk=(20.0, 20.0), lyapunov_structure="diagonal",
-                recertify=False)  # c is the diagonal P̄'s, which recertify would replace
+    base = dict(
+        Q_T=[2.0, 1.0],
+        scheduling_bounds={},
+        rho="minimise",
+        verification_samples=1000,
+        observer_disk=(20.0, 20.0),
+        lyapunov_structure="diagonal",
+        recertify=False,
+    )  # c is the diagonal P̄'s, which recertify would replace
     free = design(fm, DesignParameters(scales=("free",), **base), log=lambda *_: None)
     listed = design(fm, DesignParameters(scales=(1.0, 3.0, 10.0), **base), log=lambda *_: None)
     assert free.check.holds and free.step2.summary["vertex_lmis"]["holds"]

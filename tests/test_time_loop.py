@@ -37,7 +37,9 @@ def agv_case():
     return doc, sc, fast, plain, baseline, z0, zb
 
 
-def _numpy(loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, control=None, lam=None):
+def _numpy(
+    loop, z0, sc, steps, every, seed=5, paths=5, noisy=True, box=None, control=None, lam=None
+):
     lam = (loop.plant.system.jump_intensity if noisy else 0.0) if lam is None else lam
     return simulate_sde(
         loop.drift, loop.diffusion if noisy else None, loop.jump if noisy else None, z0, sc.dt,
@@ -143,7 +145,9 @@ def test_blended_rule_matrices_equal_the_sum_over_rules(agv_case):
     fm = doc.fuzzy
     x = ca.SX.sym("x", fm.system.n_states)
     mats = [augmented_sx(fm, fast.faults, i, x)[0] for i in range(fm.n_rules)]
-    plain = sum((fm.membership_sx(x)[i] * mats[i] for i in range(fm.n_rules)), ca.SX.zeros(*mats[0].shape))
+    plain = sum(
+        (fm.membership_sx(x)[i] * mats[i] for i in range(fm.n_rules)), ca.SX.zeros(*mats[0].shape)
+    )
     f = ca.Function("f", [x], [fm.blend_sx(x, mats), plain])
     lo = np.array([fm.system.region.bounds.get(s, (-1.0, 1.0))[0] for s in fm.system.state_names])
     hi = np.array([fm.system.region.bounds.get(s, (-1.0, 1.0))[1] for s in fm.system.state_names])

@@ -42,7 +42,9 @@ DOC = Design.read(AGV_DESIGN)
 
 @pytest.fixture(scope="module")
 def agv_fuzzy():
-    return polynomial_fuzzy_model(agv(), mode=DOC["model"]["mode"], reduction=DOC["model"]["reduction"])
+    return polynomial_fuzzy_model(
+        agv(), mode=DOC["model"]["mode"], reduction=DOC["model"]["reduction"]
+    )
 
 
 def _redigested(doc: dict) -> dict:
@@ -89,15 +91,24 @@ def _bound_and_rho(doc):  # the bound lowered too: only the inequality itself is
 
 TAMPERED = {
     "K1 sign flipped": (_flip_K1, "gains", "vertex LMI Γ [rule"),
-    "rho 1e-6": (_tiny_rho, "diagnostics, parameters, rho, rho_min",
-                 "below the loop's own lower bound"),
-    "rho below its bound": (_rho_below_bound, "diagnostics, parameters, rho, rho_min",
-                            "below the loop's own lower bound"),
+    "rho 1e-6": (
+        _tiny_rho,
+        "diagnostics, parameters, rho, rho_min",
+        "below the loop's own lower bound",
+    ),
+    "rho below its bound": (
+        _rho_below_bound,
+        "diagnostics, parameters, rho, rho_min",
+        "below the loop's own lower bound",
+    ),
     "P1 scaled": (_scale_P1, "lyapunov", "vertex LMI Γ [rule"),
     "NaN observer gain": (_nan_L, "gains", "L not finite"),
     "P3 indefinite": (_indefinite_P3, "lyapunov", "not positive definite"),
-    "bound lowered with rho": (_bound_and_rho, "diagnostics, parameters, rho, rho_min",
-                               "vertex LMI Γ [rule"),
+    "bound lowered with rho": (
+        _bound_and_rho,
+        "diagnostics, parameters, rho, rho_min",
+        "vertex LMI Γ [rule",
+    ),
     "rho alone": (lambda doc: doc.__setitem__("rho", 3e6), "rho", "the parameters prescribe"),
 }
 
@@ -200,6 +211,7 @@ def _rule_dropped(doc):
 def _verification(**changes):
     def edit(doc):
         doc["verification"].update(changes)
+
     return edit
 
 
@@ -217,32 +229,65 @@ def _nan_multiplier(doc):
 
 PENDULUM_TAMPERED = {
     "rho just below its certificate": (_rho_just_below, DesignCheckError, "vertex LMI Γ [rule"),
-    "multipliers zero": (lambda doc: _multipliers(doc, 0.0), DesignCheckError, "vertex LMI Γ [rule"),
+    "multipliers zero": (
+        lambda doc: _multipliers(doc, 0.0),
+        DesignCheckError,
+        "vertex LMI Γ [rule",
+    ),
     "multipliers removed": (_no_multipliers, DesignCheckError, "holds no multiplier column"),
     "NaN multiplier": (_nan_multiplier, SchemaError, "step2_multipliers.tau_0 is not a finite"),
-    "compensation broken": (_fault_columns, DesignCheckError,
-                            "matched compensation does not cancel the fault"),
+    "compensation broken": (
+        _fault_columns,
+        DesignCheckError,
+        "matched compensation does not cancel the fault",
+    ),
     "memberships shared": (_shared_memberships, DesignCheckError, "the record contradicts itself"),
-    "memberships shared everywhere": (_shared_everywhere, DesignCheckError,
-                                      "records 1 mismatch channels"),
-    "noise levels edited": (lambda doc: doc["parameters"].__setitem__(
-        "noise_levels", {"process": [0.0, 0.0], "measurement": [0.0]}), DesignCheckError,
-        "the record contradicts itself"),
-    "gains mode edited": (lambda doc: doc["gains"].__setitem__("mode", "common"),
-                          DesignCheckError, "the record contradicts itself"),
+    "memberships shared everywhere": (
+        _shared_everywhere,
+        DesignCheckError,
+        "records 1 mismatch channels",
+    ),
+    "noise levels edited": (
+        lambda doc: doc["parameters"].__setitem__(
+            "noise_levels", {"process": [0.0, 0.0], "measurement": [0.0]}
+        ),
+        DesignCheckError,
+        "the record contradicts itself",
+    ),
+    "gains mode edited": (
+        lambda doc: doc["gains"].__setitem__("mode", "common"),
+        DesignCheckError,
+        "the record contradicts itself",
+    ),
     "gain scheduling common": (_gain_scheduling_common, SchemaError, "gain rules; gains 'common'"),
     "a rule dropped": (_rule_dropped, SchemaError, "gain rules; gains 'pdc'"),
     "samples 0": (_verification(samples=0), SchemaError, "samples ≥ 1"),
     "samples edited": (_verification(samples=1), DesignCheckError, "contradicts itself"),
-    "verification above its tolerance": (_verification(max_eigenvalue=1.0), DesignCheckError,
-                                         "is not ≤ its tolerance"),
-    "verification lowered": (_recorded_max_lowered, DesignCheckError, "the record is not the design's"),
-    "bound raised to rho": (lambda doc: doc["diagnostics"]["lower_bound"].__setitem__(
-        "value", doc["rho"]), DesignCheckError, "is not attained at its point"),
-    "bound point moved": (lambda doc: doc["diagnostics"]["lower_bound"].__setitem__(
-        "point", [0.5 * v for v in doc["diagnostics"]["lower_bound"]["point"]] if any(
-            doc["diagnostics"]["lower_bound"]["point"]) else [0.3, 0.0]), DesignCheckError,
-        "is not attained at its point"),
+    "verification above its tolerance": (
+        _verification(max_eigenvalue=1.0),
+        DesignCheckError,
+        "is not ≤ its tolerance",
+    ),
+    "verification lowered": (
+        _recorded_max_lowered,
+        DesignCheckError,
+        "the record is not the design's",
+    ),
+    "bound raised to rho": (
+        lambda doc: doc["diagnostics"]["lower_bound"].__setitem__("value", doc["rho"]),
+        DesignCheckError,
+        "is not attained at its point",
+    ),
+    "bound point moved": (
+        lambda doc: doc["diagnostics"]["lower_bound"].__setitem__(
+            "point",
+            [0.5 * v for v in doc["diagnostics"]["lower_bound"]["point"]]
+            if any(doc["diagnostics"]["lower_bound"]["point"])
+            else [0.3, 0.0],
+        ),
+        DesignCheckError,
+        "is not attained at its point",
+    ),
 }
 
 
@@ -422,8 +467,13 @@ def test_metrics_and_c_name_the_design_they_came_from(agv_fuzzy, tmp_path, capsy
     from tests_paths import GENERATED
 
     d = Design.from_dict(copy.deepcopy(DOC), agv_fuzzy, "agv", verify=False)
-    assert len(d.digest) == 64 and d.digest == Design.from_dict(
-        json.loads(json.dumps(d.to_dict())), agv_fuzzy, "agv", verify=False).digest
+    assert (
+        len(d.digest) == 64
+        and d.digest
+        == Design.from_dict(
+            json.loads(json.dumps(d.to_dict())), agv_fuzzy, "agv", verify=False
+        ).digest
+    )
     assert f'AGV_FTC_DESIGN_DIGEST "{d.digest}"' in (GENERATED / "agv_ftc.h").read_text()
     (tmp_path / "design.json").write_text(AGV_DESIGN.read_text())
     for recorded, why in ((None, "records no design digest"), ("0" * 64, "digest 000000000000…")):

@@ -62,7 +62,9 @@ def test_the_level_set_touches_its_binding_bound_and_no_other(pendulum_design):
 
 def test_the_design_records_its_validity(pendulum_design):
     rec = pendulum_design.diagnostics["validity"]
-    assert rec["level"] > 0 and rec["disturbance_energy"] == pytest.approx(rec["level"] / pendulum_design.rho)
+    assert rec["level"] > 0 and rec["disturbance_energy"] == pytest.approx(
+        rec["level"] / pendulum_design.rho
+    )
     # the typed view the worst-case test reads: the set computed again from P̄, field by field
     d = pendulum_design
     v = region_validity(_P(d), d.system, d.scheduling_box, d.step1.P2.shape[0], d.rho)
@@ -114,8 +116,14 @@ def test_a_bounded_command_limits_the_level_set_with_room_for_the_feedforward(pe
         assert rec["max_feedback_in_set"] == pytest.approx(room)
         assert rec["reference_reserve"] == pytest.approx(b - room)
     assert rec["reference_bound"] == [float("inf"), pytest.approx(b / 2 / 4.0)]
-    wide = region_validity(P, d.system, d.scheduling_box, t, d.rho,
-                           inputs=[InputBound("u", M, None, -10 * reach_free, 10 * reach_free)])
+    wide = region_validity(
+        P,
+        d.system,
+        d.scheduling_box,
+        t,
+        d.rho,
+        inputs=[InputBound("u", M, None, -10 * reach_free, 10 * reach_free)],
+    )
     assert wide.level == pytest.approx(free.level) and wide.binding == free.binding
     outside = region_validity(P, d.system, d.scheduling_box, t, d.rho,
                               inputs=[InputBound("u", M, None, 0.1, 1.0)])  # fmt: skip

@@ -30,10 +30,16 @@ def test_every_zoo_plant_runs_end_to_end(plant, tmp_path, capsys):
     assert main(args) == 0
     text = capsys.readouterr().out
     design = json.loads((out / "design.json").read_text())
-    assert design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
+    assert (
+        design["verification"]["holds"] and design["certificates"]["step2"]["vertex_lmis"]["holds"]
+    )
     assert design["diagnostics"]["lower_bound"]["value"] <= design["rho"]
     # every zoo plant sees its constant faults: both fault models stay exact (fault_leak "auto")
-    assert design["diagnostics"]["fault_leak"]["used"] == [1.0, 1.0] == design["parameters"]["fault_leak"]
+    assert (
+        design["diagnostics"]["fault_leak"]["used"]
+        == [1.0, 1.0]
+        == design["parameters"]["fault_leak"]
+    )
     memberships = design["diagnostics"]["memberships"]
     assert memberships["covers_running_loop"]
     declared = load_system(f"{ZOO / plant}.py:make_system").input_bounds.to_dict()

@@ -153,8 +153,10 @@ def _tuple(args) -> _Spec:
 
 _SIMPLE = {
     bool: _Spec(lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
-    int: _Spec(lambda v: isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)),
-               "a whole number"),
+    int: _Spec(
+        lambda v: isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)),
+        "a whole number",
+    ),
     float: _Spec(_number, "a number"),
     str: _Spec(lambda v: isinstance(v, str), "a str"),
     Path: _Spec(lambda v: isinstance(v, (str, os.PathLike)), "a path"),

@@ -21,8 +21,14 @@ from typing import Any
 
 from toolbox.errors import SchemaError, ToolboxError
 
-__all__ = ["atomic_write_json", "atomic_write_text", "jsonable", "load_artefact", "section_digests",
-           "staged_set"]
+__all__ = [
+    "atomic_write_json",
+    "atomic_write_text",
+    "jsonable",
+    "load_artefact",
+    "section_digests",
+    "staged_set",
+]
 
 
 def jsonable(obj: Any) -> Any:
@@ -53,8 +59,13 @@ def section_digests(sections: Mapping[str, Any]) -> dict[str, str]:
     """
     return {
         str(k): hashlib.sha256(
-            json.dumps(jsonable(v), sort_keys=True, ensure_ascii=False, allow_nan=False,
-                       separators=(",", ":")).encode()
+            json.dumps(
+                jsonable(v),
+                sort_keys=True,
+                ensure_ascii=False,
+                allow_nan=False,
+                separators=(",", ":"),
+            ).encode()
         ).hexdigest()
         for k, v in sections.items()
     }

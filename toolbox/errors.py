@@ -168,8 +168,9 @@ def require_type(value, kind: type | tuple[type, ...], what: str, hint: str = ""
     """
     if not isinstance(value, kind):
         names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
-        raise ToolboxError(f"{what} must be a {names}, got {type(value).__name__}"
-                           + (f"; {hint}" if hint else ""))
+        raise ToolboxError(
+            f"{what} must be a {names}, got {type(value).__name__}" + (f"; {hint}" if hint else "")
+        )
 
 
 #: Every exception the toolbox raises on purpose: catch this tuple.

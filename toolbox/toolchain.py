@@ -28,7 +28,8 @@ KERNEL_FLAGS = (*C_FLAGS, "-Wno-unused-parameter")
 #: Value-safe: no fused multiply-add (measured: -mfma alone changes results at 1e-14), no
 #: reassociation; the tests compare these libraries with the numpy route bit for bit.
 NATIVE_FLAGS = (
-    ("-O3", "-march=native", "-mno-fma") if platform.machine() in ("x86_64", "AMD64")
+    ("-O3", "-march=native", "-mno-fma")
+    if platform.machine() in ("x86_64", "AMD64")
     else ("-O3", "-ffp-contract=off")
 )
 
@@ -45,6 +46,7 @@ def find_gcc() -> str:
     if gcc is None:
         raise ToolboxError("gcc is not on PATH: install it (e.g. `apt-get install gcc`)")
     return gcc
+
 
 def _this_cpu() -> str:
     """What identifies this CPU for ``-march=native`` (its model and feature flags)."""

@@ -33,7 +33,9 @@ def physical_system() -> StochasticSystem:
 
 def make_system() -> StochasticSystem:
     plant = physical_system()
-    return deviation_model(plant, find_operating_point(plant, x={"T": T_STAR}, guess={"T_j": 340.0}))
+    return deviation_model(
+        plant, find_operating_point(plant, x={"T": T_STAR}, guess={"T_j": 340.0})
+    )
 
 
 def make_scenario(horizon: float = 30.0, dt: float = 2e-3):

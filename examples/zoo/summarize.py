@@ -1,9 +1,9 @@
 """The zoo table of docs/zoo.md from the output folders of `spfs run` (one per plant).
 
-    for p in pendulum vanderpol duffing tank reactor levitation; do
-        spfs run examples/zoo/$p.py:make_system --config examples/zoo/$p.toml --out results/zoo/$p
-    done
-    python examples/zoo/summarize.py results/zoo
+for p in pendulum vanderpol duffing tank reactor levitation; do
+    spfs run examples/zoo/$p.py:make_system --config examples/zoo/$p.toml --out results/zoo/$p
+done
+python examples/zoo/summarize.py results/zoo
 """
 
 from __future__ import annotations

@@ -23,7 +23,9 @@ def _scale(text: str) -> float | str:
     try:
         return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"a scale is a positive number or 'free', got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"a scale is a positive number or 'free', got {text!r}"
+        ) from None
 
 
 def _load_system(ref: str):
@@ -65,7 +67,9 @@ def _output_file(path, flag: str = "--out") -> Path:
     """An output file whose directory can be written, checked before any work starts."""
     p = Path(path)
     if p.is_dir():
-        raise ToolboxError(f"{flag} {p} is a directory: give a file name (e.g. {p / 'design.json'})")
+        raise ToolboxError(
+            f"{flag} {p} is a directory: give a file name (e.g. {p / 'design.json'})"
+        )
     _output_dir(p.parent, flag)
     return p
 
@@ -321,9 +325,12 @@ def _cmd_report(args) -> int:
         if made_by != design.digest:  # a set from another run: never report them as one
             raise SchemaError(
                 f"{metrics_path} is not of {design_path}: "
-                + ("it records no design digest (an older toolbox wrote it)" if made_by is None
-                   else f"it was simulated with the design of digest {made_by[:12]}…, this one "
-                   f"is {design.digest[:12]}…")
+                + (
+                    "it records no design digest (an older toolbox wrote it)"
+                    if made_by is None
+                    else f"it was simulated with the design of digest {made_by[:12]}…, this one "
+                    f"is {design.digest[:12]}…"
+                )
                 + "; run `spfs simulate` (or `spfs run`) again"
             )
         figures = _figures_of(metrics, metrics_path.parent / "figures")
@@ -392,9 +399,12 @@ def _run_workflow(ref: str, config_path, args) -> int:
 
         sha = model_file_sha256(source)
         if (d.simulation or {}) != (cfg.simulation or {}) or (d.source, d.source_sha256) != (
-            source, sha
+            source,
+            sha,
         ):  # same design: record this run's simulation settings and model file
-            _log(f"[run]   simulation settings and model file of this run recorded in {design_path}")
+            _log(
+                f"[run]   simulation settings and model file of this run recorded in {design_path}"
+            )
             d.simulation, d.source, d.source_sha256 = cfg.simulation, source, sha
             d.save(design_path)
     else:
@@ -456,7 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--config", help="design file (design.toml, docs/design-toml.md; default: "
                    "the built-in model's own, else every default)")  # fmt: skip
     group = d.add_mutually_exclusive_group()
-    group.add_argument("--rho", type=float, help="prescribed ρ (default: the config's, or minimised)")
+    group.add_argument(
+        "--rho", type=float, help="prescribed ρ (default: the config's, or minimised)"
+    )
     group.add_argument("--min-rho", action="store_true", help="minimise ρ instead")
     d.add_argument("--out", default="results/design.json", help="design.json path")
     d.add_argument("--mode", choices=("sector", "operating-points"),
@@ -471,8 +483,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--scaling", choices=("auto", "none"),
                    help="solve Steps I and II in coordinates normalised from the plant (default: "
                    f"the config's, or {defaults.scaling}), or in the plant's own units")  # fmt: skip
-    d.add_argument("--scales", type=_scale, nargs="+",
-                   help="values of the scale c to try, or 'free': c a decision variable (the default)")
+    d.add_argument(
+        "--scales",
+        type=_scale,
+        nargs="+",
+        help="values of the scale c to try, or 'free': c a decision variable (the default)",
+    )
     d.add_argument("--samples", type=int, help="points of the sampled check (default: the "
                    f"config's, or {defaults.verification_samples})")  # fmt: skip
     d.add_argument("--margin", type=float, help="ε: every vertex matrix ⪯ −εI (default: the "
@@ -577,8 +593,10 @@ def _worker_signals() -> None:
 
 def _stopped(terminated: bool) -> int:
     how, code = ("terminated (SIGTERM)", 143) if terminated else ("interrupted", 130)
-    print(f"spfs: {how}; artefacts are written whole or not at all, so nothing is partial",
-          file=sys.stderr)
+    print(
+        f"spfs: {how}; artefacts are written whole or not at all, so nothing is partial",
+        file=sys.stderr,
+    )
     return code
 
 

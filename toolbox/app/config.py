@@ -92,8 +92,13 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "startup_q_s": _NUMBER,
         "startup_window": (list,),
     },
-    "simulation": {"runs": (int,), "seed": (int,), "scenario": (str,), "settings": (dict,),
-                   "window": (list,)},
+    "simulation": {
+        "runs": (int,),
+        "seed": (int,),
+        "scenario": (str,),
+        "settings": (dict,),
+        "window": (list,),
+    },
 }
 _CHOICES = {
     ("model", "mode"): ("operating-points", "sector"),
@@ -201,7 +206,9 @@ def _parameters_of(path: Path, data: dict) -> DesignParameters:
             opts["fault_leak"] = float(leak)
         else:
             raise _fail(
-                path, "[faults] leak", f"must be \"auto\", a number or [actuator, sensor], got {leak!r}"
+                path,
+                "[faults] leak",
+                f'must be "auto", a number or [actuator, sensor], got {leak!r}',
             )
     if "treatment" in f:
         opts["fault_treatment"] = f["treatment"]

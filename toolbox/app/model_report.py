@@ -287,7 +287,9 @@ def _shift_lines(sysm) -> list[str]:
         lines.append(f"  shifted to x* ({at}), u* ({inputs}): states, inputs and outputs are "
                      "deviations from it")  # fmt: skip
     if op is not None and op.rate is not None:
-        moving = ", ".join(f"{k} at {v:g}/{sysm.time_unit}" for k, v in op.to_dict()["rate"].items() if v)
+        moving = ", ".join(
+            f"{k} at {v:g}/{sysm.time_unit}" for k, v in op.to_dict()["rate"].items() if v
+        )
         lines.append(f"  trim    moving frame: {moving} (deviations from x*(t) = x* + ẋ*t)")
     if sysm.has_noise_floor:
         lines.append(f"  noise   additive at the origin: h(0) = {sysm.diffusion_floor.tolist()}, "

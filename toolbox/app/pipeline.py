@@ -40,7 +40,11 @@ class ProgressBars:
         """Report ``done`` of ``total`` steps of the task ``label``."""
         bar = self._bars.get(label)
         if bar is None:
-            pace = {"mininterval": 0.5} if self.tty else {"mininterval": 0, "miniters": max(1, total // 10)}
+            pace = (
+                {"mininterval": 0.5}
+                if self.tty
+                else {"mininterval": 0, "miniters": max(1, total // 10)}
+            )
             bar = self._bars[label] = tqdm(total=total, desc=f"[simulate] {label}",
                                            unit="job" if label == "jobs" else "step",
                                            **pace, **self.options)  # fmt: skip

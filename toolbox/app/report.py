@@ -60,8 +60,10 @@ def _relaxed_decay(relaxed: dict | None) -> str:
     """``; at 0.1× the plant-derived decay …`` when Step I had no solution at it."""
     if not relaxed:
         return ""
-    return (f"; **at {relaxed['factor']:g}× the plant-derived decay** σ = "
-            f"{relaxed['plant_derived']:.4g} (no solution there): σ = {relaxed['used']:.4g}")
+    return (
+        f"; **at {relaxed['factor']:g}× the plant-derived decay** σ = "
+        f"{relaxed['plant_derived']:.4g} (no solution there): σ = {relaxed['used']:.4g}"
+    )
 
 
 def _rho_origin(doc: dict) -> str:
@@ -81,15 +83,18 @@ def _alternation_row(alt: dict | None) -> str:
         return ""
     what = "K₁ and L" if alt["gains"] == "K1+L" else "K₁ (L fixed)"
     steps = " → ".join(f"{r:.4g}" for r in alt["rho"])
-    return (f"\n| alternation | {alt['rounds']} round(s) of {what} for the fixed P̄, then P̄: "
-            f"ρ {steps}; stopped: {alt['stopped']} |")
+    return (
+        f"\n| alternation | {alt['rounds']} round(s) of {what} for the fixed P̄, then P̄: "
+        f"ρ {steps}; stopped: {alt['stopped']} |"
+    )
 
 
 def _lyapunov_row(doc: dict) -> str:
     """Which P̄ the certificate uses (``parameters.lyapunov_structure``)."""
     if "Pte" in doc["lyapunov"]:
-        return ("full: P̄ on [x̄_r; x̄; e] whole, certifying the loop of fixed gains"
-                + (" (recertified)" if doc["certificates"]["step2"].get("recertified_from") else ""))
+        return "full: P̄ on [x̄_r; x̄; e] whole, certifying the loop of fixed gains" + (
+            " (recertified)" if doc["certificates"]["step2"].get("recertified_from") else ""
+        )
     if "P22" in doc["lyapunov"]:
         return "coupled: diag([[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]], P̄₃), V couples the reference and the plant"
     return f"diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃), c = {doc['lyapunov']['c']:.4g}"
@@ -140,8 +145,10 @@ def _validity_row(v: dict | None, operating_point=None, time_unit: str = "s") ->
         "reference feedforward" for k, u in (v.get("inputs") or {}).items())  # fmt: skip
     floor = ("" if not v.get("floor_horizon") else
              f"; the noise floor alone uses it in {v['floor_horizon']:.4g} {time_unit}")  # fmt: skip
-    return (f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}){commands}; "
-            f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0{floor} |")
+    return (
+        f"| set of validity | V ≤ {v['level']:.4g}, limited by {v['binding']} ({axes}){commands}; "
+        f"E V stays below it for ∫‖ṽ‖² ≤ {v['disturbance_energy']:.3g} from x̃₀ = 0{floor} |"
+    )
 
 
 def _noise_floor_row(floor: dict | None) -> str:
@@ -266,11 +273,13 @@ def _loaded_row(design: Design) -> str:
         return "| checked again on load | no: made in this process, not read from a file |"
     bound = "" if chk.lower_bound is None else f"; ρ ≥ its lower bound {chk.lower_bound:.4g}"
     vertex = chk.vertex_lmis
-    return (f"| checked again on load | digest intact; P̄ ≻ 0 (smallest eigenvalue "
-            f"{chk.min_lyapunov_eigenvalue:.3g}){bound}; Step II's {vertex.count} vertex LMIs "
-            f"at the recorded decisions: largest eigenvalue {vertex.worst_eigenvalue:.3g} < 0; "
-            f"(30) at the first {chk.samples} of its points: max eigenvalue "
-            f"{chk.max_eigenvalue:.3g} (tolerance {chk.tolerance:.2g}) → holds |")
+    return (
+        f"| checked again on load | digest intact; P̄ ≻ 0 (smallest eigenvalue "
+        f"{chk.min_lyapunov_eigenvalue:.3g}){bound}; Step II's {vertex.count} vertex LMIs "
+        f"at the recorded decisions: largest eigenvalue {vertex.worst_eigenvalue:.3g} < 0; "
+        f"(30) at the first {chk.samples} of its points: max eigenvalue "
+        f"{chk.max_eigenvalue:.3g} (tolerance {chk.tolerance:.2g}) → holds |"
+    )
 
 
 def design_report(design: Design, metrics: dict | None = None, figures: list[Path] | None = None,
@@ -306,8 +315,11 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         "(Step II row) |" + _noise_floor_row(doc.get("diagnostics", {}).get("noise_floor")),
         _bound_row(doc.get("diagnostics", {}).get("lower_bound")),
         _memberships_row(doc.get("diagnostics", {}).get("memberships")),
-        _validity_row(doc.get("diagnostics", {}).get("validity"),
-                      design.fuzzy.system.operating_point, design.fuzzy.system.time_unit),
+        _validity_row(
+            doc.get("diagnostics", {}).get("validity"),
+            design.fuzzy.system.operating_point,
+            design.fuzzy.system.time_unit,
+        ),
         f"| Lyapunov matrix of Step II | {_lyapunov_row(doc)} |"
         + _alternation_row(doc.get("diagnostics", {}).get("alternation")),
         f"| gains | {doc['gains']['mode']}, {len(doc['gains']['K1'])} coefficient sets |",
@@ -315,7 +327,8 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         f"| fault treatment | {_treatment(params, ver, doc.get('diagnostics', {}).get('fault_modes'))} |",
         f"| Step I | {s1['status']}, worst vertex eigenvalue "
         f"{doc['certificates']['step1_worst_vertex_eigenvalue']:.3g}, {s1['solve_seconds']:.1f} s"
-        + _relaxed_decay(doc.get("diagnostics", {}).get("step1_decay_relaxed")) + " |",
+        + _relaxed_decay(doc.get("diagnostics", {}).get("step1_decay_relaxed"))
+        + " |",
         f"| Step II | solver {s2.get('solver_status', s2['status'])} ({s2['status']}), "
         f"{s2['solve_seconds']:.1f} s; {_certified_by(s2)} |",
         f"| sampled check of (30) | max eigenvalue {ver['max_eigenvalue']:.3g} at "

@@ -47,8 +47,10 @@ def smoothed_fault_matrix(coefficients: Sequence[float], h: float, dim: int = 1)
             f"extrapolation coefficients must be finite and non-empty, got {coefficients}"
         )
     if isinstance(h, str):  # the "plant" default: design() takes it from the time scale
-        raise ToolboxError(f"smoothing step h = {h!r} is not resolved yet; use the design's "
-                           "parameters, toolbox.synthesis.resolve.model_time(fm, params), or a number")
+        raise ToolboxError(
+            f"smoothing step h = {h!r} is not resolved yet; use the design's "
+            "parameters, toolbox.synthesis.resolve.model_time(fm, params), or a number"
+        )
     if not (np.isfinite(h) and h > 0):
         raise ToolboxError(f"smoothing step h must be positive and finite, got {h}")
     k = a.size - 1
@@ -81,10 +83,16 @@ class FaultModelSpec:
                 values = np.asarray(coeffs, dtype=float)
             except (TypeError, ValueError):
                 values = None
-            if values is None or values.ndim != 1 or values.size == 0 or not np.all(
-                    np.isfinite(values)):
-                raise ToolboxError(f"faults.{name} (the extrapolation coefficients of (6)-(7)) "
-                                   f"must be a non-empty list of finite numbers, got {coeffs!r}")
+            if (
+                values is None
+                or values.ndim != 1
+                or values.size == 0
+                or not np.all(np.isfinite(values))
+            ):
+                raise ToolboxError(
+                    f"faults.{name} (the extrapolation coefficients of (6)-(7)) "
+                    f"must be a non-empty list of finite numbers, got {coeffs!r}"
+                )
 
     @property
     def k(self) -> int:

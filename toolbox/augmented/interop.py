@@ -68,7 +68,9 @@ def plant_iosys(system: StochasticSystem, name: str | None = None) -> control.No
 
 
 @checked("toolbox.controller_iosys", ctl="a design's controller(): design.controller()")
-def controller_iosys(ctl: ObserverController, name: str = "controller") -> control.NonlinearIOSystem:
+def controller_iosys(
+    ctl: ObserverController, name: str = "controller"
+) -> control.NonlinearIOSystem:
     """The observer (10), reference model (12) and controller (14) as one python-control system.
 
     States ``[x̂ (N), x̄_r (N)]``, inputs ``[y (p), r (n_r)]``, outputs u (m). Time

@@ -25,6 +25,7 @@ from toolbox.fuzzy.fuzzy_model import FuzzyModel
 
 __all__ = ["observer_function"]
 
+
 def observer_function(
     fm: FuzzyModel, faults: FaultModelSpec, schedule: GainSchedule
 ) -> ca.Function:

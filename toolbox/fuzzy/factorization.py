@@ -106,8 +106,11 @@ def _shift_constants(row: Poly, table: AtomTable, size: float = 0.0) -> Poly:
         mono, atoms = key
         if key == zero:
             continue
-        if not any(mono) and len(atoms) == 1 and table.atoms[atoms[0][0]].kind in ("function",
-                                                                                  "inverse"):
+        if (
+            not any(mono)
+            and len(atoms) == 1
+            and table.atoms[atoms[0][0]].kind in ("function", "inverse")
+        ):
             a, power = atoms[0]
             if power != 1:  # φᵏ as one function atom, so that it can be shifted whole
                 a = table.function_atom(table.atoms[a].expr ** power)

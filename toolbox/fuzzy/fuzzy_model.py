@@ -188,7 +188,9 @@ class FuzzyModel:
             entries = [M[r, c] for M in matrices]
             groups = self._entry_groups(entries) if full else range(len(weights))
             seen: dict[tuple, ca.SX] = {}
-            for rule, h, e in zip(self.rules, self._products(weights, groups), entries, strict=True):
+            for rule, h, e in zip(
+                self.rules, self._products(weights, groups), entries, strict=True
+            ):
                 seen.setdefault(tuple(rule.vertex[g] for g in groups), h * e)
             out[r, c] = entries[0] if not groups else ca.sum1(ca.vertcat(*seen.values()))
         return out
@@ -640,8 +642,10 @@ def _premise_atoms_only(system, table: AtomTable, entries: dict, premise: tuple)
                         )
 
 
-@checked("toolbox.fuzzy_model",
-         system="build the plant with toolbox.StochasticSystem or toolbox.load_system")
+@checked(
+    "toolbox.fuzzy_model",
+    system="build the plant with toolbox.StochasticSystem or toolbox.load_system",
+)
 def polynomial_fuzzy_model(
     system: StochasticSystem,
     *,
@@ -701,7 +705,9 @@ def polynomial_fuzzy_model(
     if mode not in ("sector", "operating-points"):
         raise FuzzyModelError(f"mode must be 'sector' or 'operating-points', got {mode!r}")
     if reduction not in REDUCTIONS:
-        raise FuzzyModelError(f"reduction must be one of {', '.join(REDUCTIONS)}, got {reduction!r}")
+        raise FuzzyModelError(
+            f"reduction must be one of {', '.join(REDUCTIONS)}, got {reduction!r}"
+        )
     overrides = dict(overrides or {})
     bad = set(overrides) - set(_FACTORED)
     if bad:

@@ -49,8 +49,10 @@ def load_module(path: str | Path) -> ModuleType:
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None:  # not a .py file: no loader for it
-        raise ModelError(f"model file {path} is not a Python file (.py); a model reference is "
-                         "'path/model.py:function'")
+        raise ModelError(
+            f"model file {path} is not a Python file (.py); a model reference is "
+            "'path/model.py:function'"
+        )
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     try:

@@ -159,7 +159,9 @@ def find_operating_point(
     y = {int(k): float(v) for k, v in (y or {}).items()}
     bad = [k for k in y if not 0 <= k < system.n_outputs]
     if bad:
-        raise ModelError(f"operating point: output indices {bad} out of range 0..{system.n_outputs - 1}")
+        raise ModelError(
+            f"operating point: output indices {bad} out of range 0..{system.n_outputs - 1}"
+        )
     free = [("x", j) for j in range(n) if j not in fx] + [("u", j) for j in range(m) if j not in fu]
     rows = [j for j in range(n) if j not in movers]
     n_eq = len(rows) + len(y)
@@ -287,8 +289,11 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     if xs.size != system.n_states or us.size != system.n_inputs:
         raise ModelError(f"operating point has {xs.size} states and {us.size} inputs; the plant "
                          f"has {system.n_states} and {system.n_inputs}")  # fmt: skip
-    moving = [] if point.rate is None else _cyclic(
-        system, [system.state_names[j] for j in np.flatnonzero(point.rate)])
+    moving = (
+        []
+        if point.rate is None
+        else _cyclic(system, [system.state_names[j] for j in np.flatnonzero(point.rate)])
+    )
     rows = [j for j in range(system.n_states) if j not in moving]
     mean = np.asarray(_drift_at(system)(xs, us), dtype=float).ravel()
     _check_equilibrium(system, xs, us, float(np.abs(mean[rows]).max(initial=0.0)))

@@ -159,7 +159,12 @@ def _time_unit(value) -> tuple[str, float]:
     """``(label, seconds per unit)`` of ``StochasticSystem(time_unit=...)``."""
     if isinstance(value, str) and value in TIME_UNITS:
         return value, TIME_UNITS[value]
-    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0:
+    if (
+        isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value > 0
+    ):
         named = [k for k, v in TIME_UNITS.items() if v == float(value)]
         return (named[0] if named else f"{float(value):g} s"), float(value)
     raise ModelError(
@@ -213,7 +218,9 @@ def term_size(expr: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = N
     size = additive_size(expr, x, at)
     if over is not None and len(over):
         with np.errstate(all="ignore"):
-            vals = np.abs(np.asarray(ca.Function("t", [x], [expr])(np.asarray(over).T), dtype=float))
+            vals = np.abs(
+                np.asarray(ca.Function("t", [x], [expr])(np.asarray(over).T), dtype=float)
+            )
         vals = vals[np.isfinite(vals)]
         size = max(size, float(vals.max(initial=0.0)))
     return size

@@ -158,12 +158,23 @@ def agv_design_parameters(**overrides):
     from toolbox.augmented.faults import FaultModelSpec
     from toolbox.synthesis.parameters import DesignParameters
 
-    base = {"Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0], "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
-            "fault_leak": (1.0, 0.95), "gain_scheduling": "pdc",
-            "feedforward": False, "memberships": "shared", "scaling": "none",
-            "noise_levels": "unit", "observer_objective": "none",
-            "lyapunov_structure": "diagonal",
-            # the AGV's rates and times in seconds, as its design files have them
-            "step1_decay": 0.1, "observer_disk": (50.0, 50.0), "reference_A": -2.0,
-            "reference_B": 2.0, "virtual_A": -1.0, "faults": FaultModelSpec()}
+    base = {
+        "Q_T": [2.0, 2.0, 2.0, 1.0, 1.0, 1.0],
+        "scheduling_bounds": dict(AGV_SCHEDULING_BOUNDS),
+        "fault_leak": (1.0, 0.95),
+        "gain_scheduling": "pdc",
+        "feedforward": False,
+        "memberships": "shared",
+        "scaling": "none",
+        "noise_levels": "unit",
+        "observer_objective": "none",
+        "lyapunov_structure": "diagonal",
+        # the AGV's rates and times in seconds, as its design files have them
+        "step1_decay": 0.1,
+        "observer_disk": (50.0, 50.0),
+        "reference_A": -2.0,
+        "reference_B": 2.0,
+        "virtual_A": -1.0,
+        "faults": FaultModelSpec(),
+    }
     return DesignParameters(**{**base, **overrides})

@@ -94,7 +94,9 @@ def design_baseline(
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))
     points = corner_states(fm, variables, corners)
-    rules = _plant_rules(augmented_rules(fm, params.faults, points))  # the plant block: no fault model
+    rules = _plant_rules(
+        augmented_rules(fm, params.faults, points)
+    )  # the plant block: no fault model
     mats = params.matrices(n, n, sysm.n_inputs, 0, 0)
     lam, vec = np.linalg.eigh(mats["Q_T"])
     performance = {

@@ -30,7 +30,13 @@ from toolbox.simulation.time_loop import TimeLoopRun
 from toolbox.synthesis.record import Design
 
 __all__ = [
-    "ROUTES", "CampaignResult", "LoopRun", "closed_loops", "region_box", "run_campaign", "time_loop_route",
+    "ROUTES",
+    "CampaignResult",
+    "LoopRun",
+    "closed_loops",
+    "region_box",
+    "run_campaign",
+    "time_loop_route",
 ]
 
 

@@ -268,8 +268,13 @@ def physical_campaign(c: CampaignResult) -> CampaignResult:
             xhat[..., :n] += star
         return replace(run, **moved, xhat=xhat)
 
-    return replace(c, proposed=shift(c.proposed), baseline=shift(c.baseline),
-                   proposed_clean=shift(c.proposed_clean), baseline_clean=shift(c.baseline_clean))
+    return replace(
+        c,
+        proposed=shift(c.proposed),
+        baseline=shift(c.baseline),
+        proposed_clean=shift(c.proposed_clean),
+        baseline_clean=shift(c.baseline_clean),
+    )
 
 
 def write_figures(c: CampaignResult, out: str | Path | None = None) -> list:

@@ -130,12 +130,12 @@ class StochasticPlant:
         self._n = noise_channels(n_std, self.p)
         terms = system.terms()
         self._terms = {
-            k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape)
-            for k in _TERMS
+            k: _batched(ca.Function(k, [system.x], [terms[k]]), terms[k].shape) for k in _TERMS
         }
         # one dense output: a single conversion to numpy per call
-        self._all = ca.Function("terms", [system.x],
-                                [ca.vertcat(*[ca.vec(ca.densify(terms[k])) for k in _TERMS])])
+        self._all = ca.Function(
+            "terms", [system.x], [ca.vertcat(*[ca.vec(ca.densify(terms[k])) for k in _TERMS])]
+        )
         self._shapes = {k: terms[k].shape for k in _TERMS}
 
     def terms_at(self, X: np.ndarray) -> dict[str, np.ndarray]:
@@ -173,7 +173,9 @@ class StochasticPlant:
         :meth:`terms_at` at the same rows, if the caller has them.
         """
         fa = np.atleast_1d(self.f_a(t))
-        dx = self._term("f", X, terms)[..., 0] + np.einsum("pij,pj->pi", self._term("g", X, terms), u)
+        dx = self._term("f", X, terms)[..., 0] + np.einsum(
+            "pij,pj->pi", self._term("g", X, terms), u
+        )
         if fa.size:
             dx = dx + np.einsum("pij,j->pi", self._term("d_a", X, terms), fa)
         index, scale = self._v

@@ -93,9 +93,11 @@ def _tracking(run: LoopRun, mask: np.ndarray, names, tracked: list[str]) -> dict
         "max_tracking_error": _summary(np.max(np.linalg.norm(err, axis=-1), axis=1)),
         "rms_tracking_error": _summary(_rms(err, mask)),
         "per_state": {
-            v: {"rms": _summary(_rms(err[..., k], mask)),
+            v: {
+                "rms": _summary(_rms(err[..., k], mask)),
                 "max": _summary(np.max(np.abs(err[..., k]), axis=1)),
-                "mean": _summary(np.mean(err[:, mask, k], axis=1))}
+                "mean": _summary(np.mean(err[:, mask, k], axis=1)),
+            }
             for k, v in enumerate(tracked)
         },
         "control_rms": _summary(_rms(run.u, mask)),
@@ -140,9 +142,7 @@ def _literal_ratio(run: LoopRun, true_aug, w, dt, noise_energy, r_energy) -> np.
     return num / (noise_energy + r_energy)
 
 
-def campaign_metrics(
-    c: CampaignResult, window: tuple[float, float] = (10.0, 50.0)
-) -> dict:
+def campaign_metrics(c: CampaignResult, window: tuple[float, float] = (10.0, 50.0)) -> dict:
     """The metrics of a campaign (proposed against baseline) as a JSON-ready dict.
 
     Parameters
@@ -201,7 +201,9 @@ def campaign_metrics(
         },
         "left_input_range": {
             "proposed": _input_exits(p, t, c.design.system),
-            "baseline": None if c.baseline is None else _input_exits(c.baseline, t, c.design.system),
+            "baseline": None
+            if c.baseline is None
+            else _input_exits(c.baseline, t, c.design.system),
         },
         "window_s": list(window),
         "proposed": proposed,

@@ -127,8 +127,11 @@ class MonteCarloResult:
                 "figures": [out / "figures" / name for name in digests]}  # fmt: skip
 
 
-@checked("toolbox.simulate", design="toolbox.design(...) or toolbox.Design.load(path, plant)",
-         scenario="a toolbox.Scenario, e.g. from the model file's make_scenario()")
+@checked(
+    "toolbox.simulate",
+    design="toolbox.design(...) or toolbox.Design.load(path, plant)",
+    scenario="a toolbox.Scenario, e.g. from the model file's make_scenario()",
+)
 def simulate(
     design: Design,
     scenario: Scenario,
@@ -176,7 +179,11 @@ def simulate(
         ``runs < 1``, or a campaign that cannot be rebuilt in another process.
     """
     refuse_while_reimported("toolbox.simulate")
-    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or not 1 <= runs <= MAX_RUNS:
+    if (
+        isinstance(runs, bool)
+        or not isinstance(runs, int | np.integer)
+        or not 1 <= runs <= MAX_RUNS
+    ):
         raise ToolboxError(f"runs must be a whole number in [1, {MAX_RUNS}], got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ToolboxError(f"seed must be a whole number ≥ 0, got {seed!r}")
@@ -185,10 +192,10 @@ def simulate(
         raise ToolboxError(
             f"scenario '{scenario.name}': {scenario.horizon:g} s at Δt = {scenario.dt:g} s is "
             f"{steps:.3g} steps a run, more than {MAX_STEPS:.0e}: shorten the horizon or "
-            "lengthen the step")
+            "lengthen the step"
+        )
     sysm = design.system
-    scenario.check_for(sysm.n_states, sysm.n_outputs, sysm.n_actuator_faults,
-                       sysm.n_sensor_faults)
+    scenario.check_for(sysm.n_states, sysm.n_outputs, sysm.n_actuator_faults, sysm.n_sensor_faults)
     check_step(design, scenario.dt, f"simulate (scenario '{scenario.name}')")
     base, why = _baseline(design, log) if baseline else (None, None)
     log(

@@ -121,12 +121,20 @@ class Scenario:
     tracked: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not all(isinstance(v, int | float | np.number) and not isinstance(v, bool)
-                   for v in (self.dt, self.horizon)):
-            raise ToolboxError(f"scenario '{self.name}': dt and horizon must be numbers, got "
-                               f"dt = {self.dt!r}, horizon = {self.horizon!r}")
-        if not (np.isfinite(self.dt) and self.dt > 0 and np.isfinite(self.horizon)
-                and self.horizon > self.dt):
+        if not all(
+            isinstance(v, int | float | np.number) and not isinstance(v, bool)
+            for v in (self.dt, self.horizon)
+        ):
+            raise ToolboxError(
+                f"scenario '{self.name}': dt and horizon must be numbers, got "
+                f"dt = {self.dt!r}, horizon = {self.horizon!r}"
+            )
+        if not (
+            np.isfinite(self.dt)
+            and self.dt > 0
+            and np.isfinite(self.horizon)
+            and self.horizon > self.dt
+        ):
             raise ToolboxError(
                 f"scenario '{self.name}': need 0 < dt < horizon, got dt = {self.dt}, "
                 f"horizon = {self.horizon}"
@@ -150,14 +158,17 @@ class Scenario:
         for field_name, size in (("x0", n), ("xhat0", n), ("v_std", n), ("n_std", p)):
             v = getattr(self, field_name)
             if v.shape != (size,):
-                raise ToolboxError(f"{where}: {field_name} has shape {v.shape}; the plant needs "
-                                   f"({size},)")
+                raise ToolboxError(
+                    f"{where}: {field_name} has shape {v.shape}; the plant needs ({size},)"
+                )
             if not np.all(np.isfinite(v)):
                 raise ToolboxError(f"{where}: {field_name} must be finite, got {v.tolist()}")
         for field_name in ("v_std", "n_std"):
             if np.any(getattr(self, field_name) < 0):
-                raise ToolboxError(f"{where}: {field_name} is a standard deviation and must be "
-                                   f"≥ 0, got {getattr(self, field_name).tolist()}")
+                raise ToolboxError(
+                    f"{where}: {field_name} is a standard deviation and must be "
+                    f"≥ 0, got {getattr(self, field_name).tolist()}"
+                )
         for t in (0.0, 0.5 * self.horizon, self.horizon):
             xd, dxd = self._answer("desired", t, 2)
             self._answer_shape("desired", t, "x_d", xd, n)
@@ -170,8 +181,9 @@ class Scenario:
             out = getattr(self, name)(t)
             return tuple(out) if parts else out
         except Exception as exc:  # the user's function: say which and when
-            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) raised "
-                               f"{type(exc).__name__}: {exc}") from exc
+            raise ToolboxError(
+                f"scenario '{self.name}': {name}({t:g}) raised {type(exc).__name__}: {exc}"
+            ) from exc
 
     def _answer_shape(self, name: str, t: float, what: str, value, size: int) -> None:
         try:
@@ -179,11 +191,14 @@ class Scenario:
         except (TypeError, ValueError):
             arr = None
         if arr is None or arr.size != size:
-            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) gives {what} = {value!r}; "
-                               f"the plant needs {size} number(s)")
+            raise ToolboxError(
+                f"scenario '{self.name}': {name}({t:g}) gives {what} = {value!r}; "
+                f"the plant needs {size} number(s)"
+            )
         if not np.all(np.isfinite(arr)):
-            raise ToolboxError(f"scenario '{self.name}': {name}({t:g}) gives a non-finite {what} "
-                               f"{arr.tolist()}")
+            raise ToolboxError(
+                f"scenario '{self.name}': {name}({t:g}) gives a non-finite {what} {arr.tolist()}"
+            )
 
     def tracked_states(self, names: list[str]) -> list[str]:
         """The states whose tracking the metrics report (:attr:`tracked`, or the moving ones)."""

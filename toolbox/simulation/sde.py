@@ -104,7 +104,9 @@ def path_generators(seed, n_paths: int, n_sources: int, paths: range | None = No
 
 def _child(seq: np.random.SeedSequence, k: int) -> np.random.SeedSequence:
     """Child k of ``seq``, as the k-th of ``_fresh(seq).spawn(k + 1)``."""
-    return np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, k), pool_size=seq.pool_size)
+    return np.random.SeedSequence(
+        seq.entropy, spawn_key=(*seq.spawn_key, k), pool_size=seq.pool_size
+    )
 
 
 def _fresh(seq: np.random.SeedSequence) -> np.random.SeedSequence:

@@ -45,8 +45,11 @@ def euler_step_limit(design: Design) -> tuple[float, complex]:
     rules = augmented_rules(fm, params.leaky_faults, points[:1])
     w = design.certificate_weights(rules)
     schedule = design.schedule()
-    phases = [schedule] if design.L_start is None else [
-        schedule, dataclasses.replace(schedule, L=design.L_start)]
+    phases = (
+        [schedule]
+        if design.L_start is None
+        else [schedule, dataclasses.replace(schedule, L=design.L_start)]
+    )
     best, mode = np.inf, complex(0.0)
     for sched in phases:
         for plant, gains in frozen_loops(fm, params.leaky_faults, sched, points):

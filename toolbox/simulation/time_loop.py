@@ -341,7 +341,10 @@ class CompiledTimeLoop:
         SimulationResult
             States ``(P, T, nz)``, events and the recorded ``u`` as signals.
         """
-        if not (math.isfinite(run.dt) and run.dt > 0) or min(run.n_steps, run.record_every, n_paths) < 1:
+        if (
+            not (math.isfinite(run.dt) and run.dt > 0)
+            or min(run.n_steps, run.record_every, n_paths) < 1
+        ):
             raise ToolboxError(
                 f"time loop: dt must be positive and n_steps, record_every, n_paths ≥ 1; got dt = "
                 f"{run.dt}, n_steps = {run.n_steps}, record_every = {run.record_every}, n_paths = {n_paths}"
@@ -401,7 +404,9 @@ class CompiledTimeLoop:
         events = _events(stop, stop_state, run.dt)
         return SimulationResult(np.arange(n_rec) * run.dt * every, out, events, sig)
 
-    def _next_chunk(self, run: TimeLoopRun, table: np.ndarray, sync: np.ndarray, k0, steps: int) -> None:
+    def _next_chunk(
+        self, run: TimeLoopRun, table: np.ndarray, sync: np.ndarray, k0, steps: int
+    ) -> None:
         """Rows k0 + 1 … k0 + CHUNK of the table, then published to the running blocks."""
         if k0 is not None:
             k1 = min(k0 + _CHUNK, steps)

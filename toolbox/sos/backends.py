@@ -345,8 +345,10 @@ def _solve_dsdp(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResu
         raise SOSError(f"unknown dsdp setting '{unknown[0]}'; known: gap_tol, max_iter, start")
     lmi_only = all(c.kind == "sos" and c.expr.degree == 0 for c in prog.constraints)
     if "start" in settings and not lmi_only:
-        raise SOSError("dsdp setting 'start': a start point of the decisions is for LMI programs "
-                       "(constant PSD constraints); the moment form of an SOS program has none")
+        raise SOSError(
+            "dsdp setting 'start': a start point of the decisions is for LMI programs "
+            "(constant PSD constraints); the moment form of an SOS program has none"
+        )
     solve = dsdp_point if lmi_only else dsdp_dual_point  # LMIs whole, else the moment form
     status, raw, x, seconds = solve(prog, data, verbose, **settings)
     return _result(prog, data, "dsdp", status, raw, x, seconds)

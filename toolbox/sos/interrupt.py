@@ -43,11 +43,14 @@ HEARTBEAT_SECONDS = 10.0
 #: How often the waiting main thread wakes up (a Ctrl-C lands within this).
 _POLL_SECONDS = 0.05
 
-_SINK: ContextVar[tuple[Callable[[str], None], float] | None] = ContextVar("spfs_heartbeat",
-                                                                          default=None)
+_SINK: ContextVar[tuple[Callable[[str], None], float] | None] = ContextVar(
+    "spfs_heartbeat", default=None
+)
 #: An iteration line of Clarabel's table: iteration, primal and dual cost, gap.
-_ITERATION = re.compile(r"^\s*(\d+)\s+([+-]?\d\.\d+e[+-]\d+)\s+([+-]?\d\.\d+e[+-]\d+)"
-                        r"\s+(\d\.\d+e[+-]\d+)")
+_ITERATION = re.compile(
+    r"^\s*(\d+)\s+([+-]?\d\.\d+e[+-]\d+)\s+([+-]?\d\.\d+e[+-]\d+)"
+    r"\s+(\d\.\d+e[+-]\d+)"
+)
 
 
 @contextmanager
@@ -112,6 +115,7 @@ def _last_iteration(path: str | None) -> str:
                     f"gap {float(m.group(4)):.2g}")  # fmt: skip
     return ""
 
+
 #: Set to 1 to run every solver call in-process and in the calling thread (a debugger, a
 #: platform without processes).
 IN_PROCESS_ENV = "SPFS_SOLVE_IN_PROCESS"
@@ -159,8 +163,14 @@ def _serve(problem: bytes, answer: str) -> None:
     try:
         data = pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception as exc:  # an answer or an error that does not pickle
-        data = pickle.dumps(("error", SolverProcessError(
-            f"the solver process's answer could not be sent back: {exc!r} ({reply[1]!r})")))
+        data = pickle.dumps(
+            (
+                "error",
+                SolverProcessError(
+                    f"the solver process's answer could not be sent back: {exc!r} ({reply[1]!r})"
+                ),
+            )
+        )
     with open(answer + ".part", "wb") as fh:
         fh.write(data)
     os.replace(answer + ".part", answer)
@@ -206,7 +216,6 @@ def _in_thread(fn: Callable[..., Any], args: tuple) -> Any:
     return box["value"]
 
 
-
 def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
                   capture: bool = True) -> Any:  # fmt: skip
     """``fn(*args)`` in a child process (``separate``) or a worker thread; Ctrl-C stops the
@@ -241,8 +250,11 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
     with tempfile.TemporaryDirectory(prefix="spfs-answer-") as tmp:
         answer = os.path.join(tmp, "answer.pickle")
         env = {**os.environ, "SPFS_SOLVER_PARENT": str(os.getpid())}
-        proc = _start_ignoring_interrupts(lambda: subprocess.Popen(
-            [sys.executable, "-c", _BOOT, answer], stdin=subprocess.PIPE, env=env))
+        proc = _start_ignoring_interrupts(
+            lambda: subprocess.Popen(
+                [sys.executable, "-c", _BOOT, answer], stdin=subprocess.PIPE, env=env
+            )
+        )
         beat = _Beat(progress)
         try:
             # the problem goes through the pipe once the child exists: a Ctrl-C during a
@@ -264,7 +276,8 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
         if not os.path.exists(answer):
             raise SolverProcessError(
                 f"the solver process ended without an answer (exit code {proc.returncode}); out "
-                f"of memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see")
+                f"of memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see"
+            )
         with open(answer, "rb") as fh:
             kind, value = pickle.load(fh)
     if kind == "error":

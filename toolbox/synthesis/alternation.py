@@ -78,9 +78,16 @@ class Alternation:
 
 
 def controller_step(
-    rules: AugmentedRules, s1: Step1Result, s2: Step2Result, weights: Weights,
-    fixed_L: np.ndarray, gain_scheduling: str, margin: float, backend: str = "dsdp",
-    mismatch: JacobianBox | None = None, free_L: bool = False,
+    rules: AugmentedRules,
+    s1: Step1Result,
+    s2: Step2Result,
+    weights: Weights,
+    fixed_L: np.ndarray,
+    gain_scheduling: str,
+    margin: float,
+    backend: str = "dsdp",
+    mismatch: JacobianBox | None = None,
+    free_L: bool = False,
 ) -> tuple[np.ndarray, float, dict]:
     """The controller gains K₁ (and with ``free_L`` the observer gains) of least ρ for the
     fixed P̄ of ``s2``.
@@ -122,8 +129,10 @@ def controller_step(
         When the solver stops without an answer.
     """
     if s2.K2 is not None and np.any(s2.K2) and s2.K3 is None:
-        raise SynthesisError("controller_step: a free K₂ is chosen with K₁ by Step II; the "
-                             "alternation needs K₂ fixed (feedforward 'inversion' or 'none')")
+        raise SynthesisError(
+            "controller_step: a free K₂ is chosen with K₁ by Step II; the "
+            "alternation needs K₂ fixed (feedforward 'inversion' or 'none')"
+        )
     _rules, _corners, N, m = rules.B.shape
     t = weights.n_tracked
     fixed = np.asarray(s1.K1)[..., t:]  # the fault columns −ΠT_a under matched compensation
@@ -186,9 +195,18 @@ def controller_step(
 
 
 def alternate(
-    rules: AugmentedRules, s1: Step1Result, s2: Step2Result, weights: Weights,
-    fixed_L: np.ndarray, gain_scheduling: str, margin: float, rounds: int,
-    backend: str = "dsdp", mismatch: JacobianBox | None = None, log=print, free_L: bool = False,
+    rules: AugmentedRules,
+    s1: Step1Result,
+    s2: Step2Result,
+    weights: Weights,
+    fixed_L: np.ndarray,
+    gain_scheduling: str,
+    margin: float,
+    rounds: int,
+    backend: str = "dsdp",
+    mismatch: JacobianBox | None = None,
+    log=print,
+    free_L: bool = False,
 ) -> tuple[Step1Result, Step2Result, Alternation]:
     """Alternate :func:`controller_step` and the recertification for at most ``rounds`` rounds.
 

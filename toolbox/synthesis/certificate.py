@@ -22,8 +22,14 @@ from toolbox.synthesis.mismatch import jacobian_states
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.scaling import Similarity
 
-__all__ = ["certificate_weights", "declared_noise", "design_weights", "noise_floor",
-           "scheduling_points", "split_bounds"]
+__all__ = [
+    "certificate_weights",
+    "declared_noise",
+    "design_weights",
+    "noise_floor",
+    "scheduling_points",
+    "split_bounds",
+]
 
 
 def design_weights(
@@ -138,6 +144,6 @@ def scheduling_points(fm: FuzzyModel, scheduling: dict) -> np.ndarray:
     one plant state per corner of its scheduling box, as Step II evaluated them."""
     variables = tuple(scheduling["variables"])
     corners = np.asarray(scheduling["corners"], dtype=float).reshape(
-        len(scheduling["corners"]), len(variables))
+        len(scheduling["corners"]), len(variables)
+    )
     return corner_states(fm, variables, corners)
-

@@ -27,8 +27,7 @@ from toolbox.synthesis.verification import SampledCheck, observer_pole_report, s
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import ResolvedDesign
 
-__all__ = ["bound_record", "loop_bounds", "noise_floor_record", "validity_record",
-           "verify_design"]
+__all__ = ["bound_record", "loop_bounds", "noise_floor_record", "validity_record", "verify_design"]
 
 
 def _schedule(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: Step2Result,

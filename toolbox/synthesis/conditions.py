@@ -215,7 +215,9 @@ def _lyapunov(lyap: dict) -> np.ndarray:
         P12 = None
         P22 = np.asarray(lyap["c"], dtype=float)[..., None, None] * np.asarray(lyap["Y"])
     Nt, N = P22.shape[-1], P3.shape[-1]
-    shapes = [P1.shape[:-2], P3.shape[:-2], P22.shape[:-2]] + ([] if P12 is None else [P12.shape[:-2]])
+    shapes = [P1.shape[:-2], P3.shape[:-2], P22.shape[:-2]] + (
+        [] if P12 is None else [P12.shape[:-2]]
+    )
     P = np.zeros((*np.broadcast_shapes(*shapes), 2 * Nt + N, 2 * Nt + N))
     P[..., :Nt, :Nt] = P1
     P[..., Nt : 2 * Nt, Nt : 2 * Nt] = P22
@@ -352,7 +354,12 @@ def _dropped_mismatch(plant: dict, observer: dict, K1, L, w: Weights) -> None:
 
 
 def dissipation_matrix(
-    plant: dict, gains: dict, lyap: dict, w: Weights, rho, observer: dict | None = None,
+    plant: dict,
+    gains: dict,
+    lyap: dict,
+    w: Weights,
+    rho,
+    observer: dict | None = None,
     uncertainty: dict | None = None,
 ) -> np.ndarray:
     """``Γ_ij`` of (30)/(34): ``Γ_ij ⪯ 0`` gives ``LV + zᵀz − ρ ṽᵀṽ ≤ 0`` for rule pair (i, j).

@@ -56,11 +56,15 @@ from toolbox.synthesis.step2_design import kalman_phases, polish, search_step2
 __all__ = ["design"]
 
 
-@checked("toolbox.design", fm="build it from the plant with toolbox.fuzzy_model(plant)",
-         params="toolbox.DesignParameters(...), or load_config(path).parameters",
-         log="print, or lambda line: None")
-def design(fm: FuzzyModel, params: DesignParameters | None = None,
-           log: Callable[[str], None] = print) -> Design:
+@checked(
+    "toolbox.design",
+    fm="build it from the plant with toolbox.fuzzy_model(plant)",
+    params="toolbox.DesignParameters(...), or load_config(path).parameters",
+    log="print, or lambda line: None",
+)
+def design(
+    fm: FuzzyModel, params: DesignParameters | None = None, log: Callable[[str], None] = print
+) -> Design:
     """Run the two-step design of Theorem 3 and verify it.
 
     The stages are those of the module docstring.
@@ -111,8 +115,10 @@ def _problem_size(fm: FuzzyModel, params: DesignParameters) -> str:
     params, _record = resolve_gain_scheduling(fm, params, log=lambda *_: None)
     corners, count = condition_counts(fm, params)
     mine = count[params.gain_scheduling]
-    text = (f"The design has {fm.n_rules} rules × {corners} scheduling corner(s) and gains "
-            f"'{params.gain_scheduling}': {mine} vertex conditions in Step II. Fewer: ")
+    text = (
+        f"The design has {fm.n_rules} rules × {corners} scheduling corner(s) and gains "
+        f"'{params.gain_scheduling}': {mine} vertex conditions in Step II. Fewer: "
+    )
     ways = []
     if mine > count["common"]:
         ways.append(f"gains = 'common' ({count['common']})")
@@ -137,8 +143,9 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
         diagnostics["step1_decay_relaxed"] = relaxed
         params = replace(params, step1_decay=relaxed["used"])
     times["step1"] = time.perf_counter() - t
-    s1, s2, fixed_L, lb, times["step2"], times["lower_bound"] = _step2(fm, resolved, s1,
-                                                                        diagnostics, log)
+    s1, s2, fixed_L, lb, times["step2"], times["lower_bound"] = _step2(
+        fm, resolved, s1, diagnostics, log
+    )
     L_start, startup = None, None
     if fixed_L is not None and fixed_L.shape[0] > 1:
         L_start, startup = fixed_L[0], params.noise.startup_window
@@ -150,7 +157,8 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
     if s2.rho < lb[0].value * (1 - 1e-6):  # a sound certificate never is: weights not PSD?
         raise UnverifiedDesignError(
             f"ρ = {s2.rho:.6g} is below the loop's own lower bound {lb[0].value:.6g}: the "
-            "certificate contradicts itself (are the weights Q_T, Q_E, R positive semidefinite?)")
+            "certificate contradicts itself (are the weights Q_T, Q_E, R positive semidefinite?)"
+        )
     floor = diagnostics["noise_floor"] = noise_floor_record(fm, resolved, s1, s2, log)
     diagnostics["validity"] = validity_record(fm, resolved, s1, s2,
                                               0.0 if floor is None else floor["c0"], log)  # fmt: skip

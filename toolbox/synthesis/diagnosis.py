@@ -117,10 +117,12 @@ def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> s
     """
     if decay_tau <= _FAST_DECAY * default_tau:
         return ""
-    return (f" The likely cause: step1_decay = {decay_tau / tau:.3g} per {unit} is "
-            f"{decay_tau:.3g}/τ, {decay_tau / default_tau:.3g}× the plant-derived default "
-            f"{default_tau:g}/τ = {default_tau / tau:.3g} per {unit} (τ = {tau:.4g} {unit}, "
-            "the plant's time scale): leave step1_decay out to take it from the plant.")
+    return (
+        f" The likely cause: step1_decay = {decay_tau / tau:.3g} per {unit} is "
+        f"{decay_tau:.3g}/τ, {decay_tau / default_tau:.3g}× the plant-derived default "
+        f"{default_tau:g}/τ = {default_tau / tau:.3g} per {unit} (τ = {tau:.4g} {unit}, "
+        "the plant's time scale): leave step1_decay out to take it from the plant."
+    )
 
 
 def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
@@ -176,4 +178,6 @@ def probe_summary(probes: list[Probe]) -> str:
         return (f" Relaxing one setting at a time ({tried}) does not restore it: check the "
                 "structural diagnostics above (uncontrollable modes, fault modes that need a "
                 "leak) or shrink the region or scheduling box.")  # fmt: skip
-    return " It becomes feasible with " + "; or ".join(f"{p.setting} = {p.change}" for p in good) + "."
+    return (
+        " It becomes feasible with " + "; or ".join(f"{p.setting} = {p.change}" for p in good) + "."
+    )

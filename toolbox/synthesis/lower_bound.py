@@ -26,8 +26,16 @@ from toolbox.errors import SynthesisError
 from toolbox.synthesis.conditions import Weights, _closed_loop, _input_map, reference_subspace
 
 __all__ = [
-    "LowerBound", "box_states", "frozen_hinf_norm", "frozen_loops", "frozen_plants",
-    "frozen_system", "grid_states", "hinf_norm", "lower_bound", "worst_input",
+    "LowerBound",
+    "box_states",
+    "frozen_hinf_norm",
+    "frozen_loops",
+    "frozen_plants",
+    "frozen_system",
+    "grid_states",
+    "hinf_norm",
+    "lower_bound",
+    "worst_input",
 ]
 
 
@@ -108,8 +116,10 @@ def hinf_norm(A, B, C, D, rtol: float = 1e-6) -> tuple[float, float]:
         if s[k] <= lo:  # round-off at the peak: the level is the norm to rtol
             return g, lo_w
         lo, lo_w = s[k], float(mids[k])
-    raise SynthesisError("lower bound: the H∞ norm iteration did not converge in 100 steps "
-                         f"(last level {g:.6g}); the frozen loop may be nearly unstable")
+    raise SynthesisError(
+        "lower bound: the H∞ norm iteration did not converge in 100 steps "
+        f"(last level {g:.6g}); the frozen loop may be nearly unstable"
+    )
 
 
 def _crossing(A, B, C, D, g: float) -> np.ndarray:

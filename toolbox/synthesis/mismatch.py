@@ -48,8 +48,15 @@ from toolbox.errors import SynthesisError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
 from toolbox.model.interval import grid_cells, interval_function
 
-__all__ = ["JacobianBox", "bounded_inputs", "input_channels", "jacobian_box", "jacobian_states",
-           "mean_jacobians", "varying_inputs"]
+__all__ = [
+    "JacobianBox",
+    "bounded_inputs",
+    "input_channels",
+    "jacobian_box",
+    "jacobian_states",
+    "mean_jacobians",
+    "varying_inputs",
+]
 
 _CELLS = {0: 1, 1: 512, 2: 64, 3: 16, 4: 8, 5: 5}
 _NODES, _PANELS = 8, 8  # composite Gauss–Legendre of the mean value integral
@@ -92,10 +99,14 @@ class JacobianBox:
     @property
     def channels(self) -> list[tuple[str, int, int, float]]:
         """The scalar uncertainties ``(kind, row, column, radius)``, kind ``"f"`` or ``"c"``."""
-        out = [("f", int(i), int(j), float(self.R[i, j])) for i, j in zip(*np.nonzero(self.R),
-                                                                           strict=True)]
-        out += [("c", int(i), int(j), float(self.Rc[i, j])) for i, j in zip(*np.nonzero(self.Rc),
-                                                                             strict=True)]
+        out = [
+            ("f", int(i), int(j), float(self.R[i, j]))
+            for i, j in zip(*np.nonzero(self.R), strict=True)
+        ]
+        out += [
+            ("c", int(i), int(j), float(self.Rc[i, j]))
+            for i, j in zip(*np.nonzero(self.Rc), strict=True)
+        ]
         return out  # fmt: skip
 
     def to_dict(self) -> dict:
@@ -258,8 +269,10 @@ def input_channels(rules, n: int, matched: bool,
     out = []
     B_range = np.ptp(rules.B[:, :, :n, :], axis=(0, 1))
     B_range[:, list(covered)] = 0.0
-    out += [("B", int(i), int(k), float(B_range[i, k])) for i, k in zip(*np.nonzero(B_range > 0),
-                                                                          strict=True)]
+    out += [
+        ("B", int(i), int(k), float(B_range[i, k]))
+        for i, k in zip(*np.nonzero(B_range > 0), strict=True)
+    ]
     G_range = np.ptp(rules.A[:, :, :n, n:], axis=(0, 1))
     S_range = np.ptp(rules.C[:, :, :, n:], axis=(0, 1))
     if matched:
@@ -270,10 +283,14 @@ def input_channels(rules, n: int, matched: bool,
                 "or memberships = 'shared'"
             )
         return out  # G = BΠ: its mismatch is the B channel's, on u + Πf̂_a
-    out += [("G", int(i), int(n + j), float(G_range[i, j]))
-            for i, j in zip(*np.nonzero(G_range > 0), strict=True)]
-    out += [("S", int(i), int(n + j), float(S_range[i, j]))
-            for i, j in zip(*np.nonzero(S_range > 0), strict=True)]
+    out += [
+        ("G", int(i), int(n + j), float(G_range[i, j]))
+        for i, j in zip(*np.nonzero(G_range > 0), strict=True)
+    ]
+    out += [
+        ("S", int(i), int(n + j), float(S_range[i, j]))
+        for i, j in zip(*np.nonzero(S_range > 0), strict=True)
+    ]
     return out  # fmt: skip
 
 
@@ -320,7 +337,8 @@ def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray,
     wq = np.tile(0.5 * weights / _PANELS, _PANELS)
     xs, xhs = np.atleast_2d(xs), np.atleast_2d(xhs)
     uT = np.array([np.broadcast_to(us[names[k]], xs.shape[:1]) for k in inputs]).reshape(
-        len(inputs), xs.shape[0])
+        len(inputs), xs.shape[0]
+    )
     total = np.zeros((xs.shape[0], n * n + p * n))
     for sk, wk in zip(s, wq, strict=True):
         pts = xhs + sk * (xs - xhs)

@@ -20,8 +20,15 @@ from toolbox.augmented.faults import FaultModelSpec
 from toolbox.augmented.vertices import MEMBERSHIPS
 from toolbox.errors import SynthesisError
 
-__all__ = ["AUTO_GAINS", "FREE_SCALE", "GAIN_CONDITIONS_LIMIT", "MINIMISE", "PLANT_TIME", "SCALINGS",
-           "DesignParameters"]
+__all__ = [
+    "AUTO_GAINS",
+    "FREE_SCALE",
+    "GAIN_CONDITIONS_LIMIT",
+    "MINIMISE",
+    "PLANT_TIME",
+    "SCALINGS",
+    "DesignParameters",
+]
 
 #: ``scales = ("free",)``: the scale c of (27) is a decision variable of Step II.
 FREE_SCALE = "free"
@@ -111,11 +118,13 @@ def _check_weight(name: str, value, definite: bool) -> None:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise SynthesisError(f"{name} must be a number, a diagonal or a square matrix, got "
-                             f"{value!r}") from None
+        raise SynthesisError(
+            f"{name} must be a number, a diagonal or a square matrix, got {value!r}"
+        ) from None
     if arr.ndim > 2 or (arr.ndim == 2 and arr.shape[0] != arr.shape[1]) or arr.size == 0:
-        raise SynthesisError(f"{name} must be a scalar (×I), a diagonal or a square matrix, got "
-                             f"shape {arr.shape}")
+        raise SynthesisError(
+            f"{name} must be a scalar (×I), a diagonal or a square matrix, got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise SynthesisError(f"{name} must be finite, got {value!r}")
     if arr.ndim == 2:
@@ -399,8 +408,11 @@ class DesignParameters:
                                  f"'coupled', got {self.lyapunov_structure!r}")  # fmt: skip
         if not isinstance(self.recertify, bool):
             raise SynthesisError(f"recertify must be true or false, got {self.recertify!r}")
-        if isinstance(self.alternations, bool) or not isinstance(self.alternations, int) or (
-                self.alternations < 0):
+        if (
+            isinstance(self.alternations, bool)
+            or not isinstance(self.alternations, int)
+            or (self.alternations < 0)
+        ):
             raise SynthesisError(f"alternations must be a whole number ≥ 0 (rounds of K₁ and P̄ "
                                  f"in turn), got {self.alternations!r}")  # fmt: skip
         if self.alternate not in ALTERNATE:
@@ -443,14 +455,18 @@ class DesignParameters:
             if name == "step1_decay" and v == PLANT_TIME:
                 continue
             if isinstance(v, str | bool) or not (math.isfinite(v) and v >= 0):
-                raise SynthesisError(f"{name} must be finite and ≥ 0 (or {PLANT_TIME!r}), got {v!r}")
+                raise SynthesisError(
+                    f"{name} must be finite and ≥ 0 (or {PLANT_TIME!r}), got {v!r}"
+                )
         for name in ("reference_A", "reference_B", "virtual_A", "observer_disk"):
             v = getattr(self, name)
             if isinstance(v, str) and v != PLANT_TIME:
                 raise SynthesisError(f"{name} must be numbers or {PLANT_TIME!r}, got {v!r}")
         h = self.faults.h
         if h != PLANT_TIME and (isinstance(h, str | bool) or not (math.isfinite(h) and h > 0)):
-            raise SynthesisError(f"the smoothing step h must be > 0 s (or {PLANT_TIME!r}), got {h!r}")
+            raise SynthesisError(
+                f"the smoothing step h must be > 0 s (or {PLANT_TIME!r}), got {h!r}"
+            )
         if self.observer_disk is not None and self.observer_disk != PLANT_TIME:
             disk = tuple(self.observer_disk)
             if len(disk) != 2 or not all(math.isfinite(v) and v > 0 for v in disk):
@@ -536,23 +552,31 @@ class DesignParameters:
         """Counts, seeds, bounds and ρ within what a design can use (a hang otherwise)."""
         n = self.verification_samples
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= MAX_SAMPLES:
-            raise SynthesisError(f"verification_samples must be a whole number in [1, "
-                                 f"{MAX_SAMPLES:.0e}], got {n!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or not (
-                0 <= self.seed < 2**63):
+            raise SynthesisError(
+                f"verification_samples must be a whole number in [1, {MAX_SAMPLES:.0e}], got {n!r}"
+            )
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int | np.integer)
+            or not (0 <= self.seed < 2**63)
+        ):
             raise SynthesisError(f"seed must be a whole number ≥ 0, got {self.seed!r}")
         if self.rho != MINIMISE and isinstance(self.rho, int | float) and self.rho > MAX_RHO:
-            raise SynthesisError(f"rho = {self.rho:g} is beyond any certificate's accuracy "
-                                 f"(at most {MAX_RHO:.0e}); give a smaller ρ or 'min'")
+            raise SynthesisError(
+                f"rho = {self.rho:g} is beyond any certificate's accuracy "
+                f"(at most {MAX_RHO:.0e}); give a smaller ρ or 'min'"
+            )
         for name, bound in (self.scheduling_bounds or {}).items():
             try:
                 lo, hi = (float(b) for b in bound)
             except (TypeError, ValueError):
-                raise SynthesisError(f"scheduling_bounds.{name} must be [lo, hi], got "
-                                     f"{bound!r}") from None
+                raise SynthesisError(
+                    f"scheduling_bounds.{name} must be [lo, hi], got {bound!r}"
+                ) from None
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-                raise SynthesisError(f"scheduling_bounds.{name} = [{lo:g}, {hi:g}]: need finite "
-                                     "lo < hi")
+                raise SynthesisError(
+                    f"scheduling_bounds.{name} = [{lo:g}, {hi:g}]: need finite lo < hi"
+                )
 
     @property
     def matched(self) -> bool:
@@ -609,7 +633,8 @@ class DesignParameters:
         if "faults" in d:
             f = d["faults"]
             d["faults"] = FaultModelSpec(
-                alpha=tuple(f["alpha"]), beta=tuple(f["beta"]),
+                alpha=tuple(f["alpha"]),
+                beta=tuple(f["beta"]),
                 h=f["h"] if f["h"] == PLANT_TIME else float(f["h"]),
             )
         if d.get("scheduling_bounds") is not None:

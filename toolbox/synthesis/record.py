@@ -62,8 +62,17 @@ _UNDIGESTED = ("digest", "timings_seconds", "schema", "schema_version", "simulat
 _UNDIGESTED_MODEL = ("source", "source_sha256")
 #: Design parameters the design resolves from the plant or its defaults (in
 #: :func:`toolbox.synthesis.design.design`): the others are recorded as they were asked for.
-_RESOLVED = ("step1_decay", "observer_disk", "reference_A", "reference_B", "virtual_A",
-             "fault_leak", "gain_scheduling", "noise_levels", "faults")
+_RESOLVED = (
+    "step1_decay",
+    "observer_disk",
+    "reference_A",
+    "reference_B",
+    "virtual_A",
+    "fault_leak",
+    "gain_scheduling",
+    "noise_levels",
+    "faults",
+)
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,7 @@ class LoadCheck:
                 "vertex_lmis": {"count": self.vertex_lmis.count,
                                 "worst_eigenvalue": self.vertex_lmis.worst_eigenvalue,
                                 "worst": self.vertex_lmis.worst}}  # fmt: skip
+
 
 _GAINS_DESCRIPTION = (
     "one coefficient matrix per gain index g, interpolated by weights ω_g(x̂): memberships h_g "
@@ -320,8 +330,11 @@ class Design:
                 "P1": self.step2.P1.tolist(),
                 "P3": self.step2.P3.tolist(),
                 "c": self.step2.c,
-                **({} if self.step2.P22 is None else {"P12": self.step2.P12.tolist(),
-                                                       "P22": self.step2.P22.tolist()}),
+                **(
+                    {}
+                    if self.step2.P22 is None
+                    else {"P12": self.step2.P12.tolist(), "P22": self.step2.P22.tolist()}
+                ),
                 **({} if self.step2.Pte is None else {"Pte": self.step2.Pte.tolist()}),
             },
             "certificates": {
@@ -329,8 +342,11 @@ class Design:
                 "step1_worst_vertex_eigenvalue": self.step1.worst_vertex_eigenvalue,
                 "step2": self.step2.summary,
                 "step2_worst_vertex_eigenvalue": self.step2.worst_vertex_eigenvalue,
-                "step2_multipliers": {k: np.asarray(v).tolist() for k, v in
-                                      self.step2.decisions.items() if k.startswith("tau_")},
+                "step2_multipliers": {
+                    k: np.asarray(v).tolist()
+                    for k, v in self.step2.decisions.items()
+                    if k.startswith("tau_")
+                },
             },
             "verification": self.check.to_dict(),
             "timings_seconds": {k: round(v, 3) for k, v in self.timings.items()},
@@ -341,8 +357,9 @@ class Design:
         if self.simulation:
             doc["simulation"] = dict(self.simulation)
             if doc["simulation"].get("scenario"):  # relative to the file, as the model's source
-                doc["simulation"]["scenario"] = _relative(doc["simulation"]["scenario"],
-                                                          relative_to)
+                doc["simulation"]["scenario"] = _relative(
+                    doc["simulation"]["scenario"], relative_to
+                )
         doc["digest"] = {"algorithm": "sha256", "sections": section_digests(_digested(doc))}
         return doc
 
@@ -351,8 +368,11 @@ class Design:
         return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent), check=_readable)
 
     @classmethod
-    @checked("Design.load", path="the design.json's path",
-             model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
+    @checked(
+        "Design.load",
+        path="the design.json's path",
+        model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model",
+    )
     def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
         """Read a ``design.json`` written by :meth:`save`, for the plant it was made for.
 
@@ -390,15 +410,22 @@ class Design:
         _check_digest(doc, str(path))
         doc["model"]["source"] = _against(doc["model"].get("source", ""), Path(path).parent)
         if isinstance(doc.get("simulation"), dict) and doc["simulation"].get("scenario"):
-            doc["simulation"]["scenario"] = _against(doc["simulation"]["scenario"],
-                                                     Path(path).parent)
+            doc["simulation"]["scenario"] = _against(
+                doc["simulation"]["scenario"], Path(path).parent
+            )
         return doc
 
     @classmethod
-    @checked("Design.from_dict", doc="the document Design.read(path) gives",
-             model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model")
+    @checked(
+        "Design.from_dict",
+        doc="the document Design.read(path) gives",
+        model="the plant it was made for (toolbox.load_system(ref)) or its fuzzy model",
+    )
     def from_dict(
-        cls, doc: dict[str, Any], model: StochasticSystem | FuzzyModel, where: str = "design",
+        cls,
+        doc: dict[str, Any],
+        model: StochasticSystem | FuzzyModel,
+        where: str = "design",
         verify: bool = True,
     ) -> Design:
         """Inverse of :meth:`to_dict`; see :meth:`load`.
@@ -440,7 +467,8 @@ class Design:
         if not np.isclose(float(doc.get("rho_min", np.nan)), out.rho_min, rtol=1e-12, atol=0):
             raise DesignCheckError(
                 f"{where}: rho_min is {doc.get('rho_min')!r} but Step II's certificate records "
-                f"{out.rho_min!r}: the record contradicts itself; run `spfs design` again")
+                f"{out.rho_min!r}: the record contradicts itself; run `spfs design` again"
+            )
         if verify:
             out.loaded = _recheck(out, where)
         return out
@@ -468,7 +496,9 @@ def _relative(source: str | None, base: str | Path | None) -> str | None:
     if source is None or base is None or ".py:" not in source:
         return source
     target, func = source.rsplit(":", 1)
-    return f"{Path(os.path.relpath(Path(target).resolve(), Path(base).resolve())).as_posix()}:{func}"
+    return (
+        f"{Path(os.path.relpath(Path(target).resolve(), Path(base).resolve())).as_posix()}:{func}"
+    )
 
 
 def _gains(data: dict, where: str) -> dict[str, np.ndarray]:
@@ -544,17 +574,20 @@ def _consistent(doc: dict, params: DesignParameters, where: str) -> None:
         if value is not None and value != params.memberships:
             raise DesignCheckError(
                 f"{where}: parameters.memberships is '{params.memberships}' but {key} is "
-                f"'{value}': the record contradicts itself; run `spfs design` again")
+                f"'{value}': the record contradicts itself; run `spfs design` again"
+            )
     if doc["gains"]["mode"] != params.gain_scheduling:
         raise DesignCheckError(
             f"{where}: gains.mode is '{doc['gains']['mode']}' but parameters.gain_scheduling is "
-            f"'{params.gain_scheduling}': the record contradicts itself; run `spfs design` again")
+            f"'{params.gain_scheduling}': the record contradicts itself; run `spfs design` again"
+        )
     used = (diag.get("noise_weights") or {}).get("used")
     if used is not None and used != params.to_dict()["noise_levels"]:
         raise DesignCheckError(
             f"{where}: parameters.noise_levels is {params.to_dict()['noise_levels']} but the design "
             f"weighed the noise by {used} (diagnostics.noise_weights.used): the record "
-            "contradicts itself; run `spfs design` again")
+            "contradicts itself; run `spfs design` again"
+        )
     _as_requested(doc["parameters"], diag.get("requested"), where)
     _from_plant_time(doc["parameters"], (diag.get("time_unit") or {}).get("time_scale"), where)
     mode = "prescribed" if params.prescribed_rho is not None else "minimised"
@@ -579,7 +612,8 @@ def _consistent(doc: dict, params: DesignParameters, where: str) -> None:
     if samples != params.verification_samples:
         raise DesignCheckError(
             f"{where}: verification.samples is {samples} but parameters.verification_samples is "
-            f"{params.verification_samples}: the record contradicts itself; run `spfs design` again")
+            f"{params.verification_samples}: the record contradicts itself; run `spfs design` again"
+        )
     try:
         numbers = float(v["max_eigenvalue"]) <= float(v["tolerance"])
     except (KeyError, TypeError, ValueError):
@@ -588,7 +622,8 @@ def _consistent(doc: dict, params: DesignParameters, where: str) -> None:
         raise DesignCheckError(
             f"{where}: verification says it holds, but its max_eigenvalue "
             f"{v.get('max_eigenvalue')!r} is not ≤ its tolerance {v.get('tolerance')!r}; run "
-            "`spfs design` again")
+            "`spfs design` again"
+        )
 
 
 def _as_requested(given: dict, requested, where: str) -> None:
@@ -605,7 +640,8 @@ def _as_requested(given: dict, requested, where: str) -> None:
         raise DesignCheckError(
             f"{where}: parameters {', '.join(changed)} differ from what the design was asked for "
             "(diagnostics.requested), and the design does not resolve them: the record "
-            "contradicts itself; run `spfs design` again")
+            "contradicts itself; run `spfs design` again"
+        )
 
 
 def _from_plant_time(given: dict, scale, where: str) -> None:
@@ -629,7 +665,8 @@ def _from_plant_time(given: dict, scale, where: str) -> None:
             raise DesignCheckError(
                 f"{where}: parameters.{name} is {have!r}, but the design took {value!r} from the "
                 "plant's time scale (diagnostics.time_unit.time_scale.from_plant): the record "
-                "contradicts itself; run `spfs design` again")
+                "contradicts itself; run `spfs design` again"
+            )
 
 
 def _digested(doc: dict) -> dict:
@@ -642,10 +679,15 @@ def _digested(doc: dict) -> dict:
 def _check_digest(doc: dict, where: str) -> None:
     """Refuse a document whose sections differ from the digest it was written with."""
     record = doc.get("digest")
-    if not isinstance(record, dict) or record.get("algorithm") != "sha256" or not isinstance(
-            record.get("sections"), dict):
-        raise DesignCheckError(f"{where}: 'digest' must be {{'algorithm': 'sha256', 'sections': "
-                               "{...}}} as the toolbox writes it; run `spfs design` again")
+    if (
+        not isinstance(record, dict)
+        or record.get("algorithm") != "sha256"
+        or not isinstance(record.get("sections"), dict)
+    ):
+        raise DesignCheckError(
+            f"{where}: 'digest' must be {{'algorithm': 'sha256', 'sections': "
+            "{...}}} as the toolbox writes it; run `spfs design` again"
+        )
     now = section_digests(_digested(doc))
     edited = sorted(k for k in set(now) | set(record["sections"])
                     if now.get(k) != record["sections"].get(k))  # fmt: skip
@@ -669,7 +711,9 @@ def _recheck(d: Design, where: str) -> LoadCheck:
                                "`spfs design` again")  # fmt: skip
     try:
         lyap = d.step2.lyapunov(d.step1.P2)
-        lam = float(np.linalg.eigvalsh(0.5 * (lyapunov_matrix(lyap) + lyapunov_matrix(lyap).T)).min())
+        lam = float(
+            np.linalg.eigvalsh(0.5 * (lyapunov_matrix(lyap) + lyapunov_matrix(lyap).T)).min()
+        )
     except np.linalg.LinAlgError:
         lam = float("-inf")
     if not lam > 0:
@@ -727,7 +771,8 @@ def _gain_count(d: Design, where: str) -> None:
         raise SchemaError(
             f"{where}: the gains hold {have} gain rules; gains '{d.parameters.gain_scheduling}' "
             f"of {d.fuzzy.n_rules} rules at {corners} corners need {need}; run `spfs design` "
-            "again")
+            "again"
+        )
 
 
 def _rebuilt(d: Design) -> tuple[AugmentedRules, Weights, dict]:
@@ -757,7 +802,8 @@ def _bound_attained(d: Design, weights: Weights, bound: float, where: str) -> No
         raise DesignCheckError(
             f"{where}: the recorded lower bound {bound:.6g} is not attained at its point (the "
             f"frozen loop's squared H∞ norm there is {attained:.6g}): the record is not the "
-            "design's; run `spfs design` again")
+            "design's; run `spfs design` again"
+        )
 
 
 def _multipliers(cert: dict, where: str) -> dict[str, np.ndarray]:
@@ -783,7 +829,8 @@ def _same_channels(channels: list, recorded: dict, where: str) -> None:
         raise DesignCheckError(
             f"{where}: certificates.step2.memberships.channels records {len(mine)} mismatch "
             f"channels, the plant's Jacobian box on the design's box gives {len(channels)} "
-            "others: the record does not fit its plant; run `spfs design` again")
+            "others: the record does not fit its plant; run `spfs design` again"
+        )
 
 
 def _same_box(mismatch, recorded, where: str) -> None:
@@ -797,7 +844,8 @@ def _same_box(mismatch, recorded, where: str) -> None:
         raise DesignCheckError(
             f"{where}: diagnostics.memberships is not the plant's Jacobian box on the design's "
             "box (or not what the memberships say): the record does not fit its plant; run "
-            "`spfs design` again")
+            "`spfs design` again"
+        )
 
 
 def _close(a, b) -> bool:
@@ -830,9 +878,7 @@ def _vertex_lmis_again(d: Design, rules: AugmentedRules, weights: Weights, box: 
     lmis = VertexLMIs(rules, weights, p.gain_scheduling, mismatch, len(phases))
     _same_channels(lmis.channels, d.step2.summary.get("memberships") or {}, where)
     tau = {k: s2.decisions.get(f"tau_{k}") for k in range(len(phases))}
-    if lmis.channels and any(
-        v is None or v.shape != (len(lmis.channels), 1) for v in tau.values()
-    ):
+    if lmis.channels and any(v is None or v.shape != (len(lmis.channels), 1) for v in tau.values()):
         raise DesignCheckError(
             f"{where}: certificates.step2_multipliers holds no multiplier column of "
             f"{len(lmis.channels)} entries for each of the {len(phases)} observer-gain phases: "
@@ -849,10 +895,20 @@ def _sampled_again(d: Design, weights: Weights, box: dict, lyap: dict) -> Sample
     schedule = d.schedule()
     samples = min(int(d.check.samples), LOAD_SAMPLES)
     checks = [
-        sampled_check(fm, p.leaky_faults, {**d.gains, "L": L}, lyap, weights, d.rho,
-                      box, samples=samples, seed=p.seed,
-                      gain_weights=schedule.weights, memberships=p.memberships,
-                      input_bounds=inputs or None)
+        sampled_check(
+            fm,
+            p.leaky_faults,
+            {**d.gains, "L": L},
+            lyap,
+            weights,
+            d.rho,
+            box,
+            samples=samples,
+            seed=p.seed,
+            gain_weights=schedule.weights,
+            memberships=p.memberships,
+            input_bounds=inputs or None,
+        )
         for L in ([d.step2.L] if d.L_start is None else [d.L_start, d.step2.L])
     ]
     return next((c for c in checks if not c.holds), max(checks, key=lambda c: c.max_eigenvalue))

@@ -57,8 +57,13 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
         f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
 
     def solve(start):
-        return step2.solve_posed(posed.rules, s1, posed.weights, step2_options(
-            posed, 1.0, None, fixed_L=gains, lyapunov_structure="full"), start)
+        return step2.solve_posed(
+            posed.rules,
+            s1,
+            posed.weights,
+            step2_options(posed, 1.0, None, fixed_L=gains, lyapunov_structure="full"),
+            start,
+        )
 
     try:
         again = solve(recertify_start(s1, s2))

@@ -55,10 +55,25 @@ from toolbox.synthesis.parameters import (
 )
 from toolbox.synthesis.scaling import Similarity, plant_similarity
 
-__all__ = ["DEFAULT_LEAK", "VISIBLE", "Posed", "ResolvedDesign", "Scheduling", "condition_counts",
-           "fault_memory", "fault_mode_diagnostics", "in_model_time", "model_time",
-           "plant_time_scale", "resolve_design", "resolve_fault_leak", "resolve_gain_scheduling",
-           "resolve_noise_weights", "resolve_time_scale", "scheduling_grid"]
+__all__ = [
+    "DEFAULT_LEAK",
+    "VISIBLE",
+    "Posed",
+    "ResolvedDesign",
+    "Scheduling",
+    "condition_counts",
+    "fault_memory",
+    "fault_mode_diagnostics",
+    "in_model_time",
+    "model_time",
+    "plant_time_scale",
+    "resolve_design",
+    "resolve_fault_leak",
+    "resolve_gain_scheduling",
+    "resolve_noise_weights",
+    "resolve_time_scale",
+    "scheduling_grid",
+]
 
 #: ``fault_leak = "auto"``: the leak of a fault model whose constant fault is barely visible,
 #: and the visibility below which it is leaked (:func:`resolve_fault_leak`).
@@ -109,6 +124,7 @@ def fault_mode_diagnostics(
         out[name]["slowest_mode_with_leak"] = float(leaky.real.max())
     return out
 
+
 def fault_memory(mode: dict) -> float | None:
     """How long a leaked fault model remembers a constant fault: 1/|λ| of its slowest mode.
 
@@ -117,6 +133,7 @@ def fault_memory(mode: dict) -> float | None:
     """
     fast = mode["slowest_mode_with_leak"]
     return None if fast >= -1e-12 else 1.0 / abs(fast)
+
 
 def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
                        rules: AugmentedRules | None = None, similarity: Similarity | None = None
@@ -191,6 +208,7 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
     }
     return replace(params, fault_leak=pair), record
 
+
 def in_model_time(params: DesignParameters, seconds: float, label: str = "s", log=print
                   ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The design parameters' rates and times, given in seconds, in the model's time unit.
@@ -226,6 +244,7 @@ def in_model_time(params: DesignParameters, seconds: float, label: str = "s", lo
         f"{out.observer_disk}, smoothing step h {out.faults.h} in the model's unit")  # fmt: skip
     return out, record
 
+
 def model_time(fm: FuzzyModel, params: DesignParameters, log=print, *,
                similarity: Similarity | None = None) -> tuple[DesignParameters, dict]:  # fmt: skip
     """Every rate and time of the design as a number in the model's time unit.
@@ -244,6 +263,7 @@ def model_time(fm: FuzzyModel, params: DesignParameters, log=print, *,
     params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
     params, clock["time_scale"] = resolve_time_scale(fm, params, log, similarity=similarity)
     return params, clock
+
 
 def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
     """τ, the plant's time scale in its own time unit: 1 / its fastest rate.
@@ -303,6 +323,7 @@ def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print, *,
     log(f"[design] from the plant's time scale τ = {tau:.4g} ({fm.system.time_unit}): {shown}")
     return replace(params, **changes), {"tau": tau, "from_plant": values}
 
+
 def resolve_noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dict]:
     """``noise_levels``: the declared levels, or the unit weights (said) when none were given."""
     levels = params.noise_levels
@@ -320,6 +341,7 @@ def resolve_noise_weights(params: DesignParameters, log) -> tuple[DesignParamete
     log(f"[design] noise weights: per unit of the declared levels, process "
         f"{list(levels['process'])}, measurement {list(levels['measurement'])}{free}")  # fmt: skip
     return params, {"requested": levels, "used": levels, "noise_free": off}
+
 
 def condition_counts(fm: FuzzyModel, params: DesignParameters, corners: int | None = None
                      ) -> tuple[int, dict[str, int]]:  # fmt: skip

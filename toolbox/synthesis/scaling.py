@@ -96,8 +96,13 @@ class Similarity:
         d, t, Nt = self.x, self.tau, w.n_tracked
         dr = d[: w.Ar.shape[0]]
         xi = np.concatenate([d[:Nt], d[:Nt], d])
-        floor = None if w.floor is None else replace(
-            w.floor, diffusion=np.sqrt(t) * w.floor.diffusion / xi, jump=w.floor.jump / xi)
+        floor = (
+            None
+            if w.floor is None
+            else replace(
+                w.floor, diffusion=np.sqrt(t) * w.floor.diffusion / xi, jump=w.floor.jump / xi
+            )
+        )
         return replace(
             w,
             Q=_congruent(w.Q, xi, xi),

@@ -83,7 +83,8 @@ def design_step1(resolved: ResolvedDesign, log) -> tuple[Step1Result, dict | Non
         raise InfeasibleDesignError(
             "Step I has no solution: no common P̄₂ and gains make every vertex model of the "
             "augmented system decay at the requested rate with these weights."
-            + _decay_cause(resolved) + probe_summary(probes),
+            + _decay_cause(resolved)
+            + probe_summary(probes),
             step="I",
         ) from exc
 

@@ -29,8 +29,17 @@ from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result, failure_hint, solve_summary
 from toolbox.synthesis.vertex_lmis import VertexLMIs, mismatch_channels
 
-__all__ = ["Step2Options", "Step2Program", "Step2Result", "build_step2", "gamma_cliques",
-           "mismatch_channels", "recertify_start", "solve_posed", "solve_step2"]
+__all__ = [
+    "Step2Options",
+    "Step2Program",
+    "Step2Result",
+    "build_step2",
+    "gamma_cliques",
+    "mismatch_channels",
+    "recertify_start",
+    "solve_posed",
+    "solve_step2",
+]
 
 #: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
 #: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
@@ -470,9 +479,14 @@ def _condition_gamma(s: Step2Program, K1, Y, terms, phase_L, vals) -> np.ndarray
     else:
         feedforward = {"K2": None if s.K2 is None else {g: vals[f"K2_{g}"] for *_, g in terms}}
     return s.lmis.gamma(
-        terms, K1, lyap, r, L=phase_L,
+        terms,
+        K1,
+        lyap,
+        r,
+        L=phase_L,
         N4=None if phase_L is not None else {g: vals[f"N4_{g}"] for *_, g in terms},
-        tau=vals["tau"][..., 0] if s.lmis.channels else None, **feedforward,
+        tau=vals["tau"][..., 0] if s.lmis.channels else None,
+        **feedforward,
     )
 
 

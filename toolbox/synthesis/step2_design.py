@@ -175,9 +175,18 @@ def _over_scales(posed: Posed, s1: Step1Result, log, fixed_L, scales, direct: bo
         log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
         try:
-            r = step2.solve_posed(posed.rules, s1, posed.weights, step2_options(
-                posed, c, target if direct else None, observer_disk=params.observer_disk,
-                fixed_L=fixed_L))
+            r = step2.solve_posed(
+                posed.rules,
+                s1,
+                posed.weights,
+                step2_options(
+                    posed,
+                    c,
+                    target if direct else None,
+                    observer_disk=params.observer_disk,
+                    fixed_L=fixed_L,
+                ),
+            )
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
             log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
             failures.append(f"c = {scale_text(c)}: {exc}")
@@ -249,9 +258,20 @@ def _step2_probes(posed: Posed, s1: Step1Result, log, fixed_L, c, elapsed: float
 
     def solve(**override):
         o = {**base, **override}
-        return step2.solve_posed(posed.rules, s1, o["weights"], step2_options(
-            posed, c, o["rho"], margin=o["margin"], observer_disk=o["observer_disk"],
-            fixed_L=o["fixed_L"], mismatch=o["mismatch"]))
+        return step2.solve_posed(
+            posed.rules,
+            s1,
+            o["weights"],
+            step2_options(
+                posed,
+                c,
+                o["rho"],
+                margin=o["margin"],
+                observer_disk=o["observer_disk"],
+                fixed_L=o["fixed_L"],
+                mismatch=o["mismatch"],
+            ),
+        )
 
     return step2_probes(solve, {**base, "fixed": fixed_L is not None, "prescribed": prescribed},
                         log)  # fmt: skip
@@ -314,9 +334,19 @@ def polish(posed: Posed, s1: Step1Result, s2: Step2Result, log) -> Step2Result:
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
     # a scale found by the solver is on the face too: it stays free where it was
     c = FREE_SCALE if selection == "least_norm" and s2.summary.get("c_decision") else s2.c
-    polished = step2.solve_posed(posed.rules, s1, posed.weights, step2_options(
-        posed, c, rho_fix, p3_floor=0.999 * p0 if selection == "size" else 0.0,
-        observer_disk=params.observer_disk, selection=selection))
+    polished = step2.solve_posed(
+        posed.rules,
+        s1,
+        posed.weights,
+        step2_options(
+            posed,
+            c,
+            rho_fix,
+            p3_floor=0.999 * p0 if selection == "size" else 0.0,
+            observer_disk=params.observer_disk,
+            selection=selection,
+        ),
+    )
     if not polished.feasible:
         log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
             "keeping the min-ρ gains")  # fmt: skip

@@ -200,7 +200,10 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
                                   "(shift to deviation coordinates, toolbox.deviation_model)",
                                   {}, 0.0, rho, noise_floor=noise_floor)  # fmt: skip
         b = min(-lo, hi)
-        for label, c in (("x", _row(size, t + j)), ("x̂", _row(size, t + j) - _row(size, 2 * t + j))):
+        for label, c in (
+            ("x", _row(size, t + j)),
+            ("x̂", _row(size, t + j) - _row(size, 2 * t + j)),
+        ):
             ck = c[keep]
             g = b * b / (2.0 * float(ck @ Pinv @ ck))
             if g < level:

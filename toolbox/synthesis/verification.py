@@ -35,8 +35,13 @@ from toolbox.synthesis.compensation import matched_residual
 from toolbox.synthesis.conditions import Weights, dissipation_matrix, on_reference_subspace
 from toolbox.synthesis.mismatch import mean_jacobians
 
-__all__ = ["COMPENSATION_TOL", "SampledCheck", "observer_pole_report", "sample_points",
-           "sampled_check"]
+__all__ = [
+    "COMPENSATION_TOL",
+    "SampledCheck",
+    "observer_pole_report",
+    "sample_points",
+    "sampled_check",
+]
 
 #: The largest residual ‖G_i − B_iΠ‖ of the matched compensation that counts as cancelled.
 COMPENSATION_TOL = 1e-9
@@ -73,8 +78,9 @@ class SampledCheck:
     @property
     def holds(self) -> bool:
         """Whether the blended inequality holds on every sample, up to the tolerance."""
-        cancelled = (self.compensation_residual is None
-                     or self.compensation_residual <= COMPENSATION_TOL)
+        cancelled = (
+            self.compensation_residual is None or self.compensation_residual <= COMPENSATION_TOL
+        )
         return self.max_eigenvalue <= self.tolerance and cancelled
 
     def to_dict(self) -> dict:
