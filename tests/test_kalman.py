@@ -226,10 +226,39 @@ def test_an_uncertified_min_rho_point_is_solved_again_above_it(fm, monkeypatch):
         return r
 
     monkeypatch.setattr(step2_module, "solve_posed", spoiled)
+    # without the recertification: Step II's own min-ρ solve is the certificate
     params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
-                              kalman_noise=NOISE)  # fmt: skip
+                              kalman_noise=NOISE, recertify=False)  # fmt: skip
     d = design(fm, params, log=lambda *_: None)
     first = d.step2_certificate["rho_min_uncertified"]
     assert calls == [None, pytest.approx(1.1 * first)]
-    assert d.step2_certificate["rho"] == pytest.approx(1.1 * first)
-    assert d.rho <= 1.1 * first and d.step2.feasible and d.check.holds
+    assert d.rho == pytest.approx(1.1 * first) and d.step2.feasible and d.check.holds
+
+
+def test_fixed_gains_with_rho_minimised_solve_the_whole_lyapunov_matrix_alone(fm, monkeypatch):
+    """Every gain fixed (Kalman L, K₁ from Step I, no free K₂) and ρ minimised: P̄ whole contains
+    Step II's diagonal P̄, so its minimum is solved alone, in one Step II solve, and certifies
+    a ρ no larger than Step II followed by the recertification."""
+    import toolbox.synthesis.design as design_module
+    import toolbox.synthesis.step2 as step2_module
+
+    structures, real = [], step2_module.solve_posed
+
+    def spy(rules, s1, weights, opts, start=None):
+        structures.append(opts.lyapunov_structure)
+        return real(rules, s1, weights, opts, start)
+
+    monkeypatch.setattr(step2_module, "solve_posed", spy)
+    params = DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, rho="minimise", observer="kalman",
+                              kalman_noise=NOISE)  # fmt: skip
+    log: list[str] = []
+    d = design(fm, params, log=log.append)
+    assert structures == ["full"] and d.step2.Pte is not None
+    assert "whole_first" in d.step2.summary and d.step2.feasible and d.check.holds
+    assert any("every gain fixed" in line for line in log)
+    structures.clear()
+    monkeypatch.setattr(design_module, "whole_certificate", lambda *a: None)  # the route before
+    before = design(fm, params, log=lambda *_: None)
+    assert structures[0] != "full" and structures[-1] == "full"  # Step II, then P̄ whole
+    assert d.rho <= before.rho * (1 + 1e-6), (d.rho, before.rho)
+    np.testing.assert_array_equal(d.step2.L, before.step2.L)

@@ -70,7 +70,10 @@ def _rho_origin(doc: dict) -> str:
     """Where a minimised ρ came from: Step II's minimum, and the recertified loop's."""
     if doc["rho_mode"] != "minimised":
         return ""
-    first = doc["certificates"]["step2"].get("recertified_from")
+    step2 = doc["certificates"]["step2"]
+    if step2.get("whole_first"):
+        return " (every gain fixed: the loop's minimum with P̄ whole, solved in place of Step II)"
+    first = step2.get("recertified_from")
     if first:
         return (f" (the loop recertified with P̄ whole; Step II certified {first['rho']:.4g}, "
                 f"its minimum {doc['rho_min']:.4g})")  # fmt: skip

@@ -41,7 +41,7 @@ from toolbox.synthesis.certification import (
 )
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.record import Design
-from toolbox.synthesis.refinement import alternated, recertified
+from toolbox.synthesis.refinement import alternated, recertified, whole_certificate
 from toolbox.synthesis.resolve import (
     ResolvedDesign,
     condition_counts,
@@ -182,7 +182,10 @@ def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostic
     t = time.perf_counter()
     fixed_L = kalman_phases(fm, resolved, log)
     wL = fixed_L if sim is None else sim.observer_gains(fixed_L)
-    s2 = search_step2(posed, s1, log, wL)
+    s2 = whole_certificate(posed, s1, log, wL)
+    whole = s2 is not None
+    if not whole:
+        s2 = search_step2(posed, s1, log, wL)
     if fixed_L is None:
         s2 = polish(posed, s1, s2, log)
 
@@ -199,7 +202,7 @@ def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostic
         # with an alternation the gains, hence the bound, are known only after it
         bound = (None if params.alternations else
                  pool.submit(_timed, loop_bounds, fm, resolved, *physical(s1, s2)))  # fmt: skip
-        if params.recertify:
+        if params.recertify and not whole:
             s2 = recertified(posed, s1, s2, log, wL)
         if params.alternations:
             s1, s2, wL, record = alternated(posed, s1, s2, log, wL)

@@ -21,7 +21,10 @@ from toolbox.synthesis.step2_design import step2_options
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import Posed
 
-__all__ = ["alternated", "recertified"]
+__all__ = ["alternated", "recertified", "whole_certificate"]
+
+#: ``certificates.step2.summary`` key of a whole-P̄ certificate solved in place of Step II's.
+WHOLE_FIRST = "whole_first"
 
 
 def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
@@ -89,6 +92,54 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
     again.summary["recertified_from"] = {**s2.summary, "rho": s2.rho,
                                          "lyapunov_structure": params.lyapunov_structure}  # fmt: skip
     return again
+
+
+def whole_certificate(posed: Posed, s1: Step1Result, log, fixed_L) -> Step2Result | None:
+    """Every gain fixed: the smallest ρ of the loop with P̄ whole, solved in place of Step II.
+
+    With K₁ from Step I, K₂ not a decision and the observer gains fixed (Kalman), Step II
+    decides only P̄ and ρ; P̄ whole on [x̄_r; x̄; e] contains every P̄ of Step II's structure,
+    so its minimum is at most Step II's, and Step II's solve would only be a start the
+    recertification does not need (on the AGV's default design with ρ minimised, DSDP made no
+    progress from that start and certified 7× less from d = 0). None when the design is not
+    of that kind (free gains, a prescribed ρ, no ``recertify``, an alternation), or when this
+    solve certifies nothing: Step II then runs as always.
+
+    Parameters
+    ----------
+    posed : Posed
+    s1 : Step1Result
+    log : callable
+    fixed_L : ndarray or None
+        The fixed observer gains per phase, in ``posed``'s coordinates.
+
+    Returns
+    -------
+    Step2Result or None
+    """
+    params = posed.params
+    if (fixed_L is None or params.feedforward_mode == "free" or params.prescribed_rho is not None
+            or not params.recertify or params.alternations):  # fmt: skip
+        return None
+    log(f"[design] Step II with every gain fixed: P̄ whole on [x̄_r; x̄; e] (it contains P̄ "
+        f"{params.lyapunov_structure}), ρ minimised ...")  # fmt: skip
+    try:
+        r = step2.solve_posed(
+            posed.rules,
+            s1,
+            posed.weights,
+            step2_options(posed, 1.0, None, fixed_L=fixed_L, lyapunov_structure="full"),
+        )
+    except SolverFailureError as err:
+        log(f"[design]   solver failure ({err}); Step II as posed instead")
+        return None
+    state = f"ρ_min = {r.rho:.4g}" if r.feasible else "not certified"
+    log(f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})")
+    if not r.feasible:
+        log("[design]   Step II as posed instead")
+        return None
+    r.summary[WHOLE_FIRST] = {"lyapunov_structure": params.lyapunov_structure}
+    return r
 
 
 def alternated(posed: Posed, s1: Step1Result, s2: Step2Result, log, fixed_L=None
