@@ -673,6 +673,39 @@ def test_chordal_split_gives_the_dense_optimum_and_checks_its_cliques():
         add_chordal_psd(prog, M, [np.array([0]), np.array([1])], "bad")
 
 
+def test_a_step1_answer_clarabel_cannot_certify_is_solved_again_by_dsdp(small_model, small_params,
+                                                                       monkeypatch):  # fmt: skip
+    """Clarabel's Step I answer with a failing certificate (as on the 12-state ladder) is solved
+    again with DSDP, whose certified answer is Step I's, on record; with DSDP failing too the
+    design stops with the certificate's failure."""
+    from toolbox.errors import UnverifiedDesignError
+    from toolbox.sos.program import SOSProgram as Program
+    from toolbox.synthesis.resolve import resolve_design
+    from toolbox.synthesis.step1 import solve_step1
+
+    posed = resolve_design(small_model, small_params, lambda *_: None).posed
+    original, backends = Program.solve, []
+
+    def spoiled(self, backend="clarabel", **settings):
+        backends.append(backend)
+        res = original(self, backend=backend, **settings)
+        if backend in spoil:
+            res._verification = replace(
+                res.verify(),
+                checks=[replace(c, holds=False) for c in res.verify().checks],
+            )
+        return res
+
+    monkeypatch.setattr(Program, "solve", spoiled)
+    spoil = {"clarabel"}
+    s1 = solve_step1(posed.rules, posed.kappa, "pdc", 1e-3, "clarabel")
+    assert backends == ["clarabel", "dsdp"]
+    assert s1.summary["fallback_from"].startswith("clarabel:") and s1.summary["certificate"]
+    spoil, backends[:] = {"clarabel", "dsdp"}, []
+    with pytest.raises(UnverifiedDesignError, match="certificate check failed"):
+        solve_step1(posed.rules, posed.kappa, "pdc", 1e-3, "clarabel")
+
+
 def test_solver_failure_and_unverified_design_are_reported(small_model, small_params, monkeypatch):
     import toolbox.synthesis.certification as certification
     from toolbox.errors import SolverFailureError, UnverifiedDesignError

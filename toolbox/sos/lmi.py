@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SOSError
-from .interrupt import interruptible
+from .interrupt import interruptible, progress_wanted
 from .svec import svec_pairs
 
 __all__ = ["LMI", "dsdp_point", "lmi_form"]
@@ -154,11 +154,12 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         blocks.append((-coo.data[low], coo.row[low], coo.col[low],
                        L.value(d0) - L.margin * np.eye(k)))  # fmt: skip
         entries += k * k
+    separate = entries >= SEPARATE_PROCESS_ENTRIES
+    # its iteration table feeds the heartbeat of a long solve (in a child, output captured)
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
-            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
+            "DSDP_Monitor": 1 if verbose or progress_wanted(separate) else 0}  # fmt: skip
     raw, z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
-                                          separate=entries >= SEPARATE_PROCESS_ENTRIES,
-                                          capture=not verbose)  # fmt: skip
+                                          separate=separate, capture=not verbose)  # fmt: skip
     d = d0 + z
     status = _status(raw, z, r)
     at_box = bool(np.all(np.isfinite(z)) and np.abs(z).max(initial=0.0) > _BOX_WARN * _BOX)

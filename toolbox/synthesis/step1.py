@@ -146,7 +146,17 @@ def solve_step1(
     prog.minimize(bound + cost)
     build = time.perf_counter() - t0
     res = prog.solve(backend=backend)
+    fallback = None
+    if backend == "clarabel" and res.status in ("optimal", "inaccurate") and not res.certified:
+        # Clarabel's round-off can leave a Gram slightly indefinite on a large Step I (the
+        # 12-state ladder of benchmarks/ladder.py: λmin −2.6e-6 at margin 1e-5, 'AlmostSolved');
+        # DSDP solves the same LMIs whole, with its own certificate checked
+        again = prog.solve(backend="dsdp")
+        if again.status in ("optimal", "inaccurate") and again.certified:
+            res, fallback = again, f"clarabel: {res.solver_status}, certificate failed"
     summary = solve_summary(res, prog, build)
+    if fallback is not None:
+        summary["fallback_from"] = fallback
     if res.status == "infeasible":
         raise InfeasibleDesignError(
             "Step I is infeasible: no common P̄₂ and gains make every vertex of the augmented "
