@@ -40,8 +40,9 @@ G, LEN, MASS, DAMP, SPRING = 9.81, 1.0, 1.0, 0.3, 2.0
 MARGIN = 1e-5
 
 
-def make_chain(k: int = 2, inputs: int = 1):
-    """The chain of ``k`` pendulums (``n = 2k``) with ``inputs`` torques (1 or 2)."""
+def make_chain(k: int = 2, inputs: int = 1, nonlinear: int = 1):
+    """The chain of ``k`` pendulums (``n = 2k``) with ``inputs`` torques (1 or 2); the first
+    ``nonlinear`` of them swing far (sin θᵢ a sector each: 2^nonlinear rules)."""
     from toolbox.model.system import StochasticSystem
 
     th = [ca.SX.sym(f"theta{i + 1}") for i in range(k)]
@@ -54,7 +55,7 @@ def make_chain(k: int = 2, inputs: int = 1):
         drive[-1] = drive[-1] + u[1]
     drift = []
     for i in range(k):
-        gravity = ca.sin(th[i]) if i == 0 else th[i]  # only the first swings far
+        gravity = ca.sin(th[i]) if i < nonlinear else th[i]  # the others stay near the bottom
         left = th[i - 1] - th[i] if i > 0 else 0.0
         right = th[i + 1] - th[i] if i < k - 1 else 0.0
         accel = (-G / LEN * gravity - DAMP * om[i] + SPRING * (left + right)
@@ -70,7 +71,7 @@ def make_chain(k: int = 2, inputs: int = 1):
         actuator_fault=fa, sensor_fault=fs, drift=ca.vertcat(*drift),
         diffusion=ca.vertcat(*noise), jump=ca.SX.zeros(2 * k), jump_intensity=0.0,
         output=ca.vertcat(th[0] + fs, *th[1:]),
-        region={"theta1": (-1.0, 1.0)}, units=units,
+        region={f"theta{i + 1}": (-1.0, 1.0) for i in range(min(nonlinear, k))}, units=units,
     )  # fmt: skip
 
 
@@ -82,7 +83,7 @@ from ladder import make_chain
 import toolbox
 from toolbox.augmented.vertices import plant_gain_conditions
 t0 = time.perf_counter()
-fm = toolbox.fuzzy_model(make_chain({k}, {inputs}))
+fm = toolbox.fuzzy_model(make_chain({k}, {inputs}, {nonlinear}))
 t_model = time.perf_counter() - t0
 params = toolbox.DesignParameters(verification_samples=2000, margin={margin})
 d = toolbox.design(fm, params, log=lambda line: print(line, file=sys.stderr, flush=True))
@@ -95,10 +96,16 @@ print("RECORD " + json.dumps({{"rules": fm.n_rules, "corners": corners, "conditi
 """
 
 
-def run_size(k: int, inputs: int, limit: float) -> dict:
-    """Design the chain of ``k`` pendulums in a child under ``/usr/bin/time -v``."""
+def run_size(k: int, inputs: int, limit: float, nonlinear: int = 1, tree: Path = ROOT) -> dict:
+    """Design the chain of ``k`` pendulums in a child under ``/usr/bin/time -v``, with the
+    toolbox of ``tree`` (this one, or a checkout of another commit)."""
     code = _CHILD.format(
-        root=str(ROOT), bench=str(ROOT / "benchmarks"), k=k, inputs=inputs, margin=MARGIN
+        root=str(tree),
+        bench=str(ROOT / "benchmarks"),
+        k=k,
+        inputs=inputs,
+        margin=MARGIN,
+        nonlinear=nonlinear,
     )
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "stderr"
@@ -133,32 +140,51 @@ def growth(rows: list[dict], key: str) -> float | None:
     return float(np.polyfit(n, t, 1)[0])
 
 
+def _commit(tree: Path) -> str:
+    """The commit a checkout is at."""
+    out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                         capture_output=True, text=True, check=False)  # fmt: skip
+    return out.stdout.strip() or "unknown"
+
+
+def _line(route: str, row: dict) -> str:
+    secs = row.get("seconds", {})
+    nan = float("nan")
+    return (f"{route:>8} n = {row['n']:2d}: {row['status']}, {row['wall_seconds']:.0f} s wall, peak "
+            f"{row['peak_gb'] or nan:.2f} GB, rules {row.get('rules')}, conditions "
+            f"{row.get('conditions')}, step1 {secs.get('step1', nan):.1f} s, step2 "
+            f"{secs.get('step2', nan):.1f} s")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the ladder and write ``benchmarks/results/ladder.json``."""
+    """Run the ladder (beside a baseline tree, when given) and write its record."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 6, 8, 10, 12],
                     help="state counts n (even)")  # fmt: skip
     ap.add_argument("--inputs", type=int, default=1, choices=(1, 2))
+    ap.add_argument("--nonlinear", type=int, default=1, help="pendulums that swing far")
     ap.add_argument("--limit", type=float, default=600.0, help="seconds per size")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="a checkout of another commit, run size by size beside this tree")  # fmt: skip
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "ladder.json")
     args = ap.parse_args(argv)
-    rows = []
+    trees = {"this": ROOT} if args.baseline is None else {"baseline": args.baseline, "this": ROOT}
+    rows: dict[str, list[dict]] = {route: [] for route in trees}
     for n in args.sizes:
-        row = run_size(n // 2, args.inputs, args.limit)
-        rows.append(row)
-        secs = row.get("seconds", {})
-        print(f"n = {n:2d}: {row['status']}, {row['wall_seconds']:.0f} s wall, peak "
-              f"{row['peak_gb'] or float('nan'):.2f} GB, rules {row.get('rules')}, conditions "
-              f"{row.get('conditions')}, step1 {secs.get('step1', float('nan')):.1f} s, step2 "
-              f"{secs.get('step2', float('nan')):.1f} s", flush=True)  # fmt: skip
-        if not row["status"].startswith("designed"):
-            break  # larger sizes take longer still
-    exponents = {k: growth(rows, k) for k in ("step1", "step2", "total")}
+        for route, tree in trees.items():
+            if rows[route] and not rows[route][-1]["status"].startswith("designed"):
+                continue  # larger sizes take longer still
+            row = run_size(n // 2, args.inputs, args.limit, args.nonlinear, tree)
+            rows[route].append(row)
+            print(_line(route, row), flush=True)
+    exponents = {route: {k: growth(r, k) for k in ("step1", "step2", "total")}
+                 for route, r in rows.items()}  # fmt: skip
     print("growth exponents (time ∝ n^a):", exponents)
-    args.out.write_text(json.dumps({"family": "pendulum chain, first pendulum nonlinear",
-                                    "inputs": args.inputs, "margin": MARGIN, "limit_seconds": args.limit,
-                                    "sizes": rows, "exponents": exponents}, indent=1,
-                                   ensure_ascii=False) + "\n")  # fmt: skip
+    record = {"family": "pendulum chain", "nonlinear": args.nonlinear, "inputs": args.inputs,
+              "margin": MARGIN, "limit_seconds": args.limit,
+              "baseline": None if args.baseline is None else _commit(args.baseline),
+              "routes": rows, "exponents": exponents}  # fmt: skip
+    args.out.write_text(json.dumps(record, indent=1, ensure_ascii=False) + "\n")
     return 0
 
 
