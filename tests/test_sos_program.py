@@ -454,37 +454,6 @@ def test_a_long_solve_reports_elapsed_time_iteration_objective_and_gap():
     assert threaded and all(re.fullmatch(r"solving: \d+ s", line) for line in threaded), threaded
 
 
-def _slow_dsdp(seconds: float) -> int:
-    """A stand-in for DSDP in a child: its header, then iteration rows (PP, DD, PInfeas, …)."""
-    import time
-
-    print("Iter   PP Objective      DD Objective    PInfeas   DInfeas     Nu     StepLength   Pnrm")
-    for k in range(5):
-        print(f"{k:<4}  {-(k + 1) * 10.0:.8e}   {-(k + 1) * 11.0:.8e}   {10.0 ** -k:.1e}   "
-              "0.0e+00   1.0e+00  1.00  1.00   1.00", flush=True)  # fmt: skip
-        time.sleep(seconds / 5)
-    return 7
-
-
-def test_a_long_dsdp_solve_reports_its_objectives_gap_and_infeasibility():
-    """DSDP's table is read as DSDP's: two objectives, their relative gap and the primal
-    infeasibility (its fourth column is not a gap, as Clarabel's is)."""
-    import re
-
-    from toolbox.sos.interrupt import heartbeat, interruptible
-
-    lines: list[str] = []
-    with heartbeat(lines.append, every=0.4):
-        assert interruptible(_slow_dsdp, 2.5, separate=True) == 7
-    last = re.search(r"iteration (\d), objectives ([-0-9.e+]+) / ([-0-9.e+]+) \(relative gap "
-                     r"([0-9.e+-]+)\), infeasibility ([0-9.e+-]+)", lines[-1])  # fmt: skip
-    assert last, lines
-    k = int(last.group(1))
-    assert float(last.group(2)) == -(k + 1) * 10.0 and float(last.group(3)) == -(k + 1) * 11.0
-    assert float(last.group(4)) == pytest.approx(1 / 11, rel=1e-2)
-    assert float(last.group(5)) == pytest.approx(10.0**-k)
-
-
 def test_without_a_heartbeat_the_solvers_output_is_not_captured(capfd):
     from toolbox.sos.interrupt import interruptible
 

@@ -46,9 +46,6 @@ _POLL_SECONDS = 0.05
 _SINK: ContextVar[tuple[Callable[[str], None], float] | None] = ContextVar(
     "spfs_heartbeat", default=None
 )
-#: DSDP's table header, which tells its lines (iteration, two objectives, infeasibility) from
-#: Clarabel's (iteration, two costs, gap).
-_DSDP_HEADER = b"PP Objective"
 #: An iteration line of Clarabel's table: iteration, primal and dual cost, gap.
 _ITERATION = re.compile(
     r"^\s*(\d+)\s+([+-]?\d\.\d+e[+-]\d+)\s+([+-]?\d\.\d+e[+-]\d+)"
@@ -60,7 +57,8 @@ _ITERATION = re.compile(
 def heartbeat(report: Callable[[str], None], every: float = HEARTBEAT_SECONDS) -> Iterator[None]:
     """While active, a solve that runs longer than ``every`` seconds calls ``report`` with one
     line every ``every`` seconds: the time elapsed and, where the solver prints its iterations
-    (Clarabel or DSDP in a child process), the iteration, the objective and the gap.
+    (Clarabel in a child process), the iteration, the primal objective and the gap; DSDP's
+    table is not read, since turning its monitor on changes where DSDP ends.
 
     Parameters
     ----------
@@ -106,7 +104,6 @@ def _last_iteration(path: str | None) -> str:
         return ""
     try:
         with open(path, "rb") as fh:
-            dsdp = _DSDP_HEADER in fh.read(4096)
             fh.seek(0, os.SEEK_END)
             fh.seek(max(0, fh.tell() - 8192))
             lines = fh.read().decode(errors="replace").splitlines()
@@ -114,11 +111,6 @@ def _last_iteration(path: str | None) -> str:
         return ""
     for line in reversed(lines):
         m = _ITERATION.match(line)
-        if m and dsdp:  # iteration, its two objectives, the primal infeasibility
-            pp, dd = float(m.group(2)), float(m.group(3))
-            gap = abs(pp - dd) / max(1.0, abs(pp), abs(dd))
-            return (f", iteration {m.group(1)}, objectives {pp:.6g} / {dd:.6g} (relative gap "
-                    f"{gap:.2g}), infeasibility {float(m.group(4)):.2g}")  # fmt: skip
         if m:
             return (f", iteration {m.group(1)}, objective {float(m.group(2)):.6g}, "
                     f"gap {float(m.group(4)):.2g}")  # fmt: skip

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SOSError
-from .interrupt import interruptible, progress_wanted
+from .interrupt import interruptible
 from .svec import svec_pairs
 
 __all__ = ["LMI", "dsdp_point", "lmi_form"]
@@ -155,9 +155,10 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
                        L.value(d0) - L.margin * np.eye(k)))  # fmt: skip
         entries += k * k
     separate = entries >= SEPARATE_PROCESS_ENTRIES
-    # its iteration table feeds the heartbeat of a long solve (in a child, output captured)
+    # DSDP's monitor is not only a printer: with it on, the same program ends at another point
+    # (the paper's route: ρ 558.6 against 558.3), so a heartbeat never turns it on
     opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
-            "DSDP_Monitor": 1 if verbose or progress_wanted(separate) else 0}  # fmt: skip
+            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
     raw, z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
                                           separate=separate, capture=not verbose)  # fmt: skip
     d = d0 + z
