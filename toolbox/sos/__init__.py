@@ -2,12 +2,14 @@
 independently verified certificates."""
 
 from .basis import half_newton_basis, sign_symmetry_blocks
+from .fallback import Fallback
 from .polynomial import AffinePoly
 from .program import SOSConstraint, SOSProgram, monomials_up_to
 from .result import SOSResult, Verification
 
 __all__ = [
     "AffinePoly",
+    "Fallback",
     "SOSConstraint",
     "SOSProgram",
     "SOSResult",

@@ -524,22 +524,42 @@ class SOSProgram:
         """Maximise a linear function of the decision variables."""
         self._objective(expr, "max")
 
-    def solve(self, backend: str = "clarabel", verbose: bool = False, **settings):
+    def solve(self, backend: str = "clarabel", verbose: bool = False, fallback=None, **settings):
         """Solve and return an :class:`~toolbox.sos.result.SOSResult`.
 
         Parameters
         ----------
-        backend : {"clarabel", "cvxpy-clarabel", "cvxpy-scs"}
-            The direct sparse Clarabel backend, or cvxpy (a cross-check and fallback).
+        backend : {"clarabel", "dsdp", "scs", "cvxpy-clarabel", "cvxpy-scs"}
+            The direct sparse Clarabel backend, DSDP, SCS, or cvxpy (a cross-check).
         verbose : bool
             Print the solver's log.
-        settings
-            Solver settings (Clarabel: ``max_iter``, ``tol_gap_abs``, ...; DSDP: ``gap_tol``,
-            ``max_iter``, and ``start``, a decision vector to begin at, :meth:`point`).
+        fallback : Fallback or sequence of Fallback, optional
+            When the answer's verdict calls for it, solve again with another backend
+            (:mod:`toolbox.sos.fallback`); the answer kept records it in ``fallback_from``.
+        **settings
+            Solver settings of the first backend (Clarabel: ``max_iter``, ``tol_gap_abs``, ...;
+            DSDP: ``gap_tol``, ``max_iter``, and ``start``, a decision vector to begin at,
+            :meth:`point`); a fallback solves with its backend's defaults.
+
+        Returns
+        -------
+        SOSResult
         """
         from .backends import solve_program
+        from .fallback import Fallback, solve_with_fallbacks
 
-        return solve_program(self, backend=backend, verbose=verbose, **settings)
+        if fallback is None:
+            return solve_program(self, backend=backend, verbose=verbose, **settings)
+        fallbacks = (fallback,) if isinstance(fallback, Fallback) else tuple(fallback)
+
+        calls = []
+
+        def once(prog, name):
+            mine = {} if calls else settings  # the settings are the first backend's
+            calls.append(name)
+            return solve_program(prog, backend=name, verbose=verbose, **mine)
+
+        return solve_with_fallbacks(self, backend, fallbacks, once)
 
     def size(self) -> dict:
         """Problem size: decision variables, Gram blocks, equations."""

@@ -122,6 +122,9 @@ class SOSResult:
         Objective value (in the program's sense).
     infeasibility : dict or None
         For ``"infeasible"`` from the direct backend: the checked Farkas certificate.
+    fallback_from : str or None
+        When a :class:`~toolbox.sos.fallback.Fallback` solved again and its answer was kept:
+        the first answer's backend and status.
     """
 
     prog: object
@@ -135,6 +138,7 @@ class SOSResult:
     iterations: int | None
     infeasibility: dict | None
     _verification: Verification | None = None
+    fallback_from: str | None = None
 
     @property
     def decisions(self) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 
 from toolbox.augmented.vertices import AugmentedRules, plant_gain_conditions
 from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
-from toolbox.sos import AffinePoly, SOSProgram
+from toolbox.sos import AffinePoly, Fallback, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.synthesis.conditions import step1_matrix, step1_performance_matrix
 
@@ -145,18 +145,15 @@ def solve_step1(
         vertex_cons.append(prog.add_psd(-ups, name=label, margin=margin))
     prog.minimize(bound + cost)
     build = time.perf_counter() - t0
-    res = prog.solve(backend=backend)
-    fallback = None
-    if backend == "clarabel" and res.status in ("optimal", "inaccurate") and not res.certified:
-        # Clarabel's round-off can leave a Gram slightly indefinite on a large Step I (the
-        # 12-state ladder of benchmarks/ladder.py: λmin −2.6e-6 at margin 1e-5, 'AlmostSolved');
-        # DSDP solves the same LMIs whole, with its own certificate checked
-        again = prog.solve(backend="dsdp")
-        if again.status in ("optimal", "inaccurate") and again.certified:
-            res, fallback = again, f"clarabel: {res.solver_status}, certificate failed"
+    # Clarabel's round-off can leave a Gram slightly indefinite on a large Step I (the
+    # 12-state ladder of benchmarks/ladder.py: λmin −2.6e-6 at margin 1e-5, 'AlmostSolved');
+    # DSDP solves the same LMIs whole, with its own certificate checked
+    again = Fallback("dsdp", when=("uncertified",), keep="trusted",
+                     label=lambda r: f"{r.backend}: {r.solver_status}, certificate failed")  # fmt: skip
+    res = prog.solve(backend=backend, fallback=again if backend == "clarabel" else None)
     summary = solve_summary(res, prog, build)
-    if fallback is not None:
-        summary["fallback_from"] = fallback
+    if res.fallback_from is not None:
+        summary["fallback_from"] = res.fallback_from
     if res.status == "infeasible":
         raise InfeasibleDesignError(
             "Step I is infeasible: no common P̄₂ and gains make every vertex of the augmented "

@@ -19,7 +19,7 @@ import numpy as np
 
 from toolbox.augmented.vertices import AugmentedRules, vertex_conditions
 from toolbox.errors import SolverFailureError, SynthesisError
-from toolbox.sos import AffinePoly, SOSProgram
+from toolbox.sos import AffinePoly, Fallback, SOSProgram
 from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
 from toolbox.synthesis.conditions import Weights
@@ -309,35 +309,57 @@ def solve_posed(rules: AugmentedRules, step1: Step1Result, weights: Weights, opt
 
 def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: Step2Options,
             start: Mapping[str, np.ndarray | float] | None = None) -> Step2Result:  # fmt: skip
-    """The body of :func:`solve_posed`; its fallback solves call this one, so one patched
-    :func:`solve_posed` sees the design's solves, not the fallbacks inside them."""
+    """The body of :func:`solve_posed`."""
     program = build_step2(rules, step1, weights, opts)
-    prog = program.prog
-    warm = {"start": prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
-    res = prog.solve(backend=opts.backend, **warm)
+    built = {id(program.prog): program}
+    warm = (
+        {"start": program.prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
+    )
     # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
     entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
     checked = not opts.full or entries <= RECERTIFY_CHECK_ENTRIES
-    again = replace(opts, backend="clarabel", chordal=True)
-    if opts.backend == "dsdp" and res.status not in ("optimal", "inaccurate") and checked:
-        # DSDP gives no certificate of infeasibility, and it can stall where Clarabel does
-        # not (seen on the ship at step1_decay 0.03): its verdict is checked by Clarabel
-        other = _solved(rules, step1, weights, again)
-        other.summary["fallback_from"] = f"dsdp: {res.solver_status}"
-        return other
-    out = _result(program, res, step1)
-    if opts.backend == "dsdp" and opts.rho is None and res.status == "inaccurate":
-        if not checked:
-            out.summary["clarabel_check"] = ("skipped: a recertification above "
-                                             "RECERTIFY_CHECK_ENTRIES")  # fmt: skip
-            return out
-        # a gap DSDP's multipliers do not close: the same whole LMIs (the clique split's
-        # stacked margins would end above DSDP's point)
-        other = _solved(rules, step1, weights, replace(again, chordal=False))
-        if other.feasible and (not out.feasible or other.rho < out.rho):
-            other.summary["fallback_from"] = f"dsdp: {res.solver_status}, ρ {out.rho:.6g}"
-            return other
+    fallbacks = (
+        _fallbacks(rules, step1, weights, opts, built) if opts.backend == "dsdp" and checked else ()
+    )
+    res = program.prog.solve(backend=opts.backend, fallback=fallbacks, **warm)
+    out = _result(built[id(res.prog)], res, step1)
+    if res.fallback_from is not None:
+        out.summary["fallback_from"] = res.fallback_from
+    elif opts.backend == "dsdp" and opts.rho is None and res.status == "inaccurate" and not checked:
+        out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
     return out
+
+
+def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict) -> tuple[Fallback, ...]:
+    """Step II's policy on a DSDP answer: Clarabel checks its verdicts.
+
+    DSDP gives no certificate of infeasibility, and it can stall where Clarabel does not (seen
+    on the ship at step1_decay 0.03): a failed or infeasible answer is solved again by Clarabel.
+    A gap DSDP's multipliers do not close, when ρ is minimised: the same whole LMIs (the clique
+    split's stacked margins would end above DSDP's point), kept when it certifies a lower ρ.
+    """
+
+    def variant(**changes):
+        def make():
+            program = build_step2(
+                rules, step1, weights, replace(opts, backend="clarabel", **changes)
+            )
+            built[id(program.prog)] = program
+            return program.prog
+
+        return make
+
+    def lower(first, second) -> bool:
+        a, b = (_result(built[id(r.prog)], r, step1) for r in (first, second))
+        return b.feasible and (not a.feasible or b.rho < a.rho)
+
+    checks = [Fallback("clarabel", when=("infeasible", "failed"), keep="always",
+                       program=variant(chordal=True))]  # fmt: skip
+    if opts.rho is None:
+        checks.append(Fallback("clarabel", when=("inaccurate", "uncertified"), keep=lower,
+                               program=variant(chordal=False),
+                               label=lambda r: f"dsdp: {r.solver_status}, ρ {r.objective:.6g}"))  # fmt: skip
+    return tuple(checks)
 
 
 def build_step2(rules: AugmentedRules, step1: Step1Result, weights: Weights,
