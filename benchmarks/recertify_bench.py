@@ -51,7 +51,7 @@ def _captured(route: str):
     seen = {}
     original = design_module.recertified
 
-    def capture(posed, s1, s2, log, fixed_L=None):
+    def capture(posed, s1, s2, fixed_L=None):
         seen.update(setup=posed, s1=s1, s2=s2, params=posed.params, fixed_L=fixed_L)
         return s2
 

@@ -8,6 +8,7 @@ and ``<model>_ftc_kernels.{h,c}`` (CasADi's generated math); see
 
 from __future__ import annotations
 
+import logging
 import math
 import tempfile
 from collections.abc import Callable
@@ -21,9 +22,12 @@ from codegen.kernels import Kernels, build_kernels, flop_count
 from toolbox.arguments import checked
 from toolbox.artefacts import staged_set
 from toolbox.errors import ToolboxError, refuse_while_reimported
+from toolbox.progress import reports_progress
 from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
 from toolbox.toolchain import C_FLAGS, KERNEL_FLAGS, find_gcc
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "C_FLAGS",
@@ -91,6 +95,7 @@ TOLERANCE = 1e-12
     design="toolbox.design(...) or toolbox.Design.load(path, plant)",
     out="a directory path",
 )
+@reports_progress
 def generate(
     design: Design,
     out: str | Path,
@@ -140,7 +145,6 @@ def generate(
     ):
         raise ToolboxError(f"codegen: the sample time dt must be positive and finite, got {dt}")
     check_step(design, dt, "codegen")  # an Euler step the loop cannot take diverges in the C
-    log = log or (lambda _msg: None)
     out = Path(out)
     name = c_name(design.system)
     if check:
@@ -150,7 +154,9 @@ def generate(
     with staged_set(out) as stage, tempfile.TemporaryDirectory() as build:
         staged = emit_c(kernels, stage, name, design.model_hash, design.digest)
         if check:
-            log(f"[codegen] compiling with {' '.join(C_FLAGS)}, checking {samples} points ...")
+            logger.info(
+                f"[codegen] compiling with {' '.join(C_FLAGS)}, checking {samples} points ..."
+            )
             c = CController(build_shared(stage, name, build), name, kernels.sizes)
             errors = check_kernels(c, kernels, design, samples, 0)
             if max(errors.values()) > TOLERANCE:

@@ -90,7 +90,7 @@ def test_defaults_hold_for_any_plant():
     ):
         d.matrices(n=2, N=4, m=1, n_fa=1, n_fs=1)
     fm = polynomial_fuzzy_model(small_pendulum())
-    resolved, clock = model_time(fm, d, log=lambda *_: None)
+    resolved, clock = model_time(fm, d)
     tau = clock["time_scale"]["tau"]
     assert resolved.time_scaled == [] and resolved.step1_decay == pytest.approx(0.03 / tau)
     assert resolved.observer_disk == pytest.approx((15.0 / tau, 15.0 / tau))

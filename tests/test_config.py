@@ -14,6 +14,7 @@ from toolbox.app.config import load_config
 from toolbox.errors import ConfigError, ModelError
 from toolbox.model.loading import load_system
 from toolbox.models.agv import agv_design_parameters
+from toolbox.progress import progress_to
 from toolbox.synthesis.record import Design
 
 ROOT = Path(__file__).parents[1]
@@ -80,8 +81,10 @@ def test_the_committed_agv_design_is_what_its_design_file_makes():
     assert AGV_TOML.read_bytes() == (ROOT / "toolbox" / "models" / "agv_design.toml").read_bytes()
     fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
     reasons: list[str] = []
-    d = reusable_design(AGV_TOML.parent / "design.json", fm, cfg.parameters, reasons.append,
-                        "agv", cfg.simulation)  # fmt: skip
+    with progress_to(reasons.append):
+        d = reusable_design(
+            AGV_TOML.parent / "design.json", fm, cfg.parameters, "agv", cfg.simulation
+        )
     assert d is not None, reasons
     assert d.check.holds and d.rho == cfg.parameters.prescribed_rho
 

@@ -21,8 +21,6 @@ from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.resolve import model_time, resolve_fault_leak
 from toolbox.synthesis.scaling import plant_similarity
 
-QUIET = lambda *_: None  # noqa: E731
-
 
 def cart() -> StochasticSystem:
     """ẋ = v, v̇ = −v − x³ + u + f_a, y = (x, v + f_s): both constants move y in a way no steady
@@ -53,7 +51,7 @@ def integrator() -> StochasticSystem:
 
 def _used(system, **kw) -> tuple[list, dict]:
     fm = polynomial_fuzzy_model(system)
-    params, record = resolve_fault_leak(fm, model_time(fm, DesignParameters(**kw), QUIET)[0], QUIET)
+    params, record = resolve_fault_leak(fm, model_time(fm, DesignParameters(**kw))[0])
     assert list(params.leaks) == record["used"]
     return record["used"], record
 
@@ -84,7 +82,7 @@ def test_the_agv_gets_the_leak_its_design_files_set():
     """The GPS bias on X is seen only through the 0.05 of S on Y and θ: visible in principle (PBH
     passes), barely in fact (visibility 0.03), so it is leaked, as the AGV's design files do."""
     fm = polynomial_fuzzy_model(agv(), mode="operating-points")
-    params, record = resolve_fault_leak(fm, agv_design_parameters(fault_leak="auto"), QUIET)
+    params, record = resolve_fault_leak(fm, agv_design_parameters(fault_leak="auto"))
     assert params.leaks == agv_design_parameters().leaks == (1.0, 0.95)
     assert 0.01 < record["visibility"]["actuator + sensor"] < 0.1
 
@@ -100,7 +98,7 @@ def test_the_visibility_does_not_depend_on_the_units():
     seen = []
     for args in ((1.0, 1.0, 1.0), UNITS):
         fm = toolbox.fuzzy_model(suspension(*args))
-        given = model_time(fm, DesignParameters(fault_leak=1.0), QUIET)[0]  # h from τ, in each unit
+        given = model_time(fm, DesignParameters(fault_leak=1.0))[0]  # h from τ, in each unit
         r = augmented_rules(fm, given.leaky_faults, np.zeros((1, 2)))
         sim = plant_similarity(r, fm.system.state_names, fm.system.region.bounds, 1, 1)
         seen.append([constant_fault_visibility(sim.rules(r), 1, 1, kinds)

@@ -221,17 +221,19 @@ def test_automatic_gains_are_pdc_unless_its_vertex_conditions_are_too_many():
     says why. Gains the parameters name are kept."""
     from conftest import small_pendulum
 
+    from toolbox.progress import progress_to
     from toolbox.synthesis.parameters import GAIN_CONDITIONS_LIMIT, DesignParameters
     from toolbox.synthesis.resolve import resolve_gain_scheduling
 
     log: list[str] = []
     cart = polynomial_fuzzy_model(_cart_pole())
-    params, record = resolve_gain_scheduling(cart, DesignParameters(), log.append)
+    with progress_to(log.append):
+        params, record = resolve_gain_scheduling(cart, DesignParameters())
     assert params.gain_scheduling == "common" and record["used"] == "common"
     assert record["conditions"] == {"pdc": 1024, "common": 32} and 1024 > GAIN_CONDITIONS_LIMIT
     assert "PDC would need 1024 vertex conditions" in log[0]
     params, record = resolve_gain_scheduling(polynomial_fuzzy_model(small_pendulum()),
-                                             DesignParameters(), log.append)  # fmt: skip
+                                             DesignParameters())  # fmt: skip
     assert params.gain_scheduling == "pdc" and record["conditions"]["pdc"] == 4
-    kept, none = resolve_gain_scheduling(cart, DesignParameters(gain_scheduling="pdc"), log.append)
+    kept, none = resolve_gain_scheduling(cart, DesignParameters(gain_scheduling="pdc"))
     assert kept.gain_scheduling == "pdc" and none is None

@@ -28,8 +28,9 @@ def fm():
 
 
 def test_kalman_gains_solve_the_filter_riccati_equation(fm):
-    params = model_time(fm, DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, fault_leak=(1.0, 0.95)),
-                        log=lambda *_: None)[0]  # fmt: skip
+    params = model_time(
+        fm, DesignParameters(Q_T=[2.0, 1.0], scheduling_bounds={}, fault_leak=(1.0, 0.95))
+    )[0]
     noise = KalmanNoise((0.0, 1e-3), (1e-3,), 1e-3, 1e-2)
     L = kalman_gains(fm, params.leaky_faults, noise, "common", np.zeros((1, 0)), None)
     x0 = np.asarray(fm.system.nominal, dtype=float)[None]

@@ -67,7 +67,7 @@ def test_a_certificate_forced_below_the_bound_is_infeasible(pendulum):
     """Step II again with this design's gains fixed: at ρ = 0.9 × bound it must be infeasible
     (Clarabel's Farkas certificate checked), at the design's own ρ feasible."""
     fm, params, d = pendulum
-    setup = resolve_design(fm, params, lambda *_: None)
+    setup = resolve_design(fm, params)
     bound = d.diagnostics["lower_bound"]["value"]
     structure = (
         "full" if d.step2.Pte is not None else params.lyapunov_structure
@@ -94,7 +94,7 @@ def test_the_bound_catches_a_broken_gamma(pendulum, monkeypatch):
         return real(plant, gains, lyap, replace(w, D1=0.2 * w.D1, D2=0.2 * w.D2), rho, *rest)
 
     monkeypatch.setattr(vertex_lmis_module, "dissipation_matrix", broken)
-    setup = resolve_design(fm, params, lambda *_: None)
+    setup = resolve_design(fm, params)
     wrong = solve_step2(setup.rules, d.step1, setup.weights, d.step2.c, None,
                         params.gain_scheduling, params.margin, "dsdp",
                         feedforward=params.feedforward_mode, fixed_L=d.step2.L,

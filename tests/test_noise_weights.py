@@ -11,6 +11,7 @@ from toolbox.app.config import load_config
 from toolbox.app.workflow import scenario_noise
 from toolbox.augmented.vertices import augmented_rules
 from toolbox.errors import ConfigError, SynthesisError
+from toolbox.progress import progress_to
 from toolbox.simulation.scenario import set_point_scenario
 from toolbox.synthesis.certificate import certificate_weights
 from toolbox.synthesis.conditions import dissipation_matrix
@@ -33,9 +34,7 @@ def test_the_noise_channels_are_weighed_by_their_levels_and_a_noise_free_one_dro
     leaves that channel of ṽ₁ out of Γ: its row and column are zero but for −ρ on the diagonal."""
     fm, d, log = cart_design
     rules = augmented_rules(fm, d.parameters.leaky_faults, np.zeros((1, 2)))
-    unit_params = model_time(
-        fm, DesignParameters(fault_leak=1.0, noise_levels="unit"), log=log.append
-    )[0]
+    unit_params = model_time(fm, DesignParameters(fault_leak=1.0, noise_levels="unit"))[0]
     unit = certificate_weights(fm, unit_params, rules, d.similarity)
     w = d.certificate_weights(rules)
     N = rules.n_aug
@@ -92,12 +91,15 @@ def test_the_scenario_gives_the_levels_and_without_one_design_says_it_uses_unit_
     )
     log: list[str] = []
     asked = DesignParameters(noise_levels="scenario")
-    got = scenario_noise(asked, f"{model}:make_system", None, log.append)
+    got = scenario_noise(asked, f"{model}:make_system", None)
     assert got.noise_levels == {"process": list(sc.v_std), "measurement": list(sc.n_std)}
-    assert scenario_noise(DesignParameters(noise_levels="unit"), f"{model}:x", None, log.append
-                          ).noise_levels == "unit"  # fmt: skip
-    assert scenario_noise(DesignParameters(), f"{model}:x", None, log.append).noise_levels == "unit"
-    none = scenario_noise(asked, "nowhere", None, log.append)
+    assert (
+        scenario_noise(DesignParameters(noise_levels="unit"), f"{model}:x", None).noise_levels
+        == "unit"
+    )
+    assert scenario_noise(DesignParameters(), f"{model}:x", None).noise_levels == "unit"
+    with progress_to(log.append):
+        none = scenario_noise(asked, "nowhere", None)
     assert (
         none.noise_levels == "scenario" and "no scenario to take the noise levels from" in log[-1]
     )

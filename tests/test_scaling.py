@@ -40,7 +40,7 @@ def suspension(sx: float = 1.0, su: float = 1.0, st: float = 1.0, declared: bool
 
 def parameters(st: float = 1.0, **kw) -> DesignParameters:
     """The defaults with every rate and time in a time unit of ``st`` s, as ``design()`` has them."""
-    return in_model_time(DesignParameters(**kw), st, log=lambda *_: None)[0]
+    return in_model_time(DesignParameters(**kw), st)[0]
 
 
 UNITS = (0.01, 1000.0, 1e-3)  # centimetres, kilonewtons, milliseconds
@@ -137,7 +137,7 @@ def test_normalised_dissipation_matrix_is_a_congruence_of_the_plant_units_one():
     """Γ of (30) from the normalised data, gains and certificate equals TᵀΓT of the plant's
     units with T = diag(D_ξ, D_u⁻¹, I): the same dissipation inequality in other coordinates."""
     fm = toolbox.fuzzy_model(suspension())
-    setup = resolve_design(fm, DesignParameters(), lambda *_: None)
+    setup = resolve_design(fm, DesignParameters())
     sim, work = setup.similarity, setup.posed
     rng = np.random.default_rng(3)
     r, rn = setup.rules, work.rules
@@ -235,7 +235,7 @@ def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_the
     import toolbox.simulation.baseline as baseline
 
     fm = toolbox.fuzzy_model(suspension(*UNITS))
-    resolved = model_time(fm, DesignParameters(step1_decay=0.1), lambda *_: None)[0]  # 0.1 s⁻¹
+    resolved = model_time(fm, DesignParameters(step1_decay=0.1))[0]  # 0.1 s⁻¹
     assert resolved.step1_decay == pytest.approx(1e-4)  # per ms
     seen = []
 
@@ -247,7 +247,7 @@ def test_the_baseline_takes_a_designs_rates_in_model_time_without_converting_the
     for params in (resolved, DesignParameters()):  # numbers as given, and "plant" from τ
         with pytest.raises(RuntimeError, match="stop after"):
             baseline.design_baseline(fm, params, log=lambda *_: None)
-    tau = model_time(fm, DesignParameters(), lambda *_: None)[1]["time_scale"]["tau"]
+    tau = model_time(fm, DesignParameters())[1]["time_scale"]["tau"]
     assert seen == pytest.approx([1e-4, 0.03 / tau], rel=1e-12)
 
 

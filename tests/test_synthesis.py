@@ -510,8 +510,7 @@ def test_vertex_conditions_imply_the_blended_inequality(
     fm = small_model if model_name == "small" else agv_simplex
     treat = {"fault_treatment": treatment, "fault_leak": 0.95 if treatment == "leak" else (1, 0.95)}
     if model_name == "small":
-        params = model_time(fm, DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat),
-                            log=lambda *_: None)[0]  # fmt: skip
+        params = model_time(fm, DesignParameters(scheduling_bounds={}, Q_T=[2.0, 1.0], **treat))[0]
     else:
         params = agv_design_parameters(**treat)
     variables = scheduling_variables(fm)
@@ -683,7 +682,7 @@ def test_a_step1_answer_clarabel_cannot_certify_is_solved_again_by_dsdp(small_mo
     from toolbox.synthesis.resolve import resolve_design
     from toolbox.synthesis.step1 import solve_step1
 
-    posed = resolve_design(small_model, small_params, lambda *_: None).posed
+    posed = resolve_design(small_model, small_params).posed
     original, backends = Program.solve, []
 
     def spoiled(self, backend="clarabel", **settings):

@@ -11,6 +11,7 @@ import threading
 from pathlib import Path
 
 from toolbox.errors import USER_ERRORS, ToolboxError
+from toolbox.progress import progress_to
 from toolbox.version import __version__
 
 __all__ = ["main"]
@@ -152,7 +153,7 @@ def _design_and_write(fm, source, params, simulation, out):
     from toolbox.model.loading import model_file_sha256
     from toolbox.synthesis.design import design
 
-    d = design(fm, scenario_noise(params, source, simulation, _log), log=_log)
+    d = design(fm, scenario_noise(params, source, simulation), log=_log)
     d.source, d.simulation, d.source_sha256 = source, simulation, model_file_sha256(source)
     d.save(out)
     return d
@@ -391,7 +392,7 @@ def _run_workflow(ref: str, config_path, args) -> int:
     print(f"\nwrote {write_model_json(stage, out / 'model.json')}")
     design_path = out / "design.json"
     d = None if args.redesign else reusable_design(design_path, stage.fuzzy, cfg.parameters,
-                                                   _log, source, cfg.simulation)  # fmt: skip
+                                                   source, cfg.simulation)  # fmt: skip
     if d is not None:
         _log(f"[run] 2/4 design: reusing {design_path} (same model, fuzzy model and design "
              "parameters; --redesign to redo)")  # fmt: skip
@@ -605,7 +606,8 @@ def main(argv: list[str] | None = None) -> int:
     with _signals_as_interrupts():
         try:
             args = build_parser().parse_args(argv)
-            return int(args.func(args) or 0)
+            with progress_to(_log):  # every stage's progress lines, on stderr
+                return int(args.func(args) or 0)
         except KeyboardInterrupt as exc:
             return _stopped(isinstance(exc, Terminated))
         except Exception as exc:

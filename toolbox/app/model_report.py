@@ -6,7 +6,9 @@
 
 from __future__ import annotations
 
+import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +20,10 @@ from toolbox.augmented.structure import RuleCheck, blocking_failures, structural
 from toolbox.fuzzy.fuzzy_model import DEFAULT_REDUCTION, FuzzyModel, polynomial_fuzzy_model
 from toolbox.fuzzy.lipschitz import LipschitzBound, lipschitz_constants
 from toolbox.model.system import StochasticSystem
+from toolbox.progress import reports_progress
 from toolbox.version import __version__
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "MODEL_SCHEMA",
@@ -56,6 +61,7 @@ class ModelStage:
         self.alternative_rules = alternative_rules
 
 
+@reports_progress
 def build_model_stage(
     system: StochasticSystem,
     *,
@@ -64,7 +70,7 @@ def build_model_stage(
     faults: FaultModelSpec | None = None,
     n_samples: int = 10_000,
     seed: int = 0,
-    log=print,
+    log: Callable[[str], None] | None = print,
     compare_reductions: bool = True,
     **fuzzy_options: Any,
 ) -> ModelStage:
@@ -79,20 +85,24 @@ def build_model_stage(
         Fault models for the augmented structural check (8).
     n_samples, seed : int
         Exactness check sample size and seed.
-    log : callable
-        Receives one line per step.
+    log : callable or None
+        Receives one line per step (:mod:`toolbox.progress`); None keeps it quiet.
     compare_reductions : bool
         Also build the other sector reduction, to report its rule count.
+
+    Returns
+    -------
+    ModelStage
     """
     faults = faults or FaultModelSpec()
     t0 = time.perf_counter()
-    log(
+    logger.info(
         f"[model] {system.name}: {system.n_states} states, {system.n_inputs} inputs, "
         f"region {system.region.to_dict()}"
     )
     fuzzy = polynomial_fuzzy_model(system, mode=mode, reduction=reduction, **fuzzy_options)
     chosen = fuzzy.reduction + (" (auto: the fewer rules)" if reduction == "auto" else "")
-    log(
+    logger.info(
         f"[model] {mode} mode{'' if mode != 'sector' else ', ' + chosen}: "
         f"{fuzzy.n_rules} rules from {len(fuzzy.groups)} premise group(s)"
     )
@@ -101,13 +111,13 @@ def build_model_stage(
         other = "box" if fuzzy.reduction == "simplex" else "simplex"
         alt = polynomial_fuzzy_model(system, mode=mode, reduction=other, **fuzzy_options)
         alternatives[other] = alt.n_rules
-    log(f"[model] exactness check at {n_samples} random points ...")
+    logger.info(f"[model] exactness check at {n_samples} random points ...")
     exactness = fuzzy.exactness(n_samples=n_samples, seed=seed)
     if mode == "operating-points":
         exactness["at_nominal"] = nominal_error(fuzzy)
-    log("[model] Lipschitz bounds ...")
+    logger.info("[model] Lipschitz bounds ...")
     lips = lipschitz_constants(system)
-    log("[model] PBH checks of every vertex model ...")
+    logger.info("[model] PBH checks of every vertex model ...")
     checks = structural_checks(fuzzy, faults)
     return ModelStage(
         fuzzy, exactness, lips, checks, faults, time.perf_counter() - t0, alternatives

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from tqdm import tqdm
 
+from toolbox.progress import reports_progress
 from toolbox.simulation.monte_carlo import MonteCarloResult, simulate
 from toolbox.simulation.scenario import Scenario
 from toolbox.synthesis.record import Design
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["ProgressBars", "simulate_and_write"]
 
@@ -55,6 +59,7 @@ class ProgressBars:
             bar.close()
 
 
+@reports_progress
 def simulate_and_write(
     design: Design,
     design_path: str | Path,
@@ -62,7 +67,7 @@ def simulate_and_write(
     runs: int,
     seed: int,
     out: str | Path,
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] | None = print,
     progress: Callable | None = None,
     baseline: bool = True,
     executor=None,
@@ -70,9 +75,9 @@ def simulate_and_write(
     """:func:`toolbox.simulation.monte_carlo.simulate`, then ``metrics.json`` and figures in ``out``."""
     window = (design.simulation or {}).get("window")
     result = simulate(design, scenario, runs, seed, baseline=baseline, executor=executor,
-                      progress=progress, log=log, window=window and tuple(window))  # fmt: skip
+                      progress=progress, window=window and tuple(window))  # fmt: skip
     result.metrics()["design"]["path"] = Path(design_path).name
     written = result.save(out)
-    log(f"[simulate] wrote {written['metrics']} and {len(written['figures'])} figures in "
+    logger.info(f"[simulate] wrote {written['metrics']} and {len(written['figures'])} figures in "
         f"{Path(out) / 'figures'}")  # fmt: skip
     return result

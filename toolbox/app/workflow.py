@@ -8,6 +8,7 @@ is the same call with the AGV and the design file shipped with the package
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -16,9 +17,12 @@ import numpy as np
 
 from toolbox.errors import SchemaError, ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.progress import quiet
 from toolbox.simulation.scenario import Scenario
 from toolbox.synthesis.parameters import SCENARIO_NOISE, DesignParameters
 from toolbox.synthesis.record import Design
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["AGV_DESIGN_FILE", "reusable_design", "scenario_for", "scenario_noise"]
 
@@ -47,8 +51,9 @@ def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
     return _scenario(design.source or design.system.name, design.simulation, horizon)
 
 
-def scenario_noise(params: DesignParameters, source: str, simulation: dict | None,
-                   log: Callable[[str], None]) -> DesignParameters:  # fmt: skip
+def scenario_noise(
+    params: DesignParameters, source: str, simulation: dict | None
+) -> DesignParameters:
     """``noise_levels = "scenario"`` filled in with the scenario's ``v_std`` and ``n_std``.
 
     The scenario is the one :func:`scenario_for` gives the design (the design file's
@@ -61,7 +66,7 @@ def scenario_noise(params: DesignParameters, source: str, simulation: dict | Non
     try:
         sc = _scenario(source, simulation, None)
     except ToolboxError as exc:
-        log(f"[design] noise weights: no scenario to take the noise levels from ({exc})")
+        logger.info(f"[design] noise weights: no scenario to take the noise levels from ({exc})")
         return params
     levels = {"process": np.asarray(sc.v_std, dtype=float).tolist(),
               "measurement": np.asarray(sc.n_std, dtype=float).tolist()}  # fmt: skip
@@ -97,7 +102,7 @@ def _scenario(source: str, simulation: dict | None, horizon: float | None) -> Sc
 
 
 def reusable_design(
-    path: Path, fuzzy: FuzzyModel, parameters: DesignParameters, log: Callable[[str], None],
+    path: Path, fuzzy: FuzzyModel, parameters: DesignParameters,
     source: str = "", simulation: dict | None = None,
 ) -> Design | None:  # fmt: skip
     """The design.json at ``path`` if it is the design these inputs would make, else None.
@@ -114,13 +119,14 @@ def reusable_design(
     try:
         d = Design.load(path, fuzzy)
     except SchemaError as exc:
-        log(f"[run] not reusing {path}: {exc}")
+        logger.info(f"[run] not reusing {path}: {exc}")
         return None
     asked = d.requested  # what was asked for, before design() resolved it
     old = d.parameters if asked is None else DesignParameters.from_dict(asked)
-    changed = _changed(old, scenario_noise(parameters, source, simulation, lambda _m: None))
+    with quiet():
+        changed = _changed(old, scenario_noise(parameters, source, simulation))
     if changed:
-        log(f"[run] not reusing {path}: the design file changed {', '.join(changed)}")
+        logger.info(f"[run] not reusing {path}: the design file changed {', '.join(changed)}")
         return None
     return d
 

@@ -22,6 +22,8 @@ favours the baseline: it is documented in ``docs/simulation.md``.
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,11 +40,14 @@ from toolbox.augmented.vertices import (
 )
 from toolbox.errors import ToolboxError
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.progress import quiet, reports_progress
 from toolbox.simulation.loop import CompiledFields, StochasticPlant
 from toolbox.simulation.time_loop import FIELD_INPUTS, FIELD_OUTPUTS
 from toolbox.synthesis.parameters import DesignParameters
 from toolbox.synthesis.resolve import resolve_gain_scheduling, resolve_time_scale
 from toolbox.synthesis.step1 import Step1Result, solve_step1
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["BaselineDesign", "OutputFeedbackLoop", "design_baseline", "measured_indices"]
 
@@ -63,8 +68,11 @@ def _plant_rules(rules: AugmentedRules) -> AugmentedRules:
     )
 
 
+@reports_progress
 def design_baseline(
-    fm: FuzzyModel, params: DesignParameters | None = None, log=print
+    fm: FuzzyModel,
+    params: DesignParameters | None = None,
+    log: Callable[[str], None] | None = print,
 ) -> BaselineDesign:
     """Design the baseline tracking gains by SOS on the deterministic fuzzy model.
 
@@ -79,7 +87,12 @@ def design_baseline(
         In the model's time unit, as a design has them (``Design.parameters``); rates and
         times left at ``"plant"`` are taken from the plant's time scale, as ``design()`` does.
         Numbers are not converted again from seconds.
-    log : callable
+    log : callable or None
+        Receives each progress line (:mod:`toolbox.progress`); None keeps it quiet.
+
+    Returns
+    -------
+    BaselineDesign
 
     Raises
     ------
@@ -88,8 +101,9 @@ def design_baseline(
     """
     params = params or DesignParameters()
     sysm = fm.system
-    params = resolve_time_scale(fm, params, log=lambda *_: None)[0]  # "plant" as design() takes it
-    params = resolve_gain_scheduling(fm, params, log=lambda *_: None)[0]
+    with quiet():  # "plant" as design() takes it
+        params = resolve_time_scale(fm, params)[0]
+        params = resolve_gain_scheduling(fm, params)[0]
     n = sysm.n_states
     variables = scheduling_variables(fm)
     corners = scheduling_corners(variables, scheduling_box(fm, params.scheduling_bounds))
@@ -104,12 +118,12 @@ def design_baseline(
         "R": mats["R"],
         "DD": np.zeros((n, n)),
     }
-    log("[baseline] deterministic SOS tracking design (32) on the plant states ...")
+    logger.info("[baseline] deterministic SOS tracking design (32) on the plant states ...")
     s1 = solve_step1(  # the comparison design as it was: memberships shared, not certified
         rules, params.step1_decay, params.gain_scheduling, params.margin, params.backend_step1,
         performance=performance, memberships="shared",
     )  # fmt: skip
-    log(
+    logger.info(
         f"[baseline] {s1.summary['status']}, worst vertex eigenvalue "
         f"{s1.worst_vertex_eigenvalue:.2e}, max |K| {np.abs(s1.K1).max():.3g}"
     )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -29,6 +30,7 @@ from toolbox.errors import (
     UnverifiedDesignError,
     refuse_while_reimported,
 )
+from toolbox.progress import reports_progress
 from toolbox.simulation.baseline import BaselineDesign, design_baseline
 from toolbox.simulation.campaign import CampaignResult, run_campaign
 from toolbox.simulation.figures import write_figures
@@ -42,15 +44,13 @@ from toolbox.simulation.scenario import Scenario
 from toolbox.simulation.step import check_step
 from toolbox.synthesis.record import Design
 
+logger = logging.getLogger(__name__)
+
 #: Upper limits of one campaign: beyond them a run would not end in any useful time.
 MAX_RUNS = 100_000
 MAX_STEPS = 1e8
 
 __all__ = ["MonteCarloResult", "simulate"]
-
-
-def _quiet(_msg: str) -> None:
-    return None
 
 
 @dataclass
@@ -132,6 +132,7 @@ class MonteCarloResult:
     design="toolbox.design(...) or toolbox.Design.load(path, plant)",
     scenario="a toolbox.Scenario, e.g. from the model file's make_scenario()",
 )
+@reports_progress
 def simulate(
     design: Design,
     scenario: Scenario,
@@ -140,7 +141,7 @@ def simulate(
     baseline: bool = True,
     executor: Executor | None = None,
     progress: Callable[[str, int, int], None] | None = None,
-    log: Callable[[str], None] = _quiet,
+    log: Callable[[str], None] | None = None,
     batch_size: int | None = None,
     window: tuple[float, float] | None = None,
     route: str = "auto",
@@ -161,8 +162,8 @@ def simulate(
         Where the noisy runs go (processes, a Dask cluster); None runs in-process.
     progress : callable, optional
         ``progress(label, done, total)``.
-    log : callable
-        Receives one line per stage.
+    log : callable or None
+        Receives one line per stage (:mod:`toolbox.progress`); None (the default) keeps it quiet.
     window : (float, float), optional
         RMS window; default ``(min(10, T/2), T)`` for the horizon T.
     route : {"auto", "c", "numpy"}
@@ -197,8 +198,8 @@ def simulate(
     sysm = design.system
     scenario.check_for(sysm.n_states, sysm.n_outputs, sysm.n_actuator_faults, sysm.n_sensor_faults)
     check_step(design, scenario.dt, f"simulate (scenario '{scenario.name}')")
-    base, why = _baseline(design, log) if baseline else (None, None)
-    log(
+    base, why = _baseline(design) if baseline else (None, None)
+    logger.info(
         f"[simulate] {scenario.name}: {runs} runs + 1 noise-free, {scenario.horizon:g} s at "
         f"Δt = {scenario.dt:g} s, seed {seed}"
     )
@@ -210,17 +211,17 @@ def simulate(
     )  # fmt: skip
     for name, run in (("proposed", c.proposed), ("baseline", c.baseline)):
         if run is not None and run.events:
-            log(f"[simulate] {name}: {len({e.path for e in run.events})} run(s) stopped, e.g. "
+            logger.info(f"[simulate] {name}: {len({e.path for e in run.events})} run(s) stopped, e.g. "
                 + run.events[0].describe())  # fmt: skip
     window = window or (min(10.0, scenario.horizon / 2), scenario.horizon)
     return MonteCarloResult(c, base, window, time.perf_counter() - t0, why)
 
 
-def _baseline(design: Design, log) -> tuple[BaselineDesign | None, str | None]:
+def _baseline(design: Design) -> tuple[BaselineDesign | None, str | None]:
     """The comparison design, or None and why: its failure does not stop the proposed loop."""
     try:
-        return design_baseline(design.fuzzy, design.parameters, log=log), None
+        return design_baseline(design.fuzzy, design.parameters), None
     except (InfeasibleDesignError, SolverFailureError, UnverifiedDesignError) as exc:
         why = f"the baseline (deterministic state feedback (32)) has no design: {str(exc).rstrip('.')}"
-        log(f"[baseline] {why}. The proposed loop runs alone; metrics.json records why")
+        logger.info(f"[baseline] {why}. The proposed loop runs alone; metrics.json records why")
         return None, why

@@ -29,6 +29,7 @@ columns −ΠT_a stay (:func:`toolbox.synthesis.compensation.compensated_gains`)
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -42,6 +43,8 @@ from toolbox.synthesis.mismatch import JacobianBox
 from toolbox.synthesis.step1 import Step1Result, failure_hint
 from toolbox.synthesis.step2 import Step2Result, _phases, recertify_start, solve_step2
 from toolbox.synthesis.vertex_lmis import VertexLMIs
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["ALTERNATION_TOL", "Alternation", "alternate", "controller_step"]
 
@@ -205,7 +208,6 @@ def alternate(
     rounds: int,
     backend: str = "dsdp",
     mismatch: JacobianBox | None = None,
-    log=print,
     free_L: bool = False,
 ) -> tuple[Step1Result, Step2Result, Alternation]:
     """Alternate :func:`controller_step` and the recertification for at most ``rounds`` rounds.
@@ -219,7 +221,6 @@ def alternate(
         As for :func:`controller_step`; ``s2`` is the certificate to improve on.
     rounds : int
         The most rounds (a controller step and a recertification each).
-    log : callable
     free_L : bool
         Choose the observer gains again too (``alternate = "K1+L"``).
 
@@ -243,7 +244,7 @@ def alternate(
                               f"({rho_k:.6g}, holds {info['holds']})")  # fmt: skip
             break
         record.steps.append(rho_k)
-        log(f"[design] alternation {k + 1}: {'K₁ and L' if free_L else 'K₁'} for the fixed P̄, "
+        logger.info(f"[design] alternation {k + 1}: {'K₁ and L' if free_L else 'K₁'} for the fixed P̄, "
             f"ρ = {rho_k:.4g} "
             f"({info['solve_seconds']:.1f} s, {info['solver_status']})")  # fmt: skip
         if free_L:
@@ -266,7 +267,7 @@ def alternate(
         n2.summary["alternation_round"] = k + 1
         record.steps.append(n2.rho)
         record.rho.append(n2.rho)
-        log(f"[design] alternation {k + 1}: P̄ for these gains, ρ = {n2.rho:.4g} "
+        logger.info(f"[design] alternation {k + 1}: P̄ for these gains, ρ = {n2.rho:.4g} "
             f"({n2.summary['solve_seconds']:.1f} s, {n2.summary['solver_status']})")  # fmt: skip
         gain = 1.0 - n2.rho / s2.rho
         s1, s2 = n1, _kept_record(n2, s2)

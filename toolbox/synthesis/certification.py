@@ -8,6 +8,7 @@ II's answers, and returns what ``design.json`` records (``diagnostics``).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -24,6 +25,8 @@ from toolbox.synthesis.step2 import Step2Result
 from toolbox.synthesis.validity import InputBound, region_validity
 from toolbox.synthesis.verification import SampledCheck, observer_pole_report, sampled_check
 
+logger = logging.getLogger(__name__)
+
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import ResolvedDesign
 
@@ -39,7 +42,7 @@ def _schedule(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: Ste
 
 
 def verify_design(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: Step2Result,
-                  L_start, startup, log) -> tuple[SampledCheck, dict]:  # fmt: skip
+                  L_start, startup) -> tuple[SampledCheck, dict]:  # fmt: skip
     """The sampled check of (25)/(30) for every observer-gain phase, and the observer poles.
 
     Γ is affine in L, so the phases cover every start-up blend.
@@ -54,7 +57,6 @@ def verify_design(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2:
         The start-up observer gains, when the design has a start-up phase.
     startup : tuple or None
         Its window ``(t0, t1)``.
-    log : callable
 
     Returns
     -------
@@ -68,7 +70,7 @@ def verify_design(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2:
         The blended inequality fails at a sample.
     """
     params = resolved.params
-    log(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
+    logger.info(f"[design] sampled check of (25)/(30) at {params.verification_samples} points ...")
     lyap = s2.lyapunov(s1.P2)
     schedule = _schedule(fm, resolved, s1, s2)
     inputs = None if resolved.mismatch is None else resolved.mismatch.inputs
@@ -91,8 +93,8 @@ def verify_design(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2:
             "observer_poles": _poles(fm, resolved, replace(schedule, L=L_start)),
         }  # fmt: skip
     record["observer_poles"] = _poles(fm, resolved, schedule)
-    _log_observer_poles(record["observer_poles"], np.abs(s2.L).max(), log)
-    log(f"[design] sampled check: max eigenvalue {check.max_eigenvalue:.3e} "
+    _log_observer_poles(record["observer_poles"], np.abs(s2.L).max())
+    logger.info(f"[design] sampled check: max eigenvalue {check.max_eigenvalue:.3e} "
         f"(tolerance {check.tolerance:.1e}) → {'holds' if check.holds else 'FAILS'}")  # fmt: skip
     if not check.holds:
         raise UnverifiedDesignError(
@@ -109,7 +111,7 @@ def _poles(fm: FuzzyModel, resolved: ResolvedDesign, schedule: GainSchedule) -> 
                                 params.observer_disk, seed=params.seed)  # fmt: skip
 
 
-def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
+def _log_observer_poles(poles: dict, max_gain: float) -> None:
     msg = (
         f"[design] observer: max |L| = {max_gain:.3g}; blended poles at {poles['samples']} "
         f"points: slowest Re {poles['max_real']:.3g}, fastest |s| {poles['max_modulus']:.3g}"
@@ -120,7 +122,7 @@ def _log_observer_poles(poles: dict, max_gain: float, log) -> None:
             f", max |s + {q:g}| = {poles['max_disk_distance']:.3g} (disk radius {r:g}; "
             f"{100 * poles['fraction_in_disk']:.1f}% of points inside)"
         )
-    log(msg)
+    logger.info(msg)
 
 
 def loop_bounds(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: Step2Result
@@ -143,7 +145,7 @@ def loop_bounds(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: S
     return lb, structural_floor(fm, faults, resolved.weights, points)
 
 
-def bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float, log) -> dict:
+def bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float) -> dict:
     """design.json's record of the lower bound, with the certified ρ's ratio to it, and the floor.
 
     Returns
@@ -154,17 +156,17 @@ def bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float, log) ->
     lb, floor = bounds
     out = {**lb.to_dict(), "ratio": rho / lb.value if lb.value > 0 else None,
            "floor": floor.to_dict()}  # fmt: skip
-    log(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
+    logger.info(f"[design] lower bound of ρ for this loop (frozen points, {lb.evaluated} evaluated): "
         f"{lb.value:.4g}; ρ / bound = {out['ratio']:.3g}")  # fmt: skip
     if floor.value > 0:
-        log(f"[design] structural floor: no observer and controller beats ρ = {floor.value:.4g} "
+        logger.info(f"[design] structural floor: no observer and controller beats ρ = {floor.value:.4g} "
             f"with these weights (disturbances the outputs cannot see; frozen points, "
             f"{floor.evaluated} evaluated)")  # fmt: skip
     return out
 
 
 def noise_floor_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result,
-                       s2: Step2Result, log) -> dict | None:  # fmt: skip
+                       s2: Step2Result) -> dict | None:  # fmt: skip
     """``c₀`` of the certificate when the plant has additive noise, else None.
 
     Returns
@@ -178,7 +180,7 @@ def noise_floor_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result
         return None
     sysm = fm.system
     c0 = w.floor.value(lyapunov_matrix(s2.lyapunov(s1.P2)), w.jump_intensity)
-    log(f"[design] additive noise h(0) = {sysm.diffusion_floor.tolist()}, o(0) = "
+    logger.info(f"[design] additive noise h(0) = {sysm.diffusion_floor.tolist()}, o(0) = "
         f"{sysm.jump_floor.tolist()}: ρ bounds E∫|z|² ≤ V(x̃₀) + ρE∫|ṽ|² + c₀T with the noise "
         f"floor c₀ = {c0:.4g} per {sysm.time_unit}")  # fmt: skip
     return {"c0": c0, "diffusion": sysm.diffusion_floor.tolist(),
@@ -188,7 +190,7 @@ def noise_floor_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result
 
 
 def validity_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: Step2Result,
-                    c0: float, log) -> dict:  # fmt: skip
+                    c0: float) -> dict:  # fmt: skip
     """The largest level set of V in the region × scheduling box (:mod:`toolbox.synthesis.validity`).
 
     Parameters
@@ -198,7 +200,6 @@ def validity_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s
     s1, s2 : Step1Result, Step2Result
     c0 : float
         The noise floor (0 without additive noise).
-    log : callable
 
     Returns
     -------
@@ -211,13 +212,13 @@ def validity_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s
                         reference_subspace(w, P.shape[0]), _input_bounds(fm, resolved, s1, s2),
                         c0)  # fmt: skip
     if v.level > 0:
-        log(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
+        logger.info(f"[design] certificate valid in V ≤ {v.level:.4g} ({v.binding}); disturbance energy "
             f"up to {v.disturbance_energy:.3g} from x̃₀ = 0")  # fmt: skip
         if v.floor_horizon is not None:
-            log(f"[design] the noise floor alone uses that set in {v.floor_horizon:.4g} "
+            logger.info(f"[design] the noise floor alone uses that set in {v.floor_horizon:.4g} "
                 f"{fm.system.time_unit} (Ville: P(exit before T) ≤ (V₀ + ρW + c₀T)/γ*)")  # fmt: skip
     else:
-        log(f"[design] no level set of V lies in the region × scheduling box: {v.binding}")
+        logger.info(f"[design] no level set of V lies in the region × scheduling box: {v.binding}")
     return v.to_dict()
 
 

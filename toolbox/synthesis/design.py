@@ -18,6 +18,7 @@ It returns a :class:`~toolbox.synthesis.record.Design`, which stores itself
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -31,6 +32,7 @@ from toolbox.errors import (
     refuse_while_reimported,
 )
 from toolbox.fuzzy.fuzzy_model import FuzzyModel
+from toolbox.progress import progress_to
 from toolbox.sos.interrupt import heartbeat
 from toolbox.synthesis.certification import (
     bound_record,
@@ -53,6 +55,8 @@ from toolbox.synthesis.step1_design import design_step1
 from toolbox.synthesis.step2 import Step2Result
 from toolbox.synthesis.step2_design import kalman_phases, polish, search_step2
 
+logger = logging.getLogger(__name__)
+
 __all__ = ["design"]
 
 
@@ -63,7 +67,9 @@ __all__ = ["design"]
     log="print, or lambda line: None",
 )
 def design(
-    fm: FuzzyModel, params: DesignParameters | None = None, log: Callable[[str], None] = print
+    fm: FuzzyModel,
+    params: DesignParameters | None = None,
+    log: Callable[[str], None] | None = print,
 ) -> Design:
     """Run the two-step design of Theorem 3 and verify it.
 
@@ -75,8 +81,8 @@ def design(
         Polynomial fuzzy model (2) of the plant.
     params : DesignParameters, optional
         Defaults: the paper's values for the AGV.
-    log : callable
-        Receives one progress line per step.
+    log : callable or None
+        Receives each progress line (:mod:`toolbox.progress`); None keeps the design quiet.
 
     Returns
     -------
@@ -103,16 +109,16 @@ def design(
     """
     refuse_while_reimported("toolbox.design")
     params = params or DesignParameters()
-    with heartbeat(lambda line: log(f"[design]   {line}")):
+    with progress_to(log), heartbeat(lambda line: logger.info(f"[design]   {line}")):
         try:
-            return _design(fm, params, log)
+            return _design(fm, params)
         except SolverProcessError as exc:  # most often out of memory: say how to make it smaller
             raise SolverFailureError(f"{exc}. {_problem_size(fm, params)}") from exc
 
 
 def _problem_size(fm: FuzzyModel, params: DesignParameters) -> str:
     """How many vertex conditions the design's programs hold, and how to have fewer."""
-    params, _record = resolve_gain_scheduling(fm, params, log=lambda *_: None)
+    params, _record = resolve_gain_scheduling(fm, params)
     corners, count = condition_counts(fm, params)
     mine = count[params.gain_scheduling]
     text = (
@@ -129,39 +135,41 @@ def _problem_size(fm: FuzzyModel, params: DesignParameters) -> str:
     return text + "; ".join(ways)
 
 
-def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
+def _design(fm: FuzzyModel, params: DesignParameters) -> Design:
     """The body of :func:`design`: the stages in order, timed."""
     times: dict[str, float] = {}
     t_all = time.perf_counter()
-    log(f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2")
-    resolved = resolve_design(fm, params, log)
+    logger.info(
+        f"[design] {fm.system.name}: {fm.n_rules} rules, gains '{params.gain_scheduling}', s = 2"
+    )
+    resolved = resolve_design(fm, params)
     diagnostics = dict(resolved.record)
     params = resolved.params
     t = time.perf_counter()
-    s1, relaxed = design_step1(resolved, log)
+    s1, relaxed = design_step1(resolved)
     if relaxed is not None:  # the decay the design used, on record
         diagnostics["step1_decay_relaxed"] = relaxed
         params = replace(params, step1_decay=relaxed["used"])
     times["step1"] = time.perf_counter() - t
     s1, s2, fixed_L, lb, times["step2"], times["lower_bound"] = _step2(
-        fm, resolved, s1, diagnostics, log
+        fm, resolved, s1, diagnostics
     )
     L_start, startup = None, None
     if fixed_L is not None and fixed_L.shape[0] > 1:
         L_start, startup = fixed_L[0], params.noise.startup_window
     t = time.perf_counter()
-    check, poles = verify_design(fm, resolved, s1, s2, L_start, startup, log)
+    check, poles = verify_design(fm, resolved, s1, s2, L_start, startup)
     diagnostics.update(poles)
     times["verification"] = time.perf_counter() - t
-    diagnostics["lower_bound"] = bound_record(lb, s2.rho, log)
+    diagnostics["lower_bound"] = bound_record(lb, s2.rho)
     if s2.rho < lb[0].value * (1 - 1e-6):  # a sound certificate never is: weights not PSD?
         raise UnverifiedDesignError(
             f"ρ = {s2.rho:.6g} is below the loop's own lower bound {lb[0].value:.6g}: the "
             "certificate contradicts itself (are the weights Q_T, Q_E, R positive semidefinite?)"
         )
-    floor = diagnostics["noise_floor"] = noise_floor_record(fm, resolved, s1, s2, log)
+    floor = diagnostics["noise_floor"] = noise_floor_record(fm, resolved, s1, s2)
     diagnostics["validity"] = validity_record(fm, resolved, s1, s2,
-                                              0.0 if floor is None else floor["c0"], log)  # fmt: skip
+                                              0.0 if floor is None else floor["c0"])  # fmt: skip
     times["total"] = time.perf_counter() - t_all
     grid = resolved.scheduling
     scheduling = {"variables": list(grid.variables), "corners": grid.corners.tolist()}
@@ -169,7 +177,7 @@ def _design(fm: FuzzyModel, params: DesignParameters, log) -> Design:
                   L_start, startup)  # fmt: skip
 
 
-def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostics: dict, log):
+def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostics: dict):
     """Step II, its polish, recertification and alternation, and the loop's lower bound.
 
     Returns ``(s1, s2, fixed_L, bounds, step2_seconds, bound_seconds)``, the answers in the
@@ -180,14 +188,14 @@ def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostic
     posed, sim = resolved.posed, resolved.similarity
     params = resolved.params
     t = time.perf_counter()
-    fixed_L = kalman_phases(fm, resolved, log)
+    fixed_L = kalman_phases(fm, resolved)
     wL = fixed_L if sim is None else sim.observer_gains(fixed_L)
-    s2 = whole_certificate(posed, s1, log, wL)
+    s2 = whole_certificate(posed, s1, wL)
     whole = s2 is not None
     if not whole:
-        s2 = search_step2(posed, s1, log, wL)
+        s2 = search_step2(posed, s1, wL)
     if fixed_L is None:
-        s2 = polish(posed, s1, s2, log)
+        s2 = polish(posed, s1, s2)
 
     def physical(s1: Step1Result, s2: Step2Result):  # the gains and certificate in plant units
         if sim is None:
@@ -203,9 +211,9 @@ def _step2(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, diagnostic
         bound = (None if params.alternations else
                  pool.submit(_timed, loop_bounds, fm, resolved, *physical(s1, s2)))  # fmt: skip
         if params.recertify and not whole:
-            s2 = recertified(posed, s1, s2, log, wL)
+            s2 = recertified(posed, s1, s2, wL)
         if params.alternations:
-            s1, s2, wL, record = alternated(posed, s1, s2, log, wL)
+            s1, s2, wL, record = alternated(posed, s1, s2, wL)
             if record is not None:
                 diagnostics["alternation"] = record
             if fixed_L is not None:  # the observer gains the alternation ended with

@@ -16,12 +16,15 @@ certify the loop that runs.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from toolbox.errors import InfeasibleDesignError, SolverFailureError, UnverifiedDesignError
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["Probe", "decay_note", "probe_summary", "step1_probes", "step2_probes"]
 
@@ -45,7 +48,7 @@ class Probe:
     feasible: bool
 
 
-def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
+def step1_probes(solve: Callable[..., object], settings: dict) -> list[Probe]:
     """Run Step I again with one setting relaxed at a time.
 
     Parameters
@@ -89,7 +92,9 @@ def step1_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
             ok = True
         except (InfeasibleDesignError, SolverFailureError, UnverifiedDesignError):
             ok = False
-        log(f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}")
+        logger.info(
+            f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}"
+        )
         out.append(Probe(setting, change, ok))
     return out
 
@@ -125,7 +130,7 @@ def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> s
     )
 
 
-def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> list[Probe]:
+def step2_probes(solve: Callable[..., object], settings: dict) -> list[Probe]:
     """Run Step II again with one setting relaxed at a time, at the failed solve's ρ
     (prescribed, or minimised); a prescribed ρ is itself one of the probes.
 
@@ -161,7 +166,9 @@ def step2_probes(solve: Callable[..., object], settings: dict, log=print) -> lis
             ok = bool(solve(**override).feasible)
         except SolverFailureError:
             ok = False
-        log(f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}")
+        logger.info(
+            f"[design]   probe {setting} = {change}: {'feasible' if ok else 'still infeasible'}"
+        )
         out.append(Probe(setting, change, ok))
     return out
 

@@ -7,6 +7,7 @@ prescribed ρ (that ρ is what was asked for) or a free K₂ (which Step II choo
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +19,8 @@ from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Result, recertify_start
 from toolbox.synthesis.step2_design import step2_options
 
+logger = logging.getLogger(__name__)
+
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import Posed
 
@@ -27,7 +30,7 @@ __all__ = ["alternated", "recertified", "whole_certificate"]
 WHOLE_FIRST = "whole_first"
 
 
-def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
+def recertified(posed: Posed, s1: Step1Result, s2: Step2Result,
                 fixed_L=None) -> Step2Result:  # fmt: skip
     """The loop Step II designed, certified again with P̄ whole on [x̄_r; x̄; e], its gains fixed.
 
@@ -40,7 +43,6 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
     s1 : Step1Result
     s2 : Step2Result
         Step II's answer (after the polish).
-    log : callable
     fixed_L : ndarray, optional
         Fixed observer gains per phase; else Step II's L.
 
@@ -53,10 +55,10 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
     if params.prescribed_rho is not None or not s2.feasible:
         return s2  # a prescribed ρ is what was asked for
     if params.feedforward_mode == "free":
-        log("[design] recertify: not with a free K₂, which Step II would choose again")
+        logger.info("[design] recertify: not with a free K₂, which Step II would choose again")
         return s2
     gains = s2.L if fixed_L is None else fixed_L
-    log(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
+    logger.info(f"[design] recertify: the loop of these gains with P̄ whole on [x̄_r; x̄; e] "
         f"(ρ = {s2.rho:.4g} with P̄ {params.lyapunov_structure}) ...")  # fmt: skip
 
     def solve(start):
@@ -73,19 +75,21 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
         if params.backend_step2 == "dsdp" and (not again.feasible or again.rho >= s2.rho):
             # Step II's point lies on the boundary of the LMIs; on the AGV's default design
             # (ρ minimised) DSDP made no progress from it, and from d = 0 it certified 7× less
-            log(f"[design]   no progress from Step II's point ({again.summary['solver_status']});"
+            logger.info(f"[design]   no progress from Step II's point ({again.summary['solver_status']});"
                 " once more from d = 0 ...")  # fmt: skip
             again = solve(None)
     except SolverFailureError as err:  # the first certificate stands: nothing is lost
-        log(f"[design]   solver failure ({err}); keeping the first certificate")
+        logger.info(f"[design]   solver failure ({err}); keeping the first certificate")
         return s2
     state = f"ρ = {again.rho:.4g}" if again.feasible else "not certified"
-    log(f"[design]   {state} ({again.summary['solve_seconds']:.1f} s, "
+    logger.info(f"[design]   {state} ({again.summary['solve_seconds']:.1f} s, "
         f"{again.summary['solver_status']})")  # fmt: skip
     if "clarabel_check" in again.summary:
-        log("[design]   an unfinished DSDP minimum of a large problem: Clarabel's check skipped")
+        logger.info(
+            "[design]   an unfinished DSDP minimum of a large problem: Clarabel's check skipped"
+        )
     if not again.feasible or again.rho >= s2.rho:
-        log("[design]   keeping the first certificate")
+        logger.info("[design]   keeping the first certificate")
         return s2
     again.L = s2.L  # the designed gains, exactly
     # the first certificate whole: what Step II found (ρ_min, the polish, c) stays on record
@@ -94,7 +98,7 @@ def recertified(posed: Posed, s1: Step1Result, s2: Step2Result, log,
     return again
 
 
-def whole_certificate(posed: Posed, s1: Step1Result, log, fixed_L) -> Step2Result | None:
+def whole_certificate(posed: Posed, s1: Step1Result, fixed_L) -> Step2Result | None:
     """Every gain fixed: the smallest ρ of the loop with P̄ whole, solved in place of Step II.
 
     With K₁ from Step I, K₂ not a decision and the observer gains fixed (Kalman), Step II
@@ -109,7 +113,6 @@ def whole_certificate(posed: Posed, s1: Step1Result, log, fixed_L) -> Step2Resul
     ----------
     posed : Posed
     s1 : Step1Result
-    log : callable
     fixed_L : ndarray or None
         The fixed observer gains per phase, in ``posed``'s coordinates.
 
@@ -121,7 +124,7 @@ def whole_certificate(posed: Posed, s1: Step1Result, log, fixed_L) -> Step2Resul
     if (fixed_L is None or params.feedforward_mode == "free" or params.prescribed_rho is not None
             or not params.recertify or params.alternations):  # fmt: skip
         return None
-    log(f"[design] Step II with every gain fixed: P̄ whole on [x̄_r; x̄; e] (it contains P̄ "
+    logger.info(f"[design] Step II with every gain fixed: P̄ whole on [x̄_r; x̄; e] (it contains P̄ "
         f"{params.lyapunov_structure}), ρ minimised ...")  # fmt: skip
     try:
         r = step2.solve_posed(
@@ -131,18 +134,20 @@ def whole_certificate(posed: Posed, s1: Step1Result, log, fixed_L) -> Step2Resul
             step2_options(posed, 1.0, None, fixed_L=fixed_L, lyapunov_structure="full"),
         )
     except SolverFailureError as err:
-        log(f"[design]   solver failure ({err}); Step II as posed instead")
+        logger.info(f"[design]   solver failure ({err}); Step II as posed instead")
         return None
     state = f"ρ_min = {r.rho:.4g}" if r.feasible else "not certified"
-    log(f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})")
+    logger.info(
+        f"[design]   {state} ({r.summary['solve_seconds']:.1f} s, {r.summary['solver_status']})"
+    )
     if not r.feasible:
-        log("[design]   Step II as posed instead")
+        logger.info("[design]   Step II as posed instead")
         return None
     r.summary[WHOLE_FIRST] = {"lyapunov_structure": params.lyapunov_structure}
     return r
 
 
-def alternated(posed: Posed, s1: Step1Result, s2: Step2Result, log, fixed_L=None
+def alternated(posed: Posed, s1: Step1Result, s2: Step2Result, fixed_L=None
                ) -> tuple[Step1Result, Step2Result, np.ndarray | None, dict | None]:  # fmt: skip
     """The gains and P̄ in turn (``alternations``, :func:`toolbox.synthesis.alternation.alternate`).
 
@@ -151,7 +156,6 @@ def alternated(posed: Posed, s1: Step1Result, s2: Step2Result, log, fixed_L=None
     posed : Posed
     s1 : Step1Result
     s2 : Step2Result
-    log : callable
     fixed_L : ndarray, optional
         Fixed observer gains per phase.
 
@@ -166,15 +170,15 @@ def alternated(posed: Posed, s1: Step1Result, s2: Step2Result, log, fixed_L=None
     if params.prescribed_rho is not None or not s2.feasible:
         return s1, s2, fixed_L, None  # a prescribed ρ is what was asked for
     if params.feedforward_mode == "free":
-        log("[design] alternation: not with a free K₂, which Step II chooses with K₁")
+        logger.info("[design] alternation: not with a free K₂, which Step II chooses with K₁")
         return s1, s2, fixed_L, None
     what = "K₁ and L" if params.alternate == "K1+L" else "K₁"
-    log(f"[design] alternation: {what} for the fixed P̄, then P̄ for them, at most "
+    logger.info(f"[design] alternation: {what} for the fixed P̄, then P̄ for them, at most "
         f"{params.alternations} rounds (ρ = {s2.rho:.4g}) ...")  # fmt: skip
     gains = s2.L if fixed_L is None else fixed_L
     n1, n2, record = alternate(posed.rules, s1, s2, posed.weights, gains, params.gain_scheduling,
                                params.margin, params.alternations, params.backend_step2,
-                               posed.mismatch, log, free_L=params.alternate == "K1+L")  # fmt: skip
-    log(f"[design]   {record.stopped}: ρ {record.rho[0]:.4g} → {n2.rho:.4g}")
+                               posed.mismatch, free_L=params.alternate == "K1+L")  # fmt: skip
+    logger.info(f"[design]   {record.stopped}: ρ {record.rho[0]:.4g} → {n2.rho:.4g}")
     ended = fixed_L if fixed_L is None or n1 is s1 else record.observer_gains
     return n1, n2, ended, {"gains": params.alternate, **record.to_dict()}

@@ -17,6 +17,7 @@ computed once, and the record of how (``design.json``'s ``diagnostics``). In thi
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,6 +55,8 @@ from toolbox.synthesis.parameters import (
     DesignParameters,
 )
 from toolbox.synthesis.scaling import Similarity, plant_similarity
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "DEFAULT_LEAK",
@@ -135,7 +138,7 @@ def fault_memory(mode: dict) -> float | None:
     return None if fast >= -1e-12 else 1.0 / abs(fast)
 
 
-def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
+def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, *,
                        rules: AugmentedRules | None = None, similarity: Similarity | None = None
                        ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The leak factors of ``fault_leak = "auto"``, from the plant (the fault models (6)-(7)).
@@ -198,7 +201,7 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
     leaked = {k: reason for k, e in zip(kinds, keep, strict=True) if not e}
     text = ", ".join(f"{k} {lk:g}" for k, lk in zip(kinds, pair, strict=True))
     tried = "; ".join(f"visibility of constant {k}: {v:.3g}" for k, v in seen.items())
-    log(f"[design] fault leak (auto): {text}" + (f" ({tried})" if tried else "")
+    logger.info(f"[design] fault leak (auto): {text}" + (f" ({tried})" if tried else "")
         + (f"; leaked: {reason}" if leaked else ""))  # fmt: skip
     record = {
         "requested": AUTO_LEAK,
@@ -209,7 +212,7 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, log=print, *,
     return replace(params, fault_leak=pair), record
 
 
-def in_model_time(params: DesignParameters, seconds: float, label: str = "s", log=print
+def in_model_time(params: DesignParameters, seconds: float, label: str = "s"
                   ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The design parameters' rates and times, given in seconds, in the model's time unit.
 
@@ -240,12 +243,12 @@ def in_model_time(params: DesignParameters, seconds: float, label: str = "s", lo
         virtual_A=rate(params.virtual_A),
         faults=replace(params.faults, h=h if isinstance(h, str) else h / seconds),
     )  # fmt: skip
-    log(f"[design] time unit {label} ({seconds:g} s): decay {out.step1_decay}, disk "
+    logger.info(f"[design] time unit {label} ({seconds:g} s): decay {out.step1_decay}, disk "
         f"{out.observer_disk}, smoothing step h {out.faults.h} in the model's unit")  # fmt: skip
     return out, record
 
 
-def model_time(fm: FuzzyModel, params: DesignParameters, log=print, *,
+def model_time(fm: FuzzyModel, params: DesignParameters, *,
                similarity: Similarity | None = None) -> tuple[DesignParameters, dict]:  # fmt: skip
     """Every rate and time of the design as a number in the model's time unit.
 
@@ -260,8 +263,8 @@ def model_time(fm: FuzzyModel, params: DesignParameters, log=print, *,
     (DesignParameters, dict)
         The parameters, and ``diagnostics.time_unit`` with its ``time_scale``.
     """
-    params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit, log)
-    params, clock["time_scale"] = resolve_time_scale(fm, params, log, similarity=similarity)
+    params, clock = in_model_time(params, fm.system.seconds_per_unit, fm.system.time_unit)
+    params, clock["time_scale"] = resolve_time_scale(fm, params, similarity=similarity)
     return params, clock
 
 
@@ -290,7 +293,7 @@ def _similarity(fm: FuzzyModel, rules: AugmentedRules, grid: Scheduling) -> Simi
                             sysm.n_actuator_faults, sysm.n_sensor_faults)  # fmt: skip
 
 
-def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print, *,
+def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, *,
                        similarity: Similarity | None = None
                        ) -> tuple[DesignParameters, dict]:  # fmt: skip
     """The rates and times left at ``"plant"`` (:data:`~toolbox.synthesis.parameters.PLANT_TIME`),
@@ -320,15 +323,17 @@ def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, log=print, *,
     if "h" in values:
         changes["faults"] = replace(params.faults, h=values["h"])
     shown = ", ".join(f"{n} {v:.4g}" for n, v in values.items())
-    log(f"[design] from the plant's time scale τ = {tau:.4g} ({fm.system.time_unit}): {shown}")
+    logger.info(
+        f"[design] from the plant's time scale τ = {tau:.4g} ({fm.system.time_unit}): {shown}"
+    )
     return replace(params, **changes), {"tau": tau, "from_plant": values}
 
 
-def resolve_noise_weights(params: DesignParameters, log) -> tuple[DesignParameters, dict]:
+def resolve_noise_weights(params: DesignParameters) -> tuple[DesignParameters, dict]:
     """``noise_levels``: the declared levels, or the unit weights (said) when none were given."""
     levels = params.noise_levels
     if levels == SCENARIO_NOISE:
-        log("[design] noise weights: no scenario's noise levels were given (spfs design and spfs "
+        logger.info("[design] noise weights: no scenario's noise levels were given (spfs design and spfs "
             "run fill them in from the design file's scenario): ṽ per unit")  # fmt: skip
         return replace(params, noise_levels=UNIT_NOISE), {
             "requested": SCENARIO_NOISE,
@@ -338,7 +343,7 @@ def resolve_noise_weights(params: DesignParameters, log) -> tuple[DesignParamete
         return params, {"requested": UNIT_NOISE, "used": UNIT_NOISE}
     off = [f"{k} {i}" for k, v in levels.items() for i, s in enumerate(v) if s == 0]
     free = f"; no noise channel on {', '.join(off)}" if off else ""
-    log(f"[design] noise weights: per unit of the declared levels, process "
+    logger.info(f"[design] noise weights: per unit of the declared levels, process "
         f"{list(levels['process'])}, measurement {list(levels['measurement'])}{free}")  # fmt: skip
     return params, {"requested": levels, "used": levels, "noise_free": off}
 
@@ -354,7 +359,7 @@ def condition_counts(fm: FuzzyModel, params: DesignParameters, corners: int | No
                      for g in kinds}  # fmt: skip
 
 
-def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print, *,
+def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, *,
                             corners: int | None = None
                             ) -> tuple[DesignParameters, dict | None]:  # fmt: skip
     """``gain_scheduling = "auto"``: PDC up to :data:`GAIN_CONDITIONS_LIMIT` vertex conditions of
@@ -364,7 +369,7 @@ def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, log=print,
         return params, None
     corners, count = condition_counts(fm, params, corners)
     used = "pdc" if count["pdc"] <= GAIN_CONDITIONS_LIMIT else "common"
-    log(f"[design] gains 'auto': {used}" + (
+    logger.info(f"[design] gains 'auto': {used}" + (
         f" ({count['pdc']} vertex conditions)" if used == "pdc" else
         f": PDC would need {count['pdc']} vertex conditions (more than {GAIN_CONDITIONS_LIMIT}; the "
         f"memory and time of Step II grow with them), common gains {count['common']}; "
@@ -472,7 +477,7 @@ class ResolvedDesign:
         return self.scheduling.bounds
 
 
-def resolve_design(fm: FuzzyModel, params: DesignParameters, log=print) -> ResolvedDesign:
+def resolve_design(fm: FuzzyModel, params: DesignParameters) -> ResolvedDesign:
     """Resolve every parameter the design takes from the plant, and everything Steps I and II
     use, once, in the order of the module docstring.
 
@@ -482,8 +487,6 @@ def resolve_design(fm: FuzzyModel, params: DesignParameters, log=print) -> Resol
         The polynomial fuzzy model (2).
     params : DesignParameters
         As asked for.
-    log : callable
-        Receives the progress lines.
 
     Returns
     -------
@@ -499,29 +502,29 @@ def resolve_design(fm: FuzzyModel, params: DesignParameters, log=print) -> Resol
     grid = scheduling_grid(fm, params)
     probe = _probe_rules(fm, params, grid)
     sim = _similarity(fm, probe, grid)
-    params, clock = model_time(fm, params, log, similarity=sim)
-    params, leak = resolve_fault_leak(fm, params, log, rules=probe, similarity=sim)
-    params, noise = resolve_noise_weights(params, log)
-    params, gains = resolve_gain_scheduling(fm, params, log, corners=grid.corners.shape[0])
-    record = _prechecks(fm, params, grid, log)
+    params, clock = model_time(fm, params, similarity=sim)
+    params, leak = resolve_fault_leak(fm, params, rules=probe, similarity=sim)
+    params, noise = resolve_noise_weights(params)
+    params, gains = resolve_gain_scheduling(fm, params, corners=grid.corners.shape[0])
+    record = _prechecks(fm, params, grid)
     record.update(requested=requested, time_unit=clock, fault_leak=leak, noise_weights=noise)
     if gains is not None:
         record["gain_scheduling"] = gains
     sysm = fm.system
     rules = with_fault_models(probe, params.leaky_faults, sysm.n_actuator_faults,
                               sysm.n_sensor_faults)  # fmt: skip
-    compensation = _compensation(rules, params, sysm.n_actuator_faults, record, log)
+    compensation = _compensation(rules, params, sysm.n_actuator_faults, record)
     similarity = sim if params.scaling == "auto" else None
     weights = certificate_weights(fm, params, rules, similarity)
-    kappa = _kappa(fm, params, grid, log)
-    mismatch = _mismatch_box(fm, params.memberships, grid.bounds, record, log)
+    kappa = _kappa(fm, params, grid)
+    mismatch = _mismatch_box(fm, params.memberships, grid.bounds, record)
     plant = Posed(rules, weights, kappa, mismatch, compensation, params)
-    posed = plant if similarity is None else _normalised(fm, plant, similarity, record, log)
+    posed = plant if similarity is None else _normalised(fm, plant, similarity, record)
     return ResolvedDesign(requested, params, grid, rules, compensation, kappa, weights, mismatch,
                           similarity, posed, record)  # fmt: skip
 
 
-def _prechecks(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) -> dict:
+def _prechecks(fm: FuzzyModel, params: DesignParameters, grid: Scheduling) -> dict:
     """The fault modes (6)-(7) and the PBH test of every vertex model (rule × corner)."""
     faults = params.leaky_faults
     record = {
@@ -530,7 +533,7 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) 
     }
     for (k, v), lk in zip(record["fault_modes"].items(), params.leaks, strict=True):
         memory = fault_memory(v)
-        log(f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
+        logger.info(f"[design] {k} fault model: Σ = {v['sum']:.3f}, slowest mode {v['slowest_mode']:+.3f}"
             f" → {v['slowest_mode_with_leak']:+.3f} with leak {lk:g}"
             + ("" if memory is None else f": it forgets a constant {k} fault with time constant "
                f"{memory:.3g}, so slower {k} faults are not estimated"))  # fmt: skip
@@ -541,69 +544,69 @@ def _prechecks(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) 
         what = ("the plant (A, B) and the augmented (Ā, C̄)" if params.matched
                 else "the augmented system (8)")  # fmt: skip
         raise SynthesisError(f"{what} fail the PBH test at some vertex: " + "; ".join(needed[:3]))
-    log(f"[design] PBH: all {checks['rules']} vertex models (rules × corners) "
+    logger.info(f"[design] PBH: all {checks['rules']} vertex models (rules × corners) "
         + ("stabilisable on x and detectable on x̄ (matched compensation)" if params.matched
            else "stabilisable and detectable"))  # fmt: skip
     return record
 
 
-def _compensation(rules: AugmentedRules, params: DesignParameters, n_fa: int, record: dict,
-                  log) -> np.ndarray | None:  # fmt: skip
+def _compensation(
+    rules: AugmentedRules, params: DesignParameters, n_fa: int, record: dict
+) -> np.ndarray | None:
     """Π of the matched compensation G_i = B_i Π, when the design asks for it."""
     if not params.matched:
         return None
     compensation = matched_input_map(rules, n_fa)
     record["compensation"] = {"Pi": compensation.tolist()}
     shown = (np.round(compensation, 12) + 0.0).tolist()  # + 0.0: no "-0.0" in the log
-    log(f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {shown}")
+    logger.info(f"[design] matched compensation: G_i = B_i Π at every vertex, Π = {shown}")
     return compensation
 
 
-def _kappa(fm: FuzzyModel, params: DesignParameters, grid: Scheduling, log) -> float:
+def _kappa(fm: FuzzyModel, params: DesignParameters, grid: Scheduling) -> float:
     """κ of (31): the jump term (1 + L_poi)² − 1 of the Itô–Lévy generator and the decay."""
     sysm = fm.system
     L_poi = lipschitz_constants(sysm)["o"].upper
     kappa = sysm.jump_intensity * ((1 + L_poi) ** 2 - 1) / 2 + params.step1_decay
-    log(f"[design] scheduling {list(grid.variables)} on {grid.box}: "
+    logger.info(f"[design] scheduling {list(grid.variables)} on {grid.box}: "
         f"{grid.corners.shape[0]} corners; L_poi = {L_poi:g}, κ = {kappa:.4g}")  # fmt: skip
     _corners, count = condition_counts(fm, params, grid.corners.shape[0])
     mine = count[params.gain_scheduling]
-    log(f"[design] {mine} vertex conditions in Step II"
+    logger.info(f"[design] {mine} vertex conditions in Step II"
         + (f" (gains 'common' would need {count['common']}: the memory and time of a solve "
            "grow with them)" if mine > 4 * count["common"] else ""))  # fmt: skip
     return kappa
 
 
-def _mismatch_box(fm: FuzzyModel, memberships: str, box: dict, record: dict,
-                  log) -> JacobianBox | None:  # fmt: skip
+def _mismatch_box(fm: FuzzyModel, memberships: str, box: dict, record: dict) -> JacobianBox | None:
     """The Jacobian box of the plant–observer mismatch (:mod:`toolbox.synthesis.mismatch`)."""
     if memberships != "independent":
         record["memberships"] = {"mode": "shared", "covers_running_loop": False}
-        log("[design] memberships shared by plant and observer: the certificate does not cover "
+        logger.info("[design] memberships shared by plant and observer: the certificate does not cover "
             "the loop that runs, which schedules the observer on x̂")  # fmt: skip
         return None
     jb = jacobian_box(fm, box)
     record["memberships"] = {"mode": "independent", "covers_running_loop": True, **jb.to_dict()}
     widths = ", ".join(f"∂{k}{i}/∂{fm.system.state_names[j]} ± {r:.3g}"
                        for k, i, j, r in jb.channels[:6])  # fmt: skip
-    log(f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model"
+    logger.info(f"[design] plant at x, observer at x̂: Jacobian box of the {jb.source} model"
         + (" with g(x)u" if jb.inputs else "")
         + f", {len(jb.channels)} uncertain entries" + (f" ({widths})" if widths else ""))  # fmt: skip
     names = fm.system.input_names
     varying = [names[k] for k in varying_inputs(fm)]
     if jb.inputs:
-        log("[design]   input mismatch (g(x) − g(x̂))u bounded by the declared input ranges "
+        logger.info("[design]   input mismatch (g(x) − g(x̂))u bounded by the declared input ranges "
             + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in jb.inputs.items())
             + ": the certificate holds while the command stays in them")  # fmt: skip
     elif varying:
         missing = [k for k in varying if k not in fm.system.input_bounds]
-        log(f"[design]   input mismatch (g(x) − g(x̂))u of {varying} through the full range of g "
+        logger.info(f"[design]   input mismatch (g(x) − g(x̂))u of {varying} through the full range of g "
             f"times |u|; declaring input_bounds for {missing} in the model bounds it by the "
             "slope of g instead")  # fmt: skip
     return jb
 
 
-def _normalised(fm: FuzzyModel, plant: Posed, sim: Similarity, record: dict, log) -> Posed:
+def _normalised(fm: FuzzyModel, plant: Posed, sim: Similarity, record: dict) -> Posed:
     """Steps I and II's data in the normalised coordinates of ``sim``, logged and recorded."""
     sysm, params = fm.system, plant.params
     disk = params.observer_disk
@@ -612,7 +615,7 @@ def _normalised(fm: FuzzyModel, plant: Posed, sim: Similarity, record: dict, log
     record["scaling"] = scaling = sim.to_dict(sysm.state_names, sysm.input_names)
     states = ", ".join(f"{k} {v:.3g}" for k, v in scaling["states"].items())
     inputs = ", ".join(f"{k} {v:.3g}" for k, v in scaling["inputs"].items())
-    log(f"[design] scaling: states {states}; inputs {inputs}; outputs "
+    logger.info(f"[design] scaling: states {states}; inputs {inputs}; outputs "
         f"{', '.join(f'{v:.3g}' for v in sim.y)}; time unit {sim.tau:.3g}")  # fmt: skip
     return Posed(sim.rules(plant.rules), sim.weights(plant.weights), sim.rate(plant.kappa),
                  sim.mismatch(plant.mismatch), sim.compensation(plant.compensation), work)  # fmt: skip

@@ -7,6 +7,7 @@ a :class:`~toolbox.synthesis.resolve.ResolvedDesign`.
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +19,8 @@ from toolbox.synthesis.diagnosis import decay_note, probe_summary, step1_probes
 from toolbox.synthesis.parameters import PLANT_TIME_DEFAULTS
 from toolbox.synthesis.step1 import Step1Result, solve_step1
 
+logger = logging.getLogger(__name__)
+
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import Posed, ResolvedDesign
 
@@ -28,14 +31,13 @@ __all__ = ["DECAY_FALLBACK", "design_step1", "step1_performance"]
 DECAY_FALLBACK = (0.1, 0.0)
 
 
-def design_step1(resolved: ResolvedDesign, log) -> tuple[Step1Result, dict | None]:
+def design_step1(resolved: ResolvedDesign) -> tuple[Step1Result, dict | None]:
     """Step I (31)-(32) of the design: P̄₂ and K₁ (on the tracked block under matched
     compensation), in the coordinates of ``resolved.posed``.
 
     Parameters
     ----------
     resolved : ResolvedDesign
-    log : callable
 
     Returns
     -------
@@ -50,7 +52,7 @@ def design_step1(resolved: ResolvedDesign, log) -> tuple[Step1Result, dict | Non
     SolverFailureError
         The solver failed, and no probe found a solvable setting.
     """
-    log("[design] Step I (31)-(32) ...")
+    logger.info("[design] Step I (31)-(32) ...")
     posed = resolved.posed
     params = posed.params
     rho = params.step1_rho if params.step1_rho is not None else params.prescribed_rho
@@ -69,15 +71,17 @@ def design_step1(resolved: ResolvedDesign, log) -> tuple[Step1Result, dict | Non
         )  # fmt: skip
 
     try:
-        return _compensated(posed, solve(), log), None
+        return _compensated(posed, solve()), None
     except (InfeasibleDesignError, SolverFailureError) as exc:
-        relaxed = (_smaller_decay(resolved, solve, log)
+        relaxed = (_smaller_decay(resolved, solve)
                    if isinstance(exc, InfeasibleDesignError) else None)  # fmt: skip
         if relaxed is not None:
-            return _compensated(posed, relaxed[0], log), relaxed[1]
-        log(f"[design] Step I failed ({type(exc).__name__}); probing which setting is the cause:")
+            return _compensated(posed, relaxed[0]), relaxed[1]
+        logger.info(
+            f"[design] Step I failed ({type(exc).__name__}); probing which setting is the cause:"
+        )
         probes = step1_probes(solve, {**base, "decay": params.step1_decay,
-                                      "rho": params.prescribed_rho}, log)  # fmt: skip
+                                      "rho": params.prescribed_rho})  # fmt: skip
         if isinstance(exc, SolverFailureError) and not any(p.feasible for p in probes):
             raise SolverFailureError(f"{exc}{probe_summary(probes)}") from exc
         raise InfeasibleDesignError(
@@ -89,18 +93,18 @@ def design_step1(resolved: ResolvedDesign, log) -> tuple[Step1Result, dict | Non
         ) from exc
 
 
-def _compensated(posed: Posed, s1: Step1Result, log) -> Step1Result:
+def _compensated(posed: Posed, s1: Step1Result) -> Step1Result:
     """Step I's gains with the matched compensation, logged."""
     if posed.compensation is not None:
         s1.K1 = compensated_gains(s1.K1, posed.compensation, posed.rules.n_aug)
-    log(
+    logger.info(
         f"[design] Step I: {s1.summary['status']}, {s1.summary['solve_seconds']:.1f} s, worst "
         f"vertex eigenvalue {s1.worst_vertex_eigenvalue:.2e}, max |K1| {np.abs(s1.K1).max():.3g}"
     )
     return s1
 
 
-def _smaller_decay(resolved: ResolvedDesign, solve, log) -> tuple[Step1Result, dict] | None:
+def _smaller_decay(resolved: ResolvedDesign, solve) -> tuple[Step1Result, dict] | None:
     """Step I again at :data:`DECAY_FALLBACK` times a plant-derived decay σ that left it infeasible.
 
     σ = 0.03/τ is a default, not a requirement: a ball and beam a new user wrote had no Step I
@@ -113,7 +117,7 @@ def _smaller_decay(resolved: ResolvedDesign, solve, log) -> tuple[Step1Result, d
     if "step1_decay" not in from_plant or decay <= 0:
         return None
     for factor in DECAY_FALLBACK:
-        log(f"[design] Step I has no solution at the plant-derived decay σ = "
+        logger.info(f"[design] Step I has no solution at the plant-derived decay σ = "
             f"{from_plant['step1_decay']:.4g}; trying {factor:g}·σ ...")  # fmt: skip
         try:
             s1 = solve(kappa=resolved.posed.kappa - (1.0 - factor) * decay)

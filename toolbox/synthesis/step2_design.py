@@ -9,6 +9,7 @@ watch every Step II solve of a design in one place).
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
@@ -24,6 +25,8 @@ from toolbox.synthesis.kalman import kalman_gains
 from toolbox.synthesis.parameters import FREE_SCALE
 from toolbox.synthesis.step1 import Step1Result
 from toolbox.synthesis.step2 import Step2Options, Step2Result, scale_text
+
+logger = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from toolbox.synthesis.resolve import Posed, ResolvedDesign
@@ -60,7 +63,7 @@ def step2_options(posed: Posed, c: float | str, rho: float | None, **changes) ->
                                 mismatch=posed.mismatch), **changes)  # fmt: skip
 
 
-def kalman_phases(fm: FuzzyModel, resolved: ResolvedDesign, log) -> np.ndarray | None:
+def kalman_phases(fm: FuzzyModel, resolved: ResolvedDesign) -> np.ndarray | None:
     """Fixed observer gains per phase (S, G, N, p): [start-up,] running, from the Kalman
     filters of :func:`toolbox.synthesis.kalman.kalman_gains`; None when Step II chooses L (the
     paper's route, ``observer = "step2"``).
@@ -69,7 +72,6 @@ def kalman_phases(fm: FuzzyModel, resolved: ResolvedDesign, log) -> np.ndarray |
     ----------
     fm : FuzzyModel
     resolved : ResolvedDesign
-    log : callable
 
     Returns
     -------
@@ -93,17 +95,19 @@ def kalman_phases(fm: FuzzyModel, resolved: ResolvedDesign, log) -> np.ndarray |
             for i, v, g in vertex_observers
         )
         name = "start-up" if k < len(phases) - 1 else "running"
-        log(f"[design] Kalman observer gains ({name}): {L.shape[0]} sets, max |L| "
+        logger.info(f"[design] Kalman observer gains ({name}): {L.shape[0]} sets, max |L| "
             f"{np.abs(L).max():.3g}, fastest vertex-observer pole {poles:.3g} s⁻¹")  # fmt: skip
     if len(phases) > 1:
         t0, t1 = params.noise.startup_window
-        log(f"[design]   start-up gains blend into the running ones over [{t0:g}, {t1:g}] s")
-    log("[design]   Step II certifies ρ for " + ("both sets with one Lyapunov function"
+        logger.info(
+            f"[design]   start-up gains blend into the running ones over [{t0:g}, {t1:g}] s"
+        )
+    logger.info("[design]   Step II certifies ρ for " + ("both sets with one Lyapunov function"
                                                   if len(phases) > 1 else "them"))  # fmt: skip
     return phases
 
 
-def search_step2(posed: Posed, s1: Step1Result, log, fixed_L=None) -> Step2Result:
+def search_step2(posed: Posed, s1: Step1Result, fixed_L=None) -> Step2Result:
     """Step II with ρ minimised at each scale c; the smallest certified ρ wins.
 
     Γ is monotone in ρ (its ṽ block is −ρI), so a point certified at ρ_min also satisfies the
@@ -119,7 +123,6 @@ def search_step2(posed: Posed, s1: Step1Result, log, fixed_L=None) -> Step2Resul
     posed : Posed
         Steps I and II's data, in their coordinates.
     s1 : Step1Result
-    log : callable
     fixed_L : ndarray, optional
         Fixed observer gains per phase, in ``posed``'s coordinates.
 
@@ -141,16 +144,16 @@ def search_step2(posed: Posed, s1: Step1Result, log, fixed_L=None) -> Step2Resul
     # the coupled P̄ has no scale c: its tracking block is a decision as a whole
     scales = params.scales if params.lyapunov_structure == "diagonal" else params.scales[:1]
     if len(scales) < len(params.scales):
-        log(f"[design] the coupled P̄ has no scale c: one Step II solve, not one per scale in "
+        logger.info(f"[design] the coupled P̄ has no scale c: one Step II solve, not one per scale in "
             f"{list(params.scales)} (lyapunov_structure = 'diagonal' searches them)")  # fmt: skip
     t0 = time.perf_counter()
-    best, failures = _over_scales(posed, s1, log, fixed_L, scales, direct)
+    best, failures = _over_scales(posed, s1, fixed_L, scales, direct)
     if best is None and len(failures) == len(scales):
         raise SolverFailureError(
             "Step II: the solver failed at every scale tried; " + "; ".join(failures)
         )
     if best is None:
-        probes = _step2_probes(posed, s1, log, fixed_L, scales[0], time.perf_counter() - t0,
+        probes = _step2_probes(posed, s1, fixed_L, scales[0], time.perf_counter() - t0,
                                direct)  # fmt: skip
         raise _no_certificate(posed, fixed_L, direct, probes)
     if target is not None and best.rho > target:
@@ -164,7 +167,7 @@ def search_step2(posed: Posed, s1: Step1Result, log, fixed_L=None) -> Step2Resul
     return best
 
 
-def _over_scales(posed: Posed, s1: Step1Result, log, fixed_L, scales, direct: bool
+def _over_scales(posed: Posed, s1: Step1Result, fixed_L, scales, direct: bool
                  ) -> tuple[Step2Result | None, list[str]]:  # fmt: skip
     """One Step II solve per scale, logged: the best certified answer and the solver failures."""
     params = posed.params
@@ -172,7 +175,7 @@ def _over_scales(posed: Posed, s1: Step1Result, log, fixed_L, scales, direct: bo
     best: Step2Result | None = None
     failures: list[str] = []
     for c in scales:
-        log(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
+        logger.info(f"[design] Step II (33)-(35) at c = {scale_text(c)}"
             + (f", feasibility at ρ = {target:.4g} ..." if direct else " ..."))  # fmt: skip
         try:
             r = step2.solve_posed(
@@ -188,13 +191,13 @@ def _over_scales(posed: Posed, s1: Step1Result, log, fixed_L, scales, direct: bo
                 ),
             )
         except SolverFailureError as exc:  # one scale's numerical trouble: try the next
-            log(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
+            logger.info(f"[design]   solver failure at c = {scale_text(c)}: {exc}")
             failures.append(f"c = {scale_text(c)}: {exc}")
             continue
         cert = r.summary.get("certificate")
         if not r.feasible and cert and fixed_L is not None and not direct and np.isfinite(r.rho):
-            r = _certify_fixed_gains(posed, s1, log, fixed_L, c, r)
-        log(f"[design]   {_solve_state(r, direct)} ({r.summary['solve_seconds']:.1f} s, "
+            r = _certify_fixed_gains(posed, s1, fixed_L, c, r)
+        logger.info(f"[design]   {_solve_state(r, direct)} ({r.summary['solve_seconds']:.1f} s, "
             f"{r.summary['solver_status']}"
             + (f"; Clarabel after {r.summary['fallback_from']}"
                if r.summary.get("fallback_from") else "") + ")")  # fmt: skip
@@ -243,14 +246,14 @@ def _no_certificate(posed: Posed, fixed_L, direct: bool, probes: list) -> Infeas
     )  # fmt: skip
 
 
-def _step2_probes(posed: Posed, s1: Step1Result, log, fixed_L, c, elapsed: float,
+def _step2_probes(posed: Posed, s1: Step1Result, fixed_L, c, elapsed: float,
                   prescribed: bool) -> list:  # fmt: skip
     """:func:`~toolbox.synthesis.diagnosis.step2_probes` at the first scale, at the failed
     solve's ρ; skipped (said) when the failed solves took longer than the budget."""
     if elapsed > STEP2_PROBE_BUDGET:
-        log(f"[design] Step II took {elapsed:.0f} s: no probes (each would take as long)")
+        logger.info(f"[design] Step II took {elapsed:.0f} s: no probes (each would take as long)")
         return []
-    log("[design] Step II has no solution; probing which setting is the cause:")
+    logger.info("[design] Step II has no solution; probing which setting is the cause:")
     params = posed.params
     base = {"margin": params.margin, "observer_disk": params.observer_disk,
             "weights": posed.weights, "fixed_L": fixed_L, "mismatch": posed.mismatch,
@@ -273,11 +276,10 @@ def _step2_probes(posed: Posed, s1: Step1Result, log, fixed_L, c, elapsed: float
             ),
         )
 
-    return step2_probes(solve, {**base, "fixed": fixed_L is not None, "prescribed": prescribed},
-                        log)  # fmt: skip
+    return step2_probes(solve, {**base, "fixed": fixed_L is not None, "prescribed": prescribed})  # fmt: skip
 
 
-def _certify_fixed_gains(posed: Posed, s1: Step1Result, log, fixed_L, c,
+def _certify_fixed_gains(posed: Posed, s1: Step1Result, fixed_L, c,
                          first: Step2Result) -> Step2Result:  # fmt: skip
     """Fixed observer gains whose min-ρ point is not certified: solve again at a ρ above it.
 
@@ -288,7 +290,7 @@ def _certify_fixed_gains(posed: Posed, s1: Step1Result, log, fixed_L, c,
     """
     rho = (1.0 + (posed.params.observer_polish or 0.1)) * first.rho
     cert = first.summary["certificate"]
-    log(f"[design]   min-ρ point (ρ = {first.rho:.4g}) not certified (min Gram λ "
+    logger.info(f"[design]   min-ρ point (ρ = {first.rho:.4g}) not certified (min Gram λ "
         f"{cert['min_lambda']:.2e}); feasibility at ρ = {rho:.4g} ...")  # fmt: skip
     r = step2.solve_posed(posed.rules, s1, posed.weights,
                           step2_options(posed, c, rho, fixed_L=fixed_L),
@@ -297,7 +299,7 @@ def _certify_fixed_gains(posed: Posed, s1: Step1Result, log, fixed_L, c,
     return r
 
 
-def polish(posed: Posed, s1: Step1Result, s2: Step2Result, log) -> Step2Result:
+def polish(posed: Posed, s1: Step1Result, s2: Step2Result) -> Step2Result:
     """Step II again at ρ slightly above the minimum: the observer gains on the face of min-ρ
     points, picked by ``observer_objective``.
 
@@ -311,7 +313,6 @@ def polish(posed: Posed, s1: Step1Result, s2: Step2Result, log) -> Step2Result:
     s1 : Step1Result
     s2 : Step2Result
         The min-ρ answer of :func:`search_step2`.
-    log : callable
 
     Returns
     -------
@@ -329,7 +330,7 @@ def polish(posed: Posed, s1: Step1Result, s2: Step2Result, log) -> Step2Result:
             "h2": "the observer gains of the smallest H2 cost",
             "least_norm": "the least-norm point, whose observer gains are unique"}[selection]  # fmt: skip
     units = " in the normalised coordinates" if params.scaling == "auto" else ""
-    log(f"[design] Step II polish at ρ = {rho_fix:.4g}: {what} "
+    logger.info(f"[design] Step II polish at ρ = {rho_fix:.4g}: {what} "
         f"(min-ρ gave max |L| = {np.abs(s2.L).max():.3g}{units}) ...")  # fmt: skip
     p0 = float(np.linalg.eigvalsh(s2.P3).min())  # the min-ρ point satisfies P̄₃ ⪰ p₀I
     # a scale found by the solver is on the face too: it stays free where it was
@@ -348,13 +349,13 @@ def polish(posed: Posed, s1: Step1Result, s2: Step2Result, log) -> Step2Result:
         ),
     )
     if not polished.feasible:
-        log(f"[design]   polish not certified ({polished.summary['solver_status']}); "
+        logger.info(f"[design]   polish not certified ({polished.summary['solver_status']}); "
             "keeping the min-ρ gains")  # fmt: skip
         return s2
     polished.summary["rho_min"] = s2.rho
     # design.json keeps how the minimum was found (e.g. DSDP's stall finished by Clarabel)
     polished.summary["min_rho_solve"] = {k: s2.summary[k] for k in (
         "solver_status", "fallback_from", "solve_seconds", "c") if k in s2.summary}  # fmt: skip
-    log(f"[design]   max |L| = {np.abs(polished.L).max():.3g}{units} "
+    logger.info(f"[design]   max |L| = {np.abs(polished.L).max():.3g}{units} "
         f"({polished.summary['solve_seconds']:.1f} s)")  # fmt: skip
     return polished
