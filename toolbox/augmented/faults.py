@@ -117,8 +117,8 @@ def augment(A, B, G, C, S, Aa, As):
     The rule matrices ``A, B, G, C, S`` are CasADi SX (functions of the state, for
     the observer and the C code) or numpy arrays with any leading batch
     dimensions (points, rules); the result is of the same kind. One block layout
-    serves both: numerically it runs on numpy, 30× faster over 10⁴ points than a
-    CasADi function of the SX form.
+    serves both: numerically it runs on numpy, much faster over many points than a
+    CasADi function of the SX form (docs/benchmarks.md, "Measurements behind the choices").
     """
     symbolic = any(isinstance(m, ca.SX) for m in (A, B, G, C, S))
     if symbolic:

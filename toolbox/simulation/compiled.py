@@ -1,13 +1,11 @@
 """A CasADi function compiled to C and evaluated over a batch of paths (the simulator's fast path).
 
-Calling a CasADi function from Python on a (n × P) matrix spends most of its
-time converting arrays (measured on the AGV loop: 3.5 of 5.3 ms for 1000
-paths). Here the function is generated as C, compiled once with a loop over
-paths around it, and called through ctypes on the numpy arrays in place:
-per-path inputs are rows of ``(P, k)`` arrays, shared inputs are vectors.
-Libraries are cached by the hash of their source, so processes of one
-campaign compile once.
-"""
+Calling a CasADi function from Python on a (n × P) matrix spends most of its time
+converting arrays (docs/benchmarks.md, "Measurements behind the choices"). Here the
+function is generated as C, compiled once with a loop over paths around it, and called
+through ctypes on the numpy arrays in place: per-path inputs are rows of ``(P, k)``
+arrays, shared inputs are vectors. Libraries are cached by the hash of their source, so
+processes of one campaign compile once."""
 
 from __future__ import annotations
 

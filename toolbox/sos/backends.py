@@ -1,13 +1,13 @@
 """Conic assembly of an SOS program and its solvers.
 
-The program becomes ``min qᵀx  s.t.  A x + s = b,  s ∈ K`` with
-``x = [d; t]``: decision variables d and the scaled-svec entries t of every
-Gram block. (Eliminating one Gram entry per equation gives a smaller problem
-but a much denser KKT system: measured 2–14× slower with Clarabel's
-factorisations, so the plain form is used.) ``K`` is a zero cone (coefficient matching and equalities), a
-non-negative cone (1×1 Gram blocks) and one PSD-triangle cone per larger
-block. Equation rows are scaled to unit max-norm, since coefficients of very
-different magnitude are normal in control problems.
+The program becomes ``min qᵀx s.t. A x + s = b, s ∈ K`` with ``x = [d; t]``: decision
+variables d and the scaled-svec entries t of every Gram block. (Eliminating one Gram
+entry per equation gives a smaller problem but a much denser KKT system, slower with
+Clarabel's factorisations (docs/benchmarks.md, "Measurements behind the choices"), so
+the plain form is used.) ``K`` is a zero cone (coefficient matching and equalities), a
+non-negative cone (1×1 Gram blocks) and one PSD-triangle cone per larger block. Equation
+rows are scaled to unit max-norm, since coefficients of very different magnitude are
+normal in control problems.
 
 Backends: ``"clarabel"`` hands these sparse arrays to Clarabel directly,
 ``"dsdp"`` solves a program of constant PSD constraints as plain LMIs with DSDP

@@ -1,21 +1,19 @@
 """Large solver calls that Ctrl-C can stop.
 
-Clarabel's solve runs in native code and does not look at Python's signals, so
-an interrupt would wait for the whole solve (90 s on the AGV's Step II). A
-large problem is solved instead in a fresh child process, started at its own
-entry point (``python -c`` with a few lines that read the problem from a pipe),
-never by ``multiprocessing``: a spawned child re-imports the user's main module,
-so a script without an ``if __name__ == "__main__":`` guard ran its design again
-inside the child and the hand-over broke (and a child forked from a process
-whose solver threads already ran can deadlock). The parent waits, where a
-KeyboardInterrupt lands at once, and then ends the child; the child ends itself
-if its parent disappears, so none is left behind. Small problems, where
-starting a process (about 0.5 s) would cost more than the solve, stay
-in-process, in a worker thread: Clarabel releases the GIL while it solves, so
-the main thread keeps waiting where a Ctrl-C lands at once (a 7-s Step I below
-the process threshold delayed Ctrl-C by as much). The interrupted solve then
-finishes in the background and its answer is dropped.
-"""
+Clarabel's solve runs in native code and does not look at Python's signals, so an
+interrupt would wait for the whole solve, a minute or more on a large Step II. A large
+problem is solved instead in a fresh child process, started at its own entry point
+(``python -c`` with a few lines that read the problem from a pipe), never by
+``multiprocessing``: a spawned child re-imports the user's main module, so a script
+without an ``if __name__ == "__main__":`` guard ran its design again inside the child
+and the hand-over broke (and a child forked from a process whose solver threads already
+ran can deadlock). The parent waits, where a KeyboardInterrupt lands at once, and then
+ends the child; the child ends itself if its parent disappears, so none is left behind.
+Small problems, where starting a process (about 0.5 s) would cost more than the solve,
+stay in-process, in a worker thread: Clarabel releases the GIL while it solves, so the
+main thread keeps waiting where a Ctrl-C lands at once (a Step I below the process
+threshold, solved in the main thread, had delayed Ctrl-C by its whole solve). The
+interrupted solve then finishes in the background and its answer is dropped."""
 
 from __future__ import annotations
 

@@ -7,8 +7,7 @@ dense block per constraint. Interior-point solvers that work on the Schur
 complement of the decisions (DSDP, a dual-scaling method; it ships in the
 cvxopt wheel) then solve it in a fraction of the time a primal-dual solver
 needs for the Gram form, whose KKT system holds every block's dense scaling
-(measured on the AGV's Step II: 7 s against 102 s with Clarabel's chordal
-form, docs/benchmarks.md).
+(docs/benchmarks.md, "Measurements behind the choices").
 
 The answer is handed back as the Gram form's point ``x = [d; t]``, with each
 Gram block read off ``M(d) − ε·I``, so :meth:`toolbox.sos.result.SOSResult.verify`
@@ -135,8 +134,8 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     ``start`` (decisions, :meth:`~toolbox.sos.program.SOSProgram.point`): DSDP has no
     warm start and begins at d = 0, so the program is solved in ``z = d − start``,
     where it begins at the start instead. The answer is the same program's; from a
-    (nearly) feasible start DSDP spends fewer iterations (the AGV's recertification:
-    5.9 s against 12.4 s, ρ equal to 2·10⁻⁷; ``benchmarks/recertify_bench.py``). Any
+    (nearly) feasible start DSDP spends fewer iterations (``benchmarks/recertify_bench.py``,
+    docs/benchmarks.md). Any
     start is valid, a poor one costs nothing.
     """
     lmis, c = lmi_form(prog)
