@@ -26,9 +26,11 @@ C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror")
 KERNEL_FLAGS = (*C_FLAGS, "-Wno-unused-parameter")
 #: Tuned to the CPU it runs on, for the simulator's own libraries (never for emitted code).
 #: Value-safe: no fused multiply-add (measured: -mfma alone changes results at 1e-14), no
-#: reassociation; the tests compare these libraries with the numpy route bit for bit.
+#: reassociation; the tests compare these libraries with the numpy route bit for bit. On a
+#: CPU with AVX-512, -march=native -mno-fma still fused (AVX-512F brings its own FMA) and the
+#: routes parted at 1e-16; with -mno-avx512f too, and contraction off, they agree again.
 NATIVE_FLAGS = (
-    ("-O3", "-march=native", "-mno-fma")
+    ("-O3", "-march=native", "-mno-fma", "-mno-avx512f", "-ffp-contract=off")
     if platform.machine() in ("x86_64", "AMD64")
     else ("-O3", "-ffp-contract=off")
 )
@@ -36,6 +38,10 @@ NATIVE_FLAGS = (
 
 def find_gcc() -> str:
     """The path of gcc.
+
+    Returns
+    -------
+    str
 
     Raises
     ------
@@ -67,6 +73,20 @@ def compile_library(files: dict[str, str], name: str, extra: tuple[str, ...] = (
 
     ``extra`` are further compiler and linker arguments (include and library
     paths); they are part of the cache key with the sources.
+
+    Parameters
+    ----------
+    files : dict[str, str]
+        ``{file name: C source}``.
+    name : str
+        The library's name.
+    extra : tuple[str, ...], optional
+        Further compiler and linker arguments.
+
+    Returns
+    -------
+    Path
+        The shared library.
 
     Raises
     ------
