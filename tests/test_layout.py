@@ -21,6 +21,7 @@ STAGES = (
     "toolbox.errors",
     "toolbox.arguments",  # the public API's arguments checked against their annotations
     "toolbox.artefacts",
+    "toolbox.progress",  # the progress lines: module loggers, handed to the entry points' log
     "toolbox.toolchain",  # the C compiler and its flags, for the simulator and the codegen
     "toolbox.model",  # (1)
     "toolbox.fuzzy",  # (2)-(3)

@@ -678,16 +678,16 @@ def test_a_step1_answer_clarabel_cannot_certify_is_solved_again_by_dsdp(small_mo
     again with DSDP, whose certified answer is Step I's, on record; with DSDP failing too the
     design stops with the certificate's failure."""
     from toolbox.errors import UnverifiedDesignError
-    from toolbox.sos.program import SOSProgram as Program
+    from toolbox.sos import backends as sos_backends
     from toolbox.synthesis.resolve import resolve_design
     from toolbox.synthesis.step1 import solve_step1
 
     posed = resolve_design(small_model, small_params).posed
-    original, backends = Program.solve, []
+    original, backends = sos_backends.solve_program, []
 
-    def spoiled(self, backend="clarabel", **settings):
+    def spoiled(prog, backend="clarabel", **settings):  # one backend's solve, as the policy calls it
         backends.append(backend)
-        res = original(self, backend=backend, **settings)
+        res = original(prog, backend=backend, **settings)
         if backend in spoil:
             res._verification = replace(
                 res.verify(),
@@ -695,7 +695,7 @@ def test_a_step1_answer_clarabel_cannot_certify_is_solved_again_by_dsdp(small_mo
             )
         return res
 
-    monkeypatch.setattr(Program, "solve", spoiled)
+    monkeypatch.setattr(sos_backends, "solve_program", spoiled)
     spoil = {"clarabel"}
     s1 = solve_step1(posed.rules, posed.kappa, "pdc", 1e-3, "clarabel")
     assert backends == ["clarabel", "dsdp"]

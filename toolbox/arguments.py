@@ -88,8 +88,9 @@ def _specs(fn, sig: inspect.Signature) -> dict[str, _Spec]:
         if par.annotation is inspect.Parameter.empty:
             continue
         try:
-            hint = (eval(par.annotation, fn.__globals__) if isinstance(par.annotation, str)
-                    else par.annotation)  # fmt: skip
+            # a decorated function's annotations name classes of its own module
+            hint = (eval(par.annotation, inspect.unwrap(fn).__globals__)
+                    if isinstance(par.annotation, str) else par.annotation)  # fmt: skip
         except Exception:
             continue
         spec = _spec(hint)
