@@ -44,7 +44,18 @@ __all__ = [
 
 
 def c_name(system) -> str:
-    """The C prefix of a plant's deployment: ``<model name>_ftc`` as a C identifier."""
+    """The C prefix of a plant's deployment: ``<model name>_ftc`` as a C identifier.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant.
+
+    Returns
+    -------
+    str
+        A valid C identifier.
+    """
     import re
 
     stem = re.sub(r"\W", "_", system.name)
@@ -74,7 +85,13 @@ class Deployment:
     kernels: Kernels | None = None
 
     def summary(self) -> str:
-        """One line per fact, for a terminal."""
+        """One line per fact, for a terminal.
+
+        Returns
+        -------
+        str
+            The files written, the check's errors and the kernels' sizes.
+        """
         lines = [f"wrote {', '.join(str(p) for p in self.paths)}"]
         if self.errors is None:
             lines.append("check against Python skipped")

@@ -15,7 +15,24 @@ __all__ = ["check_kernels", "check_points"]
 
 
 def check_points(fm: FuzzyModel, bounds: dict, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Plant states inside the region and the scheduling box; a tenth put on its boundary."""
+    """Plant states inside the region and the scheduling box; a tenth put on its boundary.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The fuzzy model (2) of the plant.
+    bounds : dict
+        The scheduling box ``{state: (lo, hi)}``.
+    count : int
+        How many points.
+    rng : np.random.Generator
+        The seeded generator the points are drawn from.
+
+    Returns
+    -------
+    ndarray
+        (count, n) plant states.
+    """
     xs = sample_points(fm, bounds, count, rng)
     box = {**fm.system.region.bounds, **bounds}
     names = list(box)
@@ -47,6 +64,24 @@ def check_kernels(
     :func:`toolbox.augmented.observer.observer_function` (evaluated by CasADi) and
     ``x̄_r + Δt·`` :meth:`toolbox.augmented.reference.ReferenceModel.derivative`.
     A kernel that returns an error code counts as an infinite error.
+
+    Parameters
+    ----------
+    c : CController
+        The compiled deployment.
+    k : Kernels
+        Its kernels, as CasADi functions.
+    design : Design
+        The design they were generated from.
+    samples : int, optional
+        How many points are compared.
+    seed : int, optional
+        Seed of the points (:class:`numpy.random.SeedSequence`).
+
+    Returns
+    -------
+    dict[str, float]
+        ``{kernel name: largest relative error}``.
     """
     fm, params = design.fuzzy, design.parameters
     rng = np.random.default_rng(np.random.SeedSequence(seed))

@@ -345,6 +345,19 @@ def emit_c(k: Kernels, out: str | Path, name: str, design_hash: str, digest: str
     ``digest`` is :attr:`toolbox.synthesis.record.Design.digest`, recorded in the header as
     ``NAME_DESIGN_DIGEST`` so a deployment names the design it came from.
 
+    Parameters
+    ----------
+    k : Kernels
+        The kernels (CasADi functions) of the design.
+    out : str | Path
+        The directory written.
+    name : str
+        The C prefix (:func:`codegen.c_name`).
+    design_hash : str
+        The design file's hash, recorded in the header.
+    digest : str
+        The design's digest, recorded as ``NAME_DESIGN_DIGEST``.
+
     Returns
     -------
     list of Path

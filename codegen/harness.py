@@ -22,6 +22,20 @@ __all__ = ["CController", "CInTheLoop", "build_shared"]
 def build_shared(src: str | Path, name: str, build: str | Path) -> Path:
     """Compile ``name.c`` and ``name_kernels.c`` from ``src`` into ``build/lib<name>.so``.
 
+    Parameters
+    ----------
+    src : str | Path
+        Directory of the generated C.
+    name : str
+        The C prefix.
+    build : str | Path
+        Directory of the shared library.
+
+    Returns
+    -------
+    Path
+        The shared library.
+
     Raises
     ------
     ToolboxError
@@ -80,19 +94,62 @@ class CController:
         return np.ascontiguousarray(v, dtype=float)
 
     def membership(self, x):
-        """``h(x)``."""
+        """``h(x)``.
+
+        Parameters
+        ----------
+        x : array_like
+            The state at which the memberships are evaluated.
+
+        Returns
+        -------
+        tuple
+            ``(status, value)``: the C function's return code (0 on success) and its output.
+        """
         h = np.zeros(self.sizes["rules"])
         return self._f("membership")(_ptr(self._in(x)), _ptr(h)), h
 
     def control(self, xhat, xr, r):
-        """``u = K₁(x̂)(x̂ − x̄_r) + K₂x̄_r + K₃r``."""
+        """``u = K₁(x̂)(x̂ − x̄_r) + K₂x̄_r + K₃r``.
+
+        Parameters
+        ----------
+        xhat : array_like
+            The estimate x̂.
+        xr : array_like
+            The reference state x̄_r.
+        r : array_like
+            The reference input r.
+
+        Returns
+        -------
+        tuple
+            ``(status, value)``: the C function's return code (0 on success) and its output.
+        """
         u = np.zeros(self.sizes["nu"])
         st = self._f("control")(_ptr(self._in(xhat)), _ptr(self._in(xr)), _ptr(self._in(r)),
                                 _ptr(u))  # fmt: skip
         return st, u
 
     def observer_step(self, xhat, u, y, t: float = 0.0):
-        """``x̂ + Δt·f_obs(x̂, u, y, t)``."""
+        """``x̂ + Δt·f_obs(x̂, u, y, t)``.
+
+        Parameters
+        ----------
+        xhat : array_like
+            The estimate x̂.
+        u : array_like
+            The applied input.
+        y : array_like
+            The measured output.
+        t : float, optional
+            The sample's time (s).
+
+        Returns
+        -------
+        tuple
+            ``(status, value)``: the C function's return code (0 on success) and its output.
+        """
         out = np.zeros(self.sizes["n_aug"])
         st = self._f("observer_step")(
             _ptr(self._in(xhat)),
@@ -104,37 +161,117 @@ class CController:
         return st, out
 
     def reference_step(self, xr, r):
-        """``x̄_r + Δt(Ā_r x̄_r + B̄_r r)``."""
+        """``x̄_r + Δt(Ā_r x̄_r + B̄_r r)``.
+
+        Parameters
+        ----------
+        xr : array_like
+            The reference state x̄_r.
+        r : array_like
+            The reference input r.
+
+        Returns
+        -------
+        tuple
+            ``(status, value)``: the C function's return code (0 on success) and its output.
+        """
         out = np.zeros(self.sizes["n_aug"])
         return self._f("reference_step")(_ptr(self._in(xr)), _ptr(self._in(r)), _ptr(out)), out
 
     def new_state(self, xhat0, xr0):
-        """A state struct after ``init``; returns ``(status, state)``."""
+        """A state struct after ``init``; returns ``(status, state)``.
+
+        Parameters
+        ----------
+        xhat0 : array_like
+            The initial estimate.
+        xr0 : array_like
+            The initial reference state.
+
+        Returns
+        -------
+        tuple
+            ``(status, state)``: the return code of ``init`` and the state struct.
+        """
         s = self.State()
         st = self._f("init")(ctypes.byref(s), _ptr(self._in(xhat0)), _ptr(self._in(xr0)))
         return st, s
 
     def step(self, state, y, r):
-        """One sample; returns ``(status, u)`` and advances ``state`` in place."""
+        """One sample; returns ``(status, u)`` and advances ``state`` in place.
+
+        Parameters
+        ----------
+        state
+            The state struct (:meth:`new_state`), advanced in place.
+        y : array_like
+            The measured output.
+        r : array_like
+            The reference input.
+
+        Returns
+        -------
+        tuple
+            ``(status, u)``.
+        """
         u = np.zeros(self.sizes["nu"])
         st = self._f("step")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)), _ptr(u))
         return st, u
 
     def new_state_physical(self, x0, xr0):
-        """A state struct after ``init_physical`` (physical x(0), x_r(0)); ``(status, state)``."""
+        """A state struct after ``init_physical`` (physical x(0), x_r(0)); ``(status, state)``.
+
+        Parameters
+        ----------
+        x0 : array_like
+            The initial state in physical units.
+        xr0 : array_like
+            The initial reference state in physical units.
+
+        Returns
+        -------
+        tuple
+            ``(status, state)``.
+        """
         s = self.State()
         st = self._f("init_physical")(ctypes.byref(s), _ptr(self._in(x0)), _ptr(self._in(xr0)))
         return st, s
 
     def step_physical(self, state, y, r):
-        """One sample in physical units (deviation designs); ``(status, u)``."""
+        """One sample in physical units (deviation designs); ``(status, u)``.
+
+        Parameters
+        ----------
+        state
+            The state struct, advanced in place.
+        y : array_like
+            The measured output in physical units.
+        r : array_like
+            The reference input in physical units.
+
+        Returns
+        -------
+        tuple
+            ``(status, u)``, u in physical units.
+        """
         u = np.zeros(self.sizes["nu"])
         st = self._f("step_physical")(ctypes.byref(state), _ptr(self._in(y)), _ptr(self._in(r)),
                                       _ptr(u))  # fmt: skip
         return st, u
 
     def estimate_physical(self, state):
-        """``x* + x̂`` on the plant rows; ``(status, x)``."""
+        """``x* + x̂`` on the plant rows; ``(status, x)``.
+
+        Parameters
+        ----------
+        state
+            The state struct.
+
+        Returns
+        -------
+        tuple
+            ``(status, x)``, the plant rows of the estimate in physical units.
+        """
         x = np.zeros(self.sizes["nx"])
         return self._f("estimate_physical")(ctypes.byref(state), _ptr(x)), x
 
@@ -170,7 +307,22 @@ class CInTheLoop:
         return s
 
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
-        """Drift of ``[x; x̂; x̄_r]`` with the C sample in place of (10), (12) and (14)."""
+        """Drift of ``[x; x̂; x̄_r]`` with the C sample in place of (10), (12) and (14).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+        xi : dict
+            The sample's noise and fault values, per signal.
+
+        Returns
+        -------
+        ndarray
+            (P, ·) drift.
+        """
         X, Xh, Xr = self.loop.split(Z)
         y = self.loop.output(t, X, xi["n"])
         r = np.asarray(self.loop.r(t), dtype=float)
@@ -186,15 +338,54 @@ class CInTheLoop:
         return np.hstack([self.loop.plant.drift(t, X, U, xi["v"]), dXh, dXr])
 
     def control(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """``u`` of the C controller (14) at the rows of Z."""
+        """``u`` of the C controller (14) at the rows of Z.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        ndarray
+            (P, m) inputs.
+        """
         _X, Xh, Xr = self.loop.split(Z)
         r = np.asarray(self.loop.r(t), dtype=float)
         return np.stack([self.c.control(Xh[p], Xr[p], r)[1] for p in range(Z.shape[0])])
 
     def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """The plant's Wiener term (the C code has none)."""
+        """The plant's Wiener term (the C code has none).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        ndarray
+            The plant's diffusion, stacked.
+        """
         return self.loop.plant.stacked("h", Z)
 
     def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """The plant's Poisson term."""
+        """The plant's Poisson term.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        ndarray
+            The plant's jump term, stacked.
+        """
         return self.loop.plant.stacked("o", Z)

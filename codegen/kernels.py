@@ -69,6 +69,11 @@ def build_kernels(design: Design, dt: float, prefix: str) -> Kernels:
         Sample time of the deployed loop (s).
     prefix : str
         C name prefix of the kernels.
+
+    Returns
+    -------
+    Kernels
+        The observer, controller, reference and membership functions.
     """
     ctl = design.controller()
     fm, schedule, ref = ctl.fuzzy, ctl.schedule, ctl.reference
@@ -122,6 +127,16 @@ def input_contract(design: Design) -> dict[str, np.ndarray]:
     neither bounds it; ``u_lo, u_hi``: the model's declared input ranges (``input_bounds``),
     ±inf where none is declared. In the design's own coordinates (deviations for a shifted
     plant), as the C state is. A sample outside them is flagged by the C step, never clipped.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    dict[str, ndarray]
+        ``x_lo, x_hi, u_lo, u_hi``.
     """
     sysm = design.system
     bounds = {**dict(sysm.region.bounds), **design.scheduling_box}
@@ -141,6 +156,13 @@ def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray]
     on ``δx_r = x_r − x*``; the physical reference model ``ẋ_r = A_r x_r + B_r r`` with
     the same A_r, B_r then needs ``δr = r + B_r⁻¹A_r x*``. About a trim the offsets move,
     ``x*(t) = x* + ẋ*t``, ``y*(t) = y* + ẏ*t``, and ``δr = r + B_r⁻¹(A_r x*(t) − ẋ*)``.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant.
+    reference : ReferenceModel
+        The reference model (11) of the design.
 
     Returns
     -------
@@ -174,7 +196,18 @@ def physical_offsets(system, reference: ReferenceModel) -> dict[str, np.ndarray]
 
 
 def flop_count(fn: ca.Function) -> dict[str, int]:
-    """Operation counts of an SX function: arithmetic operations and all instructions."""
+    """Operation counts of an SX function: arithmetic operations and all instructions.
+
+    Parameters
+    ----------
+    fn : ca.Function
+        The function.
+
+    Returns
+    -------
+    dict[str, int]
+        ``{"instructions": …, "flops": …}``, flops the arithmetic operations.
+    """
     from casadi import OP_ASSIGN, OP_CONST, OP_INPUT, OP_OUTPUT, OP_PARAMETER
 
     skip = {OP_ASSIGN, OP_CONST, OP_INPUT, OP_OUTPUT, OP_PARAMETER}

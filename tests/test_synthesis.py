@@ -685,7 +685,9 @@ def test_a_step1_answer_clarabel_cannot_certify_is_solved_again_by_dsdp(small_mo
     posed = resolve_design(small_model, small_params).posed
     original, backends = sos_backends.solve_program, []
 
-    def spoiled(prog, backend="clarabel", **settings):  # one backend's solve, as the policy calls it
+    def spoiled(
+        prog, backend="clarabel", **settings
+    ):  # one backend's solve, as the policy calls it
         backends.append(backend)
         res = original(prog, backend=backend, **settings)
         if backend in spoil:

@@ -32,7 +32,18 @@ __all__ = [
 
 
 def jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays, tuples, complex and non-finite floats to plain JSON."""
+    """Convert numpy scalars/arrays, tuples, complex and non-finite floats to plain JSON.
+
+    Parameters
+    ----------
+    obj : Any
+        A value to be written as JSON.
+
+    Returns
+    -------
+    Any
+        The same value in plain JSON types.
+    """
     import numpy as np
 
     if isinstance(obj, Mapping):
@@ -56,6 +67,16 @@ def section_digests(sections: Mapping[str, Any]) -> dict[str, str]:
 
     A document read back from its file gives the same digests as the one written, so an
     edit of a section after it was written changes that section's digest.
+
+    Parameters
+    ----------
+    sections : Mapping[str, Any]
+        ``{section name: value}``, the parts of a document.
+
+    Returns
+    -------
+    dict[str, str]
+        ``{section name: hex SHA-256}``.
     """
     return {
         str(k): hashlib.sha256(
@@ -84,6 +105,20 @@ def atomic_write_json(
 
     ``check`` is called on the written temporary file before it replaces ``path``
     (e.g. reading it back against its schema); if it raises, ``path`` is left as it was.
+
+    Parameters
+    ----------
+    path : str | os.PathLike
+        The file written.
+    data : Mapping[str, Any]
+        The document.
+    check : Callable[[Path], Any], optional
+        Called on the temporary file before it replaces ``path``.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     text = json.dumps(jsonable(data), indent=1, ensure_ascii=False, allow_nan=False)
     return atomic_write_text(path, text, check)
@@ -95,6 +130,20 @@ def atomic_write_text(
     """Write ``text`` (plus a final newline) to ``path`` atomically; returns the path.
 
     Temporaries left beside ``path`` by a killed writer are removed first.
+
+    Parameters
+    ----------
+    path : str | os.PathLike
+        The file written.
+    text : str
+        The text.
+    check : Callable[[Path], Any], optional
+        Called on the temporary file before it replaces ``path``.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -122,6 +171,22 @@ def load_artefact(
     path: str | os.PathLike, schema: str, version: int, required: tuple[str, ...] = ()
 ) -> dict[str, Any]:
     """Load a JSON artefact and check its schema name, version and top-level keys.
+
+    Parameters
+    ----------
+    path : str | os.PathLike
+        The file.
+    schema : str
+        The schema name the document must declare.
+    version : int
+        The schema version it must have.
+    required : tuple[str, ...], optional
+        The top-level keys it must hold.
+
+    Returns
+    -------
+    dict[str, Any]
+        The document.
 
     Raises
     ------
@@ -165,6 +230,16 @@ def staged_set(out: str | os.PathLike):
     (directories whole); when it raises, ``out`` keeps its previous set and the
     stage is removed. Stages left by a killed process are removed next time (a live
     writer's stage never is).
+
+    Parameters
+    ----------
+    out : str | os.PathLike
+        The directory the artefacts end in.
+
+    Yields
+    ------
+    Path
+        The staging directory.
 
     Raises
     ------

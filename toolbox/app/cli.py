@@ -435,7 +435,12 @@ def _log(msg: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``spfs``."""
+    """The argument parser of ``spfs``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
     from toolbox.fuzzy.fuzzy_model import DEFAULT_MODE, DEFAULT_REDUCTION
     from toolbox.synthesis.parameters import DesignParameters
 
@@ -602,7 +607,18 @@ def _stopped(terminated: bool) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
+    """Entry point; returns the process exit code.
+
+    Parameters
+    ----------
+    argv : list[str], optional
+        The arguments after ``spfs``; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        0 on success, 2 for a user's mistake, 130/143 when interrupted or terminated.
+    """
     with _signals_as_interrupts():
         try:
             args = build_parser().parse_args(argv)

@@ -3,7 +3,7 @@
 Schema (version 1, documented in ``docs/design-toml.md``); every section and
 key is optional and defaults to :class:`toolbox.synthesis.parameters.DesignParameters`:
 
-.. code-block:: toml
+.. code-block:: text
 
     schema_version = 1
     [model]       mode = "sector" | "operating-points", reduction = "auto" | "simplex" | "box"
@@ -259,6 +259,16 @@ def _design_options(path: Path, d: dict, opts: dict, renames: dict) -> None:
 
 def load_config(path: str | Path) -> DesignConfig:
     """Read and validate a design file.
+
+    Parameters
+    ----------
+    path : str | Path
+        The design file (``design.toml``, docs/design-toml.md).
+
+    Returns
+    -------
+    DesignConfig
+        The fuzzy model's mode and reduction, the design parameters and the ``[simulation]`` table.
 
     Raises
     ------

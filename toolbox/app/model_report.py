@@ -89,6 +89,8 @@ def build_model_stage(
         Receives one line per step (:mod:`toolbox.progress`); None keeps it quiet.
     compare_reductions : bool
         Also build the other sector reduction, to report its rule count.
+    **fuzzy_options
+        Further options of :func:`toolbox.fuzzy.fuzzy_model.polynomial_fuzzy_model`.
 
     Returns
     -------
@@ -125,7 +127,18 @@ def build_model_stage(
 
 
 def nominal_error(fuzzy: FuzzyModel) -> dict[str, float]:
-    """Relative drift error per state equation at the nominal point (u = 0, f_a = 0)."""
+    """Relative drift error per state equation at the nominal point (u = 0, f_a = 0).
+
+    Parameters
+    ----------
+    fuzzy : FuzzyModel
+        The fuzzy model (2) of the plant.
+
+    Returns
+    -------
+    dict[str, float]
+        ``{state: relative error}``.
+    """
     sysm = fuzzy.system
     x0 = sysm.nominal[None, :]
     true = sysm.evaluate("f", x0, mean=True)[0, :, 0]
@@ -163,7 +176,18 @@ def _group_dict(g) -> dict:
 
 
 def model_document(stage: ModelStage) -> dict[str, Any]:
-    """The ``model.json`` document of a model stage."""
+    """The ``model.json`` document of a model stage.
+
+    Parameters
+    ----------
+    stage : ModelStage
+        The model stage (:func:`build_model_stage`).
+
+    Returns
+    -------
+    dict[str, Any]
+        The document (docs/model-json.md).
+    """
     fm = stage.fuzzy
     sysm = fm.system
     used = fm.atoms_used()
@@ -236,12 +260,36 @@ def model_document(stage: ModelStage) -> dict[str, Any]:
 
 
 def write_model_json(stage: ModelStage, path: str | Path) -> Path:
-    """Write ``model.json`` atomically."""
+    """Write ``model.json`` atomically.
+
+    Parameters
+    ----------
+    stage : ModelStage
+        The model stage.
+    path : str | Path
+        The file written.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return atomic_write_json(path, model_document(stage))
 
 
 def load_model_json(path: str | Path) -> dict[str, Any]:
-    """Load and validate a ``model.json``."""
+    """Load and validate a ``model.json``.
+
+    Parameters
+    ----------
+    path : str | Path
+        The file.
+
+    Returns
+    -------
+    dict[str, Any]
+        The document.
+    """
     data = load_artefact(
         path,
         MODEL_SCHEMA,
@@ -309,7 +357,17 @@ def _shift_lines(sysm) -> list[str]:
 
 
 def model_summary(stage: ModelStage) -> str:
-    """Readable multi-line summary: rules, atoms with bounds, Lipschitz constants, PBH results."""
+    """Readable multi-line summary: rules, atoms with bounds, Lipschitz constants, PBH results.
+
+    Parameters
+    ----------
+    stage : ModelStage
+        The model stage.
+
+    Returns
+    -------
+    str
+    """
     fm = stage.fuzzy
     sysm = fm.system
     lines = [

@@ -72,7 +72,36 @@ def simulate_and_write(
     baseline: bool = True,
     executor=None,
 ) -> MonteCarloResult:
-    """:func:`toolbox.simulation.monte_carlo.simulate`, then ``metrics.json`` and figures in ``out``."""
+    """:func:`toolbox.simulation.monte_carlo.simulate`, then ``metrics.json`` and figures in ``out``.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    design_path : str | Path
+        Its file, named in ``metrics.json``.
+    scenario : Scenario
+        The scenario simulated.
+    runs : int
+        Monte Carlo runs.
+    seed : int
+        Seed of the runs (:class:`numpy.random.SeedSequence`).
+    out : str | Path
+        The directory written.
+    log : Callable[[str], None], optional
+        Receives each progress line; None keeps it quiet.
+    progress : Callable, optional
+        ``progress(label, done, total)`` for progress bars.
+    baseline : bool, optional
+        Simulate the baseline design too.
+    executor : concurrent.futures.Executor, optional
+        Where the runs go; None runs in-process.
+
+    Returns
+    -------
+    MonteCarloResult
+        The campaign's result, already saved.
+    """
     window = (design.simulation or {}).get("window")
     result = simulate(design, scenario, runs, seed, baseline=baseline, executor=executor,
                       progress=progress, window=window and tuple(window))  # fmt: skip

@@ -296,6 +296,13 @@ def design_report(design: Design, metrics: dict | None = None, figures: list[Pat
         A metrics.json of a campaign of this design.
     figures : list of Path, optional
         PNG files to embed, linked relative to ``base``.
+    base : Path, optional
+        The directory the figure links are relative to.
+
+    Returns
+    -------
+    str
+        Markdown.
     """
     doc = design.to_dict()
     mdl, ver = doc["model"], doc["verification"]

@@ -43,6 +43,17 @@ def scenario_for(design: Design, horizon: float | None = None) -> Scenario:
     (recorded in the design), the built-in AGV lane change, or
     ``make_scenario`` of the model file. ``horizon`` overrides the final time.
 
+    Parameters
+    ----------
+    design : Design
+        The design.
+    horizon : float, optional
+        The final time (s), replacing the scenario's.
+
+    Returns
+    -------
+    Scenario
+
     Raises
     ------
     ToolboxError
@@ -60,6 +71,20 @@ def scenario_noise(
     ``[simulation] scenario``, the AGV's lane change or the model file's
     ``make_scenario``). Without one the parameters are returned as they are, and
     ``design()`` weighs the noise per unit and says so.
+
+    Parameters
+    ----------
+    params : DesignParameters
+        The design parameters.
+    source : str
+        The model reference (``path.py:function`` or ``agv``).
+    simulation : dict | None
+        The design file's ``[simulation]`` table.
+
+    Returns
+    -------
+    DesignParameters
+        The parameters with the noise levels filled in.
     """
     if params.noise_levels != SCENARIO_NOISE:
         return params
@@ -113,6 +138,23 @@ def reusable_design(
     ``noise_levels = "scenario"`` filled in from the scenario of ``source`` and
     ``simulation`` (the model reference and the design file's ``[simulation]``), as
     the design was.
+
+    Parameters
+    ----------
+    path : Path
+        The design.json.
+    fuzzy : FuzzyModel
+        The fuzzy model (2) the design must be for.
+    parameters : DesignParameters
+        The design parameters asked for.
+    source : str, optional
+        The model reference.
+    simulation : dict, optional
+        The design file's ``[simulation]`` table.
+
+    Returns
+    -------
+    Design | None
     """
     if not path.exists():
         return None

@@ -25,6 +25,11 @@ def disturbance_matrices(n: int, n_fa: int, n_fs: int, m: int) -> tuple[np.ndarr
     ----------
     n, n_fa, n_fs, m : int
         Sizes of x, F_a, F_s (all k+1 samples) and y.
+
+    Returns
+    -------
+    tuple[ndarray, ndarray]
+        D₁ (N, ·) and D₂ (p, ·).
     """
     N = n + n_fa + n_fs
     D1 = np.hstack([np.eye(N), np.zeros((N, m))])

@@ -100,11 +100,31 @@ class FaultModelSpec:
         return len(self.alpha) - 1
 
     def actuator_matrix(self, dim: int) -> np.ndarray:
-        """``A_a`` of (6)."""
+        """``A_a`` of (6).
+
+        Parameters
+        ----------
+        dim : int
+            The number of actuator faults.
+
+        Returns
+        -------
+        ndarray
+        """
         return smoothed_fault_matrix(self.alpha, self.h, dim)
 
     def sensor_matrix(self, dim: int) -> np.ndarray:
-        """``A_s`` of (7)."""
+        """``A_s`` of (7).
+
+        Parameters
+        ----------
+        dim : int
+            The number of sensor faults.
+
+        Returns
+        -------
+        ndarray
+        """
         return smoothed_fault_matrix(self.beta, self.h, dim)
 
 
@@ -119,6 +139,28 @@ def augment(A, B, G, C, S, Aa, As):
     dimensions (points, rules); the result is of the same kind. One block layout
     serves both: numerically it runs on numpy, much faster over many points than a
     CasADi function of the SX form (docs/benchmarks.md, "Measurements behind the choices").
+
+    Parameters
+    ----------
+    A
+        The rule's A (n, n), SX or batched arrays.
+    B
+        B (n, m).
+    G
+        G (n, n_fa).
+    C
+        C (p, n).
+    S
+        S (p, n_fs).
+    Aa
+        A_a of (6).
+    As
+        A_s of (7).
+
+    Returns
+    -------
+    tuple
+        ``(Ā, B̄, C̄)``, of the kind of the inputs.
     """
     symbolic = any(isinstance(m, ca.SX) for m in (A, B, G, C, S))
     if symbolic:

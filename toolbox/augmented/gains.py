@@ -38,6 +38,20 @@ def smooth_step(t, t0: float, t1: float):
     within 24 s < t < 26 s") and for the start-up blend of observer gains
     (:class:`toolbox.augmented.gains.GainSchedule`). ``t`` is a float, an array or a
     CasADi SX expression (then so is the result).
+
+    Parameters
+    ----------
+    t : float, ndarray or ca.SX
+        Time.
+    t0 : float
+        Start of the step.
+    t1 : float
+        End of the step.
+
+    Returns
+    -------
+    float, ndarray or ca.SX
+        The step's value, of the kind of ``t``.
     """
     if isinstance(t, ca.SX):
         s = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
@@ -95,6 +109,16 @@ class GainSchedule:
         """σ(t): 0 on the start-up gains, 1 on the running gains (1 without a start-up).
 
         ``t`` is a float, an array or a CasADi SX scalar.
+
+        Parameters
+        ----------
+        t : float, ndarray or ca.SX
+            Time.
+
+        Returns
+        -------
+        float, ndarray or ca.SX
+            σ(t).
         """
         if self.startup is None:
             return 1.0
@@ -102,7 +126,18 @@ class GainSchedule:
 
     # -- the symbolic builders: the one definition of each gain ------------------------
     def weights_sx(self, x: ca.SX) -> ca.SX:
-        """``ω(x̂)`` as a CasADi column (premises and scheduling variables clamped to their box)."""
+        """``ω(x̂)`` as a CasADi column (premises and scheduling variables clamped to their box).
+
+        Parameters
+        ----------
+        x : ca.SX
+            The estimate's plant-state symbols.
+
+        Returns
+        -------
+        ca.SX
+            (G, 1) gain weights.
+        """
         if self.mode == "common":
             return ca.SX.ones(1, 1)
         if self.mode == "pdc":
@@ -125,6 +160,18 @@ class GainSchedule:
         """``K₁ = Σω_g K_{1,g}``, ``K₂``, and ``L(t) = σ(t)Σω_g L_g + (1 − σ(t))Σω_g L_start,g``.
 
         ``t = None`` gives the running observer gain.
+
+        Parameters
+        ----------
+        w : ca.SX
+            The gain weights ω (:meth:`weights_sx`).
+        t : ca.SX, optional
+            The time, for the start-up blend.
+
+        Returns
+        -------
+        tuple[ca.SX, ca.SX, ca.SX]
+            ``(K₁, K₂, L)``.
         """
         L = _blend_sx(w, self.L)
         if self.startup is not None and t is not None:
@@ -141,6 +188,20 @@ class GainSchedule:
         """Controller (14) with feedforward: ``u = K₁(x̂)(x̂ − x̄_r) + K₂(x̂)x̄_r + K₃(x̂)r``.
 
         ``r`` may be None only for a schedule without K₃.
+
+        Parameters
+        ----------
+        xhat : ca.SX
+            The estimate x̂ (N,).
+        xr : ca.SX
+            The reference state x̄_r (N,).
+        r : ca.SX, optional
+            The reference input r.
+
+        Returns
+        -------
+        ca.SX
+            u (m,).
         """
         w = self.weights_sx(xhat[: self.fm.system.n_states])
         K1, K2, _ = self.gains_sx(w)
@@ -152,7 +213,20 @@ class GainSchedule:
         return u
 
     def observer_gain_sx(self, x: ca.SX, t: ca.SX) -> ca.SX:
-        """``L(t, x̂)`` of (10) as a CasADi matrix of the plant states of x̂ and the time t."""
+        """``L(t, x̂)`` of (10) as a CasADi matrix of the plant states of x̂ and the time t.
+
+        Parameters
+        ----------
+        x : ca.SX
+            The estimate's plant-state symbols.
+        t : ca.SX
+            The time.
+
+        Returns
+        -------
+        ca.SX
+            (N, p).
+        """
         return self.gains_sx(self.weights_sx(x), t)[2]
 
     # -- numeric evaluation over batches, through CasADi functions of the builders -----
@@ -171,18 +245,49 @@ class GainSchedule:
         }
 
     def control_function(self) -> ca.Function:
-        """``(x̂, x̄_r, r) → u`` of (14) as a CasADi function (for compiling over batches)."""
+        """``(x̂, x̄_r, r) → u`` of (14) as a CasADi function (for compiling over batches).
+
+        Returns
+        -------
+        ca.Function
+        """
         return self._functions["control"]
 
     def weights(self, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
-        """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships."""
+        """``ω_g`` at the plant-state rows of ``xs`` (S, n) → (S, G); ``h`` overrides memberships.
+
+        Parameters
+        ----------
+        xs : ndarray
+            (S, n) plant states, or augmented states whose first n entries are the plant's.
+        h : ndarray, optional
+            (S, l) memberships overriding those at ``xs``.
+
+        Returns
+        -------
+        ndarray
+            (S, G) gain weights.
+        """
         xs = np.atleast_2d(xs)
         if self.mode == "pdc" and h is not None:
             return np.atleast_2d(h)
         return _rows(self._functions["weights"], xs)[0]
 
     def blended(self, xs: np.ndarray, h: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Running ``K1(x̂), K2(x̂), L(x̂)`` at the rows of ``xs`` → (S, m, N), (S, m, N), (S, N, p)."""
+        """Running ``K1(x̂), K2(x̂), L(x̂)`` at the rows of ``xs`` → (S, m, N), (S, m, N), (S, N, p).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (S, n) plant states, or augmented states whose first n entries are the plant's.
+        h : ndarray, optional
+            (S, l) memberships overriding those at ``xs``.
+
+        Returns
+        -------
+        dict[str, ndarray]
+            ``{"K1", "K2", "L"}``.
+        """
         w = self.weights(xs, h)
         K1, K2, _ = _rows(self._functions["gains"], w, np.ones((w.shape[0], 1)))
         (L,) = _rows(self._functions["running"], w)
@@ -192,7 +297,22 @@ class GainSchedule:
     def observer_gain(
         self, xs: np.ndarray, t: float | np.ndarray, h: np.ndarray | None = None
     ) -> np.ndarray:
-        """``L(t, x̂)`` of (10) at the plant-state rows of ``xs`` → (S, N, p); t scalar or (S,)."""
+        """``L(t, x̂)`` of (10) at the plant-state rows of ``xs`` → (S, N, p); t scalar or (S,).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (S, n) plant states, or augmented states whose first n entries are the plant's.
+        t : float | ndarray
+            Time, a scalar or one per row.
+        h : ndarray, optional
+            (S, l) memberships overriding those at ``xs``.
+
+        Returns
+        -------
+        ndarray
+            (S, N, p).
+        """
         w = self.weights(xs, h)
         ts = np.broadcast_to(np.asarray(t, dtype=float), (w.shape[0],))[:, None]
         return _unvec(_rows(self._functions["gains"], w, ts)[2], self.L.shape[1:])
@@ -201,6 +321,20 @@ class GainSchedule:
         """Controller (14) for rows of x̂ (S, N), x̄_r (S, N) and r (S, n) → (S, m).
 
         ``r`` None is 0 (no reference input, e.g. a design without feedforward).
+
+        Parameters
+        ----------
+        xhat : ndarray
+            (S, N) estimates.
+        xr : ndarray
+            (S, N) reference states.
+        r : ndarray, optional
+            (S, n_r) reference inputs.
+
+        Returns
+        -------
+        ndarray
+            (S, m) inputs.
         """
         xhat, xr = np.atleast_2d(xhat), np.atleast_2d(xr)
         r = np.zeros((xhat.shape[0], self.n_reference_input)) if r is None else r

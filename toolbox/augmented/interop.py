@@ -81,6 +81,10 @@ def controller_iosys(
     ctl : ObserverController
         :meth:`toolbox.synthesis.record.Design.controller`.
     name : str
+
+    Returns
+    -------
+    control.NonlinearIOSystem
     """
     sysm = ctl.fuzzy.system
     N, p, m = ctl.n_aug, sysm.n_outputs, sysm.n_inputs

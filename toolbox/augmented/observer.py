@@ -38,6 +38,10 @@ def observer_function(
         The smoothed fault models of the design (with its leak).
     schedule : GainSchedule
         Supplies ``L(t, x̂)``.
+
+    Returns
+    -------
+    ca.Function
     """
     sysm = fm.system
     n = sysm.n_states

@@ -25,11 +25,35 @@ class ReferenceModel:
     B: np.ndarray
 
     def derivative(self, xr: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """``Ā_r x̄_r + B̄_r r`` (rows of ``xr``, ``r`` may be batched)."""
+        """``Ā_r x̄_r + B̄_r r`` (rows of ``xr``, ``r`` may be batched).
+
+        Parameters
+        ----------
+        xr : ndarray
+            Reference states x̄_r, a row each.
+        r : ndarray
+            Reference inputs r, a row each.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(xr) @ self.A.T + np.asarray(r) @ self.B.T
 
     def derivative_sx(self, xr, r):
-        """:meth:`derivative` as a CasADi expression of one column ``xr``, ``r``."""
+        """:meth:`derivative` as a CasADi expression of one column ``xr``, ``r``.
+
+        Parameters
+        ----------
+        xr : ca.SX
+            x̄_r, a column.
+        r : ca.SX
+            r, a column.
+
+        Returns
+        -------
+        ca.SX
+        """
         import casadi as ca
 
         return ca.mtimes(ca.DM(self.A), xr) + ca.mtimes(ca.DM(self.B), r)
@@ -52,6 +76,11 @@ def extended_reference(A_r, B_r, A_v1, A_v2) -> ReferenceModel:
         Reference model (11); A_r must be Hurwitz (the paper uses −2I₆, 2I₆).
     A_v1, A_v2 : array_like
         Hurwitz blocks of the virtual states, sized like F_a and F_s (the paper: −I₃).
+
+    Returns
+    -------
+    ReferenceModel
+        Ā_r and B̄_r of (12).
     """
     A_r, B_r, A_v1, A_v2 = (
         np.atleast_2d(np.asarray(m, dtype=float)) for m in (A_r, B_r, A_v1, A_v2)

@@ -37,7 +37,12 @@ class ModeFailure:
     deficiency: int = 1  # rank deficiency of the PBH matrix at this eigenvalue
 
     def to_dict(self) -> dict:
-        """Plain-JSON form."""
+        """Plain-JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {
             "test": self.test,
             "eigenvalue": [self.eigenvalue.real, self.eigenvalue.imag],
@@ -46,7 +51,12 @@ class ModeFailure:
         }
 
     def describe(self) -> str:
-        """One-line description."""
+        """One-line description.
+
+        Returns
+        -------
+        str
+        """
         lam = f"{self.eigenvalue.real:.4g}" + (
             f"{self.eigenvalue.imag:+.4g}j" if self.eigenvalue.imag else ""
         )
@@ -77,6 +87,11 @@ def pbh_failures(
         State names for reporting.
     tol : float
         Relative singular-value threshold for rank deficiency.
+
+    Returns
+    -------
+    list[ModeFailure]
+        One record per eigenvalue that fails.
     """
     n = A.shape[0]
     out = []
@@ -114,7 +129,12 @@ class RuleCheck:
     augmented: list[ModeFailure]
 
     def to_dict(self) -> dict:
-        """Plain-JSON form."""
+        """Plain-JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {
             "rule": self.rule,
             "plain": [f.to_dict() for f in self.plain],
@@ -123,7 +143,19 @@ class RuleCheck:
 
 
 def augmented_state_names(model: FuzzyModel, faults: FaultModelSpec) -> list[str]:
-    """Names of x̄ = [x, F_a, F_s] of (8), e.g. ``f_a(t-2h)``."""
+    """Names of x̄ = [x, F_a, F_s] of (8), e.g. ``f_a(t-2h)``.
+
+    Parameters
+    ----------
+    model : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    faults : FaultModelSpec
+        The smoothed fault models (6)-(7).
+
+    Returns
+    -------
+    list[str]
+    """
     sysm = model.system
     names = list(sysm.state_names)
     for group in (sysm.actuator_fault_names, sysm.sensor_fault_names):
@@ -145,6 +177,11 @@ def structural_checks(
         Smoothed fault models; default the paper's (39) with h = 0.1.
     point : ndarray, optional
         Where the polynomial rule matrices are evaluated; default the nominal point.
+
+    Returns
+    -------
+    list[RuleCheck]
+        One record per vertex model.
     """
     faults = faults or FaultModelSpec()
     sysm = model.system
@@ -168,6 +205,17 @@ def blocking_failures(checks: list[RuleCheck], matched: bool = False) -> list[st
     counts. Under matched compensation the fault states are exogenous: the
     plant (A, B) must be stabilisable and the augmented (Ā, C̄) detectable,
     while the fault modes are unreachable from u by construction.
+
+    Parameters
+    ----------
+    checks : list[RuleCheck]
+        The vertex models' checks (:func:`structural_checks`).
+    matched : bool, optional
+        Matched compensation: the fault states are exogenous.
+
+    Returns
+    -------
+    list[str]
     """
     if not matched:
         found = [f for c in checks for f in c.augmented]
@@ -235,7 +283,17 @@ def constant_fault_visibility(rules, n_fa: int, n_fs: int, kinds=("actuator", "s
 
 
 def summarize(checks: list[RuleCheck]) -> dict:
-    """Counts and distinct failure descriptions over all rules."""
+    """Counts and distinct failure descriptions over all rules.
+
+    Parameters
+    ----------
+    checks : list[RuleCheck]
+        The vertex models' checks.
+
+    Returns
+    -------
+    dict
+    """
     plain = sorted({f.describe() for c in checks for f in c.plain})
     aug = sorted({f.describe() for c in checks for f in c.augmented})
     return {

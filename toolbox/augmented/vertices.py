@@ -45,6 +45,16 @@ _CONSTANT_IN_SCHEDULING = ("H", "O")  # they enter the conditions quadratically
 def scheduling_variables(fm: FuzzyModel) -> tuple[str, ...]:
     """States on which some rule matrix still depends polynomially.
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+
+    Returns
+    -------
+    tuple[str, ...]
+        Their names.
+
     Raises
     ------
     SynthesisError
@@ -138,6 +148,18 @@ def scheduling_corners(
 ) -> np.ndarray:
     """The ``2^q`` corners of the scheduling box, one row per corner.
 
+    Parameters
+    ----------
+    variables : tuple[str, ...]
+        The scheduling variables.
+    bounds : Mapping[str, tuple[float, float]]
+        ``{variable: (lo, hi)}``.
+
+    Returns
+    -------
+    ndarray
+        (2^q, q) corners.
+
     Raises
     ------
     SynthesisError
@@ -198,6 +220,22 @@ def augmented_sx(fm: FuzzyModel, faults: FaultModelSpec, i: int, x: ca.SX):
     """``Ā_i, B̄_i, C̄_i, H̄_i, Ō_i`` of (8) for rule i, CasADi matrices of the plant state x.
 
     ``H̄_i = diag(H_i, 0, 0)`` and ``Ō_i = diag(O_i, 0, 0)``.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    faults : FaultModelSpec
+        The smoothed fault models (6)-(7).
+    i : int
+        The rule.
+    x : ca.SX
+        The plant-state symbols.
+
+    Returns
+    -------
+    tuple
+        ``(Ā_i, B̄_i, C̄_i, H̄_i, Ō_i)``.
     """
     sysm = fm.system
     n, m, p = sysm.n_states, sysm.n_inputs, sysm.n_outputs
@@ -229,6 +267,11 @@ def augmented_rules(fm: FuzzyModel, faults: FaultModelSpec, xs: np.ndarray) -> A
         Smoothed fault models (6)-(7).
     xs : ndarray, shape (P, n)
         Plant states (only the scheduling variables matter).
+
+    Returns
+    -------
+    AugmentedRules
+        The matrices with leading axes (rule, point).
     """
     xs = np.atleast_2d(np.asarray(xs, dtype=float))
     sysm = fm.system
@@ -265,6 +308,21 @@ def with_fault_models(rules: AugmentedRules, faults: FaultModelSpec, n_fa: int, 
     The plant's blocks ``A, B, G, C, S`` are read back from ``rules``, so the rule matrices are
     not evaluated again (the design resolves the fault leak on the exact models, then solves
     with the leaky ones). ``n_fa``, ``n_fs``: the fault signals (not their chains).
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The vertex models (8).
+    faults : FaultModelSpec
+        The other fault models.
+    n_fa : int
+        Number of actuator faults.
+    n_fs : int
+        Number of sensor faults.
+
+    Returns
+    -------
+    AugmentedRules
     """
     n, na = rules.n, rules.n_fa
     Aa = faults.actuator_matrix(n_fa) if n_fa else np.zeros((0, 0))
@@ -278,7 +336,22 @@ def with_fault_models(rules: AugmentedRules, faults: FaultModelSpec, n_fa: int, 
 
 
 def corner_states(fm: FuzzyModel, variables: tuple[str, ...], corners: np.ndarray) -> np.ndarray:
-    """Plant states at the scheduling corners (other states at the nominal point, or 0)."""
+    """Plant states at the scheduling corners (other states at the nominal point, or 0).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    variables : tuple[str, ...]
+        The scheduling variables.
+    corners : ndarray
+        (V, q) corners.
+
+    Returns
+    -------
+    ndarray
+        (V, n) plant states.
+    """
     sysm = fm.system
     xs = np.tile(np.asarray(sysm.nominal, dtype=float), (corners.shape[0], 1))
     for k, v in enumerate(variables):
@@ -298,6 +371,11 @@ def corner_weights(values: np.ndarray, corners: np.ndarray) -> np.ndarray:
     ----------
     values : ndarray (S, q)
     corners : ndarray (2^q, q), as from :func:`scheduling_corners`
+
+    Returns
+    -------
+    ndarray
+        (S, V) weights.
     """
     values = np.atleast_2d(np.asarray(values, dtype=float))
     if corners.shape[1] == 0:
@@ -318,6 +396,15 @@ def vertex_conditions(n_rules: int, n_corners: int, gain_scheduling: str):
     * ``"scheduled"``: one gain per corner, interpolated by :func:`corner_weights`,
       so the gain is a polynomial in the scheduling states of x̂; for every rule
       ``Γ(i, c, c)`` and ``Γ(i, c, d) + Γ(i, d, c)`` (c < d).
+
+    Parameters
+    ----------
+    n_rules : int
+        The rules l.
+    n_corners : int
+        The scheduling corners.
+    gain_scheduling : str
+        ``"common"``, ``"pdc"`` or ``"scheduled"``.
 
     Returns
     -------
@@ -351,6 +438,23 @@ def plant_gain_conditions(n_rules: int, n_corners: int, gain_scheduling: str, me
     With ``memberships="shared"`` the controller's gain weights are the plant's
     (:func:`vertex_conditions`). With ``"independent"`` the gains are scheduled
     on x̂ and ``B̄(x)K(x̂)`` pairs every plant vertex with every gain.
+
+    Parameters
+    ----------
+    n_rules : int
+        The rules l.
+    n_corners : int
+        The scheduling corners.
+    gain_scheduling : str
+        ``"common"``, ``"pdc"`` or ``"scheduled"``.
+    memberships : str
+        ``"shared"`` or ``"independent"`` (gains scheduled on x̂).
+
+    Returns
+    -------
+    tuple
+        ``(number of gains, conditions)``: each condition a list of (rule, corner, gain)
+        terms whose Γ are summed.
     """
     if memberships == "shared":
         return vertex_conditions(n_rules, n_corners, gain_scheduling)

@@ -89,7 +89,18 @@ class AtomTable:
     _denominators: dict[tuple, tuple[int, float]] = field(default_factory=dict)
 
     def add(self, atom: Atom) -> int:
-        """Insert an atom (or find the equal one already there) and return its index."""
+        """Insert an atom (or find the equal one already there) and return its index.
+
+        Parameters
+        ----------
+        atom : Atom
+            The atom.
+
+        Returns
+        -------
+        int
+            Its index in the table.
+        """
         if atom.key in self._index:
             return self._index[atom.key]
         self.atoms.append(atom)
@@ -97,21 +108,65 @@ class AtomTable:
         return len(self.atoms) - 1
 
     def depends(self, expr: ca.SX) -> tuple[int, ...]:
-        """State indices an expression depends on."""
+        """State indices an expression depends on.
+
+        Parameters
+        ----------
+        expr : ca.SX
+            An expression of the states.
+
+        Returns
+        -------
+        tuple[int, ...]
+            Sorted state indices.
+        """
         return tuple(j for j in range(self.x.numel()) if ca.depends_on(expr, self.x[j]))
 
     def function_atom(self, expr: ca.SX) -> int:
-        """Atom for a transcendental (or otherwise non-polynomial) expression."""
+        """Atom for a transcendental (or otherwise non-polynomial) expression.
+
+        Parameters
+        ----------
+        expr : ca.SX
+            The expression.
+
+        Returns
+        -------
+        int
+            The atom's index.
+        """
         return self.add(Atom(key=str(expr), expr=expr, depends=self.depends(expr), kind="function"))
 
     def inverse_state_atom(self, j: int) -> int:
-        """Atom ``1/x_j``."""
+        """Atom ``1/x_j``.
+
+        Parameters
+        ----------
+        j : int
+            The state's index.
+
+        Returns
+        -------
+        int
+            The atom's index.
+        """
         return self.add(
             Atom(key=f"1/{self.names[j]}", expr=1 / self.x[j], depends=(j,), kind="inverse")
         )
 
     def inverse_atom(self, den: ca.SX) -> int:
-        """Atom ``1/den`` for a denominator that is not a state monomial."""
+        """Atom ``1/den`` for a denominator that is not a state monomial.
+
+        Parameters
+        ----------
+        den : ca.SX
+            The denominator.
+
+        Returns
+        -------
+        int
+            The atom's index.
+        """
         return self.add(
             Atom(key=f"1/({den})", expr=1 / den, depends=self.depends(den), kind="inverse")
         )
@@ -121,6 +176,18 @@ class AtomTable:
 
         ``poly`` is den expanded. Returns the atom and the factor k with ``1/den = k·atom``:
         1/(1280(15 + Vx)) and 1/(15 + Vx) are one atom, as 1/(1280Vx) and 1/Vx are.
+
+        Parameters
+        ----------
+        den : ca.SX
+            The denominator.
+        poly : Poly
+            ``den`` expanded.
+
+        Returns
+        -------
+        tuple[int, float]
+            The atom's index and k.
         """
         if not poly:
             raise FuzzyModelError(f"the denominator {den} is identically zero")
@@ -135,11 +202,35 @@ class AtomTable:
         return idx, 1.0
 
     def state_atom(self, j: int) -> int:
-        """The state ``x_j`` itself, used when ``x_j`` is a premise variable."""
+        """The state ``x_j`` itself, used when ``x_j`` is a premise variable.
+
+        Parameters
+        ----------
+        j : int
+            The state's index.
+
+        Returns
+        -------
+        int
+            The atom's index.
+        """
         return self.add(Atom(key=self.names[j], expr=self.x[j], depends=(j,), kind="state"))
 
     def shifted_atom(self, base: int, value: float) -> int:
-        """Atom ``φ(x) − φ(0)`` of a function atom φ, which vanishes at x = 0."""
+        """Atom ``φ(x) − φ(0)`` of a function atom φ, which vanishes at x = 0.
+
+        Parameters
+        ----------
+        base : int
+            The index of the function atom φ.
+        value : float
+            φ(0).
+
+        Returns
+        -------
+        int
+            The atom's index.
+        """
         phi = self.atoms[base]
         key = f"({phi.key})-{value!r}"
         return self.add(Atom(key=key, expr=phi.expr - value, depends=phi.depends, kind="function"))
@@ -151,6 +242,18 @@ class AtomTable:
         is finite everywhere (the singularity is removable). Generated code
         computes both branches of ``if_else``, so the quotient's divisor is
         guarded too: no division by zero anywhere, even where the series is used.
+
+        Parameters
+        ----------
+        base : int
+            The index of the atom φ.
+        j : int
+            The state it is divided by.
+
+        Returns
+        -------
+        int
+            The atom's index.
         """
         phi = self.atoms[base]
         xj = self.x[j]
@@ -171,7 +274,22 @@ class AtomTable:
 
 
 def taylor_coefficients(expr: ca.SX, var: ca.SX, order: int) -> list[float]:
-    """Coefficients ``c_k = expr^(k)(0)/k!`` for k = 0..order of a function of ``var`` alone."""
+    """Coefficients ``c_k = expr^(k)(0)/k!`` for k = 0..order of a function of ``var`` alone.
+
+    Parameters
+    ----------
+    expr : ca.SX
+        A function of ``var`` alone.
+    var : ca.SX
+        The variable.
+    order : int
+        The highest order.
+
+    Returns
+    -------
+    list[float]
+        c_0, …, c_order.
+    """
     out = []
     d = expr
     for k in range(order + 1):
@@ -191,7 +309,21 @@ def _accumulate(out: Poly, key: TermKey, value: float) -> None:
 
 
 def poly_add(a: Poly, b: Poly, scale: float = 1.0) -> Poly:
-    """a + scale·b, dropping exact zeros."""
+    """a + scale·b, dropping exact zeros.
+
+    Parameters
+    ----------
+    a : Poly
+        A polynomial with atom factors.
+    b : Poly
+        Another.
+    scale : float, optional
+        The factor of b.
+
+    Returns
+    -------
+    Poly
+    """
     out = dict(a)
     for k, v in b.items():
         _accumulate(out, k, scale * v)
@@ -199,7 +331,19 @@ def poly_add(a: Poly, b: Poly, scale: float = 1.0) -> Poly:
 
 
 def poly_scale(a: Poly, s: float) -> Poly:
-    """s·a."""
+    """s·a.
+
+    Parameters
+    ----------
+    a : Poly
+        A polynomial with atom factors.
+    s : float
+        The factor.
+
+    Returns
+    -------
+    Poly
+    """
     return {} if s == 0.0 else {k: s * v for k, v in a.items()}
 
 
@@ -211,7 +355,19 @@ def _merge_atoms(a: tuple[tuple[int, int], ...], b: tuple[tuple[int, int], ...])
 
 
 def poly_mul(a: Poly, b: Poly) -> Poly:
-    """a·b with monomials and atom powers multiplied out."""
+    """a·b with monomials and atom powers multiplied out.
+
+    Parameters
+    ----------
+    a : Poly
+        A polynomial with atom factors.
+    b : Poly
+        Another.
+
+    Returns
+    -------
+    Poly
+    """
     out: Poly = {}
     for (ma, aa), ca_ in a.items():
         for (mb, ab), cb in b.items():
@@ -338,7 +494,21 @@ def expand(expr: ca.SX, table: AtomTable, where: str = "expression") -> Poly:
 
 
 def poly_to_sx(poly: Poly, table: AtomTable, atom_values: Iterable[ca.SX] | None = None) -> ca.SX:
-    """Rebuild an SX expression from a Poly; atoms take ``atom_values`` if given."""
+    """Rebuild an SX expression from a Poly; atoms take ``atom_values`` if given.
+
+    Parameters
+    ----------
+    poly : Poly
+        A polynomial with atom factors.
+    table : AtomTable
+        The atoms it refers to.
+    atom_values : Iterable[ca.SX], optional
+        An expression per atom, in place of the atoms' own.
+
+    Returns
+    -------
+    ca.SX
+    """
     values = list(atom_values) if atom_values is not None else [a.expr for a in table.atoms]
     out = ca.SX(0)
     for (mono, atoms), coef in poly.items():
@@ -356,6 +526,18 @@ def affine_poly_from_sx(expr, symbols) -> AffinePoly:
     """Exact conversion of a polynomial CasADi SX expression (matrix) in ``symbols``.
 
     The bridge from the symbolic plant to the SOS engine (:class:`toolbox.sos.AffinePoly`).
+
+    Parameters
+    ----------
+    expr : ca.SX
+        A polynomial expression (matrix).
+    symbols : ca.SX
+        The indeterminates.
+
+    Returns
+    -------
+    AffinePoly
+        The same polynomial for the SOS engine.
 
     Raises
     ------

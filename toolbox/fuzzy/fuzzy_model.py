@@ -121,7 +121,17 @@ class FuzzyModel:
 
     # -- memberships --------------------------------------------------------------
     def clamped_state(self, x: ca.SX) -> ca.SX:
-        """The state with each bounded premise state clamped to the region."""
+        """The state with each bounded premise state clamped to the region.
+
+        Parameters
+        ----------
+        x : ca.SX
+            The state symbols.
+
+        Returns
+        -------
+        ca.SX
+        """
         parts = []
         for j in range(self.system.n_states):
             name = self.system.state_names[j]
@@ -137,6 +147,16 @@ class FuzzyModel:
 
         A rule's membership (3) is the product of its vertices' weights; each
         group's weights sum to 1.
+
+        Parameters
+        ----------
+        x : ca.SX
+            The state symbols.
+
+        Returns
+        -------
+        list[ca.SX]
+            One list of vertex weights per premise group, as an SX column each.
         """
         xc = self.clamped_state(x)
         atoms = ca.substitute([a.expr for a in self.table.atoms], [self.system.x], [xc])
@@ -150,7 +170,18 @@ class FuzzyModel:
         return group_weights
 
     def membership_sx(self, x: ca.SX) -> ca.SX:
-        """Memberships ``h_i(x)`` of (3) as an SX column (premises clamped to the region)."""
+        """Memberships ``h_i(x)`` of (3) as an SX column (premises clamped to the region).
+
+        Parameters
+        ----------
+        x : ca.SX
+            The state symbols.
+
+        Returns
+        -------
+        ca.SX
+            (l, 1) memberships.
+        """
         return ca.vertcat(*self._products(self.group_weights_sx(x), range(len(self.groups))))
 
     def _products(self, weights: list[ca.SX], groups) -> list[ca.SX]:
@@ -178,6 +209,11 @@ class FuzzyModel:
             The plant state.
         matrices : list of casadi.SX
             One matrix per rule, in rule order, all of one shape.
+
+        Returns
+        -------
+        ca.SX
+            The blended matrix.
         """
         if len(matrices) != self.n_rules:
             raise FuzzyModelError(f"blend_sx: {len(matrices)} matrices for {self.n_rules} rules")
@@ -215,7 +251,12 @@ class FuzzyModel:
         return out
 
     def membership_function(self) -> ca.Function:
-        """CasADi Function ``x ↦ h(x)``."""
+        """CasADi Function ``x ↦ h(x)``.
+
+        Returns
+        -------
+        ca.Function
+        """
         if self._membership_fn is None:
             self._membership_fn = ca.Function(
                 "membership", [self.system.x], [self.membership_sx(self.system.x)], ["x"], ["h"]
@@ -223,13 +264,39 @@ class FuzzyModel:
         return self._membership_fn
 
     def membership(self, xs: np.ndarray) -> np.ndarray:
-        """Memberships at the rows of ``xs`` (N, n) → (N, l)."""
+        """Memberships at the rows of ``xs`` (N, n) → (N, l).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) states.
+
+        Returns
+        -------
+        ndarray
+            (N, l) memberships.
+        """
         xs = np.atleast_2d(np.asarray(xs, dtype=float))
         return np.asarray(self.membership_function()(xs.T)).reshape(self.n_rules, -1).T
 
     # -- blended model ------------------------------------------------------------
     def blend(self, name: str, xs: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
-        """``Σ_i h_i(x) M_i(x)`` at the rows of ``xs`` → (N, rows, cols)."""
+        """``Σ_i h_i(x) M_i(x)`` at the rows of ``xs`` → (N, rows, cols).
+
+        Parameters
+        ----------
+        name : str
+            A rule matrix: ``"A"``, ``"B"``, ``"G"``, ``"C"``, ``"S"``, ``"H"`` or ``"O"``.
+        xs : ndarray
+            (N, n) states.
+        h : ndarray, optional
+            (N, l) memberships at ``xs``, when already computed.
+
+        Returns
+        -------
+        ndarray
+            (N, rows, cols).
+        """
         xs = np.atleast_2d(np.asarray(xs, dtype=float))
         h = self.membership(xs) if h is None else h
         out = None
@@ -239,7 +306,22 @@ class FuzzyModel:
         return out
 
     def drift(self, xs, us, fas) -> np.ndarray:
-        """Fuzzy drift ``Σ h_i (A_i x + B_i u + G_i f_a)`` (rows of xs, us, fas) → (N, n)."""
+        """Fuzzy drift ``Σ h_i (A_i x + B_i u + G_i f_a)`` (rows of xs, us, fas) → (N, n).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) states.
+        us : ndarray
+            (N, m) inputs.
+        fas : ndarray
+            (N, ·) actuator faults.
+
+        Returns
+        -------
+        ndarray
+            (N, n).
+        """
         xs = np.atleast_2d(xs)
         h = self.membership(xs)
         out = np.einsum("nij,nj->ni", self.blend("A", xs, h), xs)
@@ -249,7 +331,20 @@ class FuzzyModel:
         return out
 
     def output(self, xs, fss) -> np.ndarray:
-        """Fuzzy output ``Σ h_i (C_i x + S_i f_s)`` → (N, m)."""
+        """Fuzzy output ``Σ h_i (C_i x + S_i f_s)`` → (N, m).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) states.
+        fss : ndarray
+            (N, ·) sensor faults.
+
+        Returns
+        -------
+        ndarray
+            (N, p).
+        """
         xs = np.atleast_2d(xs)
         h = self.membership(xs)
         out = np.einsum("nij,nj->ni", self.blend("C", xs, h), xs)
@@ -258,12 +353,34 @@ class FuzzyModel:
         return out
 
     def diffusion(self, xs) -> np.ndarray:
-        """Fuzzy diffusion ``Σ h_i H_i x`` → (N, n)."""
+        """Fuzzy diffusion ``Σ h_i H_i x`` → (N, n).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) states.
+
+        Returns
+        -------
+        ndarray
+            (N, n).
+        """
         xs = np.atleast_2d(xs)
         return np.einsum("nij,nj->ni", self.blend("H", xs), xs)
 
     def jump(self, xs) -> np.ndarray:
-        """Fuzzy jump ``Σ h_i O_i x`` → (N, n)."""
+        """Fuzzy jump ``Σ h_i O_i x`` → (N, n).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) states.
+
+        Returns
+        -------
+        ndarray
+            (N, n).
+        """
         xs = np.atleast_2d(xs)
         return np.einsum("nij,nj->ni", self.blend("O", xs), xs)
 
@@ -278,6 +395,15 @@ class FuzzyModel:
 
         States are drawn uniformly in :func:`default_sample_box` (the region on
         bounded states), inputs and faults standard normal.
+
+        Parameters
+        ----------
+        n_samples : int, optional
+            How many points.
+        seed : int, optional
+            Seed of the points (:class:`numpy.random.SeedSequence`).
+        sample_box : Mapping[str, tuple[float, float]], optional
+            ``{state: (lo, hi)}`` overriding the sampled range of those states.
 
         Returns
         -------
@@ -332,7 +458,13 @@ class FuzzyModel:
         return report
 
     def atoms_used(self) -> list[int]:
-        """Indices of the atoms that appear in the factored matrices."""
+        """Indices of the atoms that appear in the factored matrices.
+
+        Returns
+        -------
+        list[int]
+            Sorted atom indices.
+        """
         used = {
             i
             for ent in self.entries.values()
@@ -343,7 +475,17 @@ class FuzzyModel:
         return sorted(used)
 
     def sx_matrix(self, name: str) -> ca.SX:
-        """The factored (nonlinear) matrix, e.g. A(x), as SX."""
+        """The factored (nonlinear) matrix, e.g. A(x), as SX.
+
+        Parameters
+        ----------
+        name : str
+            ``"A"``, ``"B"``, ``"G"``, ``"C"``, ``"S"``, ``"H"`` or ``"O"``.
+
+        Returns
+        -------
+        ca.SX
+        """
         rows, cols = self._shape(name)
         out = ca.SX.zeros(rows, cols)
         for (r, c), poly in self.entries[name].items():
@@ -367,6 +509,18 @@ def default_sample_box(
     """Box for sampling checks: the region on bounded states, ``nominal ± 10`` elsewhere.
 
     ``sample_box`` overrides the range of any state.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant (1).
+    sample_box : Mapping[str, tuple[float, float]], optional
+        ``{state: (lo, hi)}`` overriding the range of those states.
+
+    Returns
+    -------
+    tuple of ndarray
+        The lower and upper corners (n,).
     """
     lo = system.nominal - 10.0
     hi = system.nominal + 10.0

@@ -47,7 +47,12 @@ class LipschitzBound:
     unbounded_states: tuple[str, ...]
 
     def to_dict(self) -> dict:
-        """Plain-JSON form (``inf`` becomes ``None``)."""
+        """Plain-JSON form (``inf`` becomes ``None``).
+
+        Returns
+        -------
+        dict
+        """
         d = asdict(self)
         d["upper"] = None if not np.isfinite(self.upper) else self.upper
         d["unbounded_states"] = list(self.unbounded_states)
@@ -79,6 +84,17 @@ def lipschitz_bound(
         State names, in the order of ``x``.
     sample_lo, sample_hi : ndarray
         Box for the sampled lower estimate.
+    term : str, optional
+        The term's name, for the record.
+    n_samples : int, optional
+        Points of the sampled lower bound.
+    seed : int, optional
+        Seed of the points (:class:`numpy.random.SeedSequence`).
+
+    Returns
+    -------
+    LipschitzBound
+        The rigorous upper bound, the sampled lower bound and where they hold.
     """
     n = x.numel()
     jac = ca.jacobian(ca.vec(expr), x) if expr.numel() else ca.SX(0, n)
@@ -115,6 +131,20 @@ def lipschitz_constants(
     """Lipschitz bounds of every term of plant (1) over the modelling region.
 
     ``result["o"].upper`` is the ``L_poi`` of Theorem 2 (eq. (24)).
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant (1).
+    n_samples : int, optional
+        Points of each sampled lower bound.
+    seed : int, optional
+        Seed of the points (:class:`numpy.random.SeedSequence`).
+
+    Returns
+    -------
+    dict[str, LipschitzBound]
+        ``{term name: bound}``.
     """
     lo, hi = default_sample_box(system)
     region = dict(system.region.bounds)

@@ -105,6 +105,22 @@ def atom_enclosure(table: AtomTable, idx: int, lo: np.ndarray, hi: np.ndarray) -
 
     Divided atoms ``φ(x_j)/x_j`` use :func:`_divided_enclosure`; all others
     interval arithmetic over their expression graph.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    idx : int
+        The atom's index.
+    lo : ndarray
+        (M, n) lower corners of the boxes.
+    hi : ndarray
+        (M, n) upper corners of the boxes.
+
+    Returns
+    -------
+    Interval
+        One interval per box.
     """
     atom = table.atoms[idx]
     if atom.kind == "divided":
@@ -116,7 +132,24 @@ def atom_enclosure(table: AtomTable, idx: int, lo: np.ndarray, hi: np.ndarray) -
 def coordinate_enclosure(
     table: AtomTable, coord: Coordinate, lo: np.ndarray, hi: np.ndarray
 ) -> Interval:
-    """Enclosure of a coordinate ``Π a_k^{p_k}`` on each box, from its atoms' enclosures."""
+    """Enclosure of a coordinate ``Π a_k^{p_k}`` on each box, from its atoms' enclosures.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+    lo : ndarray
+        (M, n) lower corners of the boxes.
+    hi : ndarray
+        (M, n) upper corners of the boxes.
+
+    Returns
+    -------
+    Interval
+        One interval per box.
+    """
     out = Interval(np.ones(lo.shape[0]))
     for idx, p in coord:
         out = _mul(out, _int_power(atom_enclosure(table, idx, lo, hi), p)).widen()
@@ -124,7 +157,19 @@ def coordinate_enclosure(
 
 
 def coordinate_sx(table: AtomTable, coord: Coordinate) -> ca.SX:
-    """A coordinate as an SX expression."""
+    """A coordinate as an SX expression.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+
+    Returns
+    -------
+    ca.SX
+    """
     out = ca.SX(1)
     for idx, p in coord:
         out = out * table.atoms[idx].expr ** p
@@ -132,18 +177,58 @@ def coordinate_sx(table: AtomTable, coord: Coordinate) -> ca.SX:
 
 
 def coordinate_key(table: AtomTable, coord: Coordinate) -> str:
-    """Readable text of a coordinate, e.g. ``Vx·(sin(theta))/theta``."""
+    """Readable text of a coordinate, e.g. ``Vx·(sin(theta))/theta``.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+
+    Returns
+    -------
+    str
+    """
     parts = [table.atoms[i].key + (f"^{p}" if p != 1 else "") for i, p in coord]
     return "·".join(parts) if parts else "1"
 
 
 def coordinate_depends(table: AtomTable, coord: Coordinate) -> tuple[int, ...]:
-    """States a coordinate depends on."""
+    """States a coordinate depends on.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+
+    Returns
+    -------
+    tuple[int, ...]
+        Sorted state indices.
+    """
     return tuple(sorted({j for i, _p in coord for j in table.atoms[i].depends}))
 
 
 def dense_samples(table: AtomTable, region, deps) -> np.ndarray:
-    """A dense grid (with the corners) over the region's box on the states ``deps``."""
+    """A dense grid (with the corners) over the region's box on the states ``deps``.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    region : Region
+        The modelling region.
+    deps
+        The state indices the grid spans.
+
+    Returns
+    -------
+    ndarray
+        (M, n) states.
+    """
     lo, hi = _region_box(table, region, deps, "sampling")
     k = _SAMPLES.get(len(deps), 11)
     axes = [np.linspace(lo[j], hi[j], k) for j in deps]
@@ -161,6 +246,22 @@ def _evaluate(expr: ca.SX, x: ca.SX, pts: np.ndarray) -> np.ndarray:
 
 def bound_coordinate(table: AtomTable, coord: Coordinate, region, what: str) -> CoordinateBound:
     """Bound a coordinate over the region rigorously, then confirm by dense sampling.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+    region : Region
+        The modelling region.
+    what : str
+        What the coordinate is, for the message.
+
+    Returns
+    -------
+    CoordinateBound
+        The rigorous bounds and the sampled range.
 
     Raises
     ------
@@ -239,7 +340,20 @@ class PremiseGroup:
         return int(self.vertices.shape[0])
 
     def weights_sx(self, coord_values: list[ca.SX], premise: ca.SX | None = None) -> list[ca.SX]:
-        """Memberships of the vertices as SX, from coordinate values (or the premise state)."""
+        """Memberships of the vertices as SX, from coordinate values (or the premise state).
+
+        Parameters
+        ----------
+        coord_values : list[ca.SX]
+            The group's coordinates as SX.
+        premise : ca.SX, optional
+            The premise state, for an operating-point group.
+
+        Returns
+        -------
+        list[ca.SX]
+            One weight per vertex.
+        """
         if self.kind == "operating-points":
             return trapezoid_weights(premise, self.vertices[:, 0], self.plateau)
         z1 = ca.vertcat(*coord_values, ca.SX(1))
@@ -250,6 +364,10 @@ class PremiseGroup:
         """Largest ratio of the vertex range to the coordinate range (1 for a sector group).
 
         The price of fewer rules: vertices further out are more extreme plant models.
+
+        Returns
+        -------
+        float
         """
         if self.kind == "operating-points" or not self.bounds:
             return 1.0
@@ -262,7 +380,22 @@ class PremiseGroup:
 
 
 def sector_group(table: AtomTable, coord: Coordinate, region) -> PremiseGroup:
-    """Two-vertex sector group of one coordinate: ``z = w z_max + (1 − w) z_min``."""
+    """Two-vertex sector group of one coordinate: ``z = w z_max + (1 − w) z_min``.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coord : Coordinate
+        A premise coordinate: ((atom index, power), ...).
+    region : Region
+        The modelling region.
+
+    Returns
+    -------
+    PremiseGroup
+        The group of two vertices.
+    """
     label = coordinate_key(table, coord)
     b = bound_coordinate(table, coord, region, f"atom '{label}'")
     width = b.upper - b.lower
@@ -329,6 +462,20 @@ def simplex_group(table: AtomTable, coords: list[Coordinate], region) -> Premise
     is bounded by interval arithmetic over the region and ``a`` shrunk if needed.
     Every corner of the box is tried; the one whose vertices reach least far
     beyond the box wins (then the smallest).
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    coords : list[Coordinate]
+        The q coordinates.
+    region : Region
+        The modelling region.
+
+    Returns
+    -------
+    PremiseGroup
+        The group of q + 1 vertices.
     """
     if len(coords) == 1:
         return sector_group(table, coords[0], region)
@@ -398,6 +545,20 @@ def trapezoid_weights(t: ca.SX, points: np.ndarray, plateau: float = 0.0) -> lis
     Membership k is 1 on ``[p_k − w, p_k + w]`` and falls linearly to 0 at the
     neighbouring plateaus; the outer ones stay 1 beyond the end points, so
     they sum to 1 everywhere.
+
+    Parameters
+    ----------
+    t : ca.SX
+        The premise variable.
+    points : ndarray
+        The sorted operating points.
+    plateau : float, optional
+        Half-width w of each plateau.
+
+    Returns
+    -------
+    list[ca.SX]
+        One membership per point.
     """
     p = np.asarray(points, dtype=float)
     w = float(plateau)
@@ -418,7 +579,24 @@ def trapezoid_weights(t: ca.SX, points: np.ndarray, plateau: float = 0.0) -> lis
 def operating_point_group(
     table: AtomTable, state: int, points, plateau: float = 0.0
 ) -> PremiseGroup:
-    """Operating-point premise on one state, with trapezoidal memberships."""
+    """Operating-point premise on one state, with trapezoidal memberships.
+
+    Parameters
+    ----------
+    table : AtomTable
+        The atoms of the fuzzy model.
+    state : int
+        The premise state's index.
+    points : array_like
+        The operating points.
+    plateau : float, optional
+        Half-width of each plateau.
+
+    Returns
+    -------
+    PremiseGroup
+        The group, one vertex per point.
+    """
     pts = np.sort(np.asarray(points, dtype=float).ravel())
     if pts.size < 2 or np.any(np.diff(pts) <= 0):
         raise FuzzyModelError(

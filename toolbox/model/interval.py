@@ -32,7 +32,13 @@ class Interval:
         self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
 
     def widen(self) -> Interval:
-        """One-ulp outward widening; keeps the enclosure rigorous under rounding."""
+        """One-ulp outward widening; keeps the enclosure rigorous under rounding.
+
+        Returns
+        -------
+        Interval
+            The enclosure, one ulp wider on each side.
+        """
         return Interval(np.nextafter(self.lo, -np.inf), np.nextafter(self.hi, np.inf))
 
 
@@ -334,6 +340,22 @@ def grid_cells(
 
     Returns the corners (M, n) of the ``cells ** len(dims)`` sub-boxes; other
     axes keep their full range.
+
+    Parameters
+    ----------
+    lo : ndarray
+        (n,) lower corner.
+    hi : ndarray
+        (n,) upper corner.
+    dims : list[int]
+        The axes split.
+    cells : int
+        Parts per axis.
+
+    Returns
+    -------
+    tuple[ndarray, ndarray]
+        The lower and upper corners, each (M, n), of the sub-boxes.
     """
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
@@ -360,6 +382,24 @@ def enclose(
     Subdividing the axes ``dims`` into ``cells`` parts each shrinks the
     overestimation of naive interval evaluation roughly in proportion.
     Returns the hull, shape (n_out,).
+
+    Parameters
+    ----------
+    fn : ca.Function
+        A CasADi function of the state.
+    lo : ndarray
+        (n,) lower corner.
+    hi : ndarray
+        (n,) upper corner.
+    dims : list[int]
+        The axes subdivided.
+    cells : int
+        Parts per axis.
+
+    Returns
+    -------
+    Interval
+        The hull, shape (n_out,).
     """
     clo, chi = grid_cells(lo, hi, dims, cells)
     iv = interval_function(fn, clo, chi)

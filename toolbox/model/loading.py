@@ -34,6 +34,15 @@ BUILTIN_MODELS = {"agv": "toolbox.models.agv:agv"}
 def load_module(path: str | Path) -> ModuleType:
     """Import a Python file as a module (once per resolved path).
 
+    Parameters
+    ----------
+    path : str | Path
+        The Python file.
+
+    Returns
+    -------
+    ModuleType
+
     Raises
     ------
     ModelError
@@ -122,6 +131,16 @@ def _split_any(ref: str, what: str) -> tuple[str, str]:
 def load_system(ref: str) -> StochasticSystem:
     """The plant named by ``ref``: ``"agv"`` or ``"path/to/model.py:make_system"``.
 
+    Parameters
+    ----------
+    ref : str
+        ``"agv"`` or ``"path/to/model.py:function"``.
+
+    Returns
+    -------
+    StochasticSystem
+        The plant (1).
+
     Raises
     ------
     ModelError
@@ -143,6 +162,15 @@ def load_system(ref: str) -> StochasticSystem:
 
 def model_file_sha256(ref: str) -> str | None:
     """SHA-256 of the model file a reference names, or None for a built-in model.
+
+    Parameters
+    ----------
+    ref : str
+        A model reference, as :func:`load_system` takes it.
+
+    Returns
+    -------
+    str | None
 
     Raises
     ------

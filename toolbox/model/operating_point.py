@@ -62,29 +62,89 @@ class OperatingPoint:
     output_rate: np.ndarray | None = None
 
     def state_at(self, t=0.0) -> np.ndarray:
-        """``x*(t)``; rows for an array of times."""
+        """``x*(t)``; rows for an array of times.
+
+        Parameters
+        ----------
+        t : float or ndarray, optional
+            Time (s), or an array of times.
+
+        Returns
+        -------
+        ndarray
+        """
         t = np.asarray(t, dtype=float)[..., None]
         return self.x + t * (0.0 if self.rate is None else self.rate)
 
     def output_at(self, t=0.0) -> np.ndarray:
-        """``y*(t)``; rows for an array of times."""
+        """``y*(t)``; rows for an array of times.
+
+        Parameters
+        ----------
+        t : float or ndarray, optional
+            Time (s), or an array of times.
+
+        Returns
+        -------
+        ndarray
+        """
         t = np.asarray(t, dtype=float)[..., None]
         return self.y + t * (0.0 if self.output_rate is None else self.output_rate)
 
     def physical_state(self, dx: np.ndarray, t=0.0) -> np.ndarray:
-        """``x = x*(t) + δx`` (rows of δx; t broadcast against them)."""
+        """``x = x*(t) + δx`` (rows of δx; t broadcast against them).
+
+        Parameters
+        ----------
+        dx : ndarray
+            Deviations δx, a row per point.
+        t : float or ndarray, optional
+            Time (s), broadcast against the rows.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(dx) + self.state_at(t)
 
     def physical_input(self, du: np.ndarray) -> np.ndarray:
-        """``u = u* + δu`` (rows of δu)."""
+        """``u = u* + δu`` (rows of δu).
+
+        Parameters
+        ----------
+        du : ndarray
+            Deviations δu, a row per point.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(du) + self.u
 
     def deviation_output(self, y: np.ndarray, t=0.0) -> np.ndarray:
-        """``δy = y − y*(t)`` (rows of y)."""
+        """``δy = y − y*(t)`` (rows of y).
+
+        Parameters
+        ----------
+        y : ndarray
+            Physical outputs, a row per point.
+        t : float or ndarray, optional
+            Time (s), broadcast against the rows.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.asarray(y) - self.output_at(t)
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+            x*, u*, y* and the rates, as lists.
+        """
         out = {"x": dict(zip(self.state_names, self.x.tolist(), strict=True)),
                "u": dict(zip(self.input_names, self.u.tolist(), strict=True)),
                "y": self.y.tolist()}  # fmt: skip
@@ -279,6 +339,18 @@ def deviation_model(system: StochasticSystem, point: OperatingPoint) -> Stochast
     (``point.rate``) the moving states are deviations from ``x*(t) = x* + ẋ*t``, the
     outputs from ``y*(t)``: their drift loses ``ẋ*``, and the shifted plant does not
     depend on t because nothing but the output sees those states.
+
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant (1) in physical coordinates.
+    point : OperatingPoint
+        Its operating point x*, u*.
+
+    Returns
+    -------
+    StochasticSystem
+        The plant in deviation coordinates, with ``system.operating_point`` set.
 
     Raises
     ------

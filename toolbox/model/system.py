@@ -74,7 +74,12 @@ class Region:
         return tuple(self.bounds)
 
     def to_dict(self) -> dict[str, list[float]]:
-        """Plain-JSON form ``{name: [lower, upper]}``."""
+        """Plain-JSON form ``{name: [lower, upper]}``.
+
+        Returns
+        -------
+        dict[str, list[float]]
+        """
         return {k: [lo, hi] for k, (lo, hi) in self.bounds.items()}
 
 
@@ -82,6 +87,17 @@ def as_column(expr: object, what: str) -> ca.SX:
     """Convert a scalar, list, numpy array, DM or SX into an SX column vector.
 
     Raises :class:`ModelError` naming ``what`` when the value cannot be converted.
+
+    Parameters
+    ----------
+    expr : object
+        The value.
+    what : str
+        What it is, for the message.
+
+    Returns
+    -------
+    ca.SX
     """
     if isinstance(expr, ca.SX):
         out = expr
@@ -108,7 +124,18 @@ def as_column(expr: object, what: str) -> ca.SX:
 
 
 def nonfinite_constants(expr: ca.SX) -> list[float]:
-    """Return the non-finite numeric constants that appear in ``expr``."""
+    """Return the non-finite numeric constants that appear in ``expr``.
+
+    Parameters
+    ----------
+    expr : ca.SX
+        An expression.
+
+    Returns
+    -------
+    list[float]
+        The inf and NaN constants found.
+    """
     fn = ca.Function("scan", list(ca.symvar(expr)), [expr])
     bad = []
     for k in range(fn.n_instructions()):
@@ -132,7 +159,18 @@ _NONSMOOTH = {
 
 
 def nonsmooth_operations(expr: ca.SX) -> list[str]:
-    """The non-smooth operations (``fabs``, ``sign``, ``fmin``, ``floor``, ``if_else``, ...) in ``expr``."""
+    """The non-smooth operations (``fabs``, ``sign``, ``fmin``, ``floor``, ``if_else``, ...) in ``expr``.
+
+    Parameters
+    ----------
+    expr : ca.SX
+        An expression.
+
+    Returns
+    -------
+    list[str]
+        Their CasADi names.
+    """
     fn = ca.Function("scan", list(ca.symvar(expr)), [expr])
     found = {_NONSMOOTH[fn.instruction_id(k)] for k in range(fn.n_instructions())
              if fn.instruction_id(k) in _NONSMOOTH}  # fmt: skip
@@ -180,10 +218,23 @@ def additive_size(expr: ca.SX, x: ca.SX, at: np.ndarray) -> float:
     """The size of the terms that cancel in a scalar expression at a point.
 
     Each sum is replaced by the sum of its terms' sizes, a product by the product,
-    a quotient by the numerator's size over |denominator|, and every other node
+    a quotient by the numerator's size over ``|denominator|``, and every other node
     (a state, a constant, a function) by its absolute value: the value the expression
     would have if nothing cancelled. A value below 10⁻¹² of it is round-off, whatever
     the units (the size is in the expression's own units).
+
+    Parameters
+    ----------
+    expr : ca.SX
+        A scalar expression.
+    x : ca.SX
+        The state symbols, a column.
+    at : ndarray
+        (n,) the point.
+
+    Returns
+    -------
+    float
     """
     memo: dict[int, ca.SX] = {}
 
@@ -214,7 +265,23 @@ def term_size(expr: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = N
     """What a value of a scalar term at ``at`` is round-off of: the larger of the terms that
     cancel there (:func:`additive_size`) and the term's size at the points ``over`` (rows:
     the region's corners). An operating point found to 10⁻¹⁸ leaves 0.05·v* ≈ 10⁻¹⁹ in a
-    noise 0.05·v whose size over the region is 0.015."""
+    noise 0.05·v whose size over the region is 0.015.
+
+    Parameters
+    ----------
+    expr : ca.SX
+        A scalar expression.
+    x : ca.SX
+        The state symbols, a column.
+    at : ndarray
+        (n,) the point.
+    over : ndarray, optional
+        Points whose values give the term's size; none by default.
+
+    Returns
+    -------
+    float
+    """
     size = additive_size(expr, x, at)
     if over is not None and len(over):
         with np.errstate(all="ignore"):
@@ -228,7 +295,23 @@ def term_size(expr: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = N
 
 def floor_values(term: ca.SX, x: ca.SX, at: np.ndarray, over: np.ndarray | None = None
                  ) -> np.ndarray:  # fmt: skip
-    """A vector term at ``at``, its round-off (:func:`term_size`) and non-finite entries set to 0."""
+    """A vector term at ``at``, its round-off (:func:`term_size`) and non-finite entries set to 0.
+
+    Parameters
+    ----------
+    term : ca.SX
+        A vector expression.
+    x : ca.SX
+        The state symbols, a column.
+    at : ndarray
+        (n,) the point.
+    over : ndarray, optional
+        Points whose values give each entry's size; none by default.
+
+    Returns
+    -------
+    ndarray
+    """
     with np.errstate(all="ignore"):
         val = np.asarray(ca.Function("t", [x], [term])(at), dtype=float).ravel()
     for i, v in enumerate(val):
@@ -268,7 +351,7 @@ class StochasticSystem:
         certificate of the loop that runs needs it: the mismatch
         ``(g(x) − g(x̂))u`` is then bounded by the Jacobian of ``g(x)u`` over
         this range, times the estimation error, instead of the full range of g
-        times |u| (:mod:`toolbox.synthesis.mismatch`), and the set of validity
+        times ``|u|`` (:mod:`toolbox.synthesis.mismatch`), and the set of validity
         keeps the command inside it. Not a saturation: the simulated input is
         not clipped.
     units : mapping, optional
@@ -376,7 +459,13 @@ class StochasticSystem:
         return tuple(floor_values(term, self.x, zero, corners) for term in (self.h, self.o))
 
     def region_corners(self) -> np.ndarray:
-        """The corners of the modelling region (rows), the other states at their nominal values."""
+        """The corners of the modelling region (rows), the other states at their nominal values.
+
+        Returns
+        -------
+        ndarray
+            (2^k, n) states.
+        """
         names = list(self.region.bounds)
         out = np.tile(self.nominal, (2 ** len(names), 1))
         for k, name in enumerate(names):
@@ -396,6 +485,11 @@ class StochasticSystem:
         Without a noise floor these are :meth:`terms` themselves. With one, ``h(0)dw``
         and ``o(0)(dp − λdt)`` are zero-mean additive noise (docs/synthesis.md, the noise
         floor), and the origin must be an equilibrium of the mean, ``f(0) + λo(0) = 0``.
+
+        Returns
+        -------
+        dict[str, ca.SX]
+            ``{name: SX}``.
 
         Raises
         ------
@@ -550,7 +644,17 @@ class StochasticSystem:
         return int(self.fs.numel())
 
     def state_index(self, name: str) -> int:
-        """Index of a state by name; raises :class:`ModelError` if unknown."""
+        """Index of a state by name; raises :class:`ModelError` if unknown.
+
+        Parameters
+        ----------
+        name : str
+            The state's name.
+
+        Returns
+        -------
+        int
+        """
         try:
             return self.state_names.index(name)
         except ValueError as exc:
@@ -558,7 +662,13 @@ class StochasticSystem:
 
     # -- numerical evaluation -------------------------------------------------
     def terms(self) -> dict[str, ca.SX]:
-        """All the model's terms by name: f, g, d_a, h, o, c, d_s (SX, functions of x)."""
+        """All the model's terms by name: f, g, d_a, h, o, c, d_s (SX, functions of x).
+
+        Returns
+        -------
+        dict[str, ca.SX]
+            ``{name: SX}``.
+        """
         return {
             "f": self.f,
             "g": self.g,
@@ -570,7 +680,17 @@ class StochasticSystem:
         }
 
     def term_function(self, name: str) -> ca.Function:
-        """CasADi Function x ↦ term (flattened column-major) for one of :meth:`terms`."""
+        """CasADi Function x ↦ term (flattened column-major) for one of :meth:`terms`.
+
+        Parameters
+        ----------
+        name : str
+            One of :meth:`terms`.
+
+        Returns
+        -------
+        ca.Function
+        """
         expr = self.terms()[name]
         return ca.Function(name, [self.x], [ca.vec(expr)])
 
@@ -578,6 +698,20 @@ class StochasticSystem:
         """Evaluate a term at the rows of ``xs`` (N, n); returns (N, rows, cols).
 
         ``mean=True`` evaluates the term the fuzzy model represents (:meth:`mean_terms`).
+
+        Parameters
+        ----------
+        name : str
+            One of :meth:`terms`.
+        xs : ndarray
+            (N, n) states.
+        mean : bool, optional
+            Evaluate the term the fuzzy model represents (:meth:`mean_terms`).
+
+        Returns
+        -------
+        ndarray
+            (N, rows, cols) values.
         """
         xs = np.atleast_2d(np.asarray(xs, dtype=float))
         expr = (self.mean_terms() if mean else self.terms())[name]
@@ -587,7 +721,13 @@ class StochasticSystem:
         return vals.T.reshape(xs.shape[0], expr.shape[1], expr.shape[0]).transpose(0, 2, 1)
 
     def hash(self) -> str:
-        """SHA-256 of a canonical text form of the model (names, terms, λ, region, nominal)."""
+        """SHA-256 of a canonical text form of the model (names, terms, λ, region, nominal).
+
+        Returns
+        -------
+        str
+            Hex digest.
+        """
         parts = [
             self.name,
             repr(self.state_names),

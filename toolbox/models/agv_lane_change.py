@@ -169,6 +169,15 @@ def double_lane_change_frame(**overrides: float) -> Scenario:
 
     The same run: the desired trajectory and the initial states less the trim
     ``x*(t)`` (X − 15t, Vx − 15), for a design of ``agv_frame()``.
+
+    Parameters
+    ----------
+    **overrides
+        Settings of :func:`double_lane_change`.
+
+    Returns
+    -------
+    Scenario
     """
     from toolbox.models.agv import agv_frame
     from toolbox.simulation.scenario import deviation_scenario

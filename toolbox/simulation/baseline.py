@@ -137,6 +137,16 @@ def design_baseline(
 def measured_indices(system) -> np.ndarray:
     """The state index each output measures, when ``c(x)`` selects states (as the AGV's does).
 
+    Parameters
+    ----------
+    system : StochasticSystem
+        The plant (1).
+
+    Returns
+    -------
+    ndarray
+        (p,) state indices.
+
     Raises
     ------
     ToolboxError
@@ -205,17 +215,64 @@ class OutputFeedbackLoop(CompiledFields):
         return self.plant.sources
 
     def measured_state(self, t: float, X: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """``x̃``: the plant state with the measured rows replaced by the raw y."""
+        """``x̃``: the plant state with the measured rows replaced by the raw y.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        X : ndarray
+            (P, n) plant states.
+        noise : ndarray
+            (P, p) measurement noise.
+
+        Returns
+        -------
+        ndarray
+            (P, n).
+        """
         xt = X.copy()
         xt[:, self.measured] = self.plant.output(t, X, noise)
         return xt
 
     def control(self, t: float, X: np.ndarray, Xr: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """``u = K(x̃)(x̃ − x_r)``."""
+        """``u = K(x̃)(x̃ − x_r)``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        X : ndarray
+            (P, n) plant states.
+        Xr : ndarray
+            (P, n) reference states.
+        noise : ndarray
+            (P, p) measurement noise.
+
+        Returns
+        -------
+        ndarray
+            (P, m) inputs.
+        """
         return self._control(self.measured_state(t, X, noise), Xr, np.asarray(self.r(t), float))
 
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
-        """Drift of ``[x; x_r]``."""
+        """Drift of ``[x; x_r]``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+        xi : dict
+            The standard normal draws of this step, per source (``v``, ``n``).
+
+        Returns
+        -------
+        ndarray
+            (P, ·).
+        """
         if self._batch is not None:
             return self._compiled_drift(t, Z, xi)
         X, Xr = Z[:, : self.n], Z[:, self.n :]

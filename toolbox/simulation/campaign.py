@@ -93,6 +93,19 @@ def closed_loops(
 ):
     """The proposed loop (8)+(10)+(12)+(14) of a design, and the baseline's, on a scenario.
 
+    Parameters
+    ----------
+    design : Design
+        The design.
+    scenario : Scenario
+        The scenario.
+    baseline : BaselineDesign | None
+        The baseline design, if any.
+    noisy : bool
+        Whether the noise is drawn (False: the noise-free runs).
+    compiled : bool, optional
+        Compile the loops' fields to C (None: where it builds).
+
     Returns
     -------
     (ObserverBasedLoop, OutputFeedbackLoop or None, int)
@@ -127,6 +140,17 @@ def _check_route(route: str) -> None:
 
 def time_loop_route(route: str, loop) -> str:
     """``"c"`` or ``"numpy"``: the route a campaign takes for a loop (``"auto"``: C where it builds).
+
+    Parameters
+    ----------
+    route : str
+        ``"auto"``, ``"c"`` or ``"numpy"``.
+    loop
+        The loop simulated.
+
+    Returns
+    -------
+    str
 
     Raises
     ------
@@ -164,6 +188,18 @@ def region_box(sysm, width: int) -> tuple[np.ndarray, np.ndarray]:
     """The simulator's box that stops a run whose plant state leaves the modelling region.
 
     The plant rows come first in a stacked state of ``width`` rows; the others are unbounded.
+
+    Parameters
+    ----------
+    sysm : StochasticSystem
+        The plant (1).
+    width : int
+        Rows of the stacked state.
+
+    Returns
+    -------
+    tuple[ndarray, ndarray]
+        The lower and upper bounds (width,).
     """
     lo, hi = np.full(width, -np.inf), np.full(width, np.inf)
     for name, (a, b) in sysm.region.bounds.items():
@@ -296,6 +332,13 @@ def run_campaign(
         :func:`toolbox.simulation.sde.simulate_sde` stepping all paths from
         Python. Both give the same numbers bit for bit; ``"auto"`` takes C
         where gcc and numpy's C random library are there.
+    runs_per_job : int, optional
+        Noisy runs per job handed to ``executor``.
+
+    Returns
+    -------
+    CampaignResult
+        The runs, recorded.
 
     Raises
     ------

@@ -45,7 +45,20 @@ int {name}_batch(int P, const double *const *in, const long *stride, double *con
 
 
 def casadi_sources(fns: ca.Function | list[ca.Function], name: str) -> dict[str, str]:
-    """``name.c`` and ``name.h``: the function(s) as C, from CasADi's code generator."""
+    """``name.c`` and ``name.h``: the function(s) as C, from CasADi's code generator.
+
+    Parameters
+    ----------
+    fns : ca.Function | list[ca.Function]
+        The function(s).
+    name : str
+        The C file's name.
+
+    Returns
+    -------
+    dict[str, str]
+        ``{file name: source}``.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
         for fn in fns if isinstance(fns, list) else [fns]:
@@ -110,6 +123,20 @@ class BatchFunction:
 
 def compile_batch(fn: ca.Function, per_path, name: str = "batch") -> BatchFunction:
     """Generate, compile (or reuse) and load ``fn`` as a batch function.
+
+    Parameters
+    ----------
+    fn : ca.Function
+        The function.
+    per_path
+        The indices of the inputs that differ per path.
+    name : str, optional
+        The library's name.
+
+    Returns
+    -------
+    BatchFunction
+        The function over (P, k) rows.
 
     Raises
     ------

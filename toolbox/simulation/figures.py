@@ -249,7 +249,18 @@ def _generic_figures(c: CampaignResult, out: Path | None, names: list[str], k1: 
 
 def physical_campaign(c: CampaignResult) -> CampaignResult:
     """The campaign's states and inputs in physical coordinates: ``x*(t)`` and ``u*`` added
-    back for a plant in deviation coordinates (a trim moves, ``x*(t) = x* + ẋ*t``)."""
+    back for a plant in deviation coordinates (a trim moves, ``x*(t) = x* + ẋ*t``).
+
+    Parameters
+    ----------
+    c : CampaignResult
+        The campaign.
+
+    Returns
+    -------
+    CampaignResult
+        A copy in physical coordinates (the campaign itself when there is no operating point).
+    """
     op = c.design.system.operating_point
     if op is None:
         return c
@@ -287,6 +298,11 @@ def write_figures(c: CampaignResult, out: str | Path | None = None) -> list:
         Output directory (created): the figures are written there as PNG and
         closed, and their paths returned. Without it nothing is written, and
         the open matplotlib figures are returned (each labelled with its file name).
+
+    Returns
+    -------
+    list
+        Paths when ``out`` is given, else open figures.
     """
     fault_chain_length = c.design.parameters.faults.k + 1
     names = list(c.design.system.state_names)

@@ -143,6 +143,15 @@ class StochasticPlant:
 
         For a caller that needs several of them at the same state (:meth:`drift`,
         :meth:`output` and :meth:`stacked` take the result as ``terms``).
+
+        Parameters
+        ----------
+        X : ndarray
+            (P, n) plant states.
+
+        Returns
+        -------
+        dict[str, ndarray]
         """
         flat = np.asarray(self._all(X.T)).T  # (P, Σ rows·cols), each term column-major
         out, at = {}, 0
@@ -171,6 +180,24 @@ class StochasticPlant:
 
         ``v`` has one column per drawn component (:attr:`sources`); ``terms`` from
         :meth:`terms_at` at the same rows, if the caller has them.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        X : ndarray
+            (P, n) plant states.
+        u : ndarray
+            (P, m) inputs.
+        v : ndarray
+            (P, ·) standard normal draws.
+        terms : dict, optional
+            The terms at ``X`` (:meth:`terms_at`).
+
+        Returns
+        -------
+        ndarray
+            (P, n).
         """
         fa = np.atleast_1d(self.f_a(t))
         dx = self._term("f", X, terms)[..., 0] + np.einsum(
@@ -184,7 +211,24 @@ class StochasticPlant:
 
     def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None,
                terms: dict | None = None) -> np.ndarray:  # fmt: skip
-        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x (``terms`` as in :meth:`drift`)."""
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x (``terms`` as in :meth:`drift`).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        X : ndarray
+            (P, n) plant states.
+        noise : ndarray, optional
+            (P, p) measurement noise.
+        terms : dict, optional
+            The terms at ``X``.
+
+        Returns
+        -------
+        ndarray
+            (P, p).
+        """
         y = self._term("c", X, terms)[..., 0]
         fs = np.atleast_1d(self.f_s(t))
         if fs.size:
@@ -196,7 +240,22 @@ class StochasticPlant:
 
     def stacked(self, key: str, Z: np.ndarray, terms: dict | None = None) -> np.ndarray:
         """The Wiener (``"h"``) or Poisson (``"o"``) term on the plant rows of a stacked state
-        (``terms`` as in :meth:`drift`, at its plant rows)."""
+        (``terms`` as in :meth:`drift`, at its plant rows).
+
+        Parameters
+        ----------
+        key : str
+            ``"h"`` or ``"o"``.
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+        terms : dict, optional
+            The terms at the plant rows.
+
+        Returns
+        -------
+        ndarray
+            (P, ·) with zeros off the plant rows.
+        """
         out = np.zeros_like(Z)
         out[:, : self.n] = self._term(key, Z[:, : self.n], terms)[..., 0]
         return out
@@ -207,6 +266,26 @@ class StochasticPlant:
         ``control(y) → u``: the input may depend on the measurement (the
         baseline's) or not (the observer-based loop's); the model terms are
         evaluated once either way.
+
+        Parameters
+        ----------
+        x : ca.SX
+            The plant-state symbols.
+        control : callable
+            ``control(y) → u``.
+        fa : ca.SX
+            The actuator faults.
+        fs : ca.SX
+            The sensor faults.
+        v : ca.SX
+            The process-noise draws.
+        n : ca.SX
+            The measurement-noise draws.
+
+        Returns
+        -------
+        tuple
+            ``(dx, y, h, o)``.
         """
         sysm = self.system
         keys = ("f", "g", "d_a", "c", "d_s", "h", "o")
@@ -218,7 +297,19 @@ class StochasticPlant:
         return dx, y, h, o
 
     def symbols(self, width: int, n_reference: int) -> tuple[ca.SX, ...]:
-        """Inputs ``z, r, f_a, f_s, v, n, t`` of a stacked loop's fields function."""
+        """Inputs ``z, r, f_a, f_s, v, n, t`` of a stacked loop's fields function.
+
+        Parameters
+        ----------
+        width : int
+            Rows of the stacked state.
+        n_reference : int
+            Entries of r.
+
+        Returns
+        -------
+        tuple[ca.SX, ...]
+        """
         sysm = self.system
         return (
             ca.SX.sym("z", width),
@@ -259,12 +350,34 @@ class CompiledFields:
         return self._batch is not None
 
     def shared(self, t: float) -> tuple:
-        """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``, each checked finite."""
+        """The inputs every path shares at time t: ``r(t), f_a(t), f_s(t)``, each checked finite.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        tuple
+            ``(r, f_a, f_s)``.
+        """
         return finite_value("r", t, self.r(t)), self.plant.f_a(t), self.plant.f_s(t)
 
     def shared_unchecked(self, t: float) -> tuple:
         """:meth:`shared` without the check per step: for the compiled time loop, which checks
-        its whole table of them at once."""
+        its whole table of them at once.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        tuple
+            ``(r, f_a, f_s)``.
+        """
         return self.r(t), self.plant.f_a.fn(t), self.plant.f_s.fn(t)
 
     def time_loop(self):
@@ -287,13 +400,37 @@ class CompiledFields:
         return F
 
     def diffusion(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """Wiener term: the plant's h(x); the rest of the stacked state is noise-free."""
+        """Wiener term: the plant's h(x); the rest of the stacked state is noise-free.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        ndarray
+        """
         if self._cache is not None and self._cache[0] is Z:
             return self._cache[1]
         return self.plant.stacked("h", Z)
 
     def jump(self, t: float, Z: np.ndarray) -> np.ndarray:
-        """Poisson term: the plant's o(x)."""
+        """Poisson term: the plant's o(x).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        ndarray
+        """
         if self._cache is not None and self._cache[0] is Z:
             return self._cache[2]
         return self.plant.stacked("o", Z)
@@ -349,6 +486,10 @@ class ObserverBasedLoop(CompiledFields):
         The same expressions as :meth:`drift`, :meth:`diffusion`, :meth:`jump`
         and :meth:`control`, for one path, with the noise draws v, n of the step
         (common subexpressions merged: the same values, fewer operations).
+
+        Returns
+        -------
+        ca.Function
         """
         n, N = self.n, self.N
         args = self.plant.symbols(n + 2 * N, self.reference.B.shape[1])
@@ -369,16 +510,57 @@ class ObserverBasedLoop(CompiledFields):
         return self.plant.sources
 
     def split(self, Z: np.ndarray):
-        """``x, x̂, x̄_r`` from stacked rows."""
+        """``x, x̂, x̄_r`` from stacked rows.
+
+        Parameters
+        ----------
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+
+        Returns
+        -------
+        tuple
+            ``(x, x̂, x̄_r)``.
+        """
         n, N = self.n, self.N
         return Z[..., :n], Z[..., n : n + N], Z[..., n + N :]
 
     def output(self, t: float, X: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
-        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x."""
+        """``y = c(x) + d_s(x) f_s(t) + n`` for rows of x.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        X : ndarray
+            (P, n) plant states.
+        noise : ndarray, optional
+            (P, p) measurement noise.
+
+        Returns
+        -------
+        ndarray
+            (P, p).
+        """
         return self.plant.output(t, X, noise)
 
     def control(self, Xh: np.ndarray, Xr: np.ndarray, t: float) -> np.ndarray:
-        """Controller (14) for rows of x̂ and x̄_r at time t (the feedforward needs r(t))."""
+        """Controller (14) for rows of x̂ and x̄_r at time t (the feedforward needs r(t)).
+
+        Parameters
+        ----------
+        Xh : ndarray
+            (P, N) estimates.
+        Xr : ndarray
+            (P, N) reference states.
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        ndarray
+            (P, m).
+        """
         return self._control(Xh, Xr, np.asarray(self.r(t), dtype=float))
 
     def observer_drift(
@@ -387,12 +569,42 @@ class ObserverBasedLoop(CompiledFields):
         """Right-hand side of the observer (10) for rows of x̂.
 
         See :func:`toolbox.augmented.observer.observer_function`.
+
+        Parameters
+        ----------
+        Xh : ndarray
+            (P, N) estimates.
+        u : ndarray
+            (P, m) inputs.
+        y : ndarray
+            (P, p) measurements.
+        t : float, optional
+            Time (s).
+
+        Returns
+        -------
+        ndarray
+            (P, N).
         """
         return np.asarray(self._observer(Xh.T, u.T, y.T, t)).T
 
     # -- the simulator's callbacks -------------------------------------------------------
     def drift(self, t: float, Z: np.ndarray, xi: dict) -> np.ndarray:
-        """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step."""
+        """Drift of the stacked loop; ``xi`` holds the standard normal draws v, n of this step.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        Z : ndarray
+            (P, ·) stacked states of P paths.
+        xi : dict
+            The standard normal draws of this step, per source (``v``, ``n``).
+
+        Returns
+        -------
+        ndarray
+        """
         if self._batch is not None:
             return self._compiled_drift(t, Z, xi)
         X, Xh, Xr = self.split(Z)

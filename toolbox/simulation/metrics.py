@@ -45,7 +45,19 @@ ATTENUATION_DEFINITION = (
 
 
 def lateral_offset(x: np.ndarray, xr: np.ndarray) -> np.ndarray:
-    """Cross-track error ``−sin θ_r (X − X_r) + cos θ_r (Y − Y_r)`` (states X, Y, θ first)."""
+    """Cross-track error ``−sin θ_r (X − X_r) + cos θ_r (Y − Y_r)`` (states X, Y, θ first).
+
+    Parameters
+    ----------
+    x : ndarray
+        (…, n) states, X, Y, θ first.
+    xr : ndarray
+        (…, n) reference states.
+
+    Returns
+    -------
+    ndarray
+    """
     th = xr[..., 2]
     return -np.sin(th) * (x[..., 0] - xr[..., 0]) + np.cos(th) * (x[..., 1] - xr[..., 1])
 
@@ -71,7 +83,17 @@ def _rms(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def is_planar_vehicle(names) -> bool:
-    """Whether the first three states are X, Y, θ (the AGV's path metrics apply)."""
+    """Whether the first three states are X, Y, θ (the AGV's path metrics apply).
+
+    Parameters
+    ----------
+    names : list of str
+        The state names.
+
+    Returns
+    -------
+    bool
+    """
     return list(names[:3]) == ["X", "Y", "theta"]
 
 
@@ -153,6 +175,11 @@ def campaign_metrics(c: CampaignResult, window: tuple[float, float] = (10.0, 50.
         Time window of the RMS and mean figures (maxima are over the whole run, and
         ``max_lateral_offset_window_m`` over the window). :func:`toolbox.simulate`
         passes ``(min(10, T/2), T)`` for a horizon T.
+
+    Returns
+    -------
+    dict
+        The document (docs/metrics-json.md).
     """
     params = c.design.parameters
     t = c.t
@@ -235,7 +262,20 @@ def _jsonable(d: dict) -> dict:
 
 
 def write_metrics_json(metrics: dict, path: str | Path) -> Path:
-    """Write ``metrics.json`` atomically."""
+    """Write ``metrics.json`` atomically.
+
+    Parameters
+    ----------
+    metrics : dict
+        The document.
+    path : str | Path
+        The file.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return atomic_write_json(path, metrics)
 
 

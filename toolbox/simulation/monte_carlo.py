@@ -100,11 +100,27 @@ class MonteCarloResult:
         return m
 
     def metrics(self) -> dict:
-        """The campaign's metrics, JSON-ready (schema in ``docs/metrics-json.md``)."""
+        """The campaign's metrics, JSON-ready (schema in ``docs/metrics-json.md``).
+
+        Returns
+        -------
+        dict
+        """
         return self._metrics
 
     def plot(self, out: str | Path | None = None) -> list:
-        """The figures: open matplotlib figures, or written as PNG into ``out`` (→ paths)."""
+        """The figures: open matplotlib figures, or written as PNG into ``out`` (→ paths).
+
+        Parameters
+        ----------
+        out : str | Path, optional
+            The directory the PNG files go to.
+
+        Returns
+        -------
+        list
+            Paths when ``out`` is given, else open figures.
+        """
         return write_figures(self.campaign, out)
 
     def save(self, out: str | Path) -> dict[str, object]:
@@ -114,6 +130,16 @@ class MonteCarloResult:
         against its schema, every figure non-empty and listed with its SHA-256 in
         metrics.json) and only then moved into place: an error or an interrupt
         leaves the previous set as it was.
+
+        Parameters
+        ----------
+        out : str | Path
+            The directory.
+
+        Returns
+        -------
+        dict[str, object]
+            ``metrics`` and ``figures`` paths.
         """
         out = Path(out)
         with staged_set(out) as stage:
@@ -169,6 +195,8 @@ def simulate(
     route : {"auto", "c", "numpy"}
         The whole time loop in C (``"auto"`` where it compiles) or the numpy
         reference; the same numbers either way (:func:`toolbox.simulation.campaign.run_campaign`).
+    batch_size : int, optional
+        Noisy runs simulated together (the same numbers whatever it is).
 
     Returns
     -------

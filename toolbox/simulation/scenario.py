@@ -42,6 +42,11 @@ def reference_input(
     A_r, B_r : ndarray
         Reference model (11); ``B_r`` must be square and invertible.
 
+    Returns
+    -------
+    Callable[[float], ndarray]
+        ``t → r(t)``.
+
     Raises
     ------
     ToolboxError
@@ -63,7 +68,22 @@ def reference_input(
 
 
 def finite_value(name: str, t: float, value):
-    """``value`` of the scenario's signal ``name`` at t, refused when it is not finite."""
+    """``value`` of the scenario's signal ``name`` at t, refused when it is not finite.
+
+    Parameters
+    ----------
+    name : str
+        The signal.
+    t : float
+        Time (s).
+    value
+        Its value.
+
+    Returns
+    -------
+
+        ``value``.
+    """
     if not np.all(np.isfinite(value)):
         raise ToolboxError(
             f"the scenario's {name}({t:g}) is {np.asarray(value).tolist()}, not finite: its "
@@ -149,6 +169,17 @@ class Scenario:
         ``n_a``, ``n_s`` faults: shapes, finite values, non-negative noise, and callables that
         answer at the start, the middle and the end of the horizon.
 
+        Parameters
+        ----------
+        n : int
+            The plant's states.
+        p : int
+            Its outputs.
+        n_a : int
+            Its actuator faults.
+        n_s : int
+            Its sensor faults.
+
         Raises
         ------
         ToolboxError
@@ -201,7 +232,17 @@ class Scenario:
             )
 
     def tracked_states(self, names: list[str]) -> list[str]:
-        """The states whose tracking the metrics report (:attr:`tracked`, or the moving ones)."""
+        """The states whose tracking the metrics report (:attr:`tracked`, or the moving ones).
+
+        Parameters
+        ----------
+        names : list[str]
+            The plant's state names.
+
+        Returns
+        -------
+        list[str]
+        """
         if self.tracked is not None:
             unknown = [v for v in self.tracked if v not in names]
             if unknown:
@@ -222,7 +263,22 @@ class Scenario:
 
 
 def smooth_step_derivatives(t: float, t0: float, t1: float) -> tuple[float, float, float]:
-    """The quintic :func:`smooth_step` on ``[t0, t1]`` and its first two time derivatives."""
+    """The quintic :func:`smooth_step` on ``[t0, t1]`` and its first two time derivatives.
+
+    Parameters
+    ----------
+    t : float
+        Time (s).
+    t0 : float
+        Start of the step.
+    t1 : float
+        End of the step.
+
+    Returns
+    -------
+    tuple[float, float, float]
+        The value and its two derivatives.
+    """
     u = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
     T = t1 - t0
     return (u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2 / T,
@@ -253,6 +309,39 @@ def set_point_scenario(
     ``x_d[j] = ẋ_d[i]``. The actuator fault is a step of ``fault_step = (size,
     time)`` with a 2-s quintic joint, the sensor fault ``a·sin(2πt/period)`` for
     ``fault_sine = (a, period)``. The plant and the observer start at 0.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name.
+    levels : array_like
+        The set point of every state.
+    ramp : tuple[float, float]
+        ``(t0, t1)`` of the smooth step.
+    horizon : float
+        The final time (s).
+    dt : float
+        The simulator's step (s).
+    v_std : array_like
+        Process-noise intensity per state.
+    n_std : array_like
+        Measurement-noise intensity per output.
+    fault_step : tuple[float, float], optional
+        ``(size, time)`` of the actuator-fault step.
+    fault_sine : tuple[float, float], optional
+        ``(a, period)`` of the sensor fault.
+    chain : tuple[int, int], optional
+        ``(i, j)``: state j is the derivative of state i.
+    tracked : tuple[str, ...], optional
+        The states whose tracking is reported.
+    factory : str, optional
+        The reference that rebuilds it, recorded in design.json.
+    settings : dict, optional
+        The settings it was called with, recorded too.
+
+    Returns
+    -------
+    Scenario
     """
     levels = np.asarray(levels, dtype=float)
     n = levels.size
@@ -295,6 +384,10 @@ def deviation_scenario(scenario: Scenario, point, factory: str = "") -> Scenario
     point : OperatingPoint
     factory : str
         ``"module:function"`` that rebuilds the result (the campaign's other processes).
+
+    Returns
+    -------
+    Scenario
     """
     rate = np.zeros_like(point.x) if point.rate is None else point.rate
     phys = scenario.desired

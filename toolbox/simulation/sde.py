@@ -45,7 +45,12 @@ class Event:
     detail: str = ""
 
     def describe(self) -> str:
-        """One line for logs."""
+        """One line for logs.
+
+        Returns
+        -------
+        str
+        """
         return f"path {self.path} at t = {self.time:.4g}: {self.kind} {self.detail}".rstrip()
 
 
@@ -85,6 +90,22 @@ def path_generators(seed, n_paths: int, n_sources: int, paths: range | None = No
     so a campaign can hand runs j..k of ``SeedSequence(s).spawn(runs)`` to a
     worker and get the same numbers as in one process. ``paths`` gives only
     those paths' generators (the same as theirs in the full list).
+
+    Parameters
+    ----------
+    seed : int, SeedSequence or sequence of SeedSequence
+        The root seed, or the paths' own.
+    n_paths : int
+        Paths.
+    n_sources : int
+        Noise sources per path.
+    paths : range, optional
+        The paths wanted (all by default).
+
+    Returns
+    -------
+    list
+        ``gens[p][s]``, :class:`numpy.random.Generator` each.
     """
     paths = range(n_paths) if paths is None else paths
     if isinstance(seed, list | tuple):
@@ -184,6 +205,11 @@ def simulate_sde(
         ``signals(t, X, xi)`` → (P, k), evaluated at every recorded time with
         the draws of the step that starts there (the last one with the draws
         of the step after the horizon).
+
+    Returns
+    -------
+    SimulationResult
+        The paths' states, the events that stopped any of them.
 
     Raises
     ------

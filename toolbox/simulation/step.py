@@ -2,9 +2,10 @@
 
 The simulator and the generated C both advance the loop by explicit Euler steps of Δt
 (docs/codegen.md, "Discretisation"). The mean of an Euler–Maruyama step of the loop frozen at a
-point is x_{k+1} = (I + Δt(Ã + λÕ))x_k, stable when |1 + λ_iΔt| < 1 for every mode λ_i, that is
-Δt < 2|Re λ_i|/|λ_i|². A step above that at any vertex of the design diverges there (a
-pendulum's C at Δt = 1 s reached |θ| = 10⁷ in 5 s), so it is refused before it runs.
+point is x_{k+1} = (I + Δt(Ã + λÕ))x_k, stable when ``|1 + λ_iΔt| < 1`` for every mode λ_i, that is
+``Δt < 2|Re λ_i|/|λ_i|²``. A step above that at any vertex of the design diverges there (a
+pendulum's C at a step ten times too long grew without bound), so it is refused before it
+runs.
 """
 
 from __future__ import annotations
@@ -65,6 +66,15 @@ def euler_step_limit(design: Design) -> tuple[float, complex]:
 def check_step(design: Design, dt: float, what: str) -> None:
     """Refuse a step ``dt`` (in the model's time unit) the loop cannot take
     (:func:`euler_step_limit`).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    dt : float
+        The step, in the model's time unit.
+    what : str
+        What takes the step, for the message.
 
     Raises
     ------

@@ -223,6 +223,10 @@ int {name}_run(int P, int chunk, int n_steps, int every, double dt, double sqrt_
 def npyrandom_flags() -> tuple[str, ...]:
     """Compiler and linker arguments for numpy's C random library (header and ``libnpyrandom.a``).
 
+    Returns
+    -------
+    tuple[str, ...]
+
     Raises
     ------
     ToolboxError
@@ -455,6 +459,11 @@ def split_shared(fields: ca.Function) -> tuple[ca.Function, ca.Function]:
     function, computed once per step by the shared function: the same
     operations on the same values, so the same results to the last bit, with
     fewer operations per path.
+
+    Parameters
+    ----------
+    fields : ca.Function
+        The loop's fields function (:meth:`ObserverBasedLoop.fields_function`).
 
     Returns
     -------

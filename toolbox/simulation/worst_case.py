@@ -92,7 +92,12 @@ class WorstCaseTest:
         return self.stopped == 0 and self.ratio <= self.rho + self.floor_allowance
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+        """
         return {"ratio": self.ratio, "rho": self.rho, "frozen_norm": self.frozen_norm,
                 "frequency_rad_s": self.frequency, "energy": self.energy,
                 "half_width": self.half_width, "stopped": self.stopped, "holds": self.holds,
@@ -125,6 +130,11 @@ def worst_case_test(design: Design, horizon: float, dt: float, paths: int = 8,
         ``controller(loop)`` → an object with ``drift, diffusion, jump`` and
         ``control(t, Z)`` that replaces the Python observer, controller and
         reference model, e.g. the generated C: ``codegen.c_in_the_loop(design, dt, build)``.
+
+    Returns
+    -------
+    WorstCaseTest
+        The measured gain against ρ, per path.
 
     Raises
     ------
@@ -193,6 +203,25 @@ def euler_inflation(A, B, C, D, freq: float, dt: float) -> float:
     which leaves the imaginary axis towards the poles and so raises a resonant peak. Both
     peaks are taken on ω ∈ [0.25, 2]·freq (at freq alone for a peak at DC, where the Euler
     gain is exact).
+
+    Parameters
+    ----------
+    A
+        The mean loop's A.
+    B
+        Its B.
+    C
+        Its C.
+    D
+        Its D.
+    freq : float
+        ω (rad per time unit).
+    dt : float
+        The step.
+
+    Returns
+    -------
+    float
     """
     grid = np.array([0.0]) if freq <= 0 else freq * np.r_[1.0, np.linspace(0.25, 2.0, 176)]
     eye = np.eye(A.shape[0])

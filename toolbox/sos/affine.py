@@ -28,6 +28,11 @@ def variable_values(expr: AffinePoly, d: np.ndarray) -> np.ndarray:
     expr : AffinePoly
         A decision variable block as returned by ``SOSProgram.new_symmetric`` and alike.
     d : ndarray (B, n_dec)
+
+    Returns
+    -------
+    ndarray
+        (B, rows, cols) values.
     """
     if expr.degree > 0:
         raise SOSError("variable_values needs an expression that is constant in x")
@@ -61,6 +66,11 @@ def affine_from_function(
         Number of indeterminates of the program (the result is constant in them).
     check : bool
         Verify affinity at a random point (cheap; catches a non-affine ``fn``).
+
+    Returns
+    -------
+    AffinePoly
+        F(d), exactly affine in the decisions.
 
     Raises
     ------

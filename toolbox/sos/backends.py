@@ -57,7 +57,18 @@ class Assembled:
 
 
 def assemble(prog) -> Assembled:
-    """Stack every constraint's equations into one sparse system (see module docstring)."""
+    """Stack every constraint's equations into one sparse system (see module docstring).
+
+    Parameters
+    ----------
+    prog : SOSProgram
+        The program.
+
+    Returns
+    -------
+    Assembled
+        The equations, cones and cost of the Gram form.
+    """
     t0 = time.perf_counter()
     n_dec = prog.n_dec
     rows_A, rows_b, t_offsets, blocks = [], [], [], []
@@ -120,7 +131,7 @@ _CLARABEL_STATUS = {
 
 @dataclass
 class ConicForm:
-    """Clarabel data ``min qᵀy s.t. A y + s = b, s ∈ K``, and the map back ``x = R y + r0``."""
+    """Clarabel data ``min qᵀy subject to A y + s = b, s ∈ K``, and the map back ``x = R y + r0``."""
 
     A: sp.csc_matrix
     b: np.ndarray
@@ -131,7 +142,18 @@ class ConicForm:
 
 
 def full_form(data: Assembled) -> ConicForm:
-    """The plain form: x = [d; t], coefficient-matching rows, and ``−t + s = 0`` into the cones."""
+    """The plain form: x = [d; t], coefficient-matching rows, and ``−t + s = 0`` into the cones.
+
+    Parameters
+    ----------
+    data : Assembled
+        The assembled program.
+
+    Returns
+    -------
+    ConicForm
+        ``min qᵀx s.t. A x + s = b, s ∈ K`` for a conic solver.
+    """
     n_x, n_dec = data.n_x, data.n_dec
     n_t = n_x - n_dec
     cone = sp.hstack([sp.csr_matrix((n_t, n_dec)), -sp.eye(n_t, format="csr")], format="csr")
@@ -318,7 +340,24 @@ def _solve_cvxpy(prog, data: Assembled, solver: str, verbose: bool, settings: di
 
 
 def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **settings) -> SOSResult:
-    """Assemble and solve ``prog`` with the chosen backend."""
+    """Assemble and solve ``prog`` with the chosen backend.
+
+    Parameters
+    ----------
+    prog : SOSProgram
+        The program.
+    backend : str, optional
+        ``"clarabel"``, ``"dsdp"``, ``"scs"``, ``"cvxpy-clarabel"`` or ``"cvxpy-scs"``.
+    verbose : bool, optional
+        Print the solver's log.
+    **settings
+        The backend's own settings.
+
+    Returns
+    -------
+    SOSResult
+        The answer, its certificate checked on demand.
+    """
     if not prog.constraints and prog.objective is None:
         raise SOSError("the program has no constraints and no objective")
     data = assemble(prog)

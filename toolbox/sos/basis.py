@@ -25,6 +25,16 @@ def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Rows are packed into one int64 by mixed radix when that fits (the common
     case), which turns a structured sort into a plain integer sort.
+
+    Parameters
+    ----------
+    rows : ndarray
+        (N, k) non-negative integers.
+
+    Returns
+    -------
+    tuple[ndarray, ndarray]
+        The unique rows, sorted, and for each input row the index of its unique row.
     """
     rows = np.asarray(rows, dtype=np.int64)
     if rows.shape[0] == 0:
@@ -79,7 +89,18 @@ def _in_hull(points: np.ndarray, queries: np.ndarray, tol: float = 1e-9) -> np.n
 
 
 def half_newton_basis(support: Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
-    """Monomials ``β`` with ``2β`` in the Newton polytope of ``support`` (cached; see below)."""
+    """Monomials ``β`` with ``2β`` in the Newton polytope of ``support`` (cached; see below).
+
+    Parameters
+    ----------
+    support : sequence[sequence[int]]
+        The exponent tuples of a polynomial's monomials.
+
+    Returns
+    -------
+    list[tuple[int, ...]]
+        The Gram basis monomials β, sorted.
+    """
     key = tuple(sorted({tuple(int(e) for e in m) for m in support}))
     return list(_half_newton_cached(key))
 

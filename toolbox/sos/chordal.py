@@ -32,6 +32,13 @@ def _pattern(M: AffinePoly) -> np.ndarray:
 def check_cliques(M: AffinePoly, cliques: Sequence[np.ndarray]) -> None:
     """Check that the cliques cover every entry M can make nonzero, and the diagonal.
 
+    Parameters
+    ----------
+    M : AffinePoly
+        The symmetric matrix to split.
+    cliques : sequence[ndarray]
+        Index arrays of the cliques.
+
     Raises
     ------
     SOSError

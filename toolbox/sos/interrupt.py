@@ -64,6 +64,10 @@ def heartbeat(report: Callable[[str], None], every: float = HEARTBEAT_SECONDS) -
         Receives the line (``"solving: 40 s, iteration 23, objective 1.234e+03, gap 1.2e-04"``).
     every : float
         Seconds between lines.
+
+    Yields
+    ------
+    None
     """
     token = _SINK.set((report, float(every)))
     try:
@@ -74,7 +78,17 @@ def heartbeat(report: Callable[[str], None], every: float = HEARTBEAT_SECONDS) -
 
 def progress_wanted(separate: bool) -> bool:
     """Whether a solve should print its iterations for the heartbeat: a heartbeat is active
-    and the solve runs in a child process, whose output it reads."""
+    and the solve runs in a child process, whose output it reads.
+
+    Parameters
+    ----------
+    separate : bool
+        Whether the solve runs in a child process.
+
+    Returns
+    -------
+    bool
+    """
     return (_SINK.get() is not None and separate
             and os.environ.get(IN_PROCESS_ENV) != "1")  # fmt: skip
 
@@ -224,6 +238,22 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
     active :func:`heartbeat` a long wait reports every few seconds; with ``capture`` the
     child's standard output (the solver's iteration table) goes to a file the heartbeat
     reads, instead of the terminal.
+
+    Parameters
+    ----------
+    fn : Callable[..., Any]
+        A module-level function (picklable).
+    *args
+        Its arguments (picklable).
+    separate : bool, optional
+        Run it in a child process; else in a worker thread.
+    capture : bool, optional
+        Capture the child's output for the heartbeat (else it reaches the terminal).
+
+    Returns
+    -------
+    Any
+        ``fn(*args)``.
 
     Raises
     ------

@@ -55,7 +55,18 @@ class LMI:
         return self.F0.shape[0]
 
     def value(self, d: np.ndarray) -> np.ndarray:
-        """The matrix at the decisions ``d``."""
+        """The matrix at the decisions ``d``.
+
+        Parameters
+        ----------
+        d : ndarray
+            (n_dec,) decision values.
+
+        Returns
+        -------
+        ndarray
+            The symmetric matrix M(d).
+        """
         return self.F0 + (self.F @ d).reshape(self.size, self.size)
 
 
@@ -87,6 +98,16 @@ def _lmi(con, n_dec: int, zero: tuple) -> LMI:
 
 def lmi_form(prog) -> tuple[list[LMI], np.ndarray]:
     """The LMIs of a program of constant PSD constraints, and its cost vector (minimised).
+
+    Parameters
+    ----------
+    prog : SOSProgram
+        A program whose constraints are all constant PSD matrices.
+
+    Returns
+    -------
+    tuple[list[LMI], ndarray]
+        The LMIs and the cost vector c of ``min cᵀd``.
 
     Raises
     ------
@@ -137,6 +158,26 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     (nearly) feasible start DSDP spends fewer iterations (``benchmarks/recertify_bench.py``,
     docs/benchmarks.md). Any
     start is valid, a poor one costs nothing.
+
+    Parameters
+    ----------
+    prog : SOSProgram
+        The program.
+    data : Assembled
+        Its assembled Gram form.
+    verbose : bool, optional
+        Print DSDP's iterations.
+    gap_tol : float, optional
+        DSDP's relative duality-gap tolerance.
+    max_iter : int, optional
+        DSDP's iteration limit.
+    start : ndarray, optional
+        A decision vector at which DSDP begins (:meth:`~toolbox.sos.program.SOSProgram.point`).
+
+    Returns
+    -------
+    tuple
+        ``(status, raw status, x, seconds)``, x the Gram form's point ``[d; t]``.
     """
     lmis, c = lmi_form(prog)
     d0 = np.zeros(prog.n_dec) if start is None else np.asarray(start, dtype=float)
@@ -192,7 +233,7 @@ class DualityGap:
 
     @property
     def relative(self) -> float:
-        """(primal − dual) / max(1, |primal|)."""
+        """``(primal − dual) / max(1, |primal|)``."""
         return (self.primal - self.dual) / max(1.0, abs(self.primal))
 
     @property
@@ -213,6 +254,24 @@ def duality_gap(c: np.ndarray, blocks: list, z: np.ndarray, Z, offset: float = 0
     ``blocks`` holds (values, vec rows, columns, h) of the lower triangle of each G_k, as
     DSDP takes them (:func:`dsdp_point`). ``offset`` is added to both objectives: the cost
     ``cᵀd₀`` of a start d₀, when z = d − d₀.
+
+    Parameters
+    ----------
+    c : ndarray
+        The cost vector of z.
+    blocks : list
+        The LMIs' lower triangles, as DSDP takes them.
+    z : ndarray
+        DSDP's point.
+    Z
+        DSDP's dual matrices, one per block.
+    offset : float, optional
+        Added to both objectives (the cost of a start).
+
+    Returns
+    -------
+    DualityGap | None
+        The gap and both objectives, or None when the program has no cost.
     """
     if Z is None or not np.any(c) or not np.all(np.isfinite(z)):
         return None
@@ -272,6 +331,24 @@ def dsdp_dual_point(prog, data, verbose: bool = False, gap_tol: float = 1e-7, ma
     per Gram block in y, with ``y = y₀ + N z`` over the null space of ``A_dᵀ``.
     DSDP's multipliers of those LMIs are the Gram matrices themselves; d follows
     from ``A_d d = b − A_t t`` (exact at a KKT point). → (status, raw, x, seconds).
+
+    Parameters
+    ----------
+    prog : SOSProgram
+        The program.
+    data : Assembled
+        Its assembled Gram form.
+    verbose : bool, optional
+        Print DSDP's iterations.
+    gap_tol : float, optional
+        DSDP's relative duality-gap tolerance.
+    max_iter : int, optional
+        DSDP's iteration limit.
+
+    Returns
+    -------
+    tuple
+        ``(status, raw status, x, seconds)``, x the Gram form's point.
     """
     A = data.A_eq.tocsc()
     n_eq, n_dec = A.shape[0], data.n_dec

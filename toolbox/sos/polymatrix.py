@@ -40,7 +40,22 @@ class PolyMatrix:
         shape: tuple[int, int],
         n_vars: int,
     ) -> PolyMatrix:
-        """Build from ``{(row, col): {exponent tuple: coefficient}}``."""
+        """Build from ``{(row, col): {exponent tuple: coefficient}}``.
+
+        Parameters
+        ----------
+        entries : Mapping[tuple[int, int], Mapping[tuple[int, ...], float]]
+            ``{(row, col): {exponent tuple: coefficient}}``.
+        shape : tuple[int, int]
+            (rows, cols).
+        n_vars : int
+            Number of variables.
+
+        Returns
+        -------
+        PolyMatrix
+            The matrix.
+        """
         monos = sorted({m for poly in entries.values() for m in poly}, key=lambda m: (sum(m), m))
         if not monos:
             return cls.zeros(shape, n_vars)
@@ -53,17 +68,49 @@ class PolyMatrix:
 
     @classmethod
     def zeros(cls, shape: tuple[int, int], n_vars: int) -> PolyMatrix:
-        """The zero matrix (one constant monomial with a zero coefficient)."""
+        """The zero matrix (one constant monomial with a zero coefficient).
+
+        Parameters
+        ----------
+        shape : tuple[int, int]
+            (rows, cols).
+        n_vars : int
+            Number of variables.
+
+        Returns
+        -------
+        PolyMatrix
+            The zero matrix.
+        """
         return cls(np.zeros((1, n_vars), dtype=np.int64), np.zeros((1, *shape)))
 
     @classmethod
     def constant(cls, value: np.ndarray, n_vars: int) -> PolyMatrix:
-        """A constant matrix."""
+        """A constant matrix.
+
+        Parameters
+        ----------
+        value : ndarray
+            The (rows, cols) matrix.
+        n_vars : int
+            Number of variables.
+
+        Returns
+        -------
+        PolyMatrix
+            The constant matrix.
+        """
         value = np.atleast_2d(np.asarray(value, dtype=float))
         return cls(np.zeros((1, n_vars), dtype=np.int64), value[None])
 
     def pruned(self) -> PolyMatrix:
-        """Drop monomials whose coefficient matrix is exactly zero (keep at least one)."""
+        """Drop monomials whose coefficient matrix is exactly zero (keep at least one).
+
+        Returns
+        -------
+        PolyMatrix
+            The same matrix with fewer monomials.
+        """
         keep = np.any(self.coeffs != 0.0, axis=(1, 2))
         if not keep.any():
             return PolyMatrix.zeros(self.shape, self.n_vars)
@@ -86,12 +133,29 @@ class PolyMatrix:
         return int(self.exponents[nz].sum(axis=1).max()) if nz.any() else 0
 
     def variables(self) -> tuple[int, ...]:
-        """Indices of the variables that actually appear."""
+        """Indices of the variables that actually appear.
+
+        Returns
+        -------
+        tuple[int, ...]
+            Sorted variable indices.
+        """
         nz = np.any(self.coeffs != 0.0, axis=(1, 2))
         return tuple(int(j) for j in np.flatnonzero(self.exponents[nz].sum(axis=0)))
 
     def monomials(self, xs: np.ndarray) -> np.ndarray:
-        """Values of the basis monomials at the rows of ``xs`` (N, n) → (N, K)."""
+        """Values of the basis monomials at the rows of ``xs`` (N, n) → (N, K).
+
+        Parameters
+        ----------
+        xs : ndarray
+            (N, n) points.
+
+        Returns
+        -------
+        ndarray
+            (N, K) monomial values.
+        """
         xs = np.atleast_2d(np.asarray(xs, dtype=float))
         out = np.ones((xs.shape[0], self.exponents.shape[0]))
         for j in range(self.n_vars):
@@ -107,7 +171,18 @@ class PolyMatrix:
         return vals[0] if single else vals
 
     def to_sx(self, x: ca.SX) -> ca.SX:
-        """The matrix as a CasADi SX expression of the symbols ``x``."""
+        """The matrix as a CasADi SX expression of the symbols ``x``.
+
+        Parameters
+        ----------
+        x : ca.SX
+            The n symbols, a column.
+
+        Returns
+        -------
+        ca.SX
+            The (rows, cols) expression.
+        """
         out = ca.SX.zeros(*self.shape)
         for k in range(self.exponents.shape[0]):
             mono = ca.SX(1)
@@ -118,7 +193,13 @@ class PolyMatrix:
         return out
 
     def to_dict(self) -> dict:
-        """Plain-JSON form: ``{"shape", "exponents", "coeffs"}``."""
+        """Plain-JSON form: ``{"shape", "exponents", "coeffs"}``.
+
+        Returns
+        -------
+        dict
+            ``{"shape", "exponents", "coeffs"}``, lists of numbers.
+        """
         return {
             "shape": list(self.shape),
             "exponents": self.exponents.tolist(),
@@ -127,7 +208,18 @@ class PolyMatrix:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> PolyMatrix:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : Mapping
+            The form :meth:`to_dict` writes.
+
+        Returns
+        -------
+        PolyMatrix
+            The matrix.
+        """
         shape = tuple(data["shape"])
         coeffs = np.asarray(data["coeffs"], dtype=float).reshape(-1, *shape)
         return cls(np.asarray(data["exponents"], dtype=np.int64), coeffs)

@@ -111,7 +111,20 @@ class AffinePoly:
     # -- constructors ---------------------------------------------------------
     @classmethod
     def constant(cls, value, nvars: int) -> AffinePoly:
-        """A constant (numeric) matrix."""
+        """A constant (numeric) matrix.
+
+        Parameters
+        ----------
+        value : array_like
+            A number or a matrix.
+        nvars : int
+            Number of indeterminates x of the program.
+
+        Returns
+        -------
+        AffinePoly
+            The constant matrix.
+        """
         arr = np.atleast_2d(np.asarray(value, dtype=float))
         if not np.all(np.isfinite(arr)):
             raise SOSError("constant data must be finite")
@@ -120,17 +133,56 @@ class AffinePoly:
 
     @classmethod
     def zeros(cls, shape: tuple[int, int], nvars: int) -> AffinePoly:
-        """The zero matrix."""
+        """The zero matrix.
+
+        Parameters
+        ----------
+        shape : tuple[int, int]
+            (rows, cols).
+        nvars : int
+            Number of indeterminates x of the program.
+
+        Returns
+        -------
+        AffinePoly
+            The zero matrix.
+        """
         return cls(nvars, shape, {})
 
     @classmethod
     def identity(cls, n: int, nvars: int) -> AffinePoly:
-        """The n×n identity."""
+        """The n×n identity.
+
+        Parameters
+        ----------
+        n : int
+            The order.
+        nvars : int
+            Number of indeterminates x of the program.
+
+        Returns
+        -------
+        AffinePoly
+            The identity.
+        """
         return cls.constant(np.eye(n), nvars)
 
     @classmethod
     def monomial(cls, exponents: Sequence[int], coef: float = 1.0) -> AffinePoly:
-        """The scalar ``coef · x^exponents``."""
+        """The scalar ``coef · x^exponents``.
+
+        Parameters
+        ----------
+        exponents : sequence[int]
+            One exponent per indeterminate.
+        coef : float, optional
+            The coefficient.
+
+        Returns
+        -------
+        AffinePoly
+            The scalar monomial.
+        """
         mono = tuple(int(e) for e in exponents)
         if not np.isfinite(coef):
             raise SOSError(f"monomial coefficient must be finite, got {coef}")
@@ -144,7 +196,24 @@ class AffinePoly:
         indices: np.ndarray,
         monomial: Monomial | None = None,
     ) -> AffinePoly:
-        """Matrix whose entry e (row-major) is the decision variable ``indices[e]`` (−1: zero)."""
+        """Matrix whose entry e (row-major) is the decision variable ``indices[e]`` (−1: zero).
+
+        Parameters
+        ----------
+        nvars : int
+            Number of indeterminates x of the program.
+        shape : tuple[int, int]
+            (rows, cols).
+        indices : ndarray
+            Decision index per entry, row-major; −1 for a zero entry.
+        monomial : Monomial, optional
+            The monomial the decisions multiply; the constant one by default.
+
+        Returns
+        -------
+        AffinePoly
+            The matrix of decisions.
+        """
         idx = np.asarray(indices, dtype=np.int64).ravel()
         rows = np.flatnonzero(idx >= 0)
         ncols = int(idx.max()) + 2 if idx.size and idx.max() >= 0 else 1
@@ -153,7 +222,20 @@ class AffinePoly:
 
     @classmethod
     def from_coefficients(cls, coefficients: Mapping[Monomial, float], nvars: int) -> AffinePoly:
-        """Scalar polynomial from ``{exponent tuple: coefficient}``."""
+        """Scalar polynomial from ``{exponent tuple: coefficient}``.
+
+        Parameters
+        ----------
+        coefficients : Mapping[Monomial, float]
+            ``{exponent tuple: coefficient}``.
+        nvars : int
+            Number of indeterminates x of the program.
+
+        Returns
+        -------
+        AffinePoly
+            The scalar polynomial, without decisions.
+        """
         items = [(tuple(int(e) for e in m), float(v)) for m, v in coefficients.items() if v != 0.0]
         if any(len(m) != nvars for m, _v in items):
             raise SOSError(f"every exponent tuple must have {nvars} entries")
@@ -165,7 +247,20 @@ class AffinePoly:
     def from_matrix_coefficients(
         cls, coefficients: Mapping[Monomial, np.ndarray], nvars: int
     ) -> AffinePoly:
-        """Numeric polynomial matrix from ``{exponent tuple: matrix}``."""
+        """Numeric polynomial matrix from ``{exponent tuple: matrix}``.
+
+        Parameters
+        ----------
+        coefficients : Mapping[Monomial, ndarray]
+            ``{exponent tuple: matrix}``, all of one shape.
+        nvars : int
+            Number of indeterminates x of the program.
+
+        Returns
+        -------
+        AffinePoly
+            The polynomial matrix, without decisions.
+        """
         items = list(coefficients.items())
         shape = np.atleast_2d(items[0][1]).shape
         return cls(
@@ -179,7 +274,20 @@ class AffinePoly:
 
     @classmethod
     def from_numeric(cls, exponents: np.ndarray, coeffs: np.ndarray) -> AffinePoly:
-        """From a numeric polynomial matrix ``Σ_k coeffs[k] x^{exponents[k]}`` (e.g. a PolyMatrix)."""
+        """From a numeric polynomial matrix ``Σ_k coeffs[k] x^{exponents[k]}`` (e.g. a PolyMatrix).
+
+        Parameters
+        ----------
+        exponents : ndarray
+            (K, nvars) exponents of the monomials.
+        coeffs : ndarray
+            (K, rows, cols) coefficient matrices.
+
+        Returns
+        -------
+        AffinePoly
+            The polynomial matrix, without decisions.
+        """
         exponents = np.asarray(exponents, dtype=np.int64)
         coeffs = np.asarray(coeffs, dtype=float)
         out = cls(exponents.shape[1], coeffs.shape[1:])
@@ -196,7 +304,12 @@ class AffinePoly:
         return max((m.shape[1] for m in self.terms.values()), default=1)
 
     def has_decisions(self) -> bool:
-        """True when some coefficient depends on a decision variable."""
+        """True when some coefficient depends on a decision variable.
+
+        Returns
+        -------
+        bool
+        """
         for m in self.terms.values():
             if m.shape[1] > 1 and m[:, 1:].nnz:
                 return True
@@ -208,11 +321,30 @@ class AffinePoly:
         return max((sum(m) for m in self.terms), default=0)
 
     def monomials(self) -> list[Monomial]:
-        """Monomials with a structurally non-zero coefficient, sorted."""
+        """Monomials with a structurally non-zero coefficient, sorted.
+
+        Returns
+        -------
+        list[Monomial]
+            Exponent tuples, sorted.
+        """
         return sorted(self.terms, key=lambda m: (sum(m), m))
 
     def entry_support(self, i: int, j: int) -> list[Monomial]:
-        """Monomials whose coefficient in entry (i, j) is structurally non-zero."""
+        """Monomials whose coefficient in entry (i, j) is structurally non-zero.
+
+        Parameters
+        ----------
+        i : int
+            Row.
+        j : int
+            Column.
+
+        Returns
+        -------
+        list[Monomial]
+            Exponent tuples, sorted.
+        """
         row = i * self.shape[1] + j
         return [m for m, mat in self.terms.items() if mat.indptr[row + 1] > mat.indptr[row]]
 
@@ -354,11 +486,30 @@ class AffinePoly:
         return self._permute((j * c + i).ravel(), (c, r))
 
     def sym(self) -> AffinePoly:
-        """``M + Mᵀ`` (the paper's ``[·] + (*)``)."""
+        """``M + Mᵀ`` (the paper's ``[·] + (*)``).
+
+        Returns
+        -------
+        AffinePoly
+            The symmetric part times two.
+        """
         return self + self.T
 
     def kron_eye(self, k: int, left: bool = True) -> AffinePoly:
-        """``I_k ⊗ M`` (``left=True``) or ``M ⊗ I_k``."""
+        """``I_k ⊗ M`` (``left=True``) or ``M ⊗ I_k``.
+
+        Parameters
+        ----------
+        k : int
+            The order of the identity.
+        left : bool, optional
+            ``I_k ⊗ M`` when True, ``M ⊗ I_k`` when False.
+
+        Returns
+        -------
+        AffinePoly
+            The Kronecker product.
+        """
         r, c = self.shape
         R, C = r * k, c * k
         index = -np.ones(R * C, dtype=np.int64)
@@ -382,7 +533,18 @@ class AffinePoly:
 
     @staticmethod
     def block(grid: Sequence[Sequence[AffinePoly | None]]) -> AffinePoly:
-        """Block matrix from a grid; ``None`` is a zero block (sizes from its row and column)."""
+        """Block matrix from a grid; ``None`` is a zero block (sizes from its row and column).
+
+        Parameters
+        ----------
+        grid : sequence[sequence[AffinePoly | None]]
+            Rows of blocks; None for a zero block.
+
+        Returns
+        -------
+        AffinePoly
+            The block matrix.
+        """
         nv = next(b.nvars for row in grid for b in row if b is not None)
         heights = [next((b.shape[0] for b in row if b is not None), None) for row in grid]
         widths = [
@@ -414,7 +576,18 @@ class AffinePoly:
         return out
 
     def subs(self, values: Mapping[int, float | AffinePoly]) -> AffinePoly:
-        """Substitute indeterminates: ``{index: number or scalar numeric AffinePoly}``."""
+        """Substitute indeterminates: ``{index: number or scalar numeric AffinePoly}``.
+
+        Parameters
+        ----------
+        values : Mapping[int, float | AffinePoly]
+            ``{indeterminate index: number or scalar numeric AffinePoly}``.
+
+        Returns
+        -------
+        AffinePoly
+            The polynomial with those indeterminates replaced.
+        """
         out = AffinePoly.zeros(self.shape, self.nvars)
         for mono, mat in self.terms.items():
             factor = AffinePoly.monomial(tuple(0 if k in values else e for k, e in enumerate(mono)))
@@ -433,7 +606,18 @@ class AffinePoly:
 
     # -- numbers --------------------------------------------------------------------
     def coefficients(self, decision_values: np.ndarray | None = None) -> dict[Monomial, np.ndarray]:
-        """Numeric coefficient matrices ``{monomial: (rows, cols)}`` at the given decision values."""
+        """Numeric coefficient matrices ``{monomial: (rows, cols)}`` at the given decision values.
+
+        Parameters
+        ----------
+        decision_values : ndarray, optional
+            (n_dec,) decision values; all zero by default.
+
+        Returns
+        -------
+        dict[Monomial, ndarray]
+            ``{monomial: (rows, cols) matrix}``.
+        """
         d = np.zeros(0) if decision_values is None else np.asarray(decision_values, dtype=float)
         out = {}
         for m, mat in self.terms.items():
@@ -444,7 +628,18 @@ class AffinePoly:
         return out
 
     def numeric(self, decision_values: np.ndarray | None = None):
-        """The matrix as a :class:`toolbox.sos.polymatrix.PolyMatrix` at the given decision values."""
+        """The matrix as a :class:`toolbox.sos.polymatrix.PolyMatrix` at the given decision values.
+
+        Parameters
+        ----------
+        decision_values : ndarray, optional
+            (n_dec,) decision values; all zero by default.
+
+        Returns
+        -------
+        PolyMatrix
+            The numeric polynomial matrix.
+        """
         from .polymatrix import PolyMatrix
 
         coeffs = self.coefficients(decision_values)

@@ -29,7 +29,24 @@ _SQRT2 = math.sqrt(2.0)
 def monomials_up_to(
     nvars: int, degree: int, variables: Sequence[int] | None = None, min_degree: int = 0
 ) -> list[Monomial]:
-    """All monomials of total degree in ``[min_degree, degree]`` in the given variables."""
+    """All monomials of total degree in ``[min_degree, degree]`` in the given variables.
+
+    Parameters
+    ----------
+    nvars : int
+        Number of indeterminates x of the program.
+    degree : int
+        The largest total degree.
+    variables : sequence[int], optional
+        Indices of the indeterminates the monomials may contain; all by default.
+    min_degree : int, optional
+        The smallest total degree.
+
+    Returns
+    -------
+    list of tuple of int
+        Exponent tuples, graded lexicographic order.
+    """
     variables = list(range(nvars)) if variables is None else list(variables)
     out = []
     for d in range(min_degree, degree + 1):
@@ -212,7 +229,18 @@ class SOSProgram:
         ]
 
     def var(self, name: str) -> AffinePoly:
-        """An indeterminate by name."""
+        """An indeterminate by name.
+
+        Parameters
+        ----------
+        name : str
+            The indeterminate's name, as given to the program.
+
+        Returns
+        -------
+        AffinePoly
+            The indeterminate as a scalar polynomial.
+        """
         if name not in self.names:
             raise SOSError(f"unknown indeterminate '{name}'; the program has {self.names}")
         return self.x[self.names.index(name)]
@@ -220,7 +248,22 @@ class SOSProgram:
     def monomials(
         self, degree: int, variables: Sequence[str] | None = None, min_degree: int = 0
     ) -> list[Monomial]:
-        """Monomials up to ``degree`` in the named variables (all by default)."""
+        """Monomials up to ``degree`` in the named variables (all by default).
+
+        Parameters
+        ----------
+        degree : int
+            The largest total degree.
+        variables : sequence[str], optional
+            Names of the indeterminates the monomials may contain; all by default.
+        min_degree : int, optional
+            The smallest total degree.
+
+        Returns
+        -------
+        list of tuple of int
+            Exponent tuples.
+        """
         idx = (
             None
             if variables is None
@@ -244,7 +287,18 @@ class SOSProgram:
         return expr
 
     def new_scalar(self, name: str = "t") -> AffinePoly:
-        """A scalar decision variable."""
+        """A scalar decision variable.
+
+        Parameters
+        ----------
+        name : str, optional
+            How the decision is named in results and messages.
+
+        Returns
+        -------
+        AffinePoly
+            The decision, constant in x.
+        """
         idx = self._new_indices(1)
         return self._register(name, "scalar", idx, AffinePoly.decision(self.n, (1, 1), idx))
 
@@ -260,6 +314,26 @@ class SOSProgram:
         """A free polynomial (matrix) decision variable ``Σ_m C_m x^m``.
 
         Give either ``monomials`` or ``degree`` (with optional ``variables``).
+
+        Parameters
+        ----------
+        monomials : sequence[Monomial], optional
+            The monomials x^m of the polynomial.
+        degree : int, optional
+            Or every monomial up to this degree (from ``min_degree``).
+        variables : sequence[str], optional
+            With ``degree``: the names of the indeterminates it may contain.
+        shape : tuple[int, int], optional
+            A matrix of such polynomials, each with its own coefficients.
+        name : str, optional
+            How the decision is named in results and messages.
+        min_degree : int, optional
+            With ``degree``: the smallest total degree.
+
+        Returns
+        -------
+        AffinePoly
+            The polynomial, affine in its new coefficients C_m.
         """
         if monomials is None:
             if degree is None:
@@ -276,7 +350,20 @@ class SOSProgram:
         return self._register(name, "polynomial", all_idx, out)
 
     def new_symmetric(self, size: int, name: str = "P") -> AffinePoly:
-        """A constant symmetric matrix decision variable (n(n+1)/2 scalars)."""
+        """A constant symmetric matrix decision variable (n(n+1)/2 scalars).
+
+        Parameters
+        ----------
+        size : int
+            n, the matrix's order.
+        name : str, optional
+            How the decision is named in results and messages.
+
+        Returns
+        -------
+        AffinePoly
+            The symmetric matrix, constant in x.
+        """
         iu = np.triu_indices(size)
         idx = self._new_indices(len(iu[0]))
         full = -np.ones((size, size), dtype=np.int64)
@@ -290,6 +377,16 @@ class SOSProgram:
         """The decision vector at which the named variables take these values (the rest 0).
 
         A start point for a solver that can use one (the ``dsdp`` backend's ``start``).
+
+        Parameters
+        ----------
+        values : Mapping[str, ndarray | float]
+            ``{variable name: value}``, each value of its variable's shape.
+
+        Returns
+        -------
+        ndarray
+            The decision vector (n_dec,).
 
         Raises
         ------
@@ -319,7 +416,22 @@ class SOSProgram:
         return name or f"{kind}{len(self.constraints) + 1}"
 
     def add_sos(self, p: AffinePoly, name: str | None = None, margin: float = 0.0) -> SOSConstraint:
-        """Require the scalar polynomial ``p(x)`` to be SOS (Gram ⪰ margin·I)."""
+        """Require the scalar polynomial ``p(x)`` to be SOS (Gram ⪰ margin·I).
+
+        Parameters
+        ----------
+        p : AffinePoly
+            A scalar polynomial, affine in the decisions.
+        name : str, optional
+            How the constraint is named in certificates and messages.
+        margin : float, optional
+            ε of Gram ⪰ εI: a strictly positive margin makes the certificate robust.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint; its Gram blocks are read back from the result.
+        """
         p = self._as_poly(p)
         if p.shape != (1, 1):
             raise SOSError(f"add_sos expects a scalar; got shape {p.shape} (use add_matrix_sos)")
@@ -332,6 +444,20 @@ class SOSProgram:
 
         The Gram basis is bipartite, ``y_i · m_i(x)`` with ``m_i`` from the Newton
         polytope of ``M_ii``, split into sign-symmetry blocks.
+
+        Parameters
+        ----------
+        M : AffinePoly
+            A symmetric polynomial matrix, affine in the decisions.
+        name : str, optional
+            How the constraint is named in certificates and messages.
+        margin : float, optional
+            ε of Gram ⪰ εI.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint.
         """
         t0 = time.perf_counter()
         M = self._as_poly(M)
@@ -352,14 +478,42 @@ class SOSProgram:
         return con
 
     def add_psd(self, M: AffinePoly, name: str | None = None, margin: float = 0.0) -> SOSConstraint:
-        """Require a matrix that is constant in x to be positive semidefinite (an LMI)."""
+        """Require a matrix that is constant in x to be positive semidefinite (an LMI).
+
+        Parameters
+        ----------
+        M : AffinePoly
+            A symmetric matrix, constant in x, affine in the decisions.
+        name : str, optional
+            How the constraint is named in certificates and messages.
+        margin : float, optional
+            ε of M ⪰ εI.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint.
+        """
         M = self._as_poly(M)
         if M.degree > 0:
             raise SOSError(f"add_psd('{name}'): the matrix depends on x; use add_matrix_sos")
         return self.add_matrix_sos(M, name=name or self._name(None, "psd"), margin=margin)
 
     def add_equality(self, p: AffinePoly, name: str | None = None) -> SOSConstraint:
-        """Require every coefficient of the polynomial matrix ``p(x)`` to vanish."""
+        """Require every coefficient of the polynomial matrix ``p(x)`` to vanish.
+
+        Parameters
+        ----------
+        p : AffinePoly
+            A polynomial matrix, affine in the decisions.
+        name : str, optional
+            How the constraint is named in certificates and messages.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint.
+        """
         t0 = time.perf_counter()
         p = self._as_poly(p)
         name = name or self._name(None, "eq")
@@ -443,13 +597,35 @@ class SOSProgram:
             )
 
     def monomial_text(self, mono: Monomial) -> str:
-        """Readable monomial, e.g. ``x^2*y``."""
+        """Readable monomial, e.g. ``x^2*y``.
+
+        Parameters
+        ----------
+        mono : Monomial
+            An exponent tuple.
+
+        Returns
+        -------
+        str
+            The monomial in the program's variable names.
+        """
         parts = [n + (f"^{e}" if e > 1 else "") for n, e in zip(self.names, mono, strict=True) if e]
         return "*".join(parts) or "1"
 
     # -- S-procedure ------------------------------------------------------------------
     def box_multipliers(self, bounds: dict[str, tuple[float, float]]) -> list[AffinePoly]:
-        """``g_k(x) = (x_k − lo)(hi − x_k) ≥ 0`` for each bounded indeterminate."""
+        """``g_k(x) = (x_k − lo)(hi − x_k) ≥ 0`` for each bounded indeterminate.
+
+        Parameters
+        ----------
+        bounds : dict[str, tuple[float, float]]
+            ``{indeterminate name: (lo, hi)}``.
+
+        Returns
+        -------
+        list[AffinePoly]
+            One ``g_k`` per bounded indeterminate, for :meth:`add_sos_on`.
+        """
         out = []
         for nm, (lo, hi) in bounds.items():
             v = self.var(nm)
@@ -468,6 +644,24 @@ class SOSProgram:
 
         ``p − Σ_k σ_k g_k`` SOS with SOS multipliers ``σ_k`` of degree
         ``multiplier_degree`` (even) in the variables of p and g.
+
+        Parameters
+        ----------
+        p : AffinePoly
+            A scalar polynomial, affine in the decisions.
+        region : sequence[AffinePoly]
+            The ``g_k`` that describe the set (each ≥ 0 on it).
+        multiplier_degree : int
+            The degree of each multiplier σ_k (even).
+        name : str, optional
+            How the constraint is named in certificates and messages.
+        margin : float, optional
+            ε of every Gram ⪰ εI.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint on ``p − Σ_k σ_k g_k``.
         """
         return self.add_matrix_sos_on(self._as_poly(p), region, multiplier_degree, name, margin)
 
@@ -479,7 +673,26 @@ class SOSProgram:
         name: str | None = None,
         margin: float = 0.0,
     ) -> SOSConstraint:
-        """Matrix S-procedure: ``M − Σ_k g_k S_k`` matrix-SOS with matrix-SOS multipliers ``S_k``."""
+        """Matrix S-procedure: ``M − Σ_k g_k S_k`` matrix-SOS with matrix-SOS multipliers ``S_k``.
+
+        Parameters
+        ----------
+        M : AffinePoly
+            A symmetric polynomial matrix, affine in the decisions.
+        region : sequence[AffinePoly]
+            The ``g_k`` that describe the set (each ≥ 0 on it).
+        multiplier_degree : int
+            The degree of each multiplier S_k (even).
+        name : str, optional
+            How the constraint is named in certificates and messages.
+        margin : float, optional
+            ε of every Gram ⪰ εI.
+
+        Returns
+        -------
+        SOSConstraint
+            The constraint on ``M − Σ_k g_k S_k``.
+        """
         M = self._as_poly(M)
         name = name or self._name(None, "sos_on")
         if multiplier_degree < 0 or multiplier_degree % 2:
@@ -517,11 +730,23 @@ class SOSProgram:
         self.objective, self.sense = expr, sense
 
     def minimize(self, expr: AffinePoly) -> None:
-        """Minimise a linear function of the decision variables."""
+        """Minimise a linear function of the decision variables.
+
+        Parameters
+        ----------
+        expr : AffinePoly
+            A scalar, constant in x, affine in the decisions.
+        """
         self._objective(expr, "min")
 
     def maximize(self, expr: AffinePoly) -> None:
-        """Maximise a linear function of the decision variables."""
+        """Maximise a linear function of the decision variables.
+
+        Parameters
+        ----------
+        expr : AffinePoly
+            A scalar, constant in x, affine in the decisions.
+        """
         self._objective(expr, "max")
 
     def solve(self, backend: str = "clarabel", verbose: bool = False, fallback=None, **settings):
@@ -562,7 +787,13 @@ class SOSProgram:
         return solve_with_fallbacks(self, backend, fallbacks, once)
 
     def size(self) -> dict:
-        """Problem size: decision variables, Gram blocks, equations."""
+        """Problem size: decision variables, Gram blocks, equations.
+
+        Returns
+        -------
+        dict
+            ``decisions``, ``gram_blocks``, ``largest_gram``, ``gram_variables``, ``equations``.
+        """
         sos = [c for c in self.constraints if c.kind == "sos"]
         return {
             "decisions": self.n_dec,

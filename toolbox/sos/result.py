@@ -46,7 +46,13 @@ class ConstraintCheck:
     holds: bool
 
     def describe(self) -> str:
-        """One line for logs."""
+        """One line for logs.
+
+        Returns
+        -------
+        str
+            The constraint's name, residual, smallest Gram eigenvalue and verdict.
+        """
         if self.kind == "equality":
             return f"{self.name}: equality residual {self.residual:.2e} → {'ok' if self.holds else 'FAILS'}"
         return (
@@ -74,11 +80,23 @@ class Verification:
         return min(vals, default=math.inf)
 
     def failures(self) -> list[ConstraintCheck]:
-        """The constraints that do not hold."""
+        """The constraints that do not hold.
+
+        Returns
+        -------
+        list[ConstraintCheck]
+            Their checks, in the program's order.
+        """
         return [c for c in self.checks if not c.holds]
 
     def summary(self) -> dict:
-        """Plain-JSON summary."""
+        """Plain-JSON summary.
+
+        Returns
+        -------
+        dict
+            ``holds``, the worst margin and residual, the failures' names.
+        """
         sos = [c for c in self.checks if c.kind == "sos"]
         return {
             "constraints": len(self.checks),
@@ -91,7 +109,22 @@ class Verification:
 
 
 def gram_blocks_from_t(t: np.ndarray, sizes: list[int], margin: float) -> list[np.ndarray]:
-    """Unpack scaled-svec Gram variables into symmetric blocks (plus ``margin·I``)."""
+    """Unpack scaled-svec Gram variables into symmetric blocks (plus ``margin·I``).
+
+    Parameters
+    ----------
+    t : ndarray
+        The scaled-svec entries of the blocks, concatenated.
+    sizes : list[int]
+        The order of each block.
+    margin : float
+        ε, added back on each block's diagonal.
+
+    Returns
+    -------
+    list[ndarray]
+        The symmetric Gram matrices.
+    """
     out, off = [], 0
     for m in sizes:
         k = m * (m + 1) // 2
@@ -150,6 +183,11 @@ class SOSResult:
 
         A scalar constant in x gives a float, a constant matrix an ndarray, and
         anything that depends on x a :class:`toolbox.sos.polymatrix.PolyMatrix`.
+
+        Parameters
+        ----------
+        expr : AffinePoly
+            An expression of the program's decisions.
         """
         pm = expr.numeric(self.decisions)
         if pm.degree == 0:
@@ -158,7 +196,18 @@ class SOSResult:
         return pm
 
     def gram(self, constraint) -> list[np.ndarray]:
-        """Gram blocks of an SOS constraint as returned by the solver (with its margin)."""
+        """Gram blocks of an SOS constraint as returned by the solver (with its margin).
+
+        Parameters
+        ----------
+        constraint : SOSConstraint
+            One of the program's SOS constraints.
+
+        Returns
+        -------
+        list[ndarray]
+            One matrix per Gram block (its basis: ``constraint.blocks``).
+        """
         k = self.prog.constraints.index(constraint)
         off = self.data.n_dec + self.data.t_offsets[k]
         return gram_blocks_from_t(
@@ -166,7 +215,13 @@ class SOSResult:
         )
 
     def verify(self) -> Verification:
-        """Recompute residuals and Gram eigenvalues; see the module docstring for the rule."""
+        """Recompute residuals and Gram eigenvalues; see the module docstring for the rule.
+
+        Returns
+        -------
+        Verification
+            The check of every constraint, computed once.
+        """
         if self._verification is not None:
             return self._verification
         checks = []
@@ -263,7 +318,13 @@ class SOSResult:
         return self.status
 
     def summary(self) -> str:
-        """Readable summary with the verification of each constraint."""
+        """Readable summary with the verification of each constraint.
+
+        Returns
+        -------
+        str
+            Several lines: status, objective, one line per constraint.
+        """
         lines = [
             f"{self.backend}: {self.status} ({self.solver_status}), {self.verdict}, "
             f"{self.solve_seconds:.3f} s"

@@ -75,7 +75,12 @@ class Alternation:
     observer_gains: np.ndarray | None = None
 
     def to_dict(self) -> dict:
-        """The record of :attr:`toolbox.synthesis.design.Design.diagnostics` ``["alternation"]``."""
+        """The record of :attr:`toolbox.synthesis.design.Design.diagnostics` ``["alternation"]``.
+
+        Returns
+        -------
+        dict
+        """
         return {"rho": [float(r) for r in self.rho], "steps": [float(r) for r in self.steps],
                 "rounds": len(self.rho) - 1, "stopped": self.stopped}  # fmt: skip
 

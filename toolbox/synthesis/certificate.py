@@ -38,6 +38,23 @@ def design_weights(
     """The performance data of (15) and the reference model (12) of a design, in x̃ coordinates.
 
     ``N``, ``n_fa``, ``n_fs``: sizes of x̄ and of the fault chains (:class:`AugmentedRules`).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    N : int
+        Size of x̄.
+    n_fa : int
+        Samples in the actuator-fault chain.
+    n_fs : int
+        Samples in the sensor-fault chain.
+
+    Returns
+    -------
+    Weights
     """
     sysm = fm.system
     n = sysm.n_states
@@ -73,6 +90,19 @@ def noise_floor(fm: FuzzyModel, N: int, n_tracked: int) -> NoiseFloor | None:
 
     The noise enters the plant rows of x̄ and, since the observer does not see it, of
     ``e = x̄ − x̂`` with the same sign (:class:`toolbox.synthesis.conditions.NoiseFloor`).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    N : int
+        Size of x̄.
+    n_tracked : int
+        Size of the tracked block x̄_r.
+
+    Returns
+    -------
+    NoiseFloor | None
     """
     sysm = fm.system
     if not sysm.has_noise_floor:
@@ -94,7 +124,23 @@ def certificate_weights(
 ) -> Weights:
     """The weights a design's certificate is for: :func:`design_weights`, per unit of the
     plant's scales when the design was normalised (``similarity``, :attr:`Design.similarity`),
-    with the noise channels per unit of their declared levels (``noise_levels``)."""
+    with the noise channels per unit of their declared levels (``noise_levels``).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    rules : AugmentedRules
+        The augmented vertex models (8).
+    similarity : Similarity | None
+        The plant's scales when the design was normalised, else None.
+
+    Returns
+    -------
+    Weights
+    """
     w = design_weights(fm, params, rules.n_aug, rules.n_fa, rules.n_fs)
     w = w if similarity is None else similarity.per_unit(w)
     return declared_noise(w, params.noise_levels, fm.system.n_states, fm.system.n_outputs)
@@ -109,6 +155,21 @@ def declared_noise(w: Weights, levels, n: int, p: int) -> Weights:
     the energy of the noise per unit of its standard deviation; a level 0 removes
     that channel from ṽ. The fault-rate and reference channels keep their scale.
     ``levels`` ``"unit"`` or ``"scenario"`` (none given) leaves ``w`` unchanged.
+
+    Parameters
+    ----------
+    w : Weights
+        The weights of (15).
+    levels
+        ``{"process": σ_v, "measurement": σ_n}``, or ``"unit"``.
+    n : int
+        Plant states.
+    p : int
+        Outputs.
+
+    Returns
+    -------
+    Weights
     """
     if not isinstance(levels, dict):
         return w
@@ -130,6 +191,22 @@ def split_bounds(fm: FuzzyModel, bounds: dict | None, memberships: str, variable
     Jacobian of f or c depends on them, no rule matrix does).
 
     ``bounds`` and ``memberships`` are the design's ``scheduling_bounds`` and ``memberships``.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    bounds : dict | None
+        The design's ``scheduling_bounds``.
+    memberships : str
+        The design's ``memberships``.
+    variables
+        The scheduling variables (:func:`~toolbox.augmented.vertices.scheduling_variables`).
+
+    Returns
+    -------
+    tuple[dict, dict]
+        The scheduling box, and the bounds only the mismatch needs.
     """
     given = dict(bounds or {})
     needed = set(jacobian_states(fm)) if memberships == "independent" else set()
@@ -141,7 +218,20 @@ def split_bounds(fm: FuzzyModel, bounds: dict | None, memberships: str, variable
 
 def scheduling_points(fm: FuzzyModel, scheduling: dict) -> np.ndarray:
     """The vertex states of a design's record ``scheduling`` (``variables``, ``corners``):
-    one plant state per corner of its scheduling box, as Step II evaluated them."""
+    one plant state per corner of its scheduling box, as Step II evaluated them.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    scheduling : dict
+        The record's ``scheduling``.
+
+    Returns
+    -------
+    ndarray
+        (V, n) plant states.
+    """
     variables = tuple(scheduling["variables"])
     corners = np.asarray(scheduling["corners"], dtype=float).reshape(
         len(scheduling["corners"]), len(variables)

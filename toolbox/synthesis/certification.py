@@ -133,6 +133,17 @@ def loop_bounds(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: S
     The floor is evaluated on the grid of the region × scheduling box and at the bound's worst
     point.
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    resolved : ResolvedDesign
+        The design's resolved parameters and plant (:func:`~toolbox.synthesis.resolve.resolve_design`).
+    s1 : Step1Result
+        Step I's answer (31)–(32).
+    s2 : Step2Result
+        Step II's answer (33)–(35).
+
     Returns
     -------
     (LowerBound, StructuralFloor)
@@ -147,6 +158,13 @@ def loop_bounds(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result, s2: S
 
 def bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float) -> dict:
     """design.json's record of the lower bound, with the certified ρ's ratio to it, and the floor.
+
+    Parameters
+    ----------
+    bounds : tuple[LowerBound, StructuralFloor]
+        The lower bound and the structural floor (:func:`loop_bounds`).
+    rho : float
+        The certified ρ.
 
     Returns
     -------
@@ -168,6 +186,17 @@ def bound_record(bounds: tuple[LowerBound, StructuralFloor], rho: float) -> dict
 def noise_floor_record(fm: FuzzyModel, resolved: ResolvedDesign, s1: Step1Result,
                        s2: Step2Result) -> dict | None:  # fmt: skip
     """``c₀`` of the certificate when the plant has additive noise, else None.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    resolved : ResolvedDesign
+        The design's resolved parameters and plant (:func:`~toolbox.synthesis.resolve.resolve_design`).
+    s1 : Step1Result
+        Step I's answer (31)–(32).
+    s2 : Step2Result
+        Step II's answer (33)–(35).
 
     Returns
     -------

@@ -66,7 +66,17 @@ def matched_input_map(
 
 
 def tracked_rules(rules: AugmentedRules) -> AugmentedRules:
-    """The plant block of the rules (x rows and columns): what Step I sees under compensation."""
+    """The plant block of the rules (x rows and columns): what Step I sees under compensation.
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The augmented vertex models (8).
+
+    Returns
+    -------
+    AugmentedRules
+    """
     n = rules.n
     return AugmentedRules(
         A=rules.A[..., :n, :n],
@@ -81,7 +91,22 @@ def tracked_rules(rules: AugmentedRules) -> AugmentedRules:
 
 
 def compensated_gains(K1_plant: np.ndarray, Pi: np.ndarray, N: int) -> np.ndarray:
-    """``K̄₁ = [K₁, −Π T_a, 0]`` (l_g, m, N) from the plant gains K₁ (l_g, m, n)."""
+    """``K̄₁ = [K₁, −Π T_a, 0]`` (l_g, m, N) from the plant gains K₁ (l_g, m, n).
+
+    Parameters
+    ----------
+    K1_plant : ndarray
+        (l_g, m, n) plant gains.
+    Pi : ndarray
+        Π of G = BΠ.
+    N : int
+        Size of x̄.
+
+    Returns
+    -------
+    ndarray
+        (l_g, m, N).
+    """
     K1_plant = np.asarray(K1_plant, dtype=float)
     n, d = K1_plant.shape[-1], Pi.shape[1]
     out = np.zeros((*K1_plant.shape[:-1], N))
@@ -95,6 +120,21 @@ def matched_residual(A: np.ndarray, B: np.ndarray, K1: np.ndarray, n: int) -> fl
 
     Zero (to round-off) when the fault states are exogenous to the tracking
     loop; the sampled check evaluates it on blended matrices.
+
+    Parameters
+    ----------
+    A : ndarray
+        Ā (…, N, N).
+    B : ndarray
+        B̄ (…, N, m).
+    K1 : ndarray
+        K̄₁ (…, m, N).
+    n : int
+        Plant states.
+
+    Returns
+    -------
+    float
     """
     M = A[..., :n, n:] + B[..., :n, :] @ K1[..., n:]
     return float(np.abs(M).max()) if M.size else 0.0

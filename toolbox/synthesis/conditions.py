@@ -51,6 +51,24 @@ def step1_matrix(A, B, P2, N1, kappa: float) -> np.ndarray:
     ``Υ_ij ⪯ 0`` is ``Θ²_ij ⪯ 0`` of (29) pre- and post-multiplied by ``P̄₂``
     with ``N_{j,1} = K_{j,1} P̄₂``. ``κ`` collects the jump bound
     ``λ((1+L_poi)^s − 1)/(s(s−1))`` and the decay rate asked of Step I.
+
+    Parameters
+    ----------
+    A
+        Ā_i (N, N).
+    B
+        B̄_i (N, m).
+    P2
+        P̄₂ (N, N).
+    N1
+        N_{j,1} (m, N).
+    kappa : float
+        κ.
+
+    Returns
+    -------
+    ndarray
+        Υ_ij (N, N).
     """
     return 0.5 * _he(A @ P2 + B @ N1) + kappa * P2
 
@@ -65,6 +83,30 @@ def step1_performance_matrix(A, B, P2, N1, kappa: float, Q_half, R, DD) -> np.nd
     keeps only Υ (Θ² of (29)); the Q, R and D terms are the rest of the same
     diagonal block of (30), so this is still a necessary condition, and it
     gives Step I the scale of the performance index.
+
+    Parameters
+    ----------
+    A
+        Ā_i (N, N).
+    B
+        B̄_i (N, m).
+    P2
+        P̄₂ (N, N).
+    N1
+        N_{j,1} (m, N).
+    kappa : float
+        κ.
+    Q_half
+        Q^{1/2} of the tracking weight on x̄.
+    R
+        R of (15).
+    DD
+        The diffusion term on x̄.
+
+    Returns
+    -------
+    ndarray
+        The Schur-form block.
     """
     ups = step1_matrix(A, B, P2, N1, kappa) + DD
     N, r, m = ups.shape[-1], Q_half.shape[1], R.shape[0]
@@ -117,7 +159,19 @@ class NoiseFloor:
         return bool(self.cross_jump and np.any(self.jump))
 
     def value(self, P: np.ndarray, jump_intensity: float) -> float:
-        """``c₀`` for the Lyapunov matrix ``P̄`` (plant time unit⁻¹ times the units of V)."""
+        """``c₀`` for the Lyapunov matrix ``P̄`` (plant time unit⁻¹ times the units of V).
+
+        Parameters
+        ----------
+        P : ndarray
+            P̄ of (27).
+        jump_intensity : float
+            λ of the Poisson process.
+
+        Returns
+        -------
+        float
+        """
         s, j = self.diffusion, self.jump
         ks = 1.0 if self.cross_diffusion else 0.5
         kj = 1.0 if self.cross_jump else 0.5
@@ -190,6 +244,22 @@ def performance_weight(
 
     Implements the numerator of (15): ``(x − x_r)ᵀQ_T(x − x_r) + (x̄ − x̂)ᵀQ_E(x̄ − x̂)``.
     ``n_tracked`` is the size of the x̄_r and x̄ blocks (default N).
+
+    Parameters
+    ----------
+    Q_T : ndarray
+        The tracking weight.
+    Q_E : ndarray
+        The estimation weight.
+    N : int
+        Size of x̄ and e.
+    n_tracked : int, optional
+        Size of the x̄_r and x̄ blocks.
+
+    Returns
+    -------
+    ndarray
+        Q̃.
     """
     n = Q_T.shape[0]
     Nt = N if n_tracked is None else n_tracked
@@ -544,6 +614,18 @@ def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
     The virtual states start at zero and no input reaches them, so (20) only
     needs ``Γ ⪯ 0`` on that subspace: dropping their rows and columns is exact
     and makes every LMI smaller.
+
+    Parameters
+    ----------
+    G : ndarray
+        Γ, or a batch of them.
+    w : Weights
+        The design's weights of (15).
+
+    Returns
+    -------
+    ndarray
+        Γ without the virtual states' rows and columns.
     """
     if w.n_reference is None:
         return G
@@ -552,7 +634,20 @@ def on_reference_subspace(G: np.ndarray, w: Weights) -> np.ndarray:
 
 
 def reference_subspace(w: Weights, size: int) -> np.ndarray:
-    """The entries of x̃ (or of Γ's rows) that are not virtual reference states of (12)."""
+    """The entries of x̃ (or of Γ's rows) that are not virtual reference states of (12).
+
+    Parameters
+    ----------
+    w : Weights
+        The design's weights of (15).
+    size : int
+        The length of x̃ (or Γ's order).
+
+    Returns
+    -------
+    ndarray
+        The indices kept.
+    """
     if w.n_reference is None:
         return np.arange(size)
     return np.setdiff1d(np.arange(size), np.arange(w.n_reference, w.n_tracked))
@@ -567,6 +662,11 @@ def lyapunov_matrix(lyap: dict) -> np.ndarray:
         ``P1, P3, c, Y`` (``Y = P̄₂⁻¹``): the paper's ``diag(P̄₁, c·Y, P̄₃)``; with ``P12``
         and ``P22`` (Step II's ``lyapunov_structure = "coupled"``) the tracking block is
         ``[[P̄₁, P̄₁₂], [P̄₁₂ᵀ, P̄₂₂]]``, so V couples the reference and the plant states.
+
+    Returns
+    -------
+    ndarray
+        P̄.
     """
     return _lyapunov(lyap)
 
@@ -579,6 +679,29 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
     for ``V = ½x̃ᵀP̄x̃`` is evaluated term by term. ``observer`` as in
     :func:`dissipation_matrix`. With a noise floor (:attr:`Weights.floor`) the
     additive noise is included, and ``Γ ⪯ 0`` bounds this value by ``c₀``.
+
+    Parameters
+    ----------
+    plant : dict
+        The augmented plant (8) at the point.
+    gains : dict
+        ``K1, K2, L`` (and K3).
+    lyap : dict
+        The blocks of P̄.
+    w : Weights
+        The design's weights of (15).
+    rho : float
+        ρ.
+    xt : ndarray
+        x̃.
+    vt : ndarray
+        ṽ.
+    observer : dict, optional
+        The observer's matrices at x̂, for the loop that runs.
+
+    Returns
+    -------
+    ndarray
     """
     P = _lyapunov(lyap)
     A, D, H, O = _closed_loop(  # noqa: E741 - the paper's Õ
@@ -609,7 +732,20 @@ def generator_value(plant, gains, lyap, w: Weights, rho, xt, vt, observer=None) 
 def command_map(gains: dict, w: Weights) -> np.ndarray:
     """``M`` with the observer's command ``u = M x̃ (+ K₃r)`` of (14); under matched
     compensation its feedback part, without ``−Π f̂_a`` (the input the input matrices'
-    mismatch multiplies, :mod:`toolbox.synthesis.mismatch`)."""
+    mismatch multiplies, :mod:`toolbox.synthesis.mismatch`).
+
+    Parameters
+    ----------
+    gains : dict
+        ``K1, K2`` (and K3, Π).
+    w : Weights
+        The design's weights of (15).
+
+    Returns
+    -------
+    ndarray
+        (m, ·).
+    """
     t = w.n_tracked
     M = _input_map(gains, t)
     if t < w.N:

@@ -106,6 +106,10 @@ _FAST_DECAY = 10.0
 def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> str:
     """A sentence naming the decay rate as the likely cause, or ``""``.
 
+    Every probe may restore feasibility at once (cheaper inputs or a smaller
+    margin buy a faster decay too); a decay far above what the plant's own
+    time scale suggests is then the setting to change.
+
     Parameters
     ----------
     decay_tau : float
@@ -115,10 +119,12 @@ def decay_note(decay_tau: float, tau: float, default_tau: float, unit: str) -> s
     default_tau : float
         The plant-derived default σ·τ
         (:data:`~toolbox.synthesis.parameters.PLANT_TIME_DEFAULTS`).
+    unit : str
+        The model's time unit.
 
-    Every probe may restore feasibility at once (cheaper inputs or a smaller
-    margin buy a faster decay too); a decay far above what the plant's own
-    time scale suggests is then the setting to change.
+    Returns
+    -------
+    str
     """
     if decay_tau <= _FAST_DECAY * default_tau:
         return ""
@@ -144,6 +150,11 @@ def step2_probes(solve: Callable[..., object], settings: dict) -> list[Probe]:
         The failed solve's ``margin``, ``observer_disk`` (or None), ``weights``,
         ``fixed`` (whether the observer gains were fixed), ``mismatch`` (or None) and
         ``prescribed`` (whether it was solved at a prescribed ρ).
+
+    Returns
+    -------
+    list[Probe]
+        One record per relaxed setting.
     """
     trials: list[tuple[str, str, dict]] = []
     if settings.get("prescribed"):  # the others keep the prescribed ρ
@@ -178,7 +189,17 @@ def _scalar(R: np.ndarray) -> float:
 
 
 def probe_summary(probes: list[Probe]) -> str:
-    """One sentence: which relaxed settings restore feasibility (or that none does)."""
+    """One sentence: which relaxed settings restore feasibility (or that none does).
+
+    Parameters
+    ----------
+    probes : list[Probe]
+        The probes' records.
+
+    Returns
+    -------
+    str
+    """
     good = [p for p in probes if p.feasible]
     if not good:
         tried = ", ".join(p.setting for p in probes)

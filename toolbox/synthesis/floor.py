@@ -70,7 +70,12 @@ class StructuralFloor:
     evaluated: int
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+        """
         return {"value": self.value, "point": self.point, "frequency_rad_s": self.frequency,
                 "evaluated": self.evaluated}  # fmt: skip
 
@@ -127,6 +132,10 @@ def frozen_floor(plant: dict, w: Weights) -> tuple[float, float]:
         (:func:`toolbox.synthesis.lower_bound.frozen_plants`).
     w : Weights
         The design's weights (15): ``Q̃``, D₁, D₂, λ and the scale of ṽ.
+
+    Returns
+    -------
+    tuple[float, float]
     """
     mats = _matrices(plant, w)
     modes = np.abs(np.linalg.eigvals(mats[0]))
@@ -159,6 +168,10 @@ def structural_floor(fm, faults, weights: Weights, X: np.ndarray) -> StructuralF
         The design's index (15).
     X : ndarray (S, n)
         Plant states in the region × scheduling box.
+
+    Returns
+    -------
+    StructuralFloor
     """
     from toolbox.synthesis.lower_bound import frozen_plants
 

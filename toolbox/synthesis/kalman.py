@@ -117,6 +117,25 @@ def kalman_gains(
     blend at the nominal point. Plant noise: ``diag(process) + h hᵀ + λ o oᵀ``
     at the point.
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    faults : FaultModelSpec
+        The design's smoothed fault models (6)-(7), with its leak.
+    noise : KalmanNoise
+        The noise intensities the filter is for.
+    mode : str
+        ``"scheduled"``, ``"pdc"`` or ``"common"``.
+    corners : ndarray
+        (V, q) scheduling corners.
+    corner_states : ndarray
+        (V, n) plant states at the corners.
+
+    Returns
+    -------
+    ndarray
+
     Raises
     ------
     SynthesisError

@@ -64,7 +64,12 @@ class LowerBound:
     evaluated: int
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+        """
         return {"value": self.value, "point": self.point, "frequency_rad_s": self.frequency,
                 "channel": self.channel, "evaluated": self.evaluated}  # fmt: skip
 
@@ -86,6 +91,24 @@ def hinf_norm(A, B, C, D, rtol: float = 1e-6) -> tuple[float, float]:
     to the largest σ_max at the midpoints of the crossings of (1 + 2·rtol)γ_lo,
     which converges quadratically, until that level has no crossing: then
     γ_lo ≤ ‖G‖∞ < (1 + 2·rtol)γ_lo. Returns ``(inf, nan)`` for an unstable A.
+
+    Parameters
+    ----------
+    A : ndarray
+        (n, n), Hurwitz.
+    B : ndarray
+        (n, k).
+    C : ndarray
+        (p, n).
+    D : ndarray
+        (p, k).
+    rtol : float, optional
+        Relative accuracy of the norm.
+
+    Returns
+    -------
+    tuple[float, float]
+        ‖G‖∞ and ω at the peak.
     """
     poles = np.linalg.eigvals(A)
     if poles.real.max() >= 0:
@@ -134,7 +157,22 @@ def _crossing(A, B, C, D, g: float) -> np.ndarray:
 
 
 def frozen_system(plant: dict, gains: dict, w: Weights):
-    """``(A, D, C, Dz)`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point."""
+    """``(A, D, C, Dz)`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point.
+
+    Parameters
+    ----------
+    plant : dict
+        The augmented plant (8) frozen at one point (:func:`frozen_plants`).
+    gains : dict
+        The running gains ``K1, K2, L`` at that point.
+    w : Weights
+        The design's weights of (15).
+
+    Returns
+    -------
+    tuple
+        ``(A, D, C, Dz)``.
+    """
     A, D, _H, O = _closed_loop(plant["A"], plant["B"], plant["C"], plant["H"], plant["O"],  # noqa: E741
                                gains["K1"], gains["K2"], gains["L"], w, gains.get("K3"))  # fmt: skip
     A = A + w.jump_intensity * O
@@ -156,7 +194,22 @@ def frozen_system(plant: dict, gains: dict, w: Weights):
 
 
 def frozen_hinf_norm(plant: dict, gains: dict, w: Weights) -> tuple[float, float, int]:
-    """``‖G‖²∞`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point; peak ω; channel."""
+    """``‖G‖²∞`` of the mean loop ``(Ã + λÕ, D̃)`` → ``z`` at one frozen point; peak ω; channel.
+
+    Parameters
+    ----------
+    plant : dict
+        The augmented plant (8) frozen at one point (:func:`frozen_plants`).
+    gains : dict
+        The running gains ``K1, K2, L`` at that point.
+    w : Weights
+        The design's weights of (15).
+
+    Returns
+    -------
+    tuple[float, float, int]
+        ``(‖G‖²∞, ω, channel)``, channel −1 when ṽ is not one channel.
+    """
     g2, freq, a = worst_input(plant, gains, w)
     return g2, freq, (-1 if a is None else int(np.argmax(np.abs(a))))
 
@@ -168,6 +221,22 @@ def worst_input(plant: dict, gains: dict, w: Weights, channels: np.ndarray | Non
     at the peak attains the norm in steady state. ``channels`` restricts ṽ to
     those components of ``[v̄; r]`` (the others held at zero); ``a`` then has
     zeros there. ``a`` is None for an unstable frozen loop (norm ∞).
+
+    Parameters
+    ----------
+    plant : dict
+        The augmented plant (8) frozen at one point (:func:`frozen_plants`).
+    gains : dict
+        The running gains ``K1, K2, L`` at that point.
+    w : Weights
+        The design's weights of (15).
+    channels : ndarray, optional
+        The components of ṽ allowed.
+
+    Returns
+    -------
+    tuple
+        ``(‖G‖²∞, ω, a)``.
     """
     A, D, C, Dz = frozen_system(plant, gains, w)
     cols = np.arange(D.shape[1]) if channels is None else np.asarray(channels)
@@ -182,7 +251,21 @@ def worst_input(plant: dict, gains: dict, w: Weights, channels: np.ndarray | Non
 
 
 def frozen_plants(fm, faults, X: np.ndarray) -> list[dict]:
-    """The augmented plant (8) frozen at each row of X: its matrices blended by the memberships."""
+    """The augmented plant (8) frozen at each row of X: its matrices blended by the memberships.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The fuzzy model (2).
+    faults : FaultModelSpec
+        The design's smoothed fault models (6)-(7), with its leak.
+    X : ndarray
+        (P, n) plant states.
+
+    Returns
+    -------
+    list[dict]
+    """
     X = np.atleast_2d(X)
     h = fm.membership(X)
     rules = augmented_rules(fm, faults, X)
@@ -194,6 +277,21 @@ def frozen_loops(fm, faults, schedule, X: np.ndarray) -> list[tuple[dict, dict]]
     """The loop frozen at each row of X: blended plant matrices (8) and running gains (14).
 
     Returns one ``(plant, gains)`` pair per row, as :func:`frozen_hinf_norm` takes them.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The fuzzy model (2).
+    faults : FaultModelSpec
+        The design's smoothed fault models (6)-(7), with its leak.
+    schedule : GainSchedule
+        The running gains.
+    X : ndarray
+        (P, n) plant states.
+
+    Returns
+    -------
+    list[tuple[dict, dict]]
     """
     X = np.atleast_2d(X)
     g = schedule.blended(X)
@@ -211,7 +309,20 @@ def frozen_loops(fm, faults, schedule, X: np.ndarray) -> list[tuple[dict, dict]]
 
 def box_states(fm, box: dict):
     """``(names, state)``: the bounded variables of the region × scheduling box, and the map
-    from the unit cube of them to a plant state (the others at the nominal point)."""
+    from the unit cube of them to a plant state (the others at the nominal point).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The fuzzy model (2).
+    box : dict
+        The scheduling box.
+
+    Returns
+    -------
+    tuple
+        ``(names, state)``.
+    """
     sysm = fm.system
     bounds = {**sysm.region.bounds, **box}
     names = list(bounds)
@@ -233,7 +344,22 @@ def _unit_grid(dim: int, grid: int) -> np.ndarray:
 
 
 def grid_states(fm, box: dict, grid: int = 3) -> np.ndarray:
-    """Plant states on a grid of ``grid`` points per bounded variable of the region × box."""
+    """Plant states on a grid of ``grid`` points per bounded variable of the region × box.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The fuzzy model (2).
+    box : dict
+        The scheduling box.
+    grid : int, optional
+        Points per bounded variable.
+
+    Returns
+    -------
+    ndarray
+        (grid^k, n) plant states.
+    """
     names, state = box_states(fm, box)
     return np.stack([state(u) for u in _unit_grid(len(names), grid)])
 
@@ -254,6 +380,13 @@ def lower_bound(fm, faults, schedule, weights: Weights, box: dict, grid: int = 3
         The scheduling box (:func:`toolbox.augmented.vertices.scheduling_box`).
     grid, samples, refine : int
         Points per axis of the grid, random points, and local refinements from the best.
+    seed : int, optional
+        Seed of the random points (:class:`numpy.random.SeedSequence`).
+
+    Returns
+    -------
+    LowerBound
+        The largest frozen-point norm, where, and how many points were evaluated.
     """
     names, state = box_states(fm, box)
     rng = np.random.default_rng(np.random.SeedSequence(seed))

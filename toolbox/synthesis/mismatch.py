@@ -30,8 +30,8 @@ bounded far more tightly by the same mean value theorem applied to
     F(x, u) − F(x̂, u) = J̄_u e_x,   J̄_u = ∫₀¹ ∂F/∂x (x̂ + s(x − x̂), u) ds,
 
 with J̄_u inside the interval box of ``∂F/∂x`` over the region × scheduling
-box × input range: the B channels then vanish (the range times |u| becomes
-the slope of g times |u| times |e_x|), and the certificate holds while the
+box × input range: the B channels then vanish (the range times ``|u|`` becomes
+the slope of g times ``|u|`` times ``|e_x|``), and the certificate holds while the
 command stays in its range, which the set of validity keeps
 (:mod:`toolbox.synthesis.validity`). Under matched compensation the command
 is the feedback part ``u + Πf̂_a``, and ``G = BΠ`` is covered with it.
@@ -110,7 +110,12 @@ class JacobianBox:
         return out  # fmt: skip
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (the radii, the channels and the box)."""
+        """JSON-ready summary (the radii, the channels and the box).
+
+        Returns
+        -------
+        dict
+        """
         return {
             "source": self.source,
             "channels": [
@@ -139,7 +144,17 @@ def _fields_sx(fm: FuzzyModel, inputs: tuple[int, ...] = ()) -> tuple[ca.SX, ca.
 
 
 def varying_inputs(fm: FuzzyModel) -> tuple[int, ...]:
-    """Indices of the inputs whose column of the input matrix depends on the state."""
+    """Indices of the inputs whose column of the input matrix depends on the state.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+
+    Returns
+    -------
+    tuple[int, ...]
+    """
     sysm = fm.system
     x = sysm.x
     B = sysm.g if fm.mode == "sector" else fm.blend_sx(x, [M.to_sx(x) for M in fm.matrices["B"]])
@@ -151,6 +166,15 @@ def bounded_inputs(fm: FuzzyModel) -> dict[str, tuple[float, float]]:
 
     Returns ``{}`` when no input varies, or when one that varies has no range
     (the input channels of :func:`input_channels` then cover all of them).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+
+    Returns
+    -------
+    dict[str, tuple[float, float]]
     """
     sysm = fm.system
     names = [sysm.input_names[k] for k in varying_inputs(fm)]
@@ -161,7 +185,18 @@ def bounded_inputs(fm: FuzzyModel) -> dict[str, tuple[float, float]]:
 
 def jacobian_states(fm: FuzzyModel) -> tuple[str, ...]:
     """The states the Jacobians of f (or F = f + gu, :func:`bounded_inputs`) and c depend
-    on: the mismatch needs a bound on each."""
+    on: the mismatch needs a bound on each.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+
+    Returns
+    -------
+    tuple[str, ...]
+        Their names.
+    """
     f, c, _source = _fields_sx(fm, _input_indices(fm))
     x = fm.system.x
     jac = ca.vertcat(ca.vec(ca.jacobian(f, x)), ca.vec(ca.jacobian(c, x)))
@@ -177,6 +212,10 @@ def jacobian_box(fm: FuzzyModel, box: dict[str, tuple[float, float]]) -> Jacobia
     box : dict
         The scheduling box (:func:`toolbox.augmented.vertices.scheduling_box`);
         the region bounds the other states.
+
+    Returns
+    -------
+    JacobianBox
 
     Raises
     ------
@@ -260,6 +299,22 @@ def input_channels(rules, n: int, matched: bool,
     ``covered`` (:attr:`JacobianBox.inputs`) have no B channel: their mismatch
     is in the Jacobian box of ``f + gu``.
 
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The augmented vertex models (8).
+    n : int
+        Plant states.
+    matched : bool
+        Matched compensation.
+    covered : tuple[int, ...], optional
+        Inputs whose mismatch the Jacobian box covers already (declared ranges).
+
+    Returns
+    -------
+    list[tuple[str, int, int, float]]
+        ``(matrix, row, column, radius)`` each.
+
     Raises
     ------
     SynthesisError
@@ -322,6 +377,22 @@ def mean_jacobians(fm: FuzzyModel, xs: np.ndarray, xhs: np.ndarray,
     positive and sum to one, so J̄ is a convex combination of Jacobians at
     points of the box: inside the box whatever the quadrature error.
     Returns arrays (S, n, n) and (S, p, n).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    xs : ndarray
+        (S, n) plant states.
+    xhs : ndarray
+        (S, n) estimates.
+    us : dict[str, ndarray], optional
+        Input values per row, for the Jacobian of F = f + gu.
+
+    Returns
+    -------
+    tuple[ndarray, ndarray]
+        J̄_f (S, n, n) and J̄_c (S, p, n).
     """
     names = fm.system.input_names
     inputs = tuple(k for k, nm in enumerate(names) if nm in (us or {}))

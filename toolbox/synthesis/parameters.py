@@ -226,7 +226,7 @@ class DesignParameters:
     margin : float
         ε of (32)/(35): every vertex matrix ⪯ −εI.
     observer_disk : (q, r), "plant" or None
-        Place the poles of every vertex observer in the disk |s + q| < r (s⁻¹;
+        Place the poles of every vertex observer in the disk ``|s + q| < r`` (s⁻¹;
         every frozen vertex observer is then also stable under explicit Euler
         with Δt ≤ 1/q). Default ``"plant"``: q = r = 15/τ, τ the plant's time
         scale (the AGV's files set (50, 50)). It bounds the observer
@@ -240,17 +240,17 @@ class DesignParameters:
         Which observer gains on the face of min-ρ points. Minimising ρ leaves L
         free wherever ρ is set by channels L does not act on, and the solver's
         point on that face depends on round-off: the same plant in two unit
-        systems gave L differing by 1.1·max |L|. ``"least_norm"`` (default): at
+        systems gave L differing by 1.1·max ``|L|``. ``"least_norm"`` (default): at
         ρ = (1 + ``observer_polish``)·ρ_min, the point of least
         ``‖P̄₃‖²_F + Σ_g ‖N_{g,4}‖²_F``, strictly convex, so its gains are unique
-        (two unit systems: 4.5·10⁻⁴ of max |L|); on the zoo it also estimated
+        (two unit systems: 4.5·10⁻⁴ of max ``|L|``); on the zoo it also estimated
         every fault better than the min-ρ point (docs/synthesis.md). ``"h2"``:
         the gains with the smallest guaranteed H2 cost of the estimation error,
         ``ρ·trace(C_z P̄₃⁻¹ C_zᵀ)`` with ``C_zᵀC_z = Q_E``, driven by the noise and
         fault-rate channels of ṽ at their weights; not unique (DSDP and Clarabel
         give different L). ``"none"``: the min-ρ point (the paper's route). Without an
         observer disk, ``"least_norm"`` and ``"none"`` take the smallest gains
-        (``‖N_{g,4}‖``): there the min-ρ gain is unbounded (AGV: max |L| 1.7·10⁶), and so
+        (``‖N_{g,4}‖``): there the min-ρ gain is unbounded (AGV: max ``|L|`` 1.7·10⁶), and so
         is the least-norm point's (:func:`toolbox.synthesis.step2.solve_step2`).
     lyapunov_structure : {"diagonal", "coupled"}
         The Lyapunov matrix of Step II. ``"diagonal"`` (the paper's (27), which the AGV's
@@ -586,6 +586,24 @@ class DesignParameters:
     def matrices(self, n: int, N: int, m: int, n_fa: int, n_fs: int) -> dict[str, np.ndarray]:
         """Weights and reference matrices at the plant's sizes.
 
+        Parameters
+        ----------
+        n : int
+            Plant states.
+        N : int
+            Size of x̄.
+        m : int
+            Inputs.
+        n_fa : int
+            Actuator faults.
+        n_fs : int
+            Sensor faults.
+
+        Returns
+        -------
+        dict[str, ndarray]
+            ``A_r, B_r, A_v1, A_v2`` and the weights ``Q_T, Q_E, R``.
+
         Raises
         ------
         SynthesisError
@@ -607,6 +625,15 @@ class DesignParameters:
     @classmethod
     def from_dict(cls, data: dict) -> DesignParameters:
         """Inverse of :meth:`to_dict` (e.g. the ``parameters`` of a design.json).
+
+        Parameters
+        ----------
+        data : dict
+            The form :meth:`to_dict` writes.
+
+        Returns
+        -------
+        DesignParameters
 
         Raises
         ------
@@ -647,7 +674,12 @@ class DesignParameters:
         return cls(**d)
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+        """
         d = asdict(self)
         d["faults"] = {
             "alpha": list(self.faults.alpha),

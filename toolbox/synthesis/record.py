@@ -103,7 +103,12 @@ class LoadCheck:
     vertex_lmis: VertexCheck
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record of the check."""
+        """JSON-ready record of the check.
+
+        Returns
+        -------
+        dict[str, Any]
+        """
         return {"samples": self.samples, "max_eigenvalue": self.max_eigenvalue,
                 "tolerance": self.tolerance, "holds": True,
                 "min_lyapunov_eigenvalue": self.min_lyapunov_eigenvalue,
@@ -237,7 +242,17 @@ class Design:
 
     def certificate_weights(self, rules) -> Weights:
         """The weights of (15) the certificate is for, at the sizes of ``rules``
-        (:func:`toolbox.synthesis.certificate.certificate_weights`)."""
+        (:func:`toolbox.synthesis.certificate.certificate_weights`).
+
+        Parameters
+        ----------
+        rules : AugmentedRules
+            The augmented vertex models (8).
+
+        Returns
+        -------
+        Weights
+        """
         return certificate_weights(self.fuzzy, self.parameters, rules, self.similarity)
 
     @property
@@ -256,7 +271,17 @@ class Design:
 
     # -- what the loop runs ------------------------------------------------------
     def schedule(self, K1: np.ndarray | None = None) -> GainSchedule:
-        """The gain schedule of (10), (14); ``K1`` replaces the controller gains (baseline)."""
+        """The gain schedule of (10), (14); ``K1`` replaces the controller gains (baseline).
+
+        Parameters
+        ----------
+        K1 : ndarray, optional
+            (l_g, m, N) gains in place of the design's.
+
+        Returns
+        -------
+        GainSchedule
+        """
         scheduling = (tuple(self.scheduling["variables"]),
                       np.asarray(self.scheduling["corners"], dtype=float))  # fmt: skip
         if K1 is None:
@@ -270,7 +295,12 @@ class Design:
                             self.fuzzy, *scheduling)  # fmt: skip
 
     def matrices(self) -> dict[str, np.ndarray]:
-        """Weights and reference matrices of :meth:`DesignParameters.matrices` at this plant's sizes."""
+        """Weights and reference matrices of :meth:`DesignParameters.matrices` at this plant's sizes.
+
+        Returns
+        -------
+        dict[str, ndarray]
+        """
         sysm = self.system
         k1 = self.parameters.faults.k + 1
         return self.parameters.matrices(
@@ -287,7 +317,12 @@ class Design:
         )
 
     def controller(self) -> ObserverController:
-        """The observer (10), reference model (12) and controller (14), built once per design."""
+        """The observer (10), reference model (12) and controller (14), built once per design.
+
+        Returns
+        -------
+        ObserverController
+        """
         return self._controller
 
     # -- the design.json schema --------------------------------------------------
@@ -296,6 +331,15 @@ class Design:
 
         ``relative_to``: the directory the document is written to; a model file
         source is then recorded relative to it, so the pair can move together.
+
+        Parameters
+        ----------
+        relative_to : str | Path, optional
+            The directory the document is written to.
+
+        Returns
+        -------
+        dict[str, Any]
         """
         fm, sysm, p = self.fuzzy, self.system, self.parameters
         doc = {
@@ -364,7 +408,18 @@ class Design:
         return doc
 
     def save(self, path: str | Path) -> Path:
-        """Write ``design.json`` atomically, read back against its schema first; returns its path."""
+        """Write ``design.json`` atomically, read back against its schema first; returns its path.
+
+        Parameters
+        ----------
+        path : str | Path
+            The file written.
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
         return atomic_write_json(path, self.to_dict(relative_to=Path(path).parent), check=_readable)
 
     @classmethod
@@ -376,18 +431,24 @@ class Design:
     def load(cls, path: str | Path, model: StochasticSystem | FuzzyModel) -> Design:
         """Read a ``design.json`` written by :meth:`save`, for the plant it was made for.
 
-        Parameters
-        ----------
-        path : path
-        model : StochasticSystem or FuzzyModel
-            The plant (its hash is checked), or its fuzzy model when one is
-            already built (its mode and reduction are checked too).
-
         The design is checked again before it is returned (:attr:`loaded`): its digest
         (a section edited after it was written is named), finite gains, a positive definite
         P̄, ρ not below its recorded lower bound, Step II's vertex LMIs of (30) at the
         recorded gains, P̄, ρ and S-procedure multipliers, and the blended inequality (30) at
         the first :data:`LOAD_SAMPLES` points of its own sampled check.
+
+        Parameters
+        ----------
+        path : str or Path
+            The design.json.
+        model : StochasticSystem or FuzzyModel
+            The plant (its hash is checked), or its fuzzy model when one is
+            already built (its mode and reduction are checked too).
+
+        Returns
+        -------
+        Design
+            The design, its certificate checked again (:attr:`loaded`).
 
         Raises
         ------
@@ -404,6 +465,15 @@ class Design:
         """The raw ``design.json`` document, schema and version checked (no model needed).
 
         A model file source comes back absolute (it is stored relative to the file).
+
+        Parameters
+        ----------
+        path : str | Path
+            The file.
+
+        Returns
+        -------
+        dict[str, Any]
         """
         doc = load_artefact(path, DESIGN_SCHEMA, DESIGN_SCHEMA_VERSION, _REQUIRED)
         _gains(doc, str(path))  # the structure first: its messages are the more precise
@@ -432,6 +502,21 @@ class Design:
 
         ``verify=False`` skips the numerical check of the certificate (not the digest): for a
         document this process has already checked, such as a simulation worker's copy.
+
+        Parameters
+        ----------
+        doc : dict[str, Any]
+            The design.json document.
+        model : StochasticSystem | FuzzyModel
+            The plant, or its fuzzy model.
+        where : str, optional
+            Where the document came from, for messages.
+        verify : bool, optional
+            Check the certificate again numerically.
+
+        Returns
+        -------
+        Design
         """
         gains = _gains(doc, where)
         _check_digest(doc, where)

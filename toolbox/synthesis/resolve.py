@@ -96,6 +96,20 @@ def fault_mode_diagnostics(
     compensation (``treatment="matched"``) the fault states leave Step I, so
     Σ = 1 is allowed: only detectability (the PBH check) matters.
 
+    Parameters
+    ----------
+    faults : FaultModelSpec
+        The fault models (6)-(7).
+    leak : float | tuple[float, float]
+        The leak factors (actuator, sensor), or one for both.
+    treatment : str, optional
+        ``"leak"`` or ``"compensate"``.
+
+    Returns
+    -------
+    dict
+        Per chain: Σα, the slowest mode and what it means.
+
     Raises
     ------
     SynthesisError
@@ -129,10 +143,19 @@ def fault_mode_diagnostics(
 
 
 def fault_memory(mode: dict) -> float | None:
-    """How long a leaked fault model remembers a constant fault: 1/|λ| of its slowest mode.
+    """How long a leaked fault model remembers a constant fault: ``1/|λ|`` of its slowest mode.
 
     ``mode`` is one entry of :func:`fault_mode_diagnostics`; the time is the model's. None for
     an exact model, which keeps a constant fault for ever (integral action).
+
+    Parameters
+    ----------
+    mode : dict
+        One entry of :func:`fault_mode_diagnostics`.
+
+    Returns
+    -------
+    float | None
     """
     fast = mode["slowest_mode_with_leak"]
     return None if fast >= -1e-12 else 1.0 / abs(fast)
@@ -159,6 +182,17 @@ def resolve_fault_leak(fm: FuzzyModel, params: DesignParameters, *,
 
     ``rules`` and ``similarity``: the vertex models (any fault models) and the plant's
     similarity, when the caller has them (:func:`resolve_design`); else they are built.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    rules : AugmentedRules, optional
+        The exact fault models' vertex models, when already built.
+    similarity : Similarity, optional
+        The plant's scales, for the visibility measure.
 
     Returns
     -------
@@ -221,6 +255,15 @@ def in_model_time(params: DesignParameters, seconds: float, label: str = "s"
     h of (6)-(7)) divided by it. A model in seconds is returned unchanged. The
     ``kalman_noise`` intensities are taken in the model's unit as given.
 
+    Parameters
+    ----------
+    params : DesignParameters
+        The design parameters.
+    seconds : float
+        Seconds per model time unit.
+    label : str, optional
+        The unit's name.
+
     Returns
     -------
     (DesignParameters, dict)
@@ -258,6 +301,15 @@ def model_time(fm: FuzzyModel, params: DesignParameters, *,
     starts here, and so does a condition built by hand from the defaults (the baseline takes
     a design's parameters, already in model time, and resolves only the ``"plant"`` ones).
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    similarity : Similarity, optional
+        The plant's scales, when already computed.
+
     Returns
     -------
     (DesignParameters, dict)
@@ -273,6 +325,17 @@ def plant_time_scale(fm: FuzzyModel, params: DesignParameters) -> float:
 
     The time unit of the automatic scaling (:func:`toolbox.synthesis.scaling.plant_similarity`),
     from the plant block of the vertex models; the fault models do not enter it.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+
+    Returns
+    -------
+    float
     """
     grid = scheduling_grid(fm, params)
     return float(_similarity(fm, _probe_rules(fm, params, grid), grid).tau)
@@ -305,6 +368,15 @@ def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, *,
     time scale 1000× slower or faster then gets the same design (docs/synthesis.md);
     defaults in seconds made Step I infeasible on the slow one.
 
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    similarity : Similarity, optional
+        The plant's scales, when already computed.
+
     Returns
     -------
     (DesignParameters, dict)
@@ -330,7 +402,18 @@ def resolve_time_scale(fm: FuzzyModel, params: DesignParameters, *,
 
 
 def resolve_noise_weights(params: DesignParameters) -> tuple[DesignParameters, dict]:
-    """``noise_levels``: the declared levels, or the unit weights (said) when none were given."""
+    """``noise_levels``: the declared levels, or the unit weights (said) when none were given.
+
+    Parameters
+    ----------
+    params : DesignParameters
+        The design parameters.
+
+    Returns
+    -------
+    tuple[DesignParameters, dict]
+        The parameters resolved, and the record for design.json.
+    """
     levels = params.noise_levels
     if levels == SCENARIO_NOISE:
         logger.info("[design] noise weights: no scenario's noise levels were given (spfs design and spfs "
@@ -351,7 +434,21 @@ def resolve_noise_weights(params: DesignParameters) -> tuple[DesignParameters, d
 def condition_counts(fm: FuzzyModel, params: DesignParameters, corners: int | None = None
                      ) -> tuple[int, dict[str, int]]:  # fmt: skip
     """``(corners, {gains: vertex conditions of Step II})`` for PDC, common and the design's own
-    (``corners``: the count of scheduling corners, when the caller has it)."""
+    (``corners``: the count of scheduling corners, when the caller has it).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    corners : int, optional
+        The scheduling corners, when already counted.
+
+    Returns
+    -------
+    tuple[int, dict[str, int]]
+    """
     if corners is None:
         corners = scheduling_grid(fm, params).corners.shape[0]
     kinds = {"pdc", "common", params.gain_scheduling} - {AUTO_GAINS}
@@ -364,7 +461,21 @@ def resolve_gain_scheduling(fm: FuzzyModel, params: DesignParameters, *,
                             ) -> tuple[DesignParameters, dict | None]:  # fmt: skip
     """``gain_scheduling = "auto"``: PDC up to :data:`GAIN_CONDITIONS_LIMIT` vertex conditions of
     Step II, common gains beyond (the record for ``diagnostics.gain_scheduling``; None when the
-    parameters name the gains)."""
+    parameters name the gains).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+    corners : int, optional
+        The scheduling corners, when already counted.
+
+    Returns
+    -------
+    tuple[DesignParameters, dict | None]
+    """
     if params.gain_scheduling != AUTO_GAINS:
         return params, None
     corners, count = condition_counts(fm, params, corners)
@@ -409,7 +520,19 @@ class Scheduling:
 
 
 def scheduling_grid(fm: FuzzyModel, params: DesignParameters) -> Scheduling:
-    """The design's :class:`Scheduling` (its ``scheduling_bounds`` and ``memberships``)."""
+    """The design's :class:`Scheduling` (its ``scheduling_bounds`` and ``memberships``).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    params : DesignParameters
+        The design parameters.
+
+    Returns
+    -------
+    Scheduling
+    """
     variables = scheduling_variables(fm)
     box, extra = split_bounds(fm, params.scheduling_bounds, params.memberships, variables)
     corners = scheduling_corners(variables, box)

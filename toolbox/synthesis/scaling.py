@@ -79,7 +79,17 @@ class Similarity:
 
     # -- data into normalised coordinates ------------------------------------
     def rules(self, r: AugmentedRules) -> AugmentedRules:
-        """Ã = τD⁻¹ĀD, B̃ = τD⁻¹B̄D_u, C̃ = D_y⁻¹C̄D, H̃ = √τ D⁻¹H̄D, Õ = D⁻¹ŌD (jumps: λ → τλ)."""
+        """Ã = τD⁻¹ĀD, B̃ = τD⁻¹B̄D_u, C̃ = D_y⁻¹C̄D, H̃ = √τ D⁻¹H̄D, Õ = D⁻¹ŌD (jumps: λ → τλ).
+
+        Parameters
+        ----------
+        r : AugmentedRules
+            The augmented vertex models (8).
+
+        Returns
+        -------
+        AugmentedRules
+        """
         d, t = self.x, self.tau
         return replace(
             r,
@@ -92,7 +102,17 @@ class Similarity:
 
     def weights(self, w: Weights) -> Weights:
         """Q̃ = D_ξ Q D_ξ on ξ = [x̄_r; x̄; e], R̃ = D_u R D_u, the reference model and D₁, D₂;
-        a noise floor as H̄ and Ō are: s̃ = √τ D_ξ⁻¹s, j̃ = D_ξ⁻¹j."""
+        a noise floor as H̄ and Ō are: s̃ = √τ D_ξ⁻¹s, j̃ = D_ξ⁻¹j.
+
+        Parameters
+        ----------
+        w : Weights
+            The design's weights of (15).
+
+        Returns
+        -------
+        Weights
+        """
         d, t, Nt = self.x, self.tau, w.n_tracked
         dr = d[: w.Ar.shape[0]]
         xi = np.concatenate([d[:Nt], d[:Nt], d])
@@ -123,6 +143,15 @@ class Similarity:
         too, ``ṽ = Sṽ₁`` with ``S = [D/τ, D_y, D_r]`` (:attr:`Weights.scale`): v and δ̄
         are rates of x̄, n has the units of y, r those of the reference states. The
         time-dimensioned data (A_r, B_r, λ) stay in the plant's time unit.
+
+        Parameters
+        ----------
+        w : Weights
+            The design's weights of (15).
+
+        Returns
+        -------
+        Weights
         """
         d, Nt = self.x, w.n_tracked
         xi = np.concatenate([d[:Nt], d[:Nt], d])
@@ -132,7 +161,17 @@ class Similarity:
                        scale=scale)  # fmt: skip
 
     def mismatch(self, box: JacobianBox | None) -> JacobianBox | None:
-        """The Jacobian box of f and c in normalised coordinates (f is a rate: × τ)."""
+        """The Jacobian box of f and c in normalised coordinates (f is a rate: × τ).
+
+        Parameters
+        ----------
+        box : JacobianBox | None
+            The Jacobian box in plant units.
+
+        Returns
+        -------
+        JacobianBox | None
+        """
         if box is None:
             return None
         dx, t = self.x[: self.n], self.tau
@@ -143,22 +182,62 @@ class Similarity:
         )  # fmt: skip
 
     def compensation(self, Pi: np.ndarray | None) -> np.ndarray | None:
-        """Π̃ = D_u⁻¹ Π D_a of the matched compensation G = BΠ."""
+        """Π̃ = D_u⁻¹ Π D_a of the matched compensation G = BΠ.
+
+        Parameters
+        ----------
+        Pi : ndarray | None
+            Π, or None.
+
+        Returns
+        -------
+        ndarray | None
+        """
         if Pi is None:
             return None
         da = self.x[self.n : self.n + Pi.shape[1]]
         return _congruent(Pi, 1 / self.u, da)
 
     def observer_gains(self, L: np.ndarray | None) -> np.ndarray | None:
-        """L̃ = τ D⁻¹ L D_y (any leading axes: phases, gain indices)."""
+        """L̃ = τ D⁻¹ L D_y (any leading axes: phases, gain indices).
+
+        Parameters
+        ----------
+        L : ndarray | None
+            Observer gains in plant units, or None.
+
+        Returns
+        -------
+        ndarray | None
+        """
         return None if L is None else self.tau * _congruent(L, 1 / self.x, self.y)
 
     def physical_observer_gains(self, L: np.ndarray | None) -> np.ndarray | None:
-        """L = D L̃ D_y⁻¹/τ, the inverse of :meth:`observer_gains` (any leading axes)."""
+        """L = D L̃ D_y⁻¹/τ, the inverse of :meth:`observer_gains` (any leading axes).
+
+        Parameters
+        ----------
+        L : ndarray | None
+            Observer gains in normalised units, or None.
+
+        Returns
+        -------
+        ndarray | None
+        """
         return None if L is None else _congruent(L, self.x, 1 / self.y) / self.tau
 
     def rate(self, value: float) -> float:
-        """A rate (decay, κ, a disk's centre or radius) in the normalised time unit."""
+        """A rate (decay, κ, a disk's centre or radius) in the normalised time unit.
+
+        Parameters
+        ----------
+        value : float
+            The rate in the plant's time unit.
+
+        Returns
+        -------
+        float
+        """
         return self.tau * value
 
     # -- results back to the plant's units -----------------------------------
@@ -167,34 +246,95 @@ class Similarity:
 
         V is a storage function: in normalised time its rate is τ times the
         plant's, so the plant's V is τ times the normalised one.
+
+        Parameters
+        ----------
+        s1 : Step1Result
+            Step I's answer in normalised units.
+
+        Returns
+        -------
+        Step1Result
         """
         return _step1_by(s1, self.x, self.u, self.tau)
 
     def physical_step2(self, s2: Step2Result) -> Step2Result:
-        """P̄ = τD⁻¹P̃D⁻¹ (V = ξᵀP̄ξ), K₂ = D_uK̃₂D⁻¹, K₃ = D_uK̃₃, L = D L̃ D_y⁻¹/τ, N₄ = P̄₃L."""
+        """P̄ = τD⁻¹P̃D⁻¹ (V = ξᵀP̄ξ), K₂ = D_uK̃₂D⁻¹, K₃ = D_uK̃₃, L = D L̃ D_y⁻¹/τ, N₄ = P̄₃L.
+
+        Parameters
+        ----------
+        s2 : Step2Result
+            Step II's answer in normalised units.
+
+        Returns
+        -------
+        Step2Result
+        """
         return _step2_by(s2, self.x, self.u, self.y, self.tau)
 
     # -- a design's record back into the normalised coordinates ----------------
     def normalised_step1(self, s1: Step1Result) -> Step1Result:
         """The inverse of :meth:`physical_step1`: P̃₂ = τD⁻¹P̄₂D⁻¹, Ñ₁ = τD_u⁻¹N₁D⁻¹,
-        K̃₁ = D_u⁻¹K₁D (what Step II saw): the same map with every scale inverted."""
+        K̃₁ = D_u⁻¹K₁D (what Step II saw): the same map with every scale inverted.
+
+        Parameters
+        ----------
+        s1 : Step1Result
+            Step I's answer in plant units.
+
+        Returns
+        -------
+        Step1Result
+        """
         return _step1_by(s1, 1 / self.x, 1 / self.u, 1 / self.tau)
 
     def normalised_step2(self, s2: Step2Result) -> Step2Result:
         """The inverse of :meth:`physical_step2`: P̃ = DP̄D/τ, K̃₂ = D_u⁻¹K₂D, K̃₃ = D_u⁻¹K₃,
-        L̃ = τD⁻¹LD_y, Ñ₄ = DN₄D_y (the S-procedure multipliers are kept normalised)."""
+        L̃ = τD⁻¹LD_y, Ñ₄ = DN₄D_y (the S-procedure multipliers are kept normalised).
+
+        Parameters
+        ----------
+        s2 : Step2Result
+            Step II's answer in plant units.
+
+        Returns
+        -------
+        Step2Result
+        """
         return _step2_by(s2, 1 / self.x, 1 / self.u, 1 / self.y, 1 / self.tau)
 
     @classmethod
     def from_dict(cls, data: dict) -> Similarity:
-        """Inverse of :meth:`to_dict` (``diagnostics.scaling`` of a design.json)."""
+        """Inverse of :meth:`to_dict` (``diagnostics.scaling`` of a design.json).
+
+        Parameters
+        ----------
+        data : dict
+            The form :meth:`to_dict` writes.
+
+        Returns
+        -------
+        Similarity
+        """
         x = np.asarray(data["augmented"], dtype=float)
         return cls(x=x, u=np.asarray(list(data["inputs"].values()), dtype=float),
                    y=np.asarray(data["outputs"], dtype=float), tau=float(data["time_unit"]),
                    n=len(data["states"]))  # fmt: skip
 
     def to_dict(self, state_names, input_names) -> dict:
-        """JSON-ready record of the scales (design.json ``diagnostics.scaling``)."""
+        """JSON-ready record of the scales (design.json ``diagnostics.scaling``).
+
+        Parameters
+        ----------
+        state_names : list of str
+            The plant's states.
+        input_names : list of str
+            Its inputs.
+
+        Returns
+        -------
+        dict
+        """
         return {
             "states": dict(zip(state_names, self.x[: self.n].tolist(), strict=True)),
             "augmented": self.x.tolist(),

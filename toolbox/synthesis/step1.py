@@ -56,7 +56,17 @@ class Step1Result:
 
 
 def failure_hint(res) -> str:
-    """``", last objective X"`` from a failed solve's last iterate, when it is finite."""
+    """``", last objective X"`` from a failed solve's last iterate, when it is finite.
+
+    Parameters
+    ----------
+    res : SOSResult
+        The failed solve.
+
+    Returns
+    -------
+    str
+    """
     x = getattr(res, "x", None)
     if x is None or not np.all(np.isfinite(x)):
         return ""
@@ -97,6 +107,11 @@ def solve_step1(
         Whether the gains are scheduled on x̂ (every plant vertex meets every
         gain) or share the plant's memberships
         (:func:`toolbox.augmented.vertices.plant_gain_conditions`).
+
+    Returns
+    -------
+    Step1Result
+        P̄₂, the gains K₁ and N₁, the worst vertex eigenvalue and the solve's record.
 
     Raises
     ------
@@ -188,7 +203,21 @@ def _vertex(rules, i, v, P2, N1, kappa, performance):
 
 
 def solve_summary(res, prog, build_seconds: float) -> dict:
-    """Solver status, iterations, problem size, wall times and the certificate check."""
+    """Solver status, iterations, problem size, wall times and the certificate check.
+
+    Parameters
+    ----------
+    res : SOSResult
+        The solve.
+    prog : SOSProgram
+        Its program.
+    build_seconds : float
+        Time spent building it.
+
+    Returns
+    -------
+    dict
+    """
     ver = res.verify() if res.status in ("optimal", "inaccurate") else None
     return {
         "status": res.status,

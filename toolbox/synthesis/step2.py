@@ -97,7 +97,17 @@ class Step2Result:
     decisions: dict = field(default_factory=dict)
 
     def lyapunov(self, P2: np.ndarray) -> dict:
-        """The blocks of P̄ (:func:`toolbox.synthesis.conditions.lyapunov_matrix`), P2 from Step I."""
+        """The blocks of P̄ (:func:`toolbox.synthesis.conditions.lyapunov_matrix`), P2 from Step I.
+
+        Parameters
+        ----------
+        P2 : ndarray
+            P̄₂ of Step I.
+
+        Returns
+        -------
+        dict
+        """
         lyap = {"P1": self.P1, "P3": self.P3, "c": self.c, "Y": np.linalg.inv(P2)}
         if self.P22 is not None:
             lyap.update(P12=self.P12, P22=self.P22)
@@ -176,7 +186,12 @@ class Step2Options:
         return self.chordal and self.backend != "dsdp" and not self.coupled
 
     def phases(self) -> list:
-        """The fixed observer gains per phase, or ``[None]`` (Step II decides L)."""
+        """The fixed observer gains per phase, or ``[None]`` (Step II decides L).
+
+        Returns
+        -------
+        list
+        """
         return [None] if self.fixed_L is None else list(_phases(self.fixed_L))
 
 
@@ -259,8 +274,9 @@ def solve_step2(
         P̄₂ and K₁ of Step I (31)–(32).
     weights : Weights
         The performance data of (15).
-    c, rho, gain_scheduling, margin, backend, chordal, p3_floor, observer_disk, feedforward,
-    fixed_L, mismatch, selection, lyapunov_structure
+    c, rho, gain_scheduling, margin, backend, chordal, p3_floor
+        The problem: see :class:`Step2Options`.
+    observer_disk, feedforward, fixed_L, mismatch, selection, lyapunov_structure
         The problem: see :class:`Step2Options`.
     start : mapping, optional
         Values of named decisions (a :attr:`Step2Result.decisions`) at which the ``"dsdp"``
@@ -365,6 +381,22 @@ def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict) -> tuple[
 def build_step2(rules: AugmentedRules, step1: Step1Result, weights: Weights,
                 opts: Step2Options) -> Step2Program:  # fmt: skip
     """The SOS program of Step II, (33)–(35), for :func:`solve_step2` (not solved).
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The augmented vertex models (8).
+    step1 : Step1Result
+        Step I's answer (31)–(32).
+    weights : Weights
+        The design's weights of (15).
+    opts : Step2Options
+        How Step II is posed.
+
+    Returns
+    -------
+    Step2Program
+        The program and its decisions' handles.
 
     Raises
     ------
@@ -632,6 +664,18 @@ def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
     Its P̄ is the whole P̄ with the blocks it fixes: P̄₁₂ = 0 and P̄₂₂ = c·P̄₂⁻¹ for the
     paper's diag(P̄₁, c·P̄₂⁻¹, P̄₃) of (27), and P̄_te = 0 unless it has one (a recertified
     P̄, as the alternation's rounds begin at); ρ and the S-procedure multipliers are its own.
+
+    Parameters
+    ----------
+    s1 : Step1Result
+        Step I's answer (31)–(32).
+    s2 : Step2Result
+        Step II's answer (33)–(35).
+
+    Returns
+    -------
+    dict[str, ndarray]
+        ``{decision name: value}``, for :meth:`~toolbox.sos.program.SOSProgram.point`.
     """
     t = s2.P1.shape[0]
     start = {k: v for k, v in s2.decisions.items() if k.startswith("tau_")}
@@ -644,7 +688,17 @@ def recertify_start(s1: Step1Result, s2: Step2Result) -> dict[str, np.ndarray]:
 
 
 def scale_text(c: float | str) -> str:
-    """``3`` or ``free`` for logs and messages."""
+    """``3`` or ``free`` for logs and messages.
+
+    Parameters
+    ----------
+    c : float | str
+        The scale c, or ``"free"``.
+
+    Returns
+    -------
+    str
+    """
     return c if isinstance(c, str) else f"{c:g}"
 
 
@@ -675,6 +729,24 @@ def gamma_cliques(
     mismatch channels (:mod:`toolbox.synthesis.mismatch`) meet the error rows:
     they join ``{x̄, e, v̄}``. An input channel (``input_channel``) takes u,
     which sees x_r, x̄, e (and r with a feedforward): e joins the clique of x_r.
+
+    Parameters
+    ----------
+    w : Weights
+        The design's weights of (15).
+    m : int
+        Inputs.
+    feedforward_r : bool, optional
+        K₃ r in the command (r meets u).
+    n_channels : int, optional
+        Mismatch channels (their multiplier rows).
+    input_channel : bool, optional
+        The input mismatch's row.
+
+    Returns
+    -------
+    list[ndarray]
+        Index arrays into Γ's rows.
     """
     start = _gamma_blocks(w, m, n_channels)
     groups = (("xr", "r"), ("xr", "x", "u"), ("x", "e", "u"), ("x", "e", "v"))

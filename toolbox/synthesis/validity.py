@@ -27,7 +27,7 @@ of 0 to the nearer end of its range, gives the bounds
 convex), and the references it admits are ``|K_{g,3,k} r| ≤ a_k``. Without a
 feedforward of r, ``a_k = 0``; with one, ``a_k = b_k/2``, the split that
 maximises the product of the two amplitudes (:func:`reference_bound` gives
-the largest |r_i| each component may take alone).
+the largest ``|r_i|`` each component may take alone).
 
 What this does not cover: with ``memberships = "shared"`` the certificate
 assumes that plant and observer share memberships (docs/deviations.md); the
@@ -57,13 +57,13 @@ class RegionValidity:
     binding : str
         The bound that limits γ* (``"x: Vx ≤ 20"``), or why there is no set.
     semi_axes : dict
-        For each bounded plant state, the largest |x_j| inside Ω(γ*).
+        For each bounded plant state, the largest ``|x_j|`` inside Ω(γ*).
     disturbance_energy : float
         ``γ*/ρ``: the energy ∫|ṽ|² that keeps ``E V ≤ γ*`` from x̃₀ = 0.
     rho : float
     inputs : dict
         For each bounded command: its range, the reference bound r̄ and the
-        part of the range it reserves, and the largest |u_k| inside Ω(γ*).
+        part of the range it reserves, and the largest ``|u_k|`` inside Ω(γ*).
     noise_floor : float
         ``c₀`` of the certificate (0 without additive noise).
     """
@@ -92,6 +92,10 @@ class RegionValidity:
             ``W = ∫|ṽ|²dt`` of the disturbance.
         horizon : float
             T, in the plant's time unit; only a noise floor c₀ makes the bound grow with it.
+
+        Returns
+        -------
+        float
         """
         if self.level <= 0:
             return 1.0
@@ -99,13 +103,30 @@ class RegionValidity:
 
     @classmethod
     def from_dict(cls, record: dict, rho: float) -> RegionValidity:
-        """Inverse of :meth:`to_dict` (``diagnostics.validity``); ``rho`` is the design's."""
+        """Inverse of :meth:`to_dict` (``diagnostics.validity``); ``rho`` is the design's.
+
+        Parameters
+        ----------
+        record : dict
+            ``diagnostics.validity``.
+        rho : float
+            The design's ρ.
+
+        Returns
+        -------
+        RegionValidity
+        """
         return cls(float(record["level"]), str(record["binding"]), dict(record["semi_axes"]),
                    float(record["disturbance_energy"]), float(rho), dict(record.get("inputs", {})),
                    float(record.get("noise_floor", 0.0)))  # fmt: skip
 
     def to_dict(self) -> dict:
-        """JSON-ready form."""
+        """JSON-ready form.
+
+        Returns
+        -------
+        dict
+        """
         return {"level": self.level, "binding": self.binding, "semi_axes": self.semi_axes,
                 "disturbance_energy": self.disturbance_energy, "inputs": self.inputs,
                 "noise_floor": self.noise_floor, "floor_horizon": self.floor_horizon}  # fmt: skip
@@ -140,7 +161,7 @@ class InputBound:
 
 
 def reference_bound(K3: np.ndarray, reserve: float) -> list[float]:
-    """The largest |r_i| with ``max_g |K_{g,3,k,i}| |r_i| ≤ a_k``, each component alone.
+    """The largest ``|r_i|`` with ``max_g |K_{g,3,k,i}| |r_i| ≤ a_k``, each component alone.
 
     Parameters
     ----------
@@ -148,6 +169,11 @@ def reference_bound(K3: np.ndarray, reserve: float) -> list[float]:
         The command's feedforward row of r for each gain index.
     reserve : float
         ``a_k``, the part of the command's range the feedforward may take.
+
+    Returns
+    -------
+    list[float]
+        One bound per component of r.
     """
     peak = np.abs(np.asarray(K3, dtype=float)).max(axis=0)
     return [float(reserve / p) if p > 0 else float("inf") for p in peak]
@@ -177,6 +203,11 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
         Commands the set must keep in their ranges (module docstring).
     noise_floor : float
         ``c₀`` of a certificate with additive noise (module docstring).
+
+    Returns
+    -------
+    RegionValidity
+        The level γ*, the constraint that binds it and the set's semi-axes per state.
 
     Raises
     ------
@@ -234,7 +265,7 @@ def region_validity(P: np.ndarray, system, box: dict, n_tracked: int, rho: float
 
 
 def _input_record(inputs, Pinv: np.ndarray, keep: np.ndarray, level: float) -> dict:
-    """Per bounded command: its range, the reserve of the reference, the largest |u| in Ω."""
+    """Per bounded command: its range, the reserve of the reference, the largest ``|u|`` in Ω."""
     out = {}
     for ib in inputs or ():
         reach = max(float(np.sqrt(2.0 * level * (c[keep] @ Pinv @ c[keep]))) for c in ib.rows)

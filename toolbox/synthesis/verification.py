@@ -84,7 +84,12 @@ class SampledCheck:
         return self.max_eigenvalue <= self.tolerance and cancelled
 
     def to_dict(self) -> dict:
-        """JSON-ready summary."""
+        """JSON-ready summary.
+
+        Returns
+        -------
+        dict
+        """
         return {
             "samples": self.samples,
             "max_eigenvalue": self.max_eigenvalue,
@@ -102,7 +107,24 @@ def sample_points(
     count: int,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Uniform points of the modelling region × scheduling box (other states at nominal)."""
+    """Uniform points of the modelling region × scheduling box (other states at nominal).
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    scheduling_bounds : dict[str, tuple[float, float]]
+        The scheduling box.
+    count : int
+        How many points.
+    rng : np.random.Generator
+        The seeded generator.
+
+    Returns
+    -------
+    ndarray
+        (count, n) plant states.
+    """
     sysm = fm.system
     lo, hi = default_sample_box(sysm, scheduling_bounds)
     xs = np.tile(np.asarray(sysm.nominal, dtype=float), (count, 1))
@@ -146,6 +168,27 @@ def sampled_check(
     input_bounds : dict, optional
         ``{input: (lo, hi)}``, the ranges whose ``g(x)u`` the design's
         Jacobian box includes (independent memberships only).
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    faults : FaultModelSpec
+        The design's smoothed fault models (6)-(7), with its leak.
+    weights : Weights
+        The design's weights of (15).
+    rho : float
+        ρ.
+    scheduling_bounds : dict[str, tuple[float, float]]
+        The scheduling box.
+    samples : int, optional
+        Points checked.
+    seed : int, optional
+        Seed of the points (:class:`numpy.random.SeedSequence`).
+    chunk : int, optional
+        Points evaluated together (the same answer whatever it is).
+
+    Returns
+    -------
+    SampledCheck
+        The largest eigenvalue, where, and whether it holds.
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n_rules = fm.n_rules
@@ -251,6 +294,23 @@ def observer_pole_report(
     The disk LMI is imposed at the vertex observers only, so this reports
     (it does not certify) where the blended poles land at random points of
     the region, with ``x̂ = x``.
+
+    Parameters
+    ----------
+    fm : FuzzyModel
+        The polynomial fuzzy model (2) of the plant.
+    faults : FaultModelSpec
+        The design's smoothed fault models (6)-(7), with its leak.
+    schedule : GainSchedule
+        The running gains.
+    scheduling_bounds : dict[str, tuple[float, float]]
+        The scheduling box.
+    disk : tuple[float, float] | None
+        The observer disk (q, r) asked for, or None.
+    samples : int, optional
+        Points evaluated.
+    seed : int, optional
+        Seed of the points (:class:`numpy.random.SeedSequence`).
 
     Returns
     -------

@@ -28,7 +28,21 @@ def mismatch_channels(rules: AugmentedRules, mismatch: JacobianBox | None, match
                       ) -> list:  # fmt: skip
     """The uncertain channels of the loop that runs: the Jacobian box's entries and the input and
     fault-matrix mismatch (:func:`toolbox.synthesis.mismatch.input_channels`); none when plant
-    and observer share memberships (``mismatch`` None)."""
+    and observer share memberships (``mismatch`` None).
+
+    Parameters
+    ----------
+    rules : AugmentedRules
+        The augmented vertex models (8).
+    mismatch : JacobianBox | None
+        The Jacobian box, or None (memberships shared).
+    matched : bool
+        Matched compensation.
+
+    Returns
+    -------
+    list
+    """
     if mismatch is None:
         return []
     return mismatch.channels + input_channels(rules, mismatch.J0.shape[0], matched,
@@ -99,7 +113,13 @@ class VertexLMIs:
         object.__setattr__(self, "n_gain", n_gain)
 
     def labelled(self) -> Iterator[tuple[int, Terms, str]]:
-        """``(phase, terms, label)`` of every condition, phase by phase."""
+        """``(phase, terms, label)`` of every condition, phase by phase.
+
+        Yields
+        ------
+        tuple
+            ``(phase, terms, label)``.
+        """
         for k in range(self.n_phases):
             for terms in self.conditions:
                 label = "Γ " + " + ".join(f"[rule {i}, corner {v}, gain {g}]" for i, v, g in terms)
@@ -126,6 +146,11 @@ class VertexLMIs:
             The feedforward gains of (14); K₂ None is ``K₂ ≡ 0``, K₃ None is no feedforward of r.
         tau : ndarray (..., channels), optional
             The S-procedure multipliers of :attr:`channels` (with a mismatch).
+
+        Returns
+        -------
+        ndarray
+            Γ, batched as the decisions are.
         """
         box = {"channels": self.channels, "tau": tau} if self.channels else None
         out = 0.0
@@ -164,6 +189,11 @@ class VertexLMIs:
         K2, K3 : ndarray (l_g, m, N), (l_g, m, n_r), optional
         tau : mapping phase → ndarray (channels,), optional
             The S-procedure multipliers of each phase (needed with a mismatch).
+
+        Returns
+        -------
+        VertexCheck
+            The worst eigenvalue and where.
         """
         worst, where, count = -np.inf, "", 0
         for k, terms, label in self.labelled():
