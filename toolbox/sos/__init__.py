@@ -6,6 +6,7 @@ from .fallback import Fallback
 from .polynomial import AffinePoly
 from .program import SOSConstraint, SOSProgram, monomials_up_to
 from .result import SOSResult, Verification
+from .working_set import WorkingSet
 
 __all__ = [
     "AffinePoly",
@@ -14,6 +15,7 @@ __all__ = [
     "SOSProgram",
     "SOSResult",
     "Verification",
+    "WorkingSet",
     "half_newton_basis",
     "monomials_up_to",
     "sign_symmetry_blocks",

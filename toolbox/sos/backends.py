@@ -379,15 +379,17 @@ def solve_program(prog, backend: str = "clarabel", verbose: bool = False, **sett
 def _solve_dsdp(prog, data: Assembled, verbose: bool, settings: dict) -> SOSResult:
     from .lmi import dsdp_dual_point, dsdp_point
 
-    unknown = sorted(set(settings) - {"gap_tol", "max_iter", "start"})
+    unknown = sorted(set(settings) - {"gap_tol", "max_iter", "start", "working_set"})
     if unknown:
-        raise SOSError(f"unknown dsdp setting '{unknown[0]}'; known: gap_tol, max_iter, start")
+        raise SOSError(f"unknown dsdp setting '{unknown[0]}'; known: gap_tol, max_iter, start, "
+                       "working_set")  # fmt: skip
     lmi_only = all(c.kind == "sos" and c.expr.degree == 0 for c in prog.constraints)
-    if "start" in settings and not lmi_only:
-        raise SOSError(
-            "dsdp setting 'start': a start point of the decisions is for LMI programs "
-            "(constant PSD constraints); the moment form of an SOS program has none"
-        )
+    for key in ("start", "working_set"):
+        if key in settings and not lmi_only:
+            raise SOSError(
+                f"dsdp setting '{key}': it is for LMI programs (constant PSD constraints); "
+                "the moment form of an SOS program has no decision point to begin at"
+            )
     solve = dsdp_point if lmi_only else dsdp_dual_point  # LMIs whole, else the moment form
     status, raw, x, seconds = solve(prog, data, verbose, **settings)
     return _result(prog, data, "dsdp", status, raw, x, seconds)

@@ -26,6 +26,7 @@ import scipy.sparse as sp
 from .errors import SOSError
 from .interrupt import interruptible
 from .svec import svec_pairs
+from .working_set import WorkingSet, generate
 
 __all__ = ["LMI", "dsdp_point", "lmi_form"]
 
@@ -144,7 +145,7 @@ def _status(raw: str, d: np.ndarray, r: float) -> str:
 
 
 def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_iter: int = 200,
-               start: np.ndarray | None = None):  # fmt: skip
+               start: np.ndarray | None = None, working_set: WorkingSet | None = None):  # fmt: skip
     """Solve the LMI form of ``prog`` with DSDP → (status, raw status, x = [d; t], seconds).
 
     ``data`` is the program's assembled Gram form (:func:`toolbox.sos.backends.assemble`);
@@ -173,6 +174,9 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         DSDP's iteration limit.
     start : ndarray, optional
         A decision vector at which DSDP begins (:meth:`~toolbox.sos.program.SOSProgram.point`).
+    working_set : WorkingSet, optional
+        Solve by constraint generation over these constraints (:mod:`toolbox.sos.working_set`);
+        the answer is the whole program's, and so is its check.
 
     Returns
     -------
@@ -184,6 +188,36 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     if d0.shape != (prog.n_dec,) or not np.all(np.isfinite(d0)):
         raise SOSError(f"dsdp start: a finite vector of the program's {prog.n_dec} decisions, "
                        f"got shape {d0.shape}")  # fmt: skip
+    # DSDP's monitor is not only a printer: with it on, the same program ends at another point
+    # (the paper's route: ρ 558.6 against 558.3), so a heartbeat never turns it on
+    opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
+            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
+
+    def solve(indices, begin):
+        return _dsdp_on([lmis[k] for k in indices], c, begin, opts, verbose)
+
+    if working_set is None:
+        status, raw, d, seconds, _ = solve(range(len(lmis)), d0)
+    else:
+        (status, raw, d, _s, _), W, rounds = generate(
+            working_set, [con.name for con in prog.constraints], solve,
+            lambda d: _slacks(lmis, d), lambda d: float(c @ d), d0,
+        )  # fmt: skip
+        seconds = sum(r.seconds for r in rounds)
+        raw = f"{raw}, working set {len(W)} of {len(lmis)} LMIs in {len(rounds)} rounds"
+    x = np.concatenate([d, _gram_values(prog, lmis, d)]) if np.all(np.isfinite(d)) else None
+    if x is None:
+        x = np.full(data.n_x, np.nan)
+    return status, raw, x, seconds
+
+
+def _slacks(lmis: list[LMI], d: np.ndarray) -> np.ndarray:
+    """Each LMI's smallest eigenvalue at d minus its margin (negative: violated)."""
+    return np.array([np.linalg.eigvalsh(L.value(d))[0] - L.margin for L in lmis])
+
+
+def _dsdp_on(lmis: list[LMI], c: np.ndarray, d0: np.ndarray, opts: dict, verbose: bool):
+    """DSDP on these LMIs from d₀ → (status, raw status, d, seconds, duality gap)."""
     blocks, entries = [], 0
     for L in lmis:
         k = L.size
@@ -195,11 +229,7 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
                        L.value(d0) - L.margin * np.eye(k)))  # fmt: skip
         entries += k * k
     separate = entries >= SEPARATE_PROCESS_ENTRIES
-    # DSDP's monitor is not only a printer: with it on, the same program ends at another point
-    # (the paper's route: ρ 558.6 against 558.3), so a heartbeat never turns it on
-    opts = {"DSDP_GapTolerance": float(gap_tol), "DSDP_MaxIts": int(max_iter),
-            "DSDP_Monitor": 1 if verbose else 0}  # fmt: skip
-    raw, z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, prog.n_dec, opts,
+    raw, z, r, seconds, Z = interruptible(_dsdp_run, c, blocks, d0.size, opts,
                                           separate=separate, capture=not verbose)  # fmt: skip
     d = d0 + z
     status = _status(raw, z, r)
@@ -211,10 +241,7 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         raw = f"{raw}, {gap}"
     if at_box:
         raw = f"{raw}, a decision at DSDP's box |d| ≤ {_BOX:g}"
-    x = np.concatenate([d, _gram_values(prog, lmis, d)]) if np.all(np.isfinite(d)) else None
-    if x is None:
-        x = np.full(data.n_x, np.nan)
-    return status, f"{raw} (r = {r:.1e})", x, seconds
+    return status, f"{raw} (r = {r:.1e})", d, seconds, gap
 
 
 @dataclass(frozen=True)

@@ -763,8 +763,9 @@ class SOSProgram:
             (:mod:`toolbox.sos.fallback`); the answer kept records it in ``fallback_from``.
         **settings
             Solver settings of the first backend (Clarabel: ``max_iter``, ``tol_gap_abs``, ...;
-            DSDP: ``gap_tol``, ``max_iter``, and ``start``, a decision vector to begin at,
-            :meth:`point`); a fallback solves with its backend's defaults.
+            DSDP: ``gap_tol``, ``max_iter``, ``start``, a decision vector to begin at,
+            :meth:`point`, and ``working_set``, a :class:`~toolbox.sos.working_set.WorkingSet`
+            to solve by constraint generation); a fallback solves with its backend's defaults.
 
         Returns
         -------

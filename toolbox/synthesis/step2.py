@@ -19,7 +19,7 @@ import numpy as np
 
 from toolbox.augmented.vertices import AugmentedRules, vertex_conditions
 from toolbox.errors import SolverFailureError, SynthesisError
-from toolbox.sos import AffinePoly, Fallback, SOSProgram
+from toolbox.sos import AffinePoly, Fallback, SOSProgram, WorkingSet
 from toolbox.sos.affine import affine_from_function
 from toolbox.sos.chordal import add_chordal_psd
 from toolbox.synthesis.conditions import Weights
@@ -46,6 +46,11 @@ __all__ = [
 #: on a certificate in hand, and on the AGV's default design (ρ minimised) Clarabel had not
 #: ended its first iteration after 260 s. The zoo's recertifications stay below it.
 RECERTIFY_CHECK_ENTRIES = 20_000
+#: ``working_set = "auto"``: a minimum of ρ over at least this many vertex LMIs is solved by
+#: constraint generation over them (DSDP only; docs/benchmarks.md, "Constraint generation":
+#: on the AGV's 144 of the default design 12 are active at the optimum; on the paper's route,
+#: 42 with 30 active, the working set was slower than the whole).
+WORKING_SET_MIN_LMIS = 100
 
 
 @dataclass
@@ -148,6 +153,10 @@ class Step2Options:
         At a fixed ρ with free L: ``"size"``, ``"h2"`` or ``"least_norm"``.
     lyapunov_structure : str
         ``"diagonal"`` (27), ``"coupled"`` or ``"full"`` (fixed L only).
+    working_set : str
+        Constraint generation over the vertex conditions (:mod:`toolbox.sos.working_set`):
+        ``"auto"`` (a minimum of ρ over :data:`WORKING_SET_MIN_LMIS` vertex LMIs or more),
+        ``"on"`` or ``"off"``; DSDP only. The answer is the whole program's either way.
     """
 
     c: float | str
@@ -163,6 +172,12 @@ class Step2Options:
     mismatch: JacobianBox | None = None
     selection: str = "size"
     lyapunov_structure: str = "diagonal"
+    working_set: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.working_set not in ("auto", "on", "off"):
+            raise SynthesisError(f"Step II: working_set must be 'auto', 'on' or 'off', got "
+                                 f"{self.working_set!r}")  # fmt: skip
 
     @property
     def feedforward_mode(self) -> str:
@@ -217,6 +232,8 @@ class Step2Program:
         The model-inversion feedforward, fixed data.
     vertex_exprs : list
         −Γ of every vertex condition and the observer-disk LMIs, checked at the answer.
+    vertex_labels : list of str
+        The names of the vertex conditions' constraints (whole, not split over cliques).
     gammas : list
         ``(fn, names)`` of the vertex conditions of phase 0 (the H2 selection).
     build_seconds : float
@@ -237,6 +254,7 @@ class Step2Program:
     tau: list = field(default_factory=list)
     inverse: tuple | None = None
     vertex_exprs: list = field(default_factory=list)
+    vertex_labels: list = field(default_factory=list)
     gammas: list = field(default_factory=list)
     build_seconds: float = 0.0
 
@@ -331,6 +349,8 @@ def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: S
     warm = (
         {"start": program.prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
     )
+    if _generates(program):
+        warm["working_set"] = WorkingSet(frozenset(program.vertex_labels))
     # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
     entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
     checked = not opts.full or entries <= RECERTIFY_CHECK_ENTRIES
@@ -344,6 +364,16 @@ def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: S
     elif opts.backend == "dsdp" and opts.rho is None and res.status == "inaccurate" and not checked:
         out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
     return out
+
+
+def _generates(program: Step2Program) -> bool:
+    """Whether Step II is solved by constraint generation over its vertex conditions."""
+    opts = program.options
+    if opts.backend != "dsdp" or opts.working_set == "off" or not program.vertex_labels:
+        return False
+    return opts.working_set == "on" or (
+        opts.rho is None and len(program.vertex_labels) >= WORKING_SET_MIN_LMIS
+    )
 
 
 def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict) -> tuple[Fallback, ...]:
@@ -484,6 +514,7 @@ def _vertex_constraints(s: Step2Program, rules, step1, weights) -> None:
             add_chordal_psd(prog, -G, cliques, label, opts.margin)
         else:
             prog.add_psd(-G, name=label, margin=opts.margin)
+            s.vertex_labels.append(label)
         s.vertex_exprs.append(-G)
         if opts.mismatch is None and len(terms) == 1:  # shared: the vertex observer of this LMI
             s.vertex_exprs += _disk_constraints(prog, rules, terms, s.N4, s.P3,
