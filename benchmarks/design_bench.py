@@ -16,7 +16,9 @@ costs a user, imports included), medians over the repeats:
 * the paper's route with the coupled Lyapunov matrix in Step II (``lyapunov_structure =
   "coupled"``, the tight-certificate issue's; the same targets bind it), recertified;
 * the default design, ``examples/agv/design.toml`` (exact 18-rule sector model,
-  Kalman gains with start-up gains, ρ = 2·10⁶ prescribed);
+  Kalman gains with start-up gains, ρ minimised: P̄ whole by constraint generation over its
+  144 vertex LMIs); ``default-whole``, the same over every LMI at once (the route before
+  constraint generation); ``default-prescribed``, the same file at its former ρ = 2·10⁶;
 
 each with ``backend_step2 = "dsdp"`` (the default: vertex LMIs whole, DSDP) and
 ``"clarabel"`` (the former default: chordal split, Clarabel). Reported per run:
@@ -24,7 +26,7 @@ wall time, the design's own Step II time, peak resident memory (the largest of
 the process and of the solver's child process, where a large solve runs),
 ρ and its ratio to the loop's lower bound, whether the design verified. Targets (speed
 issue): paper route < 30 s, default < 60 s, same ρ to solver accuracy, every certificate
-verified.
+verified; the scale issue's: the default with ρ minimised < 60 s, < 2 GB, ρ ≤ 9.67·10⁴.
 """
 
 from __future__ import annotations
@@ -49,12 +51,20 @@ ROUTES = {
     "paper-step2": (ROOT / "examples/agv/design_hinf.toml", {"recertify": False}),
     "paper-coupled": (ROOT / "examples/agv/design_hinf.toml", {"lyapunov_structure": "coupled"}),
     "default": (ROOT / "examples/agv/design.toml", {}),
+    "default-whole": (ROOT / "examples/agv/design.toml", {}),
+    "default-prescribed": (ROOT / "examples/agv/design.toml", {"rho": 2e6}),
 }
+#: route → module constants set in the design's process: "default-whole" is the default design
+#: (ρ minimised) solved over every vertex LMI at once, as before constraint generation.
+PATCHES = {"default-whole": {"toolbox.synthesis.step2:WORKING_SET_MIN_LMIS": 10**9}}
 
 _CHILD = """
-import json, resource, sys, time
+import importlib, json, resource, sys, time
 from dataclasses import replace
 t0 = time.perf_counter()
+for target, value in json.loads(sys.argv[4]).items():
+    module, name = target.split(":")
+    setattr(importlib.import_module(module), name, value)
 from toolbox.app.config import load_config
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
 from toolbox.models import agv
@@ -64,6 +74,7 @@ fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
 params = replace(cfg.parameters, backend_step2=sys.argv[2], **json.loads(sys.argv[3]))
 d = design(fm, params, log=lambda *_: None)
 print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step2"],
+                  "solver_status": d.step2.summary["solver_status"],
                   "rho": d.rho, "verified": bool(d.check.holds),
                   "ratio": d.diagnostics["lower_bound"]["ratio"],
                   "vertex_lmis_hold": bool(d.step2.summary["vertex_lmis"]["holds"]),
@@ -74,7 +85,8 @@ print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step
 
 def _run(route: str, backend: str) -> dict:
     path, overrides = ROUTES[route]
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(path), backend, json.dumps(overrides)],
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(path), backend, json.dumps(overrides),
+                          json.dumps(PATCHES.get(route, {}))],
                          capture_output=True, text=True, check=True, cwd=ROOT)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 

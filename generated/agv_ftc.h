@@ -24,7 +24,7 @@
 #define AGV_FTC_NR 6      /* reference inputs */
 #define AGV_FTC_RULES 18   /* fuzzy rules */
 #define AGV_FTC_DT 0.001  /* sample time (s) */
-#define AGV_FTC_DESIGN_DIGEST "8c185db618a6dc94750156d2ccca4548aea2ed5c80a1166f60b98a75cf537851"  /* SHA-256 of the design.json's certificate */
+#define AGV_FTC_DESIGN_DIGEST "f00cbeca2bb4bf63907cdfcda421ec1b73a3d9cfef41477bd4e508838e66f961"  /* SHA-256 of the design.json's certificate */
 
 #define AGV_FTC_OK 0
 #define AGV_FTC_W_REGION 1        /* step taken, but xhat is outside agv_ftc_x_lo..x_hi (the region

@@ -289,9 +289,12 @@ def test_report_says_what_certifies_rho(tmp_path, capsys):
     assert s2["solver_status"] in row and f"{s2['vertex_lmis']['count']} vertex LMIs" in row
     gram = s2["certificate"]
     assert ("hold" in row) if gram["holds"] else (f"of {gram['constraints']} miss" in row)
-    c = json.loads(AGV_DESIGN.read_text())["lyapunov"]["c"]
-    lyapunov = "| Lyapunov matrix of Step II | diagonal (the paper's (27)): diag(P̄₁, c·P̄₂⁻¹, P̄₃)"
-    assert f"{lyapunov}, c = {c:.4g}" in text
+    # the default's gains are all fixed: its ρ is minimised with P̄ whole in place of Step II
+    assert "Pte" in json.loads(AGV_DESIGN.read_text())["lyapunov"]
+    assert "| Lyapunov matrix of Step II | full: P̄ on [x̄_r; x̄; e] whole" in text
+    from toolbox.app.report import _lyapunov_row  # the paper's P̄: c rounded, not 16 digits
+
+    assert _lyapunov_row({"lyapunov": {"c": 3.0984217}}).endswith("c = 3.098")
     # the leaked sensor model (0.95) forgets a constant fault: the report says how fast
     modes = json.loads(AGV_DESIGN.read_text())["diagnostics"]["fault_modes"]
     treatment = next(line for line in text.splitlines() if line.startswith("| fault treatment"))

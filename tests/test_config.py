@@ -62,8 +62,8 @@ def test_agv_design_files():
     assert (cfg.mode, cfg.reduction) == ("sector", "simplex")
     got, paper = cfg.parameters.to_dict(), hinf.parameters.to_dict()
     changed = {k for k in got if got[k] != paper[k]}
-    assert changed == {"gain_scheduling", "rho", "observer", "kalman_noise"}
-    assert got["gain_scheduling"] == "common" and got["rho"] == 2e6
+    assert changed == {"gain_scheduling", "observer", "kalman_noise"}
+    assert got["gain_scheduling"] == "common" and got["rho"] == "minimise"
     assert cfg.parameters.noise.startup_window == (2.0, 5.0)
     for c in (cfg, hinf):
         assert c.simulation["runs"] == 50
@@ -86,7 +86,8 @@ def test_the_committed_agv_design_is_what_its_design_file_makes():
             AGV_TOML.parent / "design.json", fm, cfg.parameters, "agv", cfg.simulation
         )
     assert d is not None, reasons
-    assert d.check.holds and d.rho == cfg.parameters.prescribed_rho
+    assert cfg.parameters.prescribed_rho is None  # ρ minimised
+    assert d.check.holds and d.parameters.prescribed_rho is None
 
 
 @pytest.mark.parametrize(
