@@ -58,9 +58,16 @@ def _flip_K1(doc):
 
 
 def _set_rho(doc, value):
-    """ρ edited in every record of it (the AGV's is prescribed: asked for and recorded)."""
-    doc["rho"] = doc["rho_min"] = doc["parameters"]["rho"] = value
-    doc["diagnostics"]["requested"]["rho"] = value
+    """ρ edited in every record of it: the AGV's is minimised (ρ and ρ_min; a prescribed ρ is
+    also asked for, in the parameters and the request)."""
+    assert DOC["rho_mode"] == "minimised"
+    doc["rho"] = doc["rho_min"] = value
+
+
+def _prescribe(doc):
+    """The parameters made to ask for another ρ than the one certified (asked and recorded)."""
+    doc["parameters"]["rho"] = doc["diagnostics"]["requested"]["rho"] = 3e6
+    doc["rho_mode"] = "prescribed"
 
 
 def _tiny_rho(doc):
@@ -93,12 +100,12 @@ TAMPERED = {
     "K1 sign flipped": (_flip_K1, "gains", "vertex LMI Γ [rule"),
     "rho 1e-6": (
         _tiny_rho,
-        "diagnostics, parameters, rho, rho_min",
+        "rho, rho_min",
         "below the loop's own lower bound",
     ),
     "rho below its bound": (
         _rho_below_bound,
-        "diagnostics, parameters, rho, rho_min",
+        "rho, rho_min",
         "below the loop's own lower bound",
     ),
     "P1 scaled": (_scale_P1, "lyapunov", "vertex LMI Γ [rule"),
@@ -106,10 +113,15 @@ TAMPERED = {
     "P3 indefinite": (_indefinite_P3, "lyapunov", "not positive definite"),
     "bound lowered with rho": (
         _bound_and_rho,
-        "diagnostics, parameters, rho, rho_min",
+        "diagnostics, rho, rho_min",
         "vertex LMI Γ [rule",
     ),
-    "rho alone": (lambda doc: doc.__setitem__("rho", 3e6), "rho", "the parameters prescribe"),
+    "rho alone": (lambda doc: doc.__setitem__("rho", 3e6), "rho", "rho_min is"),
+    "another rho prescribed": (
+        _prescribe,
+        "diagnostics, parameters, rho_mode",
+        "the parameters prescribe",
+    ),
 }
 
 
