@@ -49,6 +49,24 @@ def test_the_working_set_answer_is_the_whole_programs_minimum_certified_on_every
     assert 4 + 2 <= size < len(names) + 2  # it grew from the first round, and not to all
     rounds = [r for r in caplog.records if "working set" in r.getMessage()]
     assert len(rounds) >= 2 and "0 violated" in rounds[-1].getMessage()
+    assert " active, " in rounds[-1].getMessage() and ", gap " in rounds[-1].getMessage()
+
+
+def test_a_round_counts_the_conditions_at_their_margin_as_active():
+    """Active: a slack within ACTIVE_TOL of the largest; the gap is the solver's own."""
+    from types import SimpleNamespace
+
+    names = ["a", "b", "c", "d"]
+    slacks = np.array([0.0, 2e-3, 3.0, 10.0])  # a and b rest on their margins
+
+    def solve(indices, start):
+        return "optimal", "raw", np.zeros(1), 0.5, SimpleNamespace(relative=3e-4)
+
+    _answer, _W, rounds = generate(WorkingSet(frozenset(names), initial=4), names, solve,
+                                  lambda d: slacks, lambda d: 1.0, np.zeros(1))  # fmt: skip
+    (r,) = rounds
+    assert (r.active, r.violated, r.gap, r.worst) == (2, 0, 3e-4, 0.0)
+    assert r.describe(4).startswith("working set 4 of 4 LMIs: objective 1, gap 3.0e-04, 2 active")
 
 
 def test_the_first_round_holds_every_non_member_and_spreads_the_members():

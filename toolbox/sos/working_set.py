@@ -28,6 +28,10 @@ __all__ = ["Round", "WorkingSet", "generate"]
 #: nothing, since the certificate's check (:meth:`~toolbox.sos.result.SOSResult.verify`)
 #: refuses any Gram eigenvalue below zero beyond the round-off of its residual.
 VIOLATION_TOL = 0.0
+#: A condition is active when its slack is within this fraction of the largest slack (the
+#: progress lines count them; the active conditions are the ones the optimum rests on; an
+#: interior-point answer keeps about 10⁻⁵ of slack on them).
+ACTIVE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -89,6 +93,35 @@ class Round:
     violated: int
     worst: float  # smallest eigenvalue minus margin over every constraint
     seconds: float
+    active: int = 0  # constraints at the answer within ACTIVE_TOL of their margin
+    gap: float | None = None  # the solver's relative duality gap, when it reports one
+
+    def describe(self, total: int) -> str:
+        """One progress line.
+
+        Parameters
+        ----------
+        total : int
+            How many constraints the program has.
+
+        Returns
+        -------
+        str
+            Size, objective, gap, active and violated conditions, the worst, the time.
+        """
+        gap = "" if self.gap is None else f", gap {self.gap:.1e}"
+        return (f"working set {self.size} of {total} LMIs: objective {self.objective:.7g}{gap}, "
+                f"{self.active} active, {self.violated} violated (worst {self.worst:.2e}), "
+                f"{self.seconds:.1f} s")  # fmt: skip
+
+
+def _round(size: int, objective: float, s: np.ndarray, violated: int, answer: tuple) -> Round:
+    """The record of one solve from its slacks and the solver's answer."""
+    finite = s[np.isfinite(s)]
+    scale = max(1.0, float(np.abs(finite).max(initial=0.0)))
+    gap = getattr(answer[4], "relative", None) if len(answer) > 4 else None
+    return Round(size, objective, violated, float(finite.min()) if finite.size else math.nan, answer[3],
+                 int(np.sum(finite <= ACTIVE_TOL * scale)), gap)  # fmt: skip
 
 
 def generate(
@@ -107,8 +140,9 @@ def generate(
     names : sequence of str
         The program's constraint names, in order.
     solve : callable
-        ``solve(indices, start) → (status, raw, d, seconds, extra)``: the program restricted to
-        the constraints ``indices``, begun at ``start``.
+        ``solve(indices, start) → (status, raw, d, seconds, gap)``: the program restricted to
+        the constraints ``indices``, begun at ``start``; ``gap`` has a ``relative`` duality
+        gap, or is None.
     slack : callable
         ``slack(d)``: every constraint's smallest eigenvalue minus its margin.
     objective : callable
@@ -133,16 +167,15 @@ def generate(
         s = slack(d)
         outside = np.setdiff1d(np.arange(len(names)), W)
         bad = outside[s[outside] < -VIOLATION_TOL]
-        rounds.append(Round(len(W), objective(d), int(bad.size), float(s.min()), answer[3]))
-        logger.info(f"[sos]   working set {len(W)} of {len(names)} LMIs: objective "
-                    f"{objective(d):.7g}, {bad.size} violated (worst {s.min():.2e}), "
-                    f"{answer[3]:.1f} s")  # fmt: skip
+        rounds.append(_round(len(W), objective(d), s, int(bad.size), answer))
+        logger.info(f"[sos]   {rounds[-1].describe(len(names))}")
         if bad.size == 0:
             return answer, W, rounds
         W = sorted(W + bad[np.argsort(s[bad], kind="stable")][: ws.add].tolist())
     logger.info(f"[sos]   working set: {ws.max_rounds} rounds, still violated; every LMI once more")
     W = list(range(len(names)))
     answer = solve(W, d)
-    worst = float(slack(answer[2]).min()) if np.all(np.isfinite(answer[2])) else math.nan
-    rounds.append(Round(len(W), objective(answer[2]), 0, worst, answer[3]))
+    s = slack(answer[2]) if np.all(np.isfinite(answer[2])) else np.full(len(names), math.nan)
+    rounds.append(_round(len(W), objective(answer[2]), s, int(np.sum(s < -VIOLATION_TOL)), answer))
+    logger.info(f"[sos]   {rounds[-1].describe(len(names))}")
     return answer, W, rounds
