@@ -78,7 +78,7 @@ def test_the_first_round_holds_every_non_member_and_spreads_the_members():
 
 @pytest.mark.parametrize("field", ["initial", "add", "max_rounds"])
 def test_a_working_set_refuses_counts_that_are_not_positive(field):
-    with pytest.raises(ValueError, match=f"WorkingSet.{field} must be a positive integer"):
+    with pytest.raises(SOSError, match=f"WorkingSet.{field} must be a positive integer"):
         WorkingSet(frozenset({"x"}), **{field: 0})
 
 

@@ -205,9 +205,8 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
         )  # fmt: skip
         seconds = sum(r.seconds for r in rounds)
         raw = f"{raw}, working set {len(W)} of {len(lmis)} LMIs in {len(rounds)} rounds"
-    x = np.concatenate([d, _gram_values(prog, lmis, d)]) if np.all(np.isfinite(d)) else None
-    if x is None:
-        x = np.full(data.n_x, np.nan)
+    finite = np.all(np.isfinite(d))
+    x = np.concatenate([d, _gram_values(prog, lmis, d)]) if finite else np.full(data.n_x, np.nan)
     return status, raw, x, seconds
 
 

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import SOSError
+
 logger = logging.getLogger(__name__)
 
 __all__ = ["Round", "WorkingSet", "generate"]
@@ -59,8 +61,8 @@ class WorkingSet:
     def __post_init__(self) -> None:
         for name in ("initial", "add", "max_rounds"):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"WorkingSet.{name} must be a positive integer, got {value!r}")
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise SOSError(f"WorkingSet.{name} must be a positive integer, got {value!r}")
         object.__setattr__(self, "members", frozenset(self.members))
 
     def first(self, names: Sequence[str]) -> list[int]:

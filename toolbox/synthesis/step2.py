@@ -346,18 +346,18 @@ def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: S
     """The body of :func:`solve_posed`."""
     program = build_step2(rules, step1, weights, opts)
     built = {id(program.prog): program}
-    warm = (
+    settings = (
         {"start": program.prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
     )
     if _generates(program):
-        warm["working_set"] = WorkingSet(frozenset(program.vertex_labels))
+        settings["working_set"] = WorkingSet(frozenset(program.vertex_labels))
     # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
     entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
     checked = not opts.full or entries <= RECERTIFY_CHECK_ENTRIES
     fallbacks = (
         _fallbacks(rules, step1, weights, opts, built) if opts.backend == "dsdp" and checked else ()
     )
-    res = program.prog.solve(backend=opts.backend, fallback=fallbacks, **warm)
+    res = program.prog.solve(backend=opts.backend, fallback=fallbacks, **settings)
     out = _result(built[id(res.prog)], res, step1)
     if res.fallback_from is not None:
         out.summary["fallback_from"] = res.fallback_from
