@@ -19,6 +19,9 @@ costs a user, imports included), medians over the repeats:
   Kalman gains with start-up gains, ρ minimised: P̄ whole by constraint generation over its
   144 vertex LMIs); ``default-whole``, the same over every LMI at once (the route before
   constraint generation); ``default-prescribed``, the same file at its former ρ = 2·10⁶;
+* the AGV's loop that runs in its moving frame, ``examples/agv/design_frame.toml`` (``frame``:
+  the observer at x̂, input ranges declared, the paper's observer route, 27 rules, 108 vertex
+  conditions, constraint generation);
 
 each with ``backend_step2 = "dsdp"`` (the default: vertex LMIs whole, DSDP) and
 ``"clarabel"`` (the former default: chordal split, Clarabel). Reported per run:
@@ -26,7 +29,8 @@ wall time, the design's own Step II time, peak resident memory (the largest of
 the process and of the solver's child process, where a large solve runs),
 ρ and its ratio to the loop's lower bound, whether the design verified. Targets (speed
 issue): paper route < 30 s, default < 60 s, same ρ to solver accuracy, every certificate
-verified; the scale issue's: the default with ρ minimised < 60 s, < 2 GB, ρ ≤ 9.67·10⁴.
+verified; the scale issue's: the default with ρ minimised < 60 s, < 2 GB, ρ ≤ 9.67·10⁴, and a
+verdict on the loop that runs in the frame < 180 s.
 """
 
 from __future__ import annotations
@@ -53,7 +57,10 @@ ROUTES = {
     "default": (ROOT / "examples/agv/design.toml", {}),
     "default-whole": (ROOT / "examples/agv/design.toml", {}),
     "default-prescribed": (ROOT / "examples/agv/design.toml", {"rho": 2e6}),
+    "frame": (ROOT / "examples/agv/design_frame.toml", {}),
 }
+#: route → the plant, where it is not the built-in ``agv()``.
+MODELS = {"frame": str(ROOT / "examples/agv/model.py:make_frame_system")}
 #: route → module constants set in the design's process: "default-whole" is the default design
 #: (ρ minimised) solved over every vertex LMI at once, as before constraint generation.
 PATCHES = {"default-whole": {"toolbox.synthesis.step2:WORKING_SET_MIN_LMIS": 10**9}}
@@ -67,10 +74,12 @@ for target, value in json.loads(sys.argv[4]).items():
     setattr(importlib.import_module(module), name, value)
 from toolbox.app.config import load_config
 from toolbox.fuzzy.fuzzy_model import polynomial_fuzzy_model
+from toolbox.model.loading import load_system
 from toolbox.models import agv
 from toolbox.synthesis.design import design
 cfg = load_config(sys.argv[1])
-fm = polynomial_fuzzy_model(agv(), mode=cfg.mode, reduction=cfg.reduction)
+plant = load_system(sys.argv[5]) if sys.argv[5] else agv()
+fm = polynomial_fuzzy_model(plant, mode=cfg.mode, reduction=cfg.reduction)
 params = replace(cfg.parameters, backend_step2=sys.argv[2], **json.loads(sys.argv[3]))
 d = design(fm, params, log=lambda *_: None)
 print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step2"],
@@ -86,7 +95,7 @@ print(json.dumps({"wall_s": time.perf_counter() - t0, "step2_s": d.timings["step
 def _run(route: str, backend: str) -> dict:
     path, overrides = ROUTES[route]
     out = subprocess.run([sys.executable, "-c", _CHILD, str(path), backend, json.dumps(overrides),
-                          json.dumps(PATCHES.get(route, {}))],
+                          json.dumps(PATCHES.get(route, {})), MODELS.get(route, "")],
                          capture_output=True, text=True, check=True, cwd=ROOT)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 

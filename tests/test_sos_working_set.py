@@ -52,12 +52,22 @@ def test_the_working_set_answer_is_the_whole_programs_minimum_certified_on_every
     assert " active, " in rounds[-1].getMessage() and ", gap " in rounds[-1].getMessage()
 
 
-def test_a_round_counts_the_conditions_at_their_margin_as_active():
-    """Active: a slack within ACTIVE_TOL of the largest; the gap is the solver's own."""
+@pytest.mark.parametrize(
+    "slacks",
+    [
+        [0.0, 5e-4, 3.0, 10.0],  # a and b rest on their margins
+        [0.0, 5e-4, 0.5, 1e6],  # one large slack elsewhere does not make c active (it did)
+        [0.0, 5e-4, 0.5, -2.0],  # a violated condition is not active: d is outside the set
+    ],
+)
+def test_a_round_counts_the_conditions_at_their_margin_as_active(slacks):
+    """Active: a slack (smallest eigenvalue less the margin) of at most ACTIVE_TOL, in the
+    margin's units. A fraction of the largest slack counted 218 of 219 LMIs active on the AGV's
+    loop that runs. The gap is the solver's own."""
     from types import SimpleNamespace
 
     names = ["a", "b", "c", "d"]
-    slacks = np.array([0.0, 2e-3, 3.0, 10.0])  # a and b rest on their margins
+    slacks = np.array(slacks)
 
     def solve(indices, start):
         return "optimal", "raw", np.zeros(1), 0.5, SimpleNamespace(relative=3e-4)
@@ -65,7 +75,7 @@ def test_a_round_counts_the_conditions_at_their_margin_as_active():
     _answer, _W, rounds = generate(WorkingSet(frozenset(names), initial=4), names, solve,
                                   lambda d: slacks, lambda d: 1.0, np.zeros(1))  # fmt: skip
     (r,) = rounds
-    assert (r.active, r.violated, r.gap, r.worst) == (2, 0, 3e-4, 0.0)
+    assert (r.active, r.violated, r.gap, r.worst) == (2, 0, 3e-4, slacks.min())
     assert r.describe(4).startswith("working set 4 of 4 LMIs: objective 1, gap 3.0e-04, 2 active")
 
 

@@ -30,9 +30,11 @@ __all__ = ["Round", "WorkingSet", "generate"]
 #: nothing, since the certificate's check (:meth:`~toolbox.sos.result.SOSResult.verify`)
 #: refuses any Gram eigenvalue below zero beyond the round-off of its residual.
 VIOLATION_TOL = 0.0
-#: A condition is active when its slack is within this fraction of the largest slack (the
-#: progress lines count them; the active conditions are the ones the optimum rests on; an
-#: interior-point answer keeps about 10⁻⁵ of slack on them).
+#: A condition is active when its slack, its smallest eigenvalue less its margin, is at most
+#: this, in the margin's own units, and it is not violated: the progress lines count them; the
+#: active conditions are the ones the optimum rests on, on which an interior-point answer keeps
+#: about 10⁻⁵ of slack. (A fraction of the largest slack counted 218 of 219 active beside one
+#: large slack.)
 ACTIVE_TOL = 1e-3
 
 
@@ -120,10 +122,9 @@ class Round:
 def _round(size: int, objective: float, s: np.ndarray, violated: int, answer: tuple) -> Round:
     """The record of one solve from its slacks and the solver's answer."""
     finite = s[np.isfinite(s)]
-    scale = max(1.0, float(np.abs(finite).max(initial=0.0)))
     gap = getattr(answer[4], "relative", None) if len(answer) > 4 else None
     return Round(size, objective, violated, float(finite.min()) if finite.size else math.nan, answer[3],
-                 int(np.sum(finite <= ACTIVE_TOL * scale)), gap)  # fmt: skip
+                 int(np.sum((finite >= -VIOLATION_TOL) & (finite <= ACTIVE_TOL))), gap)  # fmt: skip
 
 
 def generate(

@@ -41,10 +41,12 @@ __all__ = [
     "solve_step2",
 ]
 
-#: A recertification (``lyapunov_structure="full"``) whose vertex LMIs hold more entries
-#: (Σ size²) than this keeps DSDP's verdict instead of Clarabel's check of it: it only improves
-#: on a certificate in hand, and on the AGV's default design (ρ minimised) Clarabel had not
-#: ended its first iteration after 260 s. The zoo's recertifications stay below it.
+#: A recertification (``lyapunov_structure="full"``), or a program solved by constraint
+#: generation, whose vertex LMIs hold more entries (Σ size²) than this keeps DSDP's verdict
+#: instead of Clarabel's check of it on every LMI at once: it only improves on a certificate in
+#: hand, and on the AGV's default design (ρ minimised) Clarabel had not ended its first
+#: iteration after 260 s; on the AGV's loop that runs in its frame (219 LMIs) it held 16 GB.
+#: The zoo's programs stay below it or are not generated.
 RECERTIFY_CHECK_ENTRIES = 20_000
 #: ``working_set = "auto"``: a minimum of ρ over at least this many vertex LMIs is solved by
 #: constraint generation over them (DSDP only; docs/benchmarks.md, "Constraint generation":
@@ -349,20 +351,22 @@ def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: S
     settings = (
         {"start": program.prog.point(start)} if start is not None and opts.backend == "dsdp" else {}
     )
-    if _generates(program):
+    generated = _generates(program)
+    if generated:
         settings["working_set"] = WorkingSet(frozenset(program.vertex_labels))
-    # Clarabel checks DSDP's verdicts, except on a large recertification (see the constant)
+    # Clarabel checks DSDP's minima, except on a large recertification or working set (the
+    # constant): its check solves every LMI at once, which is what the working set avoids
     entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
-    checked = not opts.full or entries <= RECERTIFY_CHECK_ENTRIES
-    fallbacks = (
-        _fallbacks(rules, step1, weights, opts, built) if opts.backend == "dsdp" and checked else ()
-    )
+    checked = not (opts.full or generated) or entries <= RECERTIFY_CHECK_ENTRIES
+    fallbacks = ()
+    if opts.backend == "dsdp" and (checked or not opts.full):  # a failure is always checked
+        fallbacks = _fallbacks(rules, step1, weights, opts, built, minimum=checked)
     res = program.prog.solve(backend=opts.backend, fallback=fallbacks, **settings)
     out = _result(built[id(res.prog)], res, step1)
     if res.fallback_from is not None:
         out.summary["fallback_from"] = res.fallback_from
     elif opts.backend == "dsdp" and opts.rho is None and res.status == "inaccurate" and not checked:
-        out.summary["clarabel_check"] = "skipped: a recertification above RECERTIFY_CHECK_ENTRIES"
+        out.summary["clarabel_check"] = "skipped: above RECERTIFY_CHECK_ENTRIES"
     return out
 
 
@@ -376,13 +380,15 @@ def _generates(program: Step2Program) -> bool:
     )
 
 
-def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict) -> tuple[Fallback, ...]:
+def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict,
+               minimum: bool = True) -> tuple[Fallback, ...]:  # fmt: skip
     """Step II's policy on a DSDP answer: Clarabel checks its verdicts.
 
     DSDP gives no certificate of infeasibility, and it can stall where Clarabel does not (seen
     on the ship at step1_decay 0.03): a failed or infeasible answer is solved again by Clarabel.
     A gap DSDP's multipliers do not close, when ρ is minimised: the same whole LMIs (the clique
-    split's stacked margins would end above DSDP's point), kept when it certifies a lower ρ.
+    split's stacked margins would end above DSDP's point), kept when it certifies a lower ρ;
+    not with ``minimum`` False (a large working set, whose point is to avoid the whole LMIs).
     """
 
     def variant(**changes):
@@ -401,7 +407,7 @@ def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict) -> tuple[
 
     checks = [Fallback("clarabel", when=("infeasible", "failed"), keep="always",
                        program=variant(chordal=True))]  # fmt: skip
-    if opts.rho is None:
+    if opts.rho is None and minimum:
         checks.append(Fallback("clarabel", when=("inaccurate", "uncertified"), keep=lower,
                                program=variant(chordal=False),
                                label=lambda r: f"dsdp: {r.solver_status}, ρ {r.objective:.6g}"))  # fmt: skip

@@ -200,7 +200,9 @@ def _over_scales(posed: Posed, s1: Step1Result, fixed_L, scales, direct: bool
         logger.info(f"[design]   {_solve_state(r, direct)} ({r.summary['solve_seconds']:.1f} s, "
             f"{r.summary['solver_status']}"
             + (f"; Clarabel after {r.summary['fallback_from']}"
-               if r.summary.get("fallback_from") else "") + ")")  # fmt: skip
+               if r.summary.get("fallback_from") else "")
+            + ("; Clarabel's check skipped: a large working set"
+               if r.summary.get("clarabel_check") else "") + ")")  # fmt: skip
         if r.feasible and (best is None or r.rho < best.rho):
             best = r
             if target is not None and r.rho <= target:
