@@ -22,6 +22,10 @@ costs a user, imports included), medians over the repeats:
 * the AGV's loop that runs in its moving frame, ``examples/agv/design_frame.toml`` (``frame``:
   the observer at x̂, input ranges declared, the paper's observer route, 27 rules, 108 vertex
   conditions, constraint generation);
+* a new user's cart-pole (``benchmarks/cartpole.py``, every default, 32 rules) with PDC gains
+  (``cartpole-pdc``: 1024 vertex conditions), with common gains (``cartpole-common``: 32), and
+  with PDC gains over every LMI at once (``cartpole-pdc-whole``, the route before constraint
+  generation);
 
 each with ``backend_step2 = "dsdp"`` (the default: vertex LMIs whole, DSDP) and
 ``"clarabel"`` (the former default: chordal split, Clarabel). Reported per run:
@@ -30,7 +34,8 @@ the process and of the solver's child process, where a large solve runs),
 ρ and its ratio to the loop's lower bound, whether the design verified. Targets (speed
 issue): paper route < 30 s, default < 60 s, same ρ to solver accuracy, every certificate
 verified; the scale issue's: the default with ρ minimised < 60 s, < 2 GB, ρ ≤ 9.67·10⁴, and a
-verdict on the loop that runs in the frame < 180 s.
+verdict on the loop that runs in the frame < 180 s, the cart-pole with PDC gains < 5 min and
+< 4 GB with ρ no worse than with common gains.
 """
 
 from __future__ import annotations
@@ -58,12 +63,22 @@ ROUTES = {
     "default-whole": (ROOT / "examples/agv/design.toml", {}),
     "default-prescribed": (ROOT / "examples/agv/design.toml", {"rho": 2e6}),
     "frame": (ROOT / "examples/agv/design_frame.toml", {}),
+    "cartpole-pdc": (HERE / "cartpole.toml", {"gain_scheduling": "pdc"}),
+    "cartpole-pdc-whole": (HERE / "cartpole.toml", {"gain_scheduling": "pdc"}),
+    "cartpole-common": (HERE / "cartpole.toml", {"gain_scheduling": "common"}),
 }
 #: route → the plant, where it is not the built-in ``agv()``.
-MODELS = {"frame": str(ROOT / "examples/agv/model.py:make_frame_system")}
-#: route → module constants set in the design's process: "default-whole" is the default design
-#: (ρ minimised) solved over every vertex LMI at once, as before constraint generation.
-PATCHES = {"default-whole": {"toolbox.synthesis.step2:WORKING_SET_MIN_LMIS": 10**9}}
+MODELS = {
+    "frame": str(ROOT / "examples/agv/model.py:make_frame_system"),
+    **{r: str(HERE / "cartpole.py:make_system") for r in ROUTES if r.startswith("cartpole")},
+}
+#: route → module constants set in the design's process: "default-whole" and
+#: "cartpole-pdc-whole" are those designs solved over every vertex LMI at once, as before
+#: constraint generation.
+PATCHES = {
+    route: {"toolbox.synthesis.step2:WORKING_SET_MIN_LMIS": 10**9}
+    for route in ("default-whole", "cartpole-pdc-whole")
+}
 
 _CHILD = """
 import importlib, json, resource, sys, time

@@ -206,3 +206,23 @@ def test_matched_design_keeps_its_treatment_in_design_json(matched_design, tmp_p
     assert doc["verification"]["compensation_residual"] < 1e-12
     again = DesignParameters.from_dict(doc["parameters"])
     assert replace(again) == matched_design.parameters
+
+
+def test_a_plant_without_faults_designs():
+    """No actuator and no sensor fault: Π has no columns, and the design runs to a verified
+    certificate (matched_input_map raised a bare ValueError on the empty fault block)."""
+    import casadi as ca
+
+    from toolbox.model.system import StochasticSystem
+
+    p, q, u = ca.SX.sym("p"), ca.SX.sym("q"), ca.SX.sym("u")
+    plant = StochasticSystem(
+        name="faultless-pendulum", states=ca.vertcat(p, q), inputs=u,
+        drift=ca.vertcat(q, -2.0 * ca.sin(p) - 0.5 * q + u),
+        diffusion=ca.vertcat(0, 0.02 * q), jump=ca.vertcat(0, 0.05 * q), output=p,
+        jump_intensity=0.1, region={"p": (-1.0, 1.0)},
+    )  # fmt: skip
+    fm = polynomial_fuzzy_model(plant)
+    d = design(fm, DesignParameters(verification_samples=500), log=None)
+    assert plant.n_actuator_faults == 0 and plant.n_sensor_faults == 0
+    assert d.check.holds and np.isfinite(d.rho)

@@ -10,7 +10,7 @@ import pytest
 
 from toolbox.sos import AffinePoly, SOSProgram, WorkingSet
 from toolbox.sos.errors import SOSError
-from toolbox.sos.working_set import generate
+from toolbox.sos.working_set import Round, generate
 
 
 def _robust_program(n_vertices: int = 40, seed: int = 3):
@@ -90,6 +90,43 @@ def test_the_first_round_holds_every_non_member_and_spreads_the_members():
 def test_a_working_set_refuses_counts_that_are_not_positive(field):
     with pytest.raises(SOSError, match=f"WorkingSet.{field} must be a positive integer"):
         WorkingSet(frozenset({"x"}), **{field: 0})
+
+
+def test_the_step_doubles_after_a_round_that_repaired_no_more_than_joined():
+    """The AGV's rounds (violated 136, 88, 46, ...) keep four a round; the cart-pole's PDC
+    pairs (351 violated, then 354 after four joined) double it."""
+    ws = WorkingSet(frozenset({"x"}))
+
+    def r(size, violated):
+        return Round(size, 0.0, violated, -1.0, 0.1)
+
+    assert ws.step([r(6, 136)], 4) == 4
+    assert ws.step([r(6, 136), r(10, 88)], 4) == 4
+    assert ws.step([r(74, 351), r(78, 354)], 4) == 8
+    assert ws.step([r(10, 8), r(18, 0)], 8) == 16  # fell by 8 with 8 joined: no more
+    assert ws.step([r(10, 20), r(18, 11)], 8) == 8
+
+
+def test_hundreds_of_violated_members_are_reached_in_few_rounds():
+    """Every member outside the working set violated (near-copies of one condition): each round
+    repairs only those that joined, so the step doubles and 400 members need 8 rounds, not
+    100 (four a round)."""
+    names = [f"v{k}" for k in range(400)]
+    calls = []
+
+    def solve(indices, start):
+        calls.append(list(indices))
+        return "optimal", "raw", np.zeros(1), 0.1, None
+
+    def slack(d):
+        s = np.full(len(names), -1.0)
+        s[calls[-1]] = 0.0
+        return s
+
+    _answer, W, rounds = generate(WorkingSet(frozenset(names)), names, solve, slack,
+                                  lambda d: 0.0, np.zeros(1))  # fmt: skip
+    assert len(W) == 400 and rounds[-1].violated == 0
+    assert [r.size for r in rounds] == [4, 8, 16, 32, 64, 128, 256, 400]
 
 
 def test_rounds_that_run_out_end_in_one_solve_of_every_constraint():

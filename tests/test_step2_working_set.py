@@ -50,12 +50,21 @@ def test_step2_on_a_working_set_certifies_the_whole_programs_minimum(fixed_gains
 
 
 def test_step2_generates_at_scale_or_when_asked(fixed_gains, monkeypatch):
-    """ "auto": from WORKING_SET_MIN_LMIS vertex LMIs on, with ρ minimised and DSDP."""
+    """ "auto": from WORKING_SET_MIN_LMIS vertex LMIs on, with DSDP, ρ minimised or prescribed
+    (the polish at a prescribed ρ is as large as the minimum: on a cart-pole with PDC gains, 1058
+    LMIs whole took 100 s)."""
+    from dataclasses import replace
+
     assert not step2._generates(_program(fixed_gains, "auto"))  # a small plant
     assert step2._generates(_program(fixed_gains, "on"))
     monkeypatch.setattr(step2, "WORKING_SET_MIN_LMIS", 1)
     assert step2._generates(_program(fixed_gains, "auto"))
     assert not step2._generates(_program(fixed_gains, "off"))
+    setup, d, opts = fixed_gains
+    at_rho = replace(opts, rho=2.0 * d.rho)
+    assert step2._generates(step2.build_step2(setup.rules, d.step1, setup.weights, at_rho))
+    clarabel = replace(at_rho, backend="clarabel")
+    assert not step2._generates(step2.build_step2(setup.rules, d.step1, setup.weights, clarabel))
 
 
 def test_step2_refuses_an_unknown_working_set_mode(fixed_gains):

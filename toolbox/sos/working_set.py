@@ -50,7 +50,10 @@ class WorkingSet:
     initial : int, optional
         How many members the first round holds, spread evenly over their order.
     add : int, optional
-        How many of the most violated members join in each round.
+        How many of the most violated members join in the first rounds. It doubles after a
+        round that repaired no more than those that joined (the violated count fell by at most
+        the number added): near-copies of one condition (PDC pairs) stay violated by hundreds,
+        and a fixed few a round would not reach them in :attr:`max_rounds`.
     max_rounds : int, optional
         Rounds before the program is solved with every constraint, from the last answer.
     """
@@ -66,6 +69,28 @@ class WorkingSet:
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise SOSError(f"WorkingSet.{name} must be a positive integer, got {value!r}")
         object.__setattr__(self, "members", frozenset(self.members))
+
+    def step(self, rounds: Sequence[Round], last: int) -> int:
+        """How many violated members may join after these rounds.
+
+        Parameters
+        ----------
+        rounds : sequence of Round
+            The rounds so far, the newest last.
+        last : int
+            How many may have joined after the round before the newest.
+
+        Returns
+        -------
+        int
+            ``last``, doubled when the newest round repaired no more than joined before it
+            (``add`` after the first round).
+        """
+        if len(rounds) < 2:
+            return self.add
+        before, now = rounds[-2], rounds[-1]
+        joined = now.size - before.size
+        return 2 * last if before.violated - now.violated <= joined else last
 
     def first(self, names: Sequence[str]) -> list[int]:
         """The constraints of the first round, by index.
@@ -161,7 +186,7 @@ def generate(
         run out, or a round's status is not a minimum, the last answer is returned as it is.
     """
     W = ws.first(names)
-    d, rounds = np.asarray(start, dtype=float), []
+    d, rounds, step = np.asarray(start, dtype=float), [], ws.add
     for _ in range(ws.max_rounds):
         answer = solve(W, d)
         status, d = answer[0], answer[2]
@@ -174,7 +199,8 @@ def generate(
         logger.info(f"[sos]   {rounds[-1].describe(len(names))}")
         if bad.size == 0:
             return answer, W, rounds
-        W = sorted(W + bad[np.argsort(s[bad], kind="stable")][: ws.add].tolist())
+        step = ws.step(rounds, step)
+        W = sorted(W + bad[np.argsort(s[bad], kind="stable")][:step].tolist())
     logger.info(f"[sos]   working set: {ws.max_rounds} rounds, still violated; every LMI once more")
     W = list(range(len(names)))
     answer = solve(W, d)

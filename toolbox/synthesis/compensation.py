@@ -46,6 +46,8 @@ def matched_input_map(
         When some vertex has a fault direction that no input can produce.
     """
     n, d = rules.n, n_fault_signals
+    if d == 0:  # no actuator fault: nothing to compensate
+        return np.zeros((rules.B.shape[-1], 0))
     B = rules.B[..., :n, :].reshape(-1, n, rules.B.shape[-1])
     G = rules.A[..., :n, n : n + d].reshape(-1, n, d)
     Pi = np.linalg.lstsq(np.concatenate(B), np.concatenate(G), rcond=None)[0]

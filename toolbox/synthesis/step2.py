@@ -48,10 +48,11 @@ __all__ = [
 #: iteration after 260 s; on the AGV's loop that runs in its frame (219 LMIs) it held 16 GB.
 #: The zoo's programs stay below it or are not generated.
 RECERTIFY_CHECK_ENTRIES = 20_000
-#: ``working_set = "auto"``: a minimum of ρ over at least this many vertex LMIs is solved by
-#: constraint generation over them (DSDP only; docs/benchmarks.md, "Constraint generation":
-#: on the AGV's 144 of the default design 12 are active at the optimum; on the paper's route,
-#: 42 with 30 active, the working set was slower than the whole).
+#: ``working_set = "auto"``: a Step II over at least this many vertex LMIs (a minimum of ρ, or
+#: the polish or check at a prescribed ρ) is solved by constraint generation over them (DSDP
+#: only; docs/benchmarks.md, "Constraint generation": on the AGV's 144 of the default design 12
+#: are active at the optimum; on the paper's route, 42 with 30 active, the working set was
+#: slower than the whole).
 WORKING_SET_MIN_LMIS = 100
 
 
@@ -157,7 +158,7 @@ class Step2Options:
         ``"diagonal"`` (27), ``"coupled"`` or ``"full"`` (fixed L only).
     working_set : str
         Constraint generation over the vertex conditions (:mod:`toolbox.sos.working_set`):
-        ``"auto"`` (a minimum of ρ over :data:`WORKING_SET_MIN_LMIS` vertex LMIs or more),
+        ``"auto"`` (:data:`WORKING_SET_MIN_LMIS` vertex LMIs or more),
         ``"on"`` or ``"off"``; DSDP only. The answer is the whole program's either way.
     """
 
@@ -375,9 +376,7 @@ def _generates(program: Step2Program) -> bool:
     opts = program.options
     if opts.backend != "dsdp" or opts.working_set == "off" or not program.vertex_labels:
         return False
-    return opts.working_set == "on" or (
-        opts.rho is None and len(program.vertex_labels) >= WORKING_SET_MIN_LMIS
-    )
+    return opts.working_set == "on" or len(program.vertex_labels) >= WORKING_SET_MIN_LMIS
 
 
 def _fallbacks(rules, step1, weights, opts: Step2Options, built: dict,
