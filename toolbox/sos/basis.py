@@ -39,14 +39,38 @@ def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rows = np.asarray(rows, dtype=np.int64)
     if rows.shape[0] == 0:
         return rows.reshape(0, rows.shape[1]), np.zeros(0, dtype=np.int64)
+    if np.any(rows < 0):
+        uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
+        return uniq, inverse.ravel()
+    codes = _radix_codes(rows)
+    if codes.shape[1] == 1:
+        _, first, inverse = np.unique(codes[:, 0], return_index=True, return_inverse=True)
+    else:  # a few code columns sort as the rows do, and far faster than every column
+        _, first, inverse = np.unique(codes, axis=0, return_index=True, return_inverse=True)
+    return rows[first], inverse.ravel()
+
+
+def _radix_codes(rows: np.ndarray) -> np.ndarray:
+    """Non-negative integer rows packed by mixed radix into as few int64 columns as fit.
+
+    Consecutive columns share a code while the product of their radices stays below 2⁶²,
+    so the codes order lexicographically as the rows do (the parity rows of a 47 × 47 matrix
+    constraint: 53 columns in one).
+    """
     radix = rows.max(axis=0) + 1
-    if np.all(rows >= 0) and float(np.prod(radix.astype(float))) < 2.0**62:
-        weights = np.concatenate([np.cumprod(radix[::-1])[::-1][1:], [1]]).astype(np.int64)
-        code = rows @ weights
-        _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
-        return rows[first], inverse.ravel()
-    uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
-    return uniq, inverse.ravel()
+    groups, start, size = [], 0, 1.0
+    for k, r in enumerate(radix.astype(float)):
+        if k > start and size * r >= 2.0**62:
+            groups.append((start, k))
+            start, size = k, 1.0
+        size *= r
+    groups.append((start, rows.shape[1]))
+    codes = np.empty((rows.shape[0], len(groups)), dtype=np.int64)
+    for g, (a, b) in enumerate(groups):
+        rdx = radix[a:b]
+        weights = np.concatenate([np.cumprod(rdx[::-1])[::-1][1:], [1]]).astype(np.int64)
+        codes[:, g] = rows[:, a:b] @ weights
+    return codes
 
 
 def _candidates(support: np.ndarray) -> np.ndarray:

@@ -237,6 +237,9 @@ class Step2Program:
         −Γ of every vertex condition and the observer-disk LMIs, checked at the answer.
     vertex_labels : list of str
         The names of the vertex conditions' constraints (whole, not split over cliques).
+    disk_labels : list of str
+        The names of the vertex observers' disk LMIs; generated with the vertex conditions,
+        while only those count towards :data:`WORKING_SET_MIN_LMIS`.
     gammas : list
         ``(fn, names)`` of the vertex conditions of phase 0 (the H2 selection).
     build_seconds : float
@@ -258,6 +261,7 @@ class Step2Program:
     inverse: tuple | None = None
     vertex_exprs: list = field(default_factory=list)
     vertex_labels: list = field(default_factory=list)
+    disk_labels: list = field(default_factory=list)
     gammas: list = field(default_factory=list)
     build_seconds: float = 0.0
 
@@ -354,7 +358,7 @@ def _solved(rules: AugmentedRules, step1: Step1Result, weights: Weights, opts: S
     )
     generated = _generates(program)
     if generated:
-        settings["working_set"] = WorkingSet(frozenset(program.vertex_labels))
+        settings["working_set"] = WorkingSet(frozenset(program.vertex_labels + program.disk_labels))
     # Clarabel checks DSDP's minima, except on a large recertification or working set (the
     # constant): its check solves every LMI at once, which is what the working set avoids
     entries = sum(e.shape[0] ** 2 for e in program.vertex_exprs)
@@ -522,14 +526,12 @@ def _vertex_constraints(s: Step2Program, rules, step1, weights) -> None:
             s.vertex_labels.append(label)
         s.vertex_exprs.append(-G)
         if opts.mismatch is None and len(terms) == 1:  # shared: the vertex observer of this LMI
-            s.vertex_exprs += _disk_constraints(prog, rules, terms, s.N4, s.P3,
-                                                opts.observer_disk, opts.margin)  # fmt: skip
+            _disk_constraints(s, rules, terms)
     if opts.mismatch is not None:  # the vertex observers at x̂, once each (not per plant vertex)
         n_rules, V = rules.B.shape[:2]
         for terms in vertex_conditions(n_rules, V, opts.gain_scheduling)[1]:
             if len(terms) == 1:
-                s.vertex_exprs += _disk_constraints(prog, rules, terms, s.N4, s.P3,
-                                                    opts.observer_disk, opts.margin)  # fmt: skip
+                _disk_constraints(s, rules, terms)
 
 
 def _condition_names(s: Step2Program, terms, k: int) -> dict:
@@ -808,18 +810,22 @@ def _gamma_blocks(w: Weights, m: int, n_channels: int = 0) -> dict[str, np.ndarr
     return start
 
 
-def _disk_constraints(prog, rules, terms, N4, P3, observer_disk, margin) -> list:
+def _disk_constraints(s: Step2Program, rules, terms) -> None:
     """The D-region LMI of the vertex observer of a single-term condition, if a disk is set."""
-    if observer_disk is None or N4 is None:
-        return []
+    opts, prog = s.options, s.prog
+    if opts.observer_disk is None or s.N4 is None:
+        return
     ((j, w, g),) = terms
 
     def disk_fn(vals):
-        return _disk(rules.A[j, w], rules.C[j, w], vals["P3"], vals[f"N4_{g}"], *observer_disk)
+        return _disk(rules.A[j, w], rules.C[j, w], vals["P3"], vals[f"N4_{g}"],
+                     *opts.observer_disk)  # fmt: skip
 
-    Dm = affine_from_function(disk_fn, {"P3": P3, f"N4_{g}": N4[g]}, prog.n_dec, prog.n)
-    prog.add_psd(-Dm, name=f"disk [rule {j}, corner {w}, gain {g}]", margin=margin)
-    return [-Dm]
+    Dm = affine_from_function(disk_fn, {"P3": s.P3, f"N4_{g}": s.N4[g]}, prog.n_dec, prog.n)
+    label = f"disk [rule {j}, corner {w}, gain {g}]"
+    prog.add_psd(-Dm, name=label, margin=opts.margin)
+    s.vertex_exprs.append(-Dm)
+    s.disk_labels.append(label)
 
 
 def _h2_selection(prog, weights, gammas, P3, m: int, margin: float) -> list:
