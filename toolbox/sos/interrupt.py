@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import pickle
 import re
+import shutil
 import signal
 import struct
 import subprocess
@@ -34,7 +35,14 @@ from typing import Any
 
 from .errors import SolverProcessError
 
-__all__ = ["HEARTBEAT_SECONDS", "IN_PROCESS_ENV", "heartbeat", "interruptible", "progress_wanted"]
+__all__ = [
+    "HEARTBEAT_SECONDS",
+    "IN_PROCESS_ENV",
+    "heartbeat",
+    "interruptible",
+    "progress_wanted",
+    "solver_session",
+]
 
 #: How often a long solve reports that it is still running.
 HEARTBEAT_SECONDS = 10.0
@@ -144,8 +152,25 @@ _BOOT = (
     "    return sys.stdin.buffer.read(n)\n"
     "path, problem = _blob(), _blob()\n"
     "sys.path[:] = pickle.loads(path)\n"
-    "from toolbox.sos.interrupt import _serve\n"
-    "_serve(problem, sys.argv[1])\n"
+    "from toolbox.sos.interrupt import _serve, _watch_parent\n"
+    "_watch_parent()\n"
+    "_serve(problem)\n"
+)
+#: The entry point of a :func:`solver_session`'s child: as :data:`_BOOT`, then one problem
+#: after another until its standard input closes.
+_BOOT_SESSION = (
+    "import pickle, struct, sys\n"
+    "def _blob():\n"
+    "    head = sys.stdin.buffer.read(8)\n"
+    "    if len(head) < 8:\n"
+    "        return None\n"
+    "    n, = struct.unpack('<Q', head)\n"
+    "    return sys.stdin.buffer.read(n)\n"
+    "sys.path[:] = pickle.loads(_blob())\n"
+    "from toolbox.sos.interrupt import _serve, _watch_parent\n"
+    "_watch_parent()\n"
+    "while (problem := _blob()) is not None:\n"
+    "    _serve(problem)\n"
 )
 #: How often the child checks that its parent is still there.
 _ORPHAN_CHECK_SECONDS = 0.5
@@ -159,20 +184,31 @@ def _end_if_orphaned(parent: int) -> None:
             os._exit(1)
 
 
-def _serve(problem: bytes, answer: str) -> None:
-    """In the child: solve ``problem`` and write ``("ok", value)`` or ``("error", exc)`` to the
-    file ``answer`` (written whole, then renamed, so a half-written answer is never read)."""
+def _watch_parent() -> None:
+    """In the child: end it once its parent is gone (a thread, started once)."""
     parent = int(os.environ["SPFS_SOLVER_PARENT"])
     threading.Thread(target=_end_if_orphaned, args=(parent,), daemon=True).start()
+
+
+def _serve(problem: bytes) -> None:
+    """In the child: solve ``problem`` and write ``("ok", value)`` or ``("error", exc)`` to the
+    file it names (written whole, then renamed, so a half-written answer is never read)."""
+    fn, args, progress, answer = pickle.loads(problem)
+    saved = None
     try:
-        fn, args, progress = pickle.loads(problem)
         if progress is not None:  # the solver's own output, for the parent's heartbeat
+            saved = os.dup(1)
             fd = os.open(progress, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
             os.dup2(fd, 1)
             os.close(fd)
         reply: tuple = ("ok", fn(*args))
     except BaseException as exc:
         reply = ("error", exc)
+    finally:
+        if saved is not None:  # a session's next problem writes where the child began
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
     try:
         data = pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception as exc:  # an answer or an error that does not pickle
@@ -266,6 +302,9 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
         return fn(*args)
     if not separate:
         return _in_thread(fn, args)
+    session = _SESSION.get()
+    if session is not None:
+        return session.solve(fn, args, capture and progress_wanted(separate))
     if not (capture and progress_wanted(separate)):
         return _in_child(fn, args, None)
     with tempfile.TemporaryDirectory(prefix="spfs-solve-") as tmp:
@@ -274,16 +313,11 @@ def interruptible(fn: Callable[..., Any], *args: Any, separate: bool = True,
 
 def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
     """``fn(*args)`` in a child started at :data:`_BOOT`; its output goes to ``progress`` if given."""
-    problem = pickle.dumps((fn, args, progress), protocol=pickle.HIGHEST_PROTOCOL)
     path = pickle.dumps(list(sys.path))
     with tempfile.TemporaryDirectory(prefix="spfs-answer-") as tmp:
         answer = os.path.join(tmp, "answer.pickle")
-        env = {**os.environ, "SPFS_SOLVER_PARENT": str(os.getpid())}
-        proc = _start_ignoring_interrupts(
-            lambda: subprocess.Popen(
-                [sys.executable, "-c", _BOOT, answer], stdin=subprocess.PIPE, env=env
-            )
-        )
+        problem = pickle.dumps((fn, args, progress, answer), protocol=pickle.HIGHEST_PROTOCOL)
+        proc = _start_child(_BOOT)
         beat = _Beat(progress)
         try:
             # the problem goes through the pipe once the child exists: a Ctrl-C during a
@@ -303,15 +337,121 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
             with suppress(OSError):
                 proc.stdin.close()
         if not os.path.exists(answer):
-            raise SolverProcessError(
-                f"the solver process ended without an answer (exit code {proc.returncode}); out "
-                f"of memory? Set {IN_PROCESS_ENV}=1 to solve in-process and see"
-            )
-        with open(answer, "rb") as fh:
-            kind, value = pickle.load(fh)
+            raise _no_answer(proc.returncode)
+        return _answer(answer)
+
+
+def _start_child(boot: str) -> subprocess.Popen:
+    """A solver child at its entry point ``boot``, with SIGINT ignored and its parent named."""
+    env = {**os.environ, "SPFS_SOLVER_PARENT": str(os.getpid())}
+    return _start_ignoring_interrupts(
+        lambda: subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE, env=env)
+    )
+
+
+def _no_answer(code: int | None) -> SolverProcessError:
+    return SolverProcessError(
+        f"the solver process ended without an answer (exit code {code}); out of memory? Set "
+        f"{IN_PROCESS_ENV}=1 to solve in-process and see"
+    )
+
+
+def _answer(path: str) -> Any:
+    """The value in a child's answer file, or its error raised."""
+    with open(path, "rb") as fh:
+        kind, value = pickle.load(fh)
     if kind == "error":
         raise value
     return value
+
+
+class _Session:
+    """One solver child that serves the solves of a :func:`solver_session`, one at a time."""
+
+    def __init__(self) -> None:
+        self.proc: subprocess.Popen | None = None
+        self.tmp: str | None = None
+        self.count = 0
+
+    def solve(self, fn: Callable[..., Any], args: tuple, capture: bool) -> Any:
+        if self.proc is None or self.proc.poll() is not None:
+            self.close()
+            self.tmp = tempfile.mkdtemp(prefix="spfs-session-")
+            self.proc = _start_child(_BOOT_SESSION)
+            self._send(pickle.dumps(list(sys.path)))
+        self.count += 1
+        answer = os.path.join(self.tmp, f"answer-{self.count}.pickle")
+        progress = os.path.join(self.tmp, f"progress-{self.count}.txt") if capture else None
+        beat = _Beat(progress)
+        try:
+            self._send(pickle.dumps((fn, args, progress, answer), protocol=pickle.HIGHEST_PROTOCOL))
+            while not os.path.exists(answer) and self.proc.poll() is None:
+                time.sleep(_POLL_SECONDS)
+                beat.tick()
+        except BaseException:  # interrupted: the child is ended with the wait
+            self.close(at_once=True)
+            raise
+        if not os.path.exists(answer):
+            code = self.proc.returncode
+            self.close()
+            raise _no_answer(code)
+        try:
+            return _answer(answer)
+        finally:
+            with suppress(OSError):
+                os.remove(answer)
+
+    def _send(self, blob: bytes) -> None:
+        try:
+            self.proc.stdin.write(_framed(blob))
+            self.proc.stdin.flush()
+        except BrokenPipeError:  # the child died; the wait reports its exit code
+            pass
+
+    def close(self, at_once: bool = False) -> None:
+        """End the child (it leaves when its input closes; ``at_once``: now, mid-solve) and
+        remove the session's files."""
+        if self.proc is not None:
+            if at_once and self.proc.poll() is None:
+                self.proc.terminate()
+            with suppress(OSError):
+                self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self.proc.terminate()
+                self.proc.wait()
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+        self.proc, self.tmp = None, None
+
+
+_SESSION: ContextVar[_Session | None] = ContextVar("spfs_solver_session", default=None)
+
+
+@contextmanager
+def solver_session() -> Iterator[None]:
+    """Within it, the solves :func:`interruptible` runs in a child process share one child.
+
+    A child's start costs about 0.5 s (the interpreter and the SOS engine's imports); the
+    rounds of constraint generation, a dozen or more solves, pay it once. Ctrl-C ends the
+    child as it would end a child of its own; a child that dies is reported, and the next solve
+    starts another. Nested sessions are one.
+
+    Yields
+    ------
+    None
+    """
+    if _SESSION.get() is not None:
+        yield
+        return
+    session = _Session()
+    token = _SESSION.set(session)
+    try:
+        yield
+    finally:
+        _SESSION.reset(token)
+        session.close()
 
 
 def _framed(blob: bytes) -> bytes:

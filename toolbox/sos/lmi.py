@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SOSError
-from .interrupt import interruptible
+from .interrupt import interruptible, solver_session
 from .svec import svec_pairs
 from .working_set import WorkingSet, generate
 
@@ -199,10 +199,11 @@ def dsdp_point(prog, data, verbose: bool = False, gap_tol: float = 1e-6, max_ite
     if working_set is None:
         status, raw, d, seconds, _ = solve(range(len(lmis)), d0)
     else:
-        (status, raw, d, _s, _), W, rounds = generate(
-            working_set, [con.name for con in prog.constraints], solve,
-            lambda d: _slacks(lmis, d), lambda d: float(c @ d), d0,
-        )  # fmt: skip
+        with solver_session():  # one solver child for every round
+            (status, raw, d, _s, _), W, rounds = generate(
+                working_set, [con.name for con in prog.constraints], solve,
+                lambda d: _slacks(lmis, d), lambda d: float(c @ d), d0,
+            )  # fmt: skip
         seconds = sum(r.seconds for r in rounds)
         raw = f"{raw}, working set {len(W)} of {len(lmis)} LMIs in {len(rounds)} rounds"
     finite = np.all(np.isfinite(d))
