@@ -71,3 +71,22 @@ def test_a_ctrl_c_in_a_session_ends_its_child_at_once(monkeypatch, ctrl_c_raises
         interrupt.interruptible(time.sleep, 60.0)
     assert time.monotonic() - t0 < 10.0
     assert started[0].wait(timeout=10) is not None
+
+
+def test_a_call_the_child_cannot_import_is_answered_with_its_error(monkeypatch, tmp_path):
+    """A function the child cannot unpickle (its module is not on the child's path) comes back
+    as that error, in a session and alone, not as a child that died without an answer."""
+    import sys
+
+    monkeypatch.delenv(interrupt.IN_PROCESS_ENV, raising=False)
+    (tmp_path / "only_here.py").write_text("def f():\n    return 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import only_here
+
+    monkeypatch.setattr(interrupt.sys, "path", [p for p in sys.path if p != str(tmp_path)])
+    with pytest.raises(ModuleNotFoundError, match="only_here"):
+        interrupt.interruptible(only_here.f)
+    with interrupt.solver_session():
+        with pytest.raises(ModuleNotFoundError, match="only_here"):
+            interrupt.interruptible(only_here.f)
+        assert interrupt.interruptible(os.getpid) != os.getpid()

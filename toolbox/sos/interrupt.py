@@ -193,9 +193,10 @@ def _watch_parent() -> None:
 def _serve(problem: bytes) -> None:
     """In the child: solve ``problem`` and write ``("ok", value)`` or ``("error", exc)`` to the
     file it names (written whole, then renamed, so a half-written answer is never read)."""
-    fn, args, progress, answer = pickle.loads(problem)
+    answer, payload = pickle.loads(problem)  # a path and bytes: nothing to import
     saved = None
     try:
+        fn, args, progress = pickle.loads(payload)  # what fails to import is answered too
         if progress is not None:  # the solver's own output, for the parent's heartbeat
             saved = os.dup(1)
             fd = os.open(progress, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
@@ -316,7 +317,7 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
     path = pickle.dumps(list(sys.path))
     with tempfile.TemporaryDirectory(prefix="spfs-answer-") as tmp:
         answer = os.path.join(tmp, "answer.pickle")
-        problem = pickle.dumps((fn, args, progress, answer), protocol=pickle.HIGHEST_PROTOCOL)
+        problem = _problem(fn, args, progress, answer)
         proc = _start_child(_BOOT)
         beat = _Beat(progress)
         try:
@@ -339,6 +340,12 @@ def _in_child(fn: Callable[..., Any], args: tuple, progress: str | None) -> Any:
         if not os.path.exists(answer):
             raise _no_answer(proc.returncode)
         return _answer(answer)
+
+
+def _problem(fn: Callable[..., Any], args: tuple, progress: str | None, answer: str) -> bytes:
+    """What a child reads: where to answer, and the call, pickled apart (see :func:`_serve`)."""
+    call = pickle.dumps((fn, args, progress), protocol=pickle.HIGHEST_PROTOCOL)
+    return pickle.dumps((answer, call), protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def _start_child(boot: str) -> subprocess.Popen:
@@ -384,7 +391,7 @@ class _Session:
         progress = os.path.join(self.tmp, f"progress-{self.count}.txt") if capture else None
         beat = _Beat(progress)
         try:
-            self._send(pickle.dumps((fn, args, progress, answer), protocol=pickle.HIGHEST_PROTOCOL))
+            self._send(_problem(fn, args, progress, answer))
             while not os.path.exists(answer) and self.proc.poll() is None:
                 time.sleep(_POLL_SECONDS)
                 beat.tick()
