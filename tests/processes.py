@@ -28,3 +28,19 @@ def descendants(pid: int) -> set[int]:
         frontier = {c for c, pp in parents.items() if pp in frontier} - out
         out |= frontier
     return out
+
+
+def recording_popen(monkeypatch) -> list:
+    """Record every solver child that :mod:`toolbox.sos.interrupt` starts (its Popen objects)."""
+    import subprocess
+
+    from toolbox.sos import interrupt
+
+    real, started = subprocess.Popen, []
+
+    def popen(*args, **kwargs):
+        started.append(real(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(interrupt.subprocess, "Popen", popen)
+    return started

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -182,20 +183,12 @@ def test_repr_is_one_line_with_mode_rules_and_premises(agv_system):
 
 
 def _cart_pole() -> StochasticSystem:
-    """The inverted pendulum on a cart (M = 1, m = 0.1, l = 0.5): products of atoms of φ."""
-    p, phi, v, w = (ca.SX.sym(n) for n in ("p", "phi", "v", "omega"))
-    F = ca.SX.sym("F")
-    tmp = (F + 0.05 * w**2 * ca.sin(phi)) / 1.1
-    phidd = (9.81 * ca.sin(phi) - ca.cos(phi) * tmp) / (
-        0.5 * (4 / 3 - 0.1 * ca.cos(phi) ** 2 / 1.1)
-    )
-    return StochasticSystem(
-        name="cartpole", states=ca.vertcat(p, phi, v, w), inputs=F,
-        drift=ca.vertcat(v, w, tmp - 0.05 * phidd * ca.cos(phi) / 1.1, phidd),
-        diffusion=ca.vertcat(0, 0, 0.01 * v, 0.01 * w), jump=ca.vertcat(0, 0, 0, 0),
-        jump_intensity=0.0, output=ca.vertcat(p, phi),
-        region={"p": (-1.0, 1.5), "phi": (-0.3, 0.3), "v": (-1.5, 1.5), "omega": (-1.5, 1.5)},
-    )  # fmt: skip
+    """The new user's cart-pole of the benchmarks (M = 1, m = 0.1, l = 0.5): products of atoms
+    of φ."""
+    from toolbox.model.loading import load_system
+
+    root = Path(__file__).resolve().parents[1]
+    return load_system(str(root / "benchmarks" / "cartpole.py:make_system"))
 
 
 def test_the_default_reduction_takes_the_fewer_rules(agv_system):

@@ -8,6 +8,7 @@ import threading
 import time
 
 import pytest
+from processes import recording_popen
 
 from toolbox.sos import interrupt
 from toolbox.sos.errors import SolverProcessError
@@ -17,22 +18,9 @@ def _raise(message: str) -> None:
     raise ValueError(message)
 
 
-def _recording_popen(monkeypatch) -> list:
-    import subprocess
-
-    real, started = subprocess.Popen, []
-
-    def popen(*args, **kwargs):
-        started.append(real(*args, **kwargs))
-        return started[-1]
-
-    monkeypatch.setattr(interrupt.subprocess, "Popen", popen)
-    return started
-
-
 def test_the_solves_of_a_session_share_one_child_that_ends_with_it(monkeypatch):
     monkeypatch.delenv(interrupt.IN_PROCESS_ENV, raising=False)
-    started = _recording_popen(monkeypatch)
+    started = recording_popen(monkeypatch)
     with interrupt.solver_session():
         pids = [interrupt.interruptible(os.getpid) for _ in range(3)]
         with interrupt.solver_session():  # nested: the same session
@@ -44,7 +32,7 @@ def test_the_solves_of_a_session_share_one_child_that_ends_with_it(monkeypatch):
 
 def test_an_error_in_a_session_is_raised_and_the_child_serves_on(monkeypatch):
     monkeypatch.delenv(interrupt.IN_PROCESS_ENV, raising=False)
-    started = _recording_popen(monkeypatch)
+    started = recording_popen(monkeypatch)
     with interrupt.solver_session():
         with pytest.raises(ValueError, match="bad round"):
             interrupt.interruptible(_raise, "bad round")
@@ -54,7 +42,7 @@ def test_an_error_in_a_session_is_raised_and_the_child_serves_on(monkeypatch):
 
 def test_a_child_that_dies_in_a_session_is_reported_and_replaced(monkeypatch):
     monkeypatch.delenv(interrupt.IN_PROCESS_ENV, raising=False)
-    started = _recording_popen(monkeypatch)
+    started = recording_popen(monkeypatch)
     with interrupt.solver_session():
         with pytest.raises(SolverProcessError, match=r"exit code 3"):
             interrupt.interruptible(os._exit, 3)
@@ -64,7 +52,7 @@ def test_a_child_that_dies_in_a_session_is_reported_and_replaced(monkeypatch):
 
 def test_a_ctrl_c_in_a_session_ends_its_child_at_once(monkeypatch, ctrl_c_raises):
     monkeypatch.delenv(interrupt.IN_PROCESS_ENV, raising=False)
-    started = _recording_popen(monkeypatch)
+    started = recording_popen(monkeypatch)
     threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT)).start()
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt), interrupt.solver_session():

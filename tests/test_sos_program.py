@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 import scipy.linalg
-from processes import alive
+from processes import alive, recording_popen
 
 from toolbox.errors import InfeasibleConstraintError, SOSError
 from toolbox.sos import AffinePoly, SOSProgram, half_newton_basis
@@ -331,22 +331,6 @@ def test_the_solver_child_starts_with_ctrl_c_ignored():
     assert signal.getsignal(signal.SIGINT) is before  # the parent's restored
 
 
-def _recording_popen(monkeypatch) -> list:
-    """Record every solver child that :mod:`toolbox.sos.interrupt` starts."""
-    import subprocess
-
-    from toolbox.sos import interrupt
-
-    real, started = subprocess.Popen, []
-
-    def popen(*args, **kwargs):
-        started.append(real(*args, **kwargs))
-        return started[-1]
-
-    monkeypatch.setattr(interrupt.subprocess, "Popen", popen)
-    return started
-
-
 def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(
     monkeypatch, ctrl_c_raises
 ):
@@ -359,7 +343,7 @@ def test_a_ctrl_c_while_the_problem_is_handed_to_the_solver_child_is_not_lost(
 
     from toolbox.sos import interrupt
 
-    started, framed = _recording_popen(monkeypatch), []
+    started, framed = recording_popen(monkeypatch), []
     real = interrupt._framed
 
     def framing(blob):
